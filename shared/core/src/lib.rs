@@ -1,0 +1,16 @@
+//! Domain types shared by every gdgr crate.
+//!
+//! This crate knows the Point Maze domain as data: maps, the cell/world coordinate frames, goals and
+//! the environment settings. It never simulates, learns, stores or talks to another process.
+//! Every constant of the domain lives in [`consts`], once.
+
+pub mod consts;
+pub mod env;
+pub mod error;
+pub mod goal;
+pub mod maze;
+
+pub use env::{EnvConfig, GoalMode, StartMode, dynamics_hash};
+pub use error::{CoreError, Result};
+pub use goal::{Goal, parse_goal_cells, parse_goals};
+pub use maze::{Cell, Maze, WallBox};

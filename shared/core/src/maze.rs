@@ -1,0 +1,402 @@
+//! Maze maps: ASCII grids of walls and free cells, and the cell <-> world coordinate frames.
+//!
+//! A cell is `(x, y)` = (column, row), row 0 at the top: the convention of gr_envs. Its centre is at
+//! world `x_w = (x + 0.5) * s - W * s / 2`, `y_w = H * s / 2 - (y + 0.5) * s` for a `W x H` map of
+//! cell size `s` (1 m): the Gymnasium-Robotics PointMaze frame, centred on the origin.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::consts::{CELL_SIZE, WALL_HALF_EXTENT};
+use crate::error::{CoreError, Result};
+
+/// A cell as (column, row), the gr_envs `(x, y)` convention.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Cell {
+    pub x: usize,
+    pub y: usize,
+}
+
+impl Cell {
+    pub const fn new(x: usize, y: usize) -> Self {
+        Self { x, y }
+    }
+}
+
+impl std::fmt::Display for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "({},{})", self.x, self.y)
+    }
+}
+
+/// An axis-aligned wall rectangle in world metres (several wall cells merged).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WallBox {
+    pub center: [f32; 2],
+    pub half: [f32; 2],
+}
+
+impl WallBox {
+    /// Signed distance from `p` to the box surface (negative inside).
+    pub fn signed_distance(&self, p: [f32; 2]) -> f32 {
+        let dx = (p[0] - self.center[0]).abs() - self.half[0];
+        let dy = (p[1] - self.center[1]).abs() - self.half[1];
+        let outside = (dx.max(0.0).powi(2) + dy.max(0.0).powi(2)).sqrt();
+        outside + dx.max(dy).min(0.0)
+    }
+}
+
+const FOUR_ROOMS: &str = "\
+###########
+#....#....#
+#.........#
+#....#....#
+#....#....#
+##.#####.##
+#....#....#
+#....#....#
+#.........#
+#....#....#
+###########
+";
+
+const OBSTACLES: &str = "\
+###########
+#.........#
+#.###.....#
+#.###.....#
+#.###.....#
+#.........#
+#.........#
+#.........#
+#.........#
+#.........#
+###########
+";
+
+const EMPTY: &str = "\
+###########
+#.........#
+#.........#
+#.........#
+#.........#
+#.........#
+#.........#
+#.........#
+#.........#
+#.........#
+###########
+";
+
+/// The built-in maps, by name.
+pub const BUILTIN_MAZES: [(&str, &str); 3] =
+    [("four_rooms", FOUR_ROOMS), ("obstacles", OBSTACLES), ("empty", EMPTY)];
+
+/// Folder searched for `NAME.txt` when a maze name is neither built in nor a path.
+pub const MAZE_DIR: &str = "config/mazes";
+
+/// A rectangular maze of wall and free cells.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Maze {
+    name: String,
+    width: usize,
+    height: usize,
+    /// Row-major, `walls[y * width + x]`.
+    walls: Vec<bool>,
+}
+
+impl Maze {
+    /// Parses an ASCII map: `#` wall, `.` free, one line per row, all rows of equal length.
+    /// Blank lines at the start or end and trailing white space are ignored.
+    pub fn parse(name: &str, text: &str) -> Result<Self> {
+        let err = |reason: String| CoreError::Maze { name: name.to_string(), reason };
+        let lines: Vec<(usize, &str)> = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.trim_end()))
+            .skip_while(|(_, l)| l.is_empty())
+            .collect();
+        let last = lines.iter().rposition(|(_, l)| !l.is_empty()).map_or(0, |i| i + 1);
+        let lines = &lines[..last];
+        if lines.is_empty() {
+            return Err(err("the map is empty".into()));
+        }
+        let width = lines[0].1.chars().count();
+        let mut walls = Vec::with_capacity(width * lines.len());
+        for &(line, row) in lines {
+            let n = row.chars().count();
+            if n != width {
+                return Err(err(format!(
+                    "line {line} has {n} cells but line {} has {width}: the map must be rectangular",
+                    lines[0].0
+                )));
+            }
+            for (column, ch) in row.chars().enumerate() {
+                match ch {
+                    '#' => walls.push(true),
+                    '.' => walls.push(false),
+                    _ => {
+                        return Err(CoreError::MazeChar { name: name.to_string(), line, column: column + 1, ch });
+                    }
+                }
+            }
+        }
+        if !walls.iter().any(|w| !w) {
+            return Err(err("the map has no free cell".into()));
+        }
+        Ok(Self { name: name.to_string(), width, height: lines.len(), walls })
+    }
+
+    /// A built-in map by name (`four_rooms`, `obstacles`, `empty`).
+    pub fn builtin(name: &str) -> Result<Self> {
+        let (_, text) = BUILTIN_MAZES
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| CoreError::UnknownMaze(name.to_string()))?;
+        Self::parse(name, text)
+    }
+
+    /// A map by name or path: a built-in name, an existing file, or `config/mazes/NAME.txt`.
+    pub fn load(spec: &str) -> Result<Self> {
+        if BUILTIN_MAZES.iter().any(|(n, _)| *n == spec) {
+            return Self::builtin(spec);
+        }
+        let direct = Path::new(spec);
+        let in_dir = Path::new(MAZE_DIR).join(format!("{spec}.txt"));
+        let path = if direct.is_file() {
+            direct
+        } else if in_dir.is_file() {
+            in_dir.as_path()
+        } else {
+            return Err(CoreError::UnknownMaze(spec.to_string()));
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| CoreError::MazeFile { path: path.to_path_buf(), source })?;
+        let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or(spec);
+        Self::parse(name, &text)
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// The map as ASCII, one row per line (the inverse of [`Maze::parse`]).
+    pub fn to_ascii(&self) -> String {
+        let mut s = String::with_capacity((self.width + 1) * self.height);
+        for y in 0..self.height {
+            for x in 0..self.width {
+                s.push(if self.walls[y * self.width + x] { '#' } else { '.' });
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// Whether `cell` is a wall; cells outside the map count as walls.
+    pub fn is_wall(&self, cell: Cell) -> bool {
+        cell.x >= self.width || cell.y >= self.height || self.walls[cell.y * self.width + cell.x]
+    }
+
+    /// Every free cell, row by row.
+    pub fn free_cells(&self) -> Vec<Cell> {
+        (0..self.height)
+            .flat_map(|y| (0..self.width).map(move |x| Cell::new(x, y)))
+            .filter(|c| !self.is_wall(*c))
+            .collect()
+    }
+
+    /// World coordinates of a cell's centre.
+    pub fn cell_center(&self, cell: Cell) -> [f32; 2] {
+        [
+            (cell.x as f32 + 0.5) * CELL_SIZE - self.width as f32 * CELL_SIZE / 2.0,
+            self.height as f32 * CELL_SIZE / 2.0 - (cell.y as f32 + 0.5) * CELL_SIZE,
+        ]
+    }
+
+    /// The cell containing a world point, or `None` outside the map or for a non-finite point.
+    pub fn world_to_cell(&self, p: [f32; 2]) -> Option<Cell> {
+        if !p[0].is_finite() || !p[1].is_finite() {
+            return None;
+        }
+        let fx = (p[0] + self.width as f32 * CELL_SIZE / 2.0) / CELL_SIZE;
+        let fy = (self.height as f32 * CELL_SIZE / 2.0 - p[1]) / CELL_SIZE;
+        if fx < 0.0 || fy < 0.0 || fx >= self.width as f32 || fy >= self.height as f32 {
+            return None;
+        }
+        Some(Cell::new(fx as usize, fy as usize))
+    }
+
+    /// World bounds of the map: `([min_x, min_y], [max_x, max_y])`.
+    pub fn bounds(&self) -> ([f32; 2], [f32; 2]) {
+        let hw = self.width as f32 * CELL_SIZE / 2.0;
+        let hh = self.height as f32 * CELL_SIZE / 2.0;
+        ([-hw, -hh], [hw, hh])
+    }
+
+    /// Checks that `p` is finite, inside the map and in a free cell with at least `clearance`
+    /// metres to every wall. `what` names the point in the error ("goal", "start", ...).
+    pub fn check_free(&self, what: &'static str, p: [f32; 2], clearance: f32) -> Result<()> {
+        let bad = |why| CoreError::BadPoint { what, x: p[0], y: p[1], why, maze: self.name.clone() };
+        if !p[0].is_finite() || !p[1].is_finite() {
+            return Err(bad("not finite"));
+        }
+        let cell = self.world_to_cell(p).ok_or_else(|| bad("outside the map"))?;
+        if self.is_wall(cell) {
+            return Err(bad("inside a wall"));
+        }
+        if clearance > 0.0 && self.distance_to_walls(p) < clearance {
+            return Err(bad("closer to a wall than the ball's radius"));
+        }
+        Ok(())
+    }
+
+    /// Distance from `p` to the nearest wall surface (negative inside a wall).
+    pub fn distance_to_walls(&self, p: [f32; 2]) -> f32 {
+        self.wall_boxes().iter().map(|b| b.signed_distance(p)).fold(f32::INFINITY, f32::min)
+    }
+
+    /// Wall cells merged into few rectangles: horizontal runs per row, then runs with the same span
+    /// in consecutive rows joined. Covers exactly the wall cells.
+    pub fn wall_boxes(&self) -> Vec<WallBox> {
+        // (x0, x1 exclusive, y0, y1 exclusive)
+        let mut open: Vec<(usize, usize, usize, usize)> = Vec::new();
+        let mut done = Vec::new();
+        for y in 0..self.height {
+            let mut runs = Vec::new();
+            let mut x = 0;
+            while x < self.width {
+                if self.walls[y * self.width + x] {
+                    let x0 = x;
+                    while x < self.width && self.walls[y * self.width + x] {
+                        x += 1;
+                    }
+                    runs.push((x0, x));
+                } else {
+                    x += 1;
+                }
+            }
+            let mut next = Vec::new();
+            for r in open.drain(..) {
+                if let Some(i) = runs.iter().position(|&(a, b)| a == r.0 && b == r.1) {
+                    runs.remove(i);
+                    next.push((r.0, r.1, r.2, y + 1));
+                } else {
+                    done.push(r);
+                }
+            }
+            next.extend(runs.into_iter().map(|(a, b)| (a, b, y, y + 1)));
+            open = next;
+        }
+        done.extend(open);
+        done.into_iter()
+            .map(|(x0, x1, y0, y1)| {
+                let a = self.cell_center(Cell::new(x0, y0));
+                let b = self.cell_center(Cell::new(x1 - 1, y1 - 1));
+                WallBox {
+                    center: [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0],
+                    half: [
+                        (x1 - x0) as f32 * WALL_HALF_EXTENT,
+                        (y1 - y0) as f32 * WALL_HALF_EXTENT,
+                    ],
+                }
+            })
+            .collect()
+    }
+
+    /// A stable 64-bit FNV-1a fingerprint of the grid (name excluded): equal grids, equal hashes.
+    pub fn fingerprint(&self) -> u64 {
+        fnv1a(self.to_ascii().as_bytes())
+    }
+}
+
+/// FNV-1a over bytes: a stable hash for fingerprints that must not change between builds.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coordinates_follow_the_reference() {
+        let m = Maze::builtin("four_rooms").unwrap();
+        assert_eq!(m.cell_center(Cell::new(1, 1)), [-4.0, 4.0]);
+        assert_eq!(m.cell_center(Cell::new(9, 9)), [4.0, -4.0]);
+        assert_eq!(m.world_to_cell([-4.0, 4.0]), Some(Cell::new(1, 1)));
+        assert_eq!(m.world_to_cell([4.2, -3.8]), Some(Cell::new(9, 9)));
+        assert_eq!(m.world_to_cell([6.0, 0.0]), None);
+        for door in [(5, 2), (5, 8), (2, 5), (8, 5)] {
+            assert!(!m.is_wall(Cell::new(door.0, door.1)), "doorway {door:?}");
+        }
+        assert!(m.is_wall(Cell::new(5, 1)));
+        assert_eq!(m.free_cells().len(), 81 - 17);
+    }
+
+    #[test]
+    fn wall_boxes_cover_exactly_the_walls() {
+        for (name, _) in BUILTIN_MAZES {
+            let m = Maze::builtin(name).unwrap();
+            let boxes = m.wall_boxes();
+            let area: f32 = boxes.iter().map(|b| 4.0 * b.half[0] * b.half[1]).sum();
+            let walls = (0..m.height())
+                .flat_map(|y| (0..m.width()).map(move |x| Cell::new(x, y)))
+                .filter(|c| m.is_wall(*c))
+                .count();
+            assert_eq!(area, walls as f32, "{name}");
+            for y in 0..m.height() {
+                for x in 0..m.width() {
+                    let c = m.cell_center(Cell::new(x, y));
+                    let inside = boxes.iter().any(|b| b.signed_distance(c) < 0.0);
+                    assert_eq!(inside, m.is_wall(Cell::new(x, y)), "{name} cell ({x},{y})");
+                }
+            }
+            assert!(boxes.len() < walls / 2, "{name}: {} boxes for {walls} walls", boxes.len());
+        }
+    }
+
+    #[test]
+    fn bad_maps_are_refused_with_their_place() {
+        let e = Maze::parse("m", "###\n#.\n###").unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("rectangular"), "{e}");
+        let e = Maze::parse("m", "###\n###").unwrap_err().to_string();
+        assert!(e.contains("no free cell"), "{e}");
+        let e = Maze::parse("m", "###\n#x#\n###").unwrap_err().to_string();
+        assert!(e.contains("line 2, column 2") && e.contains("'x'"), "{e}");
+        assert!(Maze::parse("m", "\n\n").is_err());
+        assert!(Maze::load("no_such_maze").is_err());
+    }
+
+    #[test]
+    fn points_are_checked() {
+        let m = Maze::builtin("four_rooms").unwrap();
+        assert!(m.check_free("goal", [-4.0, 4.0], 0.0).is_ok());
+        let e = m.check_free("goal", [0.0, 4.0], 0.0).unwrap_err().to_string();
+        assert!(e.contains("inside a wall"), "{e}");
+        let e = m.check_free("goal", [9.0, 0.0], 0.0).unwrap_err().to_string();
+        assert!(e.contains("outside"), "{e}");
+        assert!(m.check_free("start", [f32::NAN, 0.0], 0.0).is_err());
+        assert!(m.check_free("start", [-4.45, 4.0], 0.1).is_err());
+    }
+
+    #[test]
+    fn ascii_round_trips() {
+        let m = Maze::builtin("obstacles").unwrap();
+        let back = Maze::parse("obstacles", &m.to_ascii()).unwrap();
+        assert_eq!(m, back);
+        assert_eq!(m.fingerprint(), back.fingerprint());
+        assert_ne!(m.fingerprint(), Maze::builtin("empty").unwrap().fingerprint());
+    }
+}
