@@ -1,1 +1,56 @@
-fn main() {}
+//! `gdgr`: the command line of the General Dynamic Goal Recognition system.
+//!
+//! Thin: every subcommand parses its arguments, calls the library crates and prints. Exit codes:
+//! 0 success, 1 a failure while working, 2 bad input (arguments, files, values).
+
+mod bench;
+mod exit;
+mod logging;
+mod sim;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// General Dynamic Goal Recognition on Point Maze.
+///
+/// gdgr recognises, live, which goal an observed agent is heading for while the set of candidate
+/// goals changes from task to task (Elhadad & Mirsky, "General Dynamic Goal Recognition").
+/// The simulator reproduces Gymnasium-Robotics PointMaze (MuJoCo) on rapier2d.
+///
+/// Exit codes: 0 success, 1 failure while working, 2 bad input.
+#[derive(Parser, Debug)]
+#[command(name = "gdgr", version, propagate_version = true, max_term_width = 100)]
+struct Cli {
+    #[command(flatten)]
+    log: logging::LogArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// The main job on the embedded defaults: for now, the simulator demo on four_rooms (an expert
+    /// agent from cell (1,1) to cell (9,9)), printing a rollout summary and writing an SVG.
+    Run(sim::DemoArgs),
+    /// The Point Maze simulator: demo rollouts and MuJoCo replay.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
+    /// Benchmarks (figures printed; nothing is asserted).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if let Err(e) = logging::init(&cli.log) {
+        eprintln!("gdgr: {e:#}");
+        return ExitCode::from(exit::INPUT);
+    }
+    let result = match cli.command {
+        Command::Run(args) => sim::demo(&args),
+        Command::Sim(cmd) => sim::dispatch(cmd),
+        Command::Bench(cmd) => bench::dispatch(cmd),
+    };
+    exit::report(result)
+}

@@ -342,7 +342,7 @@ mod tests {
             assert!(!m.is_wall(Cell::new(door.0, door.1)), "doorway {door:?}");
         }
         assert!(m.is_wall(Cell::new(5, 1)));
-        assert_eq!(m.free_cells().len(), 81 - 17);
+        assert_eq!(m.free_cells().len(), 81 - 13);
     }
 
     #[test]

@@ -1,0 +1,35 @@
+//! Exit codes and how errors reach the user: one line per cause, like ripgrep.
+
+use std::process::ExitCode;
+
+/// Everything went as asked.
+pub const OK: u8 = 0;
+/// Something failed while working (I/O, a peer, an internal error).
+pub const FAILURE: u8 = 1;
+/// The input was wrong: an argument, a file, a value. Nothing was changed.
+pub const INPUT: u8 = 2;
+
+/// Marks an error as the user's input being wrong (exit code 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct InputError(pub String);
+
+/// Wraps any displayable error as bad input.
+pub fn input(e: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::Error::new(InputError(e.to_string()))
+}
+
+/// Prints the error chain and maps it to an exit code.
+pub fn report(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::from(OK),
+        Err(e) => {
+            eprintln!("gdgr: error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            let code = if e.chain().any(|c| c.downcast_ref::<InputError>().is_some()) { INPUT } else { FAILURE };
+            ExitCode::from(code)
+        }
+    }
+}
