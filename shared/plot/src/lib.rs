@@ -80,11 +80,12 @@ pub fn maze_svg(
         chart
             .draw_series(LineSeries::new(t.points.iter().map(|p| (p[0], p[1])), BLACK.stroke_width(2)))
             .map_err(|x| e(x.to_string()))?;
-        if let Some(last) = t.points.last() {
+        // Label at the middle of the path, where it rarely covers a goal or the start.
+        if let Some(mid) = t.points.get(t.points.len() / 2) {
             chart
                 .draw_series(std::iter::once(Text::new(
                     t.label.to_string(),
-                    (last[0] + 0.12, last[1] - 0.12),
+                    (mid[0] + 0.12, mid[1] - 0.12),
                     ("sans-serif", 12),
                 )))
                 .map_err(|x| e(x.to_string()))?;

@@ -1,0 +1,216 @@
+//! Trajectory files with the columns `seq,t,x,y,vx,vy,ax,ay` (the parity data's format), and
+//! replaying them: each `seq` starts at rest at its first row's `(x, y)`, row `t`'s action takes the
+//! ball from row `t` to row `t + 1`.
+
+use std::path::Path;
+
+use gdgr_core::Maze;
+use serde::{Deserialize, Serialize};
+
+use crate::engine::ContactModel;
+use crate::error::{Result, SimError};
+use crate::physics::Physics;
+
+/// One row: the state at step `t` of sequence `seq`, and the action applied from it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    pub seq: u32,
+    pub t: u32,
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub ax: f64,
+    pub ay: f64,
+}
+
+impl Row {
+    pub fn position(&self) -> [f64; 2] {
+        [self.x, self.y]
+    }
+    pub fn action(&self) -> [f32; 2] {
+        [self.ax as f32, self.ay as f32]
+    }
+}
+
+/// Reads a trajectory file (header `seq,t,x,y,vx,vy,ax,ay`).
+pub fn read_csv(path: &Path) -> Result<Vec<Row>> {
+    let file = std::fs::File::open(path).map_err(|source| SimError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_csv_from(file, &path.display().to_string())
+}
+
+/// Reads trajectory rows from any reader; `name` labels errors.
+pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<Row>> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(reader);
+    let mut rows = Vec::new();
+    for rec in rdr.deserialize::<Row>() {
+        rows.push(rec.map_err(|source| SimError::Csv {
+            path: name.to_string(),
+            source,
+        })?);
+    }
+    Ok(rows)
+}
+
+/// Writes rows with the header `seq,t,x,y,vx,vy,ax,ay`.
+pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
+    let name = path.display().to_string();
+    let mut w = csv::Writer::from_path(path).map_err(|source| SimError::Csv {
+        path: name.clone(),
+        source,
+    })?;
+    for r in rows {
+        w.serialize(r).map_err(|source| SimError::Csv {
+            path: name.clone(),
+            source,
+        })?;
+    }
+    w.flush().map_err(|source| SimError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Splits rows into sequences: consecutive rows of one `seq` with `t` = 0, 1, 2, ...
+pub fn sequences(rows: &[Row]) -> Result<Vec<&[Row]>> {
+    let bad = |r: &Row, reason: String| SimError::Replay {
+        path: String::new(),
+        seq: r.seq,
+        t: r.t,
+        reason,
+    };
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 0..rows.len() {
+        let r = &rows[i];
+        let new_seq = i == start || r.seq != rows[i - 1].seq;
+        if new_seq && i != start {
+            out.push(&rows[start..i]);
+            start = i;
+        }
+        let expected = (i - start) as u32;
+        if r.t != expected {
+            return Err(bad(
+                r,
+                format!("expected t = {expected} (rows of a seq must be consecutive from t = 0)"),
+            ));
+        }
+        for (what, v) in [
+            ("x", r.x),
+            ("y", r.y),
+            ("vx", r.vx),
+            ("vy", r.vy),
+            ("ax", r.ax),
+            ("ay", r.ay),
+        ] {
+            if !v.is_finite() {
+                return Err(bad(r, format!("{what} = {v} is not finite")));
+            }
+        }
+    }
+    if start < rows.len() {
+        out.push(&rows[start..]);
+    }
+    Ok(out)
+}
+
+/// Replays one sequence in `physics` from rest at its first position; returns the simulated rows
+/// (same `seq`, `t` and actions; row `t` holds the state after `t` steps). `on_step(t, physics)` is
+/// called at every simulated state, `t = 0` included.
+pub fn replay_seq(
+    physics: &mut Physics,
+    seq: &[Row],
+    mut on_step: impl FnMut(usize, &Physics),
+) -> Result<Vec<Row>> {
+    let Some(first) = seq.first() else {
+        return Ok(Vec::new());
+    };
+    physics.set_state([first.x as f32, first.y as f32], [0.0, 0.0])?;
+    let mut out = Vec::with_capacity(seq.len());
+    let mut s = physics.state();
+    for (t, r) in seq.iter().enumerate() {
+        if t > 0 {
+            s = physics.step(seq[t - 1].action())?;
+        }
+        on_step(t, physics);
+        out.push(Row {
+            seq: r.seq,
+            t: r.t,
+            x: f64::from(s[0]),
+            y: f64::from(s[1]),
+            vx: f64::from(s[2]),
+            vy: f64::from(s[3]),
+            ax: r.ax,
+            ay: r.ay,
+        });
+    }
+    Ok(out)
+}
+
+/// Replays every sequence of `rows` in `maze` with MuJoCo's contact model.
+pub fn replay(maze: &Maze, rows: &[Row]) -> Result<Vec<Row>> {
+    replay_with(maze, rows, ContactModel::Mujoco)
+}
+
+/// Replays every sequence of `rows` with the given contact model.
+pub fn replay_with(maze: &Maze, rows: &[Row], model: ContactModel) -> Result<Vec<Row>> {
+    let mut physics = Physics::with_model(maze, model);
+    let mut out = Vec::with_capacity(rows.len());
+    for seq in sequences(rows)? {
+        out.extend(replay_seq(&mut physics, seq, |_, _| {})?);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_round_trips_and_splits() {
+        let text =
+            "seq,t,x,y,vx,vy,ax,ay\n0,0,-4,4,0,0,1,0\n0,1,-3.99,4,0.2,0,1,0\n1,0,4,-4,0,0,0,-1\n";
+        let rows = read_csv_from(text.as_bytes(), "inline").unwrap();
+        assert_eq!(rows.len(), 3);
+        let seqs = sequences(&rows).unwrap();
+        assert_eq!(seqs.iter().map(|s| s.len()).collect::<Vec<_>>(), vec![2, 1]);
+        let dir = std::env::temp_dir().join(format!("gdgr-sim-replay-{}.csv", std::process::id()));
+        write_csv(&dir, &rows).unwrap();
+        assert_eq!(read_csv(&dir).unwrap(), rows);
+        std::fs::remove_file(&dir).ok();
+    }
+
+    #[test]
+    fn bad_files_are_named() {
+        let e = read_csv_from("seq,t,x\n0,0,1\n".as_bytes(), "short.csv")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("short.csv"), "{e}");
+        let rows =
+            read_csv_from("seq,t,x,y,vx,vy,ax,ay\n0,1,0,0,0,0,0,0\n".as_bytes(), "x").unwrap();
+        let e = sequences(&rows).unwrap_err().to_string();
+        assert!(e.contains("expected t = 0"), "{e}");
+        assert!(
+            read_csv(Path::new("/no/such/file.csv"))
+                .unwrap_err()
+                .to_string()
+                .contains("/no/such/file.csv")
+        );
+    }
+
+    #[test]
+    fn replay_starts_at_rest_and_applies_row_actions() {
+        let m = Maze::builtin("four_rooms").unwrap();
+        let text = "seq,t,x,y,vx,vy,ax,ay\n0,0,-4,4,0,0,1,0\n0,1,0,0,0,0,1,0\n0,2,0,0,0,0,0,0\n";
+        let rows = read_csv_from(text.as_bytes(), "inline").unwrap();
+        let sim = replay(&m, &rows).unwrap();
+        assert_eq!((sim[0].x, sim[0].y, sim[0].vx), (-4.0, 4.0, 0.0));
+        assert!(sim[1].vx > 0.0 && sim[2].vx > sim[1].vx);
+        assert_eq!(sim[2].ax, 0.0);
+    }
+}
