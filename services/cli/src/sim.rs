@@ -142,7 +142,7 @@ pub fn demo(a: &DemoArgs) -> anyhow::Result<()> {
 fn replay_cmd(a: &ReplayArgs) -> anyhow::Result<()> {
     let maze = load_maze(&a.map)?;
     let rows = replay::read_csv(&a.input).map_err(input)?;
-    let out = replay::replay(&maze, &rows).map_err(input)?;
+    let out = replay::replay(&maze, &rows).map_err(|e| input(format!("{}: {e}", a.input.display())))?;
     replay::write_csv(&a.output, &out)?;
     let seqs = out.iter().map(|r| r.seq).collect::<std::collections::BTreeSet<_>>().len();
     println!("replayed {} rows in {seqs} sequences -> {}", out.len(), a.output.display());

@@ -47,6 +47,16 @@ pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<Row>>
     let mut rdr = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .from_reader(reader);
+    let header = rdr.headers().map_err(|source| SimError::Csv { path: name.to_string(), source })?;
+    let missing: Vec<&str> = COLUMNS.iter().copied().filter(|c| !header.iter().any(|h| h == *c)).collect();
+    if !missing.is_empty() {
+        return Err(SimError::Replay {
+            path: name.to_string(),
+            seq: 0,
+            t: 0,
+            reason: format!("the header lacks the column(s) {}: expected {}", missing.join(", "), COLUMNS.join(",")),
+        });
+    }
     let mut rows = Vec::new();
     for rec in rdr.deserialize::<Row>() {
         rows.push(rec.map_err(|source| SimError::Csv {
@@ -54,8 +64,14 @@ pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<Row>>
             source,
         })?);
     }
+    if rows.is_empty() {
+        return Err(SimError::Replay { path: name.to_string(), seq: 0, t: 0, reason: "no rows after the header".into() });
+    }
     Ok(rows)
 }
+
+/// The columns of a trajectory file, in order.
+pub const COLUMNS: [&str; 8] = ["seq", "t", "x", "y", "vx", "vy", "ax", "ay"];
 
 /// Writes rows with the header `seq,t,x,y,vx,vy,ax,ay`.
 pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
@@ -170,6 +186,16 @@ pub fn replay_with(maze: &Maze, rows: &[Row], model: ContactModel) -> Result<Vec
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn files_without_the_columns_or_rows_are_refused() {
+        let e = read_csv_from("hello\n".as_bytes(), "f.csv").unwrap_err().to_string();
+        assert!(e.contains("f.csv") && e.contains("seq, t, x, y"), "{e}");
+        let e = read_csv_from("seq,t,x,y,vx,vy,ax,ay\n".as_bytes(), "f.csv").unwrap_err().to_string();
+        assert!(e.contains("no rows"), "{e}");
+        let e = read_csv_from("seq,t,x,y,vx,vy,ax,ay\n0,0,a,4,0,0,1,0\n".as_bytes(), "f.csv").unwrap_err();
+        assert!(e.to_string().contains("f.csv"), "{e}");
+    }
 
     #[test]
     fn csv_round_trips_and_splits() {
