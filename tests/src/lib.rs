@@ -1,1 +1,284 @@
-//! Helpers for the multi-process tests.
+//! Helpers for the multi-process tests: unique instance prefixes, a child-process guard that
+//! reads the child's stdout with timeouts, and fixtures of every message type.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, anyhow, bail};
+use gdgr_msg::{
+    AdaptationDecision, AdaptationReply, DecisionKind, GrTask, GrTaskOptions, Heartbeat,
+    Observation, OutcomeAck, OutcomeTimings, Posterior, ProcessKind, ProcessState, RefusalReason,
+    TaskOutcome, Transition, TransitionChunk,
+};
+
+/// A prefix no other test, test run or deployment on this machine uses: pid, time, counter, tag.
+pub fn unique_prefix(tag: &str) -> String {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    let nanos = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    format!("t{}-{:x}-{n}-{tag}", std::process::id(), nanos)
+}
+
+/// A child process that is killed when dropped (so a failing test never leaves it behind), with
+/// its stdout lines delivered through a channel.
+pub struct ChildGuard {
+    child: Child,
+    lines: Receiver<String>,
+    name: String,
+}
+
+impl ChildGuard {
+    /// Spawns `program args...` with stdout piped (stderr inherited, so its errors show up).
+    pub fn spawn(program: impl AsRef<Path>, args: &[&str]) -> Result<Self> {
+        let program = program.as_ref();
+        let mut child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("spawning {}", program.display()))?;
+        let stdout = child.stdout.take().context("child stdout")?;
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+            // dropping tx: the receiver sees the child's stdout closed
+        });
+        Ok(Self {
+            child,
+            lines: rx,
+            name: program
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        })
+    }
+
+    pub fn id(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// The next stdout line, waiting at most `timeout`.
+    pub fn next_line(&self, timeout: Duration) -> Result<String> {
+        match self.lines.recv_timeout(timeout) {
+            Ok(line) => Ok(line),
+            Err(RecvTimeoutError::Timeout) => {
+                bail!("{}: no output line within {timeout:?}", self.name)
+            }
+            Err(RecvTimeoutError::Disconnected) => {
+                bail!("{}: stdout closed (process exited?)", self.name)
+            }
+        }
+    }
+
+    /// Skips lines until one starts with `prefix`; returns it.
+    pub fn expect_line(&self, prefix: &str, timeout: Duration) -> Result<String> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let line = self
+                .next_line(left)
+                .with_context(|| format!("waiting for a line starting with {prefix:?}"))?;
+            if line.starts_with(prefix) {
+                return Ok(line);
+            }
+        }
+    }
+
+    /// Any line already printed and not yet read (does not wait).
+    pub fn pending_lines(&self) -> Vec<String> {
+        self.lines.try_iter().collect()
+    }
+
+    /// Waits for the child to close its stdout (it exits), then reaps it.
+    pub fn wait_exit(mut self, timeout: Duration) -> Result<ExitStatus> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(_) => continue,
+                Err(RecvTimeoutError::Disconnected) => break,
+                Err(RecvTimeoutError::Timeout) => {
+                    bail!("{} did not exit within {timeout:?}", self.name)
+                }
+            }
+        }
+        // stdout is closed: the process is exiting; reap it.
+        Ok(self.child.wait()?)
+    }
+}
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Parses `word key=value key=value ...` into the map of key to value.
+pub fn parse_counts(line: &str) -> Result<BTreeMap<String, u64>> {
+    let mut map = BTreeMap::new();
+    for field in line.split_whitespace().skip(1) {
+        let (k, v) = field
+            .split_once('=')
+            .ok_or_else(|| anyhow!("bad field {field:?} in {line:?}"))?;
+        map.insert(
+            k.to_owned(),
+            v.parse()
+                .with_context(|| format!("bad count in {line:?}"))?,
+        );
+    }
+    Ok(map)
+}
+
+// ------------------------------------------------------------------------------------------------
+// fixtures: deterministic, valid messages of every type, all fields non-trivial
+
+pub fn observation(task_id: u64, step: u64) -> Observation {
+    let s = step as f32;
+    Observation::new(
+        task_id,
+        step,
+        [1.0 + 0.01 * s, 2.0 - 0.02 * s, 0.3, -0.4],
+        Some([0.5, -0.25]),
+        0,
+    )
+    .unwrap()
+}
+
+pub fn transition(episode: u64, step: u32) -> Transition {
+    let s = step as f32;
+    Transition::new(
+        episode,
+        step,
+        [s * 0.1, 1.5, 0.2, -0.3],
+        [3.5, 4.5],
+        [0.7, -0.8],
+        -1.0,
+        [s * 0.1 + 0.01, 1.49, 0.21, -0.31],
+        step % 97 == 96,
+        step % 101 == 100,
+    )
+    .unwrap()
+}
+
+pub fn chunk(worker_id: u32, policy_version: u64, seq: u64, len: usize) -> TransitionChunk {
+    let ts: Vec<Transition> = (0..len as u32)
+        .map(|i| transition(seq * 1000 + (i / 50) as u64, i))
+        .collect();
+    TransitionChunk::new(worker_id, policy_version, seq, &ts).unwrap()
+}
+
+/// `n` weights, varied and deterministic from `seed` (no RNG dependency needed).
+pub fn weights(n: usize, seed: u32) -> Vec<f32> {
+    let mut x = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+    (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            (x as f32 / u32::MAX as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+pub fn gr_task(task_id: u64, n_goals: usize) -> GrTask {
+    let goals: Vec<[f32; 2]> = (0..n_goals)
+        .map(|i| [0.5 + i as f32, 1.5 + 0.5 * i as f32])
+        .collect();
+    let options = GrTaskOptions {
+        success_threshold: 0.8,
+        eval_episodes: 20,
+        fine_tune_steps: 50_000,
+        flags: GrTaskOptions::NO_CACHE,
+    };
+    GrTask::new(task_id, 0xdead_beef_cafe_f00d, &goals, options).unwrap()
+}
+
+pub fn adaptation_reply(task: &GrTask) -> AdaptationReply {
+    let decisions: Vec<AdaptationDecision> = (0..task.n_goals)
+        .map(|i| {
+            let (kind, refusal, rate) = match i % 4 {
+                0 => (DecisionKind::CacheHit, RefusalReason::None, 0.95),
+                1 => (DecisionKind::ZeroShot, RefusalReason::None, 0.85),
+                2 => (DecisionKind::FineTuned, RefusalReason::None, 0.8),
+                _ => (DecisionKind::Refused, RefusalReason::BudgetExhausted, 0.3),
+            };
+            AdaptationDecision::new(
+                i,
+                kind,
+                refusal,
+                rate,
+                20,
+                120.0 + i as f32,
+                1_000 * (i as u64 + 1),
+            )
+            .unwrap()
+        })
+        .collect();
+    AdaptationReply::new(task.task_id, &decisions).unwrap()
+}
+
+pub fn posterior(task_id: u64, step: u64, n_goals: usize) -> Posterior {
+    let raw: Vec<f32> = (0..n_goals).map(|i| 1.0 + i as f32).collect();
+    let sum: f32 = raw.iter().sum();
+    let probs: Vec<f32> = raw.iter().map(|r| r / sum).collect();
+    Posterior::new(task_id, step, &probs).unwrap()
+}
+
+pub fn heartbeat(seq: u64, state: ProcessState) -> Heartbeat {
+    Heartbeat::new(
+        ProcessKind::Test,
+        3,
+        std::process::id(),
+        seq,
+        1_700_000_000_000_000 + seq,
+        state,
+    )
+    .unwrap()
+}
+
+/// The heartbeat that tells `ipc-echo` to forward it and exit.
+pub fn stop_heartbeat(seq: u64) -> Heartbeat {
+    Heartbeat::new(
+        ProcessKind::Supervisor,
+        0,
+        std::process::id(),
+        seq,
+        1_700_000_000_000_000 + seq,
+        ProcessState::Stopping,
+    )
+    .unwrap()
+}
+
+pub fn is_stop(h: &Heartbeat) -> bool {
+    h.kind == ProcessKind::Supervisor.code() && h.state == ProcessState::Stopping.code()
+}
+
+pub fn task_outcome(task_id: u64) -> TaskOutcome {
+    let timings = OutcomeTimings {
+        adaptation_micros: 1_234_567,
+        recognition_micros: 89_012,
+        wall_micros: 2_000_000,
+    };
+    TaskOutcome::new(task_id, 5, 3, Some(2), 0.61, 250, timings).unwrap()
+}
+
+pub fn outcome_ack(outcome: &TaskOutcome) -> OutcomeAck {
+    OutcomeAck::new(outcome.task_id, gdgr_msg::AckStatus::Stored)
+}

@@ -1,0 +1,152 @@
+//! The small enums that travel as `u8` codes.
+//!
+//! Messages store them as a raw `u8`, never as a Rust enum: a peer can write any byte into shared
+//! memory, and reading an out-of-range enum would be undefined behaviour. Convert with `TryFrom<u8>`
+//! (which `validate()` does for you); zero is never a valid code, so an all-zero sample is caught.
+
+use crate::error::UnknownCode;
+
+macro_rules! code_enum {
+    ($(#[$meta:meta])* pub enum $name:ident { $($(#[$vmeta:meta])* $variant:ident = $value:literal,)+ }) => {
+        $(#[$meta])*
+        #[repr(u8)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        pub enum $name {
+            $($(#[$vmeta])* $variant = $value,)+
+        }
+
+        impl $name {
+            /// Every value, in code order.
+            pub const ALL: &'static [$name] = &[$($name::$variant,)+];
+
+            /// The code byte stored in a message.
+            pub const fn code(self) -> u8 {
+                self as u8
+            }
+        }
+
+        impl TryFrom<u8> for $name {
+            type Error = UnknownCode;
+
+            fn try_from(code: u8) -> Result<Self, UnknownCode> {
+                match code {
+                    $($value => Ok($name::$variant),)+
+                    _ => Err(UnknownCode { kind: stringify!($name), code }),
+                }
+            }
+        }
+
+        impl From<$name> for u8 {
+            fn from(value: $name) -> u8 {
+                value as u8
+            }
+        }
+    };
+}
+
+code_enum! {
+    /// How the adaptation worker produced the policy for one goal.
+    pub enum DecisionKind {
+        /// A cached goal-conditioned policy was already good enough for this goal.
+        CacheHit = 1,
+        /// The base goal-conditioned policy reached the success threshold without training.
+        ZeroShot = 2,
+        /// The worker fine-tuned a policy for this goal.
+        FineTuned = 3,
+        /// No policy: see the refusal reason.
+        Refused = 4,
+    }
+}
+
+code_enum! {
+    /// Why the adaptation worker refused a goal. `None` for every decision that is not a refusal.
+    pub enum RefusalReason {
+        None = 1,
+        /// The goal lies outside the maze.
+        OutOfBounds = 2,
+        /// The goal lies inside a wall.
+        InWall = 3,
+        /// The goal cannot be reached from any start.
+        Unreachable = 4,
+        /// Fine-tuning ran out of its budget below the success threshold.
+        BudgetExhausted = 5,
+        /// The task asked for no fine-tuning and zero-shot was not good enough.
+        FineTuneForbidden = 6,
+        /// The worker does not know this domain (domain hash mismatch).
+        UnknownDomain = 7,
+        /// The worker is shutting down.
+        ShuttingDown = 8,
+        /// Anything else; see the worker's log.
+        Internal = 9,
+    }
+}
+
+code_enum! {
+    /// Which kind of process sent a heartbeat.
+    pub enum ProcessKind {
+        Simulator = 1,
+        Learner = 2,
+        Adapter = 3,
+        Recognizer = 4,
+        Supervisor = 5,
+        Store = 6,
+        Cli = 7,
+        /// Test harnesses and helpers such as `ipc-echo`.
+        Test = 8,
+    }
+}
+
+code_enum! {
+    /// The life-cycle state a heartbeat reports.
+    pub enum ProcessState {
+        Starting = 1,
+        Ready = 2,
+        Busy = 3,
+        Draining = 4,
+        Stopping = 5,
+        Failed = 6,
+    }
+}
+
+code_enum! {
+    /// How the store owner handled a task outcome.
+    pub enum AckStatus {
+        Stored = 1,
+        /// Already stored (the recognizer retried); nothing changed.
+        Duplicate = 2,
+        /// Not stored; the store owner logs why.
+        Rejected = 3,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn codes_round_trip_and_zero_is_invalid() {
+        for &k in DecisionKind::ALL {
+            assert_eq!(DecisionKind::try_from(k.code()), Ok(k));
+        }
+        for &k in RefusalReason::ALL {
+            assert_eq!(RefusalReason::try_from(u8::from(k)), Ok(k));
+        }
+        for &k in ProcessKind::ALL {
+            assert_eq!(ProcessKind::try_from(k.code()), Ok(k));
+        }
+        for &k in ProcessState::ALL {
+            assert_eq!(ProcessState::try_from(k.code()), Ok(k));
+        }
+        for &k in AckStatus::ALL {
+            assert_eq!(AckStatus::try_from(k.code()), Ok(k));
+        }
+        assert_eq!(
+            DecisionKind::try_from(0),
+            Err(UnknownCode {
+                kind: "DecisionKind",
+                code: 0
+            })
+        );
+        assert!(ProcessState::try_from(200).is_err());
+    }
+}

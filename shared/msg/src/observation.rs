@@ -1,0 +1,128 @@
+//! The live observation feed: one [`Observation`] per observed step of a trace.
+
+use iceoryx2::prelude::*;
+
+use crate::check::Check;
+use crate::error::ValidationError;
+use crate::{ACT_DIM, OBS_DIM, Validate};
+
+/// One observed step of the trace of task `task_id`, on `gdgr/<prefix>/feed/<task id>`.
+///
+/// Layout (48 bytes, align 8): `task_id` 0, `step` 8, `state` 16, `action` 32, `has_action` 40,
+/// `flags` 41, `reserved` 42..48.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("gdgr.Observation.v1")]
+pub struct Observation {
+    pub task_id: u64,
+    /// Step index in the trace; increasing, gaps allowed (partial observability).
+    pub step: u64,
+    /// `[x, y, vx, vy]`.
+    pub state: [f32; OBS_DIM],
+    /// `[ax, ay]`; zero when `has_action == 0`.
+    pub action: [f32; ACT_DIM],
+    /// 1 if `action` was observed, 0 otherwise.
+    pub has_action: u8,
+    /// Bit set of [`Observation::END_OF_TRACE`] and [`Observation::ABORTED`].
+    pub flags: u8,
+    pub reserved: [u8; 6],
+}
+
+const CHECK: Check = Check("Observation");
+
+impl Observation {
+    /// This is the last observation of the trace.
+    pub const END_OF_TRACE: u8 = 1;
+    /// The producer gave up on this trace (implies end of trace); the recognizer may discard it.
+    pub const ABORTED: u8 = 2;
+    const KNOWN_FLAGS: u8 = Self::END_OF_TRACE | Self::ABORTED;
+
+    /// A validated observation; `flags` is a bit set of the associated constants.
+    pub fn new(
+        task_id: u64,
+        step: u64,
+        state: [f32; OBS_DIM],
+        action: Option<[f32; ACT_DIM]>,
+        flags: u8,
+    ) -> Result<Self, ValidationError> {
+        let value = Self {
+            task_id,
+            step,
+            state,
+            action: action.unwrap_or_default(),
+            has_action: action.is_some() as u8,
+            flags,
+            reserved: [0; 6],
+        };
+        value.validate()?;
+        Ok(value)
+    }
+
+    pub fn action(&self) -> Option<[f32; ACT_DIM]> {
+        (self.has_action == 1).then_some(self.action)
+    }
+
+    pub fn is_end_of_trace(&self) -> bool {
+        self.flags & (Self::END_OF_TRACE | Self::ABORTED) != 0
+    }
+
+    pub fn is_aborted(&self) -> bool {
+        self.flags & Self::ABORTED != 0
+    }
+}
+
+impl Validate for Observation {
+    fn validate(&self) -> Result<(), ValidationError> {
+        CHECK.all_finite("state", &self.state)?;
+        CHECK.flag("has_action", None, self.has_action)?;
+        CHECK.all_finite("action", &self.action)?;
+        if self.has_action == 0 {
+            CHECK.zero_tail("action", &self.action, 0)?;
+        }
+        CHECK.bits("flags", self.flags as u64, Self::KNOWN_FLAGS as u64)?;
+        CHECK.zero_bytes("reserved", &self.reserved)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error::Problem;
+
+    #[test]
+    fn valid_observation() {
+        let o = Observation::new(7, 3, [1.0, 2.0, 0.1, -0.1], Some([0.5, -0.5]), 0).unwrap();
+        assert_eq!(o.action(), Some([0.5, -0.5]));
+        assert!(!o.is_end_of_trace());
+        let last =
+            Observation::new(7, 9, [1.0, 2.0, 0.0, 0.0], None, Observation::END_OF_TRACE).unwrap();
+        assert!(last.is_end_of_trace());
+        assert_eq!(last.action(), None);
+    }
+
+    #[test]
+    fn invalid_observation_names_the_field() {
+        let e = Observation::new(7, 3, [1.0, f32::NAN, 0.0, 0.0], None, 0).unwrap_err();
+        assert_eq!(
+            (e.message, e.field, e.index),
+            ("Observation", "state", Some(1))
+        );
+        assert_eq!(e.problem, Problem::NotFinite);
+        assert_eq!(e.to_string(), "Observation.state[1]: not finite");
+
+        let e = Observation::new(7, 3, [0.0; 4], Some([f32::INFINITY, 0.0]), 0).unwrap_err();
+        assert_eq!(e.field, "action");
+        let e = Observation::new(7, 3, [0.0; 4], None, 0x80).unwrap_err();
+        assert_eq!(e.field, "flags");
+
+        let mut o = Observation::new(7, 3, [0.0; 4], None, 0).unwrap();
+        o.has_action = 2;
+        assert_eq!(o.validate().unwrap_err().field, "has_action");
+        o.has_action = 0;
+        o.action = [1.0, 0.0];
+        assert_eq!(o.validate().unwrap_err().field, "action");
+        o.action = [0.0; 2];
+        o.reserved[5] = 1;
+        assert_eq!(o.validate().unwrap_err().field, "reserved");
+    }
+}

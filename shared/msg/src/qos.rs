@@ -1,0 +1,220 @@
+//! The quality of service of every gdgr service, in one place.
+//!
+//! iceoryx2's defaults lose data silently (subscriber buffer 2, safe overflow on, at most 2
+//! publishers / 8 subscribers / 20 nodes), so every service is sized here explicitly, and every
+//! process opens services only through [`crate::ports`], which applies these settings. Both sides
+//! of a service must open it with the same settings (iceoryx2 rejects an open that asks for more
+//! than the creator configured), which is another reason to have exactly one table.
+//!
+//! | service            | pattern | max pub/srv | max sub/cli | nodes | buffer | history | delivery        |
+//! |--------------------|---------|-------------|-------------|-------|--------|---------|-----------------|
+//! | `feed/<task>`      | pub-sub | 2           | 4           | 8     | 256    | 0       | reliable, 5 s   |
+//! | `transitions`      | pub-sub | 16          | 2           | 24    | 32     | 0       | reliable, 5 s   |
+//! | `weights`          | pub-sub | 2           | 8           | 16    | 1      | 1       | latest wins     |
+//! | `posterior/<task>` | pub-sub | 2           | 8           | 12    | 4      | 1       | latest wins     |
+//! | `heartbeat`        | pub-sub | 64          | 4           | 72    | 4      | 0       | latest wins     |
+//! | `adapt`            | req-res | 2           | 8           | 12    | 4 req / 4 resp | - | reliable, 5 s |
+//! | `outcome`          | req-res | 2           | 8           | 12    | 16 req / 2 resp | - | reliable, 5 s |
+//!
+//! *reliable*: safe overflow off, backpressure `RetryUntilDelivered`, bounded by a timeout after
+//! which `send` fails (`IpcError::Iceoryx`, op `send`) instead of blocking forever on a dead or
+//! stuck peer. Caveat (iceoryx2): a receiver that has not attached to a new publisher yet (no
+//! receive since it appeared) gets at most `buffer` samples and the rest are dropped without
+//! backpressure; `Sender::shortfalls` counts such sends, `Receiver::update_connections` attaches.
+//! *latest wins*: safe overflow on (the oldest queued sample is overwritten), never blocks; the
+//! receiver keeps the newest (`Receiver::latest`). `history` 1 hands a late subscriber the current
+//! weights/posterior when the publisher next sends or updates its connections.
+//!
+//! The observation feed is reliable although gaps are allowed: the end-of-trace flag must arrive.
+//! Every data service has an event service of the same name (sized by [`EventQos::for_pubsub`] /
+//! [`EventQos::for_request_response`]); senders notify after sending, receivers block on it.
+
+use core::time::Duration;
+
+use iceoryx2::prelude::EventId;
+
+/// How a service behaves when a receiver's buffer is full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// No loss: overflow off, the sender retries until delivered, for at most `timeout` per
+    /// receiver; then the send fails (`IpcError::Iceoryx` with op `send`).
+    Reliable { timeout: Duration },
+    /// Overflow on: a full buffer drops its oldest sample; the sender never blocks.
+    LatestWins,
+}
+
+impl Delivery {
+    pub const fn safe_overflow(&self) -> bool {
+        matches!(self, Delivery::LatestWins)
+    }
+}
+
+/// The timeout of reliable services.
+pub const RELIABLE_TIMEOUT: Duration = Duration::from_secs(5);
+const RELIABLE: Delivery = Delivery::Reliable {
+    timeout: RELIABLE_TIMEOUT,
+};
+
+/// Settings of a publish-subscribe service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PubSubQos {
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub max_nodes: usize,
+    /// Per publisher-subscriber connection; also the service's max buffer size.
+    pub subscriber_buffer: usize,
+    pub history: usize,
+    /// Samples a subscriber may hold at once.
+    pub max_borrowed: usize,
+    pub delivery: Delivery,
+}
+
+/// Settings of a request-response service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RequestResponseQos {
+    pub max_servers: usize,
+    pub max_clients: usize,
+    pub max_nodes: usize,
+    /// Requests a client may have in flight (also the server's request buffer per client).
+    pub max_active_requests_per_client: usize,
+    /// Responses buffered per request.
+    pub response_buffer: usize,
+    pub delivery: Delivery,
+}
+
+/// Settings of the event service that accompanies a data service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EventQos {
+    pub max_notifiers: usize,
+    pub max_listeners: usize,
+    pub max_nodes: usize,
+}
+
+impl EventQos {
+    pub const fn for_pubsub(q: &PubSubQos) -> Self {
+        Self {
+            max_notifiers: q.max_publishers,
+            max_listeners: q.max_subscribers,
+            max_nodes: q.max_nodes,
+        }
+    }
+
+    /// Clients and servers both notify (request sent / response sent) and both listen.
+    pub const fn for_request_response(q: &RequestResponseQos) -> Self {
+        Self {
+            max_notifiers: q.max_clients + q.max_servers,
+            max_listeners: q.max_clients + q.max_servers,
+            max_nodes: q.max_nodes,
+        }
+    }
+}
+
+/// Event ids on the event services.
+pub mod event {
+    use super::EventId;
+
+    /// A publisher sent a sample.
+    pub const SAMPLE_SENT: EventId = EventId::new(1);
+    /// A client sent a request.
+    pub const REQUEST_SENT: EventId = EventId::new(2);
+    /// A server sent a response, or finished (dropped) a request without one.
+    pub const RESPONSE_SENT: EventId = EventId::new(3);
+    /// The largest id in use (the event services are created with this as their maximum).
+    pub const MAX_ID: usize = 3;
+}
+
+pub const FEED: PubSubQos = PubSubQos {
+    max_publishers: 2,
+    max_subscribers: 4,
+    max_nodes: 8,
+    subscriber_buffer: 256,
+    history: 0,
+    max_borrowed: 2,
+    delivery: RELIABLE,
+};
+
+pub const TRANSITIONS: PubSubQos = PubSubQos {
+    max_publishers: 16,
+    max_subscribers: 2,
+    max_nodes: 24,
+    subscriber_buffer: 32,
+    history: 0,
+    max_borrowed: 2,
+    delivery: RELIABLE,
+};
+
+pub const WEIGHTS: PubSubQos = PubSubQos {
+    max_publishers: 2,
+    max_subscribers: 8,
+    max_nodes: 16,
+    subscriber_buffer: 1,
+    history: 1,
+    // 2: `latest()` holds the newest while it looks for a newer one (two learners at a handover)
+    max_borrowed: 2,
+    delivery: Delivery::LatestWins,
+};
+
+/// Initial slice length of a weights publisher; it grows in powers of two on demand.
+pub const WEIGHTS_INITIAL_MAX_SLICE_LEN: usize = 1 << 16;
+
+pub const POSTERIOR: PubSubQos = PubSubQos {
+    max_publishers: 2,
+    max_subscribers: 8,
+    max_nodes: 12,
+    subscriber_buffer: 4,
+    history: 1,
+    max_borrowed: 2,
+    delivery: Delivery::LatestWins,
+};
+
+pub const HEARTBEAT: PubSubQos = PubSubQos {
+    max_publishers: 64,
+    max_subscribers: 4,
+    max_nodes: 72,
+    subscriber_buffer: 4,
+    history: 0,
+    max_borrowed: 2,
+    delivery: Delivery::LatestWins,
+};
+
+pub const ADAPT: RequestResponseQos = RequestResponseQos {
+    max_servers: 2,
+    max_clients: 8,
+    max_nodes: 12,
+    max_active_requests_per_client: 4,
+    response_buffer: 4,
+    delivery: RELIABLE,
+};
+
+pub const OUTCOME: RequestResponseQos = RequestResponseQos {
+    max_servers: 2,
+    max_clients: 8,
+    max_nodes: 12,
+    max_active_requests_per_client: 16,
+    response_buffer: 2,
+    delivery: RELIABLE,
+};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn qos_is_consistent() {
+        for q in [FEED, TRANSITIONS, WEIGHTS, POSTERIOR, HEARTBEAT] {
+            assert!(q.history <= q.subscriber_buffer);
+            assert!(q.max_nodes >= q.max_publishers.max(q.max_subscribers));
+            assert!(q.max_borrowed >= 1 && q.subscriber_buffer >= 1);
+        }
+        // Loss matters for experience and the feed; only the newest matters for the rest.
+        assert!(!FEED.delivery.safe_overflow());
+        assert!(!TRANSITIONS.delivery.safe_overflow());
+        assert!(!ADAPT.delivery.safe_overflow());
+        assert!(!OUTCOME.delivery.safe_overflow());
+        assert!(WEIGHTS.delivery.safe_overflow());
+        assert!(POSTERIOR.delivery.safe_overflow());
+        assert!(HEARTBEAT.delivery.safe_overflow());
+        let e = EventQos::for_request_response(&ADAPT);
+        assert_eq!(e.max_listeners, 10);
+    }
+}

@@ -1,0 +1,467 @@
+//! `Store::check`: decode every record of every tree, check the references between them, report.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Result, StoreError};
+use crate::keys;
+use crate::records::*;
+use crate::store::*;
+
+/// Records and bytes of one tree.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TreeCount {
+    pub tree: String,
+    pub records: u64,
+    /// Bytes of the values.
+    pub bytes: u64,
+}
+
+/// A record that cannot be decoded.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadRecord {
+    pub tree: String,
+    pub key_hex: String,
+    /// The key decoded for people ("domain ..., GC v1, goal (1.000,2.000)").
+    pub key: String,
+    pub error: String,
+}
+
+/// The result of [`Store::check`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckReport {
+    pub path: PathBuf,
+    /// `None`: the directory holds no gdgr metadata (empty).
+    pub schema_version: Option<u32>,
+    pub expected_schema: u32,
+    pub trees: Vec<TreeCount>,
+    /// Trees that schema v1 does not know (sled's default tree excluded).
+    pub unknown_trees: Vec<String>,
+    pub undecodable: Vec<BadRecord>,
+    /// Broken references between records (a weight without metadata, a task's missing record...).
+    pub problems: Vec<String>,
+    /// Not damage, but worth knowing (e.g. a domain whose dynamics hash this build computes
+    /// differently: its policies were made under other physics constants).
+    pub warnings: Vec<String>,
+    /// False when records were not decoded (schema version differs: migrate first).
+    pub decoded: bool,
+}
+
+impl CheckReport {
+    /// No undecodable record, no broken reference, and the current schema.
+    pub fn is_ok(&self) -> bool {
+        self.undecodable.is_empty()
+            && self.problems.is_empty()
+            && self.schema_version.is_none_or(|v| v == self.expected_schema)
+    }
+
+    pub fn records(&self, tree: &str) -> u64 {
+        self.trees.iter().find(|t| t.tree == tree).map_or(0, |t| t.records)
+    }
+}
+
+impl fmt::Display for CheckReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "store {}", self.path.display())?;
+        match self.schema_version {
+            Some(v) if v == self.expected_schema => writeln!(f, "schema v{v} (current)")?,
+            Some(v) => writeln!(
+                f,
+                "schema v{v}, this gdgr reads v{}: {}",
+                self.expected_schema,
+                if v < self.expected_schema {
+                    format!("run `gdgr store migrate --state {}`", self.path.display())
+                } else {
+                    "written by a newer gdgr".into()
+                }
+            )?,
+            None => writeln!(f, "empty (no gdgr metadata)")?,
+        }
+        writeln!(f, "{:<22} {:>10} {:>14}", "tree", "records", "bytes")?;
+        for t in &self.trees {
+            writeln!(f, "{:<22} {:>10} {:>14}", t.tree, t.records, t.bytes)?;
+        }
+        for t in &self.unknown_trees {
+            writeln!(f, "unknown tree {t:?} (left alone)")?;
+        }
+        if !self.decoded {
+            writeln!(f, "records not decoded: the schema version differs")?;
+        }
+        if self.undecodable.is_empty() {
+            writeln!(f, "undecodable records: none")?;
+        } else {
+            writeln!(f, "undecodable records: {}", self.undecodable.len())?;
+            for b in &self.undecodable {
+                writeln!(f, "  {}[{}] ({}): {}", b.tree, b.key_hex, b.key, b.error)?;
+            }
+        }
+        if self.problems.is_empty() {
+            writeln!(f, "broken references: none")?;
+        } else {
+            writeln!(f, "broken references: {}", self.problems.len())?;
+            for p in &self.problems {
+                writeln!(f, "  {p}")?;
+            }
+        }
+        for w in &self.warnings {
+            writeln!(f, "warning: {w}")?;
+        }
+        write!(f, "{}", if self.is_ok() { "OK" } else { "NOT OK" })
+    }
+}
+
+impl Store {
+    /// Opens the store at `dir` without writing anything, decodes every record of every tree and
+    /// reports counts, undecodable records and broken references. Works on stores of another
+    /// schema version (reports the version, skips decoding). Fails with `Locked` while another
+    /// process owns the store: ask that process (see [`Store::verify`]).
+    pub fn check(dir: impl AsRef<Path>) -> Result<CheckReport> {
+        let path = dir.as_ref().to_path_buf();
+        if !path.join("db").exists() && !path.join("conf").exists() {
+            return Err(StoreError::Missing { path, reason: "no sled database (conf/db files) there".into() });
+        }
+        let db = open_sled(&path, 64 << 20)?;
+        check_db(&db, &path)
+    }
+
+    /// [`Store::check`] on this open store (for the owner process, e.g. on a request).
+    pub fn verify(&self) -> Result<CheckReport> {
+        check_db(&self.db, &self.path)
+    }
+}
+
+struct Ctx<'a> {
+    db: &'a sled::Db,
+    path: &'a Path,
+    undecodable: Vec<BadRecord>,
+    problems: Vec<String>,
+}
+
+impl Ctx<'_> {
+    fn bad(&mut self, tree: &str, k: &[u8], error: String) {
+        self.undecodable.push(BadRecord {
+            tree: tree.to_string(),
+            key_hex: keys::hex(k),
+            key: keys::describe_key(tree, k),
+            error,
+        });
+    }
+
+    fn tree(&self, name: &str) -> Result<sled::Tree> {
+        self.db.open_tree(name).map_err(StoreError::sled(self.path, "opening a tree"))
+    }
+
+    /// Every (key, decoded record) of a tree; undecodable ones are reported and skipped.
+    fn records<T: Record>(&mut self) -> Result<Vec<(Vec<u8>, T)>> {
+        let mut out = Vec::new();
+        for kv in self.tree(T::TREE)?.iter() {
+            let (k, v) = kv.map_err(StoreError::sled(self.path, "scanning"))?;
+            match decode_raw::<T>(&k, &v) {
+                Ok(r) => out.push((k.to_vec(), r)),
+                Err(e) => self.bad(T::TREE, &k, e),
+            }
+        }
+        Ok(out)
+    }
+
+    fn raw(&self, name: &str) -> Result<BTreeMap<Vec<u8>, sled::IVec>> {
+        self.tree(name)?
+            .iter()
+            .map(|kv| kv.map(|(k, v)| (k.to_vec(), v)).map_err(StoreError::sled(self.path, "scanning")))
+            .collect()
+    }
+}
+
+pub(crate) fn count_trees(db: &sled::Db, path: &Path) -> Result<(Vec<TreeCount>, Vec<String>)> {
+    let mut counts = Vec::new();
+    let names: Vec<String> = db
+        .tree_names()
+        .into_iter()
+        .map(|n| String::from_utf8_lossy(&n).into_owned())
+        .filter(|n| n != "__sled__default")
+        .collect();
+    for name in TREES {
+        if !names.iter().any(|n| n == name) {
+            continue;
+        }
+        let t = db.open_tree(name).map_err(StoreError::sled(path, "opening a tree"))?;
+        let (mut records, mut bytes) = (0u64, 0u64);
+        for kv in t.iter() {
+            let (_, v) = kv.map_err(StoreError::sled(path, "scanning"))?;
+            records += 1;
+            bytes += v.len() as u64;
+        }
+        counts.push(TreeCount { tree: name.to_string(), records, bytes });
+    }
+    let unknown = names.into_iter().filter(|n| !TREES.contains(&n.as_str())).collect();
+    Ok((counts, unknown))
+}
+
+pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
+    let (trees, unknown_trees) = count_trees(db, path)?;
+    let mut report = CheckReport {
+        path: path.to_path_buf(),
+        schema_version: None,
+        expected_schema: SCHEMA_VERSION,
+        trees,
+        unknown_trees,
+        undecodable: Vec::new(),
+        problems: Vec::new(),
+        warnings: Vec::new(),
+        decoded: false,
+    };
+    match read_layout(db, path)? {
+        Layout::Empty => {
+            if path.join(MARKER_FILE).exists() {
+                report.problems.push(format!(
+                    "sled recovered no data although the store was initialised ({MARKER_FILE} exists): \
+                     its database files are damaged or were replaced"
+                ));
+            }
+            return Ok(report);
+        }
+        Layout::Version(v) => {
+            report.schema_version = Some(v);
+            if v != SCHEMA_VERSION {
+                return Ok(report);
+            }
+        }
+    }
+    let mut cx = Ctx { db, path, undecodable: Vec::new(), problems: Vec::new() };
+    let mut warnings = Vec::new();
+
+    // meta counters
+    let meta = cx.raw(META)?;
+    let counter = |cx: &mut Ctx, k: &[u8]| -> Option<u64> {
+        match meta.get(k) {
+            None => {
+                cx.problems.push(format!("meta: counter {:?} is missing", String::from_utf8_lossy(k)));
+                None
+            }
+            Some(v) => match <[u8; 8]>::try_from(v.as_ref()) {
+                Ok(b) => Some(u64::from_be_bytes(b)),
+                Err(_) => {
+                    cx.bad(META, k, format!("{} bytes, expected an 8-byte counter", v.len()));
+                    None
+                }
+            },
+        }
+    };
+    let next_task = counter(&mut cx, crate::store::meta_keys::NEXT_TASK_ID);
+    let exp_head = counter(&mut cx, crate::store::meta_keys::EXP_HEAD);
+    let exp_next = counter(&mut cx, crate::store::meta_keys::EXP_NEXT);
+    let exp_bytes = counter(&mut cx, crate::store::meta_keys::EXP_BYTES);
+
+    // domains
+    let mut domains = BTreeSet::new();
+    for (k, d) in cx.records::<DomainRecord>()? {
+        if keys::parse_u64(&k) != Some(d.id.0) {
+            cx.bad(DOMAINS, &k, format!("the record is domain {}, not its key", d.id));
+            continue;
+        }
+        match d.recompute_id() {
+            Ok(id) if id == d.id => {}
+            Ok(id) => warnings.push(format!(
+                "domain {} ({}): this build computes dynamics hash {id}; its policies were made under other physics constants",
+                d.id, d.name
+            )),
+            Err(e) => cx.problems.push(format!("domain {} ({}): {e}", d.id, d.name)),
+        }
+        domains.insert(d.id);
+    }
+
+    // GC policies and weights
+    let mut gcs = BTreeSet::new();
+    let gc_weights = cx.raw(GC_WEIGHTS)?;
+    for (k, m) in cx.records::<GcPolicyMeta>()? {
+        if keys::parse_gc_key(&k) != Some((m.domain, m.version)) {
+            cx.bad(GC_POLICIES, &k, format!("the record is domain {} v{}, not its key", m.domain, m.version));
+            continue;
+        }
+        if !domains.contains(&m.domain) {
+            cx.problems.push(format!("GC policy {} v{}: its domain is not stored", m.domain, m.version));
+        }
+        match gc_weights.get(&k) {
+            None => cx.problems.push(format!("GC policy {} v{}: its weights are missing", m.domain, m.version)),
+            Some(w) if w.len() as u64 != m.weights_len || weights_digest(w) != m.weights_digest => cx.bad(
+                GC_WEIGHTS,
+                &k,
+                format!(
+                    "{} bytes / digest {:016x}, metadata says {} / {:016x}",
+                    w.len(),
+                    weights_digest(w),
+                    m.weights_len,
+                    m.weights_digest
+                ),
+            ),
+            Some(_) => {}
+        }
+        gcs.insert((m.domain, m.version));
+    }
+    for k in gc_weights.keys() {
+        if !keys::parse_gc_key(k).is_some_and(|g| gcs.contains(&g)) {
+            cx.problems.push(format!("{GC_WEIGHTS}[{}]: weights without GC metadata", keys::hex(k)));
+        }
+    }
+
+    // tasks (ids first: other records refer to them)
+    let tasks = cx.records::<TaskRecord>()?;
+    let task_ids: BTreeSet<u64> = tasks.iter().filter_map(|(k, _)| keys::parse_u64(k)).collect();
+    if let (Some(next), Some(&max)) = (next_task, task_ids.last())
+        && next <= max
+    {
+        cx.problems.push(format!("meta next_task_id {next} but task {max} exists"));
+    }
+    let known_task = |t: Option<TaskId>| t.is_none_or(|t| task_ids.contains(&t.0));
+
+    // goal evaluations
+    let mut evals = BTreeSet::new();
+    for (k, e) in cx.records::<GoalEval>()? {
+        match keys::quantise(e.goal) {
+            Ok(q) if keys::goal_key(e.domain, e.gc_version, q).as_slice() == k.as_slice() => {}
+            _ => {
+                cx.bad(
+                    GOAL_EVALS,
+                    &k,
+                    format!(
+                        "the record (domain {}, v{}, goal {}) does not match its key",
+                        e.domain, e.gc_version, e.goal
+                    ),
+                );
+                continue;
+            }
+        }
+        if !gcs.contains(&(e.domain, e.gc_version)) {
+            cx.problems.push(format!("goal eval {}: its GC policy is not stored", keys::describe_key(GOAL_EVALS, &k)));
+        }
+        if !known_task(e.source_task) {
+            cx.problems.push(format!(
+                "goal eval {}: source task {:?} is missing",
+                keys::describe_key(GOAL_EVALS, &k),
+                e.source_task
+            ));
+        }
+        evals.insert(k);
+    }
+
+    // goal policies and weights
+    let mut policies = BTreeSet::new();
+    let gp_weights = cx.raw(GOAL_POLICY_WEIGHTS)?;
+    for (k, m) in cx.records::<GoalPolicyMeta>()? {
+        match keys::quantise(m.goal) {
+            Ok(q) if keys::goal_key(m.domain, m.parent_gc_version, q).as_slice() == k.as_slice() => {}
+            _ => {
+                cx.bad(GOAL_POLICIES, &k, "the record does not match its key".into());
+                continue;
+            }
+        }
+        let name = keys::describe_key(GOAL_POLICIES, &k);
+        if !gcs.contains(&(m.domain, m.parent_gc_version)) {
+            cx.problems.push(format!("goal policy {name}: its parent GC policy is not stored"));
+        }
+        if !known_task(m.source_task) {
+            cx.problems.push(format!("goal policy {name}: source task {:?} is missing", m.source_task));
+        }
+        match gp_weights.get(&k) {
+            None => cx.problems.push(format!("goal policy {name}: its weights are missing")),
+            Some(w) if w.len() as u64 != m.weights_len || weights_digest(w) != m.weights_digest => cx.bad(
+                GOAL_POLICY_WEIGHTS,
+                &k,
+                format!("{} bytes, metadata says {} (or digest differs)", w.len(), m.weights_len),
+            ),
+            Some(_) => {}
+        }
+        policies.insert(k);
+    }
+    for k in gp_weights.keys() {
+        if !policies.contains(k) {
+            cx.problems.push(format!("{GOAL_POLICY_WEIGHTS}[{}]: weights without goal policy metadata", keys::hex(k)));
+        }
+    }
+
+    // experiences
+    let (mut n_exp, mut exp_sum) = (0u64, 0u64);
+    let exp_tree = cx.tree(EXPERIENCES)?;
+    let mut exp_seqs = BTreeSet::new();
+    for kv in exp_tree.iter() {
+        let (k, v) = kv.map_err(StoreError::sled(path, "scanning"))?;
+        n_exp += 1;
+        exp_sum += v.len() as u64;
+        match decode_raw::<Experience>(&k, &v) {
+            Err(e) => cx.bad(EXPERIENCES, &k, e),
+            Ok(x) => {
+                if !known_task(x.source_task) {
+                    cx.problems.push(format!(
+                        "{}: source task {:?} is missing",
+                        keys::describe_key(EXPERIENCES, &k),
+                        x.source_task
+                    ));
+                }
+                if !domains.contains(&x.domain) {
+                    cx.problems.push(format!(
+                        "{}: its domain {} is not stored",
+                        keys::describe_key(EXPERIENCES, &k),
+                        x.domain
+                    ));
+                }
+            }
+        }
+        match keys::parse_u64(&k) {
+            Some(s) => {
+                if let (Some(h), Some(n)) = (exp_head, exp_next)
+                    && !(h..n).contains(&s)
+                {
+                    cx.problems.push(format!("experience #{s} is outside the kept range {h}..{n}"));
+                }
+                exp_seqs.insert(s);
+            }
+            None => cx.problems.push(format!("{EXPERIENCES}[{}]: malformed key", keys::hex(&k))),
+        }
+    }
+    if let (Some(h), Some(n), Some(b)) = (exp_head, exp_next, exp_bytes) {
+        if n.saturating_sub(h) != n_exp {
+            cx.problems
+                .push(format!("meta says experiences {h}..{n} ({}), the tree holds {n_exp}", n.saturating_sub(h)));
+        }
+        if b != exp_sum {
+            cx.problems.push(format!("meta says {b} experience bytes, the tree holds {exp_sum}"));
+        }
+    }
+
+    // every task's products exist
+    for (k, t) in &tasks {
+        let Some(id) = keys::parse_u64(k) else {
+            cx.problems.push(format!("{TASKS}[{}]: malformed key", keys::hex(k)));
+            continue;
+        };
+        if !domains.contains(&t.domain) {
+            cx.problems.push(format!("task {id}: its domain {} is not stored", t.domain));
+        }
+        for r in &t.products.goal_evals {
+            if !evals.contains(keys::goal_key(t.domain, r.gc_version, r.goal_mm).as_slice()) {
+                cx.problems
+                    .push(format!("task {id}: its goal evaluation (v{}, {:?} mm) is missing", r.gc_version, r.goal_mm));
+            }
+        }
+        for r in &t.products.goal_policies {
+            if !policies.contains(keys::goal_key(t.domain, r.gc_version, r.goal_mm).as_slice()) {
+                cx.problems
+                    .push(format!("task {id}: its goal policy (v{}, {:?} mm) is missing", r.gc_version, r.goal_mm));
+            }
+        }
+        let head = exp_head.unwrap_or(0);
+        for s in t.products.first_experience..t.products.first_experience + u64::from(t.products.experiences) {
+            if s >= head && !exp_seqs.contains(&s) {
+                cx.problems
+                    .push(format!("task {id}: its experience #{s} is missing (not trimmed: the head is {head})"));
+            }
+        }
+    }
+
+    report.undecodable = cx.undecodable;
+    report.problems = cx.problems;
+    report.warnings = warnings;
+    report.decoded = true;
+    Ok(report)
+}

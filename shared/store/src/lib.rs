@@ -1,0 +1,88 @@
+//! The information state of gdgr, IS = <GC policy, cache> (the paper's Algorithms 1 and 2), kept
+//! from task to task and from run to run in one sled database.
+//!
+//! # What is stored
+//! One sled tree per record kind; keys are big-endian so that ranges and prefixes select what a
+//! reader needs (see [`keys`] for the byte layouts); values are `[format byte] ++ postcard`
+//! (see [`records`]), except weights, which are opaque bytes checked against a digest kept in
+//! their metadata.
+//!
+//! | tree | key | value |
+//! | --- | --- | --- |
+//! | `meta` | names | `kind`, `schema_version` (u32), counters: `next_task_id`, `exp_head`, `exp_next`, `exp_bytes` (u64), `gc_next/<domain>` (u32) |
+//! | `domains` | domain | [`DomainRecord`]: maze name + ASCII grid, `EnvConfig` as JSON, dynamics hash |
+//! | `gc_policies` | domain, version | [`GcPolicyMeta`]: training JSON, evaluation, weights length + digest |
+//! | `gc_weights` | domain, version | the weights (never read when listing metadata) |
+//! | `goal_evals` | domain, GC version, goal mm | [`GoalEval`]: the cache that makes repeated goals free |
+//! | `goal_policies` | domain, parent GC version, goal mm | [`GoalPolicyMeta`]: budget, success before/after |
+//! | `goal_policy_weights` | same | the fine-tuned weights |
+//! | `tasks` | task id | [`TaskRecord`]: goals, decisions with evidence, g*, posterior summary, timings |
+//! | `experiences` | sequence number | [`Experience`]: bounded, oldest dropped first |
+//!
+//! # Durability and atomicity
+//! Every writer flushes before it returns, so an acknowledged write survives a crash (sled
+//! otherwise flushes every 500 ms). [`Store::update_information_state`] (UpdateInformationStatePhase)
+//! writes a task and everything it produced in one multi-tree sled transaction: after a crash the
+//! store holds either all of it or none of it. The crash test kills a writer process with SIGKILL
+//! at random points and checks exactly that.
+//!
+//! # Ownership across processes
+//! sled allows one process per database: it takes an exclusive `flock` on `<dir>/db`, and a second
+//! open (from another process, or a second `Store` in the same process) fails, which
+//! [`Store::open`] reports as [`StoreError::Locked`]. The design is therefore **one owner
+//! process**: the supervisor/adapter process opens the `Store` once at start-up (the CLI's
+//! `--state DIR` / `GDGR_STATE`, default `./gdgr-state`), holds it for its lifetime (share it
+//! between threads with `Arc<Store>`; it is `Send + Sync`), and is the only writer. Every other
+//! process (recogniser, trainer, CLI commands while a run is active) reaches the information
+//! state through messages to the owner (request-response over iceoryx2, built in gdgr-msg):
+//! "find goal eval", "latest GC", "write task outcome", ... The owner answers from the store and
+//! acknowledges a write only after the store call returned, i.e. after the flush. Offline
+//! commands (`gdgr store inspect | check | migrate`) open the directory themselves and get
+//! `Locked` while an owner runs; the owner can run [`Store::verify`] on request instead.
+//!
+//! # Damage and versions
+//! [`Store::open`] reads only the metadata: it refuses another schema version
+//! ([`StoreError::SchemaMismatch`], telling the user to run `gdgr store migrate --state DIR`),
+//! refuses a database that is not a gdgr store, and never rewrites or deletes what it cannot
+//! read. A damaged record is reported when it is read ([`StoreError::Corrupt`] names the tree and
+//! the key) and never skipped silently; the other records stay readable. [`Store::check`]
+//! decodes everything and lists every damaged record and broken reference. [`Store::migrate`]
+//! upgrades older schema versions through the step registry in [`migrate`].
+//!
+//! This crate knows neither the learner nor the simulator: policies are opaque bytes plus metadata.
+
+pub mod check;
+pub mod error;
+pub mod inspect;
+pub mod keys;
+pub mod migrate;
+pub mod records;
+pub mod store;
+
+pub use check::{BadRecord, CheckReport, TreeCount};
+pub use error::{Result, StoreError};
+pub use inspect::{DomainSummary, InspectReport};
+pub use migrate::{MIGRATIONS, MigrateReport, MigrationStep, StepReport};
+pub use records::{
+    DecisionKind, DomainId, DomainRecord, Experience, ExperienceSource, Found, GcPolicyMeta, GoalDecision, GoalEval,
+    GoalPolicy, GoalPolicyMeta, GoalRef, MAX_POSTERIOR_SAMPLES, PolicyEval, PosteriorSample, TaskId, TaskProducts,
+    TaskRecord, TaskTimings, now_ms, summarise_posterior, weights_digest,
+};
+pub use store::{ExperienceLimits, ExperienceStats, SCHEMA_VERSION, Store, StoreOptions, TREES};
+
+/// The CLI's default store directory (overridden by `--state DIR` and `GDGR_STATE`).
+pub const DEFAULT_STATE_DIR: &str = "./gdgr-state";
+/// The environment variable naming the store directory.
+pub const STATE_ENV: &str = "GDGR_STATE";
+
+/// The store directory: `--state DIR` if given, else `$GDGR_STATE` if set and not empty, else
+/// [`DEFAULT_STATE_DIR`].
+pub fn state_dir(flag: Option<&std::path::Path>) -> std::path::PathBuf {
+    if let Some(p) = flag {
+        return p.to_path_buf();
+    }
+    match std::env::var_os(STATE_ENV) {
+        Some(v) if !v.is_empty() => v.into(),
+        _ => DEFAULT_STATE_DIR.into(),
+    }
+}

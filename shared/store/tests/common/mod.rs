@@ -1,0 +1,110 @@
+//! Helpers shared by the store's integration tests.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use gdgr_core::{EnvConfig, Goal, Maze};
+use gdgr_store::*;
+
+/// A fresh directory under the system temp dir, removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> Self {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos();
+        let p = std::env::temp_dir().join(format!(
+            "gdgr-store-{tag}-{}-{}-{nanos}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
+        let _ = std::fs::remove_dir_all(&p);
+        TempDir(p)
+    }
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+pub fn four_rooms() -> DomainRecord {
+    DomainRecord::new(&Maze::builtin("four_rooms").unwrap(), &EnvConfig::default())
+}
+
+pub fn eval(s: f32) -> PolicyEval {
+    PolicyEval { success_rate: s, mean_steps: 150.0, episodes: 20 }
+}
+
+/// A store with the four-rooms domain and one GC policy (v1).
+pub fn store_with_gc(dir: &Path) -> (Store, DomainId, u32) {
+    let s = Store::open(dir).unwrap();
+    let d = s.put_domain(&four_rooms()).unwrap();
+    let v = s.put_gc_policy(d, &[1, 2, 3, 4], &serde_json::json!({"updates": 1000}), Some(eval(0.95))).unwrap();
+    (s, d, v)
+}
+
+pub fn goal_policy(d: DomainId, gc: u32, g: Goal, weights: Vec<u8>) -> GoalPolicy {
+    GoalPolicy {
+        meta: GoalPolicyMeta {
+            domain: d,
+            parent_gc_version: gc,
+            goal: g,
+            budget_updates: 5000,
+            success_before: 0.2,
+            success_after: 0.9,
+            eval_episodes: 20,
+            mean_steps_after: 80.0,
+            train_seconds: 12.5,
+            created_at_ms: now_ms(),
+            weights_len: 0,
+            weights_digest: 0,
+            source_task: None,
+        },
+        weights,
+    }
+}
+
+pub fn experience(d: DomainId, g: Goal, states: usize) -> Experience {
+    Experience {
+        domain: d,
+        goal: g,
+        start: [1.0, -1.0],
+        steps: 42,
+        success: true,
+        source: ExperienceSource::FineTuning,
+        states: (0..states).map(|i| i as f32).collect(),
+        source_task: None,
+    }
+}
+
+pub fn task(d: DomainId, gc: u32, goals: &[Goal]) -> TaskRecord {
+    let mut t = TaskRecord::new(d, Some(gc), goals.to_vec());
+    t.decisions = goals
+        .iter()
+        .enumerate()
+        .map(|(i, g)| GoalDecision {
+            goal: *g,
+            kind: [DecisionKind::CacheHit, DecisionKind::ZeroShot, DecisionKind::FineTuned, DecisionKind::Refused]
+                [i % 4],
+            success_rate: 0.75,
+            episodes: 12,
+            mean_steps: 99.5,
+            elapsed_s: 0.25,
+            note: format!("goal {i}"),
+        })
+        .collect();
+    t.recognised = Some(0);
+    t.true_goal = Some(0);
+    t.observed_steps = 40;
+    let n = goals.len();
+    t.posterior = (0..5).map(|s| PosteriorSample { step: s * 8, probs: vec![1.0 / n as f32; n] }).collect();
+    t.timings = TaskTimings { ready_s: 1.5, inference_s: 0.02 };
+    t.label = "test".into();
+    t
+}
