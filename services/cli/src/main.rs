@@ -7,6 +7,8 @@ mod bench;
 mod exit;
 mod logging;
 mod sim;
+mod store;
+mod train;
 
 use std::process::ExitCode;
 
@@ -36,6 +38,15 @@ enum Command {
     /// The Point Maze simulator: demo rollouts and MuJoCo replay.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// Train the goal-conditioned SAC+HER policy (InitInformationStatePhase), with checkpoints and
+    /// resume; a progress bar shows updates/s and the latest evaluation.
+    Train(train::TrainArgs),
+    /// Policies: evaluation.
+    #[command(subcommand)]
+    Policy(train::PolicyCommand),
+    /// The information-state store (sled): inspect, check, migrate.
+    #[command(subcommand)]
+    Store(store::StoreCommand),
     /// Benchmarks (figures printed; nothing is asserted).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -50,6 +61,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => sim::demo(&args),
         Command::Sim(cmd) => sim::dispatch(cmd),
+        Command::Train(args) => train::train(&args),
+        Command::Policy(cmd) => train::policy(cmd),
+        Command::Store(cmd) => store::dispatch(cmd),
         Command::Bench(cmd) => bench::dispatch(cmd),
     };
     exit::report(result)

@@ -1,0 +1,208 @@
+//! `gdgr train` and `gdgr policy eval`: InitInformationStatePhase from the command line.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use gdgr_core::{EnvConfig, GoalMode, Maze};
+use gdgr_learn::{Event, LearnerConfig, Policy, Trainer, evaluate};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::exit::input;
+
+/// Where the shipped four-rooms policy lives, relative to the repository root.
+pub const SHIPPED_POLICY_DIR: &str = "policies/four_rooms";
+/// The learner's configuration file.
+pub const LEARNER_CONFIG: &str = "config/learner.toml";
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Maze to train on.
+    #[arg(long, default_value = "four_rooms")]
+    pub map: String,
+    /// Hyperparameter preset from the config file: `paper` (the paper's values) or `fast`.
+    #[arg(long, default_value = "fast")]
+    pub preset: String,
+    /// Learner configuration (one table per preset).
+    #[arg(long, default_value = LEARNER_CONFIG)]
+    pub config: PathBuf,
+    /// Total gradient updates to reach (a resumed run counts its earlier updates).
+    #[arg(long, default_value_t = 300_000)]
+    pub updates: u64,
+    /// Stop at the first evaluation with at least this success rate (0 = run all updates).
+    #[arg(long, default_value_t = 0.0)]
+    pub until_success: f32,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Run folder: checkpoints, curve.csv, curve.svg. Resumes from its newest checkpoint if any.
+    #[arg(long, default_value = "runs/four_rooms")]
+    pub out: PathBuf,
+    /// Goal-directed training on one fixed goal "x,y" (world metres) instead of random goals.
+    #[arg(long)]
+    pub goal: Option<String>,
+    /// Override a config field, TOML syntax (repeatable), e.g. --set gamma=0.995.
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    /// Export the final policy (weights + metadata) to this folder, after a 200-pair evaluation.
+    #[arg(long)]
+    pub export: Option<PathBuf>,
+    /// Train in this one process (the only mode built so far: the simulator and learner services
+    /// are not built yet, so this flag is required).
+    #[arg(long)]
+    pub inline: bool,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum PolicyCommand {
+    /// Evaluate a policy: deterministic actions, random free starts to random free goals.
+    Eval(EvalArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[arg(long, default_value = "four_rooms")]
+    pub map: String,
+    /// Policy folder (weights + policy.json); the shipped policy by default.
+    #[arg(long, default_value = SHIPPED_POLICY_DIR)]
+    pub policy: PathBuf,
+    #[arg(long, default_value_t = 200)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 12345)]
+    pub seed: u64,
+    /// Print one JSON object (with at least `success_rate`) instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
+    if !a.inline {
+        return Err(input(
+            "multi-process training (simulator and learner services) is not built yet: pass --inline to train in this process",
+        ));
+    }
+    let resumable = gdgr_learn::trainer::list_checkpoints(&a.out).map(|c| !c.is_empty()).unwrap_or(false);
+    let mut trainer = if resumable {
+        eprintln!("resuming {} from its newest checkpoint", a.out.display());
+        Trainer::resume(&a.out).with_context(|| format!("resuming {}", a.out.display()))?
+    } else {
+        let cfg = if a.config.is_file() {
+            LearnerConfig::load(&a.config, &a.preset).map_err(input)?
+        } else {
+            LearnerConfig::preset(&a.preset).map_err(input)?
+        };
+        let cfg = cfg.with_overrides(&a.sets).map_err(input)?;
+        let maze = Maze::load(&a.map).map_err(input)?;
+        let mut env = EnvConfig::default();
+        if let Some(g) = &a.goal {
+            let goals = gdgr_core::parse_goals(g, &maze).map_err(input)?;
+            let [goal] = goals.as_slice() else { return Err(input("--goal takes one goal \"x,y\"")) };
+            env.goal = GoalMode::Fixed(goal.0);
+        }
+        let command = std::env::args().collect::<Vec<_>>().join(" ");
+        Trainer::new(cfg, maze, env, a.seed)?.with_command(command).with_run_dir(&a.out)?
+    };
+    let bar = ProgressBar::new(a.updates);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} updates {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.enable_steady_tick(Duration::from_millis(500));
+    bar.set_position(trainer.updates());
+    let eval_every = trainer.cfg.eval_every.max(1);
+    let mut reached = false;
+    while trainer.updates() < a.updates && !reached {
+        let n = (a.updates - trainer.updates()).min(eval_every - trainer.updates() % eval_every);
+        trainer.run_updates(n, &mut |p| {
+            bar.set_position(p.updates);
+            let eval = p.eval.map(|e| format!(", eval success {:.2}", e.success_rate)).unwrap_or_default();
+            bar.set_message(format!("{:.0} u/s, train success {:.2}{eval}", p.updates_per_sec, p.train_success_rate));
+            if p.event == Event::Evaluated {
+                tracing::info!(updates = p.updates, success = p.eval.map(|e| e.success_rate), "evaluated");
+            }
+        })?;
+        reached = a.until_success > 0.0
+            && trainer.latest_eval().is_some_and(|e| e.success_rate >= a.until_success)
+            && trainer.curve().last().is_some_and(|c| c.updates == trainer.updates());
+    }
+    bar.finish();
+    trainer.checkpoint()?;
+    write_curve_svg(&a.out, trainer.curve())?;
+    println!(
+        "trained {} updates in {:.1} s (summed over resumes); run folder {}",
+        trainer.updates(),
+        trainer.wall_secs(),
+        a.out.display()
+    );
+    if let Some(e) = trainer.latest_eval() {
+        println!("latest evaluation: success {:.3}, mean return {:.1}, mean steps {:.1}", e.success_rate, e.mean_return, e.mean_steps);
+    }
+    if let Some(dir) = &a.export {
+        let e = trainer.evaluate_with(200, trainer.cfg.eval_seed)?;
+        trainer.export_policy(dir, Some(e))?;
+        println!("exported to {} (200-pair evaluation: success {:.3})", dir.display(), e.success_rate);
+    }
+    Ok(())
+}
+
+fn write_curve_svg(dir: &Path, curve: &[gdgr_learn::CurvePoint]) -> anyhow::Result<()> {
+    if curve.is_empty() {
+        return Ok(());
+    }
+    let success: Vec<(f64, f64)> = curve.iter().map(|c| (c.updates as f64, f64::from(c.success_rate))).collect();
+    gdgr_plot::line_chart_svg(
+        &dir.join("curve.svg"),
+        "goal-conditioned SAC+HER: evaluation success",
+        "gradient updates",
+        "success rate",
+        &[gdgr_plot::Series { name: "success rate", points: &success }],
+        Some((0.0, 1.0)),
+    )?;
+    Ok(())
+}
+
+pub fn policy(cmd: PolicyCommand) -> anyhow::Result<()> {
+    match cmd {
+        PolicyCommand::Eval(a) => eval(&a),
+    }
+}
+
+fn eval(a: &EvalArgs) -> anyhow::Result<()> {
+    if a.episodes == 0 {
+        return Err(input("--episodes must be at least 1"));
+    }
+    let maze = Maze::load(&a.map).map_err(input)?;
+    let (policy, meta) =
+        Policy::load(&a.policy).map_err(|e| input(format!("loading the policy in {}: {e}", a.policy.display())))?;
+    let env = EnvConfig { goal: GoalMode::Random, ..meta.env.clone() };
+    meta.check_matches(&maze, &env).map_err(input)?;
+    let t = std::time::Instant::now();
+    let r = evaluate(&policy, &maze, &env, a.episodes, a.seed)?;
+    let secs = t.elapsed().as_secs_f64();
+    if a.json {
+        let v = serde_json::json!({
+            "map": maze.name(),
+            "policy": a.policy.display().to_string(),
+            "episodes": r.episodes,
+            "seed": a.seed,
+            "success_rate": r.success_rate,
+            "mean_steps": r.mean_steps,
+            "mean_steps_to_goal": r.mean_steps_to_goal,
+            "mean_return": r.mean_return,
+            "wall_secs": secs,
+        });
+        println!("{v}");
+    } else {
+        println!("policy {} on {} ({} episodes, seed {})", a.policy.display(), maze.name(), r.episodes, a.seed);
+        println!("  success rate        {:.3}", r.success_rate);
+        println!("  mean steps          {:.1}", r.mean_steps);
+        match r.mean_steps_to_goal {
+            Some(s) => println!("  mean steps to goal  {s:.1}"),
+            None => println!("  mean steps to goal  - (no success)"),
+        }
+        println!("  mean return         {:.1}", r.mean_return);
+        println!("  wall time           {secs:.2} s");
+    }
+    Ok(())
+}

@@ -1,0 +1,256 @@
+//! Every hyperparameter of the learner in one struct, with the presets `paper` and `fast`.
+//!
+//! `config/learner.toml` holds one table per preset (`[paper]`, `[fast]`), each listing every
+//! field with a comment; [`LearnerConfig::load`] reads one table and refuses unknown or missing
+//! fields. [`LearnerConfig::paper`] and [`LearnerConfig::fast`] are the same values in code.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{LearnError, Result};
+
+/// Hindsight goal-selection strategy. Only `future` (the paper's) is implemented.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HerStrategy {
+    /// Relabel with an achieved goal from later in the same episode (uniform over t..end).
+    Future,
+}
+
+/// All hyperparameters of goal-conditioned SAC + HER. See `config/learner.toml` for each field.
+///
+/// Unknown fields are refused; a missing field takes its `paper` value (so configs saved by older
+/// versions keep loading).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    /// Replay buffer capacity, transitions.
+    pub buffer_size: usize,
+    /// Env transitions (over all parallel envs) collected with uniform random actions before the
+    /// first gradient update.
+    pub learning_starts: u64,
+    /// Adam learning rate of actor, critics and entropy coefficient.
+    pub learning_rate: f64,
+    /// Transitions per gradient update.
+    pub batch_size: usize,
+    /// Polyak coefficient of the target critics: target <- tau * online + (1 - tau) * target.
+    pub tau: f32,
+    /// Discount factor.
+    pub gamma: f32,
+    /// Vectorised env steps between two training rounds.
+    pub train_freq: u32,
+    /// Gradient updates per training round.
+    pub gradient_steps: u32,
+    /// Hidden layer widths of the actor MLP.
+    pub actor_hidden: Vec<usize>,
+    /// Hidden layer widths of each of the two critic MLPs.
+    pub critic_hidden: Vec<usize>,
+    /// Number of HER-sampled goals per real transition: a sampled transition is relabelled with
+    /// probability k / (k + 1).
+    pub her_k: u32,
+    /// HER goal-selection strategy.
+    pub her_strategy: HerStrategy,
+    /// Steps of the TD return (1: one-step SAC; n: rewards of up to n steps of the same episode
+    /// recomputed for the goal, then bootstrap with gamma^n).
+    pub n_step: u32,
+    /// Parallel training environments (one BatchEnv world each).
+    pub num_envs: usize,
+    /// Step limit of a training episode (evaluation always uses the env's limit).
+    pub train_episode_steps: u32,
+    /// Target entropy of the automatic entropy tuning (SAC's heuristic is -|A| = -2).
+    pub target_entropy: f32,
+    /// Initial entropy coefficient alpha.
+    pub init_alpha: f32,
+    /// Lower clamp of the actor's log standard deviation.
+    pub log_std_min: f32,
+    /// Upper clamp of the actor's log standard deviation.
+    pub log_std_max: f32,
+    /// Clip the TD target to [-1 / (1 - gamma), 0], the value range of -1/0 rewards.
+    pub clip_target: bool,
+    /// Add the goal offset (goal - position) as two extra network inputs.
+    pub relative_goal_input: bool,
+    /// Updates between two evaluations in `Trainer::run_updates` (0: never).
+    pub eval_every: u64,
+    /// Episodes (random start, random goal) per evaluation.
+    pub eval_episodes: usize,
+    /// Seed of the evaluation start/goal pairs (fixed, independent of the training seed).
+    pub eval_seed: u64,
+    /// Updates between two checkpoints when a run folder is set (0: never).
+    pub checkpoint_every: u64,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl LearnerConfig {
+    /// The paper's hyperparameters (appendix), the rest stable-baselines3's SAC defaults.
+    pub fn paper() -> Self {
+        Self {
+            buffer_size: 1_000_000,
+            learning_starts: 1_500,
+            learning_rate: 3e-4,
+            batch_size: 256,
+            tau: 0.005,
+            gamma: 0.99,
+            train_freq: 1,
+            gradient_steps: 1,
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            her_k: 4,
+            her_strategy: HerStrategy::Future,
+            n_step: 1,
+            num_envs: 1,
+            train_episode_steps: 1000,
+            target_entropy: -2.0,
+            init_alpha: 1.0,
+            log_std_min: -20.0,
+            log_std_max: 2.0,
+            clip_target: false,
+            relative_goal_input: false,
+            eval_every: 20_000,
+            eval_episodes: 200,
+            eval_seed: 20_240_917,
+            checkpoint_every: 20_000,
+        }
+    }
+
+    /// The measured-fastest settings to 90% success on four_rooms (see `config/learner.toml`).
+    pub fn fast() -> Self {
+        Self {
+            buffer_size: 1_000_000,
+            learning_starts: 10_000,
+            learning_rate: 1e-3,
+            batch_size: 256,
+            tau: 0.01,
+            gamma: 0.995,
+            train_freq: 1,
+            gradient_steps: 1,
+            actor_hidden: vec![128, 128],
+            critic_hidden: vec![128, 128],
+            her_k: 4,
+            her_strategy: HerStrategy::Future,
+            n_step: 10,
+            num_envs: 16,
+            train_episode_steps: 300,
+            target_entropy: -2.0,
+            init_alpha: 0.1,
+            log_std_min: -20.0,
+            log_std_max: 2.0,
+            clip_target: true,
+            relative_goal_input: true,
+            eval_every: 5_000,
+            eval_episodes: 200,
+            eval_seed: 20_240_917,
+            checkpoint_every: 10_000,
+        }
+    }
+
+    /// A preset by name: `paper` or `fast`.
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "fast" => Ok(Self::fast()),
+            other => Err(LearnError::Config(format!("unknown preset {other:?}; known: paper, fast"))),
+        }
+    }
+
+    /// Reads the table `preset` of a TOML file such as `config/learner.toml`.
+    pub fn load(path: impl AsRef<Path>, preset: &str) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| LearnError::Config(format!("cannot read {}: {e}", path.display())))?;
+        Self::from_toml_str(&text, preset).map_err(|e| LearnError::Config(format!("{}: {e}", path.display())))
+    }
+
+    /// Parses the table `preset` of a TOML document.
+    pub fn from_toml_str(text: &str, preset: &str) -> Result<Self> {
+        let doc: toml::Table = toml::from_str(text).map_err(|e| LearnError::Config(e.to_string()))?;
+        let table = doc.get(preset).ok_or_else(|| {
+            let known: Vec<&String> = doc.keys().collect();
+            LearnError::Config(format!("no table [{preset}]; tables: {known:?}"))
+        })?;
+        let cfg: LearnerConfig = table
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| LearnError::Config(format!("[{preset}]: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// A copy with fields overridden by `key=value` strings (values in TOML syntax, e.g.
+    /// `critic_hidden=[128,128]`, `learning_rate=1e-3`); unknown keys are refused.
+    pub fn with_overrides<S: AsRef<str>>(&self, overrides: &[S]) -> Result<Self> {
+        let mut table = toml::Table::try_from(self).map_err(|e| LearnError::Config(e.to_string()))?;
+        for o in overrides {
+            let o = o.as_ref();
+            let (k, v) = o
+                .split_once('=')
+                .ok_or_else(|| LearnError::Config(format!("override {o:?} is not key=value")))?;
+            let k = k.trim();
+            if !table.contains_key(k) {
+                return Err(LearnError::Config(format!("override {o:?}: no field {k:?}")));
+            }
+            let parsed: toml::Table = toml::from_str(&format!("v = {}", v.trim()))
+                .map_err(|e| LearnError::Config(format!("override {o:?}: {e}")))?;
+            table.insert(k.to_string(), parsed["v"].clone());
+        }
+        let cfg: LearnerConfig =
+            table.try_into().map_err(|e: toml::de::Error| LearnError::Config(format!("overrides: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks ranges; names the offending field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: &str, why: &str| Err(LearnError::Config(format!("{what}: {why}")));
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be at least 1");
+        }
+        if self.buffer_size < self.batch_size {
+            return bad("buffer_size", "must be at least batch_size");
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate", "must be positive");
+        }
+        if !(0.0..=1.0).contains(&self.tau) {
+            return bad("tau", "must be in [0, 1]");
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            return bad("gamma", "must be in [0, 1)");
+        }
+        if self.train_freq == 0 {
+            return bad("train_freq", "must be at least 1");
+        }
+        if self.actor_hidden.is_empty() || self.critic_hidden.is_empty() {
+            return bad("actor_hidden/critic_hidden", "need at least one hidden layer");
+        }
+        if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
+            return bad("actor_hidden/critic_hidden", "widths must be positive");
+        }
+        if self.n_step == 0 {
+            return bad("n_step", "must be at least 1");
+        }
+        if self.num_envs == 0 {
+            return bad("num_envs", "must be at least 1");
+        }
+        if self.train_episode_steps == 0 {
+            return bad("train_episode_steps", "must be at least 1");
+        }
+        if !(self.init_alpha > 0.0) {
+            return bad("init_alpha", "must be positive");
+        }
+        if !(self.log_std_min < self.log_std_max) {
+            return bad("log_std_min", "must be below log_std_max");
+        }
+        Ok(())
+    }
+
+    /// Probability that a sampled transition gets a hindsight goal: k / (k + 1).
+    pub fn relabel_probability(&self) -> f64 {
+        self.her_k as f64 / (self.her_k as f64 + 1.0)
+    }
+}

@@ -1,0 +1,59 @@
+//! gdgr-learn: goal-conditioned SAC + Hindsight Experience Replay on burn (flex CPU backend).
+//!
+//! This is gdgr's `InitInformationStatePhase`: one goal-conditioned policy per maze, trained once.
+//!
+//! Reading order: [`config`] (every hyperparameter), [`nets`] (actor, twin critics, input
+//! scaling), [`dist`] (tanh-Gaussian), [`her`] (replay + hindsight relabelling), [`sac`] (one
+//! update), [`trainer`] (collection loop, evaluation, checkpoints), [`eval`], [`policy`]
+//! (inference API for the recognizer), [`bench`].
+
+pub mod bench;
+pub mod config;
+mod devsim;
+pub mod dist;
+pub mod error;
+pub mod eval;
+pub mod her;
+pub mod nets;
+pub mod policy;
+pub mod sac;
+pub mod trainer;
+
+/// The simulator the trainer and evaluation run on.
+pub(crate) use gdgr_sim as sim;
+
+pub use bench::{bench_config, bench_updates};
+pub use config::{HerStrategy, LearnerConfig};
+pub use error::{LearnError, Result};
+pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summarize};
+pub use nets::InputScaling;
+pub use policy::{ActorOut, Policy, PolicyMeta};
+pub use trainer::{CurvePoint, Event, Progress, Trainer};
+
+/// Keeps freed tensor buffers in the heap instead of returning them to the OS.
+///
+/// burn's flex backend allocates a fresh buffer for every tensor op; with glibc's defaults each
+/// buffer over 128 KiB is a new `mmap` (page faults, zeroing) and is unmapped when dropped.
+/// Raising the mmap and trim thresholds makes them reuse heap memory: measured 10-40% more
+/// updates/s at the paper's sizes. Process-wide; called by [`Trainer::new`] and the benchmark;
+/// a no-op off glibc.
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            unsafe extern "C" {
+                fn mallopt(param: i32, value: i32) -> i32;
+            }
+            const M_TRIM_THRESHOLD: i32 = -1;
+            const M_TOP_PAD: i32 = -2;
+            const M_MMAP_THRESHOLD: i32 = -3;
+            // SAFETY: mallopt only changes glibc allocator tunables; any values are valid.
+            unsafe {
+                mallopt(M_MMAP_THRESHOLD, 256 << 20);
+                mallopt(M_TRIM_THRESHOLD, 512 << 20);
+                mallopt(M_TOP_PAD, 64 << 20);
+            }
+        });
+    }
+}

@@ -1,0 +1,246 @@
+//! The trained goal-conditioned policy for inference (plain, non-autodiff flex device).
+//!
+//! Everything here is batched over goals: one forward pass scores one observation against many
+//! candidate goals (or many (observation, goal) pairs), which is what the recognizer needs.
+//!
+//! Saved as `actor.bpk` + `critic.bpk` (burnpack) + `policy.json` ([`PolicyMeta`]).
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::tensor::Device;
+use gdgr_core::consts::{ACT_DIM, GOAL_DIM, OBS_DIM};
+use gdgr_core::{EnvConfig, Maze};
+use rand_chacha::ChaCha8Rng;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::LearnerConfig;
+use crate::dist::{deterministic_action, log_prob_of_action};
+use crate::error::{LearnError, Result, io_err};
+use crate::eval::EvalReport;
+use crate::nets::{Actor, Critic, InputScaling, N_CRITICS};
+use crate::sac::{tensor2, to_vec};
+
+/// Actor output for one (observation, goal): the Gaussian over pre-tanh actions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActorOut {
+    pub mean: [f32; ACT_DIM],
+    /// Clamped to the config's [log_std_min, log_std_max].
+    pub log_std: [f32; ACT_DIM],
+}
+
+/// Metadata written next to the weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyMeta {
+    /// Format version of this file.
+    pub format: u32,
+    /// Maze name.
+    pub map: String,
+    /// The maze grid as ASCII (`#` wall, `.` free).
+    pub maze_ascii: String,
+    /// `gdgr_core::dynamics_hash(maze, env)` as 16 hex digits.
+    pub dynamics_hash: String,
+    /// Environment settings trained with (evaluation limits).
+    pub env: EnvConfig,
+    pub config: LearnerConfig,
+    pub scaling: InputScaling,
+    pub seed: u64,
+    /// Threads of the flex backend (results are reproducible per seed and thread count).
+    pub threads: usize,
+    pub git_commit: Option<String>,
+    /// The command line that produced it, if given.
+    pub command: Option<String>,
+    pub updates: u64,
+    pub env_steps: u64,
+    /// Training wall time, seconds (summed over resumes).
+    pub wall_secs: f64,
+    /// Entropy coefficient at save time.
+    pub alpha: f32,
+    pub evaluation: Option<EvalReport>,
+    /// Seconds since the Unix epoch at save time.
+    pub saved_unix: u64,
+}
+
+pub const POLICY_FORMAT: u32 = 1;
+
+impl PolicyMeta {
+    /// Checks the policy was made for this maze and environment (same dynamics hash).
+    pub fn check_matches(&self, maze: &Maze, env: &EnvConfig) -> Result<()> {
+        let h = format!("{:016x}", gdgr_core::dynamics_hash(maze, env));
+        if h != self.dynamics_hash {
+            return Err(LearnError::Checkpoint(format!(
+                "policy was trained for dynamics {} (map {}), not {h} (map {})",
+                self.dynamics_hash,
+                self.map,
+                maze.name()
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Inference copy of actor and critics.
+#[derive(Debug, Clone)]
+pub struct Policy {
+    pub actor: Actor,
+    pub critic: Critic,
+    pub scaling: InputScaling,
+    pub log_std_min: f32,
+    pub log_std_max: f32,
+    pub device: Device,
+}
+
+impl Policy {
+    /// Fresh random networks (for tests and as a load template).
+    pub fn init(cfg: &LearnerConfig, scaling: InputScaling, seed: u64) -> Self {
+        let device = Device::flex();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let d = scaling.input_dim();
+        Self {
+            actor: Actor::new(d, &cfg.actor_hidden, &mut rng, &device),
+            critic: Critic::new(d, &cfg.critic_hidden, &mut rng, &device),
+            scaling,
+            log_std_min: cfg.log_std_min,
+            log_std_max: cfg.log_std_max,
+            device,
+        }
+    }
+
+    /// Features for (obs, goal) pairs: `obs.len()` is `goals.len()` or 1 (broadcast).
+    fn features(&self, obs: &[[f32; OBS_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<f32> {
+        assert!(obs.len() == goals.len() || obs.len() == 1, "obs must be one or one per goal");
+        let d = self.scaling.input_dim();
+        let mut x = vec![0.0; goals.len() * d];
+        for (i, g) in goals.iter().enumerate() {
+            let o = if obs.len() == 1 { &obs[0] } else { &obs[i] };
+            self.scaling.write(o, g, &mut x[i * d..(i + 1) * d]);
+        }
+        x
+    }
+
+    /// Batched actor forward: (mean, log_std) for each (obs, goal); `obs` is one or one per goal.
+    pub fn forward(&self, obs: &[[f32; OBS_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<ActorOut> {
+        let n = goals.len();
+        if n == 0 {
+            return Vec::new();
+        }
+        let d = self.scaling.input_dim();
+        let x = tensor2(&self.features(obs, goals), [n, d], &self.device);
+        let out = to_vec(self.actor.forward(x));
+        (0..n)
+            .map(|i| {
+                let r = &out[i * 2 * ACT_DIM..(i + 1) * 2 * ACT_DIM];
+                ActorOut {
+                    mean: [r[0], r[1]],
+                    log_std: [
+                        r[2].clamp(self.log_std_min, self.log_std_max),
+                        r[3].clamp(self.log_std_min, self.log_std_max),
+                    ],
+                }
+            })
+            .collect()
+    }
+
+    /// Deterministic actions tanh(mean) for each (obs, goal).
+    pub fn act(&self, obs: &[[f32; OBS_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<[f32; ACT_DIM]> {
+        self.forward(obs, goals).into_iter().map(|o| deterministic_action(o.mean)).collect()
+    }
+
+    /// log pi(action | obs, g) under the tanh-squashed Gaussian for every goal g.
+    pub fn log_likelihood(&self, obs: &[f32; OBS_DIM], action: &[f32; ACT_DIM], goals: &[[f32; GOAL_DIM]]) -> Vec<f32> {
+        self.forward(&[*obs], goals).into_iter().map(|o| log_prob_of_action(o.mean, o.log_std, *action)).collect()
+    }
+
+    /// Both critics Q_e(obs, g, a) for each (obs, goal, action); `obs`/`actions` one or one per goal.
+    pub fn q_values(
+        &self,
+        obs: &[[f32; OBS_DIM]],
+        actions: &[[f32; ACT_DIM]],
+        goals: &[[f32; GOAL_DIM]],
+    ) -> Vec<[f32; N_CRITICS]> {
+        let n = goals.len();
+        if n == 0 {
+            return Vec::new();
+        }
+        assert!(actions.len() == n || actions.len() == 1, "actions must be one or one per goal");
+        let d = self.scaling.input_dim();
+        let x = self.features(obs, goals);
+        let mut xa = vec![0.0; n * (d + ACT_DIM)];
+        for i in 0..n {
+            xa[i * (d + ACT_DIM)..i * (d + ACT_DIM) + d].copy_from_slice(&x[i * d..(i + 1) * d]);
+            let a = if actions.len() == 1 { actions[0] } else { actions[i] };
+            xa[i * (d + ACT_DIM) + d..(i + 1) * (d + ACT_DIM)].copy_from_slice(&a);
+        }
+        let q = to_vec(self.critic.forward(tensor2(&xa, [n, d + ACT_DIM], &self.device))); // [E, n, 1]
+        (0..n).map(|i| std::array::from_fn(|e| q[e * n + i])).collect()
+    }
+
+    /// min_e Q_e(obs, g, a) for each goal.
+    pub fn q_min(&self, obs: &[[f32; OBS_DIM]], actions: &[[f32; ACT_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<f32> {
+        self.q_values(obs, actions, goals).into_iter().map(|q| q.iter().copied().fold(f32::INFINITY, f32::min)).collect()
+    }
+
+    /// Value estimate V(obs, g) = min_e Q_e(obs, g, tanh(mean(obs, g))) for each goal: the value of
+    /// acting deterministically (about -(discounted steps to the goal) with -1/0 rewards).
+    pub fn value(&self, obs: &[[f32; OBS_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<f32> {
+        let a = self.act(obs, goals);
+        self.q_min(obs, &a, goals)
+    }
+
+    /// Writes `actor.bpk`, `critic.bpk` and `policy.json` into `dir` (each atomically).
+    pub fn save(&self, dir: impl AsRef<Path>, meta: &PolicyMeta) -> Result<()> {
+        let dir = dir.as_ref();
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        save_module(self.actor.clone(), &dir.join("actor.bpk"))?;
+        save_module(self.critic.clone(), &dir.join("critic.bpk"))?;
+        write_json_atomic(&dir.join("policy.json"), meta)
+    }
+
+    /// Loads a policy saved by [`Policy::save`] (or exported by the trainer).
+    pub fn load(dir: impl AsRef<Path>) -> Result<(Self, PolicyMeta)> {
+        let dir = dir.as_ref();
+        let meta: PolicyMeta = read_json(&dir.join("policy.json"))?;
+        let template = Self::init(&meta.config, meta.scaling, 0);
+        let actor = load_module(template.actor, &dir.join("actor.bpk"))?;
+        let critic = load_module(template.critic, &dir.join("critic.bpk"))?;
+        Ok((Self { actor, critic, ..template }, meta))
+    }
+}
+
+/// Saves a module as burnpack through a temporary file and a rename.
+pub(crate) fn save_module<M: Module>(m: M, path: &Path) -> Result<()> {
+    let tmp = path.with_extension("bpk.tmp");
+    m.save_file(&tmp).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", tmp.display())))?;
+    // burnpack may append its extension; accept either name.
+    let written = if tmp.exists() { tmp.clone() } else { tmp.with_extension("tmp.bpk") };
+    std::fs::rename(&written, path).map_err(io_err(path))
+}
+
+/// Loads burnpack weights into `template` (its structure must match).
+pub(crate) fn load_module<M: Module>(template: M, path: &Path) -> Result<M> {
+    if !path.exists() {
+        return Err(LearnError::Checkpoint(format!("{} is missing", path.display())));
+    }
+    template.try_load_file(path).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
+}
+
+/// Writes JSON through a temporary file and a rename.
+pub(crate) fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+    write_atomic(path, text.as_bytes())
+}
+
+/// Writes bytes through a temporary file and a rename.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+pub(crate) fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    serde_json::from_str(&text).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
+}
