@@ -33,10 +33,15 @@ pub struct SimBench {
     /// Repetitions; the median is reported.
     #[arg(long, default_value_t = 5)]
     pub reps: usize,
-    /// The peer's MuJoCo timing script, run with python3 in the same invocation when it exists.
-    #[arg(long, default_value = "../shared/peer/env_speed.py")]
-    pub peer_script: PathBuf,
+    /// The MuJoCo timing script, run with python3 in the same invocation for the ratio. Default:
+    /// the peer's `../shared/peer/env_speed.py` if present, else ours,
+    /// `shared/sim/bench/mujoco_env_speed.py` (needs `pip install mujoco gymnasium-robotics`).
+    #[arg(long)]
+    pub peer_script: Option<PathBuf>,
 }
+
+/// MuJoCo timing scripts, in order of preference.
+const PEER_SCRIPTS: [&str; 2] = ["../shared/peer/env_speed.py", "shared/sim/bench/mujoco_env_speed.py"];
 
 pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
@@ -118,9 +123,12 @@ fn sim(b: &SimBench) -> anyhow::Result<()> {
         threaded,
         threaded / b.threads as f64
     );
-    match peer_steps_per_sec(&b.peer_script) {
+    let script = b.peer_script.clone().unwrap_or_else(|| {
+        PEER_SCRIPTS.iter().map(PathBuf::from).find(|p| p.is_file()).unwrap_or_else(|| PathBuf::from(PEER_SCRIPTS[0]))
+    });
+    match peer_steps_per_sec(&script) {
         Ok(peer) => {
-            println!("  MuJoCo peer ({})   {:>12.0} steps/s", b.peer_script.display(), peer);
+            println!("  MuJoCo PointMaze, one core   {:>12.0} steps/s ({})", peer, script.display());
             println!("  ratio, one world             {:>12.1}x", single / peer);
             println!("  ratio, batched per core      {:>12.1}x", batched_1 / peer);
         }

@@ -16,14 +16,13 @@ impl std::fmt::Display for Goal {
     }
 }
 
+fn syntax_error(input: &str, index: usize, item: &str, reason: String) -> CoreError {
+    CoreError::GoalSyntax { input: input.to_string(), index, item: item.to_string(), reason }
+}
+
 /// Parses `"x,y;x,y;..."` (world metres) and checks every goal lies in a free cell of `maze`.
 pub fn parse_goals(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
-    let syntax = |index, item: &str, reason: String| CoreError::GoalSyntax {
-        input: input.to_string(),
-        index,
-        item: item.to_string(),
-        reason,
-    };
+    let syntax = |index, item: &str, reason: String| syntax_error(input, index, item, reason);
     let mut out = Vec::new();
     for (i, item) in input.split(';').map(str::trim).enumerate() {
         if item.is_empty() {
@@ -48,12 +47,7 @@ pub fn parse_goals(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
 
 /// Parses `"4x4,7x3"` (gr_envs cells) into cell-centre goals, checking each cell is free.
 pub fn parse_goal_cells(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
-    let syntax = |index, item: &str, reason: String| CoreError::GoalSyntax {
-        input: input.to_string(),
-        index,
-        item: item.to_string(),
-        reason,
-    };
+    let syntax = |index, item: &str, reason: String| syntax_error(input, index, item, reason);
     let mut out = Vec::new();
     for (i, item) in input.split(',').map(str::trim).enumerate() {
         let Some((a, b)) = item.split_once(['x', 'X']) else {
