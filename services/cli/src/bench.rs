@@ -41,7 +41,10 @@ pub struct SimBench {
 }
 
 /// MuJoCo timing scripts, in order of preference.
-const PEER_SCRIPTS: [&str; 2] = ["../shared/peer/env_speed.py", "shared/sim/bench/mujoco_env_speed.py"];
+const PEER_SCRIPTS: [&str; 2] = [
+    "../shared/peer/env_speed.py",
+    "shared/sim/bench/mujoco_env_speed.py",
+];
 
 pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
@@ -51,7 +54,9 @@ pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
 
 fn random_actions(n: usize, seed: u64) -> Vec<[f32; 2]> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..n).map(|_| [rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0)]).collect()
+    (0..n)
+        .map(|_| [rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0)])
+        .collect()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -72,7 +77,13 @@ fn one_world(maze: &Maze, steps: usize, actions: &[[f32; 2]]) -> anyhow::Result<
     Ok(steps as f64 / t.elapsed().as_secs_f64())
 }
 
-fn batch(maze: &Maze, worlds: usize, steps: usize, actions: &[[f32; 2]], seed: u64) -> anyhow::Result<f64> {
+fn batch(
+    maze: &Maze,
+    worlds: usize,
+    steps: usize,
+    actions: &[[f32; 2]],
+    seed: u64,
+) -> anyhow::Result<f64> {
     let mut env = BatchEnv::new(maze, EnvConfig::default(), worlds, seed)?;
     env.reset_all();
     let mut buf = vec![[0.0f32; 2]; worlds];
@@ -88,14 +99,22 @@ fn batch(maze: &Maze, worlds: usize, steps: usize, actions: &[[f32; 2]], seed: u
 
 fn sim(b: &SimBench) -> anyhow::Result<()> {
     if b.worlds == 0 || b.threads == 0 || b.steps == 0 || b.reps == 0 {
-        return Err(input("--worlds, --threads, --steps and --reps must be at least 1"));
+        return Err(input(
+            "--worlds, --threads, --steps and --reps must be at least 1",
+        ));
     }
     let maze = Maze::load(&b.map).map_err(input)?;
     let actions = random_actions(1 << 16, 7);
-    let single = median((0..b.reps).map(|_| one_world(&maze, b.steps, &actions)).collect::<anyhow::Result<_>>()?);
+    let single = median(
+        (0..b.reps)
+            .map(|_| one_world(&maze, b.steps, &actions))
+            .collect::<anyhow::Result<_>>()?,
+    );
     let per_batch_steps = (b.steps / b.worlds).max(100);
     let batched_1 = median(
-        (0..b.reps).map(|_| batch(&maze, b.worlds, per_batch_steps, &actions, 3)).collect::<anyhow::Result<_>>()?,
+        (0..b.reps)
+            .map(|_| batch(&maze, b.worlds, per_batch_steps, &actions, 3))
+            .collect::<anyhow::Result<_>>()?,
     );
     let mut threaded = Vec::new();
     for _ in 0..b.reps {
@@ -107,15 +126,24 @@ fn sim(b: &SimBench) -> anyhow::Result<()> {
                     s.spawn(move || batch(maze, b.worlds, per_batch_steps, actions, 10 + i as u64))
                 })
                 .collect();
-            hs.into_iter().map(|h| h.join().expect("bench thread panicked")).collect()
+            hs.into_iter()
+                .map(|h| h.join().expect("bench thread panicked"))
+                .collect()
         });
         total?;
         threaded.push((b.threads * b.worlds * per_batch_steps) as f64 / t.elapsed().as_secs_f64());
     }
     let threaded = median(threaded);
-    println!("gdgr bench sim: map {}, random actions, median of {} runs", maze.name(), b.reps);
+    println!(
+        "gdgr bench sim: map {}, random actions, median of {} runs",
+        maze.name(),
+        b.reps
+    );
     println!("  one world, one core          {:>12.0} steps/s", single);
-    println!("  {:>3} worlds, one core         {:>12.0} steps/s", b.worlds, batched_1);
+    println!(
+        "  {:>3} worlds, one core         {:>12.0} steps/s",
+        b.worlds, batched_1
+    );
     println!(
         "  {:>3} worlds x {} threads       {:>12.0} steps/s ({:.0} per core)",
         b.worlds,
@@ -124,11 +152,19 @@ fn sim(b: &SimBench) -> anyhow::Result<()> {
         threaded / b.threads as f64
     );
     let script = b.peer_script.clone().unwrap_or_else(|| {
-        PEER_SCRIPTS.iter().map(PathBuf::from).find(|p| p.is_file()).unwrap_or_else(|| PathBuf::from(PEER_SCRIPTS[0]))
+        PEER_SCRIPTS
+            .iter()
+            .map(PathBuf::from)
+            .find(|p| p.is_file())
+            .unwrap_or_else(|| PathBuf::from(PEER_SCRIPTS[0]))
     });
     match peer_steps_per_sec(&script) {
         Ok(peer) => {
-            println!("  MuJoCo PointMaze, one core   {:>12.0} steps/s ({})", peer, script.display());
+            println!(
+                "  MuJoCo PointMaze, one core   {:>12.0} steps/s ({})",
+                peer,
+                script.display()
+            );
             println!("  ratio, one world             {:>12.1}x", single / peer);
             println!("  ratio, batched per core      {:>12.1}x", batched_1 / peer);
         }
@@ -148,20 +184,31 @@ fn peer_steps_per_sec(script: &std::path::Path) -> Result<f64, String> {
         .map_err(|e| format!("running python3 {}: {e}", script.display()))?;
     if !out.status.success() {
         let err = String::from_utf8_lossy(&out.stderr);
-        return Err(format!("{} failed: {}", script.display(), err.lines().last().unwrap_or("")));
+        return Err(format!(
+            "{} failed: {}",
+            script.display(),
+            err.lines().last().unwrap_or("")
+        ));
     }
     let text = String::from_utf8_lossy(&out.stdout);
     text.lines()
         .filter(|l| l.contains("steps/s"))
         .filter_map(|l| {
             let head = &l[..l.find("steps/s")?];
-            head.split(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e' || c == '-' || c == '_'))
-                .filter(|t| !t.is_empty())
-                .last()?
-                .replace('_', "")
-                .parse::<f64>()
-                .ok()
+            head.split(|c: char| {
+                !(c.is_ascii_digit() || c == '.' || c == 'e' || c == '-' || c == '_')
+            })
+            .filter(|t| !t.is_empty())
+            .last()?
+            .replace('_', "")
+            .parse::<f64>()
+            .ok()
         })
         .last()
-        .ok_or_else(|| format!("no \"N steps/s\" line in the output of {}", script.display()))
+        .ok_or_else(|| {
+            format!(
+                "no \"N steps/s\" line in the output of {}",
+                script.display()
+            )
+        })
 }

@@ -28,7 +28,11 @@ pub fn report(result: anyhow::Result<()>) -> ExitCode {
             for cause in e.chain().skip(1) {
                 eprintln!("  caused by: {cause}");
             }
-            let code = if e.chain().any(|c| c.downcast_ref::<InputError>().is_some()) { INPUT } else { FAILURE };
+            let code = if e.chain().any(|c| c.downcast_ref::<InputError>().is_some()) {
+                INPUT
+            } else {
+                FAILURE
+            };
             ExitCode::from(code)
         }
     }

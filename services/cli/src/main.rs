@@ -6,6 +6,7 @@
 mod bench;
 mod exit;
 mod logging;
+mod recognize;
 mod sim;
 mod store;
 mod train;
@@ -44,6 +45,9 @@ enum Command {
     /// Policies: evaluation.
     #[command(subcommand)]
     Policy(train::PolicyCommand),
+    /// Recognise the goal of an observed agent from an observation file (offline; one online
+    /// update per observation, as the live recognizer does).
+    Recognize(recognize::RecognizeArgs),
     /// The information-state store (sled): inspect, check, migrate.
     #[command(subcommand)]
     Store(store::StoreCommand),
@@ -63,6 +67,7 @@ fn main() -> ExitCode {
         Command::Sim(cmd) => sim::dispatch(cmd),
         Command::Train(args) => train::train(&args),
         Command::Policy(cmd) => train::policy(cmd),
+        Command::Recognize(args) => recognize::recognize(&args),
         Command::Store(cmd) => store::dispatch(cmd),
         Command::Bench(cmd) => bench::dispatch(cmd),
     };

@@ -43,6 +43,10 @@ pub struct DemoArgs {
     /// Folder for the SVG (created if missing).
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
+    /// Also write the trace as an observation CSV (`t,x,y,vx,vy,ax,ay`: the state before each
+    /// action), the input format of `gdgr recognize` and `gdgr feed`.
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -70,10 +74,14 @@ pub fn load_maze(spec: &str) -> anyhow::Result<Maze> {
 }
 
 fn one_cell(maze: &Maze, spec: &str, what: &str) -> anyhow::Result<[f32; 2]> {
-    let goals = gdgr_core::parse_goal_cells(spec, maze).map_err(|e| input(format!("--{what}: {e}")))?;
+    let goals =
+        gdgr_core::parse_goal_cells(spec, maze).map_err(|e| input(format!("--{what}: {e}")))?;
     match goals.as_slice() {
         [g] => Ok(g.0),
-        _ => Err(input(format!("--{what} takes one cell, got {}", goals.len()))),
+        _ => Err(input(format!(
+            "--{what} takes one cell, got {}",
+            goals.len()
+        ))),
     }
 }
 
@@ -88,15 +96,20 @@ pub fn demo(a: &DemoArgs) -> anyhow::Result<()> {
         ..EnvConfig::default()
     };
     let mut env = PointMazeEnv::new(&maze, cfg, a.seed).map_err(input)?;
-    let params = ExpertParams { noise_std: a.noise, ..ExpertParams::default() };
+    let params = ExpertParams {
+        noise_std: a.noise,
+        ..ExpertParams::default()
+    };
     let mut expert = Expert::new(&maze, goal, params, a.seed).map_err(input)?;
     let t0 = Instant::now();
     let mut obs = env.reset();
     let start_actual = [obs.observation[0], obs.observation[1]];
     let mut traj = vec![start_actual];
+    let mut rows: Vec<([f32; 4], [f32; 2])> = Vec::new();
     let (mut ret, mut success, mut steps, mut length) = (0.0f32, false, 0u32, 0.0f32);
     loop {
         let act = expert.act(obs.observation);
+        rows.push((obs.observation, act));
         let r = env.step(act)?;
         let p = [r.obs.observation[0], r.obs.observation[1]];
         let q = traj.last().copied().unwrap_or(p);
@@ -113,38 +126,105 @@ pub fn demo(a: &DemoArgs) -> anyhow::Result<()> {
     let wall = t0.elapsed();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let svg = a.out.join("demo.svg");
-    let title = format!("{}: expert {} -> {}", maze.name(), a.start_cell, a.goal_cell);
+    let title = format!(
+        "{}: expert {} -> {}",
+        maze.name(),
+        a.start_cell,
+        a.goal_cell
+    );
     gdgr_plot::maze_svg(
         &svg,
         &maze,
         &title,
-        &[gdgr_plot::Marker { at: goal, label: "goal" }],
+        &[gdgr_plot::Marker {
+            at: goal,
+            label: "goal",
+        }],
         Some(start_actual),
-        &[gdgr_plot::Path2 { points: &traj, label: "expert" }],
+        &[gdgr_plot::Path2 {
+            points: &traj,
+            label: "expert",
+        }],
     )?;
+    if let Some(path) = &a.trace {
+        write_trace(path, &rows)?;
+    }
     let last = traj.last().copied().unwrap_or(start_actual);
     let dist = ((last[0] - goal[0]).powi(2) + (last[1] - goal[1]).powi(2)).sqrt();
     println!("gdgr simulator demo");
-    println!("  map            {} ({}x{})", maze.name(), maze.width(), maze.height());
-    println!("  start          cell {} -> ({:.3}, {:.3}) after reset noise", a.start_cell, start_actual[0], start_actual[1]);
-    println!("  goal           cell {} -> ({:.3}, {:.3})", a.goal_cell, goal[0], goal[1]);
-    println!("  agent          expert controller, action noise {}", a.noise);
-    println!("  outcome        {}", if success { "reached the goal" } else { "did not reach the goal" });
-    println!("  steps          {steps} ({:.2} s simulated)", steps as f32 * gdgr_core::consts::DT);
+    println!(
+        "  map            {} ({}x{})",
+        maze.name(),
+        maze.width(),
+        maze.height()
+    );
+    println!(
+        "  start          cell {} -> ({:.3}, {:.3}) after reset noise",
+        a.start_cell, start_actual[0], start_actual[1]
+    );
+    println!(
+        "  goal           cell {} -> ({:.3}, {:.3})",
+        a.goal_cell, goal[0], goal[1]
+    );
+    println!(
+        "  agent          expert controller, action noise {}",
+        a.noise
+    );
+    println!(
+        "  outcome        {}",
+        if success {
+            "reached the goal"
+        } else {
+            "did not reach the goal"
+        }
+    );
+    println!(
+        "  steps          {steps} ({:.2} s simulated)",
+        steps as f32 * gdgr_core::consts::DT
+    );
     println!("  return         {ret}");
     println!("  path length    {length:.2} m");
     println!("  final distance {dist:.3} m");
     println!("  wall time      {:.2} ms", wall.as_secs_f64() * 1e3);
     println!("  figure         {}", svg.display());
-    if success { Ok(()) } else { Err(anyhow::anyhow!("the expert did not reach the goal in {steps} steps")) }
+    if success {
+        Ok(())
+    } else {
+        Err(anyhow::anyhow!(
+            "the expert did not reach the goal in {steps} steps"
+        ))
+    }
+}
+
+fn write_trace(path: &std::path::Path, rows: &[([f32; 4], [f32; 2])]) -> anyhow::Result<()> {
+    let mut w =
+        csv::Writer::from_path(path).with_context(|| format!("writing {}", path.display()))?;
+    w.write_record(["t", "x", "y", "vx", "vy", "ax", "ay"])?;
+    for (t, (s, a)) in rows.iter().enumerate() {
+        let mut rec = vec![t.to_string()];
+        rec.extend(s.iter().chain(a.iter()).map(|v| v.to_string()));
+        w.write_record(&rec)?;
+    }
+    w.flush()
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
 }
 
 fn replay_cmd(a: &ReplayArgs) -> anyhow::Result<()> {
     let maze = load_maze(&a.map)?;
     let rows = replay::read_csv(&a.input).map_err(input)?;
-    let out = replay::replay(&maze, &rows).map_err(|e| input(format!("{}: {e}", a.input.display())))?;
+    let out =
+        replay::replay(&maze, &rows).map_err(|e| input(format!("{}: {e}", a.input.display())))?;
     replay::write_csv(&a.output, &out)?;
-    let seqs = out.iter().map(|r| r.seq).collect::<std::collections::BTreeSet<_>>().len();
-    println!("replayed {} rows in {seqs} sequences -> {}", out.len(), a.output.display());
+    let seqs = out
+        .iter()
+        .map(|r| r.seq)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    println!(
+        "replayed {} rows in {seqs} sequences -> {}",
+        out.len(),
+        a.output.display()
+    );
     Ok(())
 }

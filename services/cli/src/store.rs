@@ -52,7 +52,11 @@ pub fn dispatch(cmd: StoreCommand) -> anyhow::Result<()> {
             let dir = gdgr_store::state_dir(a.state.as_deref());
             let report = Store::check(&dir)?;
             println!("{report}");
-            if report.is_ok() { Ok(()) } else { anyhow::bail!("the store at {} is damaged (see above)", dir.display()) }
+            if report.is_ok() {
+                Ok(())
+            } else {
+                anyhow::bail!("the store at {} is damaged (see above)", dir.display())
+            }
         }
         StoreCommand::Migrate(a) => {
             let dir = gdgr_store::state_dir(a.state.as_deref());

@@ -81,7 +81,9 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             "multi-process training (simulator and learner services) is not built yet: pass --inline to train in this process",
         ));
     }
-    let resumable = gdgr_learn::trainer::list_checkpoints(&a.out).map(|c| !c.is_empty()).unwrap_or(false);
+    let resumable = gdgr_learn::trainer::list_checkpoints(&a.out)
+        .map(|c| !c.is_empty())
+        .unwrap_or(false);
     let mut trainer = if resumable {
         eprintln!("resuming {} from its newest checkpoint", a.out.display());
         Trainer::resume(&a.out).with_context(|| format!("resuming {}", a.out.display()))?
@@ -96,11 +98,15 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         let mut env = EnvConfig::default();
         if let Some(g) = &a.goal {
             let goals = gdgr_core::parse_goals(g, &maze).map_err(input)?;
-            let [goal] = goals.as_slice() else { return Err(input("--goal takes one goal \"x,y\"")) };
+            let [goal] = goals.as_slice() else {
+                return Err(input("--goal takes one goal \"x,y\""));
+            };
             env.goal = GoalMode::Fixed(goal.0);
         }
         let command = std::env::args().collect::<Vec<_>>().join(" ");
-        Trainer::new(cfg, maze, env, a.seed)?.with_command(command).with_run_dir(&a.out)?
+        Trainer::new(cfg, maze, env, a.seed)?
+            .with_command(command)
+            .with_run_dir(&a.out)?
     };
     let bar = ProgressBar::new(a.updates);
     bar.set_style(
@@ -116,15 +122,30 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         let n = (a.updates - trainer.updates()).min(eval_every - trainer.updates() % eval_every);
         trainer.run_updates(n, &mut |p| {
             bar.set_position(p.updates);
-            let eval = p.eval.map(|e| format!(", eval success {:.2}", e.success_rate)).unwrap_or_default();
-            bar.set_message(format!("{:.0} u/s, train success {:.2}{eval}", p.updates_per_sec, p.train_success_rate));
+            let eval = p
+                .eval
+                .map(|e| format!(", eval success {:.2}", e.success_rate))
+                .unwrap_or_default();
+            bar.set_message(format!(
+                "{:.0} u/s, train success {:.2}{eval}",
+                p.updates_per_sec, p.train_success_rate
+            ));
             if p.event == Event::Evaluated {
-                tracing::info!(updates = p.updates, success = p.eval.map(|e| e.success_rate), "evaluated");
+                tracing::info!(
+                    updates = p.updates,
+                    success = p.eval.map(|e| e.success_rate),
+                    "evaluated"
+                );
             }
         })?;
         reached = a.until_success > 0.0
-            && trainer.latest_eval().is_some_and(|e| e.success_rate >= a.until_success)
-            && trainer.curve().last().is_some_and(|c| c.updates == trainer.updates());
+            && trainer
+                .latest_eval()
+                .is_some_and(|e| e.success_rate >= a.until_success)
+            && trainer
+                .curve()
+                .last()
+                .is_some_and(|c| c.updates == trainer.updates());
     }
     bar.finish();
     trainer.checkpoint()?;
@@ -136,12 +157,19 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         a.out.display()
     );
     if let Some(e) = trainer.latest_eval() {
-        println!("latest evaluation: success {:.3}, mean return {:.1}, mean steps {:.1}", e.success_rate, e.mean_return, e.mean_steps);
+        println!(
+            "latest evaluation: success {:.3}, mean return {:.1}, mean steps {:.1}",
+            e.success_rate, e.mean_return, e.mean_steps
+        );
     }
     if let Some(dir) = &a.export {
         let e = trainer.evaluate_with(200, trainer.cfg.eval_seed)?;
         trainer.export_policy(dir, Some(e))?;
-        println!("exported to {} (200-pair evaluation: success {:.3})", dir.display(), e.success_rate);
+        println!(
+            "exported to {} (200-pair evaluation: success {:.3})",
+            dir.display(),
+            e.success_rate
+        );
     }
     Ok(())
 }
@@ -150,13 +178,19 @@ fn write_curve_svg(dir: &Path, curve: &[gdgr_learn::CurvePoint]) -> anyhow::Resu
     if curve.is_empty() {
         return Ok(());
     }
-    let success: Vec<(f64, f64)> = curve.iter().map(|c| (c.updates as f64, f64::from(c.success_rate))).collect();
+    let success: Vec<(f64, f64)> = curve
+        .iter()
+        .map(|c| (c.updates as f64, f64::from(c.success_rate)))
+        .collect();
     gdgr_plot::line_chart_svg(
         &dir.join("curve.svg"),
         "goal-conditioned SAC+HER: evaluation success",
         "gradient updates",
         "success rate",
-        &[gdgr_plot::Series { name: "success rate", points: &success }],
+        &[gdgr_plot::Series {
+            name: "success rate",
+            points: &success,
+        }],
         Some((0.0, 1.0)),
     )?;
     Ok(())
@@ -173,9 +207,12 @@ fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         return Err(input("--episodes must be at least 1"));
     }
     let maze = Maze::load(&a.map).map_err(input)?;
-    let (policy, meta) =
-        Policy::load(&a.policy).map_err(|e| input(format!("loading the policy in {}: {e}", a.policy.display())))?;
-    let env = EnvConfig { goal: GoalMode::Random, ..meta.env.clone() };
+    let (policy, meta) = Policy::load(&a.policy)
+        .map_err(|e| input(format!("loading the policy in {}: {e}", a.policy.display())))?;
+    let env = EnvConfig {
+        goal: GoalMode::Random,
+        ..meta.env.clone()
+    };
     meta.check_matches(&maze, &env).map_err(input)?;
     let t = std::time::Instant::now();
     let r = evaluate(&policy, &maze, &env, a.episodes, a.seed)?;
@@ -194,7 +231,13 @@ fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         });
         println!("{v}");
     } else {
-        println!("policy {} on {} ({} episodes, seed {})", a.policy.display(), maze.name(), r.episodes, a.seed);
+        println!(
+            "policy {} on {} ({} episodes, seed {})",
+            a.policy.display(),
+            maze.name(),
+            r.episodes,
+            a.seed
+        );
         println!("  success rate        {:.3}", r.success_rate);
         println!("  mean steps          {:.1}", r.mean_steps);
         match r.mean_steps_to_goal {

@@ -9,10 +9,10 @@
 
 pub mod bench;
 pub mod config;
-mod devsim;
 pub mod dist;
 pub mod error;
 pub mod eval;
+pub mod goal_model;
 pub mod her;
 pub mod nets;
 pub mod policy;
@@ -22,10 +22,11 @@ pub mod trainer;
 /// The simulator the trainer and evaluation run on.
 pub(crate) use gdgr_sim as sim;
 
-pub use bench::{bench_config, bench_updates};
+pub use bench::{BenchReport, bench_config, bench_detailed, bench_updates};
 pub use config::{HerStrategy, LearnerConfig};
 pub use error::{LearnError, Result};
 pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summarize};
+pub use goal_model::PolicyGoalModel;
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};
 pub use trainer::{CurvePoint, Event, Progress, Trainer};

@@ -1,0 +1,173 @@
+//! `gdgr recognize`: RecognitionInferencePhase offline over an observation file, one update per
+//! observation, exactly as the live recognizer will run it.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+use gdgr_core::{EnvConfig, Goal, GoalMode, Maze};
+use gdgr_learn::{Policy, PolicyGoalModel};
+use gdgr_recognize::{
+    ExpertModel, ExpertModelConfig, GoalModel, Recognizer, RecognizerConfig, read_observations_csv,
+};
+
+use crate::exit::input;
+use crate::train::SHIPPED_POLICY_DIR;
+
+#[derive(Args, Debug)]
+pub struct RecognizeArgs {
+    /// Maze the observations were recorded in.
+    #[arg(long, default_value = "four_rooms")]
+    pub map: String,
+    /// Candidate goals in world metres, "x,y;x,y;...".
+    #[arg(
+        long,
+        conflicts_with = "goal_cells",
+        required_unless_present = "goal_cells"
+    )]
+    pub goals: Option<String>,
+    /// Candidate goals as gr_envs cells (column x, row y), "4x4,7x3,...".
+    #[arg(long)]
+    pub goal_cells: Option<String>,
+    /// CSV with a header: `t` (optional step index; gaps allowed), `x,y,vx,vy` (state), `ax,ay`
+    /// (action, optional), world metres in the Gymnasium-Robotics PointMaze frame.
+    #[arg(long)]
+    pub observations: PathBuf,
+    /// Which goal-conditioned model scores the candidates.
+    #[arg(long, value_enum, default_value_t = ModelKind::Policy)]
+    pub model: ModelKind,
+    /// Policy folder for `--model policy` (the shipped policy by default).
+    #[arg(long, default_value = SHIPPED_POLICY_DIR)]
+    pub policy: PathBuf,
+    /// Action noise the expert model assumes, for `--model expert`.
+    #[arg(long, default_value_t = 0.1)]
+    pub expert_noise: f32,
+    /// Print one JSON object: goal_index (0-based, in the order given), posterior, ranking, ...
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelKind {
+    /// The goal-conditioned SAC policy conditioned on each candidate goal.
+    Policy,
+    /// The expert controller (path planner + PD) with Gaussian noise: the true model of expert traces.
+    Expert,
+}
+
+pub fn goals_from(
+    maze: &Maze,
+    goals: Option<&str>,
+    cells: Option<&str>,
+) -> anyhow::Result<Vec<Goal>> {
+    let g = match (goals, cells) {
+        (Some(g), None) => {
+            gdgr_core::parse_goals(g, maze).map_err(|e| input(format!("--goals: {e}")))?
+        }
+        (None, Some(c)) => {
+            gdgr_core::parse_goal_cells(c, maze).map_err(|e| input(format!("--goal-cells: {e}")))?
+        }
+        _ => {
+            return Err(input(
+                "give the candidate goals with either --goals or --goal-cells",
+            ));
+        }
+    };
+    if g.len() < 2 {
+        return Err(input(format!(
+            "recognition needs at least 2 candidate goals, got {}",
+            g.len()
+        )));
+    }
+    Ok(g)
+}
+
+/// Builds the chosen model for `goals` in `maze`.
+pub fn build_model(
+    kind: ModelKind,
+    maze: &Maze,
+    goals: &[Goal],
+    policy_dir: &std::path::Path,
+    noise: f32,
+) -> anyhow::Result<Box<dyn GoalModel>> {
+    Ok(match kind {
+        ModelKind::Policy => {
+            let (policy, meta) = Policy::load(policy_dir).map_err(|e| {
+                input(format!(
+                    "loading the policy in {}: {e}",
+                    policy_dir.display()
+                ))
+            })?;
+            let env = EnvConfig {
+                goal: GoalMode::Random,
+                ..meta.env.clone()
+            };
+            meta.check_matches(maze, &env).map_err(input)?;
+            Box::new(PolicyGoalModel::new(policy, &meta, maze.clone()))
+        }
+        ModelKind::Expert => {
+            let cfg = ExpertModelConfig {
+                noise_std: noise,
+                ..ExpertModelConfig::default()
+            };
+            Box::new(ExpertModel::new(maze, goals, cfg).map_err(input)?)
+        }
+    })
+}
+
+pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
+    let maze = Maze::load(&a.map).map_err(input)?;
+    let goals = goals_from(&maze, a.goals.as_deref(), a.goal_cells.as_deref())?;
+    let obs = read_observations_csv(&a.observations).map_err(input)?;
+    let model = build_model(a.model, &maze, &goals, &a.policy, a.expert_noise)?;
+    let mut rec =
+        Recognizer::for_maze(&maze, &goals, RecognizerConfig::default()).map_err(input)?;
+    let t = std::time::Instant::now();
+    let mut skipped = 0usize;
+    for o in obs.iter().copied() {
+        if let Err(e) = rec.observe(model.as_ref(), o) {
+            tracing::warn!(error = %e, "observation skipped");
+            skipped += 1;
+        }
+    }
+    let micros = t.elapsed().as_secs_f64() * 1e6 / obs.len().max(1) as f64;
+    if rec.n_observations() == 0 {
+        return Err(input(format!(
+            "{}: no usable observation ({skipped} skipped)",
+            a.observations.display()
+        )));
+    }
+    if a.json {
+        let v = serde_json::json!({
+            "goal_index": rec.argmax(),
+            "goal": goals[rec.argmax()].0,
+            "posterior": rec.posterior(),
+            "ranking": rec.ranking(),
+            "entropy": rec.entropy(),
+            "observations": rec.n_observations(),
+            "skipped": skipped,
+            "model": model.name(),
+            "micros_per_observation": micros,
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "{} observations ({skipped} skipped), model {}, {micros:.0} us per observation",
+            rec.n_observations(),
+            model.name()
+        );
+        println!(
+            "{:>4}  {:>16}  {:>9}  {:>4}",
+            "goal", "position", "posterior", "rank"
+        );
+        for (rank, &i) in rec.ranking().iter().enumerate() {
+            println!(
+                "{i:>4}  {:>16}  {:>9.4}  {:>4}",
+                goals[i].to_string(),
+                rec.posterior()[i],
+                rank + 1
+            );
+        }
+        println!("recognised goal: {} {}", rec.argmax(), goals[rec.argmax()]);
+    }
+    Ok(())
+}

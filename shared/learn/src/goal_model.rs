@@ -1,0 +1,103 @@
+//! The learned policy as the recognizer's [`GoalModel`]: one batched actor (and critic) forward
+//! pass over all candidate goals per observation.
+
+use gdgr_core::Maze;
+use gdgr_recognize::math::tanh_gaussian_log_lik;
+use gdgr_recognize::model::{GoalModel, ModelError, discounted_value_to_steps};
+
+use crate::policy::{Policy, PolicyMeta};
+
+/// Actions within this distance of +-1 are scored by the mass of the bound region (a policy that
+/// saturates puts finite probability there; the density alone would be infinite or zero).
+pub const BOUND_TOLERANCE: f64 = 1e-3;
+
+/// A GC policy conditioned on each candidate goal in turn.
+pub struct PolicyGoalModel {
+    policy: Policy,
+    maze: Maze,
+    gamma: f32,
+    max_steps: f32,
+}
+
+impl PolicyGoalModel {
+    /// `maze` must be the one the policy was trained on (checked by the caller with
+    /// [`PolicyMeta::check_matches`]).
+    pub fn new(policy: Policy, meta: &PolicyMeta, maze: Maze) -> Self {
+        Self {
+            policy,
+            maze,
+            gamma: meta.config.gamma,
+            max_steps: meta.env.max_episode_steps as f32,
+        }
+    }
+
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+}
+
+fn check_len(what: &'static str, got: usize, goals: usize) -> Result<(), ModelError> {
+    if got == goals {
+        Ok(())
+    } else {
+        Err(ModelError::OutputLength { what, got, goals })
+    }
+}
+
+impl GoalModel for PolicyGoalModel {
+    fn action_log_likelihood(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        check_len("action log-likelihood", out.len(), goals.len())?;
+        for (o, a) in out.iter_mut().zip(self.policy.forward(&[obs], goals)) {
+            *o = tanh_gaussian_log_lik(a.mean, a.log_std, action, BOUND_TOLERANCE) as f32;
+        }
+        Ok(())
+    }
+
+    fn value(&self, obs: [f32; 4], goals: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {
+        check_len("value", out.len(), goals.len())?;
+        for (o, v) in out.iter_mut().zip(self.policy.value(&[obs], goals)) {
+            *o = discounted_value_to_steps(v, self.gamma, self.max_steps);
+        }
+        Ok(())
+    }
+
+    fn mean_action(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), ModelError> {
+        check_len("mean action", out.len(), goals.len())?;
+        for (o, a) in out.iter_mut().zip(self.policy.act(&[obs], goals)) {
+            *o = a;
+        }
+        Ok(())
+    }
+
+    fn action_spread(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), ModelError> {
+        check_len("action spread", out.len(), goals.len())?;
+        for (o, a) in out.iter_mut().zip(self.policy.forward(&[obs], goals)) {
+            *o = [a.log_std[0].exp(), a.log_std[1].exp()];
+        }
+        Ok(())
+    }
+
+    fn name(&self) -> &str {
+        "gc-policy"
+    }
+
+    fn maze(&self) -> Option<&Maze> {
+        Some(&self.maze)
+    }
+}
