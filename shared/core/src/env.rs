@@ -64,11 +64,17 @@ impl EnvConfig {
         if !(self.success_threshold.is_finite() && self.success_threshold > 0.0) {
             return Err(CoreError::Invalid {
                 what: "success_threshold",
-                reason: format!("must be a positive number of metres, got {}", self.success_threshold),
+                reason: format!(
+                    "must be a positive number of metres, got {}",
+                    self.success_threshold
+                ),
             });
         }
         if self.max_episode_steps == 0 {
-            return Err(CoreError::Invalid { what: "max_episode_steps", reason: "must be at least 1".into() });
+            return Err(CoreError::Invalid {
+                what: "max_episode_steps",
+                reason: "must be at least 1".into(),
+            });
         }
         if !(self.reset_noise.is_finite() && (0.0..0.5).contains(&self.reset_noise)) {
             return Err(CoreError::Invalid {
@@ -87,7 +93,11 @@ impl EnvConfig {
 
     /// Sparse reward for a position at `distance` from the goal.
     pub fn reward(&self, distance: f32) -> f32 {
-        if distance <= self.success_threshold { REWARD_SUCCESS } else { REWARD_STEP }
+        if distance <= self.success_threshold {
+            REWARD_SUCCESS
+        } else {
+            REWARD_STEP
+        }
     }
 }
 
@@ -120,11 +130,30 @@ mod tests {
     #[test]
     fn bad_settings_are_named() {
         let m = Maze::builtin("four_rooms").unwrap();
-        let e = EnvConfig { success_threshold: f32::NAN, ..Default::default() };
-        assert!(e.validate(&m).unwrap_err().to_string().contains("success_threshold"));
-        let e = EnvConfig { goal: GoalMode::Fixed([0.0, 4.0]), ..Default::default() };
-        assert!(e.validate(&m).unwrap_err().to_string().contains("inside a wall"));
-        let e = EnvConfig { max_episode_steps: 0, ..Default::default() };
+        let e = EnvConfig {
+            success_threshold: f32::NAN,
+            ..Default::default()
+        };
+        assert!(
+            e.validate(&m)
+                .unwrap_err()
+                .to_string()
+                .contains("success_threshold")
+        );
+        let e = EnvConfig {
+            goal: GoalMode::Fixed([0.0, 4.0]),
+            ..Default::default()
+        };
+        assert!(
+            e.validate(&m)
+                .unwrap_err()
+                .to_string()
+                .contains("inside a wall")
+        );
+        let e = EnvConfig {
+            max_episode_steps: 0,
+            ..Default::default()
+        };
         assert!(e.validate(&m).is_err());
     }
 
@@ -135,6 +164,15 @@ mod tests {
         let h = dynamics_hash(&m, &e);
         assert_eq!(h, dynamics_hash(&m, &e.clone()));
         assert_ne!(h, dynamics_hash(&Maze::builtin("empty").unwrap(), &e));
-        assert_ne!(h, dynamics_hash(&m, &EnvConfig { success_threshold: 0.5, ..e }));
+        assert_ne!(
+            h,
+            dynamics_hash(
+                &m,
+                &EnvConfig {
+                    success_threshold: 0.5,
+                    ..e
+                }
+            )
+        );
     }
 }

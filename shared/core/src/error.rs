@@ -5,22 +5,48 @@ use std::path::PathBuf;
 pub enum CoreError {
     #[error("maze {name}: {reason}")]
     Maze { name: String, reason: String },
-    #[error("maze {name}: line {line}, column {column}: unknown character {ch:?} (use '#' for a wall, '.' for a free cell)")]
-    MazeChar { name: String, line: usize, column: usize, ch: char },
-    #[error("unknown maze {0:?}: built in are four_rooms, obstacles, empty; or give a path to an ASCII map file")]
+    #[error(
+        "maze {name}: line {line}, column {column}: unknown character {ch:?} (use '#' for a wall, '.' for a free cell)"
+    )]
+    MazeChar {
+        name: String,
+        line: usize,
+        column: usize,
+        ch: char,
+    },
+    #[error(
+        "unknown maze {0:?}: built in are four_rooms, obstacles, empty; or give a path to an ASCII map file"
+    )]
     UnknownMaze(String),
     #[error("reading maze file {path}: {source}")]
-    MazeFile { path: PathBuf, source: std::io::Error },
+    MazeFile {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{what} ({x}, {y}) is {why} in maze {maze}")]
-    BadPoint { what: &'static str, x: f32, y: f32, why: &'static str, maze: String },
+    BadPoint {
+        what: &'static str,
+        x: f32,
+        y: f32,
+        why: &'static str,
+        maze: String,
+    },
     #[error("goal list {input:?}: item {index} ({item:?}): {reason}")]
-    GoalSyntax { input: String, index: usize, item: String, reason: String },
+    GoalSyntax {
+        input: String,
+        index: usize,
+        item: String,
+        reason: String,
+    },
     #[error("{what} must be finite, got {value}")]
     NotFinite { what: &'static str, value: f32 },
     #[error("{what}: {reason}")]
     Invalid { what: &'static str, reason: String },
     #[error("config {path}: {source}")]
-    Config { path: PathBuf, source: Box<toml::de::Error> },
+    Config {
+        path: PathBuf,
+        source: Box<toml::de::Error>,
+    },
 }
 
 pub type Result<T, E = CoreError> = std::result::Result<T, E>;

@@ -90,8 +90,11 @@ const EMPTY: &str = "\
 ";
 
 /// The built-in maps, by name.
-pub const BUILTIN_MAZES: [(&str, &str); 3] =
-    [("four_rooms", FOUR_ROOMS), ("obstacles", OBSTACLES), ("empty", EMPTY)];
+pub const BUILTIN_MAZES: [(&str, &str); 3] = [
+    ("four_rooms", FOUR_ROOMS),
+    ("obstacles", OBSTACLES),
+    ("empty", EMPTY),
+];
 
 /// Folder searched for `NAME.txt` when a maze name is neither built in nor a path.
 pub const MAZE_DIR: &str = "config/mazes";
@@ -110,14 +113,20 @@ impl Maze {
     /// Parses an ASCII map: `#` wall, `.` free, one line per row, all rows of equal length.
     /// Blank lines at the start or end and trailing white space are ignored.
     pub fn parse(name: &str, text: &str) -> Result<Self> {
-        let err = |reason: String| CoreError::Maze { name: name.to_string(), reason };
+        let err = |reason: String| CoreError::Maze {
+            name: name.to_string(),
+            reason,
+        };
         let lines: Vec<(usize, &str)> = text
             .lines()
             .enumerate()
             .map(|(i, l)| (i + 1, l.trim_end()))
             .skip_while(|(_, l)| l.is_empty())
             .collect();
-        let last = lines.iter().rposition(|(_, l)| !l.is_empty()).map_or(0, |i| i + 1);
+        let last = lines
+            .iter()
+            .rposition(|(_, l)| !l.is_empty())
+            .map_or(0, |i| i + 1);
         let lines = &lines[..last];
         if lines.is_empty() {
             return Err(err("the map is empty".into()));
@@ -137,7 +146,12 @@ impl Maze {
                     '#' => walls.push(true),
                     '.' => walls.push(false),
                     _ => {
-                        return Err(CoreError::MazeChar { name: name.to_string(), line, column: column + 1, ch });
+                        return Err(CoreError::MazeChar {
+                            name: name.to_string(),
+                            line,
+                            column: column + 1,
+                            ch,
+                        });
                     }
                 }
             }
@@ -145,7 +159,12 @@ impl Maze {
         if !walls.iter().any(|w| !w) {
             return Err(err("the map has no free cell".into()));
         }
-        Ok(Self { name: name.to_string(), width, height: lines.len(), walls })
+        Ok(Self {
+            name: name.to_string(),
+            width,
+            height: lines.len(),
+            walls,
+        })
     }
 
     /// A built-in map by name (`four_rooms`, `obstacles`, `empty`).
@@ -171,8 +190,10 @@ impl Maze {
         } else {
             return Err(CoreError::UnknownMaze(spec.to_string()));
         };
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| CoreError::MazeFile { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| CoreError::MazeFile {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or(spec);
         Self::parse(name, &text)
     }
@@ -192,7 +213,11 @@ impl Maze {
         let mut s = String::with_capacity((self.width + 1) * self.height);
         for y in 0..self.height {
             for x in 0..self.width {
-                s.push(if self.walls[y * self.width + x] { '#' } else { '.' });
+                s.push(if self.walls[y * self.width + x] {
+                    '#'
+                } else {
+                    '.'
+                });
             }
             s.push('\n');
         }
@@ -243,11 +268,19 @@ impl Maze {
     /// Checks that `p` is finite, inside the map and in a free cell with at least `clearance`
     /// metres to every wall. `what` names the point in the error ("goal", "start", ...).
     pub fn check_free(&self, what: &'static str, p: [f32; 2], clearance: f32) -> Result<()> {
-        let bad = |why| CoreError::BadPoint { what, x: p[0], y: p[1], why, maze: self.name.clone() };
+        let bad = |why| CoreError::BadPoint {
+            what,
+            x: p[0],
+            y: p[1],
+            why,
+            maze: self.name.clone(),
+        };
         if !p[0].is_finite() || !p[1].is_finite() {
             return Err(bad("not finite"));
         }
-        let cell = self.world_to_cell(p).ok_or_else(|| bad("outside the map"))?;
+        let cell = self
+            .world_to_cell(p)
+            .ok_or_else(|| bad("outside the map"))?;
         if self.is_wall(cell) {
             return Err(bad("inside a wall"));
         }
@@ -259,7 +292,10 @@ impl Maze {
 
     /// Distance from `p` to the nearest wall surface (negative inside a wall).
     pub fn distance_to_walls(&self, p: [f32; 2]) -> f32 {
-        self.wall_boxes().iter().map(|b| b.signed_distance(p)).fold(f32::INFINITY, f32::min)
+        self.wall_boxes()
+            .iter()
+            .map(|b| b.signed_distance(p))
+            .fold(f32::INFINITY, f32::min)
     }
 
     /// Wall cells merged into few rectangles: horizontal runs per row, then runs with the same span
@@ -363,7 +399,11 @@ mod tests {
                     assert_eq!(inside, m.is_wall(Cell::new(x, y)), "{name} cell ({x},{y})");
                 }
             }
-            assert!(boxes.len() < walls / 2, "{name}: {} boxes for {walls} walls", boxes.len());
+            assert!(
+                boxes.len() < walls / 2,
+                "{name}: {} boxes for {walls} walls",
+                boxes.len()
+            );
         }
     }
 
@@ -383,9 +423,15 @@ mod tests {
     fn points_are_checked() {
         let m = Maze::builtin("four_rooms").unwrap();
         assert!(m.check_free("goal", [-4.0, 4.0], 0.0).is_ok());
-        let e = m.check_free("goal", [0.0, 4.0], 0.0).unwrap_err().to_string();
+        let e = m
+            .check_free("goal", [0.0, 4.0], 0.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("inside a wall"), "{e}");
-        let e = m.check_free("goal", [9.0, 0.0], 0.0).unwrap_err().to_string();
+        let e = m
+            .check_free("goal", [9.0, 0.0], 0.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("outside"), "{e}");
         assert!(m.check_free("start", [f32::NAN, 0.0], 0.0).is_err());
         assert!(m.check_free("start", [-4.45, 4.0], 0.1).is_err());
@@ -397,6 +443,9 @@ mod tests {
         let back = Maze::parse("obstacles", &m.to_ascii()).unwrap();
         assert_eq!(m, back);
         assert_eq!(m.fingerprint(), back.fingerprint());
-        assert_ne!(m.fingerprint(), Maze::builtin("empty").unwrap().fingerprint());
+        assert_ne!(
+            m.fingerprint(),
+            Maze::builtin("empty").unwrap().fingerprint()
+        );
     }
 }

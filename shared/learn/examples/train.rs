@@ -17,18 +17,33 @@ use gdgr_core::{EnvConfig, GoalMode, Maze};
 use gdgr_learn::{Event, LearnerConfig, Trainer};
 
 fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1).cloned())
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1).cloned())
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
-    let command = args.join(" ");
+    // Recorded in run and policy metadata in its reproducible form.
+    let command = format!(
+        "cargo run --release -p gdgr-learn --example train -- {}",
+        args[1..].join(" ")
+    );
     let preset = arg(&args, "--preset").unwrap_or_else(|| "fast".into());
     let config = arg(&args, "--config").unwrap_or_else(|| "config/learner.toml".into());
     let map = arg(&args, "--map").unwrap_or_else(|| "four_rooms".into());
-    let seed: u64 = arg(&args, "--seed").map(|s| s.parse()).transpose()?.unwrap_or(1);
-    let updates: u64 = arg(&args, "--updates").map(|s| s.parse()).transpose()?.unwrap_or(300_000);
-    let target: f32 = arg(&args, "--target").map(|s| s.parse()).transpose()?.unwrap_or(0.0);
+    let seed: u64 = arg(&args, "--seed")
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(1);
+    let updates: u64 = arg(&args, "--updates")
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(300_000);
+    let target: f32 = arg(&args, "--target")
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(0.0);
     let run_dir = arg(&args, "--run-dir");
     let export = arg(&args, "--export");
     let resume = args.iter().any(|a| a == "--resume");
@@ -36,7 +51,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut trainer = if resume {
         let dir = run_dir.clone().ok_or("--resume needs --run-dir")?;
         eprintln!("resuming {dir}");
-        Trainer::resume(&dir)?
+        let t = Trainer::resume(&dir)?;
+        let first = t.command().unwrap_or("").to_string();
+        t.with_command(if first.is_empty() {
+            command.clone()
+        } else {
+            format!("{first} ; then: {command}")
+        })
     } else {
         let mut cfg = if std::path::Path::new(&config).exists() {
             LearnerConfig::load(&config, &preset)?
@@ -46,8 +67,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let Some(s) = arg(&args, "--eval-seed") {
             cfg.eval_seed = s.parse()?;
         }
-        let sets: Vec<String> =
-            args.iter().enumerate().filter(|(_, a)| *a == "--set").filter_map(|(i, _)| args.get(i + 1).cloned()).collect();
+        let sets: Vec<String> = args
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| *a == "--set")
+            .filter_map(|(i, _)| args.get(i + 1).cloned())
+            .collect();
         cfg = cfg.with_overrides(&sets)?;
         let maze = Maze::load(&map)?;
         let mut env = EnvConfig::default();
@@ -95,7 +120,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })?;
         left = updates.saturating_sub(trainer.updates());
         if let Some(e) = trainer.latest_eval() {
-            if target > 0.0 && e.success_rate >= target && trainer.curve().last().is_some_and(|c| c.updates == trainer.updates()) {
+            if target > 0.0
+                && e.success_rate >= target
+                && trainer
+                    .curve()
+                    .last()
+                    .is_some_and(|c| c.updates == trainer.updates())
+            {
                 reached = Some(e);
             }
         }
@@ -103,7 +134,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if trainer.run_dir().is_some() {
         trainer.checkpoint()?;
     }
-    eprintln!("done: {} updates, wall {:.1}s (this process {:.1}s)", trainer.updates(), trainer.wall_secs(), t0.elapsed().as_secs_f64());
+    eprintln!(
+        "done: {} updates, wall {:.1}s (this process {:.1}s)",
+        trainer.updates(),
+        trainer.wall_secs(),
+        t0.elapsed().as_secs_f64()
+    );
     if let Some(dir) = export {
         // Confirm on the 200-pair evaluation before exporting.
         let e = trainer.evaluate_with(200, trainer.cfg.eval_seed)?;
@@ -112,7 +148,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             trainer.export_policy(&dir, Some(e))?;
             eprintln!("exported policy to {dir}");
         } else {
-            eprintln!("not exported: success {} below target {target}", e.success_rate);
+            eprintln!(
+                "not exported: success {} below target {target}",
+                e.success_rate
+            );
         }
     }
     Ok(())

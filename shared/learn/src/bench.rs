@@ -5,6 +5,7 @@ use std::time::Instant;
 use gdgr_core::{EnvConfig, Maze};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::config::LearnerConfig;
 use crate::error::Result;
@@ -12,9 +13,44 @@ use crate::her::{Batch, HerBuffer, Transition};
 use crate::nets::InputScaling;
 use crate::sac::Sac;
 
-/// Updates per second of `cfg`'s networks and batch (HER sampling included): the median rate of
-/// five chunks of `n / 5` updates after a short warm-up. Uses four_rooms' input scaling and synthetic transitions.
-pub fn bench_config(cfg: &LearnerConfig, n: u64) -> Result<f64> {
+/// Benchmark figures of one configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// Median over five chunks of wall-clock updates per second.
+    pub updates_per_sec: f64,
+    /// Updates per second of process CPU time: on a machine shared with other work and with one
+    /// backend thread, this is close to the rate of an idle core.
+    pub updates_per_cpu_sec: f64,
+    /// Milliseconds per update in each phase: TD target, critic step, actor step, alpha, Polyak.
+    pub ms_by_phase: [f64; 5],
+    /// Backend threads used.
+    pub threads: usize,
+}
+
+/// CPU seconds (user + system) used by this process so far.
+pub fn process_cpu_secs() -> f64 {
+    #[cfg(target_os = "linux")]
+    {
+        #[repr(C)]
+        struct RUsage {
+            fields: [i64; 18],
+        }
+        unsafe extern "C" {
+            fn getrusage(who: i32, usage: *mut RUsage) -> i32;
+        }
+        let mut r = RUsage { fields: [0; 18] };
+        // SAFETY: getrusage(RUSAGE_SELF) fills a struct rusage (2 timevals + 14 longs on 64-bit Linux).
+        if unsafe { getrusage(0, &mut r) } == 0 {
+            let f = r.fields;
+            return f[0] as f64 + f[1] as f64 * 1e-6 + f[2] as f64 + f[3] as f64 * 1e-6;
+        }
+    }
+    f64::NAN
+}
+
+/// Times `cfg`'s update (HER sampling included) over `n` updates after a short warm-up, on
+/// four_rooms' input scaling and synthetic transitions.
+pub fn bench_detailed(cfg: &LearnerConfig, n: u64) -> Result<BenchReport> {
     crate::tune_allocator();
     let maze = Maze::builtin("four_rooms")?;
     let env = EnvConfig::default();
@@ -25,12 +61,15 @@ pub fn bench_config(cfg: &LearnerConfig, n: u64) -> Result<f64> {
     for _ in 0..100 {
         for _ in 0..200 {
             let mut r = |s: f32| rng.random_range(-s..s);
-            buf.push(0, Transition {
-                obs: [r(4.0), r(4.0), r(5.0), r(5.0)],
-                action: [r(1.0), r(1.0)],
-                next_obs: [r(4.0), r(4.0), r(5.0), r(5.0)],
-                desired_goal: [r(4.0), r(4.0)],
-            });
+            buf.push(
+                0,
+                Transition {
+                    obs: [r(4.0), r(4.0), r(5.0), r(5.0)],
+                    action: [r(1.0), r(1.0)],
+                    next_obs: [r(4.0), r(4.0), r(5.0), r(5.0)],
+                    desired_goal: [r(4.0), r(4.0)],
+                },
+            );
         }
         buf.end_episode(0);
     }
@@ -43,9 +82,11 @@ pub fn bench_config(cfg: &LearnerConfig, n: u64) -> Result<f64> {
     for _ in 0..20 {
         step(&mut sac, &mut rng);
     }
+    sac.phase_secs = [0.0; 5];
     // Median of 5 chunks: robust to other processes sharing the cores for a moment.
     let chunk = n.div_ceil(5).max(1);
     let mut rates = Vec::new();
+    let cpu0 = process_cpu_secs();
     for _ in 0..5 {
         let t0 = Instant::now();
         for _ in 0..chunk {
@@ -53,13 +94,20 @@ pub fn bench_config(cfg: &LearnerConfig, n: u64) -> Result<f64> {
         }
         rates.push(chunk as f64 / t0.elapsed().as_secs_f64());
     }
+    let cpu = process_cpu_secs() - cpu0;
     rates.sort_by(f64::total_cmp);
-    let n = 5 * chunk;
-    if std::env::var("GDGR_BENCH_PHASES").is_ok() {
-        let ms: Vec<String> = sac.phase_secs.iter().map(|s| format!("{:.2}", 1e3 * s / (n + 20) as f64)).collect();
-        eprintln!("ms/update by phase (target, critic, actor, alpha, polyak): {}", ms.join(" "));
-    }
-    Ok(rates[2])
+    let total = (5 * chunk) as f64;
+    Ok(BenchReport {
+        updates_per_sec: rates[2],
+        updates_per_cpu_sec: total / cpu,
+        ms_by_phase: sac.phase_secs.map(|s| 1e3 * s / total),
+        threads: crate::trainer::backend_threads(),
+    })
+}
+
+/// Median wall-clock updates per second of `cfg` (see [`bench_detailed`]).
+pub fn bench_config(cfg: &LearnerConfig, n: u64) -> Result<f64> {
+    Ok(bench_detailed(cfg, n)?.updates_per_sec)
 }
 
 /// [`bench_config`] of a named preset (`paper`, `fast`).

@@ -154,7 +154,9 @@ impl LearnerConfig {
         match name {
             "paper" => Ok(Self::paper()),
             "fast" => Ok(Self::fast()),
-            other => Err(LearnError::Config(format!("unknown preset {other:?}; known: paper, fast"))),
+            other => Err(LearnError::Config(format!(
+                "unknown preset {other:?}; known: paper, fast"
+            ))),
         }
     }
 
@@ -163,12 +165,14 @@ impl LearnerConfig {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path)
             .map_err(|e| LearnError::Config(format!("cannot read {}: {e}", path.display())))?;
-        Self::from_toml_str(&text, preset).map_err(|e| LearnError::Config(format!("{}: {e}", path.display())))
+        Self::from_toml_str(&text, preset)
+            .map_err(|e| LearnError::Config(format!("{}: {e}", path.display())))
     }
 
     /// Parses the table `preset` of a TOML document.
     pub fn from_toml_str(text: &str, preset: &str) -> Result<Self> {
-        let doc: toml::Table = toml::from_str(text).map_err(|e| LearnError::Config(e.to_string()))?;
+        let doc: toml::Table =
+            toml::from_str(text).map_err(|e| LearnError::Config(e.to_string()))?;
         let table = doc.get(preset).ok_or_else(|| {
             let known: Vec<&String> = doc.keys().collect();
             LearnError::Config(format!("no table [{preset}]; tables: {known:?}"))
@@ -184,7 +188,8 @@ impl LearnerConfig {
     /// A copy with fields overridden by `key=value` strings (values in TOML syntax, e.g.
     /// `critic_hidden=[128,128]`, `learning_rate=1e-3`); unknown keys are refused.
     pub fn with_overrides<S: AsRef<str>>(&self, overrides: &[S]) -> Result<Self> {
-        let mut table = toml::Table::try_from(self).map_err(|e| LearnError::Config(e.to_string()))?;
+        let mut table =
+            toml::Table::try_from(self).map_err(|e| LearnError::Config(e.to_string()))?;
         for o in overrides {
             let o = o.as_ref();
             let (k, v) = o
@@ -192,14 +197,17 @@ impl LearnerConfig {
                 .ok_or_else(|| LearnError::Config(format!("override {o:?} is not key=value")))?;
             let k = k.trim();
             if !table.contains_key(k) {
-                return Err(LearnError::Config(format!("override {o:?}: no field {k:?}")));
+                return Err(LearnError::Config(format!(
+                    "override {o:?}: no field {k:?}"
+                )));
             }
             let parsed: toml::Table = toml::from_str(&format!("v = {}", v.trim()))
                 .map_err(|e| LearnError::Config(format!("override {o:?}: {e}")))?;
             table.insert(k.to_string(), parsed["v"].clone());
         }
-        let cfg: LearnerConfig =
-            table.try_into().map_err(|e: toml::de::Error| LearnError::Config(format!("overrides: {e}")))?;
+        let cfg: LearnerConfig = table
+            .try_into()
+            .map_err(|e: toml::de::Error| LearnError::Config(format!("overrides: {e}")))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -226,7 +234,10 @@ impl LearnerConfig {
             return bad("train_freq", "must be at least 1");
         }
         if self.actor_hidden.is_empty() || self.critic_hidden.is_empty() {
-            return bad("actor_hidden/critic_hidden", "need at least one hidden layer");
+            return bad(
+                "actor_hidden/critic_hidden",
+                "need at least one hidden layer",
+            );
         }
         if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
             return bad("actor_hidden/critic_hidden", "widths must be positive");

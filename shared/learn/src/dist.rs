@@ -25,7 +25,11 @@ pub fn log_one_minus_tanh_sq(u: f32) -> f32 {
 }
 
 /// Log-density of the squashed action a = tanh(mean + std * eps), from the noise `eps`.
-pub fn log_prob_from_noise(mean: [f32; ACT_DIM], log_std: [f32; ACT_DIM], eps: [f32; ACT_DIM]) -> f32 {
+pub fn log_prob_from_noise(
+    mean: [f32; ACT_DIM],
+    log_std: [f32; ACT_DIM],
+    eps: [f32; ACT_DIM],
+) -> f32 {
     let mut lp = 0.0;
     for j in 0..ACT_DIM {
         let u = mean[j] + log_std[j].exp() * eps[j];
@@ -56,7 +60,9 @@ pub fn deterministic_action(mean: [f32; ACT_DIM]) -> [f32; ACT_DIM] {
 /// Splits the actor output `[B, 4]` into (mean `[B, 2]`, clamped log_std `[B, 2]`).
 pub fn split_head(out: Tensor<2>, log_std_min: f32, log_std_max: f32) -> (Tensor<2>, Tensor<2>) {
     let mean = out.clone().narrow(1, 0, ACT_DIM);
-    let log_std = out.narrow(1, ACT_DIM, ACT_DIM).clamp(log_std_min, log_std_max);
+    let log_std = out
+        .narrow(1, ACT_DIM, ACT_DIM)
+        .clamp(log_std_min, log_std_max);
     (mean, log_std)
 }
 
@@ -85,5 +91,7 @@ pub fn sample_tensor(
 /// [`sample_tensor`]): `sum_j (-eps_j^2 / 2 - ln(2 pi) / 2 - 2 ln 2)`.
 #[inline]
 pub fn noise_constant(eps: &[f32]) -> f32 {
-    eps.iter().map(|e| -0.5 * e * e - HALF_LN_2PI - 2.0 * LN_2).sum()
+    eps.iter()
+        .map(|e| -0.5 * e * e - HALF_LN_2PI - 2.0 * LN_2)
+        .sum()
 }

@@ -8,7 +8,10 @@ pub enum LearnError {
     Config(String),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     /// A checkpoint, policy or metadata file is missing, malformed or does not match.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
@@ -24,5 +27,8 @@ pub enum LearnError {
 pub type Result<T> = std::result::Result<T, LearnError>;
 
 pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
-    move |source| LearnError::Io { path: path.display().to_string(), source }
+    move |source| LearnError::Io {
+        path: path.display().to_string(),
+        source,
+    }
 }

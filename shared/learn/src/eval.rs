@@ -46,8 +46,11 @@ pub fn evaluate_episodes(
     episodes: usize,
     seed: u64,
 ) -> Result<Vec<EpisodeOutcome>> {
-    let cfg = EnvConfig { terminate_on_success: true, ..env.clone() };
-    let sim_err = |e: gdgr_sim_error::E| LearnError::Sim(e.to_string());
+    let cfg = EnvConfig {
+        terminate_on_success: true,
+        ..env.clone()
+    };
+    let sim_err = |e: gdgr_sim::SimError| LearnError::Sim(e.to_string());
     let mut envs = BatchEnv::new(maze, cfg.clone(), episodes, seed).map_err(sim_err)?;
     envs.set_auto_reset(false);
     envs.reset_all();
@@ -102,7 +105,11 @@ pub fn summarize(eps: &[EpisodeOutcome]) -> EvalReport {
     let episodes = eps.len();
     let n = episodes.max(1) as f32;
     let n_success = eps.iter().filter(|e| e.success).count();
-    let steps_success: u64 = eps.iter().filter(|e| e.success).map(|e| e.steps as u64).sum();
+    let steps_success: u64 = eps
+        .iter()
+        .filter(|e| e.success)
+        .map(|e| e.steps as u64)
+        .sum();
     EvalReport {
         episodes,
         success_rate: n_success as f32 / n,
@@ -113,11 +120,14 @@ pub fn summarize(eps: &[EpisodeOutcome]) -> EvalReport {
 }
 
 /// Runs `episodes` evaluation episodes (see [`evaluate_episodes`]) and summarises them.
-pub fn evaluate(policy: &Policy, maze: &Maze, env: &EnvConfig, episodes: usize, seed: u64) -> Result<EvalReport> {
-    Ok(summarize(&evaluate_episodes(policy, maze, env, episodes, seed)?))
-}
-
-/// The simulator's error type, named once so a swap of simulator touches one line.
-pub(crate) mod gdgr_sim_error {
-    pub type E = gdgr_sim::SimError;
+pub fn evaluate(
+    policy: &Policy,
+    maze: &Maze,
+    env: &EnvConfig,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalReport> {
+    Ok(summarize(&evaluate_episodes(
+        policy, maze, env, episodes, seed,
+    )?))
 }

@@ -130,7 +130,11 @@ impl HerBuffer {
     pub fn end_episode(&mut self, env: usize) -> usize {
         let ep = std::mem::take(&mut self.staging[env]);
         let len = ep.len();
-        assert!(len <= self.capacity, "an episode of {len} steps does not fit a buffer of {}", self.capacity);
+        assert!(
+            len <= self.capacity,
+            "an episode of {len} steps does not fit a buffer of {}",
+            self.capacity
+        );
         let start = self.written;
         for t in &ep {
             let slot = (self.written % self.capacity as u64) as usize;
@@ -167,7 +171,12 @@ impl HerBuffer {
     /// The stored transition at absolute index `abs` (must be in the buffer).
     pub fn get(&self, abs: u64) -> Transition {
         let s = (abs % self.capacity as u64) as usize;
-        Transition { obs: self.obs[s], action: self.action[s], next_obs: self.next_obs[s], desired_goal: self.goal[s] }
+        Transition {
+            obs: self.obs[s],
+            action: self.action[s],
+            next_obs: self.next_obs[s],
+            desired_goal: self.goal[s],
+        }
     }
 
     /// Fills `out` with `out.size` transitions sampled uniformly, relabelled with probability

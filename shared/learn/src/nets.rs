@@ -36,7 +36,11 @@ impl InputScaling {
     /// The scaling for a maze: half of its larger side, and the velocity limit.
     pub fn for_maze(maze: &Maze, relative_goal: bool) -> Self {
         let half = 0.5 * CELL_SIZE * maze.width().max(maze.height()) as f32;
-        Self { position_scale: half, velocity_scale: VELOCITY_LIMIT, relative_goal }
+        Self {
+            position_scale: half,
+            velocity_scale: VELOCITY_LIMIT,
+            relative_goal,
+        }
     }
 
     /// Width of the policy input: observation (4) + goal (2) [+ goal offset (2)].
@@ -62,7 +66,10 @@ impl InputScaling {
     }
 
     /// Features of many (observation, goal) pairs, row-major `[n, input_dim()]`.
-    pub fn features(&self, pairs: impl IntoIterator<Item = ([f32; OBS_DIM], [f32; GOAL_DIM])>) -> Vec<f32> {
+    pub fn features(
+        &self,
+        pairs: impl IntoIterator<Item = ([f32; OBS_DIM], [f32; GOAL_DIM])>,
+    ) -> Vec<f32> {
         let d = self.input_dim();
         let mut out = Vec::new();
         for (o, g) in pairs {
@@ -111,7 +118,13 @@ pub struct EnsembleDense {
 
 impl EnsembleDense {
     /// PyTorch-default initialisation of each member from `rng`.
-    pub fn new(members: usize, d_in: usize, d_out: usize, rng: &mut impl Rng, device: &Device) -> Self {
+    pub fn new(
+        members: usize,
+        d_in: usize,
+        d_out: usize,
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
         let bound = 1.0 / (d_in as f32).sqrt();
         let w = uniform_vec(rng, members * d_in * d_out, bound);
         let b = uniform_vec(rng, members * d_out, bound);
@@ -143,7 +156,10 @@ impl Actor {
             layers.push(Dense::new(d, h, rng, device));
             d = h;
         }
-        Self { hidden: layers, head: Dense::new(d, 2 * ACT_DIM, rng, device) }
+        Self {
+            hidden: layers,
+            head: Dense::new(d, 2 * ACT_DIM, rng, device),
+        }
     }
 
     /// `x` `[B, input_dim]` -> `[B, 4]` = `[mean, log_std (unclamped)]`.
@@ -172,7 +188,10 @@ impl Critic {
             layers.push(EnsembleDense::new(N_CRITICS, d, h, rng, device));
             d = h;
         }
-        Self { hidden: layers, head: EnsembleDense::new(N_CRITICS, d, 1, rng, device) }
+        Self {
+            hidden: layers,
+            head: EnsembleDense::new(N_CRITICS, d, 1, rng, device),
+        }
     }
 
     /// `xa` `[B, input_dim + 2]` (features then action) -> `[E, B, 1]`.

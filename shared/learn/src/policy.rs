@@ -11,8 +11,8 @@ use burn::module::Module;
 use burn::tensor::Device;
 use gdgr_core::consts::{ACT_DIM, GOAL_DIM, OBS_DIM};
 use gdgr_core::{EnvConfig, Maze};
-use rand_chacha::ChaCha8Rng;
 use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::LearnerConfig;
@@ -109,7 +109,10 @@ impl Policy {
 
     /// Features for (obs, goal) pairs: `obs.len()` is `goals.len()` or 1 (broadcast).
     fn features(&self, obs: &[[f32; OBS_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<f32> {
-        assert!(obs.len() == goals.len() || obs.len() == 1, "obs must be one or one per goal");
+        assert!(
+            obs.len() == goals.len() || obs.len() == 1,
+            "obs must be one or one per goal"
+        );
         let d = self.scaling.input_dim();
         let mut x = vec![0.0; goals.len() * d];
         for (i, g) in goals.iter().enumerate() {
@@ -144,12 +147,23 @@ impl Policy {
 
     /// Deterministic actions tanh(mean) for each (obs, goal).
     pub fn act(&self, obs: &[[f32; OBS_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<[f32; ACT_DIM]> {
-        self.forward(obs, goals).into_iter().map(|o| deterministic_action(o.mean)).collect()
+        self.forward(obs, goals)
+            .into_iter()
+            .map(|o| deterministic_action(o.mean))
+            .collect()
     }
 
     /// log pi(action | obs, g) under the tanh-squashed Gaussian for every goal g.
-    pub fn log_likelihood(&self, obs: &[f32; OBS_DIM], action: &[f32; ACT_DIM], goals: &[[f32; GOAL_DIM]]) -> Vec<f32> {
-        self.forward(&[*obs], goals).into_iter().map(|o| log_prob_of_action(o.mean, o.log_std, *action)).collect()
+    pub fn log_likelihood(
+        &self,
+        obs: &[f32; OBS_DIM],
+        action: &[f32; ACT_DIM],
+        goals: &[[f32; GOAL_DIM]],
+    ) -> Vec<f32> {
+        self.forward(&[*obs], goals)
+            .into_iter()
+            .map(|o| log_prob_of_action(o.mean, o.log_std, *action))
+            .collect()
     }
 
     /// Both critics Q_e(obs, g, a) for each (obs, goal, action); `obs`/`actions` one or one per goal.
@@ -163,22 +177,42 @@ impl Policy {
         if n == 0 {
             return Vec::new();
         }
-        assert!(actions.len() == n || actions.len() == 1, "actions must be one or one per goal");
+        assert!(
+            actions.len() == n || actions.len() == 1,
+            "actions must be one or one per goal"
+        );
         let d = self.scaling.input_dim();
         let x = self.features(obs, goals);
         let mut xa = vec![0.0; n * (d + ACT_DIM)];
         for i in 0..n {
             xa[i * (d + ACT_DIM)..i * (d + ACT_DIM) + d].copy_from_slice(&x[i * d..(i + 1) * d]);
-            let a = if actions.len() == 1 { actions[0] } else { actions[i] };
+            let a = if actions.len() == 1 {
+                actions[0]
+            } else {
+                actions[i]
+            };
             xa[i * (d + ACT_DIM) + d..(i + 1) * (d + ACT_DIM)].copy_from_slice(&a);
         }
-        let q = to_vec(self.critic.forward(tensor2(&xa, [n, d + ACT_DIM], &self.device))); // [E, n, 1]
-        (0..n).map(|i| std::array::from_fn(|e| q[e * n + i])).collect()
+        let q = to_vec(
+            self.critic
+                .forward(tensor2(&xa, [n, d + ACT_DIM], &self.device)),
+        ); // [E, n, 1]
+        (0..n)
+            .map(|i| std::array::from_fn(|e| q[e * n + i]))
+            .collect()
     }
 
     /// min_e Q_e(obs, g, a) for each goal.
-    pub fn q_min(&self, obs: &[[f32; OBS_DIM]], actions: &[[f32; ACT_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<f32> {
-        self.q_values(obs, actions, goals).into_iter().map(|q| q.iter().copied().fold(f32::INFINITY, f32::min)).collect()
+    pub fn q_min(
+        &self,
+        obs: &[[f32; OBS_DIM]],
+        actions: &[[f32; ACT_DIM]],
+        goals: &[[f32; GOAL_DIM]],
+    ) -> Vec<f32> {
+        self.q_values(obs, actions, goals)
+            .into_iter()
+            .map(|q| q.iter().copied().fold(f32::INFINITY, f32::min))
+            .collect()
     }
 
     /// Value estimate V(obs, g) = min_e Q_e(obs, g, tanh(mean(obs, g))) for each goal: the value of
@@ -204,30 +238,48 @@ impl Policy {
         let template = Self::init(&meta.config, meta.scaling, 0);
         let actor = load_module(template.actor, &dir.join("actor.bpk"))?;
         let critic = load_module(template.critic, &dir.join("critic.bpk"))?;
-        Ok((Self { actor, critic, ..template }, meta))
+        Ok((
+            Self {
+                actor,
+                critic,
+                ..template
+            },
+            meta,
+        ))
     }
 }
 
 /// Saves a module as burnpack through a temporary file and a rename.
 pub(crate) fn save_module<M: Module>(m: M, path: &Path) -> Result<()> {
     let tmp = path.with_extension("bpk.tmp");
-    m.save_file(&tmp).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", tmp.display())))?;
+    m.save_file(&tmp)
+        .map_err(|e| LearnError::Checkpoint(format!("{}: {e}", tmp.display())))?;
     // burnpack may append its extension; accept either name.
-    let written = if tmp.exists() { tmp.clone() } else { tmp.with_extension("tmp.bpk") };
+    let written = if tmp.exists() {
+        tmp.clone()
+    } else {
+        tmp.with_extension("tmp.bpk")
+    };
     std::fs::rename(&written, path).map_err(io_err(path))
 }
 
 /// Loads burnpack weights into `template` (its structure must match).
 pub(crate) fn load_module<M: Module>(template: M, path: &Path) -> Result<M> {
     if !path.exists() {
-        return Err(LearnError::Checkpoint(format!("{} is missing", path.display())));
+        return Err(LearnError::Checkpoint(format!(
+            "{} is missing",
+            path.display()
+        )));
     }
-    template.try_load_file(path).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
+    template
+        .try_load_file(path)
+        .map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
 }
 
 /// Writes JSON through a temporary file and a rename.
 pub(crate) fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(value).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
     write_atomic(path, text.as_bytes())
 }
 
@@ -242,5 +294,6 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 pub(crate) fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).map_err(io_err(path))?;
-    serde_json::from_str(&text).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
+    serde_json::from_str(&text)
+        .map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
 }

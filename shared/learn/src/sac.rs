@@ -71,7 +71,10 @@ pub struct Polyak {
 }
 impl ModuleMapper for Polyak {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        let online = self.online.next().expect("online and target modules have the same parameters");
+        let online = self
+            .online
+            .next()
+            .expect("online and target modules have the same parameters");
         let tau = self.tau;
         param.map(|target| {
             let shape = target.shape();
@@ -84,7 +87,10 @@ impl ModuleMapper for Polyak {
 pub fn polyak_update<M: Module>(target: M, online: &M, tau: f32) -> M {
     let mut c = Collect(Vec::new());
     online.visit(&mut c);
-    target.map(&mut Polyak { online: c.0.into_iter(), tau })
+    target.map(&mut Polyak {
+        online: c.0.into_iter(),
+        tau,
+    })
 }
 
 /// Host vector -> tensor.
@@ -154,7 +160,12 @@ impl Sac {
     }
 
     /// Standard normal noise `[b, 2]` and its log-density constants `[b, 1]` as tensors.
-    fn noise_tensors(&mut self, rng: &mut impl Rng, b: usize, device: &Device) -> (Tensor<2>, Tensor<2>) {
+    fn noise_tensors(
+        &mut self,
+        rng: &mut impl Rng,
+        b: usize,
+        device: &Device,
+    ) -> (Tensor<2>, Tensor<2>) {
         self.noise.clear();
         self.noise_const.clear();
         for _ in 0..b {
@@ -164,7 +175,10 @@ impl Sac {
             self.noise.push(e1);
             self.noise_const.push(noise_constant(&[e0, e1]));
         }
-        (tensor2(&self.noise, [b, ACT_DIM], device), tensor2(&self.noise_const, [b, 1], device))
+        (
+            tensor2(&self.noise, [b, ACT_DIM], device),
+            tensor2(&self.noise_const, [b, 1], device),
+        )
     }
 
     /// One SAC gradient update on `batch`; `with_stats` reads the losses back (a few host syncs).
@@ -187,9 +201,12 @@ impl Sac {
         // ---- 1. TD target (no gradients): y = r + gamma^n (1 - done) (min_e Q'_e(s', a') - alpha log pi(a'|s'))
         let next_x = tensor2(&batch.next_input, [b, d], &plain);
         let (eps, eps_c) = self.noise_tensors(rng, b, &plain);
-        let (mean, log_std) = split_head(self.actor.valid().forward(next_x.clone()), ls_min, ls_max);
+        let (mean, log_std) =
+            split_head(self.actor.valid().forward(next_x.clone()), ls_min, ls_max);
         let (next_a, next_logp) = sample_tensor(mean, log_std, eps, eps_c);
-        let next_q = self.critic_target.forward_min(Tensor::cat(vec![next_x, next_a], 1));
+        let next_q = self
+            .critic_target
+            .forward_min(Tensor::cat(vec![next_x, next_a], 1));
         let reward = tensor2(&batch.reward, [b, 1], &plain);
         let discount = tensor2(&batch.discount, [b, 1], &plain); // gamma^n (1 - done)
         let mut y = reward + discount * (next_q - next_logp.mul_scalar(alpha));
@@ -214,7 +231,11 @@ impl Sac {
         let (eps, eps_c) = self.noise_tensors(rng, b, &device);
         let (mean, log_std) = split_head(self.actor.forward(x.clone()), ls_min, ls_max);
         let (a, logp) = sample_tensor(mean, log_std, eps, eps_c);
-        let q_pi = self.critic.clone().no_grad().forward_min(Tensor::cat(vec![x, a], 1));
+        let q_pi = self
+            .critic
+            .clone()
+            .no_grad()
+            .forward_min(Tensor::cat(vec![x, a], 1));
         let actor_loss = (logp.clone().mul_scalar(alpha) - q_pi).mean();
         let stats_actor = with_stats.then(|| actor_loss.clone().inner());
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
@@ -233,8 +254,12 @@ impl Sac {
 
         self.updates += 1;
         UpdateStats {
-            critic_loss: stats_critic.map(|t| t.into_scalar::<f32>()).unwrap_or(f32::NAN),
-            actor_loss: stats_actor.map(|t| t.into_scalar::<f32>()).unwrap_or(f32::NAN),
+            critic_loss: stats_critic
+                .map(|t| t.into_scalar::<f32>())
+                .unwrap_or(f32::NAN),
+            actor_loss: stats_actor
+                .map(|t| t.into_scalar::<f32>())
+                .unwrap_or(f32::NAN),
             alpha,
             entropy: -mean_logp as f32,
             mean_q: stats_q.map(|t| t.into_scalar::<f32>()).unwrap_or(f32::NAN),

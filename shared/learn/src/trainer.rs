@@ -31,8 +31,11 @@ use crate::error::{LearnError, Result, io_err};
 use crate::eval::{EvalReport, evaluate};
 use crate::her::{Batch, HerBuffer, Transition};
 use crate::nets::InputScaling;
-use crate::policy::{POLICY_FORMAT, Policy, PolicyMeta, load_module, read_json, save_module, write_atomic, write_json_atomic};
-use crate::sac::{ScalarAdam, Sac, UpdateStats, tensor2, to_vec};
+use crate::policy::{
+    POLICY_FORMAT, Policy, PolicyMeta, load_module, read_json, save_module, write_atomic,
+    write_json_atomic,
+};
+use crate::sac::{Sac, ScalarAdam, UpdateStats, tensor2, to_vec};
 use crate::sim::BatchEnv;
 
 /// Why the observer is called.
@@ -100,14 +103,25 @@ struct RngState {
 
 impl RngState {
     fn of(r: &ChaCha8Rng) -> Self {
-        Self { seed: r.get_seed().to_vec(), stream: r.get_stream(), word_pos: r.get_word_pos().to_string() }
+        Self {
+            seed: r.get_seed().to_vec(),
+            stream: r.get_stream(),
+            word_pos: r.get_word_pos().to_string(),
+        }
     }
     fn restore(&self) -> Result<ChaCha8Rng> {
-        let seed: [u8; 32] =
-            self.seed.clone().try_into().map_err(|_| LearnError::Checkpoint("rng seed must be 32 bytes".into()))?;
+        let seed: [u8; 32] = self
+            .seed
+            .clone()
+            .try_into()
+            .map_err(|_| LearnError::Checkpoint("rng seed must be 32 bytes".into()))?;
         let mut r = ChaCha8Rng::from_seed(seed);
         r.set_stream(self.stream);
-        r.set_word_pos(self.word_pos.parse().map_err(|_| LearnError::Checkpoint("bad rng word_pos".into()))?);
+        r.set_word_pos(
+            self.word_pos
+                .parse()
+                .map_err(|_| LearnError::Checkpoint("bad rng word_pos".into()))?,
+        );
         Ok(r)
     }
 }
@@ -135,7 +149,11 @@ pub fn backend_threads() -> usize {
         .ok()
         .and_then(|s| s.parse().ok())
         .filter(|&n| n > 0)
-        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
 }
 
 /// The git commit of the working directory: `GDGR_GIT_COMMIT`, else `git rev-parse HEAD`.
@@ -143,8 +161,13 @@ pub fn git_commit() -> Option<String> {
     if let Ok(c) = std::env::var("GDGR_GIT_COMMIT") {
         return Some(c);
     }
-    let out = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output().ok()?;
-    out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+    let out = std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
 
 fn derive_seed(seed: u64, salt: u64) -> u64 {
@@ -195,9 +218,17 @@ impl Trainer {
         let scaling = InputScaling::for_maze(&maze, cfg.relative_goal_input);
         let mut init_rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, 1));
         let sac = Sac::new(&cfg, scaling, &mut init_rng);
-        let train_env_cfg = EnvConfig { max_episode_steps: cfg.train_episode_steps, ..env_cfg.clone() };
-        let mut envs = BatchEnv::new(&maze, train_env_cfg.clone(), cfg.num_envs, derive_seed(seed, 2))
-            .map_err(|e| LearnError::Sim(e.to_string()))?;
+        let train_env_cfg = EnvConfig {
+            max_episode_steps: cfg.train_episode_steps,
+            ..env_cfg.clone()
+        };
+        let mut envs = BatchEnv::new(
+            &maze,
+            train_env_cfg.clone(),
+            cfg.num_envs,
+            derive_seed(seed, 2),
+        )
+        .map_err(|e| LearnError::Sim(e.to_string()))?;
         envs.set_auto_reset(true);
         envs.reset_all();
         Ok(Self {
@@ -246,6 +277,11 @@ impl Trainer {
     pub fn with_command(mut self, command: impl Into<String>) -> Self {
         self.command = Some(command.into());
         self
+    }
+
+    /// The command line recorded with [`Trainer::with_command`], if any.
+    pub fn command(&self) -> Option<&str> {
+        self.command.as_deref()
     }
 
     pub fn updates(&self) -> u64 {
@@ -305,32 +341,51 @@ impl Trainer {
         let mut actions = vec![[0.0f32; ACT_DIM]; n];
         if self.env_steps < self.cfg.learning_starts {
             for a in actions.iter_mut() {
-                *a = [self.rng.random_range(-1.0..=1.0), self.rng.random_range(-1.0..=1.0)];
+                *a = [
+                    self.rng.random_range(-1.0..=1.0),
+                    self.rng.random_range(-1.0..=1.0),
+                ];
             }
         } else {
             let d = self.sac.scaling.input_dim();
             let mut x = vec![0.0; n * d];
             for (i, o) in obs.iter().enumerate() {
-                self.sac.scaling.write(&o.observation, &o.desired_goal, &mut x[i * d..(i + 1) * d]);
+                self.sac
+                    .scaling
+                    .write(&o.observation, &o.desired_goal, &mut x[i * d..(i + 1) * d]);
             }
-            let out = to_vec(self.sac.actor.valid().forward(tensor2(&x, [n, d], &self.sac.plain)));
+            let out = to_vec(
+                self.sac
+                    .actor
+                    .valid()
+                    .forward(tensor2(&x, [n, d], &self.sac.plain)),
+            );
             for (i, a) in actions.iter_mut().enumerate() {
                 for j in 0..ACT_DIM {
                     let mean = out[i * 4 + j];
-                    let log_std = out[i * 4 + 2 + j].clamp(self.cfg.log_std_min, self.cfg.log_std_max);
+                    let log_std =
+                        out[i * 4 + 2 + j].clamp(self.cfg.log_std_min, self.cfg.log_std_max);
                     let e: f32 = self.rng.sample(StandardNormal);
                     a[j] = (mean + log_std.exp() * e).tanh();
                 }
             }
         }
-        let results = self.envs.step(&actions).map_err(|e| LearnError::Sim(e.to_string()))?;
+        let results = self
+            .envs
+            .step(&actions)
+            .map_err(|e| LearnError::Sim(e.to_string()))?;
         for i in 0..n {
             let r = &results[i];
             let mut next_obs = [0.0; OBS_DIM];
             next_obs.copy_from_slice(&r.obs.observation);
             self.buffer.push(
                 i,
-                Transition { obs: obs[i].observation, action: actions[i], next_obs, desired_goal: obs[i].desired_goal },
+                Transition {
+                    obs: obs[i].observation,
+                    action: actions[i],
+                    next_obs,
+                    desired_goal: obs[i].desired_goal,
+                },
             );
             if r.terminated || r.truncated {
                 self.buffer.end_episode(i);
@@ -381,7 +436,11 @@ impl Trainer {
             env_steps: self.env_steps,
             episodes: self.episodes,
             wall_secs: wall0 + dt,
-            updates_per_sec: if dt > 0.0 { (self.sac.updates - u0) as f64 / dt } else { 0.0 },
+            updates_per_sec: if dt > 0.0 {
+                (self.sac.updates - u0) as f64 / dt
+            } else {
+                0.0
+            },
             train_success_rate: self.train_success_rate(),
             stats: self.last_stats,
             eval: self.latest_eval,
@@ -410,7 +469,10 @@ impl Trainer {
                     self.record_eval()?;
                     observer(&self.progress(Event::Evaluated, target, t0, u0, wall0));
                 }
-                if self.cfg.checkpoint_every > 0 && u % self.cfg.checkpoint_every == 0 && self.run_dir.is_some() {
+                if self.cfg.checkpoint_every > 0
+                    && u % self.cfg.checkpoint_every == 0
+                    && self.run_dir.is_some()
+                {
                     self.wall_secs = wall0 + t0.elapsed().as_secs_f64();
                     self.checkpoint()?;
                     observer(&self.progress(Event::Checkpointed, target, t0, u0, wall0));
@@ -445,7 +507,10 @@ impl Trainer {
 
     /// Writes a checkpoint into the run folder's `checkpoints/` and prunes old ones.
     pub fn checkpoint(&self) -> Result<PathBuf> {
-        let dir = self.run_dir.as_ref().ok_or_else(|| LearnError::Checkpoint("no run folder set".into()))?;
+        let dir = self
+            .run_dir
+            .as_ref()
+            .ok_or_else(|| LearnError::Checkpoint("no run folder set".into()))?;
         let ckpts = dir.join("checkpoints");
         let path = self.save(ckpts.join(format!("u{:010}", self.sac.updates)))?;
         let mut all = list_checkpoints(&ckpts)?;
@@ -468,10 +533,21 @@ impl Trainer {
         std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
         save_module(self.sac.actor.clone(), &tmp.join("actor.bpk"))?;
         save_module(self.sac.critic.clone(), &tmp.join("critic.bpk"))?;
-        save_module(self.sac.critic_target.clone(), &tmp.join("critic_target.bpk"))?;
-        let ab = self.sac.actor_opt.into_bytes().map_err(|e| LearnError::Checkpoint(format!("actor optimizer: {e}")))?;
+        save_module(
+            self.sac.critic_target.clone(),
+            &tmp.join("critic_target.bpk"),
+        )?;
+        let ab = self
+            .sac
+            .actor_opt
+            .into_bytes()
+            .map_err(|e| LearnError::Checkpoint(format!("actor optimizer: {e}")))?;
         write_atomic(&tmp.join("actor_opt.bpk"), &ab)?;
-        let cb = self.sac.critic_opt.into_bytes().map_err(|e| LearnError::Checkpoint(format!("critic optimizer: {e}")))?;
+        let cb = self
+            .sac
+            .critic_opt
+            .into_bytes()
+            .map_err(|e| LearnError::Checkpoint(format!("critic optimizer: {e}")))?;
         write_atomic(&tmp.join("critic_opt.bpk"), &cb)?;
         let state = TrainerState {
             updates: self.sac.updates,
@@ -515,7 +591,8 @@ impl Trainer {
         let sac = &mut t.sac;
         sac.actor = load_module(sac.actor.clone(), &dir.join("actor.bpk"))?;
         sac.critic = load_module(sac.critic.clone(), &dir.join("critic.bpk"))?;
-        sac.critic_target = load_module(sac.critic_target.clone(), &dir.join("critic_target.bpk"))?.valid();
+        sac.critic_target =
+            load_module(sac.critic_target.clone(), &dir.join("critic_target.bpk"))?.valid();
         let adam = AdamConfig::new().with_epsilon(1e-8);
         let read = |name: &str| -> Result<Vec<u8>> {
             let p = dir.join(name);
@@ -541,8 +618,13 @@ impl Trainer {
         t.curve = state.curve;
         t.latest_eval = state.latest_eval;
         // Fresh worlds (seeded by the update count) and an empty buffer to refill.
-        t.envs = BatchEnv::new(&t.maze, t.train_env_cfg.clone(), t.cfg.num_envs, derive_seed(t.seed, 1000 + state.updates))
-            .map_err(|e| LearnError::Sim(e.to_string()))?;
+        t.envs = BatchEnv::new(
+            &t.maze,
+            t.train_env_cfg.clone(),
+            t.cfg.num_envs,
+            derive_seed(t.seed, 1000 + state.updates),
+        )
+        .map_err(|e| LearnError::Sim(e.to_string()))?;
         t.envs.set_auto_reset(true);
         t.envs.reset_all();
         t.refill_until = t.cfg.learning_starts.max(t.cfg.batch_size as u64);
@@ -553,9 +635,12 @@ impl Trainer {
     pub fn resume(run_dir: impl AsRef<Path>) -> Result<Self> {
         let run_dir = run_dir.as_ref();
         let ckpts = list_checkpoints(&run_dir.join("checkpoints"))?;
-        let newest = ckpts
-            .last()
-            .ok_or_else(|| LearnError::Checkpoint(format!("no checkpoint in {}/checkpoints", run_dir.display())))?;
+        let newest = ckpts.last().ok_or_else(|| {
+            LearnError::Checkpoint(format!(
+                "no checkpoint in {}/checkpoints",
+                run_dir.display()
+            ))
+        })?;
         let mut t = Self::load(newest)?;
         t.run_dir = Some(run_dir.to_path_buf());
         write_curve(&run_dir.join("curve.csv"), &t.curve)?;
@@ -568,7 +653,10 @@ impl Trainer {
             format: POLICY_FORMAT,
             map: self.maze.name().to_string(),
             maze_ascii: self.maze.to_ascii(),
-            dynamics_hash: format!("{:016x}", gdgr_core::dynamics_hash(&self.maze, &self.env_cfg)),
+            dynamics_hash: format!(
+                "{:016x}",
+                gdgr_core::dynamics_hash(&self.maze, &self.env_cfg)
+            ),
             env: self.env_cfg.clone(),
             config: self.cfg.clone(),
             scaling: self.sac.scaling,
@@ -589,7 +677,11 @@ impl Trainer {
     }
 
     /// Exports the inference policy (actor, critics, metadata) into `dir`.
-    pub fn export_policy(&self, dir: impl AsRef<Path>, evaluation: Option<EvalReport>) -> Result<()> {
+    pub fn export_policy(
+        &self,
+        dir: impl AsRef<Path>,
+        evaluation: Option<EvalReport>,
+    ) -> Result<()> {
         self.policy().save(dir, &self.policy_meta(evaluation))
     }
 }
@@ -604,7 +696,9 @@ pub fn list_checkpoints(dir: &Path) -> Result<Vec<PathBuf>> {
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             p.is_dir()
-                && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with('u') && !n.ends_with(".tmp"))
+                && p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with('u') && !n.ends_with(".tmp"))
                 && p.join("state.json").exists()
         })
         .collect();
@@ -614,7 +708,9 @@ pub fn list_checkpoints(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Writes the learning curve as CSV (atomically).
 pub fn write_curve(path: &Path, curve: &[CurvePoint]) -> Result<()> {
-    let mut s = String::from("updates,env_steps,wall_secs,success_rate,mean_return,mean_steps,mean_steps_to_goal\n");
+    let mut s = String::from(
+        "updates,env_steps,wall_secs,success_rate,mean_return,mean_steps,mean_steps_to_goal\n",
+    );
     for p in curve {
         s.push_str(&format!(
             "{},{},{:.1},{:.4},{:.2},{:.1},{}\n",
@@ -624,7 +720,9 @@ pub fn write_curve(path: &Path, curve: &[CurvePoint]) -> Result<()> {
             p.success_rate,
             p.mean_return,
             p.mean_steps,
-            p.mean_steps_to_goal.map(|v| format!("{v:.1}")).unwrap_or_default()
+            p.mean_steps_to_goal
+                .map(|v| format!("{v:.1}"))
+                .unwrap_or_default()
         ));
     }
     write_atomic(path, s.as_bytes())

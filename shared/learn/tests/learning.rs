@@ -29,7 +29,10 @@ pub fn learning_cfg() -> LearnerConfig {
 
 #[test]
 fn success_rises_on_the_empty_map() {
-    let seed: u64 = std::env::var("GDGR_LEARN_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
+    let seed: u64 = std::env::var("GDGR_LEARN_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
     let maze = Maze::builtin("empty").unwrap();
     let mut t = Trainer::new(learning_cfg(), maze, EnvConfig::default(), seed).unwrap();
     let before = t.evaluate().unwrap();
@@ -43,23 +46,43 @@ fn success_rises_on_the_empty_map() {
         t0.elapsed().as_secs_f64(),
         after.mean_steps_to_goal
     );
-    assert!(before.success_rate <= BEFORE_MAX, "untrained policy already succeeds: {before:?}");
-    assert!(after.success_rate >= FLOOR, "success {:.3} below the floor {FLOOR}: {after:?}", after.success_rate);
+    assert!(
+        before.success_rate <= BEFORE_MAX,
+        "untrained policy already succeeds: {before:?}"
+    );
+    assert!(
+        after.success_rate >= FLOOR,
+        "success {:.3} below the floor {FLOOR}: {after:?}",
+        after.success_rate
+    );
 }
 
 /// Goal-directed training (the paper's Figure 3 baseline) runs through the same code: one fixed
 /// goal, random starts.
 #[test]
 fn goal_directed_training_on_a_fixed_goal() {
-    let seed: u64 = std::env::var("GDGR_LEARN_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
+    let seed: u64 = std::env::var("GDGR_LEARN_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
     let maze = Maze::builtin("empty").unwrap();
     let goal = maze.cell_center(gdgr_core::Cell::new(8, 8));
-    let env = EnvConfig { goal: gdgr_core::GoalMode::Fixed(goal), ..EnvConfig::default() };
+    let env = EnvConfig {
+        goal: gdgr_core::GoalMode::Fixed(goal),
+        ..EnvConfig::default()
+    };
     let mut t = Trainer::new(learning_cfg(), maze, env, seed).unwrap();
     let before = t.evaluate().unwrap();
     t.run_updates(UPDATES, &mut |_| {}).unwrap();
     let after = t.evaluate().unwrap();
-    eprintln!("fixed goal, seed {seed}: success {:.3} -> {:.3}", before.success_rate, after.success_rate);
-    assert!(after.success_rate >= FLOOR, "fixed-goal success {:.3} below {FLOOR}", after.success_rate);
+    eprintln!(
+        "fixed goal, seed {seed}: success {:.3} -> {:.3}",
+        before.success_rate, after.success_rate
+    );
+    assert!(
+        after.success_rate >= FLOOR,
+        "fixed-goal success {:.3} below {FLOOR}",
+        after.success_rate
+    );
     assert!(after.success_rate > before.success_rate);
 }

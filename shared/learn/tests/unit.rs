@@ -3,7 +3,9 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 use gdgr_core::{EnvConfig, Maze};
-use gdgr_learn::dist::{log_one_minus_tanh_sq, log_prob_from_noise, log_prob_of_action, noise_constant, sample_tensor};
+use gdgr_learn::dist::{
+    log_one_minus_tanh_sq, log_prob_from_noise, log_prob_of_action, noise_constant, sample_tensor,
+};
 use gdgr_learn::her::{Batch, HerBuffer, Transition};
 use gdgr_learn::nets::{Critic, InputScaling};
 use gdgr_learn::sac::polyak_update;
@@ -41,10 +43,18 @@ fn tanh_gaussian_log_prob_matches_numeric_density() {
         let mut numeric = 0.0;
         for j in 0..2 {
             let w = 1e-4;
-            let p = squashed_prob(a[j] as f64 - w, a[j] as f64 + w, mean[j] as f64, (log_std[j] as f64).exp());
+            let p = squashed_prob(
+                a[j] as f64 - w,
+                a[j] as f64 + w,
+                mean[j] as f64,
+                (log_std[j] as f64).exp(),
+            );
             numeric += (p / (2.0 * w)).ln();
         }
-        assert!((ours - numeric).abs() < 2e-3, "mean {mean:?} log_std {log_std:?} a {a:?}: {ours} vs {numeric}");
+        assert!(
+            (ours - numeric).abs() < 2e-3,
+            "mean {mean:?} log_std {log_std:?} a {a:?}: {ours} vs {numeric}"
+        );
     }
 }
 
@@ -55,7 +65,10 @@ fn log_prob_from_noise_agrees_with_log_prob_of_action_and_is_stable() {
         let mean: [f32; 2] = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
         let log_std: [f32; 2] = [rng.random_range(-2.0..0.5), rng.random_range(-2.0..0.5)];
         let eps: [f32; 2] = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
-        let u = [mean[0] + log_std[0].exp() * eps[0], mean[1] + log_std[1].exp() * eps[1]];
+        let u = [
+            mean[0] + log_std[0].exp() * eps[0],
+            mean[1] + log_std[1].exp() * eps[1],
+        ];
         let a = [u[0].tanh(), u[1].tanh()];
         if a.iter().any(|x: &f32| x.abs() > 0.999) {
             continue;
@@ -85,7 +98,12 @@ fn tensor_sampler_matches_host_formula() {
     let eps = [0.5f32, -1.0, 2.0, 0.3];
     let t = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [2, 2]), &device);
     let c: Vec<f32> = eps.chunks(2).map(noise_constant).collect();
-    let (a, lp) = sample_tensor(t(&mean), t(&log_std), t(&eps), Tensor::from_data(TensorData::new(c, [2, 1]), &device));
+    let (a, lp) = sample_tensor(
+        t(&mean),
+        t(&log_std),
+        t(&eps),
+        Tensor::from_data(TensorData::new(c, [2, 1]), &device),
+    );
     let a = a.into_data().try_to_vec::<f32>().unwrap();
     let lp = lp.into_data().try_to_vec::<f32>().unwrap();
     for i in 0..2 {
@@ -109,8 +127,19 @@ fn fill_buffer(buf: &mut HerBuffer, rng: &mut ChaCha8Rng, episodes: usize) -> Ve
         let goal = [rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0)];
         let mut p = [rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0)];
         for _ in 0..len {
-            let next = [p[0] + rng.random_range(-0.1..0.1), p[1] + rng.random_range(-0.1..0.1)];
-            buf.push(0, Transition { obs: [p[0], p[1], 0.0, 0.0], action: [0.1, -0.1], next_obs: [next[0], next[1], 0.0, 0.0], desired_goal: goal });
+            let next = [
+                p[0] + rng.random_range(-0.1..0.1),
+                p[1] + rng.random_range(-0.1..0.1),
+            ];
+            buf.push(
+                0,
+                Transition {
+                    obs: [p[0], p[1], 0.0, 0.0],
+                    action: [0.1, -0.1],
+                    next_obs: [next[0], next[1], 0.0, 0.0],
+                    desired_goal: goal,
+                },
+            );
             p = next;
         }
         buf.end_episode(0);
@@ -123,7 +152,11 @@ fn fill_buffer(buf: &mut HerBuffer, rng: &mut ChaCha8Rng, episodes: usize) -> Ve
 fn her_future_goals_come_from_later_in_the_same_episode_and_rewards_are_recomputed() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let env = EnvConfig::default();
-    let scaling = InputScaling { position_scale: 5.5, velocity_scale: 5.0, relative_goal: false };
+    let scaling = InputScaling {
+        position_scale: 5.5,
+        velocity_scale: 5.0,
+        relative_goal: false,
+    };
     for capacity in [100_000usize, 500] {
         // 500: the ring buffer wraps many times
         let mut buf = HerBuffer::new(capacity, 1);
@@ -140,7 +173,10 @@ fn her_future_goals_come_from_later_in_the_same_episode_and_rewards_are_recomput
             if batch.relabelled[i] {
                 relabelled += 1;
                 let gi = batch.goal_index[i];
-                assert!(gi >= idx && gi < e && gi >= s, "future index {gi} not in [{idx}, {e})");
+                assert!(
+                    gi >= idx && gi < e && gi >= s,
+                    "future index {gi} not in [{idx}, {e})"
+                );
                 let g = buf.get(gi).next_obs;
                 assert_eq!(batch.goal[i], [g[0], g[1]]);
             } else {
@@ -150,7 +186,10 @@ fn her_future_goals_come_from_later_in_the_same_episode_and_rewards_are_recomput
             let g = batch.goal[i];
             let d = ((t.next_obs[0] - g[0]).powi(2) + (t.next_obs[1] - g[1]).powi(2)).sqrt();
             assert_eq!(batch.reward[i], env.reward(d));
-            assert_eq!(batch.not_done[i], if env.reward(d) == 0.0 { 0.0 } else { 1.0 });
+            assert_eq!(
+                batch.not_done[i],
+                if env.reward(d) == 0.0 { 0.0 } else { 1.0 }
+            );
             assert_eq!(batch.discount[i], 0.99 * batch.not_done[i]);
             if batch.reward[i] == 0.0 {
                 successes += 1;
@@ -163,7 +202,10 @@ fn her_future_goals_come_from_later_in_the_same_episode_and_rewards_are_recomput
         }
         let frac = relabelled as f64 / batch.size as f64;
         assert!((frac - 0.8).abs() < 0.03, "relabel fraction {frac}");
-        assert!(successes > 0, "future goals within 0.45 m must give zero rewards");
+        assert!(
+            successes > 0,
+            "future goals within 0.45 m must give zero rewards"
+        );
     }
 }
 
@@ -218,13 +260,26 @@ fn paper_preset_has_exactly_the_papers_values() {
 #[test]
 fn config_file_tables_equal_the_presets_and_unknown_fields_are_refused() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/learner.toml");
-    assert_eq!(LearnerConfig::load(path, "paper").unwrap(), LearnerConfig::paper());
-    assert_eq!(LearnerConfig::load(path, "fast").unwrap(), LearnerConfig::fast());
+    assert_eq!(
+        LearnerConfig::load(path, "paper").unwrap(),
+        LearnerConfig::paper()
+    );
+    assert_eq!(
+        LearnerConfig::load(path, "fast").unwrap(),
+        LearnerConfig::fast()
+    );
     let text = std::fs::read_to_string(path).unwrap();
     let bad = text.replacen("[paper]\n", "[paper]\nbogus_field = 1\n", 1);
-    let e = LearnerConfig::from_toml_str(&bad, "paper").unwrap_err().to_string();
+    let e = LearnerConfig::from_toml_str(&bad, "paper")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("bogus_field"), "{e}");
-    assert!(LearnerConfig::from_toml_str(&text, "nope").unwrap_err().to_string().contains("no table"));
+    assert!(
+        LearnerConfig::from_toml_str(&text, "nope")
+            .unwrap_err()
+            .to_string()
+            .contains("no table")
+    );
 }
 
 fn small_cfg() -> LearnerConfig {
@@ -246,7 +301,10 @@ fn probe(policy: &Policy) -> (Vec<f32>, Vec<f32>) {
     let goals = [[1.0, 2.0], [-3.0, -3.5], [4.0, 0.0]];
     let obs = [[-4.0, 4.0, 0.3, -0.2]];
     let out = policy.forward(&obs, &goals);
-    let mut a: Vec<f32> = out.iter().flat_map(|o| [o.mean[0], o.mean[1], o.log_std[0], o.log_std[1]]).collect();
+    let mut a: Vec<f32> = out
+        .iter()
+        .flat_map(|o| [o.mean[0], o.mean[1], o.log_std[0], o.log_std[1]])
+        .collect();
     a.extend(policy.log_likelihood(&obs[0], &[0.2, -0.5], &goals));
     (a, policy.value(&obs, &goals))
 }
@@ -262,8 +320,12 @@ fn policy_save_load_round_trip_gives_identical_outputs() {
     assert_eq!(probe(&t.policy()), probe(&loaded));
     assert_eq!(meta.updates, 50);
     assert_eq!(meta.map, "four_rooms");
-    meta.check_matches(&Maze::builtin("four_rooms").unwrap(), &EnvConfig::default()).unwrap();
-    assert!(meta.check_matches(&Maze::builtin("empty").unwrap(), &EnvConfig::default()).is_err());
+    meta.check_matches(&Maze::builtin("four_rooms").unwrap(), &EnvConfig::default())
+        .unwrap();
+    assert!(
+        meta.check_matches(&Maze::builtin("empty").unwrap(), &EnvConfig::default())
+            .is_err()
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -280,7 +342,11 @@ fn training_is_deterministic_and_checkpoints_resume_exactly() {
     };
     let a = run(None);
     let b = run(None);
-    assert_eq!(probe(&a.policy()), probe(&b.policy()), "same seed, same result");
+    assert_eq!(
+        probe(&a.policy()),
+        probe(&b.policy()),
+        "same seed, same result"
+    );
 
     let dir = std::env::temp_dir().join(format!("gdgr_learn_ckpt_{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
@@ -288,7 +354,11 @@ fn training_is_deterministic_and_checkpoints_resume_exactly() {
     c.checkpoint().unwrap();
     let mut r = Trainer::resume(&dir).unwrap();
     assert_eq!(r.updates(), 60);
-    assert_eq!(probe(&r.policy()), probe(&c.policy()), "resumed weights identical");
+    assert_eq!(
+        probe(&r.policy()),
+        probe(&c.policy()),
+        "resumed weights identical"
+    );
     assert_eq!(r.sac.log_alpha, c.sac.log_alpha);
     // the resumed run keeps training (after refilling its buffer)
     r.run_updates(10, &mut |_| {}).unwrap();
@@ -311,10 +381,20 @@ fn optimizer_state_survives_checkpoint() {
     let mut buf = HerBuffer::new(10_000, 1);
     fill_buffer(&mut buf, &mut ChaCha8Rng::seed_from_u64(1), 50);
     let mut batch = Batch::new(64, scaling.input_dim());
-    buf.sample(&mut ChaCha8Rng::seed_from_u64(2), 0.8, 1, 0.99, &EnvConfig::default(), &scaling, &mut batch);
+    buf.sample(
+        &mut ChaCha8Rng::seed_from_u64(2),
+        0.8,
+        1,
+        0.99,
+        &EnvConfig::default(),
+        &scaling,
+        &mut batch,
+    );
     for _ in 0..3 {
-        t.sac.update(&batch, &mut ChaCha8Rng::seed_from_u64(3), false);
-        l.sac.update(&batch, &mut ChaCha8Rng::seed_from_u64(3), false);
+        t.sac
+            .update(&batch, &mut ChaCha8Rng::seed_from_u64(3), false);
+        l.sac
+            .update(&batch, &mut ChaCha8Rng::seed_from_u64(3), false);
     }
     assert_eq!(probe(&t.policy()), probe(&l.policy()));
     assert_eq!(t.sac.log_alpha, l.sac.log_alpha);
@@ -325,12 +405,24 @@ fn optimizer_state_survives_checkpoint() {
 fn n_step_returns_sum_recomputed_rewards_within_the_episode() {
     // One straight episode along x: positions 0.0, 0.1, ..., goal far away except one reachable.
     let env = EnvConfig::default();
-    let scaling = InputScaling { position_scale: 5.5, velocity_scale: 5.0, relative_goal: false };
+    let scaling = InputScaling {
+        position_scale: 5.5,
+        velocity_scale: 5.0,
+        relative_goal: false,
+    };
     let mut buf = HerBuffer::new(1000, 1);
     let len = 30;
     for t in 0..len {
         let x = t as f32 * 0.1;
-        buf.push(0, Transition { obs: [x, 0.0, 1.0, 0.0], action: [1.0, 0.0], next_obs: [x + 0.1, 0.0, 1.0, 0.0], desired_goal: [4.0, 4.0] });
+        buf.push(
+            0,
+            Transition {
+                obs: [x, 0.0, 1.0, 0.0],
+                action: [1.0, 0.0],
+                next_obs: [x + 0.1, 0.0, 1.0, 0.0],
+                desired_goal: [4.0, 4.0],
+            },
+        );
     }
     buf.end_episode(0);
     let gamma = 0.9f32;
@@ -353,7 +445,11 @@ fn n_step_returns_sum_recomputed_rewards_within_the_episode() {
                 break;
             }
         }
-        assert!((batch.reward[i] - ret).abs() < 1e-5, "t {t}: {} vs {ret}", batch.reward[i]);
+        assert!(
+            (batch.reward[i] - ret).abs() < 1e-5,
+            "t {t}: {} vs {ret}",
+            batch.reward[i]
+        );
         assert_eq!(batch.discount[i], if terminal { 0.0 } else { disc });
         // bootstrap state: next obs of the last summed step
         let want_x = (last as f32 + 1.0) * 0.1 / 5.5;

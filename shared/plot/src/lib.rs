@@ -17,7 +17,10 @@ pub struct PlotError {
 }
 
 fn perr(path: &Path) -> impl Fn(String) -> PlotError + '_ {
-    move |reason| PlotError { path: path.display().to_string(), reason }
+    move |reason| PlotError {
+        path: path.display().to_string(),
+        reason,
+    }
 }
 
 /// The palette every figure uses, so a goal has the same colour in every picture.
@@ -73,12 +76,18 @@ pub fn maze_svg(
         let a = (b.center[0] - b.half[0], b.center[1] + b.half[1]);
         let c = (b.center[0] + b.half[0], b.center[1] - b.half[1]);
         chart
-            .draw_series(std::iter::once(Rectangle::new([a, c], RGBColor(90, 90, 90).filled())))
+            .draw_series(std::iter::once(Rectangle::new(
+                [a, c],
+                RGBColor(90, 90, 90).filled(),
+            )))
             .map_err(|x| e(x.to_string()))?;
     }
     for t in trajectories {
         chart
-            .draw_series(LineSeries::new(t.points.iter().map(|p| (p[0], p[1])), BLACK.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                t.points.iter().map(|p| (p[0], p[1])),
+                BLACK.stroke_width(2),
+            ))
             .map_err(|x| e(x.to_string()))?;
         // Label at the middle of the path, where it rarely covers a goal or the start.
         if let Some(mid) = t.points.get(t.points.len() / 2) {
@@ -96,13 +105,22 @@ pub fn maze_svg(
         chart
             .draw_series([
                 Circle::new((g.at[0], g.at[1]), 9, c.filled()).into_dyn(),
-                Text::new(g.label.to_string(), (g.at[0] + 0.15, g.at[1] + 0.35), ("sans-serif", 13)).into_dyn(),
+                Text::new(
+                    g.label.to_string(),
+                    (g.at[0] + 0.15, g.at[1] + 0.35),
+                    ("sans-serif", 13),
+                )
+                .into_dyn(),
             ])
             .map_err(|x| e(x.to_string()))?;
     }
     if let Some(s) = start {
         chart
-            .draw_series(std::iter::once(Circle::new((s[0], s[1]), 8, GREEN.stroke_width(3))))
+            .draw_series(std::iter::once(Circle::new(
+                (s[0], s[1]),
+                8,
+                GREEN.stroke_width(3),
+            )))
             .map_err(|x| e(x.to_string()))?;
     }
     root.present().map_err(|x| e(x.to_string()))?;
@@ -127,7 +145,12 @@ pub fn line_chart_svg(
 ) -> Result<(), PlotError> {
     let e = perr(path);
     let all = series.iter().flat_map(|s| s.points.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, y) in all.filter(|(x, y)| x.is_finite() && y.is_finite()) {
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -194,16 +217,35 @@ mod tests {
             &p,
             &m,
             "test",
-            &[Marker { at: [4.0, -4.0], label: "g0" }],
+            &[Marker {
+                at: [4.0, -4.0],
+                label: "g0",
+            }],
             Some([-4.0, 4.0]),
-            &[Path2 { points: &traj, label: "agent" }],
+            &[Path2 {
+                points: &traj,
+                label: "agent",
+            }],
         )
         .unwrap();
         let svg = std::fs::read_to_string(&p).unwrap();
-        assert!(svg.contains("<svg") && svg.contains("g0") && svg.contains("<polyline"), "{svg}");
+        assert!(
+            svg.contains("<svg") && svg.contains("g0") && svg.contains("<polyline"),
+            "{svg}"
+        );
         let q = dir.join("chart.svg");
-        line_chart_svg(&q, "c", "x", "y", &[Series { name: "s", points: &[(0.0, 0.0), (1.0, 2.0)] }], None)
-            .unwrap();
+        line_chart_svg(
+            &q,
+            "c",
+            "x",
+            "y",
+            &[Series {
+                name: "s",
+                points: &[(0.0, 0.0), (1.0, 2.0)],
+            }],
+            None,
+        )
+        .unwrap();
         assert!(std::fs::read_to_string(&q).unwrap().contains("<svg"));
         assert!(line_chart_svg(&q, "c", "x", "y", &[], None).is_err());
         std::fs::remove_dir_all(dir).ok();

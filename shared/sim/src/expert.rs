@@ -32,7 +32,13 @@ pub struct ExpertParams {
 
 impl Default for ExpertParams {
     fn default() -> Self {
-        Self { kp: 4.0, kd: 1.0, cruise_speed: 3.0, clearance: 0.08, noise_std: 0.0 }
+        Self {
+            kp: 4.0,
+            kd: 1.0,
+            cruise_speed: 3.0,
+            clearance: 0.08,
+            noise_std: 0.0,
+        }
     }
 }
 
@@ -52,7 +58,12 @@ pub struct Expert {
 
 impl Expert {
     /// Plans for `goal` (world metres, in a free cell). `seed` drives the action noise only.
-    pub fn new(maze: &Maze, goal: [f32; 2], params: ExpertParams, seed: u64) -> Result<Self, SimError> {
+    pub fn new(
+        maze: &Maze,
+        goal: [f32; 2],
+        params: ExpertParams,
+        seed: u64,
+    ) -> Result<Self, SimError> {
         maze.check_free("goal", goal, 0.0)?;
         if !(params.noise_std.is_finite() && params.noise_std >= 0.0) {
             return Err(SimError::Invalid {
@@ -75,7 +86,8 @@ impl Expert {
                 }
             }
         }
-        let noise = (params.noise_std > 0.0).then(|| Normal::new(0.0, params.noise_std).expect("finite std"));
+        let noise = (params.noise_std > 0.0)
+            .then(|| Normal::new(0.0, params.noise_std).expect("finite std"));
         Ok(Self {
             params,
             goal,
@@ -117,9 +129,17 @@ impl Expert {
         let d = (e[0] * e[0] + e[1] * e[1]).sqrt();
         // Desired velocity: toward the target, kp * distance, capped at the cruise speed while a
         // corner is ahead (after a shortcut the next point becomes visible before we arrive).
-        let cap = if is_goal { f32::INFINITY } else { self.params.cruise_speed };
+        let cap = if is_goal {
+            f32::INFINITY
+        } else {
+            self.params.cruise_speed
+        };
         let speed = (self.params.kp * d).min(cap);
-        let vd = if d > 1e-6 { [e[0] / d * speed, e[1] / d * speed] } else { [0.0, 0.0] };
+        let vd = if d > 1e-6 {
+            [e[0] / d * speed, e[1] / d * speed]
+        } else {
+            [0.0, 0.0]
+        };
         [
             (self.params.kd * (vd[0] - v[0])).clamp(-ACTION_LIMIT, ACTION_LIMIT),
             (self.params.kd * (vd[1] - v[1])).clamp(-ACTION_LIMIT, ACTION_LIMIT),
@@ -135,7 +155,10 @@ impl Expert {
         }
         let path = self.path_from(p);
         // path[0] is the cell containing p; the last is the goal cell.
-        let mut best = path.first().map(|c| self.maze.cell_center(*c)).unwrap_or(self.goal);
+        let mut best = path
+            .first()
+            .map(|c| self.maze.cell_center(*c))
+            .unwrap_or(self.goal);
         for c in path.iter().skip(1) {
             let q = self.maze.cell_center(*c);
             if self.visible(p, q, r) {
@@ -149,10 +172,14 @@ impl Expert {
 
     /// Cells from the one containing `p` down the distance field to the goal cell.
     fn path_from(&self, p: [f32; 2]) -> Vec<Cell> {
-        let Some(mut c) = self.nearest_reachable_cell(p) else { return Vec::new() };
+        let Some(mut c) = self.nearest_reachable_cell(p) else {
+            return Vec::new();
+        };
         let mut path = vec![c];
         while self.d(c) > 0 {
-            let Some(n) = neighbours(&self.maze, c).min_by_key(|n| self.d(*n)) else { break };
+            let Some(n) = neighbours(&self.maze, c).min_by_key(|n| self.d(*n)) else {
+                break;
+            };
             if self.d(n) >= self.d(c) {
                 break;
             }
@@ -174,11 +201,15 @@ impl Expert {
             return Some(c);
         }
         // Pushed into a wall cell (or off the map): take the closest reachable free cell.
-        self.maze.free_cells().into_iter().filter(|c| self.d(*c) != u32::MAX).min_by(|a, b| {
-            let da = dist2(self.maze.cell_center(*a), p);
-            let db = dist2(self.maze.cell_center(*b), p);
-            da.total_cmp(&db)
-        })
+        self.maze
+            .free_cells()
+            .into_iter()
+            .filter(|c| self.d(*c) != u32::MAX)
+            .min_by(|a, b| {
+                let da = dist2(self.maze.cell_center(*a), p);
+                let db = dist2(self.maze.cell_center(*b), p);
+                da.total_cmp(&db)
+            })
     }
 
     /// Whether a disc of radius `r` moves from `a` to `b` without touching a wall.

@@ -47,14 +47,25 @@ pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<Row>>
     let mut rdr = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .from_reader(reader);
-    let header = rdr.headers().map_err(|source| SimError::Csv { path: name.to_string(), source })?;
-    let missing: Vec<&str> = COLUMNS.iter().copied().filter(|c| !header.iter().any(|h| h == *c)).collect();
+    let header = rdr.headers().map_err(|source| SimError::Csv {
+        path: name.to_string(),
+        source,
+    })?;
+    let missing: Vec<&str> = COLUMNS
+        .iter()
+        .copied()
+        .filter(|c| !header.iter().any(|h| h == *c))
+        .collect();
     if !missing.is_empty() {
         return Err(SimError::Replay {
             path: name.to_string(),
             seq: 0,
             t: 0,
-            reason: format!("the header lacks the column(s) {}: expected {}", missing.join(", "), COLUMNS.join(",")),
+            reason: format!(
+                "the header lacks the column(s) {}: expected {}",
+                missing.join(", "),
+                COLUMNS.join(",")
+            ),
         });
     }
     let mut rows = Vec::new();
@@ -65,7 +76,12 @@ pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<Row>>
         })?);
     }
     if rows.is_empty() {
-        return Err(SimError::Replay { path: name.to_string(), seq: 0, t: 0, reason: "no rows after the header".into() });
+        return Err(SimError::Replay {
+            path: name.to_string(),
+            seq: 0,
+            t: 0,
+            reason: "no rows after the header".into(),
+        });
     }
     Ok(rows)
 }
@@ -189,11 +205,19 @@ mod tests {
 
     #[test]
     fn files_without_the_columns_or_rows_are_refused() {
-        let e = read_csv_from("hello\n".as_bytes(), "f.csv").unwrap_err().to_string();
+        let e = read_csv_from("hello\n".as_bytes(), "f.csv")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("f.csv") && e.contains("seq, t, x, y"), "{e}");
-        let e = read_csv_from("seq,t,x,y,vx,vy,ax,ay\n".as_bytes(), "f.csv").unwrap_err().to_string();
+        let e = read_csv_from("seq,t,x,y,vx,vy,ax,ay\n".as_bytes(), "f.csv")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no rows"), "{e}");
-        let e = read_csv_from("seq,t,x,y,vx,vy,ax,ay\n0,0,a,4,0,0,1,0\n".as_bytes(), "f.csv").unwrap_err();
+        let e = read_csv_from(
+            "seq,t,x,y,vx,vy,ax,ay\n0,0,a,4,0,0,1,0\n".as_bytes(),
+            "f.csv",
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("f.csv"), "{e}");
     }
 

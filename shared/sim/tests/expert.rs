@@ -15,7 +15,16 @@ fn run(maze: &Maze, start: [f32; 2], goal: [f32; 2], noise: f32, seed: u64) -> O
     };
     let mut env = PointMazeEnv::new(maze, cfg, seed).unwrap();
     let mut obs = env.reset();
-    let mut expert = Expert::new(maze, goal, ExpertParams { noise_std: noise, ..Default::default() }, seed).unwrap();
+    let mut expert = Expert::new(
+        maze,
+        goal,
+        ExpertParams {
+            noise_std: noise,
+            ..Default::default()
+        },
+        seed,
+    )
+    .unwrap();
     for step in 1..=1000 {
         let r = env.step(expert.act(obs.observation)).unwrap();
         if r.success {
@@ -59,7 +68,10 @@ fn reaches_200_random_pairs_in_four_rooms_without_noise() {
         steps[steps.len() / 2],
         steps.last().unwrap()
     );
-    assert!(failures.is_empty(), "not reached within 1000 steps: {failures:?}");
+    assert!(
+        failures.is_empty(),
+        "not reached within 1000 steps: {failures:?}"
+    );
 }
 
 #[test]
@@ -67,9 +79,16 @@ fn reaches_goals_in_every_builtin_map_with_noise() {
     for name in ["obstacles", "empty", "four_rooms"] {
         let maze = Maze::builtin(name).unwrap();
         let pairs = random_pairs(&maze, 40, 7);
-        let reached = pairs.iter().enumerate().filter(|(i, (s, g))| run(&maze, *s, *g, 0.3, *i as u64).is_some()).count();
+        let reached = pairs
+            .iter()
+            .enumerate()
+            .filter(|(i, (s, g))| run(&maze, *s, *g, 0.3, *i as u64).is_some())
+            .count();
         println!("{name}: noise 0.3, {reached}/40 reached");
-        assert!(reached >= 38, "{name}: only {reached}/40 reached with noise 0.3");
+        assert!(
+            reached >= 38,
+            "{name}: only {reached}/40 reached with noise 0.3"
+        );
     }
 }
 
@@ -77,14 +96,25 @@ fn reaches_goals_in_every_builtin_map_with_noise() {
 fn noise_is_seeded_and_refused_when_invalid() {
     let maze = Maze::builtin("four_rooms").unwrap();
     let g = maze.cell_center(gdgr_core::Cell::new(9, 9));
-    let p = ExpertParams { noise_std: 0.3, ..Default::default() };
+    let p = ExpertParams {
+        noise_std: 0.3,
+        ..Default::default()
+    };
     let mut a = Expert::new(&maze, g, p, 5).unwrap();
     let mut b = Expert::new(&maze, g, p, 5).unwrap();
     let obs = [-4.0, 4.0, 0.0, 0.0];
     for _ in 0..10 {
         assert_eq!(a.act(obs), b.act(obs));
     }
-    let bad = ExpertParams { noise_std: f32::NAN, ..Default::default() };
+    let bad = ExpertParams {
+        noise_std: f32::NAN,
+        ..Default::default()
+    };
     assert!(Expert::new(&maze, g, bad, 0).is_err());
-    assert!(Expert::new(&maze, [0.0, 4.0], ExpertParams::default(), 0).unwrap_err().to_string().contains("wall"));
+    assert!(
+        Expert::new(&maze, [0.0, 4.0], ExpertParams::default(), 0)
+            .unwrap_err()
+            .to_string()
+            .contains("wall")
+    );
 }

@@ -53,11 +53,16 @@ impl CheckReport {
     pub fn is_ok(&self) -> bool {
         self.undecodable.is_empty()
             && self.problems.is_empty()
-            && self.schema_version.is_none_or(|v| v == self.expected_schema)
+            && self
+                .schema_version
+                .is_none_or(|v| v == self.expected_schema)
     }
 
     pub fn records(&self, tree: &str) -> u64 {
-        self.trees.iter().find(|t| t.tree == tree).map_or(0, |t| t.records)
+        self.trees
+            .iter()
+            .find(|t| t.tree == tree)
+            .map_or(0, |t| t.records)
     }
 }
 
@@ -119,7 +124,10 @@ impl Store {
     pub fn check(dir: impl AsRef<Path>) -> Result<CheckReport> {
         let path = dir.as_ref().to_path_buf();
         if !path.join("db").exists() && !path.join("conf").exists() {
-            return Err(StoreError::Missing { path, reason: "no sled database (conf/db files) there".into() });
+            return Err(StoreError::Missing {
+                path,
+                reason: "no sled database (conf/db files) there".into(),
+            });
         }
         let db = open_sled(&path, 64 << 20)?;
         check_db(&db, &path)
@@ -149,7 +157,9 @@ impl Ctx<'_> {
     }
 
     fn tree(&self, name: &str) -> Result<sled::Tree> {
-        self.db.open_tree(name).map_err(StoreError::sled(self.path, "opening a tree"))
+        self.db
+            .open_tree(name)
+            .map_err(StoreError::sled(self.path, "opening a tree"))
     }
 
     /// Every (key, decoded record) of a tree; undecodable ones are reported and skipped.
@@ -168,7 +178,10 @@ impl Ctx<'_> {
     fn raw(&self, name: &str) -> Result<BTreeMap<Vec<u8>, sled::IVec>> {
         self.tree(name)?
             .iter()
-            .map(|kv| kv.map(|(k, v)| (k.to_vec(), v)).map_err(StoreError::sled(self.path, "scanning")))
+            .map(|kv| {
+                kv.map(|(k, v)| (k.to_vec(), v))
+                    .map_err(StoreError::sled(self.path, "scanning"))
+            })
             .collect()
     }
 }
@@ -185,16 +198,25 @@ pub(crate) fn count_trees(db: &sled::Db, path: &Path) -> Result<(Vec<TreeCount>,
         if !names.iter().any(|n| n == name) {
             continue;
         }
-        let t = db.open_tree(name).map_err(StoreError::sled(path, "opening a tree"))?;
+        let t = db
+            .open_tree(name)
+            .map_err(StoreError::sled(path, "opening a tree"))?;
         let (mut records, mut bytes) = (0u64, 0u64);
         for kv in t.iter() {
             let (_, v) = kv.map_err(StoreError::sled(path, "scanning"))?;
             records += 1;
             bytes += v.len() as u64;
         }
-        counts.push(TreeCount { tree: name.to_string(), records, bytes });
+        counts.push(TreeCount {
+            tree: name.to_string(),
+            records,
+            bytes,
+        });
     }
-    let unknown = names.into_iter().filter(|n| !TREES.contains(&n.as_str())).collect();
+    let unknown = names
+        .into_iter()
+        .filter(|n| !TREES.contains(&n.as_str()))
+        .collect();
     Ok((counts, unknown))
 }
 
@@ -228,7 +250,12 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
             }
         }
     }
-    let mut cx = Ctx { db, path, undecodable: Vec::new(), problems: Vec::new() };
+    let mut cx = Ctx {
+        db,
+        path,
+        undecodable: Vec::new(),
+        problems: Vec::new(),
+    };
     let mut warnings = Vec::new();
 
     // meta counters
@@ -236,13 +263,20 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
     let counter = |cx: &mut Ctx, k: &[u8]| -> Option<u64> {
         match meta.get(k) {
             None => {
-                cx.problems.push(format!("meta: counter {:?} is missing", String::from_utf8_lossy(k)));
+                cx.problems.push(format!(
+                    "meta: counter {:?} is missing",
+                    String::from_utf8_lossy(k)
+                ));
                 None
             }
             Some(v) => match <[u8; 8]>::try_from(v.as_ref()) {
                 Ok(b) => Some(u64::from_be_bytes(b)),
                 Err(_) => {
-                    cx.bad(META, k, format!("{} bytes, expected an 8-byte counter", v.len()));
+                    cx.bad(
+                        META,
+                        k,
+                        format!("{} bytes, expected an 8-byte counter", v.len()),
+                    );
                     None
                 }
             },
@@ -257,7 +291,11 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
     let mut domains = BTreeSet::new();
     for (k, d) in cx.records::<DomainRecord>()? {
         if keys::parse_u64(&k) != Some(d.id.0) {
-            cx.bad(DOMAINS, &k, format!("the record is domain {}, not its key", d.id));
+            cx.bad(
+                DOMAINS,
+                &k,
+                format!("the record is domain {}, not its key", d.id),
+            );
             continue;
         }
         match d.recompute_id() {
@@ -276,42 +314,64 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
     let gc_weights = cx.raw(GC_WEIGHTS)?;
     for (k, m) in cx.records::<GcPolicyMeta>()? {
         if keys::parse_gc_key(&k) != Some((m.domain, m.version)) {
-            cx.bad(GC_POLICIES, &k, format!("the record is domain {} v{}, not its key", m.domain, m.version));
+            cx.bad(
+                GC_POLICIES,
+                &k,
+                format!(
+                    "the record is domain {} v{}, not its key",
+                    m.domain, m.version
+                ),
+            );
             continue;
         }
         if !domains.contains(&m.domain) {
-            cx.problems.push(format!("GC policy {} v{}: its domain is not stored", m.domain, m.version));
+            cx.problems.push(format!(
+                "GC policy {} v{}: its domain is not stored",
+                m.domain, m.version
+            ));
         }
         match gc_weights.get(&k) {
-            None => cx.problems.push(format!("GC policy {} v{}: its weights are missing", m.domain, m.version)),
-            Some(w) if w.len() as u64 != m.weights_len || weights_digest(w) != m.weights_digest => cx.bad(
-                GC_WEIGHTS,
-                &k,
-                format!(
-                    "{} bytes / digest {:016x}, metadata says {} / {:016x}",
-                    w.len(),
-                    weights_digest(w),
-                    m.weights_len,
-                    m.weights_digest
-                ),
-            ),
+            None => cx.problems.push(format!(
+                "GC policy {} v{}: its weights are missing",
+                m.domain, m.version
+            )),
+            Some(w) if w.len() as u64 != m.weights_len || weights_digest(w) != m.weights_digest => {
+                cx.bad(
+                    GC_WEIGHTS,
+                    &k,
+                    format!(
+                        "{} bytes / digest {:016x}, metadata says {} / {:016x}",
+                        w.len(),
+                        weights_digest(w),
+                        m.weights_len,
+                        m.weights_digest
+                    ),
+                )
+            }
             Some(_) => {}
         }
         gcs.insert((m.domain, m.version));
     }
     for k in gc_weights.keys() {
         if !keys::parse_gc_key(k).is_some_and(|g| gcs.contains(&g)) {
-            cx.problems.push(format!("{GC_WEIGHTS}[{}]: weights without GC metadata", keys::hex(k)));
+            cx.problems.push(format!(
+                "{GC_WEIGHTS}[{}]: weights without GC metadata",
+                keys::hex(k)
+            ));
         }
     }
 
     // tasks (ids first: other records refer to them)
     let tasks = cx.records::<TaskRecord>()?;
-    let task_ids: BTreeSet<u64> = tasks.iter().filter_map(|(k, _)| keys::parse_u64(k)).collect();
+    let task_ids: BTreeSet<u64> = tasks
+        .iter()
+        .filter_map(|(k, _)| keys::parse_u64(k))
+        .collect();
     if let (Some(next), Some(&max)) = (next_task, task_ids.last())
         && next <= max
     {
-        cx.problems.push(format!("meta next_task_id {next} but task {max} exists"));
+        cx.problems
+            .push(format!("meta next_task_id {next} but task {max} exists"));
     }
     let known_task = |t: Option<TaskId>| t.is_none_or(|t| task_ids.contains(&t.0));
 
@@ -333,7 +393,10 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
             }
         }
         if !gcs.contains(&(e.domain, e.gc_version)) {
-            cx.problems.push(format!("goal eval {}: its GC policy is not stored", keys::describe_key(GOAL_EVALS, &k)));
+            cx.problems.push(format!(
+                "goal eval {}: its GC policy is not stored",
+                keys::describe_key(GOAL_EVALS, &k)
+            ));
         }
         if !known_task(e.source_task) {
             cx.problems.push(format!(
@@ -350,33 +413,54 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
     let gp_weights = cx.raw(GOAL_POLICY_WEIGHTS)?;
     for (k, m) in cx.records::<GoalPolicyMeta>()? {
         match keys::quantise(m.goal) {
-            Ok(q) if keys::goal_key(m.domain, m.parent_gc_version, q).as_slice() == k.as_slice() => {}
+            Ok(q)
+                if keys::goal_key(m.domain, m.parent_gc_version, q).as_slice() == k.as_slice() => {}
             _ => {
-                cx.bad(GOAL_POLICIES, &k, "the record does not match its key".into());
+                cx.bad(
+                    GOAL_POLICIES,
+                    &k,
+                    "the record does not match its key".into(),
+                );
                 continue;
             }
         }
         let name = keys::describe_key(GOAL_POLICIES, &k);
         if !gcs.contains(&(m.domain, m.parent_gc_version)) {
-            cx.problems.push(format!("goal policy {name}: its parent GC policy is not stored"));
+            cx.problems.push(format!(
+                "goal policy {name}: its parent GC policy is not stored"
+            ));
         }
         if !known_task(m.source_task) {
-            cx.problems.push(format!("goal policy {name}: source task {:?} is missing", m.source_task));
+            cx.problems.push(format!(
+                "goal policy {name}: source task {:?} is missing",
+                m.source_task
+            ));
         }
         match gp_weights.get(&k) {
-            None => cx.problems.push(format!("goal policy {name}: its weights are missing")),
-            Some(w) if w.len() as u64 != m.weights_len || weights_digest(w) != m.weights_digest => cx.bad(
-                GOAL_POLICY_WEIGHTS,
-                &k,
-                format!("{} bytes, metadata says {} (or digest differs)", w.len(), m.weights_len),
-            ),
+            None => cx
+                .problems
+                .push(format!("goal policy {name}: its weights are missing")),
+            Some(w) if w.len() as u64 != m.weights_len || weights_digest(w) != m.weights_digest => {
+                cx.bad(
+                    GOAL_POLICY_WEIGHTS,
+                    &k,
+                    format!(
+                        "{} bytes, metadata says {} (or digest differs)",
+                        w.len(),
+                        m.weights_len
+                    ),
+                )
+            }
             Some(_) => {}
         }
         policies.insert(k);
     }
     for k in gp_weights.keys() {
         if !policies.contains(k) {
-            cx.problems.push(format!("{GOAL_POLICY_WEIGHTS}[{}]: weights without goal policy metadata", keys::hex(k)));
+            cx.problems.push(format!(
+                "{GOAL_POLICY_WEIGHTS}[{}]: weights without goal policy metadata",
+                keys::hex(k)
+            ));
         }
     }
 
@@ -412,49 +496,66 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
                 if let (Some(h), Some(n)) = (exp_head, exp_next)
                     && !(h..n).contains(&s)
                 {
-                    cx.problems.push(format!("experience #{s} is outside the kept range {h}..{n}"));
+                    cx.problems.push(format!(
+                        "experience #{s} is outside the kept range {h}..{n}"
+                    ));
                 }
                 exp_seqs.insert(s);
             }
-            None => cx.problems.push(format!("{EXPERIENCES}[{}]: malformed key", keys::hex(&k))),
+            None => cx
+                .problems
+                .push(format!("{EXPERIENCES}[{}]: malformed key", keys::hex(&k))),
         }
     }
     if let (Some(h), Some(n), Some(b)) = (exp_head, exp_next, exp_bytes) {
         if n.saturating_sub(h) != n_exp {
-            cx.problems
-                .push(format!("meta says experiences {h}..{n} ({}), the tree holds {n_exp}", n.saturating_sub(h)));
+            cx.problems.push(format!(
+                "meta says experiences {h}..{n} ({}), the tree holds {n_exp}",
+                n.saturating_sub(h)
+            ));
         }
         if b != exp_sum {
-            cx.problems.push(format!("meta says {b} experience bytes, the tree holds {exp_sum}"));
+            cx.problems.push(format!(
+                "meta says {b} experience bytes, the tree holds {exp_sum}"
+            ));
         }
     }
 
     // every task's products exist
     for (k, t) in &tasks {
         let Some(id) = keys::parse_u64(k) else {
-            cx.problems.push(format!("{TASKS}[{}]: malformed key", keys::hex(k)));
+            cx.problems
+                .push(format!("{TASKS}[{}]: malformed key", keys::hex(k)));
             continue;
         };
         if !domains.contains(&t.domain) {
-            cx.problems.push(format!("task {id}: its domain {} is not stored", t.domain));
+            cx.problems
+                .push(format!("task {id}: its domain {} is not stored", t.domain));
         }
         for r in &t.products.goal_evals {
             if !evals.contains(keys::goal_key(t.domain, r.gc_version, r.goal_mm).as_slice()) {
-                cx.problems
-                    .push(format!("task {id}: its goal evaluation (v{}, {:?} mm) is missing", r.gc_version, r.goal_mm));
+                cx.problems.push(format!(
+                    "task {id}: its goal evaluation (v{}, {:?} mm) is missing",
+                    r.gc_version, r.goal_mm
+                ));
             }
         }
         for r in &t.products.goal_policies {
             if !policies.contains(keys::goal_key(t.domain, r.gc_version, r.goal_mm).as_slice()) {
-                cx.problems
-                    .push(format!("task {id}: its goal policy (v{}, {:?} mm) is missing", r.gc_version, r.goal_mm));
+                cx.problems.push(format!(
+                    "task {id}: its goal policy (v{}, {:?} mm) is missing",
+                    r.gc_version, r.goal_mm
+                ));
             }
         }
         let head = exp_head.unwrap_or(0);
-        for s in t.products.first_experience..t.products.first_experience + u64::from(t.products.experiences) {
+        for s in t.products.first_experience
+            ..t.products.first_experience + u64::from(t.products.experiences)
+        {
             if s >= head && !exp_seqs.contains(&s) {
-                cx.problems
-                    .push(format!("task {id}: its experience #{s} is missing (not trimmed: the head is {head})"));
+                cx.problems.push(format!(
+                    "task {id}: its experience #{s} is missing (not trimmed: the head is {head})"
+                ));
             }
         }
     }

@@ -20,7 +20,11 @@ pub enum StoreError {
 
     /// The store was written with another schema version than this build reads.
     #[error("{}", schema_message(*found, *expected, path))]
-    SchemaMismatch { found: u32, expected: u32, path: PathBuf },
+    SchemaMismatch {
+        found: u32,
+        expected: u32,
+        path: PathBuf,
+    },
 
     /// sled refused to open the directory (or panicked while recovering it).
     #[error(
@@ -48,7 +52,13 @@ pub enum StoreError {
          `gdgr store check --state {}` to list every damaged record",
         path.display(), path.display()
     )]
-    Corrupt { path: PathBuf, tree: String, key: String, what: String, reason: String },
+    Corrupt {
+        path: PathBuf,
+        tree: String,
+        key: String,
+        what: String,
+        reason: String,
+    },
 
     /// A record refers to a domain that was never stored with `put_domain`.
     #[error("domain {domain} is not in the store: put_domain it first")]
@@ -64,7 +74,12 @@ pub enum StoreError {
 
     /// A migration step failed; the store is left at schema version `from`.
     #[error("migrating the store at {} from schema v{from} to v{to} failed: {reason}. The store was left at v{from}", path.display())]
-    Migrate { path: PathBuf, from: u32, to: u32, reason: String },
+    Migrate {
+        path: PathBuf,
+        from: u32,
+        to: u32,
+        reason: String,
+    },
 
     /// sled reported an I/O or internal error during an operation.
     #[error("store {}: {op}: {source}", path.display())]
@@ -105,17 +120,30 @@ pub(crate) fn is_lock_error(e: &sled::Error) -> bool {
 }
 
 impl StoreError {
-    pub(crate) fn sled<'a>(path: &'a Path, op: &'static str) -> impl FnOnce(sled::Error) -> StoreError + 'a {
-        move |source| StoreError::Sled { path: path.to_path_buf(), op, source }
+    pub(crate) fn sled<'a>(
+        path: &'a Path,
+        op: &'static str,
+    ) -> impl FnOnce(sled::Error) -> StoreError + 'a {
+        move |source| StoreError::Sled {
+            path: path.to_path_buf(),
+            op,
+            source,
+        }
     }
 
     /// Maps a sled transaction error: aborts carry our own error, storage errors are sled's.
-    pub(crate) fn from_tx(path: &Path, op: &'static str, e: sled::transaction::TransactionError<StoreError>) -> Self {
+    pub(crate) fn from_tx(
+        path: &Path,
+        op: &'static str,
+        e: sled::transaction::TransactionError<StoreError>,
+    ) -> Self {
         match e {
             sled::transaction::TransactionError::Abort(e) => e,
-            sled::transaction::TransactionError::Storage(source) => {
-                StoreError::Sled { path: path.to_path_buf(), op, source }
-            }
+            sled::transaction::TransactionError::Storage(source) => StoreError::Sled {
+                path: path.to_path_buf(),
+                op,
+                source,
+            },
         }
     }
 }

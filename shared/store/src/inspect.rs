@@ -79,10 +79,15 @@ impl Store {
         let mut tasks = Vec::new();
         for kv in self.t.tasks.iter().rev().take(last_tasks) {
             let (k, v) = kv.map_err(crate::StoreError::sled(&self.path, "scanning tasks"))?;
-            match (crate::keys::parse_u64(&k), decode::<TaskRecord>(&self.path, &k, &v)) {
+            match (
+                crate::keys::parse_u64(&k),
+                decode::<TaskRecord>(&self.path, &k, &v),
+            ) {
                 (Some(id), Ok(t)) => tasks.push((TaskId(id), t)),
                 (_, Err(e)) => warnings.push(e.to_string()),
-                (None, _) => warnings.push(format!("tasks[{}]: malformed key", crate::keys::hex(&k))),
+                (None, _) => {
+                    warnings.push(format!("tasks[{}]: malformed key", crate::keys::hex(&k)))
+                }
             }
         }
         Ok(InspectReport {
@@ -111,12 +116,22 @@ fn fmt_time(ms: u64) -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+    format!(
+        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
 }
 
 fn fmt_eval(e: &Option<PolicyEval>) -> String {
     match e {
-        Some(e) => format!("{:>6.1}% {:>7.1} {:>6}", 100.0 * e.success_rate, e.mean_steps, e.episodes),
+        Some(e) => format!(
+            "{:>6.1}% {:>7.1} {:>6}",
+            100.0 * e.success_rate,
+            e.mean_steps,
+            e.episodes
+        ),
         None => format!("{:>7} {:>7} {:>6}", "-", "-", "-"),
     }
 }
@@ -133,11 +148,22 @@ fn human_bytes(b: u64) -> String {
 
 impl fmt::Display for InspectReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "store {} (schema v{})", self.path.display(), self.schema_version)?;
+        writeln!(
+            f,
+            "store {} (schema v{})",
+            self.path.display(),
+            self.schema_version
+        )?;
         writeln!(f)?;
         writeln!(f, "{:<22} {:>10} {:>12}", "tree", "records", "size")?;
         for t in &self.trees {
-            writeln!(f, "{:<22} {:>10} {:>12}", t.tree, t.records, human_bytes(t.bytes))?;
+            writeln!(
+                f,
+                "{:<22} {:>10} {:>12}",
+                t.tree,
+                t.records,
+                human_bytes(t.bytes)
+            )?;
         }
         writeln!(f)?;
         if self.domains.is_empty() {
@@ -177,13 +203,28 @@ impl fmt::Display for InspectReport {
         }
         writeln!(f)?;
         let x = &self.experiences;
-        writeln!(f, "experiences: {} kept (#{}..#{}), {}", x.count, x.head, x.next, human_bytes(x.bytes))?;
+        writeln!(
+            f,
+            "experiences: {} kept (#{}..#{}), {}",
+            x.count,
+            x.head,
+            x.next,
+            human_bytes(x.bytes)
+        )?;
         writeln!(f, "tasks: next id {}", self.next_task_id)?;
         if !self.last_tasks.is_empty() {
             writeln!(
                 f,
                 "{:>6} {:<20} {:>4} {:>5} {:<22} {:>6} {:>6} {:>8} {:>8}",
-                "task", "created", "GC", "goals", "cache/zero/tuned/ref", "g*", "true", "ready s", "infer s"
+                "task",
+                "created",
+                "GC",
+                "goals",
+                "cache/zero/tuned/ref",
+                "g*",
+                "true",
+                "ready s",
+                "infer s"
             )?;
             for (id, t) in &self.last_tasks {
                 let count = |k: DecisionKind| t.decisions.iter().filter(|d| d.kind == k).count();

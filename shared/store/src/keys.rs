@@ -31,7 +31,10 @@ pub fn quantise(goal: Goal) -> Result<[i32; 2]> {
     let mut q = [0i32; 2];
     for (k, v) in goal.0.iter().enumerate() {
         if !v.is_finite() {
-            return Err(StoreError::Invalid { what: "goal", reason: format!("{goal} has a non-finite coordinate") });
+            return Err(StoreError::Invalid {
+                what: "goal",
+                reason: format!("{goal} has a non-finite coordinate"),
+            });
         }
         let m = (f64::from(*v) / GOAL_QUANTUM_M).round();
         if m.abs() > f64::from(i32::MAX / 2) {
@@ -92,7 +95,10 @@ pub fn parse_gc_key(k: &[u8]) -> Option<(DomainId, u32)> {
     if k.len() != GC_KEY_LEN {
         return None;
     }
-    Some((DomainId(u64::from_be_bytes(k[..8].try_into().ok()?)), u32::from_be_bytes(k[8..].try_into().ok()?)))
+    Some((
+        DomainId(u64::from_be_bytes(k[..8].try_into().ok()?)),
+        u32::from_be_bytes(k[8..].try_into().ok()?),
+    ))
 }
 
 pub fn parse_goal_key(k: &[u8]) -> Option<(DomainId, u32, [i32; 2])> {
@@ -100,7 +106,14 @@ pub fn parse_goal_key(k: &[u8]) -> Option<(DomainId, u32, [i32; 2])> {
         return None;
     }
     let (d, v) = parse_gc_key(&k[..12])?;
-    Some((d, v, [dec_i32(k[12..16].try_into().ok()?), dec_i32(k[16..].try_into().ok()?)]))
+    Some((
+        d,
+        v,
+        [
+            dec_i32(k[12..16].try_into().ok()?),
+            dec_i32(k[16..].try_into().ok()?),
+        ],
+    ))
 }
 
 pub fn hex(bytes: &[u8]) -> String {
@@ -119,16 +132,16 @@ pub fn describe_key(tree: &str, k: &[u8]) -> String {
             Some((d, v)) => format!("domain {d}, GC v{v}"),
             None => format!("malformed GC key of {} bytes", k.len()),
         },
-        crate::store::GOAL_EVALS | crate::store::GOAL_POLICIES | crate::store::GOAL_POLICY_WEIGHTS => {
-            match parse_goal_key(k) {
-                Some((d, v, q)) => format!(
-                    "domain {d}, GC v{v}, goal ({:.3},{:.3})",
-                    f64::from(q[0]) * GOAL_QUANTUM_M,
-                    f64::from(q[1]) * GOAL_QUANTUM_M
-                ),
-                None => format!("malformed goal key of {} bytes", k.len()),
-            }
-        }
+        crate::store::GOAL_EVALS
+        | crate::store::GOAL_POLICIES
+        | crate::store::GOAL_POLICY_WEIGHTS => match parse_goal_key(k) {
+            Some((d, v, q)) => format!(
+                "domain {d}, GC v{v}, goal ({:.3},{:.3})",
+                f64::from(q[0]) * GOAL_QUANTUM_M,
+                f64::from(q[1]) * GOAL_QUANTUM_M
+            ),
+            None => format!("malformed goal key of {} bytes", k.len()),
+        },
         crate::store::TASKS => match parse_u64(k) {
             Some(id) => format!("task {id}"),
             None => format!("malformed task key of {} bytes", k.len()),

@@ -64,9 +64,10 @@ pub use error::{Result, StoreError};
 pub use inspect::{DomainSummary, InspectReport};
 pub use migrate::{MIGRATIONS, MigrateReport, MigrationStep, StepReport};
 pub use records::{
-    DecisionKind, DomainId, DomainRecord, Experience, ExperienceSource, Found, GcPolicyMeta, GoalDecision, GoalEval,
-    GoalPolicy, GoalPolicyMeta, GoalRef, MAX_POSTERIOR_SAMPLES, PolicyEval, PosteriorSample, TaskId, TaskProducts,
-    TaskRecord, TaskTimings, now_ms, summarise_posterior, weights_digest,
+    DecisionKind, DomainId, DomainRecord, Experience, ExperienceSource, Found, GcPolicyMeta,
+    GoalDecision, GoalEval, GoalPolicy, GoalPolicyMeta, GoalRef, MAX_POSTERIOR_SAMPLES, PolicyEval,
+    PosteriorSample, TaskId, TaskProducts, TaskRecord, TaskTimings, now_ms, summarise_posterior,
+    weights_digest,
 };
 pub use store::{ExperienceLimits, ExperienceStats, SCHEMA_VERSION, Store, StoreOptions, TREES};
 

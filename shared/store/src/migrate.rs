@@ -58,11 +58,26 @@ pub struct MigrateReport {
 impl fmt::Display for MigrateReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.steps.is_empty() {
-            return write!(f, "store {} is at schema v{}: nothing to migrate", self.path.display(), self.to);
+            return write!(
+                f,
+                "store {} is at schema v{}: nothing to migrate",
+                self.path.display(),
+                self.to
+            );
         }
-        writeln!(f, "store {}: migrated schema v{} -> v{}", self.path.display(), self.from, self.to)?;
+        writeln!(
+            f,
+            "store {}: migrated schema v{} -> v{}",
+            self.path.display(),
+            self.from,
+            self.to
+        )?;
         for s in &self.steps {
-            writeln!(f, "  v{} -> v{}: {} records rewritten ({})", s.from, s.to, s.records_rewritten, s.description)?;
+            writeln!(
+                f,
+                "  v{} -> v{}: {} records rewritten ({})",
+                s.from, s.to, s.records_rewritten, s.description
+            )?;
         }
         Ok(())
     }
@@ -74,27 +89,46 @@ impl Store {
     pub fn migrate(dir: impl AsRef<Path>) -> Result<MigrateReport> {
         let path = dir.as_ref().to_path_buf();
         if !path.join("db").exists() && !path.join("conf").exists() {
-            return Err(StoreError::Missing { path, reason: "no sled database (conf/db files) there".into() });
+            return Err(StoreError::Missing {
+                path,
+                reason: "no sled database (conf/db files) there".into(),
+            });
         }
         let db = open_sled(&path, 64 << 20)?;
         let from = match read_layout(&db, &path)? {
             Layout::Empty => {
-                return Err(StoreError::Missing { path, reason: "the database is empty: nothing to migrate".into() });
+                return Err(StoreError::Missing {
+                    path,
+                    reason: "the database is empty: nothing to migrate".into(),
+                });
             }
             Layout::Version(v) => v,
         };
         if from > SCHEMA_VERSION {
-            return Err(StoreError::SchemaMismatch { found: from, expected: SCHEMA_VERSION, path });
+            return Err(StoreError::SchemaMismatch {
+                found: from,
+                expected: SCHEMA_VERSION,
+                path,
+            });
         }
-        let mut report = MigrateReport { path: path.clone(), from, to: from, steps: Vec::new() };
+        let mut report = MigrateReport {
+            path: path.clone(),
+            from,
+            to: from,
+            steps: Vec::new(),
+        };
         while report.to < SCHEMA_VERSION {
             let v = report.to;
-            let step = MIGRATIONS.iter().find(|s| s.from == v).ok_or_else(|| StoreError::Migrate {
-                path: path.clone(),
-                from: v,
-                to: v + 1,
-                reason: "no migration step registered".into(),
-            })?;
+            let step =
+                MIGRATIONS
+                    .iter()
+                    .find(|s| s.from == v)
+                    .ok_or_else(|| StoreError::Migrate {
+                        path: path.clone(),
+                        from: v,
+                        to: v + 1,
+                        reason: "no migration step registered".into(),
+                    })?;
             tracing::info!(path = %path.display(), from = step.from, to = step.to, "migrating the store");
             let n = (step.run)(&db, &path).map_err(|e| StoreError::Migrate {
                 path: path.clone(),
@@ -147,17 +181,27 @@ pub mod v0 {
         gcs: &[(GcPolicyMeta, Vec<u8>)],
         evals: &[GoalEvalV0],
     ) -> Result<()> {
-        let sled_err = |source| StoreError::Sled { path: dir.to_path_buf(), op: "writing a v0 fixture", source };
+        let sled_err = |source| StoreError::Sled {
+            path: dir.to_path_buf(),
+            op: "writing a v0 fixture",
+            source,
+        };
         let db = sled::open(dir).map_err(sled_err)?;
         let tree = |n: &str| db.open_tree(n).map_err(sled_err);
         let meta = tree(META)?;
-        meta.insert(b"kind", b"gdgr-store".as_slice()).map_err(sled_err)?;
-        meta.insert(b"schema_version", &SCHEMA_VERSION.to_be_bytes()).map_err(sled_err)?;
-        tree(DOMAINS)?.insert(keys::domain_key(domain.id), body(domain)).map_err(sled_err)?;
+        meta.insert(b"kind", b"gdgr-store".as_slice())
+            .map_err(sled_err)?;
+        meta.insert(b"schema_version", &SCHEMA_VERSION.to_be_bytes())
+            .map_err(sled_err)?;
+        tree(DOMAINS)?
+            .insert(keys::domain_key(domain.id), body(domain))
+            .map_err(sled_err)?;
         for (m, w) in gcs {
             let k = keys::gc_key(m.domain, m.version);
             tree(GC_POLICIES)?.insert(k, body(m)).map_err(sled_err)?;
-            tree(GC_WEIGHTS)?.insert(k, w.as_slice()).map_err(sled_err)?;
+            tree(GC_WEIGHTS)?
+                .insert(k, w.as_slice())
+                .map_err(sled_err)?;
         }
         for e in evals {
             let k = keys::goal_key(e.domain, e.gc_version, keys::quantise(e.goal)?);
@@ -173,31 +217,50 @@ pub mod v0 {
 }
 
 fn v0_to_v1(db: &sled::Db, path: &Path) -> Result<u64> {
-    let tree = |n: &str| db.open_tree(n).map_err(StoreError::sled(path, "opening a tree"));
-    let (meta, domains, gcm, evals) = (tree(META)?, tree(DOMAINS)?, tree(GC_POLICIES)?, tree(GOAL_EVALS)?);
+    let tree = |n: &str| {
+        db.open_tree(n)
+            .map_err(StoreError::sled(path, "opening a tree"))
+    };
+    let (meta, domains, gcm, evals) = (
+        tree(META)?,
+        tree(DOMAINS)?,
+        tree(GC_POLICIES)?,
+        tree(GOAL_EVALS)?,
+    );
     let read_all = |t: &sled::Tree| -> Result<Vec<(sled::IVec, sled::IVec)>> {
-        t.iter().collect::<std::result::Result<_, _>>().map_err(StoreError::sled(path, "scanning"))
+        t.iter()
+            .collect::<std::result::Result<_, _>>()
+            .map_err(StoreError::sled(path, "scanning"))
     };
     let bad = |tree: &str, k: &[u8], what: &str, e: postcard::Error| {
-        corrupt(path, tree, k, what, format!("not a v0 record: postcard: {e}"))
+        corrupt(
+            path,
+            tree,
+            k,
+            what,
+            format!("not a v0 record: postcard: {e}"),
+        )
     };
     // Decode everything first: any unreadable record stops the step before a write.
     let mut new_domains = Vec::new();
     for (k, v) in read_all(&domains)? {
-        let d: DomainRecord = postcard::from_bytes(&v).map_err(|e| bad(DOMAINS, &k, "domain", e))?;
+        let d: DomainRecord =
+            postcard::from_bytes(&v).map_err(|e| bad(DOMAINS, &k, "domain", e))?;
         new_domains.push((k, encode(&d)));
     }
     let mut new_gcs = Vec::new();
     let mut gc_next: std::collections::BTreeMap<DomainId, u32> = Default::default();
     for (k, v) in read_all(&gcm)? {
-        let m: GcPolicyMeta = postcard::from_bytes(&v).map_err(|e| bad(GC_POLICIES, &k, "GC policy", e))?;
+        let m: GcPolicyMeta =
+            postcard::from_bytes(&v).map_err(|e| bad(GC_POLICIES, &k, "GC policy", e))?;
         let n = gc_next.entry(m.domain).or_insert(1);
         *n = (*n).max(m.version + 1);
         new_gcs.push((k, encode(&m)));
     }
     let mut new_evals = Vec::new();
     for (k, v) in read_all(&evals)? {
-        let e: v0::GoalEvalV0 = postcard::from_bytes(&v).map_err(|e| bad(GOAL_EVALS, &k, "goal evaluation", e))?;
+        let e: v0::GoalEvalV0 =
+            postcard::from_bytes(&v).map_err(|e| bad(GOAL_EVALS, &k, "goal evaluation", e))?;
         let e1 = GoalEval {
             domain: e.domain,
             gc_version: e.gc_version,
@@ -224,7 +287,11 @@ fn v0_to_v1(db: &sled::Db, path: &Path) -> Result<u64> {
             for (d, next) in &gc_next {
                 meta.insert(meta_keys::gc_next(*d), &next.to_be_bytes())?;
             }
-            for k in [meta_keys::EXP_HEAD, meta_keys::EXP_NEXT, meta_keys::EXP_BYTES] {
+            for k in [
+                meta_keys::EXP_HEAD,
+                meta_keys::EXP_NEXT,
+                meta_keys::EXP_BYTES,
+            ] {
                 meta.insert(k, &0u64.to_be_bytes())?;
             }
             meta.insert(meta_keys::NEXT_TASK_ID, &1u64.to_be_bytes())?;

@@ -36,7 +36,9 @@ impl std::fmt::Display for TaskId {
 
 /// Milliseconds since the Unix epoch, now.
 pub fn now_ms() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
 }
 
 /// A stable 64-bit digest of weight bytes (FNV-1a), checked on every weights read.
@@ -82,7 +84,13 @@ pub(crate) fn decode_raw<T: Record>(_key: &[u8], bytes: &[u8]) -> std::result::R
     Ok(v)
 }
 
-pub(crate) fn corrupt(path: &Path, tree: &str, key: &[u8], what: &str, reason: String) -> StoreError {
+pub(crate) fn corrupt(
+    path: &Path,
+    tree: &str,
+    key: &[u8],
+    what: &str,
+    reason: String,
+) -> StoreError {
     StoreError::Corrupt {
         path: path.to_path_buf(),
         tree: tree.to_string(),
@@ -215,8 +223,22 @@ impl Record for GoalEval {
 }
 
 impl GoalEval {
-    pub fn new(domain: DomainId, gc_version: u32, goal: Goal, eval: PolicyEval, eval_seconds: f32) -> Self {
-        Self { domain, gc_version, goal, eval, eval_seconds, created_at_ms: now_ms(), source_task: None }
+    pub fn new(
+        domain: DomainId,
+        gc_version: u32,
+        goal: Goal,
+        eval: PolicyEval,
+        eval_seconds: f32,
+    ) -> Self {
+        Self {
+            domain,
+            gc_version,
+            goal,
+            eval,
+            eval_seconds,
+            created_at_ms: now_ms(),
+            source_task: None,
+        }
     }
 }
 
@@ -337,13 +359,19 @@ pub const MAX_POSTERIOR_SAMPLES: usize = 512;
 /// Keeps at most `max` samples, evenly spaced, always the first and the last.
 pub fn summarise_posterior(samples: &[PosteriorSample], max: usize) -> Vec<PosteriorSample> {
     if samples.len() <= max || max == 0 {
-        return if max == 0 { Vec::new() } else { samples.to_vec() };
+        return if max == 0 {
+            Vec::new()
+        } else {
+            samples.to_vec()
+        };
     }
     if max == 1 {
         return vec![samples[samples.len() - 1].clone()];
     }
     let n = samples.len() - 1;
-    (0..max).map(|i| samples[i * n / (max - 1)].clone()).collect()
+    (0..max)
+        .map(|i| samples[i * n / (max - 1)].clone())
+        .collect()
 }
 
 /// Wall times of a task, seconds.
@@ -425,7 +453,12 @@ impl TaskRecord {
     }
 
     pub(crate) fn validate(&self) -> Result<()> {
-        let bad = |reason: String| Err(StoreError::Invalid { what: "task record", reason });
+        let bad = |reason: String| {
+            Err(StoreError::Invalid {
+                what: "task record",
+                reason,
+            })
+        };
         let n = self.goals.len();
         if n == 0 {
             return bad("a task needs at least one goal".into());
@@ -434,9 +467,15 @@ impl TaskRecord {
             keys::quantise(*g)?;
         }
         if !self.decisions.is_empty() && self.decisions.len() != n {
-            return bad(format!("{} decisions for {n} goals (one per goal, in goal order)", self.decisions.len()));
+            return bad(format!(
+                "{} decisions for {n} goals (one per goal, in goal order)",
+                self.decisions.len()
+            ));
         }
-        for (name, idx) in [("recognised", self.recognised), ("true_goal", self.true_goal)] {
+        for (name, idx) in [
+            ("recognised", self.recognised),
+            ("true_goal", self.true_goal),
+        ] {
             if let Some(i) = idx
                 && i as usize >= n
             {

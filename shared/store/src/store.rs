@@ -27,8 +27,17 @@ pub const TASKS: &str = "tasks";
 pub const EXPERIENCES: &str = "experiences";
 
 /// Every tree of schema v1, in a fixed order.
-pub const TREES: [&str; 9] =
-    [META, DOMAINS, GC_POLICIES, GC_WEIGHTS, GOAL_EVALS, GOAL_POLICIES, GOAL_POLICY_WEIGHTS, TASKS, EXPERIENCES];
+pub const TREES: [&str; 9] = [
+    META,
+    DOMAINS,
+    GC_POLICIES,
+    GC_WEIGHTS,
+    GOAL_EVALS,
+    GOAL_POLICIES,
+    GOAL_POLICY_WEIGHTS,
+    TASKS,
+    EXPERIENCES,
+];
 
 pub(crate) mod meta_keys {
     pub const KIND: &[u8] = b"kind";
@@ -60,7 +69,10 @@ pub struct ExperienceLimits {
 
 impl Default for ExperienceLimits {
     fn default() -> Self {
-        Self { max_count: 100_000, max_bytes: 256 << 20 }
+        Self {
+            max_count: 100_000,
+            max_bytes: 256 << 20,
+        }
     }
 }
 
@@ -97,7 +109,10 @@ pub(crate) struct Trees {
 
 impl Trees {
     pub(crate) fn open(db: &sled::Db, path: &Path) -> Result<Self> {
-        let t = |name: &'static str| db.open_tree(name).map_err(StoreError::sled(path, "opening a tree"));
+        let t = |name: &'static str| {
+            db.open_tree(name)
+                .map_err(StoreError::sled(path, "opening a tree"))
+        };
         Ok(Self {
             meta: t(META)?,
             domains: t(DOMAINS)?,
@@ -127,7 +142,9 @@ pub struct Store {
 
 impl std::fmt::Debug for Store {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Store").field("path", &self.path).finish_non_exhaustive()
+        f.debug_struct("Store")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
     }
 }
 
@@ -144,7 +161,10 @@ fn write_marker(path: &Path) -> Result<()> {
         reason: format!("writing {MARKER_FILE}: {e}"),
     };
     let mut f = std::fs::File::create(path.join(MARKER_FILE)).map_err(io)?;
-    f.write_all(b"gdgr-store: a gdgr information state (sled database); see `gdgr store inspect`\n").map_err(io)?;
+    f.write_all(
+        b"gdgr-store: a gdgr information state (sled database); see `gdgr store inspect`\n",
+    )
+    .map_err(io)?;
     f.sync_all().map_err(io)?;
     Ok(())
 }
@@ -156,15 +176,23 @@ pub(crate) fn open_sled(dir: &Path, cache_capacity: u64) -> Result<sled::Db> {
     let opened = catch_unwind(AssertUnwindSafe(|| cfg.open()));
     match opened {
         Ok(Ok(db)) => Ok(db),
-        Ok(Err(e)) if is_lock_error(&e) => Err(StoreError::Locked { path: dir.to_path_buf() }),
-        Ok(Err(e)) => Err(StoreError::Open { path: dir.to_path_buf(), reason: e.to_string() }),
+        Ok(Err(e)) if is_lock_error(&e) => Err(StoreError::Locked {
+            path: dir.to_path_buf(),
+        }),
+        Ok(Err(e)) => Err(StoreError::Open {
+            path: dir.to_path_buf(),
+            reason: e.to_string(),
+        }),
         Err(panic) => {
             let msg = panic
                 .downcast_ref::<String>()
                 .cloned()
                 .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_else(|| "unknown panic".into());
-            Err(StoreError::Open { path: dir.to_path_buf(), reason: format!("sled panicked while recovering: {msg}") })
+            Err(StoreError::Open {
+                path: dir.to_path_buf(),
+                reason: format!("sled panicked while recovering: {msg}"),
+            })
         }
     }
 }
@@ -178,8 +206,12 @@ pub(crate) enum Layout {
 }
 
 pub(crate) fn read_layout(db: &sled::Db, path: &Path) -> Result<Layout> {
-    let names: Vec<Vec<u8>> =
-        db.tree_names().into_iter().map(|n| n.to_vec()).filter(|n| n.as_slice() != b"__sled__default").collect();
+    let names: Vec<Vec<u8>> = db
+        .tree_names()
+        .into_iter()
+        .map(|n| n.to_vec())
+        .filter(|n| n.as_slice() != b"__sled__default")
+        .collect();
     // A database without a single record is empty, whatever trees it names: e.g. a crash while a
     // new store was being created (its trees exist, its first transaction was not yet durable).
     let mut any_data = db.iter().keys().next().is_some();
@@ -187,7 +219,13 @@ pub(crate) fn read_layout(db: &sled::Db, path: &Path) -> Result<Layout> {
         if any_data {
             break;
         }
-        any_data = db.open_tree(n).map_err(StoreError::sled(path, "opening a tree"))?.iter().keys().next().is_some();
+        any_data = db
+            .open_tree(n)
+            .map_err(StoreError::sled(path, "opening a tree"))?
+            .iter()
+            .keys()
+            .next()
+            .is_some();
     }
     if !any_data {
         return Ok(Layout::Empty);
@@ -198,18 +236,26 @@ pub(crate) fn read_layout(db: &sled::Db, path: &Path) -> Result<Layout> {
             reason: format!(
                 "it has no `meta` tree but holds data in {} tree(s) {:?}",
                 names.len(),
-                names.iter().map(|n| String::from_utf8_lossy(n).into_owned()).collect::<Vec<_>>()
+                names
+                    .iter()
+                    .map(|n| String::from_utf8_lossy(n).into_owned())
+                    .collect::<Vec<_>>()
             ),
         });
     }
-    let meta = db.open_tree(META).map_err(StoreError::sled(path, "opening the meta tree"))?;
+    let meta = db
+        .open_tree(META)
+        .map_err(StoreError::sled(path, "opening the meta tree"))?;
     let get = |k: &[u8]| meta.get(k).map_err(StoreError::sled(path, "reading meta"));
     match get(meta_keys::KIND)? {
         Some(v) if v.as_ref() == meta_keys::KIND_VALUE => {}
         Some(v) => {
             return Err(StoreError::NotAStore {
                 path: path.to_path_buf(),
-                reason: format!("meta kind is {:?}, not \"gdgr-store\"", String::from_utf8_lossy(&v)),
+                reason: format!(
+                    "meta kind is {:?}, not \"gdgr-store\"",
+                    String::from_utf8_lossy(&v)
+                ),
             });
         }
         None => {
@@ -230,7 +276,13 @@ pub(crate) fn read_layout(db: &sled::Db, path: &Path) -> Result<Layout> {
                 format!("{} bytes, expected 4", v.len()),
             )),
         },
-        None => Err(corrupt(path, META, meta_keys::SCHEMA_VERSION, "schema version", "missing".into())),
+        None => Err(corrupt(
+            path,
+            META,
+            meta_keys::SCHEMA_VERSION,
+            "schema version",
+            "missing".into(),
+        )),
     }
 }
 
@@ -291,7 +343,10 @@ fn tx_append_experiences(
 
 fn check_tolerance(tolerance_m: f32) -> Result<()> {
     if !(tolerance_m.is_finite() && tolerance_m >= 0.0) {
-        return Err(StoreError::Invalid { what: "tolerance", reason: format!("{tolerance_m} m is not a finite >= 0") });
+        return Err(StoreError::Invalid {
+            what: "tolerance",
+            reason: format!("{tolerance_m} m is not a finite >= 0"),
+        });
     }
     Ok(())
 }
@@ -319,7 +374,10 @@ impl Store {
             });
         }
         if path.exists() && !path.is_dir() {
-            return Err(StoreError::Open { path: path.clone(), reason: "it is not a directory".into() });
+            return Err(StoreError::Open {
+                path: path.clone(),
+                reason: "it is not a directory".into(),
+            });
         }
         let db = open_sled(&path, opts.cache_capacity.unwrap_or(64 << 20))?;
         match read_layout(&db, &path)? {
@@ -344,7 +402,10 @@ impl Store {
                     (meta_keys::EXP_NEXT, 0u64.to_be_bytes().to_vec()),
                     (meta_keys::EXP_BYTES, 0u64.to_be_bytes().to_vec()),
                     // last, so a store with a schema version is always complete
-                    (meta_keys::SCHEMA_VERSION, SCHEMA_VERSION.to_be_bytes().to_vec()),
+                    (
+                        meta_keys::SCHEMA_VERSION,
+                        SCHEMA_VERSION.to_be_bytes().to_vec(),
+                    ),
                 ];
                 t.meta
                     .transaction(|m| {
@@ -357,7 +418,13 @@ impl Store {
                 db.flush().map_err(StoreError::sled(&path, "flushing"))?;
                 write_marker(&path)?;
                 tracing::info!(path = %path.display(), schema = SCHEMA_VERSION, "created a new gdgr store");
-                Ok(Store { db, path, t, opts, alloc: Mutex::new(()) })
+                Ok(Store {
+                    db,
+                    path,
+                    t,
+                    opts,
+                    alloc: Mutex::new(()),
+                })
             }
             Layout::Version(v) if v == SCHEMA_VERSION => {
                 let t = Trees::open(&db, &path)?;
@@ -365,9 +432,19 @@ impl Store {
                     // e.g. a crash between the first flush and the marker, or a migrated store
                     write_marker(&path)?;
                 }
-                Ok(Store { db, path, t, opts, alloc: Mutex::new(()) })
+                Ok(Store {
+                    db,
+                    path,
+                    t,
+                    opts,
+                    alloc: Mutex::new(()),
+                })
             }
-            Layout::Version(found) => Err(StoreError::SchemaMismatch { found, expected: SCHEMA_VERSION, path }),
+            Layout::Version(found) => Err(StoreError::SchemaMismatch {
+                found,
+                expected: SCHEMA_VERSION,
+                path,
+            }),
         }
     }
 
@@ -381,7 +458,10 @@ impl Store {
 
     /// Makes every write so far durable (fsync). Every writer of this API already calls it.
     pub fn flush(&self) -> Result<()> {
-        self.db.flush().map(|_| ()).map_err(StoreError::sled(&self.path, "flushing"))
+        self.db
+            .flush()
+            .map(|_| ())
+            .map_err(StoreError::sled(&self.path, "flushing"))
     }
 
     fn get(&self, tree: &sled::Tree, op: &'static str, key: &[u8]) -> Result<Option<sled::IVec>> {
@@ -402,15 +482,28 @@ impl Store {
     }
 
     fn require_domain(&self, d: DomainId) -> Result<()> {
-        if self.get(&self.t.domains, "reading a domain", &keys::domain_key(d))?.is_none() {
+        if self
+            .get(&self.t.domains, "reading a domain", &keys::domain_key(d))?
+            .is_none()
+        {
             return Err(StoreError::UnknownDomain { domain: d });
         }
         Ok(())
     }
 
     fn require_gc(&self, d: DomainId, v: u32) -> Result<()> {
-        if self.get(&self.t.gc_policies, "reading a GC policy", &keys::gc_key(d, v))?.is_none() {
-            return Err(StoreError::UnknownGc { domain: d, version: v });
+        if self
+            .get(
+                &self.t.gc_policies,
+                "reading a GC policy",
+                &keys::gc_key(d, v),
+            )?
+            .is_none()
+        {
+            return Err(StoreError::UnknownGc {
+                domain: d,
+                version: v,
+            });
         }
         Ok(())
     }
@@ -425,10 +518,18 @@ impl Store {
             Ok(id) => {
                 return Err(StoreError::Invalid {
                     what: "domain",
-                    reason: format!("its id {} is not the dynamics hash {id} of its maze and settings", d.id),
+                    reason: format!(
+                        "its id {} is not the dynamics hash {id} of its maze and settings",
+                        d.id
+                    ),
                 });
             }
-            Err(e) => return Err(StoreError::Invalid { what: "domain", reason: e }),
+            Err(e) => {
+                return Err(StoreError::Invalid {
+                    what: "domain",
+                    reason: e,
+                });
+            }
         }
         self.t
             .domains
@@ -440,7 +541,9 @@ impl Store {
 
     pub fn domain(&self, id: DomainId) -> Result<Option<DomainRecord>> {
         let k = keys::domain_key(id);
-        self.get(&self.t.domains, "reading a domain", &k)?.map(|v| self.dec(&k, &v)).transpose()
+        self.get(&self.t.domains, "reading a domain", &k)?
+            .map(|v| self.dec(&k, &v))
+            .transpose()
     }
 
     pub fn domains(&self) -> Result<Vec<DomainRecord>> {
@@ -486,7 +589,13 @@ impl Store {
                     Some(v) => match <[u8; 4]>::try_from(v.as_ref()) {
                         Ok(b) => u32::from_be_bytes(b),
                         Err(_) => {
-                            return abort(corrupt(path, META, &ck, "GC version counter", "expected 4 bytes".into()));
+                            return abort(corrupt(
+                                path,
+                                META,
+                                &ck,
+                                "GC version counter",
+                                "expected 4 bytes".into(),
+                            ));
                         }
                     },
                 };
@@ -544,7 +653,8 @@ impl Store {
                 let Some(v) = t.get(k)? else {
                     return abort(StoreError::UnknownGc { domain, version });
                 };
-                let mut m: GcPolicyMeta = decode(path, &k, &v).map_err(ConflictableTransactionError::Abort)?;
+                let mut m: GcPolicyMeta =
+                    decode(path, &k, &v).map_err(ConflictableTransactionError::Abort)?;
                 m.eval = Some(eval);
                 t.insert(&k, encode(&m))?;
                 Ok(())
@@ -555,7 +665,9 @@ impl Store {
 
     pub fn gc_policy(&self, domain: DomainId, version: u32) -> Result<Option<GcPolicyMeta>> {
         let k = keys::gc_key(domain, version);
-        self.get(&self.t.gc_policies, "reading a GC policy", &k)?.map(|v| self.dec(&k, &v)).transpose()
+        self.get(&self.t.gc_policies, "reading a GC policy", &k)?
+            .map(|v| self.dec(&k, &v))
+            .transpose()
     }
 
     /// The domain's GC versions, oldest first (metadata only: weights are not read).
@@ -565,7 +677,12 @@ impl Store {
 
     /// The domain's newest GC version.
     pub fn latest_gc(&self, domain: DomainId) -> Result<Option<GcPolicyMeta>> {
-        match self.t.gc_policies.scan_prefix(keys::domain_key(domain)).next_back() {
+        match self
+            .t
+            .gc_policies
+            .scan_prefix(keys::domain_key(domain))
+            .next_back()
+        {
             None => Ok(None),
             Some(kv) => {
                 let (k, v) = kv.map_err(StoreError::sled(&self.path, "scanning GC policies"))?;
@@ -576,9 +693,17 @@ impl Store {
 
     /// The weights of a GC version, checked against the digest in its metadata.
     pub fn gc_weights(&self, domain: DomainId, version: u32) -> Result<Option<Vec<u8>>> {
-        let Some(m) = self.gc_policy(domain, version)? else { return Ok(None) };
+        let Some(m) = self.gc_policy(domain, version)? else {
+            return Ok(None);
+        };
         let k = keys::gc_key(domain, version);
-        self.checked_weights(&self.t.gc_weights, GC_WEIGHTS, &k, m.weights_len, m.weights_digest)
+        self.checked_weights(
+            &self.t.gc_weights,
+            GC_WEIGHTS,
+            &k,
+            m.weights_len,
+            m.weights_digest,
+        )
     }
 
     fn checked_weights(
@@ -590,7 +715,13 @@ impl Store {
         digest: u64,
     ) -> Result<Option<Vec<u8>>> {
         let Some(w) = self.get(tree, "reading weights", k)? else {
-            return Err(corrupt(&self.path, name, k, "weights", "missing although the metadata exists".into()));
+            return Err(corrupt(
+                &self.path,
+                name,
+                k,
+                "weights",
+                "missing although the metadata exists".into(),
+            ));
         };
         if w.len() as u64 != len || weights_digest(&w) != digest {
             return Err(corrupt(
@@ -636,22 +767,34 @@ impl Store {
         check_tolerance(tolerance_m)?;
         let q = keys::quantise(goal)?;
         // +1 mm covers the rounding of both goals.
-        let t = ((f64::from(tolerance_m) / GOAL_QUANTUM_M).ceil() as i64 + 1).min(i64::from(i32::MAX)) as i32;
+        let t = ((f64::from(tolerance_m) / GOAL_QUANTUM_M).ceil() as i64 + 1)
+            .min(i64::from(i32::MAX)) as i32;
         let lo = keys::goal_key(domain, version, [q[0].saturating_sub(t), i32::MIN]);
         let hi = keys::goal_key(domain, version, [q[0].saturating_add(t), i32::MAX]);
         let mut best: Option<Found<T>> = None;
         for kv in tree.range(lo..=hi) {
             let (k, v) = kv.map_err(StoreError::sled(&self.path, "scanning goals"))?;
             let Some((_, _, kq)) = keys::parse_goal_key(&k) else {
-                return Err(corrupt(&self.path, T::TREE, &k, T::WHAT, "malformed key".into()));
+                return Err(corrupt(
+                    &self.path,
+                    T::TREE,
+                    &k,
+                    T::WHAT,
+                    "malformed key".into(),
+                ));
             };
             if (i64::from(kq[1]) - i64::from(q[1])).abs() > i64::from(t) {
                 continue;
             }
             let rec: T = self.dec(&k, &v)?;
             let d = distance(goal_of(&rec), goal);
-            if d <= f64::from(tolerance_m) && best.as_ref().is_none_or(|b| d < f64::from(b.distance_m)) {
-                best = Some(Found { record: rec, distance_m: d as f32 });
+            if d <= f64::from(tolerance_m)
+                && best.as_ref().is_none_or(|b| d < f64::from(b.distance_m))
+            {
+                best = Some(Found {
+                    record: rec,
+                    distance_m: d as f32,
+                });
             }
         }
         Ok(best)
@@ -666,7 +809,14 @@ impl Store {
         goal: Goal,
         tolerance_m: f32,
     ) -> Result<Option<Found<GoalEval>>> {
-        self.find_near(&self.t.goal_evals, domain, gc_version, goal, tolerance_m, |e: &GoalEval| e.goal)
+        self.find_near(
+            &self.t.goal_evals,
+            domain,
+            gc_version,
+            goal,
+            tolerance_m,
+            |e: &GoalEval| e.goal,
+        )
     }
 
     /// Every cached evaluation of a GC version.
@@ -687,9 +837,15 @@ impl Store {
     }
 
     fn validate_goal_policy(p: &GoalPolicy) -> Result<[i32; 2]> {
-        for (n, x) in [("success_before", p.meta.success_before), ("success_after", p.meta.success_after)] {
+        for (n, x) in [
+            ("success_before", p.meta.success_before),
+            ("success_after", p.meta.success_after),
+        ] {
             if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
-                return Err(StoreError::Invalid { what: "goal policy", reason: format!("{n} {x} not in [0, 1]") });
+                return Err(StoreError::Invalid {
+                    what: "goal policy",
+                    reason: format!("{n} {x} not in [0, 1]"),
+                });
             }
         }
         keys::quantise(p.meta.goal)
@@ -721,17 +877,37 @@ impl Store {
         goal: Goal,
         tolerance_m: f32,
     ) -> Result<Option<Found<GoalPolicyMeta>>> {
-        self.find_near(&self.t.goal_policies, domain, parent_gc_version, goal, tolerance_m, |m: &GoalPolicyMeta| m.goal)
+        self.find_near(
+            &self.t.goal_policies,
+            domain,
+            parent_gc_version,
+            goal,
+            tolerance_m,
+            |m: &GoalPolicyMeta| m.goal,
+        )
     }
 
-    pub fn goal_policies(&self, domain: DomainId, parent_gc_version: u32) -> Result<Vec<GoalPolicyMeta>> {
-        self.scan(&self.t.goal_policies, &keys::goal_prefix(domain, parent_gc_version))
+    pub fn goal_policies(
+        &self,
+        domain: DomainId,
+        parent_gc_version: u32,
+    ) -> Result<Vec<GoalPolicyMeta>> {
+        self.scan(
+            &self.t.goal_policies,
+            &keys::goal_prefix(domain, parent_gc_version),
+        )
     }
 
     /// The weights of a stored goal policy, checked against its digest.
     pub fn goal_policy_weights(&self, meta: &GoalPolicyMeta) -> Result<Option<Vec<u8>>> {
-        let k = keys::goal_key(meta.domain, meta.parent_gc_version, keys::quantise(meta.goal)?);
-        let Some(v) = self.get(&self.t.goal_policies, "reading a goal policy", &k)? else { return Ok(None) };
+        let k = keys::goal_key(
+            meta.domain,
+            meta.parent_gc_version,
+            keys::quantise(meta.goal)?,
+        );
+        let Some(v) = self.get(&self.t.goal_policies, "reading a goal policy", &k)? else {
+            return Ok(None);
+        };
         let stored: GoalPolicyMeta = self.dec(&k, &v)?;
         self.checked_weights(
             &self.t.goal_policy_weights,
@@ -770,7 +946,13 @@ impl Store {
             }
             e.eval.validate("goal evaluation")?;
             let q = keys::quantise(e.goal)?;
-            eval_keys.push((keys::goal_key(domain, e.gc_version, q), GoalRef { gc_version: e.gc_version, goal_mm: q }));
+            eval_keys.push((
+                keys::goal_key(domain, e.gc_version, q),
+                GoalRef {
+                    gc_version: e.gc_version,
+                    goal_mm: q,
+                },
+            ));
             gc_refs.push(e.gc_version);
         }
         let mut policy_items = Vec::with_capacity(new_goal_policies.len());
@@ -779,8 +961,15 @@ impl Store {
                 return Err(mismatch("goal policy", p.meta.domain));
             }
             let q = Self::validate_goal_policy(p)?;
-            let r = GoalRef { gc_version: p.meta.parent_gc_version, goal_mm: q };
-            policy_items.push((keys::goal_key(domain, r.gc_version, q), r, Self::goal_policy_meta(p, None)));
+            let r = GoalRef {
+                gc_version: p.meta.parent_gc_version,
+                goal_mm: q,
+            };
+            policy_items.push((
+                keys::goal_key(domain, r.gc_version, q),
+                r,
+                Self::goal_policy_meta(p, None),
+            ));
             gc_refs.push(p.meta.parent_gc_version);
         }
         for x in experiences {
@@ -828,7 +1017,8 @@ impl Store {
                     gpw.insert(k, p.weights.as_slice())?;
                     products.goal_policies.push(*r);
                 }
-                let (first, n) = tx_append_experiences(meta, exps, path, limits, experiences, Some(id))?;
+                let (first, n) =
+                    tx_append_experiences(meta, exps, path, limits, experiences, Some(id))?;
                 products.first_experience = first;
                 products.experiences = n;
                 let mut task = outcome.clone();
@@ -836,14 +1026,18 @@ impl Store {
                 tasks.insert(&keys::task_key(id), encode(&task))?;
                 Ok(id)
             })
-            .map_err(|e| StoreError::from_tx(path, "writing a task (update_information_state)", e))?;
+            .map_err(|e| {
+                StoreError::from_tx(path, "writing a task (update_information_state)", e)
+            })?;
         self.flush()?;
         Ok(id)
     }
 
     pub fn task(&self, id: TaskId) -> Result<Option<TaskRecord>> {
         let k = keys::task_key(id);
-        self.get(&self.t.tasks, "reading a task", &k)?.map(|v| self.dec(&k, &v)).transpose()
+        self.get(&self.t.tasks, "reading a task", &k)?
+            .map(|v| self.dec(&k, &v))
+            .transpose()
     }
 
     /// The newest `n` tasks, newest first.
@@ -855,8 +1049,9 @@ impl Store {
             .take(n)
             .map(|kv| {
                 let (k, v) = kv.map_err(StoreError::sled(&self.path, "scanning tasks"))?;
-                let id = keys::parse_u64(&k)
-                    .ok_or_else(|| corrupt(&self.path, TASKS, &k, "task", "malformed key".into()))?;
+                let id = keys::parse_u64(&k).ok_or_else(|| {
+                    corrupt(&self.path, TASKS, &k, "task", "malformed key".into())
+                })?;
                 Ok((TaskId(id), self.dec(&k, &v)?))
             })
             .collect()
@@ -869,8 +1064,9 @@ impl Store {
             .range(keys::u64_key(range.start)..keys::u64_key(range.end))
             .map(|kv| {
                 let (k, v) = kv.map_err(StoreError::sled(&self.path, "scanning tasks"))?;
-                let id = keys::parse_u64(&k)
-                    .ok_or_else(|| corrupt(&self.path, TASKS, &k, "task", "malformed key".into()))?;
+                let id = keys::parse_u64(&k).ok_or_else(|| {
+                    corrupt(&self.path, TASKS, &k, "task", "malformed key".into())
+                })?;
                 Ok((TaskId(id), self.dec(&k, &v)?))
             })
             .collect()
@@ -881,7 +1077,15 @@ impl Store {
             None => Ok(None),
             Some(v) => <[u8; 8]>::try_from(v.as_ref())
                 .map(|b| Some(u64::from_be_bytes(b)))
-                .map_err(|_| corrupt(&self.path, META, key, "counter", format!("{} bytes, expected 8", v.len()))),
+                .map_err(|_| {
+                    corrupt(
+                        &self.path,
+                        META,
+                        key,
+                        "counter",
+                        format!("{} bytes, expected 8", v.len()),
+                    )
+                }),
         }
     }
 
@@ -898,7 +1102,9 @@ impl Store {
         let limits = self.opts.experience_limits;
         let path = &self.path;
         let (first, n) = (&self.t.meta, &self.t.experiences)
-            .transaction(|(meta, exps)| tx_append_experiences(meta, exps, path, limits, items, None))
+            .transaction(|(meta, exps)| {
+                tx_append_experiences(meta, exps, path, limits, items, None)
+            })
             .map_err(|e| StoreError::from_tx(path, "appending experiences", e))?;
         self.flush()?;
         Ok(first..first + u64::from(n))
@@ -912,8 +1118,15 @@ impl Store {
             .take(limit)
             .map(|kv| {
                 let (k, v) = kv.map_err(StoreError::sled(&self.path, "scanning experiences"))?;
-                let s = keys::parse_u64(&k)
-                    .ok_or_else(|| corrupt(&self.path, EXPERIENCES, &k, "experience", "malformed key".into()))?;
+                let s = keys::parse_u64(&k).ok_or_else(|| {
+                    corrupt(
+                        &self.path,
+                        EXPERIENCES,
+                        &k,
+                        "experience",
+                        "malformed key".into(),
+                    )
+                })?;
                 Ok((s, self.dec(&k, &v)?))
             })
             .collect()
@@ -923,7 +1136,12 @@ impl Store {
         let head = self.meta_u64(meta_keys::EXP_HEAD)?.unwrap_or(0);
         let next = self.meta_u64(meta_keys::EXP_NEXT)?.unwrap_or(0);
         let bytes = self.meta_u64(meta_keys::EXP_BYTES)?.unwrap_or(0);
-        Ok(ExperienceStats { head, next, count: next - head.min(next), bytes })
+        Ok(ExperienceStats {
+            head,
+            next,
+            count: next - head.min(next),
+            bytes,
+        })
     }
 
     /// The store's schema version (always [`SCHEMA_VERSION`] for an open store).

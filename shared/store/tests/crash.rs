@@ -21,7 +21,12 @@ const EXP_MAX: u64 = 50;
 
 /// Runs the writer, SIGKILLs it `delay` after its start (`after_ready`: after it printed `ready`,
 /// i.e. once the store is open), returns the ids it acknowledged.
-fn run_and_kill(dir: &std::path::Path, delay: Duration, after_ready: bool, weight_bytes: usize) -> Vec<u64> {
+fn run_and_kill(
+    dir: &std::path::Path,
+    delay: Duration,
+    after_ready: bool,
+    weight_bytes: usize,
+) -> Vec<u64> {
     let mut child = Command::new(env!("CARGO_BIN_EXE_store_writer"))
         .args([
             "write",
@@ -49,12 +54,17 @@ fn run_and_kill(dir: &std::path::Path, delay: Duration, after_ready: bool, weigh
         acks
     });
     if after_ready {
-        ready_rx.recv_timeout(Duration::from_secs(60)).expect("the writer opens the store");
+        ready_rx
+            .recv_timeout(Duration::from_secs(60))
+            .expect("the writer opens the store");
     }
     std::thread::sleep(delay);
     child.kill().expect("SIGKILL the writer"); // SIGKILL on Unix
     let status = child.wait().unwrap();
-    assert!(!status.success(), "the writer must have been killed, not finished: {status:?}");
+    assert!(
+        !status.success(),
+        "the writer must have been killed, not finished: {status:?}"
+    );
     reader.join().unwrap()
 }
 
@@ -63,7 +73,10 @@ fn verify(dir: &std::path::Path, acked: &BTreeSet<u64>, max_unacked: usize) -> u
     let s = Store::open_with(
         dir,
         StoreOptions {
-            experience_limits: ExperienceLimits { max_count: EXP_MAX, max_bytes: 1 << 30 },
+            experience_limits: ExperienceLimits {
+                max_count: EXP_MAX,
+                max_bytes: 1 << 30,
+            },
             ..Default::default()
         },
     )
@@ -73,14 +86,23 @@ fn verify(dir: &std::path::Path, acked: &BTreeSet<u64>, max_unacked: usize) -> u
     let next = s.next_task_id().unwrap().0;
     let tasks = s.tasks(0..u64::MAX).unwrap();
     // ids are contiguous from 1 and end just before next_task_id
-    assert_eq!(tasks.iter().map(|(i, _)| i.0).collect::<Vec<_>>(), (1..next).collect::<Vec<_>>());
+    assert_eq!(
+        tasks.iter().map(|(i, _)| i.0).collect::<Vec<_>>(),
+        (1..next).collect::<Vec<_>>()
+    );
     let present: BTreeSet<u64> = tasks.iter().map(|(i, _)| i.0).collect();
     for id in acked {
-        assert!(present.contains(id), "acknowledged task {id} is missing (next id {next})");
+        assert!(
+            present.contains(id),
+            "acknowledged task {id} is missing (next id {next})"
+        );
     }
     // at most the task in flight at each kill may be there without an ack
     let unacked = present.difference(acked).count();
-    assert!(unacked <= max_unacked, "{unacked} tasks without an ack after {max_unacked} kills");
+    assert!(
+        unacked <= max_unacked,
+        "{unacked} tasks without an ack after {max_unacked} kills"
+    );
     let head = s.experience_stats().unwrap().head;
     let d = s.domains().unwrap()[0].id;
     for (id, t) in &tasks {
@@ -122,13 +144,22 @@ fn verify(dir: &std::path::Path, acked: &BTreeSet<u64>, max_unacked: usize) -> u
     let gc = s.latest_gc(d).unwrap().unwrap().version;
     for e in s.goal_evals(d, gc).unwrap() {
         let t = e.source_task.expect("every eval comes from a task here");
-        assert!(present.contains(&t.0), "goal eval of task {t} without the task");
+        assert!(
+            present.contains(&t.0),
+            "goal eval of task {t} without the task"
+        );
     }
     for p in s.goal_policies(d, gc).unwrap() {
-        assert!(present.contains(&p.source_task.unwrap().0), "goal policy without its task");
+        assert!(
+            present.contains(&p.source_task.unwrap().0),
+            "goal policy without its task"
+        );
     }
     for (_, x) in s.experiences(0, usize::MAX).unwrap() {
-        assert!(present.contains(&x.source_task.unwrap().0), "experience without its task");
+        assert!(
+            present.contains(&x.source_task.unwrap().0),
+            "experience without its task"
+        );
     }
     tasks.len()
 }
@@ -136,9 +167,15 @@ fn verify(dir: &std::path::Path, acked: &BTreeSet<u64>, max_unacked: usize) -> u
 #[test]
 fn sigkill_never_loses_an_acknowledged_task_nor_leaves_half_a_task() {
     let dir = TempDir::new("crash");
-    let seed = std::env::var("GDGR_CRASH_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| {
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64
-    });
+    let seed = std::env::var("GDGR_CRASH_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64
+        });
     println!("crash test seed {seed} (GDGR_CRASH_SEED to replay)");
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let rounds = 12;
@@ -147,10 +184,23 @@ fn sigkill_never_loses_an_acknowledged_task_nor_leaves_half_a_task() {
     for round in 0..rounds {
         // some rounds kill during start-up (creating / opening the store), most while writing
         let during_startup = round < 2 || rng.random_bool(0.15);
-        let delay = if during_startup { rng.random_range(0..60) } else { rng.random_range(1..400) };
+        let delay = if during_startup {
+            rng.random_range(0..60)
+        } else {
+            rng.random_range(1..400)
+        };
         // some rounds write ~0.5 MB goal policies (sled blobs), others small ones
-        let weight_bytes = if round % 3 == 2 { 500_000 } else { rng.random_range(16..4096) };
-        let ids = run_and_kill(dir.path(), Duration::from_millis(delay), !during_startup, weight_bytes);
+        let weight_bytes = if round % 3 == 2 {
+            500_000
+        } else {
+            rng.random_range(16..4096)
+        };
+        let ids = run_and_kill(
+            dir.path(),
+            Duration::from_millis(delay),
+            !during_startup,
+            weight_bytes,
+        );
         for w in ids.windows(2) {
             assert!(w[1] == w[0] + 1, "acks are consecutive: {ids:?}");
         }
@@ -165,6 +215,14 @@ fn sigkill_never_loses_an_acknowledged_task_nor_leaves_half_a_task() {
             ids.len()
         );
     }
-    assert!(acked.len() > 50, "the writer acknowledged only {} tasks in {rounds} rounds", acked.len());
-    println!("{} acknowledged tasks over {rounds} kills in {:.1?}", acked.len(), started.elapsed());
+    assert!(
+        acked.len() > 50,
+        "the writer acknowledged only {} tasks in {rounds} rounds",
+        acked.len()
+    );
+    println!(
+        "{} acknowledged tasks over {rounds} kills in {:.1?}",
+        acked.len(),
+        started.elapsed()
+    );
 }

@@ -24,22 +24,47 @@ fn older_and_newer_schema_versions_are_refused_with_advice() {
         t.insert("schema_version", &0u32.to_be_bytes()).unwrap();
     });
     let err = Store::open(dir.path()).unwrap_err();
-    assert!(matches!(err, StoreError::SchemaMismatch { found: 0, expected: 1, .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            StoreError::SchemaMismatch {
+                found: 0,
+                expected: 1,
+                ..
+            }
+        ),
+        "{err}"
+    );
     let msg = err.to_string();
-    assert!(msg.contains(&format!("gdgr store migrate --state {}", dir.path().display())), "{msg}");
+    assert!(
+        msg.contains(&format!(
+            "gdgr store migrate --state {}",
+            dir.path().display()
+        )),
+        "{msg}"
+    );
     let report = Store::check(dir.path()).unwrap();
     assert_eq!(report.schema_version, Some(0));
     assert!(!report.decoded && !report.is_ok());
-    assert!(report.to_string().contains("gdgr store migrate"), "{report}");
+    assert!(
+        report.to_string().contains("gdgr store migrate"),
+        "{report}"
+    );
 
     raw_tree(dir.path(), "meta", |t| {
         t.insert("schema_version", &7u32.to_be_bytes()).unwrap();
     });
     let err = Store::open(dir.path()).unwrap_err();
-    assert!(matches!(err, StoreError::SchemaMismatch { found: 7, .. }), "{err}");
+    assert!(
+        matches!(err, StoreError::SchemaMismatch { found: 7, .. }),
+        "{err}"
+    );
     assert!(err.to_string().contains("newer"), "{err}");
     let err = Store::migrate(dir.path()).unwrap_err();
-    assert!(matches!(err, StoreError::SchemaMismatch { found: 7, .. }), "{err}");
+    assert!(
+        matches!(err, StoreError::SchemaMismatch { found: 7, .. }),
+        "{err}"
+    );
 
     // open changed nothing: putting v1 back gives the original store
     raw_tree(dir.path(), "meta", |t| {
@@ -55,10 +80,14 @@ fn a_damaged_record_is_named_and_the_rest_stays_readable() {
     let goal = Goal([1.0, 2.0]);
     let (d, v) = {
         let (s, d, v) = store_with_gc(dir.path());
-        s.put_goal_eval(&GoalEval::new(d, v, goal, eval(0.7), 0.1)).unwrap();
-        s.put_goal_eval(&GoalEval::new(d, v, Goal([-3.0, -3.0]), eval(0.6), 0.1)).unwrap();
-        s.update_information_state(task(d, v, &[goal]), &[], &[], &[]).unwrap();
-        s.update_information_state(task(d, v, &[goal]), &[], &[], &[]).unwrap();
+        s.put_goal_eval(&GoalEval::new(d, v, goal, eval(0.7), 0.1))
+            .unwrap();
+        s.put_goal_eval(&GoalEval::new(d, v, Goal([-3.0, -3.0]), eval(0.6), 0.1))
+            .unwrap();
+        s.update_information_state(task(d, v, &[goal]), &[], &[], &[])
+            .unwrap();
+        s.update_information_state(task(d, v, &[goal]), &[], &[], &[])
+            .unwrap();
         (d, v)
     };
     let bad_eval_key = gdgr_store::keys::goal_key(d, v, [1000, 2000]);
@@ -73,10 +102,18 @@ fn a_damaged_record_is_named_and_the_rest_stays_readable() {
     assert!(!report.is_ok());
     assert_eq!(report.undecodable.len(), 2, "{report}");
     let hex = gdgr_store::keys::hex(&bad_eval_key);
-    let bad = report.undecodable.iter().find(|b| b.tree == "goal_evals").unwrap();
+    let bad = report
+        .undecodable
+        .iter()
+        .find(|b| b.tree == "goal_evals")
+        .unwrap();
     assert_eq!(bad.key_hex, hex);
     assert!(bad.key.contains("goal (1.000,2.000)"), "{}", bad.key);
-    let bad_task = report.undecodable.iter().find(|b| b.tree == "tasks").unwrap();
+    let bad_task = report
+        .undecodable
+        .iter()
+        .find(|b| b.tree == "tasks")
+        .unwrap();
     assert_eq!(bad_task.key_hex, "0000000000000002");
     assert!(bad_task.error.contains("format 9"), "{}", bad_task.error);
     let text = report.to_string();
@@ -87,9 +124,16 @@ fn a_damaged_record_is_named_and_the_rest_stays_readable() {
     let s = Store::open(dir.path()).unwrap();
     assert!(s.task(TaskId(1)).unwrap().is_some());
     assert!(s.latest_gc(d).unwrap().is_some());
-    assert!(s.find_goal_eval(d, v, Goal([-3.0, -3.0]), 0.01).unwrap().is_some());
+    assert!(
+        s.find_goal_eval(d, v, Goal([-3.0, -3.0]), 0.01)
+            .unwrap()
+            .is_some()
+    );
     let err = s.find_goal_eval(d, v, goal, 0.01).unwrap_err();
-    assert!(matches!(&err, StoreError::Corrupt { tree, key, .. } if tree == "goal_evals" && *key == hex), "{err}");
+    assert!(
+        matches!(&err, StoreError::Corrupt { tree, key, .. } if tree == "goal_evals" && *key == hex),
+        "{err}"
+    );
     assert!(err.to_string().contains("gdgr store check"), "{err}");
     let err = s.task(TaskId(2)).unwrap_err();
     assert!(err.to_string().contains("tasks[0000000000000002]"), "{err}");
@@ -99,7 +143,12 @@ fn a_damaged_record_is_named_and_the_rest_stays_readable() {
     assert_eq!(r.warnings.len(), 1, "{:?}", r.warnings);
     // the damaged records are still there (never dropped)
     drop(s);
-    raw_tree(dir.path(), "goal_evals", |t| assert_eq!(t.get(bad_eval_key).unwrap().unwrap().as_ref(), b"\x01garbage!"));
+    raw_tree(dir.path(), "goal_evals", |t| {
+        assert_eq!(
+            t.get(bad_eval_key).unwrap().unwrap().as_ref(),
+            b"\x01garbage!"
+        )
+    });
 }
 
 #[test]
@@ -110,11 +159,18 @@ fn damaged_weights_are_detected_by_digest() {
         (d, v)
     };
     raw_tree(dir.path(), "gc_weights", |t| {
-        t.insert(gdgr_store::keys::gc_key(d, v), b"\x01\x02\x03\x05".as_slice()).unwrap();
+        t.insert(
+            gdgr_store::keys::gc_key(d, v),
+            b"\x01\x02\x03\x05".as_slice(),
+        )
+        .unwrap();
     });
     let s = Store::open(dir.path()).unwrap();
     let err = s.gc_weights(d, v).unwrap_err();
-    assert!(matches!(&err, StoreError::Corrupt { tree, .. } if tree == "gc_weights"), "{err}");
+    assert!(
+        matches!(&err, StoreError::Corrupt { tree, .. } if tree == "gc_weights"),
+        "{err}"
+    );
     let r = s.verify().unwrap();
     assert_eq!(r.undecodable.len(), 1, "{r}");
 }
@@ -125,16 +181,26 @@ fn broken_references_are_reported() {
     let (d, v) = {
         let (s, d, v) = store_with_gc(dir.path());
         let g = Goal([1.0, 1.0]);
-        s.update_information_state(task(d, v, &[g]), &[GoalEval::new(d, v, g, eval(0.5), 0.0)], &[], &[]).unwrap();
+        s.update_information_state(
+            task(d, v, &[g]),
+            &[GoalEval::new(d, v, g, eval(0.5), 0.0)],
+            &[],
+            &[],
+        )
+        .unwrap();
         (d, v)
     };
     raw_tree(dir.path(), "goal_evals", |t| {
-        t.remove(gdgr_store::keys::goal_key(d, v, [1000, 1000])).unwrap();
+        t.remove(gdgr_store::keys::goal_key(d, v, [1000, 1000]))
+            .unwrap();
     });
     let r = Store::check(dir.path()).unwrap();
     assert!(r.undecodable.is_empty());
     assert_eq!(r.problems.len(), 1, "{r}");
-    assert!(r.problems[0].contains("task 1") && r.problems[0].contains("missing"), "{r}");
+    assert!(
+        r.problems[0].contains("task 1") && r.problems[0].contains("missing"),
+        "{r}"
+    );
 }
 
 #[test]
@@ -156,7 +222,11 @@ fn a_database_sled_cannot_read_is_refused_not_reinitialised() {
     std::fs::write(&db, vec![0xAB; len]).unwrap();
     for snap in std::fs::read_dir(dir.path()).unwrap() {
         let p = snap.unwrap().path();
-        if p.file_name().unwrap().to_string_lossy().starts_with("snap.") {
+        if p.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("snap.")
+        {
             std::fs::remove_file(p).unwrap();
         }
     }
@@ -198,8 +268,14 @@ fn foreign_databases_and_missing_stores_are_named() {
     assert!(err.to_string().contains("users"), "{err}");
 
     let missing = TempDir::new("missing");
-    assert!(matches!(Store::check(missing.path()), Err(StoreError::Missing { .. })));
-    assert!(matches!(Store::migrate(missing.path()), Err(StoreError::Missing { .. })));
+    assert!(matches!(
+        Store::check(missing.path()),
+        Err(StoreError::Missing { .. })
+    ));
+    assert!(matches!(
+        Store::migrate(missing.path()),
+        Err(StoreError::Missing { .. })
+    ));
     assert!(!missing.path().exists(), "check must not create a store");
 
     let file = TempDir::new("file");
@@ -215,7 +291,10 @@ fn a_second_open_in_the_same_process_is_locked() {
     let s = Store::open(dir.path()).unwrap();
     let err = Store::open(dir.path()).unwrap_err();
     assert!(matches!(err, StoreError::Locked { .. }), "{err}");
-    assert!(matches!(Store::check(dir.path()), Err(StoreError::Locked { .. })));
+    assert!(matches!(
+        Store::check(dir.path()),
+        Err(StoreError::Locked { .. })
+    ));
     drop(s);
     Store::open(dir.path()).unwrap();
 }
@@ -232,13 +311,19 @@ fn another_process_holding_the_store_gives_locked() {
         .spawn()
         .unwrap();
     let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
     assert_eq!(line.trim(), "ready");
 
     let err = Store::open(dir.path()).unwrap_err();
     assert!(matches!(err, StoreError::Locked { .. }), "{err}");
     let msg = err.to_string();
-    assert!(msg.contains("in use by another process") && msg.contains(&dir.path().display().to_string()), "{msg}");
+    assert!(
+        msg.contains("in use by another process")
+            && msg.contains(&dir.path().display().to_string()),
+        "{msg}"
+    );
     println!("{msg}");
 
     drop(child.stdin.take()); // EOF: the holder exits

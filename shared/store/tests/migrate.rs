@@ -33,7 +33,10 @@ fn v0_store(dir: &std::path::Path, garbage: bool) -> (DomainRecord, Vec<u8>, Vec
         let db = sled::open(dir).unwrap();
         db.open_tree("goal_evals")
             .unwrap()
-            .insert(keys::goal_key(domain.id, 1, [9000, 9000]), b"\xff".as_slice())
+            .insert(
+                keys::goal_key(domain.id, 1, [9000, 9000]),
+                b"\xff".as_slice(),
+            )
             .unwrap();
         db.flush().unwrap();
     }
@@ -45,7 +48,17 @@ fn a_v0_store_migrates_to_v1() {
     let dir = TempDir::new("migrate");
     let (domain, weights, evals) = v0_store(dir.path(), false);
     let err = Store::open(dir.path()).unwrap_err();
-    assert!(matches!(err, StoreError::SchemaMismatch { found: 0, expected: 1, .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            StoreError::SchemaMismatch {
+                found: 0,
+                expected: 1,
+                ..
+            }
+        ),
+        "{err}"
+    );
     assert_eq!(Store::check(dir.path()).unwrap().schema_version, Some(0));
 
     let report = Store::migrate(dir.path()).unwrap();
@@ -59,15 +72,32 @@ fn a_v0_store_migrates_to_v1() {
     assert_eq!(gc.eval, Some(eval(0.93)));
     assert_eq!(s.gc_weights(domain.id, 1).unwrap().unwrap(), weights);
     for e in &evals {
-        let got = s.find_goal_eval(domain.id, 1, e.goal, 0.0).unwrap().unwrap().record;
+        let got = s
+            .find_goal_eval(domain.id, 1, e.goal, 0.0)
+            .unwrap()
+            .unwrap()
+            .record;
         assert_eq!(
-            (got.eval, got.created_at_ms, got.eval_seconds, got.source_task),
+            (
+                got.eval,
+                got.created_at_ms,
+                got.eval_seconds,
+                got.source_task
+            ),
             (e.eval, e.created_at_ms, 0.0, None)
         );
     }
     // the migrated store is a full v1 store: counters work
-    assert_eq!(s.put_gc_policy(domain.id, &[1], &serde_json::json!({}), None).unwrap(), 2);
-    assert_eq!(s.update_information_state(task(domain.id, 1, &[Goal([1.0, 1.0])]), &[], &[], &[]).unwrap(), TaskId(1));
+    assert_eq!(
+        s.put_gc_policy(domain.id, &[1], &serde_json::json!({}), None)
+            .unwrap(),
+        2
+    );
+    assert_eq!(
+        s.update_information_state(task(domain.id, 1, &[Goal([1.0, 1.0])]), &[], &[], &[])
+            .unwrap(),
+        TaskId(1)
+    );
     let r = s.verify().unwrap();
     assert!(r.is_ok(), "{r}");
     drop(s);
@@ -82,14 +112,26 @@ fn a_migration_that_meets_garbage_changes_nothing() {
     let dir = TempDir::new("migrate-bad");
     v0_store(dir.path(), true);
     let err = Store::migrate(dir.path()).unwrap_err();
-    assert!(matches!(err, StoreError::Migrate { from: 0, to: 1, .. }), "{err}");
+    assert!(
+        matches!(err, StoreError::Migrate { from: 0, to: 1, .. }),
+        "{err}"
+    );
     let msg = err.to_string();
-    assert!(msg.contains("goal_evals[") && msg.contains("left at v0"), "{msg}");
+    assert!(
+        msg.contains("goal_evals[") && msg.contains("left at v0"),
+        "{msg}"
+    );
     // still v0, records untouched
-    assert!(matches!(Store::open(dir.path()), Err(StoreError::SchemaMismatch { found: 0, .. })));
+    assert!(matches!(
+        Store::open(dir.path()),
+        Err(StoreError::SchemaMismatch { found: 0, .. })
+    ));
     let db = sled::open(dir.path()).unwrap();
     let evals = db.open_tree("goal_evals").unwrap();
     assert_eq!(evals.len(), 6);
     let first = evals.iter().next().unwrap().unwrap().1;
-    assert!(postcard::from_bytes::<v0::GoalEvalV0>(&first).is_ok(), "v0 bytes kept");
+    assert!(
+        postcard::from_bytes::<v0::GoalEvalV0>(&first).is_ok(),
+        "v0 bytes kept"
+    );
 }

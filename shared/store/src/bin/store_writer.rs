@@ -21,24 +21,41 @@ pub const EXPERIENCES_PER_TASK: usize = 4;
 /// A goal unique to (task, k): 2 mm apart, so every record has its own key.
 fn goal(task: u64, k: u64) -> Goal {
     let n = task * 4 + k;
-    Goal([-5.0 + (n % 5000) as f32 * 0.002, -5.0 + (n / 5000 % 5000) as f32 * 0.002])
+    Goal([
+        -5.0 + (n % 5000) as f32 * 0.002,
+        -5.0 + (n / 5000 % 5000) as f32 * 0.002,
+    ])
 }
 
 fn write(dir: &str, count: u64, weight_bytes: usize, exp_max: u64) -> Result<()> {
     let opts = StoreOptions {
-        experience_limits: ExperienceLimits { max_count: exp_max, max_bytes: 1 << 30 },
+        experience_limits: ExperienceLimits {
+            max_count: exp_max,
+            max_bytes: 1 << 30,
+        },
         ..Default::default()
     };
     let store = Store::open_with(dir, opts)?;
-    let domain = DomainRecord::new(&Maze::builtin("four_rooms").expect("builtin maze"), &EnvConfig::default());
+    let domain = DomainRecord::new(
+        &Maze::builtin("four_rooms").expect("builtin maze"),
+        &EnvConfig::default(),
+    );
     if store.domain(domain.id)?.is_none() {
         store.put_domain(&domain)?;
     }
     let d = domain.id;
     let gc_weights: Vec<u8> = (0..4096u32).map(|i| (i * 7) as u8).collect();
-    let eval = PolicyEval { success_rate: 0.9, mean_steps: 120.0, episodes: 100 };
-    let (gc, _) =
-        store.import_gc_policy_if_absent(d, &gc_weights, &serde_json::json!({"source": "store_writer"}), Some(eval))?;
+    let eval = PolicyEval {
+        success_rate: 0.9,
+        mean_steps: 120.0,
+        episodes: 100,
+    };
+    let (gc, _) = store.import_gc_policy_if_absent(
+        d,
+        &gc_weights,
+        &serde_json::json!({"source": "store_writer"}),
+        Some(eval),
+    )?;
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "ready");
     let _ = out.flush();
@@ -61,11 +78,31 @@ fn write(dir: &str, count: u64, weight_bytes: usize, exp_max: u64) -> Result<()>
             .collect();
         task.recognised = Some((id % 3) as u32);
         task.true_goal = Some(0);
-        task.posterior = (0..8).map(|s| PosteriorSample { step: s * 10, probs: vec![0.2, 0.3, 0.5] }).collect();
-        task.timings = TaskTimings { ready_s: 0.5, inference_s: 0.01 };
+        task.posterior = (0..8)
+            .map(|s| PosteriorSample {
+                step: s * 10,
+                probs: vec![0.2, 0.3, 0.5],
+            })
+            .collect();
+        task.timings = TaskTimings {
+            ready_s: 0.5,
+            inference_s: 0.01,
+        };
         let evals: Vec<GoalEval> = goals
             .iter()
-            .map(|g| GoalEval::new(d, gc, *g, PolicyEval { success_rate: 0.8, mean_steps: 100.0, episodes: 10 }, 0.2))
+            .map(|g| {
+                GoalEval::new(
+                    d,
+                    gc,
+                    *g,
+                    PolicyEval {
+                        success_rate: 0.8,
+                        mean_steps: 100.0,
+                        episodes: 10,
+                    },
+                    0.2,
+                )
+            })
             .collect();
         let policies = vec![GoalPolicy {
             meta: GoalPolicyMeta {
@@ -99,7 +136,10 @@ fn write(dir: &str, count: u64, weight_bytes: usize, exp_max: u64) -> Result<()>
             .collect();
         let got = store.update_information_state(task, &evals, &policies, &experiences)?;
         assert_eq!(got.0, id, "single writer: the task gets next_task_id");
-        if writeln!(out, "ack {}", got.0).and_then(|_| out.flush()).is_err() {
+        if writeln!(out, "ack {}", got.0)
+            .and_then(|_| out.flush())
+            .is_err()
+        {
             break; // the reader went away
         }
     }
@@ -128,7 +168,9 @@ fn main() -> ExitCode {
         }
         (Some("hold"), Some(dir)) => hold(dir),
         _ => {
-            eprintln!("usage: store_writer write DIR [COUNT WEIGHT_BYTES EXP_MAX] | store_writer hold DIR");
+            eprintln!(
+                "usage: store_writer write DIR [COUNT WEIGHT_BYTES EXP_MAX] | store_writer hold DIR"
+            );
             return ExitCode::from(64);
         }
     };

@@ -13,7 +13,10 @@ pub struct TempDir(pub PathBuf);
 impl TempDir {
     pub fn new(tag: &str) -> Self {
         static N: AtomicU32 = AtomicU32::new(0);
-        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos();
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .subsec_nanos();
         let p = std::env::temp_dir().join(format!(
             "gdgr-store-{tag}-{}-{}-{nanos}",
             std::process::id(),
@@ -38,14 +41,25 @@ pub fn four_rooms() -> DomainRecord {
 }
 
 pub fn eval(s: f32) -> PolicyEval {
-    PolicyEval { success_rate: s, mean_steps: 150.0, episodes: 20 }
+    PolicyEval {
+        success_rate: s,
+        mean_steps: 150.0,
+        episodes: 20,
+    }
 }
 
 /// A store with the four-rooms domain and one GC policy (v1).
 pub fn store_with_gc(dir: &Path) -> (Store, DomainId, u32) {
     let s = Store::open(dir).unwrap();
     let d = s.put_domain(&four_rooms()).unwrap();
-    let v = s.put_gc_policy(d, &[1, 2, 3, 4], &serde_json::json!({"updates": 1000}), Some(eval(0.95))).unwrap();
+    let v = s
+        .put_gc_policy(
+            d,
+            &[1, 2, 3, 4],
+            &serde_json::json!({"updates": 1000}),
+            Some(eval(0.95)),
+        )
+        .unwrap();
     (s, d, v)
 }
 
@@ -90,8 +104,12 @@ pub fn task(d: DomainId, gc: u32, goals: &[Goal]) -> TaskRecord {
         .enumerate()
         .map(|(i, g)| GoalDecision {
             goal: *g,
-            kind: [DecisionKind::CacheHit, DecisionKind::ZeroShot, DecisionKind::FineTuned, DecisionKind::Refused]
-                [i % 4],
+            kind: [
+                DecisionKind::CacheHit,
+                DecisionKind::ZeroShot,
+                DecisionKind::FineTuned,
+                DecisionKind::Refused,
+            ][i % 4],
             success_rate: 0.75,
             episodes: 12,
             mean_steps: 99.5,
@@ -103,8 +121,16 @@ pub fn task(d: DomainId, gc: u32, goals: &[Goal]) -> TaskRecord {
     t.true_goal = Some(0);
     t.observed_steps = 40;
     let n = goals.len();
-    t.posterior = (0..5).map(|s| PosteriorSample { step: s * 8, probs: vec![1.0 / n as f32; n] }).collect();
-    t.timings = TaskTimings { ready_s: 1.5, inference_s: 0.02 };
+    t.posterior = (0..5)
+        .map(|s| PosteriorSample {
+            step: s * 8,
+            probs: vec![1.0 / n as f32; n],
+        })
+        .collect();
+    t.timings = TaskTimings {
+        ready_s: 1.5,
+        inference_s: 0.02,
+    };
     t.label = "test".into();
     t
 }
