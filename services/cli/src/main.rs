@@ -5,6 +5,7 @@
 
 mod bench;
 mod exit;
+mod figure3;
 mod logging;
 mod recognize;
 mod sim;
@@ -42,6 +43,9 @@ enum Command {
     /// Train the goal-conditioned SAC+HER policy (InitInformationStatePhase), with checkpoints and
     /// resume; a progress bar shows updates/s and the latest evaluation.
     Train(train::TrainArgs),
+    /// The paper's Figure 3: the goal-conditioned learning curve against goal-directed SAC+HER
+    /// from scratch for the goal at cell (9,9), two seeds, as SVG.
+    Figure3(figure3::Figure3Args),
     /// Policies: evaluation.
     #[command(subcommand)]
     Policy(train::PolicyCommand),
@@ -67,6 +71,7 @@ fn main() -> ExitCode {
         Command::Sim(cmd) => sim::dispatch(cmd),
         Command::Train(args) => train::train(&args),
         Command::Policy(cmd) => train::policy(cmd),
+        Command::Figure3(args) => figure3::figure3(&args),
         Command::Recognize(args) => recognize::recognize(&args),
         Command::Store(cmd) => store::dispatch(cmd),
         Command::Bench(cmd) => bench::dispatch(cmd),

@@ -81,10 +81,7 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             "multi-process training (simulator and learner services) is not built yet: pass --inline to train in this process",
         ));
     }
-    let resumable = gdgr_learn::trainer::list_checkpoints(&a.out)
-        .map(|c| !c.is_empty())
-        .unwrap_or(false);
-    let mut trainer = if resumable {
+    let mut trainer = if has_checkpoint(&a.out) {
         eprintln!("resuming {} from its newest checkpoint", a.out.display());
         Trainer::resume(&a.out).with_context(|| format!("resuming {}", a.out.display()))?
     } else {
@@ -108,46 +105,7 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             .with_command(command)
             .with_run_dir(&a.out)?
     };
-    let bar = ProgressBar::new(a.updates);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} updates {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.enable_steady_tick(Duration::from_millis(500));
-    bar.set_position(trainer.updates());
-    let eval_every = trainer.cfg.eval_every.max(1);
-    let mut reached = false;
-    while trainer.updates() < a.updates && !reached {
-        let n = (a.updates - trainer.updates()).min(eval_every - trainer.updates() % eval_every);
-        trainer.run_updates(n, &mut |p| {
-            bar.set_position(p.updates);
-            let eval = p
-                .eval
-                .map(|e| format!(", eval success {:.2}", e.success_rate))
-                .unwrap_or_default();
-            bar.set_message(format!(
-                "{:.0} u/s, train success {:.2}{eval}",
-                p.updates_per_sec, p.train_success_rate
-            ));
-            if p.event == Event::Evaluated {
-                tracing::info!(
-                    updates = p.updates,
-                    success = p.eval.map(|e| e.success_rate),
-                    "evaluated"
-                );
-            }
-        })?;
-        reached = a.until_success > 0.0
-            && trainer
-                .latest_eval()
-                .is_some_and(|e| e.success_rate >= a.until_success)
-            && trainer
-                .curve()
-                .last()
-                .is_some_and(|c| c.updates == trainer.updates());
-    }
-    bar.finish();
+    run_with_bar(&mut trainer, a.updates, a.until_success)?;
     trainer.checkpoint()?;
     write_curve_svg(&a.out, trainer.curve())?;
     println!(
@@ -171,6 +129,57 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             e.success_rate
         );
     }
+    Ok(())
+}
+
+/// Whether `run_dir` holds a checkpoint to resume from.
+pub fn has_checkpoint(run_dir: &Path) -> bool {
+    gdgr_learn::trainer::list_checkpoints(&run_dir.join("checkpoints")).is_ok_and(|c| !c.is_empty())
+}
+
+/// Trains up to `updates` (stopping early at an evaluation reaching `until_success` if it is
+/// above 0) with a progress bar showing updates/s and the latest evaluation.
+pub fn run_with_bar(trainer: &mut Trainer, updates: u64, until_success: f32) -> anyhow::Result<()> {
+    let bar = ProgressBar::new(updates);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} updates {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.enable_steady_tick(Duration::from_millis(500));
+    bar.set_position(trainer.updates());
+    let eval_every = trainer.cfg.eval_every.max(1);
+    let mut reached = false;
+    while trainer.updates() < updates && !reached {
+        let n = (updates - trainer.updates()).min(eval_every - trainer.updates() % eval_every);
+        trainer.run_updates(n, &mut |p| {
+            bar.set_position(p.updates);
+            let eval = p
+                .eval
+                .map(|e| format!(", eval success {:.2}", e.success_rate))
+                .unwrap_or_default();
+            bar.set_message(format!(
+                "{:.0} u/s, train success {:.2}{eval}",
+                p.updates_per_sec, p.train_success_rate
+            ));
+            if p.event == Event::Evaluated {
+                tracing::info!(
+                    updates = p.updates,
+                    success = p.eval.map(|e| e.success_rate),
+                    "evaluated"
+                );
+            }
+        })?;
+        reached = until_success > 0.0
+            && trainer
+                .latest_eval()
+                .is_some_and(|e| e.success_rate >= until_success)
+            && trainer
+                .curve()
+                .last()
+                .is_some_and(|c| c.updates == trainer.updates());
+    }
+    bar.finish();
     Ok(())
 }
 
