@@ -3,7 +3,7 @@
 
 use gdgr_core::Maze;
 use gdgr_recognize::math::tanh_gaussian_log_lik;
-use gdgr_recognize::model::{GoalModel, ModelError, discounted_value_to_steps};
+use gdgr_recognize::model::{GoalModel, ModelError, check_len, discounted_value_to_steps};
 
 use crate::policy::{Policy, PolicyMeta};
 
@@ -36,14 +36,6 @@ impl PolicyGoalModel {
     }
 }
 
-fn check_len(what: &'static str, got: usize, goals: usize) -> Result<(), ModelError> {
-    if got == goals {
-        Ok(())
-    } else {
-        Err(ModelError::OutputLength { what, got, goals })
-    }
-}
-
 impl GoalModel for PolicyGoalModel {
     fn action_log_likelihood(
         &self,
@@ -52,7 +44,7 @@ impl GoalModel for PolicyGoalModel {
         goals: &[[f32; 2]],
         out: &mut [f32],
     ) -> Result<(), ModelError> {
-        check_len("action log-likelihood", out.len(), goals.len())?;
+        check_len("action log-likelihood", goals.len(), out.len())?;
         for (o, a) in out.iter_mut().zip(self.policy.forward(&[obs], goals)) {
             *o = tanh_gaussian_log_lik(a.mean, a.log_std, action, BOUND_TOLERANCE) as f32;
         }
@@ -60,7 +52,7 @@ impl GoalModel for PolicyGoalModel {
     }
 
     fn value(&self, obs: [f32; 4], goals: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {
-        check_len("value", out.len(), goals.len())?;
+        check_len("value", goals.len(), out.len())?;
         for (o, v) in out.iter_mut().zip(self.policy.value(&[obs], goals)) {
             *o = discounted_value_to_steps(v, self.gamma, self.max_steps);
         }
@@ -73,7 +65,7 @@ impl GoalModel for PolicyGoalModel {
         goals: &[[f32; 2]],
         out: &mut [[f32; 2]],
     ) -> Result<(), ModelError> {
-        check_len("mean action", out.len(), goals.len())?;
+        check_len("mean action", goals.len(), out.len())?;
         for (o, a) in out.iter_mut().zip(self.policy.act(&[obs], goals)) {
             *o = a;
         }
@@ -86,7 +78,7 @@ impl GoalModel for PolicyGoalModel {
         goals: &[[f32; 2]],
         out: &mut [[f32; 2]],
     ) -> Result<(), ModelError> {
-        check_len("action spread", out.len(), goals.len())?;
+        check_len("action spread", goals.len(), out.len())?;
         for (o, a) in out.iter_mut().zip(self.policy.forward(&[obs], goals)) {
             *o = [a.log_std[0].exp(), a.log_std[1].exp()];
         }

@@ -93,7 +93,7 @@ pub fn discounted_value_to_steps(v: f32, gamma: f32, max_steps: f32) -> f32 {
 }
 
 /// Checks that `out` has one slot per goal.
-pub(crate) fn check_len(what: &'static str, goals: usize, got: usize) -> Result<(), ModelError> {
+pub fn check_len(what: &'static str, goals: usize, got: usize) -> Result<(), ModelError> {
     if goals == got {
         Ok(())
     } else {
