@@ -276,7 +276,13 @@ pub fn task_outcome(task_id: u64) -> TaskOutcome {
         recognition_micros: 89_012,
         wall_micros: 2_000_000,
     };
-    TaskOutcome::new(task_id, 5, 3, Some(2), 0.61, 250, timings).unwrap()
+    let counts = gdgr_msg::OutcomeCounts {
+        n_observations: 250,
+        settled_after: 120,
+        n_rejected: 2,
+    };
+    let posterior = [0.1, 0.09, 0.1, 0.61, 0.1];
+    TaskOutcome::new(task_id, &posterior, Some(2), counts, timings).unwrap()
 }
 
 pub fn outcome_ack(outcome: &TaskOutcome) -> OutcomeAck {

@@ -4,15 +4,15 @@
 //! 0 success, 1 a failure while working, 2 bad input (arguments, files, values).
 
 mod bench;
-mod exit;
 mod figure3;
-mod logging;
 mod recognize;
 mod sim;
 mod store;
 mod train;
 
 use std::process::ExitCode;
+
+pub use gdgr_service::{exit, logging};
 
 use clap::{Parser, Subcommand};
 

@@ -123,11 +123,12 @@ impl Validate for GrTask {
 
 /// What the worker decided for one goal.
 ///
-/// Layout (32 bytes, align 8): `elapsed_micros` 0, `goal_index` 8, `episodes` 12,
-/// `success_rate` 16, `mean_steps` 20, `kind` 24, `refusal` 25, `reserved` 26..32.
+/// Layout (40 bytes, align 8): `elapsed_micros` 0, `goal_index` 8, `episodes` 12,
+/// `success_rate` 16, `mean_steps` 20, `kind` 24, `refusal` 25, `reserved` 26..32,
+/// `policy_id` 32.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.AdaptationDecision.v1")]
+#[type_name("gdgr.AdaptationDecision.v2")]
 pub struct AdaptationDecision {
     /// Wall time the worker spent on this goal.
     pub elapsed_micros: u64,
@@ -144,6 +145,9 @@ pub struct AdaptationDecision {
     /// A [`RefusalReason`] code; [`RefusalReason::None`] unless `kind` is `Refused`.
     pub refusal: u8,
     pub reserved: [u8; 6],
+    /// Which policy serves this goal: 0 is the GC policy itself (cache hit or zero-shot), any
+    /// other value names a fine-tuned goal policy held by the store owner.
+    pub policy_id: u64,
 }
 
 const DECISION: Check = Check("AdaptationDecision");
@@ -167,9 +171,16 @@ impl AdaptationDecision {
             kind: kind.code(),
             refusal: refusal.code(),
             reserved: [0; 6],
+            policy_id: 0,
         };
         d.validate()?;
         Ok(d)
+    }
+
+    /// This decision served by the fine-tuned goal policy `policy_id` (0 = the GC policy).
+    pub fn with_policy_id(mut self, policy_id: u64) -> Self {
+        self.policy_id = policy_id;
+        self
     }
 
     /// The decision kind (call on a validated decision).
@@ -221,11 +232,11 @@ impl Validate for AdaptationDecision {
 
 /// The adaptation worker's answer to a [`GrTask`]: one decision per goal, in goal order.
 ///
-/// Layout (1040 bytes, align 8): `task_id` 0, `n_goals` 8, `reserved` 12, `decisions`
-/// 16..1040 (32 bytes each). `decisions[i].goal_index == i`; entries at `n_goals..` are zero.
+/// Layout (1296 bytes, align 8): `task_id` 0, `n_goals` 8, `reserved` 12, `decisions`
+/// 16..1296 (40 bytes each). `decisions[i].goal_index == i`; entries at `n_goals..` are zero.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.AdaptationReply.v1")]
+#[type_name("gdgr.AdaptationReply.v2")]
 pub struct AdaptationReply {
     pub task_id: u64,
     pub n_goals: u32,

@@ -119,6 +119,44 @@ code_enum! {
     }
 }
 
+code_enum! {
+    /// How a service answered a request that starts work (a recognition task, an observed agent).
+    pub enum RequestStatus {
+        /// Taken: the work starts now.
+        Accepted = 1,
+        /// The same task id is already running or done; nothing new started.
+        Duplicate = 2,
+        /// Not taken; the server logs why.
+        Rejected = 3,
+    }
+}
+
+code_enum! {
+    /// Which agent the simulator runs for a live feed.
+    pub enum AgentKind {
+        /// The expert controller (BFS path + PD law) with Gaussian action noise.
+        Expert = 1,
+        /// The goal-conditioned policy, sampling stochastically.
+        GcPolicy = 2,
+    }
+}
+
+code_enum! {
+    /// What the supervisor knows of one child process.
+    pub enum Health {
+        /// Running and beating.
+        Up = 1,
+        /// Started, no heartbeat yet.
+        Starting = 2,
+        /// Exited or killed; waiting out the restart backoff.
+        Restarting = 3,
+        /// Running but silent for longer than the heartbeat timeout.
+        Hung = 4,
+        /// Given up on (restart limit reached) or stopped.
+        Down = 5,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

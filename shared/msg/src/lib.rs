@@ -21,10 +21,14 @@
 //! | [`Observation`] | `feed/<task>` | 48 |
 //! | [`Transition`] / [`TransitionChunk`] | `transitions` | 72 / 18 456 |
 //! | [`PolicyWeightsHeader`] + `[f32]` | `weights` | 32 + 4 n |
-//! | [`GrTask`] -> [`AdaptationReply`] ([`AdaptationDecision`]) | `adapt` | 296 -> 1 040 (32) |
+//! | [`GrTask`] -> [`AdaptationReply`] ([`AdaptationDecision`]) | `adapt` | 296 -> 1 296 (40) |
 //! | [`Posterior`] | `posterior/<task>` | 160 |
 //! | [`Heartbeat`] | `heartbeat` | 32 |
-//! | [`TaskOutcome`] -> [`OutcomeAck`] | `outcome` | 56 -> 16 |
+//! | [`TaskOutcome`] -> [`OutcomeAck`] | `outcome` | 200 -> 16 |
+//! | [`RecognitionTask`] -> [`TaskAck`] | `recognize` | 560 -> 24 |
+//! | [`AgentRequest`] -> [`TaskAck`] | `agent` | 64 -> 24 |
+//! | [`SupervisorStatus`] ([`ChildStatus`]) | `status` | 664 (40) |
+//! | [`StoreSummary`] | `store-summary` | 80 |
 
 mod check;
 pub mod codes;
@@ -38,21 +42,28 @@ mod heartbeat;
 mod observation;
 mod outcome;
 mod posterior;
+mod status;
+mod task;
 mod transition;
 mod weights;
 
 pub use adapt::{AdaptationDecision, AdaptationReply, GrTask, GrTaskOptions};
-pub use codes::{AckStatus, DecisionKind, ProcessKind, ProcessState, RefusalReason};
+pub use codes::{
+    AckStatus, AgentKind, DecisionKind, Health, ProcessKind, ProcessState, RefusalReason,
+    RequestStatus,
+};
 pub use error::{IpcError, NameError, Problem, UnknownCode, ValidationError};
 pub use heartbeat::Heartbeat;
 pub use names::{ServiceKind, ServiceNames};
 pub use observation::Observation;
-pub use outcome::{OutcomeAck, OutcomeTimings, TaskOutcome};
+pub use outcome::{OutcomeAck, OutcomeCounts, OutcomeTimings, TaskOutcome};
 pub use ports::{
     Client, Endpoints, Ipc, Message, Pending, Received, Receiver, Rejections, Request, Sender,
     Server, WeightsReceiver, WeightsSample, WeightsSender, create_node, set_iceoryx_log_level,
 };
 pub use posterior::{POSTERIOR_SUM_TOLERANCE, Posterior};
+pub use status::{ChildStatus, MAX_CHILDREN, StoreSummary, SupervisorStatus};
+pub use task::{AgentRequest, RecognitionTask, TaskAck};
 pub use transition::{CHUNK_CAPACITY, Transition, TransitionChunk};
 pub use weights::{MAX_POLICY_PARAMS, PolicyWeights, PolicyWeightsHeader, fnv1a_f32};
 
@@ -89,11 +100,17 @@ mod layout_tests {
             (16, 4)
         );
         assert_eq!(size_of::<GrTask>(), 296);
-        assert_eq!(size_of::<AdaptationDecision>(), 32);
-        assert_eq!(size_of::<AdaptationReply>(), 1040);
+        assert_eq!(size_of::<AdaptationDecision>(), 40);
+        assert_eq!(size_of::<AdaptationReply>(), 1296);
         assert_eq!(size_of::<Posterior>(), 160);
         assert_eq!(size_of::<Heartbeat>(), 32);
-        assert_eq!(size_of::<TaskOutcome>(), 56);
+        assert_eq!(size_of::<TaskOutcome>(), 200);
+        assert_eq!(size_of::<RecognitionTask>(), 560);
+        assert_eq!(size_of::<TaskAck>(), 24);
+        assert_eq!(size_of::<AgentRequest>(), 64);
+        assert_eq!(size_of::<ChildStatus>(), 40);
+        assert_eq!(size_of::<SupervisorStatus>(), 664);
+        assert_eq!(size_of::<StoreSummary>(), 80);
         assert_eq!(size_of::<OutcomeAck>(), 16);
     }
 
@@ -108,7 +125,7 @@ mod layout_tests {
         );
         assert_eq!(
             unsafe { AdaptationReply::type_name() },
-            "gdgr.AdaptationReply.v1"
+            "gdgr.AdaptationReply.v2"
         );
     }
 }

@@ -33,6 +33,14 @@ pub enum ServiceKind {
     Outcome,
     /// Every process to the supervisor: publish-subscribe [`crate::Heartbeat`].
     Heartbeat,
+    /// Request-response [`crate::RecognitionTask`] -> [`crate::TaskAck`] (to the recognizer).
+    Recognize,
+    /// Request-response [`crate::AgentRequest`] -> [`crate::TaskAck`] (to the simulator).
+    Agent,
+    /// The supervisor's view of its children: publish-subscribe [`crate::SupervisorStatus`].
+    Status,
+    /// The store owner's counts: publish-subscribe [`crate::StoreSummary`].
+    StoreSummary,
 }
 
 impl ServiceKind {
@@ -46,6 +54,10 @@ impl ServiceKind {
             ServiceKind::Adapt => "adapt".into(),
             ServiceKind::Outcome => "outcome".into(),
             ServiceKind::Heartbeat => "heartbeat".into(),
+            ServiceKind::Recognize => "recognize".into(),
+            ServiceKind::Agent => "agent".into(),
+            ServiceKind::Status => "status".into(),
+            ServiceKind::StoreSummary => "store-summary".into(),
         }
     }
 }

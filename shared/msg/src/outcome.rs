@@ -10,12 +10,13 @@ use crate::{MAX_GOALS, Validate};
 
 /// Result of one recognition task.
 ///
-/// Layout (56 bytes, align 8): `task_id` 0, `n_observations` 8, `adaptation_micros` 16,
+/// Layout (200 bytes, align 8): `task_id` 0, `n_observations` 8, `adaptation_micros` 16,
 /// `recognition_micros` 24, `wall_micros` 32, `n_goals` 40, `recognised_goal` 44,
-/// `true_goal` 48, `confidence` 52.
+/// `true_goal` 48, `confidence` 52, `settled_after` 56, `n_rejected` 64, `final_posterior`
+/// 72..200.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.TaskOutcome.v1")]
+#[type_name("gdgr.TaskOutcome.v2")]
 pub struct TaskOutcome {
     pub task_id: u64,
     /// Observations the recognizer consumed.
@@ -33,6 +34,14 @@ pub struct TaskOutcome {
     pub true_goal: i32,
     /// Posterior probability of the recognised goal, in [0, 1].
     pub confidence: f32,
+    /// Observations consumed before the argmax settled on `recognised_goal` for good (the
+    /// posterior's summary over time: `settled_after / n_observations` is the fraction of the
+    /// trace needed). `<= n_observations`.
+    pub settled_after: u64,
+    /// Observations the recognizer skipped as malformed, non-finite or outside the map.
+    pub n_rejected: u64,
+    /// The final posterior; entries at `n_goals..` are zero.
+    pub final_posterior: [f32; MAX_GOALS],
 }
 
 const OUTCOME: Check = Check("TaskOutcome");
@@ -45,17 +54,42 @@ pub struct OutcomeTimings {
     pub wall_micros: u64,
 }
 
+/// What the recognizer counted over one trace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct OutcomeCounts {
+    pub n_observations: u64,
+    pub settled_after: u64,
+    pub n_rejected: u64,
+}
+
 impl TaskOutcome {
+    /// A validated outcome; the recognised goal is the argmax of `final_posterior` (first on
+    /// ties) and the confidence its probability.
     pub fn new(
         task_id: u64,
-        n_goals: u32,
-        recognised_goal: u32,
+        final_posterior: &[f32],
         true_goal: Option<u32>,
-        confidence: f32,
-        n_observations: u64,
+        counts: OutcomeCounts,
         timings: OutcomeTimings,
     ) -> Result<Self, ValidationError> {
+        OUTCOME.count("n_goals", final_posterior.len() as u64, 1, MAX_GOALS as u64)?;
+        let mut recognised_goal = 0;
+        for (i, &p) in final_posterior.iter().enumerate() {
+            OUTCOME.range("final_posterior", Some(i), p, 0.0, 1.0)?;
+            if p > final_posterior[recognised_goal] {
+                recognised_goal = i;
+            }
+        }
+        let mut posterior = [0.0; MAX_GOALS];
+        posterior[..final_posterior.len()].copy_from_slice(final_posterior);
+        let n_goals = final_posterior.len() as u32;
+        let confidence = final_posterior[recognised_goal];
+        let recognised_goal = recognised_goal as u32;
+        let n_observations = counts.n_observations;
         let o = Self {
+            settled_after: counts.settled_after,
+            n_rejected: counts.n_rejected,
+            final_posterior: posterior,
             task_id,
             n_observations,
             adaptation_micros: timings.adaptation_micros,
@@ -77,6 +111,10 @@ impl TaskOutcome {
     pub fn is_correct(&self) -> Option<bool> {
         self.true_goal().map(|g| g == self.recognised_goal)
     }
+
+    pub fn final_posterior(&self) -> &[f32] {
+        &self.final_posterior[..(self.n_goals as usize).min(MAX_GOALS)]
+    }
 }
 
 impl Validate for TaskOutcome {
@@ -95,7 +133,13 @@ impl Validate for TaskOutcome {
                 },
             ));
         }
-        OUTCOME.range("confidence", None, self.confidence, 0.0, 1.0)
+        OUTCOME.range("confidence", None, self.confidence, 0.0, 1.0)?;
+        OUTCOME.count("settled_after", self.settled_after, 0, self.n_observations)?;
+        let n = self.n_goals as usize;
+        for (i, &p) in self.final_posterior[..n].iter().enumerate() {
+            OUTCOME.range("final_posterior", Some(i), p, 0.0, 1.0)?;
+        }
+        OUTCOME.zero_tail("final_posterior", &self.final_posterior[n..], n)
     }
 }
 
@@ -146,37 +190,45 @@ mod tests {
             recognition_micros: 2,
             wall_micros: 3,
         };
-        let o = TaskOutcome::new(1, 4, 2, Some(2), 0.8, 100, t).unwrap();
+        let c = OutcomeCounts {
+            n_observations: 100,
+            settled_after: 40,
+            n_rejected: 1,
+        };
+        let post = [0.1, 0.05, 0.8, 0.05];
+        let o = TaskOutcome::new(1, &post, Some(2), c, t).unwrap();
+        assert_eq!((o.recognised_goal, o.confidence), (2, 0.8));
         assert_eq!(o.is_correct(), Some(true));
-        let o = TaskOutcome::new(1, 4, 2, None, 0.8, 100, t).unwrap();
+        assert_eq!(o.final_posterior(), &post);
+        let o = TaskOutcome::new(1, &post, None, c, t).unwrap();
         assert_eq!((o.true_goal, o.is_correct()), (-1, None));
+        let field = |r: Result<TaskOutcome, ValidationError>| r.unwrap_err().field;
         assert_eq!(
-            TaskOutcome::new(1, 4, 4, None, 0.8, 100, t)
-                .unwrap_err()
-                .field,
-            "recognised_goal"
-        );
-        assert_eq!(
-            TaskOutcome::new(1, 4, 1, Some(4), 0.8, 100, t)
-                .unwrap_err()
-                .field,
+            field(TaskOutcome::new(1, &post, Some(4), c, t)),
             "true_goal"
         );
+        assert_eq!(field(TaskOutcome::new(1, &[], None, c, t)), "n_goals");
         assert_eq!(
-            TaskOutcome::new(1, 0, 0, None, 0.8, 100, t)
-                .unwrap_err()
-                .field,
-            "n_goals"
+            field(TaskOutcome::new(1, &[0.5, f32::NAN], None, c, t)),
+            "final_posterior"
         );
+        let late = OutcomeCounts {
+            settled_after: 101,
+            ..c
+        };
         assert_eq!(
-            TaskOutcome::new(1, 4, 0, None, f32::NAN, 100, t)
-                .unwrap_err()
-                .field,
-            "confidence"
+            field(TaskOutcome::new(1, &post, None, late, t)),
+            "settled_after"
         );
         let mut bad = o;
         bad.true_goal = -7;
         assert_eq!(bad.validate().unwrap_err().field, "true_goal");
+        let mut bad = o;
+        bad.recognised_goal = 4;
+        assert_eq!(bad.validate().unwrap_err().field, "recognised_goal");
+        let mut bad = o;
+        bad.final_posterior[5] = 0.5;
+        assert_eq!(bad.validate().unwrap_err().field, "final_posterior");
     }
 
     #[test]

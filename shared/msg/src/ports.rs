@@ -41,8 +41,9 @@ use crate::error::{IpcError, ValidationError, ice};
 use crate::names::{ServiceKind, ServiceNames};
 use crate::qos::{self, Delivery, EventQos, PubSubQos, RequestResponseQos, event};
 use crate::{
-    AdaptationReply, GrTask, Heartbeat, Observation, OutcomeAck, PolicyWeightsHeader, Posterior,
-    TaskOutcome, TransitionChunk, Validate,
+    AdaptationReply, AgentRequest, GrTask, Heartbeat, Observation, OutcomeAck, PolicyWeightsHeader,
+    Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck, TaskOutcome,
+    TransitionChunk, Validate,
 };
 
 /// The iceoryx2 service variant of every gdgr port: inter-process shared memory.
@@ -954,5 +955,53 @@ impl<'a> Endpoints<'a> {
 
     pub fn outcome_server(&self) -> Result<Server<TaskOutcome, OutcomeAck>, IpcError> {
         Server::open(self.node, &self.name(ServiceKind::Outcome)?, &qos::OUTCOME)
+    }
+
+    pub fn recognize_client(&self) -> Result<Client<RecognitionTask, TaskAck>, IpcError> {
+        Client::open(
+            self.node,
+            &self.name(ServiceKind::Recognize)?,
+            &qos::RECOGNIZE,
+        )
+    }
+
+    pub fn recognize_server(&self) -> Result<Server<RecognitionTask, TaskAck>, IpcError> {
+        Server::open(
+            self.node,
+            &self.name(ServiceKind::Recognize)?,
+            &qos::RECOGNIZE,
+        )
+    }
+
+    pub fn agent_client(&self) -> Result<Client<AgentRequest, TaskAck>, IpcError> {
+        Client::open(self.node, &self.name(ServiceKind::Agent)?, &qos::AGENT)
+    }
+
+    pub fn agent_server(&self) -> Result<Server<AgentRequest, TaskAck>, IpcError> {
+        Server::open(self.node, &self.name(ServiceKind::Agent)?, &qos::AGENT)
+    }
+
+    pub fn status_sender(&self) -> Result<Sender<SupervisorStatus>, IpcError> {
+        Sender::open(self.node, &self.name(ServiceKind::Status)?, &qos::STATUS)
+    }
+
+    pub fn status_receiver(&self) -> Result<Receiver<SupervisorStatus>, IpcError> {
+        Receiver::open(self.node, &self.name(ServiceKind::Status)?, &qos::STATUS)
+    }
+
+    pub fn store_summary_sender(&self) -> Result<Sender<StoreSummary>, IpcError> {
+        Sender::open(
+            self.node,
+            &self.name(ServiceKind::StoreSummary)?,
+            &qos::STORE_SUMMARY,
+        )
+    }
+
+    pub fn store_summary_receiver(&self) -> Result<Receiver<StoreSummary>, IpcError> {
+        Receiver::open(
+            self.node,
+            &self.name(ServiceKind::StoreSummary)?,
+            &qos::STORE_SUMMARY,
+        )
     }
 }

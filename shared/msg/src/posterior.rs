@@ -12,10 +12,10 @@ pub const POSTERIOR_SUM_TOLERANCE: f32 = 1e-3;
 /// Posterior over the goals of task `task_id` after observation `step`.
 ///
 /// Layout (160 bytes, align 8): `task_id` 0, `step` 8, `n_goals` 16, `argmax` 20, `entropy` 24,
-/// `reserved` 28, `probabilities` 32..160. Entries at `n_goals..` are zero.
+/// `flags` 28, `probabilities` 32..160. Entries at `n_goals..` are zero.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.Posterior.v1")]
+#[type_name("gdgr.Posterior.v2")]
 pub struct Posterior {
     pub task_id: u64,
     /// The step index of the last observation taken into account.
@@ -25,13 +25,28 @@ pub struct Posterior {
     pub argmax: u32,
     /// Shannon entropy in nats, in [0, ln n_goals].
     pub entropy: f32,
-    pub reserved: u32,
+    /// Bit set of [`Posterior::FINAL`].
+    pub flags: u32,
     pub probabilities: [f32; MAX_GOALS],
 }
 
 const CHECK: Check = Check("Posterior");
 
 impl Posterior {
+    /// The task's trace ended: this is the belief the recognizer reports as its outcome.
+    pub const FINAL: u32 = 1;
+
+    /// This posterior with `flags` set (a bit set of the associated constants).
+    pub fn with_flags(mut self, flags: u32) -> Result<Self, ValidationError> {
+        self.flags = flags;
+        self.validate()?;
+        Ok(self)
+    }
+
+    pub fn is_final(&self) -> bool {
+        self.flags & Self::FINAL != 0
+    }
+
     /// A validated posterior; `argmax` and `entropy` are computed from `probabilities`.
     pub fn new(task_id: u64, step: u64, probabilities: &[f32]) -> Result<Self, ValidationError> {
         CHECK.count("n_goals", probabilities.len() as u64, 1, MAX_GOALS as u64)?;
@@ -105,7 +120,7 @@ impl Validate for Posterior {
             0.0,
             (n as f32).ln() + POSTERIOR_SUM_TOLERANCE,
         )?;
-        CHECK.equal("reserved", 0, self.reserved as u64)
+        CHECK.bits("flags", self.flags as u64, Self::FINAL as u64)
     }
 }
 

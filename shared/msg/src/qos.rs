@@ -15,6 +15,10 @@
 //! | `heartbeat`        | pub-sub | 64          | 4           | 72    | 4      | 0       | latest wins     |
 //! | `adapt`            | req-res | 2           | 8           | 12    | 4 req / 4 resp | - | reliable, 5 s |
 //! | `outcome`          | req-res | 2           | 8           | 12    | 16 req / 2 resp | - | reliable, 5 s |
+//! | `recognize`        | req-res | 2           | 8           | 12    | 8 req / 2 resp | - | reliable, 5 s |
+//! | `agent`            | req-res | 2           | 8           | 12    | 4 req / 2 resp | - | reliable, 5 s |
+//! | `status`           | pub-sub | 2           | 8           | 12    | 2      | 1       | latest wins     |
+//! | `store-summary`    | pub-sub | 2           | 8           | 12    | 2      | 1       | latest wins     |
 //!
 //! *reliable*: safe overflow off, backpressure `RetryUntilDelivered`, bounded by a timeout after
 //! which `send` fails (`IpcError::Iceoryx`, op `send`) instead of blocking forever on a dead or
@@ -195,13 +199,52 @@ pub const OUTCOME: RequestResponseQos = RequestResponseQos {
     delivery: RELIABLE,
 };
 
+pub const RECOGNIZE: RequestResponseQos = RequestResponseQos {
+    max_servers: 2,
+    max_clients: 8,
+    max_nodes: 12,
+    max_active_requests_per_client: 8,
+    response_buffer: 2,
+    delivery: RELIABLE,
+};
+
+pub const AGENT: RequestResponseQos = RequestResponseQos {
+    max_servers: 2,
+    max_clients: 8,
+    max_nodes: 12,
+    max_active_requests_per_client: 4,
+    response_buffer: 2,
+    delivery: RELIABLE,
+};
+
+pub const STATUS: PubSubQos = PubSubQos {
+    max_publishers: 2,
+    max_subscribers: 8,
+    max_nodes: 12,
+    subscriber_buffer: 2,
+    history: 1,
+    max_borrowed: 2,
+    delivery: Delivery::LatestWins,
+};
+
+/// Same settings as [`STATUS`]: one publisher (the store owner), a few readers.
+pub const STORE_SUMMARY: PubSubQos = STATUS;
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn qos_is_consistent() {
-        for q in [FEED, TRANSITIONS, WEIGHTS, POSTERIOR, HEARTBEAT] {
+        for q in [
+            FEED,
+            TRANSITIONS,
+            WEIGHTS,
+            POSTERIOR,
+            HEARTBEAT,
+            STATUS,
+            STORE_SUMMARY,
+        ] {
             assert!(q.history <= q.subscriber_buffer);
             assert!(q.max_nodes >= q.max_publishers.max(q.max_subscribers));
             assert!(q.max_borrowed >= 1 && q.subscriber_buffer >= 1);

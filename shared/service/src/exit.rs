@@ -21,10 +21,15 @@ pub fn input(e: impl std::fmt::Display) -> anyhow::Error {
 
 /// Prints the error chain and maps it to an exit code.
 pub fn report(result: anyhow::Result<()>) -> ExitCode {
+    report_as("gdgr", result)
+}
+
+/// [`report`] for a program of another name (the service binaries).
+pub fn report_as(program: &str, result: anyhow::Result<()>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::from(OK),
         Err(e) => {
-            eprintln!("gdgr: error: {e}");
+            eprintln!("{program}: error: {e}");
             for cause in e.chain().skip(1) {
                 eprintln!("  caused by: {cause}");
             }

@@ -1,0 +1,169 @@
+//! What every gdgr process shares: the common command-line arguments ([`ServiceArgs`]), logging,
+//! exit codes, and the [`Runtime`] that owns the process's iceoryx2 node, publishes its
+//! [`Heartbeat`] and reports SIGINT/SIGTERM.
+//!
+//! A service binary is a loop over its inputs:
+//!
+//! ```no_run
+//! # use gdgr_service::{Runtime, ServiceArgs};
+//! # use gdgr_msg::{ProcessKind, ProcessState};
+//! # fn serve(args: &ServiceArgs) -> anyhow::Result<()> {
+//! let mut rt = Runtime::start(ProcessKind::Recognizer, args)?;
+//! let endpoints = rt.endpoints();
+//! // ... open ports through `endpoints` ...
+//! rt.beat_now(ProcessState::Ready);
+//! while !rt.stop_requested() {
+//!     // wait on an input with a timeout of at most HEARTBEAT_PERIOD, handle it, then:
+//!     rt.beat(ProcessState::Ready);
+//! }
+//! rt.beat_now(ProcessState::Stopping);
+//! # Ok(()) }
+//! ```
+//!
+//! **Architecture invariant:** knows processes, not the domain: no simulation, learning,
+//! recognition or store logic lives here.
+
+pub mod exit;
+pub mod logging;
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use clap::Args;
+use gdgr_msg::iceoryx2::prelude::{LogLevel, Node};
+use gdgr_msg::{
+    Endpoints, Heartbeat, Ipc, IpcError, ProcessKind, ProcessState, Sender, ServiceNames,
+    create_node, set_iceoryx_log_level,
+};
+
+/// How often a process beats: the longest a service loop may block between two [`Runtime::beat`]s.
+pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(250);
+/// A process silent for this long is considered hung (the supervisor restarts it).
+pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(10);
+/// The instance prefix when none is given: one deployment per machine.
+pub const DEFAULT_PREFIX: &str = "main";
+
+/// Arguments every service binary takes (flatten into its clap parser).
+#[derive(Args, Debug, Clone)]
+pub struct ServiceArgs {
+    #[command(flatten)]
+    pub log: logging::LogArgs,
+    /// Instance prefix: every service is `gdgr/<prefix>/...`, so deployments on one machine stay
+    /// apart (also the GDGR_PREFIX environment variable).
+    #[arg(long, env = "GDGR_PREFIX", default_value = DEFAULT_PREFIX)]
+    pub prefix: String,
+    /// Index among processes of the same kind (the rollout worker number; 0 for singletons).
+    #[arg(long, default_value_t = 0)]
+    pub instance: u32,
+    /// The information-state store (also GDGR_STATE; default ./gdgr-state).
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
+    /// TOML configuration file (default: config/default.toml if present, else the embedded
+    /// defaults).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+/// The process's node, its service names and its heartbeat.
+pub struct Runtime {
+    node: Node<Ipc>,
+    names: ServiceNames,
+    heartbeat: Sender<Heartbeat>,
+    kind: ProcessKind,
+    instance: u32,
+    pid: u32,
+    seq: u64,
+    last_beat: Option<Instant>,
+}
+
+impl Runtime {
+    /// Creates the node `gdgr-<kind>-<instance>-<pid>`, opens the heartbeat and beats
+    /// [`ProcessState::Starting`].
+    pub fn start(kind: ProcessKind, args: &ServiceArgs) -> Result<Self, IpcError> {
+        Self::start_with(kind, &args.prefix, args.instance)
+    }
+
+    /// [`Runtime::start`] without clap arguments (tests, the CLI).
+    pub fn start_with(kind: ProcessKind, prefix: &str, instance: u32) -> Result<Self, IpcError> {
+        set_iceoryx_log_level(LogLevel::Error);
+        let names = ServiceNames::new(prefix)?;
+        let pid = std::process::id();
+        let node = create_node(&format!(
+            "gdgr-{}-{instance}-{pid}",
+            format!("{kind:?}").to_lowercase()
+        ))?;
+        let heartbeat = Endpoints::new(&node, &names).heartbeat_sender()?;
+        let mut rt = Self {
+            node,
+            names,
+            heartbeat,
+            kind,
+            instance,
+            pid,
+            seq: 0,
+            last_beat: None,
+        };
+        rt.beat_now(ProcessState::Starting);
+        Ok(rt)
+    }
+
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// Opens this instance's services.
+    pub fn endpoints(&self) -> Endpoints<'_> {
+        Endpoints::new(&self.node, &self.names)
+    }
+
+    pub fn kind(&self) -> ProcessKind {
+        self.kind
+    }
+
+    pub fn instance(&self) -> u32 {
+        self.instance
+    }
+
+    /// Beats if [`HEARTBEAT_PERIOD`] has passed since the last beat. Cheap; call every loop.
+    pub fn beat(&mut self, state: ProcessState) {
+        if self
+            .last_beat
+            .is_none_or(|t| t.elapsed() >= HEARTBEAT_PERIOD)
+        {
+            self.beat_now(state);
+        }
+    }
+
+    /// Beats now (state changes). A failed send is logged, never fatal: nobody may be listening.
+    pub fn beat_now(&mut self, state: ProcessState) {
+        let micros = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        match Heartbeat::new(self.kind, self.instance, self.pid, self.seq, micros, state) {
+            Ok(hb) => {
+                if let Err(e) = self.heartbeat.send(&hb) {
+                    tracing::debug!(error = %e, "heartbeat not sent");
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "heartbeat invalid"),
+        }
+        self.seq += 1;
+        self.last_beat = Some(Instant::now());
+    }
+
+    /// True once SIGINT or SIGTERM arrived (iceoryx2's signal handler records them).
+    pub fn stop_requested(&self) -> bool {
+        self.node.wait(Duration::ZERO).is_err()
+    }
+}
+
+/// Microseconds since the Unix epoch (message timestamps).
+pub fn now_micros() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
