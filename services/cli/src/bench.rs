@@ -15,6 +15,12 @@ use crate::exit::input;
 pub enum BenchCommand {
     /// Environment steps per second: one world, and N worlds per core, random actions.
     Sim(SimBench),
+    /// Time to ready a task of 10 goals: all fresh zero-shot evaluations, all cache hits, and one
+    /// fine-tune (budget and time).
+    Adapt(crate::adapt::AdaptBench),
+    /// Per-observation recognition latency for 10 goals: in process and end to end over iceoryx2
+    /// through a real gdgr-recognizer (feed published -> posterior received), p50 and p99.
+    Recognize(crate::bench_recognize::RecognizeBench),
 }
 
 #[derive(Args, Debug)]
@@ -49,6 +55,8 @@ const PEER_SCRIPTS: [&str; 2] = [
 pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Sim(b) => sim(&b),
+        BenchCommand::Adapt(b) => crate::adapt::bench(&b),
+        BenchCommand::Recognize(b) => crate::bench_recognize::bench(&b),
     }
 }
 

@@ -3,12 +3,19 @@
 //! Thin: every subcommand parses its arguments, calls the library crates and prints. Exit codes:
 //! 0 success, 1 a failure while working, 2 bad input (arguments, files, values).
 
+mod adapt;
 mod bench;
+mod bench_recognize;
+mod eval;
 mod figure3;
+mod live;
 mod recognize;
+mod run;
 mod sim;
+mod status;
 mod store;
 mod train;
+mod train_procs;
 
 use std::process::ExitCode;
 
@@ -34,14 +41,22 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// The main job on the embedded defaults: for now, the simulator demo on four_rooms (an expert
-    /// agent from cell (1,1) to cell (9,9)), printing a rollout summary and writing an SVG.
-    Run(sim::DemoArgs),
+    /// The main job: lifelong GDGR over the task sequence (config/tasks/four_rooms.toml: the
+    /// gr_libs tasks L1..L5, then random tasks). Starts the services (supervisor, simulator,
+    /// learner, adapter, recognizer) unless a deployment already runs, then for each task:
+    /// adaptation (cache hit / zero-shot / fine-tune per goal), an observed agent streaming over
+    /// the live feed, the live posterior, the recognised goal against the truth, and the
+    /// outcome stored. Ends with a summary table and one SVG per task. A second run reuses the
+    /// store (cache hits, no training). With no policy anywhere it trains one first.
+    Run(run::RunArgs),
     /// The Point Maze simulator: demo rollouts and MuJoCo replay.
     #[command(subcommand)]
     Sim(sim::SimCommand),
     /// Train the goal-conditioned SAC+HER policy (InitInformationStatePhase), with checkpoints and
-    /// resume; a progress bar shows updates/s and the latest evaluation.
+    /// resume; a progress bar shows updates/s and the latest evaluation. By default starts the
+    /// learner (`gdgr-learner`) and `--simulators` rollout workers (`gdgr-simulator`) next to this
+    /// binary on a private instance prefix and stops them at the end; `--inline` trains in this
+    /// one process.
     Train(train::TrainArgs),
     /// The paper's Figure 3: the goal-conditioned learning curve against goal-directed SAC+HER
     /// from scratch for the goal at cell (9,9), two seeds, as SVG.
@@ -52,12 +67,29 @@ enum Command {
     /// Recognise the goal of an observed agent from an observation file (offline; one online
     /// update per observation, as the live recognizer does).
     Recognize(recognize::RecognizeArgs),
+    /// Publish an observation file onto the live feed `feed/<task>` (END_OF_TRACE on the last
+    /// row); with --goal-cells it first starts the task on the recognizer.
+    Feed(live::FeedArgs),
+    /// Evaluate recognition on expert and GC-policy traces at observability 0.1..1.0 (prefix and
+    /// random subset) beside each level's ceiling; CSV, markdown and SVG (runs/eval/).
+    Eval(eval::EvalArgs),
+    /// Show the live posterior of a task (`posterior/<task>`), redrawn per update; exits at the
+    /// final posterior, or after the first with --once.
+    Watch(live::WatchArgs),
     /// The information-state store (sled): inspect, check, migrate.
     #[command(subcommand)]
     Store(store::StoreCommand),
+    /// GoalsAdaptationPhase for one task's goals on the store, in process: per goal a cache hit,
+    /// zero-shot (GC policy measured at or above the threshold) or fine-tune, printed as a table
+    /// (goal, decision, success, episodes, time). Goals in walls or outside the map are refused.
+    Adapt(adapt::AdaptArgs),
     /// Benchmarks (figures printed; nothing is asserted).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// The deployment's processes (kind, pid, health, state, restarts, last beat, uptime) from
+    /// the supervisor, and the store's summary from its owner (or from the store itself when no
+    /// supervisor runs). Exit code 1 when no supervisor is running.
+    Status(status::StatusArgs),
 }
 
 fn main() -> ExitCode {
@@ -67,14 +99,19 @@ fn main() -> ExitCode {
         return ExitCode::from(exit::INPUT);
     }
     let result = match cli.command {
-        Command::Run(args) => sim::demo(&args),
+        Command::Run(args) => run::run(&args),
         Command::Sim(cmd) => sim::dispatch(cmd),
         Command::Train(args) => train::train(&args),
         Command::Policy(cmd) => train::policy(cmd),
         Command::Figure3(args) => figure3::figure3(&args),
         Command::Recognize(args) => recognize::recognize(&args),
+        Command::Feed(args) => live::feed(&args),
+        Command::Eval(args) => eval::eval(&args),
+        Command::Watch(args) => live::watch(&args),
         Command::Store(cmd) => store::dispatch(cmd),
+        Command::Adapt(args) => adapt::adapt(&args),
         Command::Bench(cmd) => bench::dispatch(cmd),
+        Command::Status(args) => status::status(&args),
     };
     exit::report(result)
 }

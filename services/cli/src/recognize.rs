@@ -119,8 +119,12 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     let goals = goals_from(&maze, a.goals.as_deref(), a.goal_cells.as_deref())?;
     let obs = read_observations_csv(&a.observations).map_err(input)?;
     let model = build_model(a.model, &maze, &goals, &a.policy, a.expert_noise)?;
-    let mut rec =
-        Recognizer::for_maze(&maze, &goals, RecognizerConfig::default()).map_err(input)?;
+    // the live recognizer's settings for the policy (same answer as the live path)
+    let config = match a.model {
+        ModelKind::Policy => RecognizerConfig::for_learned_policy(),
+        ModelKind::Expert => RecognizerConfig::default(),
+    };
+    let mut rec = Recognizer::for_maze(&maze, &goals, config).map_err(input)?;
     let t = std::time::Instant::now();
     let mut skipped = 0usize;
     for o in obs.iter().copied() {

@@ -47,10 +47,16 @@ pub struct TrainArgs {
     /// Export the final policy (weights + metadata) to this folder, after a 200-pair evaluation.
     #[arg(long)]
     pub export: Option<PathBuf>,
-    /// Train in this one process (the only mode built so far: the simulator and learner services
-    /// are not built yet, so this flag is required).
+    /// Train in this one process (the library's own collection loop) instead of starting the
+    /// learner and simulator services.
     #[arg(long)]
     pub inline: bool,
+    /// Without --inline: rollout worker processes (`gdgr-simulator`) feeding the learner.
+    #[arg(long, default_value_t = 1)]
+    pub simulators: u32,
+    /// Without --inline: env steps per second each simulator may produce at most (0: no limit).
+    #[arg(long, default_value_t = 4000)]
+    pub sim_steps_per_sec: u64,
 }
 
 #[derive(Subcommand, Debug)]
@@ -77,9 +83,7 @@ pub struct EvalArgs {
 
 pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
     if !a.inline {
-        return Err(input(
-            "multi-process training (simulator and learner services) is not built yet: pass --inline to train in this process",
-        ));
+        return train_with_services(a);
     }
     let mut trainer = if has_checkpoint(&a.out) {
         eprintln!("resuming {} from its newest checkpoint", a.out.display());
@@ -112,6 +116,51 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         "trained {} updates in {:.1} s (summed over resumes); run folder {}",
         trainer.updates(),
         trainer.wall_secs(),
+        a.out.display()
+    );
+    if let Some(e) = trainer.latest_eval() {
+        println!(
+            "latest evaluation: success {:.3}, mean return {:.1}, mean steps {:.1}",
+            e.success_rate, e.mean_return, e.mean_steps
+        );
+    }
+    if let Some(dir) = &a.export {
+        let e = trainer.evaluate_with(200, trainer.cfg.eval_seed)?;
+        trainer.export_policy(dir, Some(e))?;
+        println!(
+            "exported to {} (200-pair evaluation: success {:.3})",
+            dir.display(),
+            e.success_rate
+        );
+    }
+    Ok(())
+}
+
+/// `gdgr train` without `--inline`: the learner and simulator processes, then the same summary
+/// and export as the inline run (from the learner's final checkpoint).
+fn train_with_services(a: &TrainArgs) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&a.until_success) {
+        return Err(input("--until-success must be in [0, 1]"));
+    }
+    if !has_checkpoint(&a.out) {
+        // bad settings are bad input (exit 2), found here rather than in the learner process
+        gdgr_learn::distributed::training_setup(
+            &a.config,
+            &a.preset,
+            &a.sets,
+            &a.map,
+            a.goal.as_deref(),
+        )
+        .map_err(input)?;
+    }
+    crate::train_procs::train_processes(a)?;
+    let trainer =
+        Trainer::resume(&a.out).with_context(|| format!("reading {}", a.out.display()))?;
+    println!(
+        "trained {} updates in {:.1} s (summed over resumes; learner + {} simulator process(es)); run folder {}",
+        trainer.updates(),
+        trainer.wall_secs(),
+        a.simulators,
         a.out.display()
     );
     if let Some(e) = trainer.latest_eval() {

@@ -78,6 +78,13 @@ pub struct LearnerConfig {
     pub eval_seed: u64,
     /// Updates between two checkpoints when a run folder is set (0: never).
     pub checkpoint_every: u64,
+    /// Multi-process training: updates between two publications of the actor's weights to the
+    /// simulators (K); the simulators act with weights at most this many updates old.
+    pub weights_every: u64,
+    /// Multi-process training: at most this many updates per `num_envs` transitions received
+    /// (past `learning_starts`); 1 is the inline ratio of one update per vector step. Bounds
+    /// overfitting when the simulators are slow or gone: the learner then waits for experience.
+    pub max_update_ratio: f64,
 }
 
 impl Default for LearnerConfig {
@@ -115,6 +122,8 @@ impl LearnerConfig {
             eval_episodes: 200,
             eval_seed: 20_240_917,
             checkpoint_every: 20_000,
+            weights_every: 200,
+            max_update_ratio: 2.0,
         }
     }
 
@@ -146,6 +155,8 @@ impl LearnerConfig {
             eval_episodes: 200,
             eval_seed: 20_240_917,
             checkpoint_every: 10_000,
+            weights_every: 200,
+            max_update_ratio: 2.0,
         }
     }
 
@@ -253,6 +264,12 @@ impl LearnerConfig {
         }
         if !(self.init_alpha > 0.0) {
             return bad("init_alpha", "must be positive");
+        }
+        if !(self.max_update_ratio > 0.0 && self.max_update_ratio.is_finite()) {
+            return bad("max_update_ratio", "must be positive");
+        }
+        if self.weights_every == 0 {
+            return bad("weights_every", "must be at least 1");
         }
         if !(self.log_std_min < self.log_std_max) {
             return bad("log_std_min", "must be below log_std_max");

@@ -7,11 +7,14 @@
 //! update), [`trainer`] (collection loop, evaluation, checkpoints), [`eval`], [`policy`]
 //! (inference API for the recognizer), [`bench`].
 
+pub mod agent;
 pub mod bench;
 pub mod config;
 pub mod dist;
+pub mod distributed;
 pub mod error;
 pub mod eval;
+pub mod finetune;
 pub mod goal_model;
 pub mod her;
 pub mod nets;
@@ -24,8 +27,14 @@ pub(crate) use gdgr_sim as sim;
 
 pub use bench::{BenchReport, bench_config, bench_detailed, bench_updates};
 pub use config::{HerStrategy, LearnerConfig};
+pub use distributed::{
+    Episode, EpisodeAssembler, Experience, FlatWeights, Rollout, RolloutConfig, actor_layout_id,
+};
 pub use error::{LearnError, Result};
 pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summarize};
+pub use finetune::{
+    FineTuneReport, FineTuneSpec, fine_tune, pack_policy, pack_policy_dir, unpack_policy_to_dir,
+};
 pub use goal_model::PolicyGoalModel;
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};

@@ -206,6 +206,8 @@ pub struct Trainer {
     run_dir: Option<PathBuf>,
     refill_until: u64,
     command: Option<String>,
+    /// Inline collection ran in this process (its staging slot 0 may hold a running episode).
+    collected_inline: bool,
 }
 
 impl Trainer {
@@ -253,6 +255,7 @@ impl Trainer {
             run_dir: None,
             refill_until: 0,
             command: None,
+            collected_inline: false,
         })
     }
 
@@ -336,6 +339,7 @@ impl Trainer {
 
     /// One vectorised env step of all worlds; stores transitions, commits finished episodes.
     fn collect_step(&mut self) -> Result<()> {
+        self.collected_inline = true;
         let n = self.cfg.num_envs;
         let obs: Vec<_> = self.envs.observations().to_vec();
         let mut actions = vec![[0.0f32; ACT_DIM]; n];
@@ -459,24 +463,7 @@ impl Trainer {
                 continue;
             }
             for _ in 0..self.cfg.gradient_steps {
-                let u = self.sac.updates + 1;
-                self.update_once(u % 100 == 0);
-                if u % 100 == 0 {
-                    observer(&self.progress(Event::Tick, target, t0, u0, wall0));
-                }
-                if self.cfg.eval_every > 0 && u % self.cfg.eval_every == 0 {
-                    self.wall_secs = wall0 + t0.elapsed().as_secs_f64();
-                    self.record_eval()?;
-                    observer(&self.progress(Event::Evaluated, target, t0, u0, wall0));
-                }
-                if self.cfg.checkpoint_every > 0
-                    && u % self.cfg.checkpoint_every == 0
-                    && self.run_dir.is_some()
-                {
-                    self.wall_secs = wall0 + t0.elapsed().as_secs_f64();
-                    self.checkpoint()?;
-                    observer(&self.progress(Event::Checkpointed, target, t0, u0, wall0));
-                }
+                self.update_and_report(true, target, t0, u0, wall0, observer)?;
                 if self.sac.updates >= target {
                     break;
                 }
@@ -484,6 +471,145 @@ impl Trainer {
         }
         self.wall_secs = wall0 + t0.elapsed().as_secs_f64();
         Ok(())
+    }
+
+    /// One update, then the periodic tick, and with `scheduled` the evaluation and checkpoint
+    /// that fall on this update.
+    fn update_and_report(
+        &mut self,
+        scheduled: bool,
+        target: u64,
+        t0: Instant,
+        u0: u64,
+        wall0: f64,
+        observer: &mut dyn FnMut(&Progress),
+    ) -> Result<()> {
+        let u = self.sac.updates + 1;
+        self.update_once(u % 100 == 0);
+        if u % 100 == 0 {
+            observer(&self.progress(Event::Tick, target, t0, u0, wall0));
+        }
+        if !scheduled {
+            return Ok(());
+        }
+        if self.cfg.eval_every > 0 && u % self.cfg.eval_every == 0 {
+            self.wall_secs = wall0 + t0.elapsed().as_secs_f64();
+            self.record_eval()?;
+            observer(&self.progress(Event::Evaluated, target, t0, u0, wall0));
+        }
+        if self.cfg.checkpoint_every > 0
+            && u % self.cfg.checkpoint_every == 0
+            && self.run_dir.is_some()
+        {
+            self.wall_secs = wall0 + t0.elapsed().as_secs_f64();
+            self.checkpoint()?;
+            observer(&self.progress(Event::Checkpointed, target, t0, u0, wall0));
+        }
+        Ok(())
+    }
+
+    // --- training on experience collected by other processes (the learner service) ---
+
+    /// Stores one complete episode collected elsewhere (a rollout worker) in the HER buffer,
+    /// counted like an inline episode (env steps, episodes, training success). Refused in a
+    /// process that also collected inline (their running episodes would mix), and for an empty
+    /// episode or one longer than the buffer.
+    pub fn ingest_episode(&mut self, episode: &[Transition], success: bool) -> Result<()> {
+        if self.collected_inline {
+            return Err(LearnError::Config(
+                "ingest_episode: this trainer also collects inline (run_updates); use one or the other"
+                    .into(),
+            ));
+        }
+        if episode.is_empty() || episode.len() > self.cfg.buffer_size {
+            return Err(LearnError::Config(format!(
+                "ingest_episode: an episode of {} steps (must be 1..={}, buffer_size)",
+                episode.len(),
+                self.cfg.buffer_size
+            )));
+        }
+        for t in episode {
+            self.buffer.push(0, *t);
+        }
+        self.buffer.end_episode(0);
+        self.env_steps += episode.len() as u64;
+        self.episodes += 1;
+        self.recent.push_back(success);
+        if self.recent.len() > RECENT {
+            self.recent.pop_front();
+        }
+        Ok(())
+    }
+
+    /// Whether the buffer holds enough experience for gradient updates (`learning_starts`
+    /// transitions, at least a batch, and after a resume the refill).
+    pub fn ready(&self) -> bool {
+        self.ready_to_update()
+    }
+
+    /// Runs up to `n` gradient updates on the experience already stored, collecting nothing;
+    /// returns how many ran (0 if not [`Trainer::ready`]). Calls `observer` every 100 updates;
+    /// evaluation and checkpoints are the caller's (see [`Trainer::record_eval_report`]).
+    pub fn train_updates(&mut self, n: u64, observer: &mut dyn FnMut(&Progress)) -> Result<u64> {
+        if !self.ready_to_update() {
+            return Ok(0);
+        }
+        let target = self.sac.updates + n;
+        let t0 = Instant::now();
+        let wall0 = self.wall_secs;
+        let u0 = self.sac.updates;
+        while self.sac.updates < target {
+            self.update_and_report(false, target, t0, u0, wall0, observer)?;
+        }
+        self.wall_secs = wall0 + t0.elapsed().as_secs_f64();
+        Ok(self.sac.updates - u0)
+    }
+
+    /// Adds wall time spent outside [`Trainer::train_updates`] (waiting for experience).
+    pub fn add_wall_secs(&mut self, secs: f64) {
+        if secs.is_finite() && secs > 0.0 {
+            self.wall_secs += secs;
+        }
+    }
+
+    /// Records an evaluation made elsewhere (e.g. on a thread, of the policy at `updates` and
+    /// `env_steps`): the latest evaluation, a curve point and `curve.csv`.
+    pub fn record_eval_report(
+        &mut self,
+        updates: u64,
+        env_steps: u64,
+        r: EvalReport,
+    ) -> Result<()> {
+        self.latest_eval = Some(r);
+        self.curve.push(CurvePoint {
+            updates,
+            env_steps,
+            wall_secs: self.wall_secs,
+            success_rate: r.success_rate,
+            mean_return: r.mean_return,
+            mean_steps: r.mean_steps,
+            mean_steps_to_goal: r.mean_steps_to_goal,
+        });
+        if let Some(dir) = &self.run_dir {
+            write_curve(&dir.join("curve.csv"), &self.curve)?;
+        }
+        Ok(())
+    }
+
+    /// The last `progress` snapshot, for callers that train with [`Trainer::train_updates`].
+    pub fn snapshot(&self, updates_per_sec: f64) -> Progress {
+        Progress {
+            event: Event::Tick,
+            updates: self.sac.updates,
+            target_updates: self.sac.updates,
+            env_steps: self.env_steps,
+            episodes: self.episodes,
+            wall_secs: self.wall_secs,
+            updates_per_sec,
+            train_success_rate: self.train_success_rate(),
+            stats: self.last_stats,
+            eval: self.latest_eval,
+        }
     }
 
     /// Evaluates now, appends to the curve (and `curve.csv` in the run folder).
@@ -684,6 +810,14 @@ impl Trainer {
     ) -> Result<()> {
         self.policy().save(dir, &self.policy_meta(evaluation))
     }
+}
+
+/// The configuration, maze, environment and seed a run folder was started with (its `run.json`),
+/// e.g. for rollout workers that must act with the learner's settings.
+pub fn read_run(run_dir: impl AsRef<Path>) -> Result<(LearnerConfig, Maze, EnvConfig, u64)> {
+    let spec: RunSpec = read_json(&run_dir.as_ref().join("run.json"))?;
+    let maze = Maze::parse(&spec.map, &spec.maze_ascii)?;
+    Ok((spec.config, maze, spec.env, spec.seed))
 }
 
 /// Complete checkpoint folders (`uNNNNNNNNNN`, no `.tmp`), oldest first.

@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use gdgr_core::Maze;
+use plotters::coord::Shift;
 use plotters::prelude::*;
 
 /// A drawing error, naming the file.
@@ -66,8 +67,24 @@ pub fn maze_svg(
     let px = 60 * maze.width().max(maze.height()) as u32;
     let root = SVGBackend::new(path, (px, px + 40)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    draw_maze(&root, maze, title, goals, start, trajectories).map_err(&e)?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+type Area<'b> = DrawingArea<SVGBackend<'b>, Shift>;
+
+fn draw_maze(
+    root: &Area<'_>,
+    maze: &Maze,
+    title: &str,
+    goals: &[Marker<'_>],
+    start: Option<[f32; 2]>,
+    trajectories: &[Path2<'_>],
+) -> Result<(), String> {
+    let e = |x: String| x;
     let (lo, hi) = maze.bounds();
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 18))
         .margin(10)
         .build_cartesian_2d(lo[0]..hi[0], lo[1]..hi[1])
@@ -123,7 +140,6 @@ pub fn maze_svg(
             )))
             .map_err(|x| e(x.to_string()))?;
     }
-    root.present().map_err(|x| e(x.to_string()))?;
     Ok(())
 }
 
@@ -144,6 +160,22 @@ pub fn line_chart_svg(
     y_range: Option<(f64, f64)>,
 ) -> Result<(), PlotError> {
     let e = perr(path);
+    let root = SVGBackend::new(path, (800, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    draw_chart(&root, title, x_label, y_label, series, y_range).map_err(&e)?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+fn draw_chart(
+    root: &Area<'_>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+    y_range: Option<(f64, f64)>,
+) -> Result<(), String> {
+    let e = |x: String| x;
     let all = series.iter().flat_map(|s| s.points.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (
         f64::INFINITY,
@@ -169,9 +201,7 @@ pub fn line_chart_svg(
     if y1 <= y0 {
         y1 = y0 + 1.0;
     }
-    let root = SVGBackend::new(path, (800, 480)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 18))
         .margin(12)
         .x_label_area_size(40)
@@ -198,6 +228,37 @@ pub fn line_chart_svg(
         .border_style(BLACK)
         .draw()
         .map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+/// One recognition task in one figure: the maze with the goals, the start and the observed
+/// trajectory on the left, the posterior of every goal over time on the right.
+#[allow(clippy::too_many_arguments)]
+pub fn task_svg(
+    path: &Path,
+    maze: &Maze,
+    title: &str,
+    goals: &[Marker<'_>],
+    start: Option<[f32; 2]>,
+    trajectory: &[Path2<'_>],
+    posterior_title: &str,
+    posterior: &[Series<'_>],
+) -> Result<(), PlotError> {
+    let e = perr(path);
+    let px = 60 * maze.width().max(maze.height()) as u32;
+    let root = SVGBackend::new(path, (px + 760, px + 40)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let (left, right) = root.split_horizontally(px);
+    draw_maze(&left, maze, title, goals, start, trajectory).map_err(&e)?;
+    draw_chart(
+        &right,
+        posterior_title,
+        "observation",
+        "P(goal | observations)",
+        posterior,
+        Some((0.0, 1.0)),
+    )
+    .map_err(&e)?;
     root.present().map_err(|x| e(x.to_string()))?;
     Ok(())
 }
@@ -248,6 +309,29 @@ mod tests {
         .unwrap();
         assert!(std::fs::read_to_string(&q).unwrap().contains("<svg"));
         assert!(line_chart_svg(&q, "c", "x", "y", &[], None).is_err());
+        let t = dir.join("task.svg");
+        task_svg(
+            &t,
+            &m,
+            "task",
+            &[Marker {
+                at: [4.0, -4.0],
+                label: "g0",
+            }],
+            Some([-4.0, 4.0]),
+            &[Path2 {
+                points: &traj,
+                label: "agent",
+            }],
+            "posterior",
+            &[Series {
+                name: "g0",
+                points: &[(0.0, 0.5), (1.0, 0.9)],
+            }],
+        )
+        .unwrap();
+        let svg = std::fs::read_to_string(&t).unwrap();
+        assert!(svg.contains("g0") && svg.contains("posterior"), "{svg}");
         std::fs::remove_dir_all(dir).ok();
     }
 }

@@ -204,6 +204,13 @@ pub const DEFAULT_BETA: f64 = 1.0;
 pub const DEFAULT_VALUE_BETA: f64 = 1.0;
 /// Default robust clamp, nats per observation.
 pub const DEFAULT_CLAMP: f64 = 0.5;
+/// Robust clamp for a learned goal-conditioned policy (the deployed recognizer,
+/// [`RecognizerConfig::for_learned_policy`]). Measured with `gdgr eval` (800 traces, 40 levels):
+/// mean accuracy 0.801 against 0.774 with [`DEFAULT_CLAMP`]; full-observation expert traces
+/// 0.865 against 0.82; GC-policy traces better at every level. Short expert prefixes (0.3-0.5)
+/// lose 0.03-0.05. On 60 random goal sets (expert 0.1, full trace): clamp 0.5 0.68, 2 0.73,
+/// 8 0.63, unclamped 0.60.
+pub const LEARNED_POLICY_CLAMP: f64 = 2.0;
 
 impl Default for RecognizerConfig {
     fn default() -> Self {
@@ -224,6 +231,15 @@ impl Default for RecognizerConfig {
 }
 
 impl RecognizerConfig {
+    /// The settings for a learned goal-conditioned policy: the defaults with
+    /// [`LEARNED_POLICY_CLAMP`]. The live recognizer and `gdgr recognize --model policy` use it.
+    pub fn for_learned_policy() -> Self {
+        Self {
+            clamp: LEARNED_POLICY_CLAMP,
+            ..Self::default()
+        }
+    }
+
     /// Checks every number; `n_goals` for the prior's length.
     pub fn validate(&self, n_goals: usize) -> Result<()> {
         let nonneg = |what: &'static str, v: f64| {

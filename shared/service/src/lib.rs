@@ -27,6 +27,8 @@ pub mod exit;
 pub mod logging;
 
 use std::path::PathBuf;
+use std::sync::Once;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use clap::Args;
@@ -103,6 +105,11 @@ impl Runtime {
             seq: 0,
             last_beat: None,
         };
+        // iceoryx2 installs its SIGINT/SIGTERM handler on first use (it wakes `node.wait`); ours
+        // goes on top, chaining to it, and makes the request sticky (iceoryx2 forgets a signal
+        // once it has been read).
+        let _ = rt.node.wait(Duration::ZERO);
+        install_stop_handler();
         rt.beat_now(ProcessState::Starting);
         Ok(rt)
     }
@@ -155,10 +162,39 @@ impl Runtime {
         self.last_beat = Some(Instant::now());
     }
 
-    /// True once SIGINT or SIGTERM arrived (iceoryx2's signal handler records them).
+    /// True once SIGINT or SIGTERM arrived, and from then on.
     pub fn stop_requested(&self) -> bool {
-        self.node.wait(Duration::ZERO).is_err()
+        if STOP.load(Ordering::SeqCst) {
+            return true;
+        }
+        if self.node.wait(Duration::ZERO).is_err() {
+            STOP.store(true, Ordering::SeqCst);
+            return true;
+        }
+        false
     }
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+static INSTALL: Once = Once::new();
+
+/// True once this process received SIGINT or SIGTERM (after a [`Runtime`] started).
+pub fn stop_signalled() -> bool {
+    STOP.load(Ordering::SeqCst)
+}
+
+fn install_stop_handler() {
+    INSTALL.call_once(|| {
+        for signal in [libc::SIGINT, libc::SIGTERM] {
+            // SAFETY: the action only stores to an atomic, which is async-signal-safe.
+            let r = unsafe {
+                signal_hook_registry::register(signal, || STOP.store(true, Ordering::SeqCst))
+            };
+            if let Err(e) = r {
+                tracing::error!(signal, error = %e, "cannot install the stop handler");
+            }
+        }
+    });
 }
 
 /// Microseconds since the Unix epoch (message timestamps).

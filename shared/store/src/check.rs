@@ -464,6 +464,26 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
         }
     }
 
+    // adapted tasks: a done one must point at a stored task record
+    for (k, a) in cx.records::<crate::adapted::AdaptedTask>()? {
+        if keys::parse_u64(&k) != Some(a.wire_id) {
+            cx.bad(
+                ADAPTED_TASKS,
+                &k,
+                format!("the record is wire task {}, not its key", a.wire_id),
+            );
+            continue;
+        }
+        if let crate::adapted::AdaptedState::Done { task } = a.state
+            && !task_ids.contains(&task.0)
+        {
+            cx.problems.push(format!(
+                "adapted task {}: done as task record {task}, which is not stored",
+                a.wire_id
+            ));
+        }
+    }
+
     // experiences
     let (mut n_exp, mut exp_sum) = (0u64, 0u64);
     let exp_tree = cx.tree(EXPERIENCES)?;

@@ -68,6 +68,19 @@ pub enum StoreError {
     #[error("domain {domain} has no GC policy version {version} in the store")]
     UnknownGc { domain: DomainId, version: u32 },
 
+    /// An outcome names a wire task id the adapter never adapted.
+    #[error(
+        "task {wire_id} was never adapted by this store's owner (no adapted task with that id)"
+    )]
+    UnknownTask { wire_id: u64 },
+
+    /// An outcome for a task whose outcome is already stored.
+    #[error("the outcome of task {wire_id} is already stored (as task record {task})")]
+    DuplicateTask {
+        wire_id: u64,
+        task: crate::records::TaskId,
+    },
+
     /// The caller passed something the store refuses to write.
     #[error("invalid {what}: {reason}")]
     Invalid { what: &'static str, reason: String },

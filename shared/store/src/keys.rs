@@ -146,6 +146,10 @@ pub fn describe_key(tree: &str, k: &[u8]) -> String {
             Some(id) => format!("task {id}"),
             None => format!("malformed task key of {} bytes", k.len()),
         },
+        crate::store::ADAPTED_TASKS => match parse_u64(k) {
+            Some(id) => format!("adapted task {id} (wire id)"),
+            None => format!("malformed adapted-task key of {} bytes", k.len()),
+        },
         crate::store::EXPERIENCES => match parse_u64(k) {
             Some(s) => format!("experience #{s}"),
             None => format!("malformed experience key of {} bytes", k.len()),

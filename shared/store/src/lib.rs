@@ -18,6 +18,7 @@
 //! | `goal_policy_weights` | same | the fine-tuned weights |
 //! | `tasks` | task id | [`TaskRecord`]: goals, decisions with evidence, g*, posterior summary, timings |
 //! | `experiences` | sequence number | [`Experience`]: bounded, oldest dropped first |
+//! | `adapted_tasks` | wire task id | [`AdaptedTask`]: goals and decisions of an adapted task, pending its outcome, then the id of its task record (see [`adapted`]) |
 //!
 //! # Durability and atomicity
 //! Every writer flushes before it returns, so an acknowledged write survives a crash (sled
@@ -30,13 +31,17 @@
 //! sled allows one process per database: it takes an exclusive `flock` on `<dir>/db`, and a second
 //! open (from another process, or a second `Store` in the same process) fails, which
 //! [`Store::open`] reports as [`StoreError::Locked`]. The design is therefore **one owner
-//! process**: the supervisor/adapter process opens the `Store` once at start-up (the CLI's
+//! process**: the adapter (`services/adapter`, binary `gdgr-adapter`) opens the `Store` once at start-up (the CLI's
 //! `--state DIR` / `GDGR_STATE`, default `./gdgr-state`), holds it for its lifetime (share it
 //! between threads with `Arc<Store>`; it is `Send + Sync`), and is the only writer. Every other
 //! process (recogniser, trainer, CLI commands while a run is active) reaches the information
-//! state through messages to the owner (request-response over iceoryx2, built in gdgr-msg):
-//! "find goal eval", "latest GC", "write task outcome", ... The owner answers from the store and
-//! acknowledges a write only after the store call returned, i.e. after the flush. Offline
+//! state through messages to the owner (request-response over iceoryx2, built in gdgr-msg): `adapt`
+//! (a `GrTask`: the owner decides every goal from the cache, evaluates, fine-tunes, stores the
+//! evaluations and goal policies and the task as pending, then replies) and `outcome` (a
+//! `TaskOutcome`: the owner runs [`Store::complete_task`] and acknowledges only after it returned,
+//! i.e. after the flush). The recognizer reads the policies it needs from the folders the owner
+//! exports at [`export_dir`] (`<state>/exports/<policy_id>/`, `0` = the GC policy in use), a
+//! derived cache the owner rebuilds from the store when missing; it never opens the store. Offline
 //! commands (`gdgr store inspect | check | migrate`) open the directory themselves and get
 //! `Locked` while an owner runs; the owner can run [`Store::verify`] on request instead.
 //!
@@ -51,6 +56,7 @@
 //!
 //! This crate knows neither the learner nor the simulator: policies are opaque bytes plus metadata.
 
+pub mod adapted;
 pub mod check;
 pub mod error;
 pub mod inspect;
@@ -59,6 +65,7 @@ pub mod migrate;
 pub mod records;
 pub mod store;
 
+pub use adapted::{AdaptedState, AdaptedTask, export_dir, goal_policy_id};
 pub use check::{BadRecord, CheckReport, TreeCount};
 pub use error::{Result, StoreError};
 pub use inspect::{DomainSummary, InspectReport};

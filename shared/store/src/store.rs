@@ -25,9 +25,12 @@ pub const GOAL_POLICIES: &str = "goal_policies";
 pub const GOAL_POLICY_WEIGHTS: &str = "goal_policy_weights";
 pub const TASKS: &str = "tasks";
 pub const EXPERIENCES: &str = "experiences";
+/// Tasks the adapter has adapted, keyed by the wire task id (see [`crate::adapted`]). Added to
+/// schema v1 without a version bump: a store written before it simply has the tree empty.
+pub const ADAPTED_TASKS: &str = "adapted_tasks";
 
 /// Every tree of schema v1, in a fixed order.
-pub const TREES: [&str; 9] = [
+pub const TREES: [&str; 10] = [
     META,
     DOMAINS,
     GC_POLICIES,
@@ -37,6 +40,7 @@ pub const TREES: [&str; 9] = [
     GOAL_POLICY_WEIGHTS,
     TASKS,
     EXPERIENCES,
+    ADAPTED_TASKS,
 ];
 
 pub(crate) mod meta_keys {
@@ -105,6 +109,7 @@ pub(crate) struct Trees {
     pub goal_policy_weights: sled::Tree,
     pub tasks: sled::Tree,
     pub experiences: sled::Tree,
+    pub adapted: sled::Tree,
 }
 
 impl Trees {
@@ -123,6 +128,7 @@ impl Trees {
             goal_policy_weights: t(GOAL_POLICY_WEIGHTS)?,
             tasks: t(TASKS)?,
             experiences: t(EXPERIENCES)?,
+            adapted: t(ADAPTED_TASKS)?,
         })
     }
 }
@@ -932,6 +938,25 @@ impl Store {
         new_goal_policies: &[GoalPolicy],
         experiences: &[Experience],
     ) -> Result<TaskId> {
+        self.write_task(
+            None,
+            outcome,
+            new_goal_evals,
+            new_goal_policies,
+            experiences,
+        )
+    }
+
+    /// The body of [`Store::update_information_state`]; with `wire`, the adapted task of that
+    /// wire id must be pending and is marked done in the same transaction.
+    pub(crate) fn write_task(
+        &self,
+        wire: Option<u64>,
+        outcome: TaskRecord,
+        new_goal_evals: &[GoalEval],
+        new_goal_policies: &[GoalPolicy],
+        experiences: &[Experience],
+    ) -> Result<TaskId> {
         outcome.validate()?;
         let domain = outcome.domain;
         let mismatch = |what: &'static str, d: DomainId| StoreError::Invalid {
@@ -991,41 +1016,61 @@ impl Store {
             &t.goal_policy_weights,
             &t.tasks,
             &t.experiences,
+            &t.adapted,
         )
-            .transaction(|(meta, domains, gcm, evals, gpm, gpw, tasks, exps)| {
-                if domains.get(keys::domain_key(domain))?.is_none() {
-                    return abort(StoreError::UnknownDomain { domain });
-                }
-                for &v in &gc_refs {
-                    if gcm.get(keys::gc_key(domain, v))?.is_none() {
-                        return abort(StoreError::UnknownGc { domain, version: v });
+            .transaction(
+                |(meta, domains, gcm, evals, gpm, gpw, tasks, exps, adapted)| {
+                    if domains.get(keys::domain_key(domain))?.is_none() {
+                        return abort(StoreError::UnknownDomain { domain });
                     }
-                }
-                let id = TaskId(tx_u64(meta, path, meta_keys::NEXT_TASK_ID)?.unwrap_or(1));
-                meta.insert(meta_keys::NEXT_TASK_ID, &(id.0 + 1).to_be_bytes())?;
-                let mut products = TaskProducts::default();
-                for (e, (k, r)) in new_goal_evals.iter().zip(&eval_keys) {
-                    let mut e = e.clone();
-                    e.source_task = Some(id);
-                    evals.insert(k, encode(&e))?;
-                    products.goal_evals.push(*r);
-                }
-                for (p, (k, r, m)) in new_goal_policies.iter().zip(&policy_items) {
-                    let mut m = m.clone();
-                    m.source_task = Some(id);
-                    gpm.insert(k, encode(&m))?;
-                    gpw.insert(k, p.weights.as_slice())?;
-                    products.goal_policies.push(*r);
-                }
-                let (first, n) =
-                    tx_append_experiences(meta, exps, path, limits, experiences, Some(id))?;
-                products.first_experience = first;
-                products.experiences = n;
-                let mut task = outcome.clone();
-                task.products = products;
-                tasks.insert(&keys::task_key(id), encode(&task))?;
-                Ok(id)
-            })
+                    let mut adapted_rec = None;
+                    if let Some(w) = wire {
+                        let k = keys::u64_key(w);
+                        let Some(v) = adapted.get(k)? else {
+                            return abort(StoreError::UnknownTask { wire_id: w });
+                        };
+                        let rec: crate::adapted::AdaptedTask =
+                            decode(path, &k, &v).map_err(ConflictableTransactionError::Abort)?;
+                        if let crate::adapted::AdaptedState::Done { task } = rec.state {
+                            return abort(StoreError::DuplicateTask { wire_id: w, task });
+                        }
+                        adapted_rec = Some((k, rec));
+                    }
+                    for &v in &gc_refs {
+                        if gcm.get(keys::gc_key(domain, v))?.is_none() {
+                            return abort(StoreError::UnknownGc { domain, version: v });
+                        }
+                    }
+                    let id = TaskId(tx_u64(meta, path, meta_keys::NEXT_TASK_ID)?.unwrap_or(1));
+                    meta.insert(meta_keys::NEXT_TASK_ID, &(id.0 + 1).to_be_bytes())?;
+                    let mut products = TaskProducts::default();
+                    for (e, (k, r)) in new_goal_evals.iter().zip(&eval_keys) {
+                        let mut e = e.clone();
+                        e.source_task = Some(id);
+                        evals.insert(k, encode(&e))?;
+                        products.goal_evals.push(*r);
+                    }
+                    for (p, (k, r, m)) in new_goal_policies.iter().zip(&policy_items) {
+                        let mut m = m.clone();
+                        m.source_task = Some(id);
+                        gpm.insert(k, encode(&m))?;
+                        gpw.insert(k, p.weights.as_slice())?;
+                        products.goal_policies.push(*r);
+                    }
+                    let (first, n) =
+                        tx_append_experiences(meta, exps, path, limits, experiences, Some(id))?;
+                    products.first_experience = first;
+                    products.experiences = n;
+                    let mut task = outcome.clone();
+                    task.products = products;
+                    tasks.insert(&keys::task_key(id), encode(&task))?;
+                    if let Some((k, mut rec)) = adapted_rec.clone() {
+                        rec.state = crate::adapted::AdaptedState::Done { task: id };
+                        adapted.insert(&k, encode(&rec))?;
+                    }
+                    Ok(id)
+                },
+            )
             .map_err(|e| {
                 StoreError::from_tx(path, "writing a task (update_information_state)", e)
             })?;

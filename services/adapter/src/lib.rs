@@ -1,0 +1,442 @@
+//! `gdgr-adapter`: the goal-adaptation worker and the **sole owner of the information-state
+//! store** (sled allows one process per database). Every other process reaches the store through
+//! it: `adapt` (GrTask -> AdaptationReply) and `outcome` (TaskOutcome -> OutcomeAck), and reads
+//! the policies it needs from the folders exported at `gdgr_store::export_dir`.
+//!
+//! * Start: opens the store (`--state DIR`, `GDGR_STATE`, `./gdgr-state`), imports the GC policy
+//!   (`--policy DIR`, default `policies/four_rooms`) on first use, exports it as policy 0 and
+//!   every stored goal policy of its GC version, publishes a StoreSummary, beats Ready.
+//! * `adapt`: refuses a task of another domain hash (every goal `UnknownDomain`); otherwise runs
+//!   GoalsAdaptationPhase (`gdgr_adapt::Adapter::adapt`, on a worker thread while the main
+//!   thread keeps beating), exports fine-tuned policies, records the task as pending (durable)
+//!   and replies. A repeated request for an adapted task gets the recorded decisions again.
+//! * `outcome`: `Store::complete_task` (one transaction, flushed) then `Stored`; a repeat is
+//!   `Duplicate`; an unknown task id is `Rejected` (logged).
+//! * SIGTERM/SIGINT: the request in flight is finished, the store flushed, exit 0.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, Refusal, TaskOptions};
+use gdgr_core::Goal;
+use gdgr_msg::{
+    AckStatus, AdaptationDecision, AdaptationReply, DecisionKind as WireKind, GrTask,
+    GrTaskOptions, OutcomeAck, ProcessKind, ProcessState, RefusalReason, StoreSummary, TaskOutcome,
+};
+use gdgr_service::{Runtime, ServiceArgs, exit};
+use gdgr_store::{
+    AdaptedState, AdaptedTask, DecisionKind, PosteriorSample, Store, StoreError, TaskRecord,
+    TaskTimings, now_ms,
+};
+
+/// The GC policy imported into a fresh store when `--policy` is not given.
+pub const DEFAULT_POLICY_DIR: &str = "policies/four_rooms";
+/// How often the StoreSummary is republished without writes.
+pub const SUMMARY_PERIOD: Duration = Duration::from_secs(2);
+/// Longest wait on one service before the loop beats and looks at the other.
+const POLL: Duration = Duration::from_millis(50);
+
+/// The goal-adaptation worker: serves `adapt` and `outcome`, owns the store.
+#[derive(Parser, Debug)]
+#[command(name = "gdgr-adapter", version, max_term_width = 100)]
+pub struct Args {
+    #[command(flatten)]
+    pub service: ServiceArgs,
+    /// The GC policy folder (Policy::save format) imported into a fresh store.
+    #[arg(long, value_name = "DIR", default_value = DEFAULT_POLICY_DIR)]
+    pub policy: PathBuf,
+}
+
+pub fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    if let Err(e) = gdgr_service::logging::init(&args.service.log) {
+        eprintln!("gdgr-adapter: {e:#}");
+        return std::process::ExitCode::from(exit::INPUT);
+    }
+    exit::report_as("gdgr-adapter", run(&args))
+}
+
+/// The `[adapt]` settings: `--config FILE` if given, else `config/adapt.toml` if present, else
+/// the embedded defaults.
+pub fn load_config(flag: Option<&Path>) -> anyhow::Result<AdaptConfig> {
+    let p = flag.map(Path::to_path_buf).or_else(|| {
+        let d = PathBuf::from("config/adapt.toml");
+        d.exists().then_some(d)
+    });
+    AdaptConfig::load(p.as_deref()).map_err(exit::input)
+}
+
+/// The wire code of a refusal.
+pub fn refusal_code(r: Refusal) -> RefusalReason {
+    match r {
+        Refusal::OutOfBounds => RefusalReason::OutOfBounds,
+        Refusal::InWall => RefusalReason::InWall,
+        Refusal::FineTuneForbidden => RefusalReason::FineTuneForbidden,
+        Refusal::Internal => RefusalReason::Internal,
+    }
+}
+
+fn wire_kind(k: DecisionKind) -> WireKind {
+    match k {
+        DecisionKind::CacheHit => WireKind::CacheHit,
+        DecisionKind::ZeroShot => WireKind::ZeroShot,
+        DecisionKind::FineTuned => WireKind::FineTuned,
+        DecisionKind::Refused => WireKind::Refused,
+    }
+}
+
+fn wire_decision(i: usize, g: &GoalOutcome) -> anyhow::Result<AdaptationDecision> {
+    let refusal = g.refusal.map_or(RefusalReason::None, refusal_code);
+    let kind = if g.refusal.is_some() {
+        WireKind::Refused
+    } else {
+        wire_kind(g.kind)
+    };
+    Ok(AdaptationDecision::new(
+        i as u32,
+        kind,
+        refusal,
+        g.success_rate.clamp(0.0, 1.0),
+        g.episodes,
+        g.mean_steps.max(0.0),
+        (g.elapsed_s.max(0.0) * 1e6) as u64,
+    )?
+    .with_policy_id(g.policy_id))
+}
+
+/// The reply recorded for an adapted task (a repeated request gets it again).
+fn reply_of(a: &AdaptedTask) -> anyhow::Result<AdaptationReply> {
+    let ds: Vec<AdaptationDecision> = a
+        .task
+        .decisions
+        .iter()
+        .zip(&a.policy_ids)
+        .enumerate()
+        .map(|(i, (d, &pid))| {
+            let refused = d.kind == DecisionKind::Refused;
+            let reason = if refused {
+                refusal_from_note(&d.note)
+            } else {
+                RefusalReason::None
+            };
+            Ok(AdaptationDecision::new(
+                i as u32,
+                wire_kind(d.kind),
+                reason,
+                d.success_rate.clamp(0.0, 1.0),
+                d.episodes,
+                d.mean_steps.max(0.0),
+                (d.elapsed_s.max(0.0) * 1e6) as u64,
+            )?
+            .with_policy_id(pid))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    Ok(AdaptationReply::new(a.wire_id, &ds)?)
+}
+
+/// Refusal notes start with the reason's tag (see [`note_with_reason`]).
+fn refusal_from_note(note: &str) -> RefusalReason {
+    RefusalReason::ALL
+        .iter()
+        .copied()
+        .find(|r| note.starts_with(&format!("[{r:?}]")))
+        .unwrap_or(RefusalReason::Internal)
+}
+
+fn note_with_reason(g: &GoalOutcome) -> String {
+    match g.refusal {
+        Some(r) => format!("[{:?}] {}", refusal_code(r), g.note),
+        None => g.note.clone(),
+    }
+}
+
+fn options(o: &GrTaskOptions, adapter: &Adapter) -> TaskOptions {
+    let learner = &adapter.gc_meta.config;
+    TaskOptions {
+        success_threshold: (o.success_threshold > 0.0).then_some(o.success_threshold),
+        eval_episodes: (o.eval_episodes > 0).then_some(o.eval_episodes),
+        // env steps -> gradient updates at the learner's update-to-data ratio
+        fine_tune_updates: (o.fine_tune_steps > 0).then(|| {
+            (u64::from(o.fine_tune_steps) * u64::from(learner.gradient_steps)
+                / (learner.num_envs as u64 * u64::from(learner.train_freq)).max(1))
+            .max(1)
+        }),
+        no_fine_tune: o.flags & GrTaskOptions::NO_FINE_TUNE != 0,
+        no_cache: o.flags & GrTaskOptions::NO_CACHE != 0,
+    }
+}
+
+/// The store's counts as a StoreSummary.
+pub fn summary(store: &Store, adapter: &Adapter) -> anyhow::Result<StoreSummary> {
+    let r = store.inspect_with(0)?;
+    let count = |t: &str| {
+        r.trees
+            .iter()
+            .find(|c| c.tree == t)
+            .map_or(0, |c| c.records)
+    };
+    Ok(StoreSummary {
+        timestamp_micros: gdgr_service::now_micros(),
+        domains: count("domains"),
+        gc_policies: count("gc_policies"),
+        goal_evals: count("goal_evals"),
+        goal_policies: count("goal_policies"),
+        tasks: count("tasks"),
+        experiences: r.experiences.count,
+        latest_gc_version: u64::from(adapter.gc_version),
+        size_bytes: store.size_on_disk().unwrap_or(0),
+        schema_version: store.schema_version(),
+        reserved: 0,
+    })
+}
+
+/// Adapts one task and records it as pending; the reply.
+pub fn handle_adapt(
+    store: &Store,
+    adapter: &mut Adapter,
+    state: &Path,
+    task: &GrTask,
+) -> anyhow::Result<AdaptationReply> {
+    let n = task.goals().len();
+    if task.domain_hash != adapter.domain.0 {
+        tracing::warn!(task = task.task_id, domain = format!("{:016x}", task.domain_hash), ours = %adapter.domain, "refusing a task of an unknown domain");
+        let ds: Vec<_> = (0..n)
+            .map(|i| {
+                AdaptationDecision::new(
+                    i as u32,
+                    WireKind::Refused,
+                    RefusalReason::UnknownDomain,
+                    0.0,
+                    0,
+                    0.0,
+                    0,
+                )
+            })
+            .collect::<Result<_, _>>()?;
+        return Ok(AdaptationReply::new(task.task_id, &ds)?);
+    }
+    if let Some(a) = store.adapted(task.task_id)? {
+        tracing::info!(
+            task = task.task_id,
+            "task already adapted: replying with its decisions"
+        );
+        return reply_of(&a);
+    }
+    let goals: Vec<Goal> = task.goals().iter().map(|g| Goal(*g)).collect();
+    let opts = options(&task.options, adapter);
+    let t0 = Instant::now();
+    let res = adapter.adapt(store, &goals, opts, &mut |_, _| {})?;
+    for g in &res.goals {
+        if g.policy_id != 0 && g.refusal.is_none() {
+            adapter.export(store, state, g.policy_id)?;
+        }
+    }
+    let mut rec = TaskRecord::new(adapter.domain, Some(adapter.gc_version), goals.clone());
+    rec.decisions = res
+        .goals
+        .iter()
+        .map(|g| gdgr_store::GoalDecision {
+            note: note_with_reason(g),
+            ..g.decision()
+        })
+        .collect();
+    rec.timings = TaskTimings {
+        ready_s: t0.elapsed().as_secs_f32(),
+        inference_s: 0.0,
+    };
+    rec.label = format!("wire task {}", task.task_id);
+    let adapted = AdaptedTask {
+        wire_id: task.task_id,
+        task: rec,
+        goal_evals: res.new_evals.clone(),
+        policy_ids: res.goals.iter().map(|g| g.policy_id).collect(),
+        experiences: res.experiences.clone(),
+        state: AdaptedState::Pending,
+        adapted_at_ms: now_ms(),
+    };
+    store.put_adapted(&adapted)?;
+    let ds: Vec<_> = res
+        .goals
+        .iter()
+        .enumerate()
+        .map(|(i, g)| wire_decision(i, g))
+        .collect::<anyhow::Result<_>>()?;
+    tracing::info!(
+        task = task.task_id,
+        goals = n,
+        seconds = res.elapsed_s,
+        "adapted a task"
+    );
+    Ok(AdaptationReply::new(task.task_id, &ds)?)
+}
+
+/// UpdateInformationStatePhase for an outcome; the ack status.
+pub fn handle_outcome(store: &Store, o: &TaskOutcome) -> AckStatus {
+    let a = match store.adapted(o.task_id) {
+        Ok(Some(a)) => a,
+        Ok(None) => {
+            tracing::warn!(
+                task = o.task_id,
+                "rejecting the outcome of a task this store never adapted"
+            );
+            return AckStatus::Rejected;
+        }
+        Err(e) => {
+            tracing::error!(task = o.task_id, error = %e, "rejecting an outcome: reading its adapted task failed");
+            return AckStatus::Rejected;
+        }
+    };
+    if let AdaptedState::Done { task } = a.state {
+        tracing::info!(task = o.task_id, record = %task, "duplicate outcome");
+        return AckStatus::Duplicate;
+    }
+    let n = a.task.goals.len();
+    if o.final_posterior().len() != n {
+        tracing::warn!(
+            task = o.task_id,
+            goals = n,
+            posterior = o.final_posterior().len(),
+            "rejecting an outcome whose posterior does not have one entry per goal"
+        );
+        return AckStatus::Rejected;
+    }
+    let mut rec = a.task.clone();
+    rec.recognised = Some(o.recognised_goal);
+    rec.true_goal = o.true_goal();
+    rec.observed_steps = o.n_observations.min(u64::from(u32::MAX)) as u32;
+    rec.posterior = vec![PosteriorSample {
+        step: rec.observed_steps,
+        probs: o.final_posterior().to_vec(),
+    }];
+    rec.timings.inference_s = o.recognition_micros as f32 / 1e6;
+    rec.label = format!(
+        "wire task {}; settled_after {}; rejected observations {}; wall {:.3} s",
+        o.task_id,
+        o.settled_after,
+        o.n_rejected,
+        o.wall_micros as f64 / 1e6
+    );
+    match store.complete_task(o.task_id, rec, &a.goal_evals, &[], &a.experiences) {
+        Ok(id) => {
+            tracing::info!(task = o.task_id, record = %id, "stored a task outcome");
+            AckStatus::Stored
+        }
+        Err(StoreError::DuplicateTask { .. }) => AckStatus::Duplicate,
+        Err(e) => {
+            tracing::error!(task = o.task_id, error = %e, "rejecting an outcome: the store refused it");
+            AckStatus::Rejected
+        }
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let state = gdgr_store::state_dir(args.service.state.as_deref());
+    let cfg = load_config(args.service.config.as_deref())?;
+    let mut rt = Runtime::start(ProcessKind::Adapter, &args.service)?;
+    let store = Store::open(&state).with_context(|| "opening the store as its owner")?;
+    let mut adapter = Adapter::open(&store, &args.policy, cfg)?;
+    adapter.export(&store, &state, 0)?;
+    for m in store.goal_policies(adapter.domain, adapter.gc_version)? {
+        adapter.export(&store, &state, gdgr_store::goal_policy_id(&m))?;
+    }
+    let pending = store.pending_adapted()?.len();
+    tracing::info!(state = %state.display(), domain = %adapter.domain, gc = adapter.gc_version, pending, "store open; serving adapt and outcome");
+    let ep = rt.endpoints();
+    let adapt = ep.adapt_server()?;
+    let outcome = ep.outcome_server()?;
+    let summary_tx = ep.store_summary_sender()?;
+    let publish = |adapter: &Adapter| match summary(&store, adapter) {
+        Ok(s) => {
+            if let Err(e) = summary_tx.send(&s) {
+                tracing::debug!(error = %e, "store summary not sent");
+            }
+        }
+        Err(e) => tracing::warn!(error = %e, "store summary failed"),
+    };
+    publish(&adapter);
+    let mut last_summary = Instant::now();
+    rt.beat_now(ProcessState::Ready);
+    while !rt.stop_requested() {
+        rt.beat(ProcessState::Ready);
+        // A signal interrupts the wait: the loop condition then ends the service cleanly.
+        let next = match adapt.wait_request(POLL) {
+            Ok(r) => r,
+            Err(_) if rt.stop_requested() => break,
+            Err(e) => return Err(e.into()),
+        };
+        if let Some(req) = next {
+            let task = *req.payload();
+            rt.beat_now(ProcessState::Busy);
+            // Adapt on a worker thread; this one keeps beating (a fine-tune takes seconds).
+            let result = std::thread::scope(|s| {
+                let h = s.spawn(|| handle_adapt(&store, &mut adapter, &state, &task));
+                while !h.is_finished() {
+                    rt.beat(ProcessState::Busy);
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                h.join()
+            });
+            let reply = match result {
+                Ok(Ok(r)) => Some(r),
+                Ok(Err(e)) => {
+                    tracing::error!(task = task.task_id, error = %format!("{e:#}"), "adaptation failed");
+                    internal_refusal(&task)
+                }
+                Err(_) => {
+                    tracing::error!(task = task.task_id, "adaptation panicked");
+                    internal_refusal(&task)
+                }
+            };
+            match reply {
+                Some(r) => {
+                    if let Err(e) = adapt.respond(req, &r) {
+                        tracing::warn!(task = task.task_id, error = %e, "reply not delivered (client gone?)");
+                    }
+                }
+                None => {
+                    let _ = adapt.refuse(req);
+                }
+            }
+            publish(&adapter);
+            last_summary = Instant::now();
+        }
+        while let Some(req) = outcome.try_receive()? {
+            let o = *req.payload();
+            let status = handle_outcome(&store, &o);
+            if let Err(e) = outcome.respond(req, &OutcomeAck::new(o.task_id, status)) {
+                tracing::warn!(task = o.task_id, error = %e, "ack not delivered (client gone?)");
+            }
+            publish(&adapter);
+            last_summary = Instant::now();
+            rt.beat(ProcessState::Ready);
+        }
+        if last_summary.elapsed() >= SUMMARY_PERIOD {
+            publish(&adapter);
+            last_summary = Instant::now();
+        }
+    }
+    rt.beat_now(ProcessState::Stopping);
+    store.flush()?;
+    tracing::info!("stopped; store flushed");
+    Ok(())
+}
+
+fn internal_refusal(task: &GrTask) -> Option<AdaptationReply> {
+    let ds: Vec<_> = (0..task.goals().len())
+        .map(|i| {
+            AdaptationDecision::new(
+                i as u32,
+                WireKind::Refused,
+                RefusalReason::Internal,
+                0.0,
+                0,
+                0.0,
+                0,
+            )
+        })
+        .collect::<Result<_, _>>()
+        .ok()?;
+    AdaptationReply::new(task.task_id, &ds).ok()
+}

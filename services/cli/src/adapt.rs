@@ -1,0 +1,365 @@
+//! `gdgr adapt`: GoalsAdaptationPhase for one task's goals, printed as a decision table; and
+//! `gdgr bench adapt`.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use gdgr_adapt::{
+    AdaptConfig, Adapter, GoalOutcome, TaskOptions, parse_cell_list, parse_goal_list,
+};
+use gdgr_core::{Goal, Maze};
+use gdgr_store::{Store, StoreError};
+
+use crate::exit::input;
+
+#[derive(Args, Debug)]
+pub struct AdaptArgs {
+    /// Maze of the task (must be the GC policy's).
+    #[arg(long, default_value = "four_rooms")]
+    pub map: String,
+    /// Goals in world metres, "x,y;x,y;...".
+    #[arg(
+        long,
+        conflicts_with = "goal_cells",
+        required_unless_present = "goal_cells"
+    )]
+    pub goals: Option<String>,
+    /// Goals as gr_envs cells (column x row), "4x4,7x3".
+    #[arg(long)]
+    pub goal_cells: Option<String>,
+    /// Store folder (default: $GDGR_STATE, else ./gdgr-state).
+    #[arg(long)]
+    pub state: Option<PathBuf>,
+    /// GC policy folder imported into a fresh store.
+    #[arg(long, default_value = "policies/four_rooms")]
+    pub policy: PathBuf,
+    /// `[adapt]` settings file (default config/adapt.toml if present, else embedded defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Instance prefix of the running adapter to use when the store is owned by one (also
+    /// GDGR_PREFIX).
+    #[arg(long, env = "GDGR_PREFIX", default_value = gdgr_service::DEFAULT_PREFIX)]
+    pub prefix: String,
+    /// Longest wait for the adapter's reply, seconds (fine-tunes take a while).
+    #[arg(long, default_value_t = 600)]
+    pub timeout: u64,
+}
+
+fn load_cfg(p: Option<&std::path::Path>) -> anyhow::Result<AdaptConfig> {
+    let p = p.map(PathBuf::from).or_else(|| {
+        let d = PathBuf::from("config/adapt.toml");
+        d.exists().then_some(d)
+    });
+    AdaptConfig::load(p.as_deref()).map_err(input)
+}
+
+fn parse(args: &AdaptArgs, maze: &Maze) -> anyhow::Result<Vec<Goal>> {
+    match (&args.goals, &args.goal_cells) {
+        (Some(g), _) => parse_goal_list(g).map_err(input),
+        (None, Some(c)) => parse_cell_list(c, maze).map_err(input),
+        (None, None) => Err(input("give --goals \"x,y;x,y\" or --goal-cells 4x4,7x3")),
+    }
+}
+
+fn print_table(goals: &[GoalOutcome]) {
+    println!(
+        "{:>3}  {:>15}  {:<10}  {:>7}  {:>8}  {:>9}  {:>8}  note",
+        "#", "goal", "decision", "success", "episodes", "mean_steps", "time_s"
+    );
+    for (i, g) in goals.iter().enumerate() {
+        let kind = if g.refusal.is_some() {
+            "refused".to_string()
+        } else {
+            g.kind.to_string()
+        };
+        println!(
+            "{i:>3}  {:>15}  {kind:<10}  {:>7.2}  {:>8}  {:>10.1}  {:>8.3}  {}",
+            g.goal.to_string(),
+            g.success_rate,
+            g.episodes,
+            g.mean_steps,
+            g.elapsed_s,
+            g.note
+        );
+    }
+}
+
+pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
+    let maze = Maze::load(&args.map).map_err(input)?;
+    let goals = parse(args, &maze)?;
+    let cfg = load_cfg(args.config.as_deref())?;
+    let dir = gdgr_store::state_dir(args.state.as_deref());
+    let store = match Store::open(&dir) {
+        Ok(s) => s,
+        Err(StoreError::Locked { path }) => {
+            eprintln!(
+                "gdgr: the store at {} is owned by a running process; sending the task to the \
+                 adapter's `adapt` service (prefix {:?}) instead",
+                path.display(),
+                args.prefix
+            );
+            return via_service(args, &maze, &goals, &path);
+        }
+        Err(e) => return Err(e.into()),
+    };
+    let mut a = Adapter::open(&store, &args.policy, cfg)?;
+    if a.maze.to_ascii() != maze.to_ascii() {
+        return Err(input(format!(
+            "the GC policy {} was trained on map {}, not {}",
+            args.policy.display(),
+            a.maze.name(),
+            maze.name()
+        )));
+    }
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "fine-tune goal {msg} {bar:30} {pos}/{len} updates",
+        )
+        .expect("valid template"),
+    );
+    let t0 = Instant::now();
+    let res = a.adapt(&store, &goals, TaskOptions::default(), &mut |i, p| {
+        bar.set_length(p.target_updates);
+        bar.set_position(p.updates);
+        bar.set_message(i.to_string());
+    })?;
+    bar.finish_and_clear();
+    if args.json {
+        let rows: Vec<_> = res
+            .goals
+            .iter()
+            .map(|g| {
+                serde_json::json!({
+                    "goal": g.goal.0,
+                    "decision": if g.refusal.is_some() { "refused".to_string() } else { g.kind.to_string() },
+                    "refusal": g.refusal.map(|r| format!("{r:?}")),
+                    "success_rate": g.success_rate,
+                    "episodes": g.episodes,
+                    "mean_steps": g.mean_steps,
+                    "seconds": g.elapsed_s,
+                    "policy_id": g.policy_id,
+                    "success_before": g.success_before,
+                    "fine_tune_updates": g.fine_tune_updates,
+                    "note": g.note,
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({"goals": rows, "seconds": t0.elapsed().as_secs_f64()})
+            )?
+        );
+    } else {
+        print_table(&res.goals);
+        println!(
+            "ready in {:.3} s (GC v{}, store {})",
+            t0.elapsed().as_secs_f64(),
+            a.gc_version,
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Sends the task to the running adapter (the store's owner) and prints its reply.
+fn via_service(
+    args: &AdaptArgs,
+    maze: &Maze,
+    goals: &[Goal],
+    path: &std::path::Path,
+) -> anyhow::Result<()> {
+    use gdgr_msg::{GrTask, GrTaskOptions, MAX_GOALS, ProcessKind};
+    if goals.len() > MAX_GOALS {
+        return Err(input(format!(
+            "{} goals: the adapt service takes at most {MAX_GOALS} per task",
+            goals.len()
+        )));
+    }
+    let hash = gdgr_core::dynamics_hash(maze, &gdgr_core::EnvConfig::default());
+    // Wire task ids are global to the store: take one no earlier task can have used.
+    let id = gdgr_service::now_micros();
+    let gs: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    let task = GrTask::new(id, hash, &gs, GrTaskOptions::default()).map_err(input)?;
+    let rt = gdgr_service::Runtime::start_with(ProcessKind::Cli, &args.prefix, 0)?;
+    let client = rt.endpoints().adapt_client()?;
+    let t0 = Instant::now();
+    let pending = client.send(&task)?;
+    let deadline = t0 + Duration::from_secs(args.timeout);
+    let reply = loop {
+        match client.wait_response(&pending, Duration::from_secs(1)) {
+            Ok(Some(r)) => break r,
+            Ok(None) if Instant::now() < deadline => continue,
+            Ok(None) => anyhow::bail!(
+                "no reply from the adapter (prefix {:?}) within {} s",
+                args.prefix,
+                args.timeout
+            ),
+            Err(e) => anyhow::bail!(
+                "the store at {} is locked, but no adapter answers on prefix {:?} ({e}): stop \
+                 the process holding the store or pass the right --prefix",
+                path.display(),
+                args.prefix
+            ),
+        }
+    };
+    let rows: Vec<GoalOutcome> = reply
+        .decisions()
+        .iter()
+        .zip(goals)
+        .map(|(d, &goal)| {
+            let refused = d.kind() == Ok(gdgr_msg::DecisionKind::Refused);
+            GoalOutcome {
+                goal,
+                kind: match d.kind() {
+                    Ok(gdgr_msg::DecisionKind::CacheHit) => gdgr_store::DecisionKind::CacheHit,
+                    Ok(gdgr_msg::DecisionKind::ZeroShot) => gdgr_store::DecisionKind::ZeroShot,
+                    Ok(gdgr_msg::DecisionKind::FineTuned) => gdgr_store::DecisionKind::FineTuned,
+                    _ => gdgr_store::DecisionKind::Refused,
+                },
+                refusal: refused.then_some(gdgr_adapt::Refusal::Internal),
+                success_rate: d.success_rate,
+                episodes: d.episodes,
+                mean_steps: d.mean_steps,
+                elapsed_s: d.elapsed_micros as f32 / 1e6,
+                policy_id: d.policy_id,
+                success_before: None,
+                fine_tune_updates: 0,
+                note: if refused {
+                    format!(
+                        "refused: {:?}",
+                        d.refusal().unwrap_or(gdgr_msg::RefusalReason::Internal)
+                    )
+                } else {
+                    format!("policy {}", d.policy_id)
+                },
+            }
+        })
+        .collect();
+    if args.json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|g| {
+                serde_json::json!({"goal": g.goal.0, "decision": g.kind.to_string(),
+                    "success_rate": g.success_rate, "episodes": g.episodes,
+                    "mean_steps": g.mean_steps, "seconds": g.elapsed_s,
+                    "policy_id": g.policy_id, "note": g.note})
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({"goals": v, "task_id": id}))?
+        );
+    } else {
+        print_table(&rows);
+        println!(
+            "ready in {:.3} s (through the adapter, task {id})",
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct AdaptBench {
+    /// Repetitions; medians are reported.
+    #[arg(long, default_value_t = 5)]
+    pub reps: usize,
+    /// GC policy folder.
+    #[arg(long, default_value = "policies/four_rooms")]
+    pub policy: PathBuf,
+    /// Early checkpoint with a goal it handles poorly, for the fine-tune figure.
+    #[arg(long, default_value = "runs/four_rooms_fast/export_u45000")]
+    pub weak_policy: PathBuf,
+    /// The weak policy's poorly handled goal, "x,y".
+    #[arg(long, default_value = "1,-1")]
+    pub weak_goal: String,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+pub fn bench(b: &AdaptBench) -> anyhow::Result<()> {
+    let reps = b.reps.max(1);
+    let cfg = AdaptConfig::default();
+    let tmp =
+        |n: &str| std::env::temp_dir().join(format!("gdgr-bench-adapt-{n}-{}", std::process::id()));
+    let (mut fresh, mut hits) = (Vec::new(), Vec::new());
+    for r in 0..reps {
+        let d = tmp(&format!("z{r}"));
+        let _ = std::fs::remove_dir_all(&d);
+        let store = Store::open(&d)?;
+        let mut a = Adapter::open(&store, &b.policy, cfg.clone())?;
+        // 10 distinct goals: free cells spread over the map
+        let cells = a.maze.free_cells();
+        let goals: Vec<Goal> = (0..10)
+            .map(|i| {
+                Goal(
+                    a.maze
+                        .cell_center(cells[(i * cells.len() / 10 + r) % cells.len()]),
+                )
+            })
+            .collect();
+        let t = Instant::now();
+        let res = a.adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
+        fresh.push(t.elapsed().as_secs_f64());
+        let zs = res
+            .goals
+            .iter()
+            .filter(|g| g.kind == gdgr_store::DecisionKind::ZeroShot)
+            .count();
+        let t = Instant::now();
+        let res2 = a.adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
+        hits.push(t.elapsed().as_secs_f64());
+        let ch = res2
+            .goals
+            .iter()
+            .filter(|g| g.kind == gdgr_store::DecisionKind::CacheHit)
+            .count();
+        eprintln!(
+            "rep {r}: zero-shot {zs}/10 in {:.1} ms, cache hits {ch}/10 in {:.2} ms",
+            fresh[r] * 1e3,
+            hits[r] * 1e3
+        );
+        drop(store);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+    println!(
+        "10 goals, all fresh evaluations (K={} each, one batched run): median {:.1} ms over {reps} (target <= 200 ms)",
+        cfg.eval_episodes,
+        median(fresh) * 1e3
+    );
+    println!(
+        "10 goals, all cache hits: median {:.3} ms over {reps}",
+        median(hits) * 1e3
+    );
+    // one fine-tune
+    let goal = parse_goal_list(&b.weak_goal).map_err(input)?;
+    let d = tmp("ft");
+    let _ = std::fs::remove_dir_all(&d);
+    let store = Store::open(&d)?;
+    let mut a = Adapter::open(&store, &b.weak_policy, cfg.clone())?;
+    let t = Instant::now();
+    let res = a.adapt(&store, &goal, TaskOptions::default(), &mut |_, _| {})?;
+    let g = &res.goals[0];
+    println!(
+        "one goal {} of {}: {} in {:.2} s (budget {} updates), success {:.2} -> {:.2}",
+        g.goal,
+        b.weak_policy.display(),
+        g.kind,
+        t.elapsed().as_secs_f64(),
+        g.fine_tune_updates,
+        g.success_before.unwrap_or(g.success_rate),
+        g.success_rate
+    );
+    drop(store);
+    let _ = std::fs::remove_dir_all(&d);
+    Ok(())
+}

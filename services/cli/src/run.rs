@@ -1,0 +1,288 @@
+//! `gdgr run`: the main job. Lifelong GDGR over the task sequence, through the services.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Args;
+use gdgr_core::{EnvConfig, Maze, dynamics_hash};
+use gdgr_lifelong::config::AgentKindName;
+use gdgr_lifelong::system::{self, SupervisorHandle};
+use gdgr_lifelong::{
+    DEFAULT_TASKS_FILE, Services, TaskContext, TaskSequence, plan, report, run_task,
+};
+use gdgr_msg::{ProcessKind, ProcessState};
+use gdgr_service::Runtime;
+
+use crate::exit::input;
+use crate::train::SHIPPED_POLICY_DIR;
+
+/// The supervisor's deployment file, if present (else its embedded defaults).
+const DEPLOY_CONFIG: &str = "config/default.toml";
+/// The services the job needs up before the first task.
+const NEEDED: [ProcessKind; 3] = [
+    ProcessKind::Adapter,
+    ProcessKind::Recognizer,
+    ProcessKind::Simulator,
+];
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Task sequence (default: config/tasks/four_rooms.toml if present, else the same file
+    /// embedded in the binary).
+    #[arg(long, value_name = "FILE")]
+    pub tasks: Option<PathBuf>,
+    /// Deployment configuration for the supervisor this job starts (default:
+    /// config/default.toml if present, else the supervisor's embedded defaults).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Instance prefix. If a supervisor already runs on it (deploy/gdgr-up), the job uses that
+    /// deployment; otherwise it starts its own supervisor on it and stops it at the end.
+    /// Default: the running deployment's prefix `main` if one is up, else a fresh `run-<pid>`.
+    #[arg(long, env = "GDGR_PREFIX")]
+    pub prefix: Option<String>,
+    /// The information-state store (also GDGR_STATE; default ./gdgr-state). Reused across runs.
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
+    /// Where the summary (summary.md, summary.json) and one SVG per task go.
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
+    /// Run only the first N tasks of the sequence.
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+    /// Override the observed agent: expert or gc-policy.
+    #[arg(long, value_enum)]
+    pub agent: Option<AgentChoice>,
+    /// Print the summary as JSON on stdout (the human report goes to stderr).
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+pub enum AgentChoice {
+    Expert,
+    GcPolicy,
+}
+
+fn load_sequence(a: &RunArgs) -> anyhow::Result<TaskSequence> {
+    match &a.tasks {
+        Some(p) => TaskSequence::load(p).map_err(input),
+        None if std::path::Path::new(DEFAULT_TASKS_FILE).is_file() => {
+            TaskSequence::load(std::path::Path::new(DEFAULT_TASKS_FILE)).map_err(input)
+        }
+        None => Ok(TaskSequence::embedded()),
+    }
+}
+
+/// Does the store (not opened by anyone else) hold a GC policy?
+fn store_has_gc_policy(state: &std::path::Path) -> anyhow::Result<bool> {
+    if !state.exists() {
+        return Ok(false);
+    }
+    let store = gdgr_store::Store::open(state)
+        .with_context(|| format!("opening the store {}", state.display()))?;
+    for d in store.domains()? {
+        if store.latest_gc(d.id)?.is_some() {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
+/// With no policy anywhere, trains one first (inline, with a progress bar) so the job is
+/// complete from nothing.
+fn ensure_policy(state: &std::path::Path, map: &str) -> anyhow::Result<()> {
+    if std::path::Path::new(SHIPPED_POLICY_DIR)
+        .join("policy.json")
+        .is_file()
+        || store_has_gc_policy(state)?
+    {
+        return Ok(());
+    }
+    eprintln!(
+        "no GC policy in {} nor in the store {}: training one first (InitInformationStatePhase)",
+        SHIPPED_POLICY_DIR,
+        state.display()
+    );
+    #[derive(clap::Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        train: crate::train::TrainArgs,
+    }
+    let Wrap { train: args } = <Wrap as clap::Parser>::try_parse_from([
+        "gdgr-train",
+        "--inline",
+        "--map",
+        map,
+        "--preset",
+        "fast",
+        "--seed",
+        "2",
+        "--until-success",
+        "0.9",
+        "--out",
+        "runs/four_rooms",
+        "--export",
+        SHIPPED_POLICY_DIR,
+    ])
+    .context("building the training arguments")?;
+    crate::train::train(&args)
+}
+
+pub fn run(a: &RunArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let mut seq = load_sequence(a)?;
+    if let Some(k) = a.agent {
+        seq.agent.kind = match k {
+            AgentChoice::Expert => AgentKindName::Expert,
+            AgentChoice::GcPolicy => AgentKindName::GcPolicy,
+        };
+    }
+    let maze = Maze::load(&seq.map).map_err(input)?;
+    let mut tasks = plan(&seq, &maze).map_err(input)?;
+    if let Some(n) = a.limit {
+        tasks.truncate(n);
+    }
+    let state = gdgr_store::state_dir(a.state.as_deref());
+    let domain_hash = dynamics_hash(&maze, &EnvConfig::default());
+
+    // Attach to a running deployment, or start one.
+    let probe_prefix = a.prefix.clone().unwrap_or_else(|| "main".into());
+    let probe = Runtime::start_with(ProcessKind::Cli, &probe_prefix, 0)?;
+    let running = system::latest_status(&probe, system::STATUS_PROBE)?;
+    drop(probe);
+    let (prefix, mut supervisor): (String, Option<SupervisorHandle>) = match running {
+        Some(s) => {
+            eprintln!(
+                "using the running deployment on prefix {probe_prefix} (supervisor pid {})",
+                s.pid
+            );
+            (probe_prefix, None)
+        }
+        None => {
+            ensure_policy(&state, &seq.map)?;
+            let prefix = a
+                .prefix
+                .clone()
+                .unwrap_or_else(|| format!("run-{}", std::process::id()));
+            let config = a.config.clone().or_else(|| {
+                std::path::Path::new(DEPLOY_CONFIG)
+                    .is_file()
+                    .then(|| DEPLOY_CONFIG.into())
+            });
+            std::fs::create_dir_all(&state)
+                .with_context(|| format!("creating the state folder {}", state.display()))?;
+            let handle = system::spawn_supervisor(config.as_deref(), &prefix, &state)?;
+            eprintln!(
+                "started the services on prefix {prefix} (supervisor pid {}, logs in {})",
+                handle.pid(),
+                state.join("logs").display()
+            );
+            (prefix, Some(handle))
+        }
+    };
+    let mut rt = Runtime::start_with(ProcessKind::Cli, &prefix, 0)?;
+    let up = Instant::now();
+    system::wait_ready(&mut rt, &NEEDED, Duration::from_secs(180))?;
+    eprintln!("services up in {:.1} s", up.elapsed().as_secs_f64());
+    let services = Services::open(&rt)?;
+
+    let base = gdgr_service::now_micros() / 1_000_000 * 10_000;
+    let cx = TaskContext {
+        domain_hash,
+        agent: &seq.agent,
+        timeouts: &seq.timeouts,
+        seed: seq.seed,
+        task_id_base: base,
+    };
+    let mut results = Vec::new();
+    for t in &tasks {
+        eprintln!(
+            "\n== task {}/{} {}: {} goals [{}], start ({:.1},{:.1}), true goal g{} {}",
+            t.index + 1,
+            tasks.len(),
+            t.name,
+            t.goals.len(),
+            t.goal_cells.join(" "),
+            t.start[0],
+            t.start[1],
+            t.true_goal,
+            t.goal_cells[t.true_goal]
+        );
+        let r = run_task(&mut rt, &services, t, &cx, &mut |ev| eprintln!("   {ev}"));
+        if !r.decisions.is_empty() {
+            eprintln!("   goal  cell   decision    success  episodes  time (ms)");
+            for (i, d) in r.decisions.iter().enumerate() {
+                eprintln!(
+                    "   g{i:<4} {:<6} {:<11} {:>7.2}  {:>8}  {:>9.1}{}",
+                    t.goal_cells[i],
+                    d.kind,
+                    d.success_rate,
+                    d.episodes,
+                    d.millis,
+                    d.refusal
+                        .as_deref()
+                        .map(|r| format!("  ({r})"))
+                        .unwrap_or_default()
+                );
+            }
+        }
+        match (&r.error, r.recognised) {
+            (Some(e), _) => eprintln!("   FAILED after {} attempts: {e}", r.attempts),
+            (None, Some(g)) => eprintln!(
+                "   recognised g{g} {} (p = {:.2}) after {} posteriors: {}; true goal on top for good after {:.0}% of the trace",
+                t.goal_cells[g],
+                r.confidence.unwrap_or(0.0),
+                r.history.len(),
+                if r.correct { "correct" } else { "WRONG" },
+                100.0 * r.settled_fraction.unwrap_or(1.0)
+            ),
+            (None, None) => eprintln!("   no answer"),
+        }
+        results.push(r);
+        rt.beat(ProcessState::Ready);
+        if rt.stop_requested() {
+            eprintln!("interrupted: stopping after task {}", t.index + 1);
+            break;
+        }
+    }
+    report::write_all(&a.out, &maze, &results)?;
+    let md = report::markdown(&results);
+    let decisions: Vec<&str> = results
+        .iter()
+        .flat_map(|r| r.decisions.iter().map(|d| d.kind.as_str()))
+        .collect();
+    let count = |k: &str| decisions.iter().filter(|d| **d == k).count();
+    let ready: f64 = results.iter().map(|r| r.ready_secs).sum();
+    eprintln!("\n{md}");
+    eprintln!(
+        "decisions: {} cache hits, {} zero-shot, {} fine-tuned, {} refused; total time to ready {:.2} s; wall {:.1} s",
+        count("CacheHit"),
+        count("ZeroShot"),
+        count("FineTuned"),
+        count("Refused"),
+        ready,
+        started.elapsed().as_secs_f64()
+    );
+    if !decisions.is_empty() && count("CacheHit") == decisions.len() {
+        eprintln!(
+            "this run reused the information state in {}: every goal was a cache hit (no training, no evaluation rollouts)",
+            state.display()
+        );
+    }
+    eprintln!("summary and figures in {}", a.out.display());
+    if a.json {
+        println!("{}", serde_json::to_string(&results)?);
+    }
+    drop(services);
+    if let Some(mut s) = supervisor.take() {
+        match s.stop(Duration::from_secs(30))? {
+            Some(st) if st.success() => eprintln!("services stopped cleanly"),
+            Some(st) => eprintln!("services stopped: supervisor {st}"),
+            None => eprintln!("the supervisor had to be killed"),
+        }
+    }
+    let failed = results.iter().filter(|r| r.error.is_some()).count();
+    anyhow::ensure!(failed == 0, "{failed} of {} tasks failed", results.len());
+    Ok(())
+}

@@ -1,0 +1,409 @@
+//! `gdgr eval`: the recognizer as deployed (the GC policy conditioned on each goal, default
+//! settings) on traces made in our simulator, against the ceiling of each level.
+//!
+//! Agents: the expert controller with action noise 0, 0.1 and 0.3, and the GC policy sampling
+//! stochastically. Tasks: gr_libs L1-L5 of four_rooms (every goal of every task, from the start
+//! cell) and random goal sets of 3-8 goals from random starts. Each trace is observed at every
+//! observability level, as its prefix and as a sorted random subset.
+//!
+//! The ceiling of a level is the accuracy of recognising with the agent's true generative model
+//! (the expert model with the agent's noise; the GC policy itself for GC traces) by exact Bayes
+//! on the actions (no clamp; value evidence only where no action explains a step): a short
+//! prefix toward goals that share a path is ambiguous for anyone.
+
+use gdgr_core::{Cell, Goal, Maze};
+use gdgr_learn::agent::policy_trace;
+use gdgr_learn::{Policy, PolicyGoalModel, PolicyMeta};
+use gdgr_recognize::trace::{Trace, expert_trace, prefix, sorted_random_subset};
+use gdgr_recognize::{
+    Case, ExpertModel, ExpertModelConfig, GoalModel, Metrics, RecognizerConfig, ValueEvidence,
+    gr_libs_tasks, metrics, recognise_in_maze,
+};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// The observability levels of the evaluation.
+pub const LEVELS: [f64; 5] = [0.1, 0.3, 0.5, 0.7, 1.0];
+/// Start positions are jittered by up to this much (metres) around the start cell's centre.
+pub const START_JITTER: f32 = 0.25;
+/// Episode limit of the observed agents.
+pub const MAX_STEPS: u32 = 1000;
+/// The goal: within this much accuracy of the ceiling at every level.
+pub const GAP_GOAL: f64 = 0.05;
+/// Smallest and largest random goal sets.
+pub const RANDOM_GOALS: (usize, usize) = (3, 8);
+
+/// An observed agent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum Agent {
+    Expert { noise: f32 },
+    GcPolicy,
+}
+
+impl Agent {
+    pub fn name(&self) -> String {
+        match self {
+            Agent::Expert { noise } => format!("expert {noise}"),
+            Agent::GcPolicy => "gc-policy".into(),
+        }
+    }
+}
+
+/// The size of an evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalConfig {
+    pub agents: Vec<Agent>,
+    /// Traces per (gr_libs task, goal) and agent.
+    pub seeds_per_pair: usize,
+    /// Random goal sets per agent.
+    pub random_sets: usize,
+    pub seed: u64,
+    /// The recogniser settings evaluated (the deployed defaults unless ablating).
+    pub recognizer: RecognizerConfig,
+}
+
+impl EvalConfig {
+    pub fn agents() -> Vec<Agent> {
+        vec![
+            Agent::Expert { noise: 0.0 },
+            Agent::Expert { noise: 0.1 },
+            Agent::Expert { noise: 0.3 },
+            Agent::GcPolicy,
+        ]
+    }
+
+    /// The default size: 4 traces per gr_libs (task, goal) and 100 random sets, per agent.
+    pub fn full(seed: u64) -> Self {
+        Self {
+            agents: Self::agents(),
+            seeds_per_pair: 4,
+            random_sets: 100,
+            seed,
+            recognizer: RecognizerConfig::for_learned_policy(),
+        }
+    }
+
+    /// For tests and CI: 1 trace per gr_libs (task, goal), 8 random sets, per agent.
+    pub fn quick(seed: u64) -> Self {
+        Self {
+            agents: Self::agents(),
+            seeds_per_pair: 1,
+            random_sets: 8,
+            seed,
+            recognizer: RecognizerConfig::for_learned_policy(),
+        }
+    }
+
+    /// Traces the evaluation generates.
+    pub fn n_traces(&self) -> usize {
+        let pairs: usize = gr_libs_tasks("four_rooms")
+            .map(|t| t.iter().map(|t| t.goals.len()).sum())
+            .unwrap_or(0);
+        self.agents.len() * (pairs * self.seeds_per_pair + self.random_sets)
+    }
+}
+
+/// One recognition problem: a trace toward `goals[truth]`.
+struct Problem {
+    tasks: &'static str,
+    goals: Vec<Goal>,
+    cells: Vec<Cell>,
+    truth: usize,
+    trace: Trace,
+}
+
+/// One row of the results: an agent, a task set ("gr_libs", "random" or "all"), an
+/// observation mode and level.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Row {
+    pub agent: String,
+    pub tasks: String,
+    pub mode: String,
+    pub observability: f64,
+    pub ours: Metrics,
+    pub ceiling: Metrics,
+    /// Mean fraction of the trace observed before the truth took the lead for good, over the
+    /// cases that ended on the truth (NaN when none did).
+    pub ours_fraction_needed: f64,
+    pub ceiling_fraction_needed: f64,
+}
+
+impl Row {
+    pub fn gap(&self) -> f64 {
+        self.ceiling.accuracy - self.ours.accuracy
+    }
+}
+
+/// The recogniser settings of the ceiling: exact Bayes on actions with the true model.
+pub fn ceiling_config() -> RecognizerConfig {
+    RecognizerConfig {
+        robust: false,
+        value_evidence: ValueEvidence::Unexplained,
+        keep_history: true,
+        ..RecognizerConfig::default()
+    }
+}
+
+#[derive(Default)]
+struct Acc {
+    ours: Vec<Case>,
+    ceiling: Vec<Case>,
+    ours_frac: Vec<f64>,
+    ceiling_frac: Vec<f64>,
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+fn cell_label(maze: &Maze, c: Cell) -> usize {
+    c.y * maze.width() + c.x
+}
+
+fn jittered(maze: &Maze, cell: Cell, rng: &mut ChaCha8Rng) -> [f32; 2] {
+    let c = maze.cell_center(cell);
+    [
+        c[0] + rng.random_range(-START_JITTER..=START_JITTER),
+        c[1] + rng.random_range(-START_JITTER..=START_JITTER),
+    ]
+}
+
+fn trace_of(
+    agent: Agent,
+    policy: &Policy,
+    maze: &Maze,
+    start: [f32; 2],
+    goal: [f32; 2],
+    seed: u64,
+) -> anyhow::Result<Trace> {
+    Ok(match agent {
+        Agent::Expert { noise } => expert_trace(maze, start, goal, noise, seed, MAX_STEPS)?,
+        Agent::GcPolicy => policy_trace(policy, maze, start, goal, seed, MAX_STEPS)?,
+    })
+}
+
+fn problems(
+    cfg: &EvalConfig,
+    agent: Agent,
+    agent_ix: usize,
+    policy: &Policy,
+    maze: &Maze,
+) -> anyhow::Result<Vec<Problem>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (0x5eed_0000 + agent_ix as u64));
+    let mut out = Vec::new();
+    for task in gr_libs_tasks("four_rooms")? {
+        for truth in 0..task.goals.len() {
+            for _ in 0..cfg.seeds_per_pair {
+                let start = jittered(maze, task.start, &mut rng);
+                let goals = task.goal_points(maze);
+                let seed = rng.random();
+                let trace = trace_of(agent, policy, maze, start, goals[truth].0, seed)?;
+                out.push(Problem {
+                    tasks: "gr_libs",
+                    goals,
+                    cells: task.goals.clone(),
+                    truth,
+                    trace,
+                });
+            }
+        }
+    }
+    let free = maze.free_cells();
+    for _ in 0..cfg.random_sets {
+        let k = rng.random_range(RANDOM_GOALS.0..=RANDOM_GOALS.1);
+        let mut cells = free.clone();
+        cells.shuffle(&mut rng);
+        let start_cell = cells[0];
+        let cells: Vec<Cell> = cells[1..=k].to_vec();
+        let goals: Vec<Goal> = cells.iter().map(|c| Goal(maze.cell_center(*c))).collect();
+        let truth = rng.random_range(0..k);
+        let start = jittered(maze, start_cell, &mut rng);
+        let seed = rng.random();
+        let trace = trace_of(agent, policy, maze, start, goals[truth].0, seed)?;
+        out.push(Problem {
+            tasks: "random",
+            goals,
+            cells,
+            truth,
+            trace,
+        });
+    }
+    Ok(out)
+}
+
+/// Runs the evaluation; `progress(n)` is called after each trace with the traces done.
+pub fn run(
+    cfg: &EvalConfig,
+    policy: &Policy,
+    meta: &PolicyMeta,
+    maze: &Maze,
+    mut progress: impl FnMut(usize),
+) -> anyhow::Result<Vec<Row>> {
+    let ours_model = PolicyGoalModel::new(policy.clone(), meta, maze.clone());
+    let ours_cfg = RecognizerConfig {
+        keep_history: true,
+        ..cfg.recognizer.clone()
+    };
+    ours_cfg.validate(1)?;
+    let ceil_cfg = ceiling_config();
+    // (agent, tasks, mode, level) -> cases
+    let mut acc: std::collections::BTreeMap<(usize, &'static str, &'static str, usize), Acc> =
+        Default::default();
+    let mut done = 0;
+    for (ai, &agent) in cfg.agents.iter().enumerate() {
+        let probs = problems(cfg, agent, ai, policy, maze)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (0xab5e_0000 + ai as u64));
+        for p in &probs {
+            let expert;
+            let ceiling_model: &dyn GoalModel = match agent {
+                Agent::Expert { noise } => {
+                    expert = ExpertModel::new(
+                        maze,
+                        &p.goals,
+                        ExpertModelConfig {
+                            noise_std: noise,
+                            ..ExpertModelConfig::default()
+                        },
+                    )?;
+                    &expert
+                }
+                Agent::GcPolicy => &ours_model,
+            };
+            let all = p.trace.observations();
+            let labels: Vec<usize> = p.cells.iter().map(|c| cell_label(maze, *c)).collect();
+            for (li, &level) in LEVELS.iter().enumerate() {
+                for mode in ["prefix", "subset"] {
+                    let obs = if mode == "prefix" {
+                        prefix(&all, level)?
+                    } else {
+                        sorted_random_subset(&all, level, &mut rng)?
+                    };
+                    let a = acc.entry((ai, p.tasks, mode, li)).or_default();
+                    for (which, model, rc) in [
+                        (0, &ours_model as &dyn GoalModel, &ours_cfg),
+                        (1, ceiling_model, &ceil_cfg),
+                    ] {
+                        let r = recognise_in_maze(maze, model, &p.goals, &obs, rc, Some(p.truth))?;
+                        let case = Case {
+                            truth: labels[p.truth],
+                            predicted: labels[r.argmax],
+                            truth_rank: r.truth_rank.unwrap_or(p.goals.len()),
+                        };
+                        let frac = r
+                            .stable_from
+                            .filter(|_| r.argmax == p.truth)
+                            .map(|s| s.fraction_of_trace(p.trace.len()));
+                        if which == 0 {
+                            a.ours.push(case);
+                            a.ours_frac.extend(frac);
+                        } else {
+                            a.ceiling.push(case);
+                            a.ceiling_frac.extend(frac);
+                        }
+                    }
+                }
+            }
+            done += 1;
+            progress(done);
+        }
+    }
+    let mut rows = Vec::new();
+    let row = |agent: Agent, tasks: &str, mode: &str, li: usize, a: &Acc| Row {
+        agent: agent.name(),
+        tasks: tasks.into(),
+        mode: mode.into(),
+        observability: LEVELS[li],
+        ours: metrics(&a.ours),
+        ceiling: metrics(&a.ceiling),
+        ours_fraction_needed: mean(&a.ours_frac),
+        ceiling_fraction_needed: mean(&a.ceiling_frac),
+    };
+    for (ai, &agent) in cfg.agents.iter().enumerate() {
+        for mode in ["prefix", "subset"] {
+            for li in 0..LEVELS.len() {
+                let mut pooled = Acc::default();
+                for tasks in ["gr_libs", "random"] {
+                    if let Some(a) = acc.get(&(ai, tasks, mode, li)) {
+                        rows.push(row(agent, tasks, mode, li, a));
+                        pooled.ours.extend(&a.ours);
+                        pooled.ceiling.extend(&a.ceiling);
+                        pooled.ours_frac.extend(&a.ours_frac);
+                        pooled.ceiling_frac.extend(&a.ceiling_frac);
+                    }
+                }
+                rows.push(row(agent, "all", mode, li, &pooled));
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// The rows as CSV.
+pub fn csv(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "agent,tasks,mode,observability,n,accuracy,precision,recall,f1,mean_rank,fraction_needed,ceiling_accuracy,ceiling_precision,ceiling_recall,ceiling_f1,ceiling_mean_rank,ceiling_fraction_needed,gap\n",
+    );
+    for r in rows {
+        let (o, c) = (&r.ours, &r.ceiling);
+        s.push_str(&format!(
+            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4}\n",
+            r.agent,
+            r.tasks,
+            r.mode,
+            r.observability,
+            o.n,
+            o.accuracy,
+            o.macro_precision,
+            o.macro_recall,
+            o.macro_f1,
+            o.mean_rank,
+            r.ours_fraction_needed,
+            c.accuracy,
+            c.macro_precision,
+            c.macro_recall,
+            c.macro_f1,
+            c.mean_rank,
+            r.ceiling_fraction_needed,
+            r.gap()
+        ));
+    }
+    s
+}
+
+/// The pooled rows ("all" task sets) as a markdown table.
+pub fn markdown(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| agent | mode | obs | n | accuracy | ceiling | gap | precision | recall | F1 | mean rank | fraction needed (ceiling) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows.iter().filter(|r| r.tasks == "all") {
+        let o = &r.ours;
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {:.3} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} ({:.2}) |\n",
+            r.agent,
+            r.mode,
+            r.observability,
+            o.n,
+            o.accuracy,
+            r.ceiling.accuracy,
+            if r.gap() > GAP_GOAL {
+                format!("**{:.3}**", r.gap())
+            } else {
+                format!("{:.3}", r.gap())
+            },
+            o.macro_precision,
+            o.macro_recall,
+            o.macro_f1,
+            o.mean_rank,
+            r.ours_fraction_needed,
+            r.ceiling_fraction_needed
+        ));
+    }
+    s.push_str("\n`gap` = ceiling accuracy - ours; in bold where it exceeds the goal (0.05).\n");
+    s
+}

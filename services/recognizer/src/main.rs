@@ -1,0 +1,83 @@
+//! `gdgr-recognizer`: follows the observation feed of every task it is given on `recognize`,
+//! publishes the posterior after every observation and hands each task's outcome to the store
+//! owner. Thin: the work is in the library (`gdgr_recognizer`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use gdgr_msg::ProcessKind;
+use gdgr_recognizer::{Models, ServeConfig, Service};
+use gdgr_service::{Runtime, ServiceArgs, exit, logging};
+
+/// The gdgr recognizer: RecognitionInferencePhase online, many tasks at once.
+///
+/// Serves `gdgr/<prefix>/recognize` (a RecognitionTask is Accepted, Duplicate for a task id it
+/// runs or ran, or Rejected for another domain, goals outside the free cells or an unknown
+/// policy id). For each accepted task it follows `feed/<task>`, updates once per observation
+/// (gaps allowed; states only when the task says so or actions are missing), publishes
+/// `posterior/<task>` after every update and, at the end of the trace, the final posterior with
+/// the FINAL flag and a TaskOutcome to the store owner on `outcome`, retried until acknowledged.
+/// Malformed, non-finite or out-of-map observations are counted and skipped. Prints `ready` on
+/// stdout once it serves.
+///
+/// Policies: id 0 is the GC policy, from `<state>/exports/0` if the store owner exported one,
+/// else `--policy`; any other id is a fine-tuned goal policy in `<state>/exports/<id>`.
+#[derive(Parser, Debug)]
+#[command(name = "gdgr-recognizer", version, max_term_width = 100)]
+struct Args {
+    #[command(flatten)]
+    service: ServiceArgs,
+    /// GC policy folder used when the store has not exported one.
+    #[arg(long, default_value = "policies/four_rooms")]
+    policy: PathBuf,
+    /// A task whose feed stays silent this long (seconds) ends with the observations it has.
+    #[arg(long, default_value_t = 30.0)]
+    idle_timeout: f64,
+}
+
+fn run(a: &Args) -> anyhow::Result<()> {
+    if !(a.idle_timeout.is_finite() && a.idle_timeout > 0.0) {
+        return Err(exit::input(format!(
+            "--idle-timeout must be a positive number of seconds, got {}",
+            a.idle_timeout
+        )));
+    }
+    let state = gdgr_store::state_dir(a.service.state.as_deref());
+    let models = Models::open(&state, &a.policy).map_err(exit::input)?;
+    let mut rt = Runtime::start(ProcessKind::Recognizer, &a.service)?;
+    let mut service = Service::new(
+        models,
+        ServeConfig {
+            idle_timeout: Duration::from_secs_f64(a.idle_timeout),
+        },
+    );
+    service.run(&mut rt, || {
+        println!("ready");
+        tracing::info!(prefix = %a.service.prefix, "recognizer ready");
+    })?;
+    let s = &service.stats;
+    println!(
+        "bye accepted={} duplicates={} rejected_tasks={} observations={} skipped={} finished={} abandoned={} outcomes_acked={} outcomes_queued={}",
+        s.accepted,
+        s.duplicates,
+        s.rejected_tasks,
+        s.observations,
+        s.skipped_observations,
+        s.finished,
+        s.abandoned,
+        s.outcomes_acked,
+        service.queued_outcomes()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if let Err(e) = logging::init(&args.service.log) {
+        eprintln!("gdgr-recognizer: {e:#}");
+        return ExitCode::from(exit::INPUT);
+    }
+    exit::report_as("gdgr-recognizer", run(&args))
+}

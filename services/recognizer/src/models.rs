@@ -1,0 +1,244 @@
+//! The goal policies a task is scored with: the GC policy (policy id 0) conditioned on each goal,
+//! or a goal's fine-tuned copy (any other id), loaded once per id from the folders the store
+//! owner exports, and combined per task into one [`GoalModel`].
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+
+use gdgr_core::{EnvConfig, GoalMode, Maze};
+use gdgr_learn::{Policy, PolicyGoalModel};
+use gdgr_recognize::model::{GoalModel, ModelError, check_len};
+
+/// The policy id of the goal-conditioned policy.
+pub const GC_POLICY_ID: u64 = 0;
+
+/// Why a policy could not be provided.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelsError {
+    #[error("policy {id}: no policy folder at {}", dir.display())]
+    Missing { id: u64, dir: PathBuf },
+    #[error("policy {id} in {}: {reason}", dir.display())]
+    Load {
+        id: u64,
+        dir: PathBuf,
+        reason: String,
+    },
+}
+
+/// Where policies come from and the ones loaded so far.
+pub struct Models {
+    state: PathBuf,
+    gc_dir: PathBuf,
+    maze: Maze,
+    domain_hash: u64,
+    gamma_steps: (f32, f32),
+    loaded: RefCell<HashMap<u64, Rc<PolicyGoalModel>>>,
+}
+
+impl Models {
+    /// Loads the GC policy: from `gdgr_store::export_dir(state, 0)` when that folder exists, else
+    /// from `fallback_gc` (the shipped policy). Its maze and dynamics hash define the domain.
+    pub fn open(state: &Path, fallback_gc: &Path) -> Result<Self, ModelsError> {
+        let exported = gdgr_store::export_dir(state, GC_POLICY_ID);
+        let gc_dir = if exported.join("policy.json").is_file() {
+            exported
+        } else {
+            fallback_gc.to_path_buf()
+        };
+        if !gc_dir.join("policy.json").is_file() {
+            return Err(ModelsError::Missing {
+                id: GC_POLICY_ID,
+                dir: gc_dir,
+            });
+        }
+        let load_err = |reason: String| ModelsError::Load {
+            id: GC_POLICY_ID,
+            dir: gc_dir.clone(),
+            reason,
+        };
+        let (policy, meta) = Policy::load(&gc_dir).map_err(|e| load_err(e.to_string()))?;
+        let maze = Maze::parse(&meta.map, &meta.maze_ascii)
+            .map_err(|e| load_err(format!("its maze: {e}")))?;
+        let env = EnvConfig {
+            goal: GoalMode::Random,
+            ..meta.env.clone()
+        };
+        meta.check_matches(&maze, &env)
+            .map_err(|e| load_err(e.to_string()))?;
+        let domain_hash = u64::from_str_radix(&meta.dynamics_hash, 16)
+            .map_err(|e| load_err(format!("dynamics hash {:?}: {e}", meta.dynamics_hash)))?;
+        let gc = Rc::new(PolicyGoalModel::new(policy, &meta, maze.clone()));
+        tracing::info!(dir = %gc_dir.display(), map = %meta.map, domain = %meta.dynamics_hash, updates = meta.updates, "GC policy loaded");
+        Ok(Self {
+            state: state.to_path_buf(),
+            gc_dir,
+            maze,
+            domain_hash,
+            gamma_steps: (meta.config.gamma, meta.env.max_episode_steps as f32),
+            loaded: RefCell::new(HashMap::from([(GC_POLICY_ID, gc)])),
+        })
+    }
+
+    pub fn maze(&self) -> &Maze {
+        &self.maze
+    }
+
+    /// The dynamics hash of the domain the policies were trained for.
+    pub fn domain_hash(&self) -> u64 {
+        self.domain_hash
+    }
+
+    pub fn gc_dir(&self) -> &Path {
+        &self.gc_dir
+    }
+
+    /// The folder of policy `id`.
+    pub fn dir_of(&self, id: u64) -> PathBuf {
+        if id == GC_POLICY_ID {
+            self.gc_dir.clone()
+        } else {
+            gdgr_store::export_dir(&self.state, id)
+        }
+    }
+
+    /// Policy `id`, loaded on first use and checked to be of this domain.
+    pub fn get(&self, id: u64) -> Result<Rc<PolicyGoalModel>, ModelsError> {
+        if let Some(m) = self.loaded.borrow().get(&id) {
+            return Ok(m.clone());
+        }
+        let dir = self.dir_of(id);
+        if !dir.join("policy.json").is_file() {
+            return Err(ModelsError::Missing { id, dir });
+        }
+        let load_err = |reason: String| ModelsError::Load {
+            id,
+            dir: dir.clone(),
+            reason,
+        };
+        let (policy, meta) = Policy::load(&dir).map_err(|e| load_err(e.to_string()))?;
+        let env = EnvConfig {
+            goal: GoalMode::Random,
+            ..meta.env.clone()
+        };
+        meta.check_matches(&self.maze, &env)
+            .map_err(|e| load_err(e.to_string()))?;
+        if (meta.config.gamma, meta.env.max_episode_steps as f32) != self.gamma_steps {
+            tracing::warn!(
+                id,
+                "goal policy has another discount or step limit than the GC policy: its values are converted with its own"
+            );
+        }
+        let m = Rc::new(PolicyGoalModel::new(policy, &meta, self.maze.clone()));
+        tracing::info!(id, dir = %dir.display(), "goal policy loaded");
+        self.loaded.borrow_mut().insert(id, m.clone());
+        Ok(m)
+    }
+
+    /// The model of one task: `policy_ids[i]` scores goal `i`.
+    pub fn task_model(&self, policy_ids: &[u64]) -> Result<TaskModel, ModelsError> {
+        let mut parts: Vec<(u64, Rc<PolicyGoalModel>, Vec<usize>)> = Vec::new();
+        for (i, &id) in policy_ids.iter().enumerate() {
+            match parts.iter_mut().find(|p| p.0 == id) {
+                Some(p) => p.2.push(i),
+                None => parts.push((id, self.get(id)?, vec![i])),
+            }
+        }
+        Ok(TaskModel {
+            parts: parts.into_iter().map(|(_, m, idx)| (m, idx)).collect(),
+            n_goals: policy_ids.len(),
+            maze: self.maze.clone(),
+        })
+    }
+}
+
+/// The goal models of one task as one [`GoalModel`]: goals sharing a policy are scored in one
+/// batched forward pass (a task on the GC policy alone: one pass for all its goals).
+pub struct TaskModel {
+    parts: Vec<(Rc<PolicyGoalModel>, Vec<usize>)>,
+    n_goals: usize,
+    maze: Maze,
+}
+
+impl TaskModel {
+    /// Forward passes per query (the number of distinct policies of the task).
+    pub fn passes(&self) -> usize {
+        self.parts.len()
+    }
+
+    fn each<T: Copy + Default>(
+        &self,
+        what: &'static str,
+        goals: &[[f32; 2]],
+        out: &mut [T],
+        f: impl Fn(&PolicyGoalModel, &[[f32; 2]], &mut [T]) -> Result<(), ModelError>,
+    ) -> Result<(), ModelError> {
+        check_len(what, goals.len(), out.len())?;
+        check_len(what, self.n_goals, goals.len())?;
+        if let [(m, _)] = self.parts.as_slice() {
+            return f(m, goals, out);
+        }
+        for (m, idx) in &self.parts {
+            let sub: Vec<[f32; 2]> = idx.iter().map(|&i| goals[i]).collect();
+            let mut tmp = vec![T::default(); idx.len()];
+            f(m, &sub, &mut tmp)?;
+            for (&i, v) in idx.iter().zip(tmp) {
+                out[i] = v;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl GoalModel for TaskModel {
+    fn action_log_likelihood(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        self.each("action log-likelihood", goals, out, |m, g, o| {
+            m.action_log_likelihood(obs, action, g, o)
+        })
+    }
+
+    fn value(&self, obs: [f32; 4], goals: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {
+        self.each("value", goals, out, |m, g, o| m.value(obs, g, o))
+    }
+
+    fn mean_action(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), ModelError> {
+        self.each("mean action", goals, out, |m, g, o| {
+            m.mean_action(obs, g, o)
+        })
+    }
+
+    fn action_spread(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), ModelError> {
+        self.each("action spread", goals, out, |m, g, o| {
+            m.action_spread(obs, g, o)
+        })
+    }
+
+    fn name(&self) -> &str {
+        if self.parts.len() == 1 {
+            "gc-policy"
+        } else {
+            "gc-policy+goal-policies"
+        }
+    }
+
+    fn maze(&self) -> Option<&Maze> {
+        Some(&self.maze)
+    }
+}

@@ -1,0 +1,453 @@
+//! The recognizer's loop: serves `recognize`, follows `feed/<task>` of every accepted task,
+//! publishes `posterior/<task>` after every update, and hands each finished task's outcome to
+//! the store owner on `outcome`, retrying until it is acknowledged.
+//!
+//! One thread, one loop: it blocks on an iceoryx2 WaitSet over the `recognize` server, the
+//! `outcome` client and every task's feed, with a timeout of at most [`HEARTBEAT_PERIOD`], and
+//! beats after every wake-up. The WaitSet is rebuilt when the set of tasks changes.
+
+use std::collections::{BTreeMap, HashSet, VecDeque};
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+use gdgr_msg::iceoryx2::prelude::*;
+use gdgr_msg::iceoryx2::waitset::WaitSetRunResult;
+use gdgr_msg::{
+    AckStatus, Client, Ipc, IpcError, Observation, OutcomeAck, Pending, Posterior, ProcessState,
+    Receiver, RecognitionTask, RequestStatus, Sender, Server, TaskAck, TaskOutcome,
+};
+use gdgr_service::{HEARTBEAT_PERIOD, Runtime};
+
+use crate::models::Models;
+use crate::task::LiveTask;
+
+/// First wait before re-sending an unacknowledged outcome; doubles up to [`OUTCOME_RETRY_MAX`].
+pub const OUTCOME_RETRY_MIN: Duration = Duration::from_millis(250);
+/// Longest wait between two attempts to deliver an outcome.
+pub const OUTCOME_RETRY_MAX: Duration = Duration::from_secs(5);
+/// An outcome sent but not answered within this is sent again.
+pub const OUTCOME_ACK_TIMEOUT: Duration = Duration::from_secs(10);
+/// Outcomes in flight at once (below the service's `max_active_requests_per_client`).
+pub const OUTCOMES_IN_FLIGHT: usize = 8;
+/// How long a finished task's posterior stays published for late watchers.
+pub const POSTERIOR_LINGER: Duration = Duration::from_secs(30);
+/// How long the recognizer keeps trying to deliver queued outcomes when asked to stop.
+pub const SHUTDOWN_FLUSH: Duration = Duration::from_secs(3);
+
+/// Settings of the loop.
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    /// A task without observations for this long ends (feed vanished) with what it has.
+    pub idle_timeout: Duration,
+}
+
+/// Counters of one run, printed at the end and readable by tests.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub accepted: u64,
+    pub duplicates: u64,
+    pub rejected_tasks: u64,
+    pub observations: u64,
+    pub skipped_observations: u64,
+    pub finished: u64,
+    pub abandoned: u64,
+    pub outcomes_acked: u64,
+}
+
+struct Active {
+    live: LiveTask,
+    feed: Rc<Receiver<Observation>>,
+    posterior: Sender<Posterior>,
+    wire_rejections_seen: u64,
+}
+
+struct Queued {
+    outcome: TaskOutcome,
+    pending: Option<Pending<TaskOutcome, OutcomeAck>>,
+    sent_at: Instant,
+    next_try: Instant,
+    backoff: Duration,
+    attempts: u32,
+}
+
+impl Queued {
+    fn new(outcome: TaskOutcome) -> Self {
+        let now = Instant::now();
+        Self {
+            outcome,
+            pending: None,
+            sent_at: now,
+            next_try: now,
+            backoff: OUTCOME_RETRY_MIN,
+            attempts: 0,
+        }
+    }
+
+    fn retry_later(&mut self, why: &str) {
+        self.pending = None;
+        self.next_try = Instant::now() + self.backoff;
+        if self.attempts == 1 {
+            tracing::warn!(task = self.outcome.task_id, why, retry_in = ?self.backoff, "outcome not acknowledged yet; kept queued");
+        } else {
+            tracing::debug!(task = self.outcome.task_id, why, attempts = self.attempts, retry_in = ?self.backoff, "outcome still queued");
+        }
+        self.backoff = (self.backoff * 2).min(OUTCOME_RETRY_MAX);
+    }
+}
+
+/// The recognizer's state between wake-ups.
+pub struct Service {
+    models: Models,
+    config: ServeConfig,
+    tasks: BTreeMap<u64, Active>,
+    seen: HashSet<u64>,
+    lingering: VecDeque<(Instant, Sender<Posterior>)>,
+    outbox: VecDeque<Queued>,
+    pub stats: Stats,
+}
+
+impl Service {
+    pub fn new(models: Models, config: ServeConfig) -> Self {
+        Self {
+            models,
+            config,
+            tasks: BTreeMap::new(),
+            seen: HashSet::new(),
+            lingering: VecDeque::new(),
+            outbox: VecDeque::new(),
+            stats: Stats::default(),
+        }
+    }
+
+    /// Runs until SIGINT/SIGTERM. `on_ready` is called once every port exists.
+    pub fn run(&mut self, rt: &mut Runtime, on_ready: impl FnOnce()) -> anyhow::Result<()> {
+        let server = rt.endpoints().recognize_server()?;
+        let outcomes = rt.endpoints().outcome_client()?;
+        rt.beat_now(ProcessState::Ready);
+        on_ready();
+        let mut stop = false;
+        while !stop {
+            // The WaitSet borrows the listeners; it is rebuilt whenever the tasks change.
+            let feeds: Vec<Rc<Receiver<Observation>>> =
+                self.tasks.values().map(|a| a.feed.clone()).collect();
+            let waitset = WaitSetBuilder::new().create::<Ipc>()?;
+            let _g_server = waitset.attach_notification(server.listener())?;
+            let _g_outcome = waitset.attach_notification(outcomes.listener())?;
+            let _g_feeds = feeds
+                .iter()
+                .map(|f| waitset.attach_notification(f.listener()))
+                .collect::<Result<Vec<_>, _>>()?;
+            loop {
+                let timeout = self.wait_timeout();
+                let r = waitset.wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    timeout,
+                )?;
+                if matches!(
+                    r,
+                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+                ) || rt.stop_requested()
+                {
+                    stop = true;
+                    break;
+                }
+                let changed = self.step(rt, &server, &outcomes);
+                rt.beat(if self.tasks.is_empty() {
+                    ProcessState::Ready
+                } else {
+                    ProcessState::Busy
+                });
+                if changed {
+                    break;
+                }
+            }
+        }
+        rt.beat_now(ProcessState::Stopping);
+        self.flush_on_stop(rt, &outcomes);
+        Ok(())
+    }
+
+    fn wait_timeout(&self) -> Duration {
+        let now = Instant::now();
+        let next_retry = self
+            .outbox
+            .iter()
+            .filter(|q| q.pending.is_none())
+            .map(|q| q.next_try.saturating_duration_since(now))
+            .min()
+            .unwrap_or(HEARTBEAT_PERIOD);
+        next_retry.min(HEARTBEAT_PERIOD)
+    }
+
+    /// Handles everything that is ready; returns whether the set of tasks changed.
+    pub fn step(
+        &mut self,
+        rt: &Runtime,
+        server: &Server<RecognitionTask, TaskAck>,
+        outcomes: &Client<TaskOutcome, OutcomeAck>,
+    ) -> bool {
+        let _ = server.drain_events();
+        let _ = outcomes.drain_events();
+        let mut changed = self.serve_requests(rt, server);
+        changed |= self.follow_feeds();
+        self.deliver_outcomes(outcomes);
+        let now = Instant::now();
+        while self
+            .lingering
+            .front()
+            .is_some_and(|(t, _)| now.duration_since(*t) > POSTERIOR_LINGER)
+        {
+            self.lingering.pop_front();
+        }
+        for (_, s) in &self.lingering {
+            // hands the final posterior (history 1) to watchers that arrived after the end
+            let _ = s.update_connections();
+        }
+        changed
+    }
+
+    fn serve_requests(&mut self, rt: &Runtime, server: &Server<RecognitionTask, TaskAck>) -> bool {
+        let mut changed = false;
+        loop {
+            let req = match server.try_receive() {
+                Ok(Some(r)) => r,
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = %e, "recognize: receive failed");
+                    break;
+                }
+            };
+            let task = *req.payload();
+            let id = task.task_id;
+            let status = if self.seen.contains(&id) {
+                self.stats.duplicates += 1;
+                tracing::info!(
+                    task = id,
+                    "recognize: duplicate task id (running or finished); nothing new started"
+                );
+                RequestStatus::Duplicate
+            } else {
+                match self.accept(rt, &task) {
+                    Ok(()) => {
+                        changed = true;
+                        RequestStatus::Accepted
+                    }
+                    Err(e) => {
+                        self.stats.rejected_tasks += 1;
+                        tracing::warn!(task = id, error = %e, "recognize: task rejected");
+                        RequestStatus::Rejected
+                    }
+                }
+            };
+            if let Err(e) = server.respond(req, &TaskAck::new(id, status, 0)) {
+                tracing::warn!(task = id, error = %e, "recognize: could not answer (client gone?)");
+            }
+        }
+        changed
+    }
+
+    fn accept(&mut self, rt: &Runtime, task: &RecognitionTask) -> anyhow::Result<()> {
+        let live = LiveTask::new(task, &self.models)?;
+        let id = task.task_id;
+        let ep = rt.endpoints();
+        let feed = Rc::new(ep.feed_receiver(id)?);
+        let posterior = ep.posterior_sender(id)?;
+        self.seen.insert(id);
+        self.stats.accepted += 1;
+        tracing::info!(
+            task = id,
+            goals = live.n_goals(),
+            passes = live.model().passes(),
+            states_only = task.flags & RecognitionTask::STATES_ONLY != 0,
+            "recognize: task accepted"
+        );
+        self.tasks.insert(
+            id,
+            Active {
+                live,
+                feed,
+                posterior,
+                wire_rejections_seen: 0,
+            },
+        );
+        Ok(())
+    }
+
+    /// Takes every queued observation of every task; ends tasks at end of trace or when idle.
+    fn follow_feeds(&mut self) -> bool {
+        let mut ended: Vec<(u64, bool)> = Vec::new();
+        for (&id, a) in self.tasks.iter_mut() {
+            let _ = a.feed.drain_events();
+            let mut end = None;
+            loop {
+                let o = match a.feed.try_recv() {
+                    Ok(Some(s)) => *s.payload(),
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::warn!(task = id, error = %e, "feed: receive failed");
+                        break;
+                    }
+                };
+                self.stats.observations += 1;
+                match a.live.observe(&o) {
+                    Ok(p) => {
+                        if let Err(e) = a.posterior.send(&p) {
+                            tracing::warn!(task = id, error = %e, "posterior not published");
+                        }
+                    }
+                    Err(e) => {
+                        self.stats.skipped_observations += 1;
+                        tracing::warn!(task = id, step = o.step, skipped = a.live.n_rejected(), error = %e, "observation skipped");
+                    }
+                }
+                if o.is_end_of_trace() {
+                    end = Some(o.is_aborted());
+                    break;
+                }
+            }
+            let wire = a.feed.rejections().count;
+            if wire > a.wire_rejections_seen {
+                let n = wire - a.wire_rejections_seen;
+                self.stats.skipped_observations += n;
+                a.live.count_rejected(n);
+                a.wire_rejections_seen = wire;
+            }
+            match end {
+                Some(aborted) => ended.push((id, aborted)),
+                None if a.live.idle() > self.config.idle_timeout => {
+                    tracing::warn!(task = id, observations = a.live.n_observations(), idle = ?a.live.idle(), "feed silent: task ends with what it has");
+                    self.stats.abandoned += 1;
+                    ended.push((id, true));
+                }
+                None => {}
+            }
+        }
+        for (id, abandoned) in &ended {
+            self.finish(*id, *abandoned);
+        }
+        !ended.is_empty()
+    }
+
+    fn finish(&mut self, id: u64, abandoned: bool) {
+        let Some(a) = self.tasks.remove(&id) else {
+            return;
+        };
+        self.stats.finished += 1;
+        match a.live.posterior(Posterior::FINAL) {
+            Ok(p) => {
+                if let Err(e) = a.posterior.send(&p) {
+                    tracing::warn!(task = id, error = %e, "final posterior not published");
+                }
+            }
+            Err(e) => tracing::error!(task = id, error = %e, "final posterior invalid"),
+        }
+        match a.live.outcome() {
+            Ok(o) => {
+                tracing::info!(
+                    task = id,
+                    recognised = o.recognised_goal,
+                    confidence = o.confidence,
+                    observations = o.n_observations,
+                    rejected = o.n_rejected,
+                    settled_after = o.settled_after,
+                    abandoned,
+                    "task finished"
+                );
+                self.outbox.push_back(Queued::new(o));
+            }
+            Err(e) => tracing::error!(task = id, error = %e, "outcome invalid; not sent"),
+        }
+        self.lingering.push_back((Instant::now(), a.posterior));
+    }
+
+    fn deliver_outcomes(&mut self, client: &Client<TaskOutcome, OutcomeAck>) {
+        let now = Instant::now();
+        let mut in_flight = self.outbox.iter().filter(|q| q.pending.is_some()).count();
+        let mut done = Vec::new();
+        for (i, q) in self.outbox.iter_mut().enumerate() {
+            if let Some(p) = &q.pending {
+                match client.try_response(p) {
+                    Ok(Some(ack)) if ack.task_id == q.outcome.task_id => match ack.status() {
+                        Ok(AckStatus::Stored) | Ok(AckStatus::Duplicate) => {
+                            tracing::info!(
+                                task = ack.task_id,
+                                attempts = q.attempts,
+                                "outcome stored"
+                            );
+                            done.push(i);
+                        }
+                        Ok(AckStatus::Rejected) | Err(_) => {
+                            tracing::error!(
+                                task = ack.task_id,
+                                "the store owner refused the outcome; dropped (its log says why)"
+                            );
+                            done.push(i);
+                        }
+                    },
+                    Ok(Some(ack)) => {
+                        tracing::warn!(
+                            task = q.outcome.task_id,
+                            acked = ack.task_id,
+                            "outcome ack for another task"
+                        );
+                        q.retry_later("ack for another task");
+                    }
+                    Ok(None) if q.sent_at.elapsed() > OUTCOME_ACK_TIMEOUT => {
+                        q.retry_later("no answer");
+                    }
+                    Ok(None) => {}
+                    Err(IpcError::NoResponse { .. }) => q.retry_later("no store owner answered"),
+                    Err(e) => q.retry_later(&e.to_string()),
+                }
+                if q.pending.is_none() {
+                    in_flight -= 1;
+                }
+            } else if now >= q.next_try && in_flight < OUTCOMES_IN_FLIGHT {
+                q.attempts += 1;
+                match client.send(&q.outcome) {
+                    Ok(p) => {
+                        q.pending = Some(p);
+                        q.sent_at = Instant::now();
+                        in_flight += 1;
+                    }
+                    Err(e) => q.retry_later(&e.to_string()),
+                }
+            }
+        }
+        for i in done.into_iter().rev() {
+            self.outbox.remove(i);
+            self.stats.outcomes_acked += 1;
+        }
+    }
+
+    fn flush_on_stop(&mut self, rt: &mut Runtime, client: &Client<TaskOutcome, OutcomeAck>) {
+        let ids: Vec<u64> = self.tasks.keys().copied().collect();
+        for id in ids {
+            self.finish(id, true);
+        }
+        let deadline = Instant::now() + SHUTDOWN_FLUSH;
+        while !self.outbox.is_empty() && Instant::now() < deadline {
+            self.deliver_outcomes(client);
+            let _ = client
+                .listener()
+                .timed_wait(|_| {}, Duration::from_millis(50));
+            rt.beat(ProcessState::Stopping);
+        }
+        for q in &self.outbox {
+            tracing::error!(
+                task = q.outcome.task_id,
+                "stopping with the outcome unacknowledged: it is lost"
+            );
+        }
+    }
+
+    /// Tasks being followed.
+    pub fn active(&self) -> usize {
+        self.tasks.len()
+    }
+
+    /// Outcomes waiting for an acknowledgement.
+    pub fn queued_outcomes(&self) -> usize {
+        self.outbox.len()
+    }
+}

@@ -1,0 +1,193 @@
+//! One live recognition task: its recogniser, its model and what it counted. No IPC here: the
+//! service loop hands it wire observations and sends what it returns.
+
+use std::time::{Duration, Instant};
+
+use gdgr_core::Goal;
+use gdgr_msg::{
+    Observation as WireObservation, OutcomeCounts, OutcomeTimings, Posterior, RecognitionTask,
+    TaskOutcome, ValidationError,
+};
+use gdgr_recognize::{Observation, RecognizeError, Recognizer, RecognizerConfig};
+
+use crate::models::{Models, ModelsError, TaskModel};
+
+/// Why a task was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum Refusal {
+    #[error(
+        "task {task}: domain {got:016x} is not the one the policies were trained for ({want:016x})"
+    )]
+    Domain { task: u64, got: u64, want: u64 },
+    #[error("task {task}: {source}")]
+    Goals {
+        task: u64,
+        #[source]
+        source: RecognizeError,
+    },
+    #[error("task {task}: {source}")]
+    Policy {
+        task: u64,
+        #[source]
+        source: ModelsError,
+    },
+}
+
+/// Why an observation was skipped.
+#[derive(Debug, thiserror::Error)]
+pub enum Skip {
+    #[error("observation for task {got} arrived on the feed of task {want}")]
+    WrongTask { want: u64, got: u64 },
+    #[error(transparent)]
+    Recognize(#[from] RecognizeError),
+    #[error("the posterior could not be encoded: {0}")]
+    Encode(#[from] ValidationError),
+}
+
+/// A task being recognised.
+pub struct LiveTask {
+    task_id: u64,
+    true_goal: Option<u32>,
+    states_only: bool,
+    adaptation_micros: u64,
+    rec: Recognizer,
+    model: TaskModel,
+    n_rejected: u64,
+    /// Observations needed before the argmax took its current value for good.
+    settled_after: u64,
+    arrived: Instant,
+    last_activity: Instant,
+    recognition: Duration,
+}
+
+impl LiveTask {
+    /// Checks the task against the domain, its goals against the maze and loads its policies.
+    pub fn new(task: &RecognitionTask, models: &Models) -> Result<Self, Refusal> {
+        let id = task.task_id;
+        if task.domain_hash != models.domain_hash() {
+            return Err(Refusal::Domain {
+                task: id,
+                got: task.domain_hash,
+                want: models.domain_hash(),
+            });
+        }
+        let goals: Vec<Goal> = task.goals().iter().map(|g| Goal(*g)).collect();
+        let config = RecognizerConfig {
+            keep_history: false,
+            ..RecognizerConfig::for_learned_policy()
+        };
+        let rec = Recognizer::for_maze(models.maze(), &goals, config)
+            .map_err(|source| Refusal::Goals { task: id, source })?;
+        let model = models
+            .task_model(task.policy_ids())
+            .map_err(|source| Refusal::Policy { task: id, source })?;
+        let now = Instant::now();
+        Ok(Self {
+            task_id: id,
+            true_goal: task.true_goal(),
+            states_only: task.flags & RecognitionTask::STATES_ONLY != 0,
+            adaptation_micros: task.adaptation_micros,
+            rec,
+            model,
+            n_rejected: 0,
+            settled_after: 0,
+            arrived: now,
+            last_activity: now,
+            recognition: Duration::ZERO,
+        })
+    }
+
+    pub fn task_id(&self) -> u64 {
+        self.task_id
+    }
+
+    pub fn n_goals(&self) -> usize {
+        self.rec.goals().len()
+    }
+
+    pub fn n_observations(&self) -> usize {
+        self.rec.n_observations()
+    }
+
+    pub fn n_rejected(&self) -> u64 {
+        self.n_rejected
+    }
+
+    pub fn model(&self) -> &TaskModel {
+        &self.model
+    }
+
+    /// Time since the last observation (or the task's arrival).
+    pub fn idle(&self) -> Duration {
+        self.last_activity.elapsed()
+    }
+
+    /// Counts observations refused before they reached the task (e.g. by wire validation).
+    pub fn count_rejected(&mut self, n: u64) {
+        self.n_rejected += n;
+        self.last_activity = Instant::now();
+    }
+
+    /// One update; returns the posterior to publish. A skipped observation is counted and
+    /// changes nothing else.
+    pub fn observe(&mut self, o: &WireObservation) -> Result<Posterior, Skip> {
+        self.last_activity = Instant::now();
+        let r = self.observe_inner(o);
+        if r.is_err() {
+            self.n_rejected += 1;
+        }
+        r
+    }
+
+    fn observe_inner(&mut self, o: &WireObservation) -> Result<Posterior, Skip> {
+        if o.task_id != self.task_id {
+            return Err(Skip::WrongTask {
+                want: self.task_id,
+                got: o.task_id,
+            });
+        }
+        let action = if self.states_only { None } else { o.action() };
+        let obs = Observation::new(o.step, o.state, action);
+        let t = Instant::now();
+        let before = self.rec.argmax();
+        let n_before = self.rec.n_observations() as u64;
+        self.rec.observe(&self.model, obs)?;
+        self.recognition += t.elapsed();
+        if n_before == 0 || self.rec.argmax() != before {
+            self.settled_after = n_before + 1;
+        }
+        Ok(self.posterior(0)?)
+    }
+
+    /// The current posterior as a wire message with `flags`.
+    pub fn posterior(&self, flags: u32) -> Result<Posterior, ValidationError> {
+        let p: Vec<f32> = self.rec.posterior().iter().map(|&v| v as f32).collect();
+        let step = self.rec.last_step().unwrap_or(0);
+        Posterior::new(self.task_id, step, &p)?.with_flags(flags)
+    }
+
+    /// The outcome to hand to the store owner.
+    pub fn outcome(&self) -> Result<TaskOutcome, ValidationError> {
+        let p: Vec<f32> = self.rec.posterior().iter().map(|&v| v as f32).collect();
+        TaskOutcome::new(
+            self.task_id,
+            &p,
+            self.true_goal,
+            OutcomeCounts {
+                n_observations: self.rec.n_observations() as u64,
+                settled_after: self.settled_after,
+                n_rejected: self.n_rejected,
+            },
+            OutcomeTimings {
+                adaptation_micros: self.adaptation_micros,
+                recognition_micros: self.recognition.as_micros() as u64,
+                wall_micros: self.arrived.elapsed().as_micros() as u64,
+            },
+        )
+    }
+
+    /// The recogniser's own view (argmax in f64, ranking, entropy).
+    pub fn recognizer(&self) -> &Recognizer {
+        &self.rec
+    }
+}

@@ -1,0 +1,68 @@
+//! `gdgr eval --quick` holds its accuracy floors. The floors sit a little under what the quick
+//! size measured (seed 1, 33 traces per agent; see shared/recognize/MEASUREMENTS.md): a drop
+//! below them is a regression of the recogniser, the policy or the simulator.
+
+use std::path::Path;
+
+use gdgr_learn::Policy;
+use gdgr_recognizer::eval::{self, EvalConfig, Row};
+
+fn rows() -> Vec<Row> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/four_rooms");
+    let (policy, meta) = Policy::load(&dir).unwrap();
+    let maze = gdgr_core::Maze::parse(&meta.map, &meta.maze_ascii).unwrap();
+    eval::run(&EvalConfig::quick(1), &policy, &meta, &maze, |_| {}).unwrap()
+}
+
+fn find<'a>(rows: &'a [Row], agent: &str, tasks: &str, mode: &str, level: f64) -> &'a Row {
+    rows.iter()
+        .find(|r| {
+            r.agent == agent && r.tasks == tasks && r.mode == mode && r.observability == level
+        })
+        .unwrap_or_else(|| panic!("no row {agent} {tasks} {mode} {level}"))
+}
+
+#[test]
+fn quick_evaluation_holds_its_floors() {
+    let rows = rows();
+    assert_eq!(rows.len(), 4 * 2 * 5 * 3);
+    // (agent, tasks, mode, level, floor)
+    let floors = [
+        ("expert 0", "gr_libs", "prefix", 1.0, 0.9),
+        ("expert 0.1", "gr_libs", "prefix", 1.0, 0.9),
+        ("expert 0.3", "gr_libs", "prefix", 1.0, 0.9),
+        ("expert 0.1", "gr_libs", "subset", 0.5, 0.9),
+        ("expert 0", "all", "prefix", 1.0, 0.85),
+        ("expert 0.1", "all", "prefix", 1.0, 0.85),
+        ("expert 0.3", "all", "prefix", 1.0, 0.85),
+        ("gc-policy", "all", "prefix", 1.0, 0.95),
+        ("gc-policy", "all", "prefix", 0.3, 0.9),
+        ("gc-policy", "all", "subset", 0.5, 0.9),
+    ];
+    for (agent, tasks, mode, level, floor) in floors {
+        let r = find(&rows, agent, tasks, mode, level);
+        assert!(
+            r.ours.accuracy >= floor,
+            "{agent} {tasks} {mode} {level}: accuracy {:.3} < floor {floor}",
+            r.ours.accuracy
+        );
+    }
+    for r in &rows {
+        // the true model at full observation knows the goal; every metric is a probability
+        if r.observability == 1.0 && r.agent.starts_with("expert") {
+            assert!(r.ceiling.accuracy >= 0.95, "{r:?}");
+        }
+        for v in [r.ours.accuracy, r.ours.macro_f1, r.ceiling.accuracy] {
+            assert!((0.0..=1.0).contains(&v));
+        }
+        assert!(r.ours.mean_rank >= 1.0);
+    }
+    // the markdown names every pooled level once
+    let md = eval::markdown(&rows);
+    assert_eq!(
+        md.lines()
+            .filter(|l| l.starts_with("| expert") || l.starts_with("| gc"))
+            .count(),
+        40
+    );
+}

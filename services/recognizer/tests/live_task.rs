@@ -1,0 +1,174 @@
+//! The recognizer's per-task logic in one process (no IPC): same answer as the offline library,
+//! skipped observations counted, refusals named, goals split over several policies scored as
+//! with one.
+
+use std::path::{Path, PathBuf};
+
+use gdgr_core::{Goal, Maze};
+use gdgr_msg::{Observation as Wire, RecognitionTask};
+use gdgr_recognize::{
+    RecognizerConfig, expert_trace, gr_libs_tasks, recognise_in_maze, trace::sorted_random_subset,
+};
+use gdgr_recognizer::{LiveTask, Models, Refusal};
+use rand::SeedableRng;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn models(state: &Path) -> Models {
+    Models::open(state, &root().join("policies/four_rooms")).unwrap()
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gdgr-recognizer-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn wire(task: u64, obs: &[gdgr_recognize::Observation]) -> Vec<Wire> {
+    obs.iter()
+        .enumerate()
+        .map(|(i, o)| {
+            let flags = if i + 1 == obs.len() {
+                Wire::END_OF_TRACE
+            } else {
+                0
+            };
+            Wire::new(task, o.step.unwrap(), o.state, o.action, flags).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn live_task_matches_the_offline_library_and_counts_skips() {
+    let state = tmp("match");
+    let m = models(&state);
+    let maze = Maze::load("four_rooms").unwrap();
+    let task = &gr_libs_tasks("four_rooms").unwrap()[2];
+    let goals: Vec<Goal> = task.goal_points(&maze);
+    let truth = 1;
+    let trace = expert_trace(&maze, task.start_point(&maze), goals[truth].0, 0.1, 5, 1000).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let gappy = sorted_random_subset(&trace.observations(), 0.5, &mut rng).unwrap();
+    let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    let hash = m.domain_hash();
+    for (flags, obs) in [
+        (0, trace.observations()),
+        (0, gappy.clone()),
+        (RecognitionTask::STATES_ONLY, gappy),
+    ] {
+        let t = RecognitionTask::new(1, hash, &g, &vec![0; g.len()], Some(truth as u32), 7, flags)
+            .unwrap();
+        let mut live = LiveTask::new(&t, &m).unwrap();
+        let mut feed = wire(1, &obs);
+        // an out-of-map observation in the middle, and one of another task
+        let mut bad = feed[feed.len() / 2];
+        bad.state[0] = 40.0;
+        feed.insert(feed.len() / 2, bad);
+        let mut other = feed[3];
+        other.task_id = 2;
+        feed.insert(4, other);
+        let mut last = None;
+        for o in &feed {
+            if let Ok(p) = live.observe(o) {
+                last = Some(p);
+            }
+        }
+        assert_eq!(live.n_rejected(), 2, "flags {flags}");
+        assert_eq!(live.n_observations(), obs.len());
+        let offline_obs: Vec<_> = if flags == RecognitionTask::STATES_ONLY {
+            obs.iter().map(|o| o.without_action()).collect()
+        } else {
+            obs.clone()
+        };
+        let model = m.task_model(&vec![0; g.len()]).unwrap();
+        let off = recognise_in_maze(
+            &maze,
+            &model,
+            &goals,
+            &offline_obs,
+            &RecognizerConfig::for_learned_policy(),
+            Some(truth),
+        )
+        .unwrap();
+        let p = last.unwrap();
+        assert_eq!(p.argmax as usize, off.argmax);
+        for (a, b) in p.probabilities().iter().zip(&off.posterior) {
+            assert!((*a as f64 - b).abs() < 1e-5, "{a} vs {b}");
+        }
+        let out = live.outcome().unwrap();
+        assert_eq!(out.n_observations, obs.len() as u64);
+        assert_eq!(out.n_rejected, 2);
+        assert_eq!(out.adaptation_micros, 7);
+        assert_eq!(out.recognised_goal as usize, off.argmax);
+        if let Some(s) = off.stable_from.filter(|_| off.argmax == truth) {
+            assert_eq!(out.settled_after as usize, s.observation + 1);
+        }
+    }
+}
+
+#[test]
+fn refusals_name_the_problem() {
+    let state = tmp("refuse");
+    let m = models(&state);
+    let g = [[-3.0f32, 3.0], [2.0, -2.0]];
+    let t = RecognitionTask::new(1, m.domain_hash() ^ 1, &g, &[0, 0], None, 0, 0).unwrap();
+    assert!(matches!(LiveTask::new(&t, &m), Err(Refusal::Domain { .. })));
+    let t = RecognitionTask::new(
+        1,
+        m.domain_hash(),
+        &[[0.0, 0.0], [2.0, -2.0]],
+        &[0, 0],
+        None,
+        0,
+        0,
+    )
+    .unwrap();
+    // (0, 0) is the centre cell of four_rooms: a wall
+    let e = LiveTask::new(&t, &m).err().unwrap();
+    assert!(matches!(e, Refusal::Goals { .. }), "{e}");
+    let t = RecognitionTask::new(1, m.domain_hash(), &g, &[0, 99], None, 0, 0).unwrap();
+    let e = LiveTask::new(&t, &m).err().unwrap();
+    assert!(e.to_string().contains("policy 99"), "{e}");
+}
+
+#[test]
+fn goals_over_several_policies_score_as_one() {
+    // Policy 7 is a copy of the GC policy: a task split over ids 0 and 7 must match the task on 0.
+    let state = tmp("mixed");
+    let dir = gdgr_store::export_dir(&state, 7);
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["actor.bpk", "critic.bpk", "policy.json"] {
+        std::fs::copy(root().join("policies/four_rooms").join(f), dir.join(f)).unwrap();
+    }
+    let m = models(&state);
+    let maze = Maze::load("four_rooms").unwrap();
+    let task = &gr_libs_tasks("four_rooms").unwrap()[4];
+    let goals = task.goal_points(&maze);
+    let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    let trace = expert_trace(&maze, task.start_point(&maze), g[2], 0.1, 3, 1000).unwrap();
+    let ids_mixed: Vec<u64> = (0..g.len())
+        .map(|i| if i % 2 == 1 { 7 } else { 0 })
+        .collect();
+    let mut posts = Vec::new();
+    for ids in [vec![0; g.len()], ids_mixed] {
+        let t = RecognitionTask::new(3, m.domain_hash(), &g, &ids, None, 0, 0).unwrap();
+        let mut live = LiveTask::new(&t, &m).unwrap();
+        assert_eq!(live.model().passes(), if ids.contains(&7) { 2 } else { 1 });
+        let mut p = None;
+        for o in wire(3, &trace.observations()) {
+            p = Some(live.observe(&o).unwrap());
+        }
+        posts.push(p.unwrap());
+    }
+    assert_eq!(posts[0].argmax, posts[1].argmax);
+    for (a, b) in posts[0]
+        .probabilities()
+        .iter()
+        .zip(posts[1].probabilities())
+    {
+        assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    }
+}

@@ -1,0 +1,251 @@
+//! The observed agent: on an [`AgentRequest`] (service `agent`), simulate the agent's episode
+//! and stream its trace onto `feed/<task>`, at the requested rate, with END_OF_TRACE on the last
+//! observation. One trace at a time; a request that arrives while one streams waits its turn in
+//! iceoryx2's request buffer.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use gdgr_core::Maze;
+use gdgr_learn::Policy;
+use gdgr_learn::agent::{AgentSpec, observed_trace};
+use gdgr_msg::{
+    AgentKind, AgentRequest, Endpoints, Observation, RequestStatus, Sender, Server, TaskAck,
+};
+
+/// Longest the agent waits for the recognizer to subscribe to a new feed before streaming.
+pub const SUBSCRIBER_WAIT: Duration = Duration::from_secs(5);
+/// Most observations sent per [`AgentServer::poll`] when the rate is unlimited, so the process
+/// keeps beating while it streams.
+const BURST: usize = 64;
+
+struct Streaming {
+    task_id: u64,
+    sender: Sender<Observation>,
+    trace: Vec<Observation>,
+    next: usize,
+    rate_hz: f32,
+    started: Instant,
+}
+
+/// Serves `agent` requests for one maze.
+pub struct AgentServer {
+    server: Server<AgentRequest, TaskAck>,
+    maze: Maze,
+    policy_dirs: Vec<PathBuf>,
+    policy: Option<Policy>,
+    streaming: Option<Streaming>,
+}
+
+impl AgentServer {
+    /// `policy_dirs`: where a GC policy for [`AgentKind::GcPolicy`] agents is looked for, first
+    /// existing folder wins (loaded on the first such request).
+    pub fn open(
+        endpoints: &Endpoints,
+        maze: Maze,
+        policy_dirs: Vec<PathBuf>,
+    ) -> anyhow::Result<Self> {
+        Ok(Self {
+            server: endpoints
+                .agent_server()
+                .context("opening the agent service")?,
+            maze,
+            policy_dirs,
+            policy: None,
+            streaming: None,
+        })
+    }
+
+    /// True while a trace is being streamed.
+    pub fn busy(&self) -> bool {
+        self.streaming.is_some()
+    }
+
+    /// Does a bounded amount of work without blocking longer than `wait`: streams the due
+    /// observations of the current trace, or takes the next request.
+    pub fn poll(&mut self, endpoints: &Endpoints, wait: Duration) -> anyhow::Result<()> {
+        if self.streaming.is_some() {
+            return self.stream_some(wait);
+        }
+        let Some(request) = self.server.wait_request(wait)? else {
+            return Ok(());
+        };
+        let req = *request.payload();
+        match self.start(endpoints, &req) {
+            Ok(n_steps) => {
+                self.server.respond(
+                    request,
+                    &TaskAck::new(req.task_id, RequestStatus::Accepted, n_steps),
+                )?;
+            }
+            Err(e) => {
+                tracing::warn!(task = req.task_id, error = %format!("{e:#}"), "agent request rejected");
+                self.server.respond(
+                    request,
+                    &TaskAck::new(req.task_id, RequestStatus::Rejected, 0),
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    fn gc_policy(&mut self) -> anyhow::Result<&Policy> {
+        if self.policy.is_none() {
+            let dir = self
+                .policy_dirs
+                .iter()
+                .find(|d| d.join("policy.json").exists())
+                .with_context(|| {
+                    format!(
+                        "no GC policy for the agent in any of {:?}",
+                        self.policy_dirs
+                    )
+                })?;
+            let (policy, _meta) = Policy::load(dir)
+                .with_context(|| format!("loading the agent's GC policy from {}", dir.display()))?;
+            self.policy = Some(policy);
+        }
+        Ok(self.policy.as_ref().expect("loaded above"))
+    }
+
+    fn start(&mut self, endpoints: &Endpoints, req: &AgentRequest) -> anyhow::Result<u64> {
+        self.maze.check_free("agent start", req.start, 0.0)?;
+        self.maze.check_free("agent goal", req.goal, 0.0)?;
+        let spec = match req.kind()? {
+            AgentKind::Expert => AgentSpec::Expert { noise: req.noise },
+            AgentKind::GcPolicy => AgentSpec::GcPolicy,
+        };
+        let policy = match spec {
+            AgentSpec::GcPolicy => Some(self.gc_policy()?.clone()),
+            AgentSpec::Expert { .. } => None,
+        };
+        let trace = observed_trace(
+            spec,
+            policy.as_ref(),
+            &self.maze,
+            req.start,
+            req.goal,
+            req.seed,
+            req.max_steps,
+        )?;
+        let every = req.observe_every.max(1) as usize;
+        let with_actions = req.with_actions == 1;
+        let n = trace.states.len();
+        let mut obs = Vec::with_capacity(n / every + 1);
+        for (t, state) in trace.states.iter().enumerate() {
+            if t % every != 0 && t + 1 != n {
+                continue;
+            }
+            let action = trace.actions.get(t).copied().filter(|_| with_actions);
+            let flags = if t + 1 == n {
+                Observation::END_OF_TRACE
+            } else {
+                0
+            };
+            obs.push(Observation::new(
+                req.task_id,
+                t as u64,
+                *state,
+                action,
+                flags,
+            )?);
+        }
+        let sender = endpoints.feed_sender(req.task_id)?;
+        let deadline = Instant::now() + SUBSCRIBER_WAIT;
+        while sender.receivers() == 0 && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(5));
+            sender.update_connections()?;
+        }
+        sender.update_connections()?;
+        if sender.receivers() == 0 {
+            anyhow::bail!(
+                "nobody subscribed to feed/{} within {:?}: start the recognizer's task first",
+                req.task_id,
+                SUBSCRIBER_WAIT
+            );
+        }
+        tracing::info!(
+            task = req.task_id,
+            steps = trace.len(),
+            observations = obs.len(),
+            success = trace.success,
+            "agent trace streaming"
+        );
+        let n_steps = trace.len() as u64;
+        self.streaming = Some(Streaming {
+            task_id: req.task_id,
+            sender,
+            trace: obs,
+            next: 0,
+            rate_hz: req.rate_hz,
+            started: Instant::now(),
+        });
+        Ok(n_steps)
+    }
+
+    fn stream_some(&mut self, wait: Duration) -> anyhow::Result<()> {
+        let s = self.streaming.as_mut().expect("checked by the caller");
+        let due = if s.rate_hz > 0.0 {
+            let elapsed = s.started.elapsed().as_secs_f64();
+            ((elapsed * s.rate_hz as f64) as usize + 1).min(s.trace.len())
+        } else {
+            (s.next + BURST).min(s.trace.len())
+        };
+        while s.next < due {
+            if let Err(e) = s.sender.send(&s.trace[s.next]) {
+                tracing::warn!(task = s.task_id, error = %e, "feed send failed; abandoning the trace");
+                self.streaming = None;
+                return Ok(());
+            }
+            s.next += 1;
+        }
+        if s.next >= s.trace.len() {
+            tracing::info!(task = s.task_id, "agent trace done");
+            self.streaming = None;
+        } else if s.rate_hz > 0.0 {
+            let next_at = Duration::from_secs_f64(s.next as f64 / s.rate_hz as f64);
+            let sleep = next_at.saturating_sub(s.started.elapsed()).min(wait);
+            std::thread::sleep(sleep);
+        }
+        Ok(())
+    }
+}
+
+/// Longest the agent thread blocks on its request service per round.
+const AGENT_POLL: Duration = Duration::from_millis(20);
+
+/// Runs the agent service on its own thread and node (so streaming is never held up by the
+/// rollout loop) until SIGINT/SIGTERM. Errors are logged and the service reopened after a pause:
+/// the observed agent must outlive a bad request or a vanished recognizer.
+pub fn spawn(
+    prefix: String,
+    maze: Maze,
+    policy_dirs: Vec<PathBuf>,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("agent".into())
+        .spawn(move || {
+            loop {
+                match serve(&prefix, &maze, &policy_dirs) {
+                    Ok(()) => return,
+                    Err(e) => {
+                        tracing::error!(error = %format!("{e:#}"), "agent service failed; reopening it in 1 s");
+                        std::thread::sleep(Duration::from_secs(1));
+                    }
+                }
+            }
+        })
+}
+
+fn serve(prefix: &str, maze: &Maze, policy_dirs: &[PathBuf]) -> anyhow::Result<()> {
+    let names = gdgr_msg::ServiceNames::new(prefix)?;
+    let node = gdgr_msg::create_node(&format!("gdgr-agent-{}", std::process::id()))?;
+    let endpoints = Endpoints::new(&node, &names);
+    let mut server = AgentServer::open(&endpoints, maze.clone(), policy_dirs.to_vec())?;
+    tracing::info!("agent service ready");
+    while node.wait(Duration::ZERO).is_ok() {
+        server.poll(&endpoints, AGENT_POLL)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,5 @@
+//! `gdgr-simulator`: see the library crate.
+
+fn main() -> std::process::ExitCode {
+    gdgr_simulator::main()
+}

@@ -1,0 +1,458 @@
+//! The deployment configuration: `config/default.toml`, field by field documented there.
+//!
+//! [`Config::default`] is the embedded default and equals that file (a test checks it); a file
+//! may leave out any field, which then takes its default. Unknown fields and kinds are refused,
+//! and [`Config::validate`] names the offending field.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use gdgr_msg::{MAX_CHILDREN, ProcessKind};
+use serde::Deserialize;
+
+use crate::policy::RestartPolicy;
+
+/// The file the launch script passes when told nothing else.
+pub const DEFAULT_CONFIG_PATH: &str = "config/default.toml";
+
+/// The flags the supervisor passes to every child itself; a child's `args` may not repeat them.
+pub const MANAGED_FLAGS: [&str; 5] = ["--prefix", "--instance", "--state", "--log-file", "--log"];
+
+/// The kinds of child, in start order (stop order is the reverse).
+pub const START_ORDER: [ProcessKind; 4] = [
+    ProcessKind::Adapter,
+    ProcessKind::Learner,
+    ProcessKind::Simulator,
+    ProcessKind::Recognizer,
+];
+
+#[derive(Debug, thiserror::Error)]
+#[error("{what}: {why}")]
+pub struct ConfigError {
+    pub what: String,
+    pub why: String,
+}
+
+fn bad(what: impl Into<String>, why: impl Into<String>) -> ConfigError {
+    ConfigError {
+        what: what.into(),
+        why: why.into(),
+    }
+}
+
+/// One kind of child.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChildGroup {
+    pub kind: ProcessKind,
+    pub enabled: bool,
+    /// A file name in the bin dir, or a path.
+    pub binary: String,
+    pub count: u32,
+    pub args: Vec<String>,
+}
+
+/// The resolved configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    pub prefix: String,
+    pub state_dir: PathBuf,
+    /// Relative to `state_dir` unless absolute.
+    pub log_dir: PathBuf,
+    /// Relative to `log_dir` unless absolute.
+    pub log_file: PathBuf,
+    pub log_level: String,
+    /// `None`: next to the supervisor's binary.
+    pub bin_dir: Option<PathBuf>,
+    pub heartbeat_timeout: Duration,
+    pub drain_timeout: Duration,
+    pub status_period: Duration,
+    pub restart: RestartPolicy,
+    /// In [`START_ORDER`].
+    pub children: Vec<ChildGroup>,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        let group = |kind, binary: &str, count| ChildGroup {
+            kind,
+            enabled: true,
+            binary: binary.into(),
+            count,
+            args: Vec::new(),
+        };
+        Self {
+            prefix: gdgr_service::DEFAULT_PREFIX.into(),
+            state_dir: "gdgr-state".into(),
+            log_dir: "logs".into(),
+            log_file: "supervisor.log".into(),
+            log_level: "info".into(),
+            bin_dir: None,
+            heartbeat_timeout: gdgr_service::HEARTBEAT_TIMEOUT,
+            drain_timeout: Duration::from_secs(20),
+            status_period: Duration::from_secs(1),
+            restart: RestartPolicy {
+                initial: Duration::from_millis(500),
+                max: Duration::from_secs(30),
+                multiplier: 2.0,
+                limit: 5,
+                window: Duration::from_secs(60),
+            },
+            children: vec![
+                group(ProcessKind::Adapter, "gdgr-adapter", 1),
+                group(ProcessKind::Learner, "gdgr-learner", 1),
+                group(ProcessKind::Simulator, "gdgr-simulator", 2),
+                group(ProcessKind::Recognizer, "gdgr-recognizer", 1),
+            ],
+        }
+    }
+}
+
+// What a file may hold: every field optional, merged over the defaults.
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    prefix: Option<String>,
+    state_dir: Option<PathBuf>,
+    log_dir: Option<PathBuf>,
+    log_file: Option<PathBuf>,
+    log_level: Option<String>,
+    bin_dir: Option<PathBuf>,
+    heartbeat_timeout_ms: Option<u64>,
+    drain_timeout_ms: Option<u64>,
+    status_period_ms: Option<u64>,
+    restart: Option<RawRestart>,
+    children: Option<BTreeMap<String, RawChild>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawRestart {
+    backoff_initial_ms: Option<u64>,
+    backoff_max_ms: Option<u64>,
+    backoff_multiplier: Option<f64>,
+    limit: Option<u32>,
+    window_secs: Option<u64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawChild {
+    enabled: Option<bool>,
+    binary: Option<String>,
+    count: Option<u32>,
+    args: Option<Vec<String>>,
+}
+
+/// The config name of a child kind (`[children.<name>]`, log file names).
+pub fn kind_name(kind: ProcessKind) -> &'static str {
+    match kind {
+        ProcessKind::Simulator => "simulator",
+        ProcessKind::Learner => "learner",
+        ProcessKind::Adapter => "adapter",
+        ProcessKind::Recognizer => "recognizer",
+        ProcessKind::Supervisor => "supervisor",
+        ProcessKind::Store => "store",
+        ProcessKind::Cli => "cli",
+        ProcessKind::Test => "test",
+    }
+}
+
+fn child_kind(name: &str) -> Option<ProcessKind> {
+    START_ORDER.into_iter().find(|k| kind_name(*k) == name)
+}
+
+impl Config {
+    /// Reads and validates a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| bad(path.display().to_string(), format!("cannot read: {e}")))?;
+        Self::from_toml_str(&text)
+            .map_err(|e| bad(format!("{}: {}", path.display(), e.what), e.why))
+    }
+
+    /// Parses and validates a TOML document (missing fields take their defaults).
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let raw: RawConfig = toml::from_str(text).map_err(|e| {
+            let what = e
+                .span()
+                .map(|s| format!("at byte {}", s.start))
+                .unwrap_or_else(|| "toml".into());
+            bad(what, e.message().to_string())
+        })?;
+        let mut c = Config::default();
+        let ms = Duration::from_millis;
+        if let Some(v) = raw.prefix {
+            c.prefix = v;
+        }
+        if let Some(v) = raw.state_dir {
+            c.state_dir = v;
+        }
+        if let Some(v) = raw.log_dir {
+            c.log_dir = v;
+        }
+        if let Some(v) = raw.log_file {
+            c.log_file = v;
+        }
+        if let Some(v) = raw.log_level {
+            c.log_level = v;
+        }
+        if let Some(v) = raw.bin_dir {
+            c.bin_dir = (!v.as_os_str().is_empty()).then_some(v);
+        }
+        if let Some(v) = raw.heartbeat_timeout_ms {
+            c.heartbeat_timeout = ms(v);
+        }
+        if let Some(v) = raw.drain_timeout_ms {
+            c.drain_timeout = ms(v);
+        }
+        if let Some(v) = raw.status_period_ms {
+            c.status_period = ms(v);
+        }
+        if let Some(r) = raw.restart {
+            if let Some(v) = r.backoff_initial_ms {
+                c.restart.initial = ms(v);
+            }
+            if let Some(v) = r.backoff_max_ms {
+                c.restart.max = ms(v);
+            }
+            if let Some(v) = r.backoff_multiplier {
+                c.restart.multiplier = v;
+            }
+            if let Some(v) = r.limit {
+                c.restart.limit = v;
+            }
+            if let Some(v) = r.window_secs {
+                c.restart.window = Duration::from_secs(v);
+            }
+        }
+        for (name, rc) in raw.children.unwrap_or_default() {
+            let kind = child_kind(&name).ok_or_else(|| {
+                bad(
+                    format!("[children.{name}]"),
+                    "unknown kind; known: adapter, learner, simulator, recognizer",
+                )
+            })?;
+            let g = c
+                .children
+                .iter_mut()
+                .find(|g| g.kind == kind)
+                .expect("every START_ORDER kind has a default group");
+            if let Some(v) = rc.enabled {
+                g.enabled = v;
+            }
+            if let Some(v) = rc.binary {
+                g.binary = v;
+            }
+            if let Some(v) = rc.count {
+                g.count = v;
+            }
+            if let Some(v) = rc.args {
+                g.args = v;
+            }
+        }
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Checks every field; the error names it.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        gdgr_msg::names::validate_prefix(&self.prefix).map_err(|e| bad("prefix", e.to_string()))?;
+        if self.state_dir.as_os_str().is_empty() {
+            return Err(bad("state_dir", "must not be empty"));
+        }
+        if self.log_file.as_os_str().is_empty() {
+            return Err(bad("log_file", "must not be empty"));
+        }
+        if self.log_level.trim().is_empty() {
+            return Err(bad("log_level", "must not be empty"));
+        }
+        let hb = gdgr_service::HEARTBEAT_PERIOD;
+        if self.heartbeat_timeout < 2 * hb {
+            return Err(bad(
+                "heartbeat_timeout_ms",
+                format!(
+                    "must be at least twice the heartbeat period ({} ms)",
+                    2 * hb.as_millis()
+                ),
+            ));
+        }
+        if self.status_period < Duration::from_millis(50) {
+            return Err(bad("status_period_ms", "must be at least 50"));
+        }
+        self.restart
+            .validate()
+            .map_err(|(f, why)| bad(format!("restart.{f}"), why))?;
+        let mut total = 0u32;
+        for g in &self.children {
+            let name = kind_name(g.kind);
+            let field = |f: &str| format!("children.{name}.{f}");
+            if g.binary.trim().is_empty() {
+                return Err(bad(field("binary"), "must not be empty"));
+            }
+            let max = if g.kind == ProcessKind::Simulator {
+                MAX_CHILDREN as u32
+            } else {
+                1
+            };
+            if g.count > max {
+                return Err(bad(
+                    field("count"),
+                    format!("{} is more than {max}", g.count),
+                ));
+            }
+            for a in &g.args {
+                let flag = a.split('=').next().unwrap_or(a);
+                if MANAGED_FLAGS.contains(&flag) {
+                    return Err(bad(
+                        field("args"),
+                        format!("{a:?}: the supervisor passes {flag} itself"),
+                    ));
+                }
+            }
+            if g.enabled {
+                total += g.count;
+            }
+        }
+        if total as usize > MAX_CHILDREN {
+            return Err(bad(
+                "children",
+                format!("{total} processes in all; at most {MAX_CHILDREN}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The log directory as a path to use (`log_dir` under `state_dir` unless absolute).
+    pub fn log_dir_path(&self) -> PathBuf {
+        self.state_dir.join(&self.log_dir)
+    }
+
+    /// The supervisor's log file path.
+    pub fn log_file_path(&self) -> PathBuf {
+        self.log_dir_path().join(&self.log_file)
+    }
+
+    /// Every child to run, in start order: (kind, instance, binary, args).
+    pub fn child_specs(&self) -> Vec<(ProcessKind, u32, String, Vec<String>)> {
+        let mut out = Vec::new();
+        for kind in START_ORDER {
+            for g in self.children.iter().filter(|g| g.kind == kind && g.enabled) {
+                for i in 0..g.count {
+                    out.push((kind, i, g.binary.clone(), g.args.clone()));
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FILE: &str = include_str!("../../../config/default.toml");
+
+    #[test]
+    fn the_file_equals_the_embedded_defaults() {
+        assert_eq!(Config::from_toml_str(FILE).unwrap(), Config::default());
+        assert_eq!(Config::from_toml_str("").unwrap(), Config::default());
+        Config::default().validate().unwrap();
+    }
+
+    #[test]
+    fn every_field_of_the_file_is_read() {
+        // Change each value of the file and check the parsed config changes: no field is ignored.
+        let mut seen = 0;
+        for (i, line) in FILE.lines().enumerate() {
+            let Some((key, value)) = line.split_once(" = ") else {
+                continue;
+            };
+            if line.starts_with('#') {
+                continue;
+            }
+            let new = match value {
+                "true" => "false".to_string(),
+                "false" => "true".to_string(),
+                "[]" => "[\"--x\"]".to_string(),
+                "\"\"" => "\"/opt/x\"".to_string(),
+                v if v.starts_with('"') => format!("\"{}x\"", v.trim_matches('"')),
+                "2.0" => "3.0".to_string(),
+                v => format!("{}", v.parse::<u64>().unwrap() - 1),
+            };
+            let mut lines: Vec<String> = FILE.lines().map(String::from).collect();
+            lines[i] = format!("{key} = {new}");
+            let changed = Config::from_toml_str(&lines.join("\n"))
+                .unwrap_or_else(|e| panic!("line {}: {line}: {e}", i + 1));
+            assert_ne!(
+                changed,
+                Config::default(),
+                "line {} is ignored: {line}",
+                i + 1
+            );
+            seen += 1;
+        }
+        assert!(seen >= 25, "only {seen} fields found");
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let e = |t: &str| Config::from_toml_str(t).unwrap_err().what;
+        assert_eq!(e("prefix = \"a/b\""), "prefix");
+        assert_eq!(e("heartbeat_timeout_ms = 100"), "heartbeat_timeout_ms");
+        assert_eq!(
+            e("[restart]\nbackoff_multiplier = 0.5"),
+            "restart.backoff_multiplier"
+        );
+        assert_eq!(
+            e("[restart]\nbackoff_multiplier = nan"),
+            "restart.backoff_multiplier"
+        );
+        assert_eq!(e("[restart]\nlimit = 0"), "restart.limit");
+        assert_eq!(e("[children.adapter]\ncount = 2"), "children.adapter.count");
+        assert_eq!(
+            e("[children.simulator]\ncount = 17"),
+            "children.simulator.count"
+        );
+        assert_eq!(
+            e("[children.learner]\nargs = [\"--state=x\"]"),
+            "children.learner.args"
+        );
+        assert_eq!(
+            e("[children.learner]\nbinary = \"\""),
+            "children.learner.binary"
+        );
+        assert_eq!(e("[children.robot]\ncount = 1"), "[children.robot]");
+        assert!(e("colour = 1").starts_with("at byte"));
+        assert!(e("[children.learner]\ncolor = 1").starts_with("at byte"));
+    }
+
+    #[test]
+    fn specs_follow_the_start_order_and_skip_disabled_kinds() {
+        let c = Config::from_toml_str(
+            "[children.learner]\nenabled = false\n[children.simulator]\ncount = 3\nargs = [\"--worlds\", \"8\"]",
+        )
+        .unwrap();
+        let specs: Vec<_> = c.child_specs().into_iter().map(|s| (s.0, s.1)).collect();
+        assert_eq!(
+            specs,
+            vec![
+                (ProcessKind::Adapter, 0),
+                (ProcessKind::Simulator, 0),
+                (ProcessKind::Simulator, 1),
+                (ProcessKind::Simulator, 2),
+                (ProcessKind::Recognizer, 0),
+            ]
+        );
+        assert_eq!(c.child_specs()[1].3, vec!["--worlds", "8"]);
+        assert_eq!(
+            c.log_file_path(),
+            PathBuf::from("gdgr-state/logs/supervisor.log")
+        );
+        let abs = Config::from_toml_str("log_dir = \"/var/log/gdgr\"").unwrap();
+        assert_eq!(
+            abs.log_file_path(),
+            PathBuf::from("/var/log/gdgr/supervisor.log")
+        );
+    }
+}

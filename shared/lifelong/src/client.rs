@@ -1,0 +1,374 @@
+//! Drives one task through the running services: GoalsAdaptationPhase on `adapt`, the
+//! recognizer on `recognize`, the observed agent on `agent`, then follows `posterior/<task>`
+//! (and `feed/<task>` for the trajectory) until the final posterior.
+//!
+//! Every stage is retried: a service that crashes mid-request drops it (the client sees
+//! `NoResponse`), the supervisor restarts it, and the next attempt starts the task afresh under
+//! a new task id, so an acknowledged outcome is never overwritten by a half-done one.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use gdgr_msg::{
+    AdaptationReply, AgentKind, AgentRequest, Client, GrTask, GrTaskOptions, IpcError, Message,
+    ProcessState, RecognitionTask, RequestStatus, TaskAck,
+};
+use gdgr_service::Runtime;
+use serde::Serialize;
+
+use crate::config::{AgentConfig, AgentKindName, Timeouts};
+use crate::plan::PlannedTask;
+
+/// Pause between two tries of a request whose server is absent or restarting.
+const RETRY_PAUSE: Duration = Duration::from_millis(200);
+/// Task ids of one attempt of one task: `base + index * ATTEMPT_STRIDE + attempt`.
+pub const ATTEMPT_STRIDE: u64 = 16;
+
+/// What the adaptation worker decided for one goal.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DecisionRow {
+    pub kind: String,
+    pub refusal: Option<String>,
+    pub success_rate: f32,
+    pub episodes: u32,
+    pub mean_steps: f32,
+    pub millis: f64,
+    pub policy_id: u64,
+}
+
+/// One task's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskResult {
+    pub task: PlannedTask,
+    /// The id of the attempt that finished (or of the last attempt).
+    pub task_id: u64,
+    pub attempts: u32,
+    pub decisions: Vec<DecisionRow>,
+    /// Adaptation request to reply, seconds ("time to ready").
+    pub ready_secs: f64,
+    pub recognised: Option<usize>,
+    pub confidence: Option<f32>,
+    pub correct: bool,
+    /// Fraction of the received posteriors before the true goal stayed on top for good
+    /// (1.0 if it never settled there).
+    pub settled_fraction: Option<f64>,
+    /// Posteriors received: (step, probabilities).
+    pub history: Vec<(u64, Vec<f32>)>,
+    /// The observed positions, from the live feed.
+    pub trajectory: Vec<[f32; 2]>,
+    pub wall_secs: f64,
+    pub error: Option<String>,
+}
+
+/// The ports the job talks through.
+pub struct Services {
+    adapt: Client<GrTask, AdaptationReply>,
+    recognize: Client<RecognitionTask, TaskAck>,
+    agent: Client<AgentRequest, TaskAck>,
+}
+
+impl Services {
+    pub fn open(rt: &Runtime) -> anyhow::Result<Self> {
+        let ep = rt.endpoints();
+        Ok(Self {
+            adapt: ep.adapt_client().context("opening the adapt service")?,
+            recognize: ep
+                .recognize_client()
+                .context("opening the recognize service")?,
+            agent: ep.agent_client().context("opening the agent service")?,
+        })
+    }
+}
+
+/// Sends `req` until a valid response arrives or `timeout` passes, beating meanwhile.
+fn request<Req: Message, Resp: Message>(
+    rt: &mut Runtime,
+    client: &Client<Req, Resp>,
+    req: &Req,
+    what: &str,
+    timeout: Duration,
+) -> anyhow::Result<Resp> {
+    let deadline = Instant::now() + timeout;
+    let mut last_err: Option<String> = None;
+    while Instant::now() < deadline {
+        anyhow::ensure!(!rt.stop_requested(), "interrupted while waiting for {what}");
+        let pending = match client.send(req) {
+            Ok(p) => p,
+            Err(e) => {
+                last_err = Some(e.to_string());
+                std::thread::sleep(RETRY_PAUSE);
+                continue;
+            }
+        };
+        loop {
+            rt.beat(ProcessState::Busy);
+            anyhow::ensure!(!rt.stop_requested(), "interrupted while waiting for {what}");
+            match client.wait_response(&pending, Duration::from_millis(100)) {
+                Ok(Some(resp)) => return Ok(resp),
+                Ok(None) if Instant::now() < deadline => continue,
+                Ok(None) => break,
+                Err(IpcError::NoResponse { .. }) => {
+                    last_err = Some(format!("{what}: the server dropped the request"));
+                    std::thread::sleep(RETRY_PAUSE);
+                    break;
+                }
+                Err(e) => return Err(e).with_context(|| format!("waiting for {what}")),
+            }
+        }
+    }
+    anyhow::bail!(
+        "no answer to {what} within {:.0} s{}",
+        timeout.as_secs_f64(),
+        last_err
+            .map(|e| format!(" (last: {e})"))
+            .unwrap_or_default()
+    )
+}
+
+fn decision_rows(reply: &AdaptationReply) -> anyhow::Result<Vec<DecisionRow>> {
+    reply
+        .decisions()
+        .iter()
+        .map(|d| {
+            let refusal = d.refusal()?;
+            Ok(DecisionRow {
+                kind: format!("{:?}", d.kind()?),
+                refusal: (refusal != gdgr_msg::RefusalReason::None).then(|| format!("{refusal:?}")),
+                success_rate: d.success_rate,
+                episodes: d.episodes,
+                mean_steps: d.mean_steps,
+                millis: d.elapsed_micros as f64 / 1e3,
+                policy_id: d.policy_id,
+            })
+        })
+        .collect()
+}
+
+/// Fraction of `history` before the argmax became `truth` for good; 1.0 if it never did.
+pub fn settled_fraction(history: &[(u64, Vec<f32>)], truth: usize) -> Option<f64> {
+    if history.is_empty() {
+        return None;
+    }
+    let argmax = |p: &[f32]| {
+        let mut best = 0;
+        for (i, &v) in p.iter().enumerate() {
+            if v > p[best] {
+                best = i;
+            }
+        }
+        best
+    };
+    let last_wrong = history.iter().rposition(|(_, p)| argmax(p) != truth);
+    Some(match last_wrong {
+        None => 0.0,
+        Some(i) => (i + 1) as f64 / history.len() as f64,
+    })
+}
+
+/// Everything one task needs besides the task itself.
+pub struct TaskContext<'a> {
+    pub domain_hash: u64,
+    pub agent: &'a AgentConfig,
+    pub timeouts: &'a Timeouts,
+    pub seed: u64,
+    pub task_id_base: u64,
+}
+
+/// Runs one task, retrying up to `timeouts.attempts` times.
+pub fn run_task(
+    rt: &mut Runtime,
+    services: &Services,
+    task: &PlannedTask,
+    cx: &TaskContext<'_>,
+    on_event: &mut dyn FnMut(&str),
+) -> TaskResult {
+    let started = Instant::now();
+    let mut result = TaskResult {
+        task: task.clone(),
+        task_id: 0,
+        attempts: 0,
+        decisions: Vec::new(),
+        ready_secs: 0.0,
+        recognised: None,
+        confidence: None,
+        correct: false,
+        settled_fraction: None,
+        history: Vec::new(),
+        trajectory: Vec::new(),
+        wall_secs: 0.0,
+        error: None,
+    };
+    for attempt in 0..cx.timeouts.attempts {
+        let task_id = cx.task_id_base + task.index as u64 * ATTEMPT_STRIDE + attempt as u64;
+        result.task_id = task_id;
+        result.attempts = attempt + 1;
+        match attempt_task(rt, services, task, cx, task_id, &mut result, on_event) {
+            Ok(()) => {
+                result.error = None;
+                break;
+            }
+            Err(e) => {
+                let msg = format!("{e:#}");
+                tracing::warn!(task = %task.name, task_id, attempt, error = %msg, "task attempt failed");
+                on_event(&format!("attempt {} failed: {msg}", attempt + 1));
+                result.error = Some(msg);
+                if rt.stop_requested() {
+                    break;
+                }
+            }
+        }
+    }
+    result.wall_secs = started.elapsed().as_secs_f64();
+    result
+}
+
+fn attempt_task(
+    rt: &mut Runtime,
+    services: &Services,
+    task: &PlannedTask,
+    cx: &TaskContext<'_>,
+    task_id: u64,
+    result: &mut TaskResult,
+    on_event: &mut dyn FnMut(&str),
+) -> anyhow::Result<()> {
+    result.history.clear();
+    result.trajectory.clear();
+    result.recognised = None;
+    // GoalsAdaptationPhase.
+    let gr = GrTask::new(
+        task_id,
+        cx.domain_hash,
+        &task.goals,
+        GrTaskOptions::default(),
+    )?;
+    let t0 = Instant::now();
+    let reply = request(
+        rt,
+        &services.adapt,
+        &gr,
+        "adaptation",
+        Duration::from_secs_f64(cx.timeouts.adapt_secs),
+    )?;
+    result.ready_secs = t0.elapsed().as_secs_f64();
+    anyhow::ensure!(
+        reply.task_id == task_id && reply.decisions().len() == task.goals.len(),
+        "the adaptation reply is for task {} with {} goals, expected task {task_id} with {}",
+        reply.task_id,
+        reply.decisions().len(),
+        task.goals.len()
+    );
+    result.decisions = decision_rows(&reply)?;
+    on_event(&format!("ready in {:.3} s", result.ready_secs));
+
+    // The live path: subscribe first, then start the recognizer, then the agent.
+    let ep = rt.endpoints();
+    let posterior = ep.posterior_receiver(task_id)?;
+    let feed = ep.feed_receiver(task_id)?;
+    let policy_ids: Vec<u64> = reply.decisions().iter().map(|d| d.policy_id).collect();
+    let flags = if cx.agent.with_actions {
+        0
+    } else {
+        RecognitionTask::STATES_ONLY
+    };
+    let rtask = RecognitionTask::new(
+        task_id,
+        cx.domain_hash,
+        &task.goals,
+        &policy_ids,
+        Some(task.true_goal as u32),
+        (result.ready_secs * 1e6) as u64,
+        flags,
+    )?;
+    let timeout = Duration::from_secs(30);
+    let ack = request(
+        rt,
+        &services.recognize,
+        &rtask,
+        "the recognition task",
+        timeout,
+    )?;
+    anyhow::ensure!(
+        ack.status()? == RequestStatus::Accepted,
+        "the recognizer answered {:?} to task {task_id}",
+        ack.status()?
+    );
+    let kind = match cx.agent.kind {
+        AgentKindName::Expert => AgentKind::Expert,
+        AgentKindName::GcPolicy => AgentKind::GcPolicy,
+    };
+    let mut areq = AgentRequest::new(
+        task_id,
+        kind,
+        task.start,
+        task.goals[task.true_goal],
+        cx.agent.noise,
+        cx.seed ^ task_id,
+        cx.agent.max_steps,
+        cx.agent.rate_hz,
+    )?;
+    areq.observe_every = cx.agent.observe_every;
+    areq.with_actions = cx.agent.with_actions as u8;
+    let ack = request(rt, &services.agent, &areq, "the observed agent", timeout)?;
+    anyhow::ensure!(
+        ack.status()? == RequestStatus::Accepted,
+        "the simulator answered {:?} to the agent of task {task_id}",
+        ack.status()?
+    );
+    on_event(&format!("agent streaming {} steps", ack.n_steps));
+
+    // RecognitionInferencePhase, watched live.
+    let deadline = Instant::now() + Duration::from_secs_f64(cx.timeouts.trace_secs);
+    loop {
+        rt.beat(ProcessState::Busy);
+        anyhow::ensure!(!rt.stop_requested(), "interrupted");
+        while let Some(o) = feed.try_recv()? {
+            let s = o.payload().state;
+            result.trajectory.push([s[0], s[1]]);
+        }
+        if let Some(p) = posterior.recv_timeout(Duration::from_millis(50))? {
+            let p = *p.payload();
+            result.history.push((p.step, p.probabilities().to_vec()));
+            if p.is_final() {
+                while let Some(o) = feed.try_recv()? {
+                    let s = o.payload().state;
+                    result.trajectory.push([s[0], s[1]]);
+                }
+                let probs = p.probabilities();
+                result.recognised = Some(p.argmax as usize);
+                result.confidence = probs.get(p.argmax as usize).copied();
+                result.correct = p.argmax as usize == task.true_goal;
+                result.settled_fraction = settled_fraction(&result.history, task.true_goal);
+                return Ok(());
+            }
+        }
+        anyhow::ensure!(
+            Instant::now() < deadline,
+            "no final posterior for task {task_id} within {:.0} s ({} posteriors seen)",
+            cx.timeouts.trace_secs,
+            result.history.len()
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settled_fraction_finds_the_last_wrong_posterior() {
+        let h = |v: &[usize]| -> Vec<(u64, Vec<f32>)> {
+            v.iter()
+                .enumerate()
+                .map(|(t, &a)| {
+                    let mut p = vec![0.25f32; 3];
+                    p[a] = 0.5;
+                    (t as u64, p)
+                })
+                .collect()
+        };
+        assert_eq!(settled_fraction(&h(&[0, 1, 1, 1]), 1), Some(0.25));
+        assert_eq!(settled_fraction(&h(&[1, 1]), 1), Some(0.0));
+        assert_eq!(settled_fraction(&h(&[1, 0]), 1), Some(1.0));
+        assert_eq!(settled_fraction(&[], 1), None);
+    }
+}

@@ -1,0 +1,5 @@
+//! The simulator service binary, for the multi-process tests.
+
+fn main() -> std::process::ExitCode {
+    gdgr_simulator::main()
+}
