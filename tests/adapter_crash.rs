@@ -265,6 +265,12 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
         acked.len(),
         tasks.len()
     );
+    let gc_export = gdgr_store::export_dir(&state, 0);
+    ensure!(
+        gc_export.join("policy.json").exists() && gc_export.join("actor.bpk").exists(),
+        "the GC policy was not exported at {}",
+        gc_export.display()
+    );
     drop(store);
     let _ = std::fs::remove_dir_all(&state);
     Ok(())

@@ -86,6 +86,12 @@ fn to_wire(task: u64, obs: &[Observation], end: bool) -> Vec<Wire> {
         .collect()
 }
 
+impl Drop for Harness {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self._state);
+    }
+}
+
 struct Harness {
     _rec: ChildGuard,
     node: gdgr_msg::iceoryx2::prelude::Node<gdgr_msg::Ipc>,
@@ -103,6 +109,8 @@ impl Harness {
         let rec = ChildGuard::spawn(
             workspace_bin("gdgr-recognizer")?,
             &[
+                "--log",
+                "error",
                 "--prefix",
                 &prefix,
                 "--state",

@@ -38,9 +38,19 @@ pub struct ChildGuard {
 impl ChildGuard {
     /// Spawns `program args...` with stdout piped (stderr inherited, so its errors show up).
     pub fn spawn(program: impl AsRef<Path>, args: &[&str]) -> Result<Self> {
-        let program = program.as_ref();
-        let mut child = Command::new(program)
-            .args(args)
+        Self::spawn_cmd(Command::new(program.as_ref()).args(args), program.as_ref())
+    }
+
+    /// [`ChildGuard::spawn`] in the working directory `dir`.
+    pub fn spawn_in(dir: &Path, program: impl AsRef<Path>, args: &[&str]) -> Result<Self> {
+        Self::spawn_cmd(
+            Command::new(program.as_ref()).args(args).current_dir(dir),
+            program.as_ref(),
+        )
+    }
+
+    fn spawn_cmd(cmd: &mut Command, program: &Path) -> Result<Self> {
+        let mut child = cmd
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -287,4 +297,45 @@ pub fn task_outcome(task_id: u64) -> TaskOutcome {
 
 pub fn outcome_ack(outcome: &TaskOutcome) -> OutcomeAck {
     OutcomeAck::new(outcome.task_id, gdgr_msg::AckStatus::Stored)
+}
+
+/// The repository root.
+pub fn repo_root() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is inside the repository")
+        .to_path_buf()
+}
+
+/// Where cargo put the release binaries: target/release/deps/<test> -> target/release.
+pub fn release_dir() -> std::path::PathBuf {
+    let exe = std::env::current_exe().expect("test executable");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("the test executable lies in target/release/deps")
+        .to_path_buf()
+}
+
+/// A release binary of the workspace, built next to this test executable.
+/// `cargo test --release --workspace` builds them all; with `-p gdgr-tests` alone, build them
+/// first (`cargo build --release --workspace`).
+pub fn release_bin(name: &str) -> Result<std::path::PathBuf> {
+    let p = release_dir().join(name);
+    if !p.is_file() {
+        bail!(
+            "{} is missing: build the workspace first (cargo build --release --workspace)",
+            p.display()
+        );
+    }
+    Ok(p)
+}
+
+/// Sends `sig` to `pid` (a process this test started, directly or through a supervisor).
+pub fn send_signal(pid: u32, sig: i32) -> Result<()> {
+    // SAFETY: kill(2) has no memory effects in this process.
+    let r = unsafe { libc::kill(pid as libc::pid_t, sig) };
+    if r != 0 {
+        bail!("kill({pid}, {sig}): {}", std::io::Error::last_os_error());
+    }
+    Ok(())
 }

@@ -228,6 +228,8 @@ pub fn handle_adapt(
     let opts = options(&task.options, adapter);
     let t0 = Instant::now();
     let res = adapter.adapt(store, &goals, opts, &mut |_, _| {})?;
+    // The exports are a derived cache: rebuild any that went missing.
+    adapter.export(store, state, 0)?;
     for g in &res.goals {
         if g.policy_id != 0 && g.refusal.is_none() {
             adapter.export(store, state, g.policy_id)?;

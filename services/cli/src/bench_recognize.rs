@@ -13,8 +13,8 @@ use clap::Args;
 use gdgr_core::{Goal, Maze};
 use gdgr_msg::iceoryx2::prelude::LogLevel;
 use gdgr_msg::{
-    Endpoints, Observation as Wire, RecognitionTask, RequestStatus, ServiceNames, create_node,
-    set_iceoryx_log_level,
+    AckStatus, Endpoints, Observation as Wire, OutcomeAck, RecognitionTask, RequestStatus,
+    ServiceNames, create_node, set_iceoryx_log_level,
 };
 use gdgr_recognize::expert_trace;
 use gdgr_recognizer::{LiveTask, Models};
@@ -266,6 +266,12 @@ pub fn bench(a: &RecognizeBench) -> anyhow::Result<()> {
             "NOT met"
         }
     );
+    // play the store owner for the task's outcome, so the recognizer stops with nothing queued
+    let outcomes = ep.outcome_server()?;
+    if let Some(req) = outcomes.wait_request(Duration::from_secs(3))? {
+        let id = req.payload().task_id;
+        outcomes.respond(req, &OutcomeAck::new(id, AckStatus::Stored))?;
+    }
     drop(reaper);
     let _ = std::fs::remove_dir_all(&state);
     Ok(())

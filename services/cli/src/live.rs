@@ -156,15 +156,18 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
             .map_err(input)?;
         let client = ep.recognize_client()?;
         let pending = client.send(&t)?;
-        let ack = client
-            .wait_response(&pending, timeout)
-            .map_err(|e| anyhow::anyhow!("recognize: {e}"))?
-            .with_context(|| {
-                format!(
-                    "no recognizer answered on gdgr/{}/recognize within {timeout:?}: is gdgr-recognizer running with --prefix {}?",
-                    a.live.prefix, a.live.prefix
-                )
-            })?;
+        let nobody = || {
+            anyhow::anyhow!(
+                "no recognizer answered on gdgr/{}/recognize within {timeout:?}: is gdgr-recognizer running with --prefix {}?",
+                a.live.prefix,
+                a.live.prefix
+            )
+        };
+        let ack = match client.wait_response(&pending, timeout) {
+            Ok(Some(ack)) => ack,
+            Ok(None) | Err(gdgr_msg::IpcError::NoResponse { .. }) => return Err(nobody()),
+            Err(e) => return Err(anyhow::anyhow!("recognize: {e}")),
+        };
         match ack.status()? {
             RequestStatus::Accepted => eprintln!("task {task}: accepted by the recognizer"),
             RequestStatus::Duplicate => {

@@ -74,6 +74,54 @@ fn load_sequence(a: &RunArgs) -> anyhow::Result<TaskSequence> {
     }
 }
 
+/// The service binaries the supervisor starts, and their packages.
+const SERVICE_PACKAGES: [(&str, &str); 5] = [
+    ("gdgr-supervisor", "gdgr-supervisor"),
+    ("gdgr-simulator", "gdgr-simulator"),
+    ("gdgr-learner", "gdgr-learner"),
+    ("gdgr-adapter", "gdgr-adapter"),
+    ("gdgr-recognizer", "gdgr-recognizer"),
+];
+
+/// `cargo run -p gdgr-cli` builds only `gdgr`: when started through cargo (which sets $CARGO),
+/// build the services too, so the README's one command works on a fresh clone and never runs
+/// stale services. Outside cargo the binaries must be installed next to `gdgr`.
+fn ensure_service_binaries() -> anyhow::Result<()> {
+    let dir = system::bin_dir()?;
+    let missing: Vec<&str> = SERVICE_PACKAGES
+        .iter()
+        .map(|(bin, _)| *bin)
+        .filter(|b| !dir.join(b).is_file())
+        .collect();
+    let Some(cargo) = std::env::var_os("CARGO") else {
+        anyhow::ensure!(
+            missing.is_empty(),
+            "the service binaries {missing:?} are not in {}: build them (cargo build --release \
+             --workspace) or set GDGR_BIN_DIR",
+            dir.display()
+        );
+        return Ok(());
+    };
+    if std::env::var_os("GDGR_BIN_DIR").is_some() && missing.is_empty() {
+        return Ok(());
+    }
+    eprintln!("building the services (cargo build --release --bins -p gdgr-supervisor ...)");
+    let mut cmd = std::process::Command::new(cargo);
+    cmd.args(["build", "--release", "--bins"]);
+    for (_, pkg) in SERVICE_PACKAGES {
+        cmd.args(["-p", pkg]);
+    }
+    if std::env::var_os("CI").is_some() {
+        cmd.arg("--locked");
+    }
+    let st = cmd
+        .stdout(std::process::Stdio::null())
+        .status()
+        .context("running cargo build for the services")?;
+    anyhow::ensure!(st.success(), "building the services failed ({st})");
+    Ok(())
+}
+
 /// Does the store (not opened by anyone else) hold a GC policy?
 fn store_has_gc_policy(state: &std::path::Path) -> anyhow::Result<bool> {
     if !state.exists() {
@@ -160,6 +208,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
             (probe_prefix, None)
         }
         None => {
+            ensure_service_binaries()?;
             ensure_policy(&state, &seq.map)?;
             let prefix = a
                 .prefix

@@ -45,8 +45,11 @@ struct Args {
     service: ServiceArgs,
     /// Run folder: run.json, checkpoints, curve.csv, curve.svg, progress.json. Resumed from its
     /// newest checkpoint if it has one (then the settings below are those of the run).
+    /// Without it the learner is on standby: it beats and waits, training nothing. That is how
+    /// the deployment (config/default.toml) runs it while the store holds a GC policy; a training
+    /// run is started by `gdgr train`, which gives it a run folder.
     #[arg(long, value_name = "DIR")]
-    run: PathBuf,
+    run: Option<PathBuf>,
     /// Maze to train on (a new run).
     #[arg(long, default_value = "four_rooms")]
     map: String,
@@ -112,11 +115,11 @@ pub fn main() -> ExitCode {
     report_as("gdgr-learner", run(&args))
 }
 
-fn open_trainer(a: &Args) -> Result<Trainer> {
-    let has_checkpoint = list_checkpoints(&a.run.join("checkpoints")).is_ok_and(|c| !c.is_empty());
+fn open_trainer(a: &Args, run: &std::path::Path) -> Result<Trainer> {
+    let has_checkpoint = list_checkpoints(&run.join("checkpoints")).is_ok_and(|c| !c.is_empty());
     if has_checkpoint {
-        tracing::info!(run = %a.run.display(), "resuming from the newest checkpoint");
-        return Trainer::resume(&a.run).with_context(|| format!("resuming {}", a.run.display()));
+        tracing::info!(run = %run.display(), "resuming from the newest checkpoint");
+        return Trainer::resume(run).with_context(|| format!("resuming {}", run.display()));
     }
     let (cfg, maze, env) = training_setup(
         &a.learner_config,
@@ -133,8 +136,8 @@ fn open_trainer(a: &Args) -> Result<Trainer> {
     Trainer::new(cfg, maze, env, a.seed)
         .map_err(input)?
         .with_command(command)
-        .with_run_dir(&a.run)
-        .with_context(|| format!("creating the run folder {}", a.run.display()))
+        .with_run_dir(run)
+        .with_context(|| format!("creating the run folder {}", run.display()))
 }
 
 fn experience(t: &gdgr_msg::Transition) -> Experience {
@@ -185,6 +188,19 @@ fn write_progress(dir: &Path, p: &ProgressFile) -> Result<()> {
 /// Updates per loop slice: small enough to keep the heartbeat and the transitions drained.
 const SLICE_UPDATES: u64 = 25;
 
+/// No run folder: nothing to train. Beat until SIGINT/SIGTERM.
+fn standby(rt: &mut Runtime) -> Result<()> {
+    tracing::info!("standby: no --run folder, nothing to train; waiting for a stop");
+    println!("standby");
+    rt.beat_now(ProcessState::Ready);
+    while !rt.stop_requested() {
+        std::thread::sleep(gdgr_service::HEARTBEAT_PERIOD / 2);
+        rt.beat(ProcessState::Ready);
+    }
+    rt.beat_now(ProcessState::Stopping);
+    Ok(())
+}
+
 fn run(a: &Args) -> Result<()> {
     if !(0.0..=1.0).contains(&a.until_success) {
         return Err(input(format!(
@@ -193,7 +209,10 @@ fn run(a: &Args) -> Result<()> {
         )));
     }
     let mut rt = Runtime::start(ProcessKind::Learner, &a.service)?;
-    let mut trainer = open_trainer(a)?;
+    let Some(run_dir) = a.run.as_deref() else {
+        return standby(&mut rt);
+    };
+    let mut trainer = open_trainer(a, run_dir)?;
     let cfg = trainer.cfg.clone();
     let endpoints = rt.endpoints();
     let chunks_rx = endpoints.transitions_receiver()?;
@@ -307,7 +326,7 @@ fn run(a: &Args) -> Result<()> {
                     .map_err(|_| anyhow::anyhow!("the evaluation thread panicked"))?
                     .context("evaluating")?;
                 trainer.record_eval_report(p.updates, p.env_steps, r)?;
-                write_curve_svg(&a.run, trainer.curve())?;
+                write_curve_svg(run_dir, trainer.curve())?;
                 eval_updates = Some(p.updates);
                 tracing::info!(updates = p.updates, success = r.success_rate, "evaluated");
                 if a.until_success > 0.0 && r.success_rate >= a.until_success {
@@ -340,7 +359,7 @@ fn run(a: &Args) -> Result<()> {
             }
             let s = assembler.stats();
             write_progress(
-                &a.run,
+                run_dir,
                 &ProgressFile {
                     pid: std::process::id(),
                     state: "running",
@@ -369,13 +388,13 @@ fn run(a: &Args) -> Result<()> {
 
     rt.beat_now(ProcessState::Stopping);
     trainer.checkpoint().context("final checkpoint")?;
-    write_curve_svg(&a.run, trainer.curve())?;
+    write_curve_svg(run_dir, trainer.curve())?;
     if trainer.updates() != published && trainer.updates() > 0 {
         publish(&trainer, &mut published)?;
     }
     let s = assembler.stats();
     write_progress(
-        &a.run,
+        run_dir,
         &ProgressFile {
             pid: std::process::id(),
             state: if stopped { "stopped" } else { "done" },

@@ -145,7 +145,13 @@ impl Models {
                 None => parts.push((id, self.get(id)?, vec![i])),
             }
         }
+        let name = match parts.as_slice() {
+            [(GC_POLICY_ID, ..)] => "gc-policy",
+            [_] => "goal-policy",
+            _ => "gc-policy+goal-policies",
+        };
         Ok(TaskModel {
+            name,
             parts: parts.into_iter().map(|(_, m, idx)| (m, idx)).collect(),
             n_goals: policy_ids.len(),
             maze: self.maze.clone(),
@@ -156,6 +162,7 @@ impl Models {
 /// The goal models of one task as one [`GoalModel`]: goals sharing a policy are scored in one
 /// batched forward pass (a task on the GC policy alone: one pass for all its goals).
 pub struct TaskModel {
+    name: &'static str,
     parts: Vec<(Rc<PolicyGoalModel>, Vec<usize>)>,
     n_goals: usize,
     maze: Maze,
@@ -231,11 +238,7 @@ impl GoalModel for TaskModel {
     }
 
     fn name(&self) -> &str {
-        if self.parts.len() == 1 {
-            "gc-policy"
-        } else {
-            "gc-policy+goal-policies"
-        }
+        self.name
     }
 
     fn maze(&self) -> Option<&Maze> {

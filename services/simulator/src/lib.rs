@@ -12,8 +12,14 @@
 //!   that died with a full buffer) is logged and counted, and the worker carries on;
 //! * pace itself to at most `--max-steps-per-sec` env steps per second (0: no limit).
 //!
+//! Beside it, on its own thread and node, the observed agent ([`agent`]): the worker with
+//! `--instance 0` serves `agent` requests, simulating the requested agent and streaming its trace
+//! onto `feed/<task>`.
+//!
 //! Stdout: `ready worker=W worlds=N layout=L` once the ports are open, then a `stats ...` line
 //! about every 2 s (chunks sent, send failures, policy version, env steps, episodes, successes).
+
+pub mod agent;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -68,6 +74,20 @@ struct Args {
     /// At most this many env steps per second over all worlds (0: no limit).
     #[arg(long, default_value_t = 4000)]
     max_steps_per_sec: u64,
+    /// Serve observed agents on `agent` (expert or GC policy, streamed onto `feed/<task>`):
+    /// `auto` = only the worker with --instance 0.
+    #[arg(long, value_enum, default_value_t = AgentMode::Auto)]
+    agent: AgentMode,
+    /// The GC policy a GC-policy agent acts with.
+    #[arg(long, default_value = "policies/four_rooms", value_name = "DIR")]
+    agent_policy: PathBuf,
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+enum AgentMode {
+    Auto,
+    On,
+    Off,
 }
 
 /// The binary's entry point (also run by the multi-process tests' helper binaries).
@@ -272,6 +292,23 @@ fn run(a: &Args) -> Result<()> {
         },
     )
     .map_err(input)?;
+    let serve_agents = match a.agent {
+        AgentMode::On => true,
+        AgentMode::Off => false,
+        AgentMode::Auto => worker == 0,
+    };
+    let _agent_thread = if serve_agents {
+        Some(
+            agent::spawn(
+                a.service.prefix.clone(),
+                maze.clone(),
+                vec![a.agent_policy.clone()],
+            )
+            .context("starting the agent thread")?,
+        )
+    } else {
+        None
+    };
     let endpoints = rt.endpoints();
     let chunks_tx = endpoints.transitions_sender()?;
     let weights_rx = endpoints.weights_receiver()?;

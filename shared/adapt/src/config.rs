@@ -40,15 +40,16 @@ impl Default for AdaptConfig {
     }
 }
 
+/// A config file: its `[adapt]` table; other tables (other processes' settings, as in a shared
+/// `config/default.toml`) are ignored.
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct File {
     #[serde(default)]
     adapt: AdaptConfig,
 }
 
 impl AdaptConfig {
-    /// The `[adapt]` table of a TOML text (other tables are not allowed in it).
+    /// The `[adapt]` table of a TOML text (missing: the defaults; unknown fields in it refused).
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
         let f: File = toml::from_str(text).map_err(|e| AdaptError::Config {
             origin: origin.to_string(),
@@ -109,6 +110,8 @@ mod tests {
     fn embedded_file_matches_the_code_defaults() {
         assert_eq!(AdaptConfig::load(None).unwrap(), AdaptConfig::default());
         assert!(AdaptConfig::from_toml("[adapt]\nbogus = 1\n", "t").is_err());
+        let other = AdaptConfig::from_toml("[learner]\nx = 1\n[adapt]\nseed = 3\n", "t").unwrap();
+        assert_eq!(other.seed, 3);
         assert!(AdaptConfig::from_toml("[adapt]\nsuccess_threshold = 1.5\n", "t").is_err());
     }
 }

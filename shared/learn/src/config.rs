@@ -265,7 +265,7 @@ impl LearnerConfig {
         if !(self.init_alpha > 0.0) {
             return bad("init_alpha", "must be positive");
         }
-        if !(self.max_update_ratio > 0.0 && self.max_update_ratio.is_finite()) {
+        if !self.max_update_ratio.is_finite() || self.max_update_ratio <= 0.0 {
             return bad("max_update_ratio", "must be positive");
         }
         if self.weights_every == 0 {

@@ -298,7 +298,7 @@ impl EpisodeAssembler {
                 });
             }
         }
-        if self.calls % 64 == 0 {
+        if self.calls.is_multiple_of(64) {
             let (now, stale) = (self.calls, self.stale_after);
             let mut dropped = 0;
             self.staged.retain(|_, s| {

@@ -485,20 +485,20 @@ impl Trainer {
         observer: &mut dyn FnMut(&Progress),
     ) -> Result<()> {
         let u = self.sac.updates + 1;
-        self.update_once(u % 100 == 0);
-        if u % 100 == 0 {
+        self.update_once(u.is_multiple_of(100));
+        if u.is_multiple_of(100) {
             observer(&self.progress(Event::Tick, target, t0, u0, wall0));
         }
         if !scheduled {
             return Ok(());
         }
-        if self.cfg.eval_every > 0 && u % self.cfg.eval_every == 0 {
+        if self.cfg.eval_every > 0 && u.is_multiple_of(self.cfg.eval_every) {
             self.wall_secs = wall0 + t0.elapsed().as_secs_f64();
             self.record_eval()?;
             observer(&self.progress(Event::Evaluated, target, t0, u0, wall0));
         }
         if self.cfg.checkpoint_every > 0
-            && u % self.cfg.checkpoint_every == 0
+            && u.is_multiple_of(self.cfg.checkpoint_every)
             && self.run_dir.is_some()
         {
             self.wall_secs = wall0 + t0.elapsed().as_secs_f64();

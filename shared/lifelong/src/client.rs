@@ -315,6 +315,8 @@ fn attempt_task(
         ack.status()?
     );
     on_event(&format!("agent streaming {} steps", ack.n_steps));
+    // The last observation is the state after the last step, at step index n_steps.
+    let last_step = ack.n_steps;
 
     // RecognitionInferencePhase, watched live.
     let deadline = Instant::now() + Duration::from_secs_f64(cx.timeouts.trace_secs);
@@ -329,6 +331,11 @@ fn attempt_task(
             let p = *p.payload();
             result.history.push((p.step, p.probabilities().to_vec()));
             if p.is_final() {
+                anyhow::ensure!(
+                    p.step >= last_step,
+                    "the trace of task {task_id} was cut short: the final posterior is at step {} of {last_step} (a service restarted mid-trace)",
+                    p.step
+                );
                 while let Some(o) = feed.try_recv()? {
                     let s = o.payload().state;
                     result.trajectory.push([s[0], s[1]]);
