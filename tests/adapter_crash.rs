@@ -5,7 +5,6 @@
 //! half-written one. Also: unknown domains and unknown task ids are refused, a repeated outcome
 //! is `Duplicate`, SIGTERM stops the owner cleanly (exit 0).
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
@@ -18,12 +17,8 @@ use gdgr_tests::*;
 
 const T: Duration = Duration::from_secs(60);
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 fn spawn_adapter(prefix: &str, state: &str) -> Result<ChildGuard> {
-    let policy = root().join("policies/four_rooms");
+    let policy = repo_root().join("policies/four_rooms");
     ChildGuard::spawn(
         env!("CARGO_BIN_EXE_test-adapter"),
         &[
@@ -37,13 +32,6 @@ fn spawn_adapter(prefix: &str, state: &str) -> Result<ChildGuard> {
             "warn",
         ],
     )
-}
-
-fn signal(pid: u32, sig: i32) {
-    // SAFETY: sending a signal to our own child process.
-    unsafe {
-        libc::kill(pid as i32, sig);
-    }
 }
 
 /// xorshift, seeded from the clock: kill times differ from run to run (printed for replay).
@@ -140,7 +128,7 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
                 && let Some(s) = started
                 && s.elapsed() >= killer_after
             {
-                signal(pid, libc::SIGKILL);
+                send_signal(pid, libc::SIGKILL)?;
                 break;
             }
             let id = next_task;
@@ -212,7 +200,7 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
             ensure!(a.status()? == AckStatus::Duplicate, "{a:?}");
             let a = call(&out, &outcome(999_999), Duration::from_secs(2), T)?.context("no ack")?;
             ensure!(a.status()? == AckStatus::Rejected, "{a:?}");
-            signal(pid, libc::SIGTERM);
+            send_signal(pid, libc::SIGTERM)?;
             let status = child.wait_exit(Duration::from_secs(30))?;
             ensure!(
                 status.success(),

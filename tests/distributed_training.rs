@@ -42,7 +42,7 @@ fn sets(extra: &[&str]) -> Vec<String> {
 }
 
 fn config_file() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/learner.toml")
+    repo_root().join("config/learner.toml")
 }
 
 fn run_dir(prefix: &str) -> PathBuf {
@@ -99,14 +99,6 @@ fn spawn_simulator(prefix: &str, run: &Path, instance: u32) -> Result<ChildGuard
     sim.expect_line("ready", Duration::from_secs(60))
         .context("simulator did not start")?;
     Ok(sim)
-}
-
-fn sigterm(pid: u32) -> Result<()> {
-    let s = std::process::Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
-        .status()?;
-    ensure!(s.success(), "kill -TERM {pid} failed");
-    Ok(())
 }
 
 /// The success rates of `curve.csv`, in order.
@@ -264,7 +256,7 @@ fn simulator_survives_a_killed_learner() -> Result<()> {
         killed_at.elapsed().as_secs_f64()
     );
 
-    sigterm(learner2.id())?;
+    send_signal(learner2.id(), libc::SIGTERM)?;
     let done = learner2
         .expect_line("done", Duration::from_secs(60))
         .context("second learner did not stop on SIGTERM")?;
@@ -279,7 +271,7 @@ fn simulator_survives_a_killed_learner() -> Result<()> {
         Trainer::resume(&run)?.updates() == final_updates,
         "no final checkpoint"
     );
-    sigterm(sim.id())?;
+    send_signal(sim.id(), libc::SIGTERM)?;
     let status = sim.wait_exit(Duration::from_secs(30))?;
     ensure!(
         status.success(),

@@ -8,7 +8,7 @@
 //! The binaries are those of `cargo build --release` (or `cargo test --release --workspace`),
 //! found next to this test's executable.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -24,7 +24,7 @@ use gdgr_recognize::{
     Observation, RecognitionResult, RecognizerConfig, expert_trace, gr_libs_tasks,
     recognise_in_maze, trace::sorted_random_subset, write_observations_csv,
 };
-use gdgr_tests::{ChildGuard, unique_prefix};
+use gdgr_tests::{ChildGuard, release_bin, repo_root, unique_prefix};
 use rand::SeedableRng;
 
 /// Upper bound on any single wait.
@@ -32,34 +32,13 @@ const T: Duration = Duration::from_secs(20);
 /// The recognizer's idle timeout in these tests, seconds.
 const IDLE_SECS: u64 = 2;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// A binary of the workspace, built next to this test executable (target/release/).
-fn workspace_bin(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe()?;
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .context("test executable has no target dir")?;
-    let p = dir.join(name);
-    ensure!(
-        p.is_file(),
-        "{} is missing: build it first (cargo build --release -p {})",
-        p.display(),
-        if name == "gdgr" { "gdgr-cli" } else { name }
-    );
-    Ok(p)
-}
-
 fn offline(
     maze: &Maze,
     goals: &[Goal],
     obs: &[Observation],
     truth: usize,
 ) -> Result<RecognitionResult> {
-    let dir = root().join("policies/four_rooms");
+    let dir = repo_root().join("policies/four_rooms");
     let (policy, meta) = Policy::load(&dir)?;
     let model = PolicyGoalModel::new(policy, &meta, maze.clone());
     Ok(recognise_in_maze(
@@ -105,9 +84,9 @@ impl Harness {
         let prefix = unique_prefix(tag);
         let state = std::env::temp_dir().join(format!("gdgr-state-{prefix}"));
         std::fs::create_dir_all(&state)?;
-        let policy = root().join("policies/four_rooms");
+        let policy = repo_root().join("policies/four_rooms");
         let rec = ChildGuard::spawn(
-            workspace_bin("gdgr-recognizer")?,
+            release_bin("gdgr-recognizer")?,
             &[
                 "--log",
                 "error",
@@ -289,8 +268,8 @@ fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()>
                 .iter()
                 .map(|c| format!("{}x{}", c.x, c.y))
                 .collect();
-            let out = Command::new(workspace_bin("gdgr")?)
-                .current_dir(root())
+            let out = Command::new(release_bin("gdgr")?)
+                .current_dir(repo_root())
                 .args([
                     "recognize",
                     "--json",

@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail, ensure};
-use gdgr_tests::{ChildGuard, unique_prefix};
+use anyhow::{Context, Result, bail};
+use gdgr_tests::{ChildGuard, release_bin, release_dir, repo_root, send_signal, unique_prefix};
 use serde_json::Value;
 
 const HEARTBEAT_TIMEOUT_MS: u64 = 1500;
@@ -20,32 +20,6 @@ const BACKOFF_MS: u64 = 300;
 const DRAIN_MS: u64 = 3000;
 /// Upper bound on any wait for the system to reach a state.
 const T: Duration = Duration::from_secs(20);
-
-fn release_dir() -> PathBuf {
-    // target/release/deps/<this test> -> target/release
-    let exe = std::env::current_exe().expect("test executable");
-    exe.parent()
-        .and_then(Path::parent)
-        .expect("target dir")
-        .to_path_buf()
-}
-
-fn release_bin(name: &str) -> Result<PathBuf> {
-    let p = release_dir().join(name);
-    ensure!(
-        p.is_file(),
-        "{} missing: run `cargo build --release -p gdgr-supervisor -p gdgr-cli` first",
-        p.display()
-    );
-    Ok(p)
-}
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
 
 struct Deployment {
     prefix: String,
@@ -94,7 +68,7 @@ impl Deployment {
         let dir = std::env::temp_dir().join(format!("gdgr-sup-{prefix}"));
         std::fs::create_dir_all(dir.join("marks"))?;
         std::fs::write(dir.join("config.toml"), Self::config(&prefix, &dir, extra))?;
-        let up = repo().join("deploy/gdgr-up");
+        let up = repo_root().join("deploy/gdgr-up");
         let sup = ChildGuard::spawn(
             &up,
             &[
@@ -171,12 +145,11 @@ impl Deployment {
 impl Drop for Deployment {
     fn drop(&mut self) {
         if let Some(sup) = self.sup.take() {
-            // SAFETY: plain syscalls on our own child.
-            unsafe { libc::kill(sup.id() as i32, libc::SIGTERM) };
+            let _ = send_signal(sup.id(), libc::SIGTERM);
             let _ = sup.wait_exit(Duration::from_secs(10));
         }
         for pid in self.all_started_pids() {
-            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+            let _ = send_signal(pid, libc::SIGKILL);
         }
         let _ = std::fs::remove_dir_all(&self.dir);
     }
@@ -184,8 +157,7 @@ impl Drop for Deployment {
 
 fn alive(pid: u32) -> bool {
     // kill(pid, 0) also succeeds on zombies; a reaped child is gone.
-    // SAFETY: plain syscall.
-    let exists = unsafe { libc::kill(pid as i32, 0) } == 0;
+    let exists = send_signal(pid, 0).is_ok();
     let zombie = std::fs::read_to_string(format!("/proc/{pid}/stat"))
         .is_ok_and(|s| s.split(") ").nth(1).is_some_and(|r| r.starts_with('Z')));
     exists && !zombie
@@ -240,7 +212,7 @@ fn a_killed_child_is_restarted_with_backoff() -> Result<()> {
     let children = d.wait_status("all five up", all_up)?;
     let old = find(&children, "learner", 0)["pid"].as_u64().unwrap();
     let t0 = Instant::now();
-    unsafe { libc::kill(old as i32, libc::SIGKILL) };
+    send_signal(u32::try_from(old)?, libc::SIGKILL)?;
     let children = d.wait_status("learner restarted", |c| {
         let l = find(c, "learner", 0);
         l["restarts"] == 1 && l["health"] == "up" && l["pid"].as_u64() != Some(old)
@@ -329,7 +301,7 @@ fn sigterm_drains_in_order_and_kills_stragglers() -> Result<()> {
     assert_eq!(pids.len(), 5);
     let sup = d.sup.take().unwrap();
     let t0 = Instant::now();
-    unsafe { libc::kill(sup.id() as i32, libc::SIGTERM) };
+    send_signal(sup.id(), libc::SIGTERM)?;
     let status = sup.wait_exit(Duration::from_millis(DRAIN_MS) + Duration::from_secs(5))?;
     let took = t0.elapsed();
     eprintln!("SIGTERM to supervisor exit (one straggler): {took:?}");
@@ -383,7 +355,7 @@ fn a_second_supervisor_on_the_same_prefix_is_refused() -> Result<()> {
     assert_eq!(out.status.code(), Some(1), "stderr: {err}");
     assert!(err.contains("already supervised"), "stderr: {err}");
     // And through gdgr-up with the same pid file too.
-    let out = Command::new(repo().join("deploy/gdgr-up"))
+    let out = Command::new(repo_root().join("deploy/gdgr-up"))
         .args(["-c", d.dir.join("config.toml").to_str().unwrap()])
         .args(["--pid-file", d.dir.join("sup.pid").to_str().unwrap()])
         .stdin(Stdio::null())
@@ -408,7 +380,7 @@ fn detached_start_and_gdgr_down() -> Result<()> {
         Deployment::config(&prefix, &dir, &no_extra),
     )?;
     let pid_file = dir.join("sup.pid");
-    let up = Command::new(repo().join("deploy/gdgr-up"))
+    let up = Command::new(repo_root().join("deploy/gdgr-up"))
         .args(["-c", dir.join("config.toml").to_str().unwrap(), "--detach"])
         .args(["--pid-file", pid_file.to_str().unwrap()])
         .stdin(Stdio::null())
@@ -426,7 +398,7 @@ fn detached_start_and_gdgr_down() -> Result<()> {
     };
     d.wait_status("all five up", all_up)?;
     let pid: u32 = std::fs::read_to_string(&pid_file)?.trim().parse()?;
-    let down = Command::new(repo().join("deploy/gdgr-down"))
+    let down = Command::new(repo_root().join("deploy/gdgr-down"))
         .args(["--pid-file", pid_file.to_str().unwrap(), "--timeout", "15"])
         .output()?;
     assert_eq!(
@@ -441,7 +413,7 @@ fn detached_start_and_gdgr_down() -> Result<()> {
         assert!(!alive(p), "child {p} still alive");
     }
     // Stopping again: nothing to stop.
-    let again = Command::new(repo().join("deploy/gdgr-down"))
+    let again = Command::new(repo_root().join("deploy/gdgr-down"))
         .args(["--pid-file", pid_file.to_str().unwrap()])
         .output()?;
     assert_eq!(again.status.code(), Some(1));

@@ -360,8 +360,16 @@ fn run(args: &Args) -> anyhow::Result<()> {
     publish(&adapter);
     let mut last_summary = Instant::now();
     rt.beat_now(ProcessState::Ready);
+    // A new reader (`gdgr status`) gets the last summary from the publisher's history only once
+    // the publisher notices it: look for readers on every turn, busy or not.
+    let greet_readers = || {
+        if let Err(e) = summary_tx.update_connections() {
+            tracing::debug!(error = %e, "store summary readers not updated");
+        }
+    };
     while !rt.stop_requested() {
         rt.beat(ProcessState::Ready);
+        greet_readers();
         // A signal interrupts the wait: the loop condition then ends the service cleanly.
         let next = match adapt.wait_request(POLL) {
             Ok(r) => r,
@@ -376,6 +384,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 let h = s.spawn(|| handle_adapt(&store, &mut adapter, &state, &task));
                 while !h.is_finished() {
                     rt.beat(ProcessState::Busy);
+                    greet_readers();
                     std::thread::sleep(Duration::from_millis(20));
                 }
                 h.join()

@@ -4,30 +4,19 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use clap::Args;
-use gdgr_adapt::{
-    AdaptConfig, Adapter, GoalOutcome, TaskOptions, parse_cell_list, parse_goal_list,
-};
+use clap::{ArgGroup, Args};
+use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
 use gdgr_core::{Goal, Maze};
 use gdgr_store::{Store, StoreError};
 
 use crate::exit::input;
+use crate::goals::{Check, GoalArgs};
 
 #[derive(Args, Debug)]
+#[command(group(ArgGroup::new("goal_list").args(["goals", "goal_cells"]).required(true)))]
 pub struct AdaptArgs {
-    /// Maze of the task (must be the GC policy's).
-    #[arg(long, default_value = "four_rooms")]
-    pub map: String,
-    /// Goals in world metres, "x,y;x,y;...".
-    #[arg(
-        long,
-        conflicts_with = "goal_cells",
-        required_unless_present = "goal_cells"
-    )]
-    pub goals: Option<String>,
-    /// Goals as gr_envs cells (column x row), "4x4,7x3".
-    #[arg(long)]
-    pub goal_cells: Option<String>,
+    #[command(flatten)]
+    pub task: GoalArgs,
     /// Store folder (default: $GDGR_STATE, else ./gdgr-state).
     #[arg(long)]
     pub state: Option<PathBuf>,
@@ -57,14 +46,6 @@ fn load_cfg(p: Option<&std::path::Path>) -> anyhow::Result<AdaptConfig> {
     AdaptConfig::load(p.as_deref()).map_err(input)
 }
 
-fn parse(args: &AdaptArgs, maze: &Maze) -> anyhow::Result<Vec<Goal>> {
-    match (&args.goals, &args.goal_cells) {
-        (Some(g), _) => parse_goal_list(g).map_err(input),
-        (None, Some(c)) => parse_cell_list(c, maze).map_err(input),
-        (None, None) => Err(input("give --goals \"x,y;x,y\" or --goal-cells 4x4,7x3")),
-    }
-}
-
 fn print_table(goals: &[GoalOutcome]) {
     println!(
         "{:>3}  {:>15}  {:<10}  {:>7}  {:>8}  {:>9}  {:>8}  note",
@@ -89,8 +70,8 @@ fn print_table(goals: &[GoalOutcome]) {
 }
 
 pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
-    let maze = Maze::load(&args.map).map_err(input)?;
-    let goals = parse(args, &maze)?;
+    let maze = args.task.maze()?;
+    let goals = args.task.resolve(&maze, Check::Syntax)?;
     let cfg = load_cfg(args.config.as_deref())?;
     let dir = gdgr_store::state_dir(args.state.as_deref());
     let store = match Store::open(&dir) {
@@ -341,7 +322,7 @@ pub fn bench(b: &AdaptBench) -> anyhow::Result<()> {
         median(hits) * 1e3
     );
     // one fine-tune
-    let goal = parse_goal_list(&b.weak_goal).map_err(input)?;
+    let goal = gdgr_core::parse_points(&b.weak_goal).map_err(input)?;
     let d = tmp("ft");
     let _ = std::fs::remove_dir_all(&d);
     let store = Store::open(&d)?;

@@ -21,6 +21,9 @@ pub enum BenchCommand {
     /// Per-observation recognition latency for 10 goals: in process and end to end over iceoryx2
     /// through a real gdgr-recognizer (feed published -> posterior received), p50 and p99.
     Recognize(crate::bench_recognize::RecognizeBench),
+    /// SAC+HER updates per second at the paper's sizes, ours against stable-baselines3 in the
+    /// same run (alternating), with FLOP efficiency.
+    Train(crate::bench_train::TrainBench),
 }
 
 #[derive(Args, Debug)]
@@ -57,6 +60,7 @@ pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Sim(b) => sim(&b),
         BenchCommand::Adapt(b) => crate::adapt::bench(&b),
         BenchCommand::Recognize(b) => crate::bench_recognize::bench(&b),
+        BenchCommand::Train(b) => crate::bench_train::bench(&b),
     }
 }
 

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use gdgr_core::{EnvConfig, Maze};
+use gdgr_core::EnvConfig;
 use gdgr_msg::iceoryx2::prelude::{LogLevel, Node};
 use gdgr_msg::{
     Endpoints, Ipc, Observation as Wire, Posterior, RecognitionTask, RequestStatus, ServiceNames,
@@ -18,6 +18,7 @@ use gdgr_recognize::read_observations_csv;
 use gdgr_service::DEFAULT_PREFIX;
 
 use crate::exit::input;
+use crate::goals::{Check, GoalArgs};
 
 /// How long `feed` waits for the recognizer to take the first observation before streaming on.
 const HANDSHAKE: Duration = Duration::from_secs(2);
@@ -48,15 +49,9 @@ pub struct FeedArgs {
     /// Observations per second (default: as fast as the recognizer takes them).
     #[arg(long)]
     pub rate: Option<f64>,
-    /// Also start the task on the recognizer first, with these goals in world metres "x,y;x,y".
-    #[arg(long, conflicts_with = "goal_cells")]
-    pub goals: Option<String>,
-    /// Also start the task first, with these goals as gr_envs cells "4x4,7x3".
-    #[arg(long)]
-    pub goal_cells: Option<String>,
-    /// Maze of the task (with --goals / --goal-cells).
-    #[arg(long, default_value = "four_rooms")]
-    pub map: String,
+    // with --goals or --goal-cells: start the task on the recognizer first
+    #[command(flatten)]
+    pub task: GoalArgs,
     /// Send observations without their actions (and ask the recognizer for a states-only task).
     #[arg(long)]
     pub states_only: bool,
@@ -141,10 +136,9 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
     let ep = Endpoints::new(&node, &names);
     let task = a.live.task;
 
-    if a.goals.is_some() || a.goal_cells.is_some() {
-        let maze = Maze::load(&a.map).map_err(input)?;
-        let goals =
-            crate::recognize::goals_from(&maze, a.goals.as_deref(), a.goal_cells.as_deref())?;
+    if a.task.given() {
+        let maze = a.task.maze()?;
+        let goals = a.task.resolve(&maze, Check::Recognition)?;
         let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
         let hash = gdgr_core::dynamics_hash(&maze, &EnvConfig::default());
         let flags = if a.states_only {

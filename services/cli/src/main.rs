@@ -6,8 +6,10 @@
 mod adapt;
 mod bench;
 mod bench_recognize;
+mod bench_train;
 mod eval;
 mod figure3;
+mod goals;
 mod live;
 mod recognize;
 mod run;

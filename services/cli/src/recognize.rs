@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, ValueEnum};
+use clap::{ArgGroup, Args, ValueEnum};
 use gdgr_core::{EnvConfig, Goal, GoalMode, Maze};
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_recognize::{
@@ -11,23 +11,15 @@ use gdgr_recognize::{
 };
 
 use crate::exit::input;
+use crate::goals::{Check, GoalArgs};
 use crate::train::SHIPPED_POLICY_DIR;
 
 #[derive(Args, Debug)]
+#[command(group(ArgGroup::new("goal_list").args(["goals", "goal_cells"]).required(true)))]
 pub struct RecognizeArgs {
-    /// Maze the observations were recorded in.
-    #[arg(long, default_value = "four_rooms")]
-    pub map: String,
-    /// Candidate goals in world metres, "x,y;x,y;...".
-    #[arg(
-        long,
-        conflicts_with = "goal_cells",
-        required_unless_present = "goal_cells"
-    )]
-    pub goals: Option<String>,
-    /// Candidate goals as gr_envs cells (column x, row y), "4x4,7x3,...".
-    #[arg(long)]
-    pub goal_cells: Option<String>,
+    // the maze the observations were recorded in, and the candidate goals
+    #[command(flatten)]
+    pub task: GoalArgs,
     /// CSV with a header: `t` (optional step index; gaps allowed), `x,y,vx,vy` (state), `ax,ay`
     /// (action, optional), world metres in the Gymnasium-Robotics PointMaze frame.
     #[arg(long)]
@@ -52,33 +44,6 @@ pub enum ModelKind {
     Policy,
     /// The expert controller (path planner + PD) with Gaussian noise: the true model of expert traces.
     Expert,
-}
-
-pub fn goals_from(
-    maze: &Maze,
-    goals: Option<&str>,
-    cells: Option<&str>,
-) -> anyhow::Result<Vec<Goal>> {
-    let g = match (goals, cells) {
-        (Some(g), None) => {
-            gdgr_core::parse_goals(g, maze).map_err(|e| input(format!("--goals: {e}")))?
-        }
-        (None, Some(c)) => {
-            gdgr_core::parse_goal_cells(c, maze).map_err(|e| input(format!("--goal-cells: {e}")))?
-        }
-        _ => {
-            return Err(input(
-                "give the candidate goals with either --goals or --goal-cells",
-            ));
-        }
-    };
-    if g.len() < 2 {
-        return Err(input(format!(
-            "recognition needs at least 2 candidate goals, got {}",
-            g.len()
-        )));
-    }
-    Ok(g)
 }
 
 /// Builds the chosen model for `goals` in `maze`.
@@ -115,8 +80,8 @@ pub fn build_model(
 }
 
 pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
-    let maze = Maze::load(&a.map).map_err(input)?;
-    let goals = goals_from(&maze, a.goals.as_deref(), a.goal_cells.as_deref())?;
+    let maze = a.task.maze()?;
+    let goals = a.task.resolve(&maze, Check::Recognition)?;
     let obs = read_observations_csv(&a.observations).map_err(input)?;
     let model = build_model(a.model, &maze, &goals, &a.policy, a.expert_noise)?;
     // the live recognizer's settings for the policy (same answer as the live path)

@@ -89,21 +89,7 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         eprintln!("resuming {} from its newest checkpoint", a.out.display());
         Trainer::resume(&a.out).with_context(|| format!("resuming {}", a.out.display()))?
     } else {
-        let cfg = if a.config.is_file() {
-            LearnerConfig::load(&a.config, &a.preset).map_err(input)?
-        } else {
-            LearnerConfig::preset(&a.preset).map_err(input)?
-        };
-        let cfg = cfg.with_overrides(&a.sets).map_err(input)?;
-        let maze = Maze::load(&a.map).map_err(input)?;
-        let mut env = EnvConfig::default();
-        if let Some(g) = &a.goal {
-            let goals = gdgr_core::parse_goals(g, &maze).map_err(input)?;
-            let [goal] = goals.as_slice() else {
-                return Err(input("--goal takes one goal \"x,y\""));
-            };
-            env.goal = GoalMode::Fixed(goal.0);
-        }
+        let (cfg, maze, env) = training_setup(a)?;
         let command = std::env::args().collect::<Vec<_>>().join(" ");
         Trainer::new(cfg, maze, env, a.seed)?
             .with_command(command)
@@ -111,9 +97,31 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
     };
     run_with_bar(&mut trainer, a.updates, a.until_success)?;
     trainer.checkpoint()?;
-    write_curve_svg(&a.out, trainer.curve())?;
+    let curve = trainer.curve().iter();
+    gdgr_plot::learning_curve_svg(
+        &a.out.join("curve.svg"),
+        curve.map(|c| (c.updates, c.success_rate)),
+    )?;
+    summary_and_export(a, &trainer, "")
+}
+
+/// The settings of a new run from the command line (bad ones are bad input).
+fn training_setup(a: &TrainArgs) -> anyhow::Result<(LearnerConfig, Maze, EnvConfig)> {
+    gdgr_learn::distributed::training_setup(
+        &a.config,
+        &a.preset,
+        &a.sets,
+        &a.map,
+        a.goal.as_deref(),
+    )
+    .map_err(input)
+}
+
+/// What a finished `gdgr train` prints (`how`: the processes, after "summed over resumes"), and
+/// the `--export` of the final policy after a 200-pair evaluation.
+fn summary_and_export(a: &TrainArgs, trainer: &Trainer, how: &str) -> anyhow::Result<()> {
     println!(
-        "trained {} updates in {:.1} s (summed over resumes); run folder {}",
+        "trained {} updates in {:.1} s (summed over resumes{how}); run folder {}",
         trainer.updates(),
         trainer.wall_secs(),
         a.out.display()
@@ -144,41 +152,13 @@ fn train_with_services(a: &TrainArgs) -> anyhow::Result<()> {
     }
     if !has_checkpoint(&a.out) {
         // bad settings are bad input (exit 2), found here rather than in the learner process
-        gdgr_learn::distributed::training_setup(
-            &a.config,
-            &a.preset,
-            &a.sets,
-            &a.map,
-            a.goal.as_deref(),
-        )
-        .map_err(input)?;
+        training_setup(a)?;
     }
     crate::train_procs::train_processes(a)?;
     let trainer =
         Trainer::resume(&a.out).with_context(|| format!("reading {}", a.out.display()))?;
-    println!(
-        "trained {} updates in {:.1} s (summed over resumes; learner + {} simulator process(es)); run folder {}",
-        trainer.updates(),
-        trainer.wall_secs(),
-        a.simulators,
-        a.out.display()
-    );
-    if let Some(e) = trainer.latest_eval() {
-        println!(
-            "latest evaluation: success {:.3}, mean return {:.1}, mean steps {:.1}",
-            e.success_rate, e.mean_return, e.mean_steps
-        );
-    }
-    if let Some(dir) = &a.export {
-        let e = trainer.evaluate_with(200, trainer.cfg.eval_seed)?;
-        trainer.export_policy(dir, Some(e))?;
-        println!(
-            "exported to {} (200-pair evaluation: success {:.3})",
-            dir.display(),
-            e.success_rate
-        );
-    }
-    Ok(())
+    let how = format!("; learner + {} simulator process(es)", a.simulators);
+    summary_and_export(a, &trainer, &how)
 }
 
 /// Whether `run_dir` holds a checkpoint to resume from.
@@ -229,28 +209,6 @@ pub fn run_with_bar(trainer: &mut Trainer, updates: u64, until_success: f32) -> 
                 .is_some_and(|c| c.updates == trainer.updates());
     }
     bar.finish();
-    Ok(())
-}
-
-fn write_curve_svg(dir: &Path, curve: &[gdgr_learn::CurvePoint]) -> anyhow::Result<()> {
-    if curve.is_empty() {
-        return Ok(());
-    }
-    let success: Vec<(f64, f64)> = curve
-        .iter()
-        .map(|c| (c.updates as f64, f64::from(c.success_rate)))
-        .collect();
-    gdgr_plot::line_chart_svg(
-        &dir.join("curve.svg"),
-        "goal-conditioned SAC+HER: evaluation success",
-        "gradient updates",
-        "success rate",
-        &[gdgr_plot::Series {
-            name: "success rate",
-            points: &success,
-        }],
-        Some((0.0, 1.0)),
-    )?;
     Ok(())
 }
 

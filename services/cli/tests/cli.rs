@@ -28,9 +28,9 @@ fn text(o: &Output) -> String {
 }
 
 #[test]
-fn run_prints_a_summary_and_writes_an_svg() {
-    let d = tmp("run");
-    let o = gdgr(&d, &["run"]);
+fn sim_demo_prints_a_summary_and_writes_an_svg() {
+    let d = tmp("demo");
+    let o = gdgr(&d, &["sim", "demo"]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -48,11 +48,30 @@ fn run_prints_a_summary_and_writes_an_svg() {
 fn bad_input_exits_2_with_the_reason() {
     let d = tmp("bad");
     std::fs::write(d.join("x.csv"), "hello\n").unwrap();
-    let cases: [&[&str]; 5] = [
+    std::fs::write(d.join("tasks.toml"), "map = \"four_rooms\"\n[[task]]\nname = \"A\"\nstart = \"1x1\"\ngoals = \"4x4,0x0\"\ntrue_goal = 0\n").unwrap();
+    let cases: [&[&str]; 8] = [
         &["sim", "replay", "--input", "x.csv", "--output", "y.csv"],
         &["sim", "demo", "--goal-cell", "5x1"],
         &["sim", "demo", "--map", "no_such_map"],
-        &["train", "--map", "empty", "--updates", "10"],
+        &[
+            "train",
+            "--map",
+            "empty",
+            "--updates",
+            "10",
+            "--preset",
+            "nope",
+        ],
+        &[
+            "train",
+            "--inline",
+            "--map",
+            "no_such_map",
+            "--updates",
+            "10",
+        ],
+        &["run", "--tasks", "x.csv"],
+        &["run", "--tasks", "tasks.toml"],
         &[
             "recognize",
             "--goal-cells",

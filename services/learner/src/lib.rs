@@ -25,9 +25,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use gdgr_learn::distributed::{EpisodeAssembler, Experience, training_setup};
+use gdgr_learn::distributed::{EpisodeAssembler, Experience, TrainingArgs};
 use gdgr_learn::trainer::list_checkpoints;
-use gdgr_learn::{CurvePoint, EvalReport, Trainer, evaluate};
+use gdgr_learn::{EvalReport, Trainer, evaluate};
 use gdgr_msg::{ProcessKind, ProcessState, TransitionChunk};
 use gdgr_service::exit::{input, report_as};
 use gdgr_service::{HEARTBEAT_PERIOD, Runtime, ServiceArgs, logging};
@@ -50,21 +50,8 @@ struct Args {
     /// run is started by `gdgr train`, which gives it a run folder.
     #[arg(long, value_name = "DIR")]
     run: Option<PathBuf>,
-    /// Maze to train on (a new run).
-    #[arg(long, default_value = "four_rooms")]
-    map: String,
-    /// Hyperparameter preset (a new run): a table of --learner-config.
-    #[arg(long, default_value = "fast")]
-    preset: String,
-    /// Learner configuration file (a new run; the built-in presets if it does not exist).
-    #[arg(long, default_value = "config/learner.toml", value_name = "FILE")]
-    learner_config: PathBuf,
-    /// Override a config field, TOML syntax (repeatable; a new run).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    sets: Vec<String>,
-    /// Goal-directed training on one fixed goal "x,y" (world metres; a new run).
-    #[arg(long)]
-    goal: Option<String>,
+    #[command(flatten)]
+    training: TrainingArgs,
     /// Training seed (a new run).
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -99,6 +86,46 @@ struct ProgressFile {
     eval_updates: Option<u64>,
 }
 
+/// What the service loop counts beside the trainer.
+#[derive(Debug, Default)]
+struct Tally {
+    /// Version (update count) of the weights last published.
+    weights_version: u64,
+    /// Transition chunks received.
+    chunks: u64,
+    /// Updates of the evaluation the curve ends with.
+    eval_updates: Option<u64>,
+    updates_per_sec: f64,
+}
+
+impl ProgressFile {
+    /// The progress of `trainer` and the loop's `tally` in `state`.
+    fn of(
+        state: &'static str,
+        trainer: &Trainer,
+        target_updates: u64,
+        tally: &Tally,
+        transitions_dropped: u64,
+    ) -> Self {
+        Self {
+            pid: std::process::id(),
+            state,
+            updates: trainer.updates(),
+            target_updates,
+            env_steps: trainer.env_steps,
+            episodes: trainer.episodes,
+            updates_per_sec: tally.updates_per_sec,
+            train_success_rate: trainer.train_success_rate(),
+            wall_secs: trainer.wall_secs(),
+            weights_version: tally.weights_version,
+            chunks: tally.chunks,
+            transitions_dropped,
+            eval: trainer.latest_eval(),
+            eval_updates: tally.eval_updates,
+        }
+    }
+}
+
 struct PendingEval {
     updates: u64,
     env_steps: u64,
@@ -121,14 +148,7 @@ fn open_trainer(a: &Args, run: &std::path::Path) -> Result<Trainer> {
         tracing::info!(run = %run.display(), "resuming from the newest checkpoint");
         return Trainer::resume(run).with_context(|| format!("resuming {}", run.display()));
     }
-    let (cfg, maze, env) = training_setup(
-        &a.learner_config,
-        &a.preset,
-        &a.sets,
-        &a.map,
-        a.goal.as_deref(),
-    )
-    .map_err(input)?;
+    let (cfg, maze, env) = a.training.setup().map_err(input)?;
     let command = a
         .command_line
         .clone()
@@ -154,24 +174,12 @@ fn experience(t: &gdgr_msg::Transition) -> Experience {
     }
 }
 
-fn write_curve_svg(dir: &Path, curve: &[CurvePoint]) -> Result<()> {
-    if curve.is_empty() {
-        return Ok(());
-    }
-    let success: Vec<(f64, f64)> = curve
-        .iter()
-        .map(|c| (c.updates as f64, f64::from(c.success_rate)))
-        .collect();
-    gdgr_plot::line_chart_svg(
+/// The run folder's `curve.svg` from the trainer's learning curve.
+fn write_curve_svg(dir: &Path, trainer: &Trainer) -> Result<()> {
+    let curve = trainer.curve().iter();
+    gdgr_plot::learning_curve_svg(
         &dir.join("curve.svg"),
-        "goal-conditioned SAC+HER: evaluation success",
-        "gradient updates",
-        "success rate",
-        &[gdgr_plot::Series {
-            name: "success rate",
-            points: &success,
-        }],
-        Some((0.0, 1.0)),
+        curve.map(|c| (c.updates, c.success_rate)),
     )?;
     Ok(())
 }
@@ -222,12 +230,13 @@ fn run(a: &Args) -> Result<()> {
     let mut steps = Vec::with_capacity(gdgr_msg::CHUNK_CAPACITY);
     let u_start = trainer.updates();
     let env_start = trainer.env_steps;
-    let mut published = 0u64;
-    let mut chunks = 0u64;
+    let mut tally = Tally {
+        eval_updates: trainer.curve().last().map(|c| c.updates),
+        ..Tally::default()
+    };
     let mut pending_eval: Option<PendingEval> = None;
-    let mut eval_updates = trainer.curve().last().map(|c| c.updates);
     let mut last_progress = Instant::now() - Duration::from_secs(10);
-    let mut rate = (Instant::now(), trainer.updates(), 0.0f64);
+    let mut rate = (Instant::now(), trainer.updates());
     let mut reached = false;
 
     let publish = |trainer: &Trainer, published: &mut u64| -> Result<()> {
@@ -240,7 +249,7 @@ fn run(a: &Args) -> Result<()> {
         Ok(())
     };
     if trainer.updates() > 0 {
-        publish(&trainer, &mut published)?;
+        publish(&trainer, &mut tally.weights_version)?;
     }
     println!(
         "ready updates={} env_steps={}",
@@ -264,7 +273,7 @@ fn run(a: &Args) -> Result<()> {
         let mut got = false;
         while let Some(sample) = chunks_rx.try_recv()? {
             ingest(&mut trainer, &mut assembler, sample.payload(), &mut steps)?;
-            chunks += 1;
+            tally.chunks += 1;
             got = true;
         }
         // 2. updates within budget
@@ -306,7 +315,7 @@ fn run(a: &Args) -> Result<()> {
             };
             if let Some(sample) = received {
                 ingest(&mut trainer, &mut assembler, sample.payload(), &mut steps)?;
-                chunks += 1;
+                tally.chunks += 1;
             }
             trainer.add_wall_secs(t.elapsed().as_secs_f64());
         } else if ran == 0 {
@@ -314,8 +323,8 @@ fn run(a: &Args) -> Result<()> {
         }
         let u = trainer.updates();
         // 3. weights
-        if ran > 0 && u % cfg.weights_every == 0 && u != published {
-            publish(&trainer, &mut published)?;
+        if ran > 0 && u % cfg.weights_every == 0 && u != tally.weights_version {
+            publish(&trainer, &mut tally.weights_version)?;
         }
         // 4. evaluation (on a thread) and checkpoints
         if let Some(p) = pending_eval.take() {
@@ -326,8 +335,8 @@ fn run(a: &Args) -> Result<()> {
                     .map_err(|_| anyhow::anyhow!("the evaluation thread panicked"))?
                     .context("evaluating")?;
                 trainer.record_eval_report(p.updates, p.env_steps, r)?;
-                write_curve_svg(run_dir, trainer.curve())?;
-                eval_updates = Some(p.updates);
+                write_curve_svg(run_dir, &trainer)?;
+                tally.eval_updates = Some(p.updates);
                 tracing::info!(updates = p.updates, success = r.success_rate, "evaluated");
                 if a.until_success > 0.0 && r.success_rate >= a.until_success {
                     reached = true;
@@ -352,31 +361,15 @@ fn run(a: &Args) -> Result<()> {
         }
         // 5. progress
         if last_progress.elapsed() >= Duration::from_secs(1) {
-            let (t0, u0, _) = rate;
+            let (t0, u0) = rate;
             let dt = t0.elapsed().as_secs_f64();
             if dt >= 2.0 {
-                rate = (Instant::now(), u, (u - u0) as f64 / dt);
+                rate = (Instant::now(), u);
+                tally.updates_per_sec = (u - u0) as f64 / dt;
             }
             let s = assembler.stats();
-            write_progress(
-                run_dir,
-                &ProgressFile {
-                    pid: std::process::id(),
-                    state: "running",
-                    updates: u,
-                    target_updates: a.updates,
-                    env_steps: trainer.env_steps,
-                    episodes: trainer.episodes,
-                    updates_per_sec: rate.2,
-                    train_success_rate: trainer.train_success_rate(),
-                    wall_secs: trainer.wall_secs(),
-                    weights_version: published,
-                    chunks,
-                    transitions_dropped: s.dropped,
-                    eval: trainer.latest_eval(),
-                    eval_updates,
-                },
-            )?;
+            let p = ProgressFile::of("running", &trainer, a.updates, &tally, s.dropped);
+            write_progress(run_dir, &p)?;
             last_progress = Instant::now();
         }
         rt.beat(if ran > 0 {
@@ -388,36 +381,20 @@ fn run(a: &Args) -> Result<()> {
 
     rt.beat_now(ProcessState::Stopping);
     trainer.checkpoint().context("final checkpoint")?;
-    write_curve_svg(run_dir, trainer.curve())?;
-    if trainer.updates() != published && trainer.updates() > 0 {
-        publish(&trainer, &mut published)?;
+    write_curve_svg(run_dir, &trainer)?;
+    if trainer.updates() != tally.weights_version && trainer.updates() > 0 {
+        publish(&trainer, &mut tally.weights_version)?;
     }
     let s = assembler.stats();
-    write_progress(
-        run_dir,
-        &ProgressFile {
-            pid: std::process::id(),
-            state: if stopped { "stopped" } else { "done" },
-            updates: trainer.updates(),
-            target_updates: a.updates,
-            env_steps: trainer.env_steps,
-            episodes: trainer.episodes,
-            updates_per_sec: rate.2,
-            train_success_rate: trainer.train_success_rate(),
-            wall_secs: trainer.wall_secs(),
-            weights_version: published,
-            chunks,
-            transitions_dropped: s.dropped,
-            eval: trainer.latest_eval(),
-            eval_updates,
-        },
-    )?;
+    let state = if stopped { "stopped" } else { "done" };
+    let p = ProgressFile::of(state, &trainer, a.updates, &tally, s.dropped);
+    write_progress(run_dir, &p)?;
     println!(
         "done updates={} env_steps={} episodes={} chunks={} dropped={} stopped={}",
         trainer.updates(),
         trainer.env_steps,
         trainer.episodes,
-        chunks,
+        tally.chunks,
         s.dropped,
         stopped as u8
     );

@@ -27,7 +27,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use gdgr_learn::distributed::{Experience, Rollout, RolloutConfig, training_setup};
+use gdgr_learn::distributed::{Experience, Rollout, RolloutConfig, TrainingArgs};
 use gdgr_learn::{InputScaling, LearnerConfig};
 use gdgr_msg::{
     CHUNK_CAPACITY, ProcessKind, ProcessState, Sender, Transition, TransitionChunk, WeightsReceiver,
@@ -50,21 +50,9 @@ struct Args {
     /// to 60 s for the file to appear).
     #[arg(long, value_name = "DIR")]
     run: Option<PathBuf>,
-    /// Maze (without --run).
-    #[arg(long, default_value = "four_rooms")]
-    map: String,
-    /// Hyperparameter preset (without --run).
-    #[arg(long, default_value = "fast")]
-    preset: String,
-    /// Learner configuration file (without --run; built-in presets if it does not exist).
-    #[arg(long, default_value = "config/learner.toml", value_name = "FILE")]
-    learner_config: PathBuf,
-    /// Override a config field, TOML syntax (repeatable; without --run).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    sets: Vec<String>,
-    /// One fixed goal "x,y" in world metres (without --run).
-    #[arg(long)]
-    goal: Option<String>,
+    // the settings without --run
+    #[command(flatten)]
+    training: TrainingArgs,
     /// Worlds stepped together (default: the config's num_envs).
     #[arg(long)]
     worlds: Option<usize>,
@@ -117,14 +105,7 @@ fn settings(a: &Args) -> Result<(LearnerConfig, gdgr_core::Maze, gdgr_core::EnvC
             .map_err(|e| input(format!("--run {}: {e}", dir.display())))?;
         return Ok((cfg, maze, env));
     }
-    training_setup(
-        &a.learner_config,
-        &a.preset,
-        &a.sets,
-        &a.map,
-        a.goal.as_deref(),
-    )
-    .map_err(input)
+    a.training.setup().map_err(input)
 }
 
 fn wire(worker: u32, e: &Experience) -> Result<Transition> {

@@ -4,13 +4,6 @@
 pub enum AdaptError {
     #[error("adapt config {origin}: {reason}")]
     Config { origin: String, reason: String },
-    #[error("goal list {input:?}: item {index} ({item:?}): {reason}")]
-    GoalSyntax {
-        input: String,
-        index: usize,
-        item: String,
-        reason: String,
-    },
     #[error("GC policy {path}: {source}")]
     Policy {
         path: String,

@@ -122,69 +122,6 @@ pub struct GoalRun {
     pub episodes: Vec<([f32; 2], u32, bool)>,
 }
 
-/// Parses `"x,y;x,y"` (world metres) without checking the map: refusals are the adapter's.
-pub fn parse_goal_list(input: &str) -> Result<Vec<Goal>> {
-    let syntax = |index: usize, item: &str, reason: String| AdaptError::GoalSyntax {
-        input: input.to_string(),
-        index,
-        item: item.to_string(),
-        reason,
-    };
-    let mut out = Vec::new();
-    for (i, item) in input.split(';').map(str::trim).enumerate() {
-        let parts: Vec<&str> = item.split(',').map(str::trim).collect();
-        if parts.len() != 2 {
-            return Err(syntax(
-                i + 1,
-                item,
-                "expected two numbers \"x,y\" (write goals as \"x,y;x,y\")".into(),
-            ));
-        }
-        let mut xy = [0.0f32; 2];
-        for (k, p) in parts.iter().enumerate() {
-            xy[k] = p
-                .parse::<f32>()
-                .map_err(|e| syntax(i + 1, item, format!("{p:?} is not a number: {e}")))?;
-            if !xy[k].is_finite() {
-                return Err(syntax(i + 1, item, format!("{p:?} is not finite")));
-            }
-        }
-        out.push(Goal(xy));
-    }
-    Ok(out)
-}
-
-/// Parses `"4x4,7x3"` (gr_envs cells: column x, row y) into cell centres, without checking that
-/// the cells are free or inside the map (a cell outside gets the centre it would have).
-pub fn parse_cell_list(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
-    let mut out = Vec::new();
-    for (i, item) in input.split(',').map(str::trim).enumerate() {
-        let err = |reason: String| AdaptError::GoalSyntax {
-            input: input.to_string(),
-            index: i + 1,
-            item: item.to_string(),
-            reason,
-        };
-        let Some((a, b)) = item.split_once(['x', 'X']) else {
-            return Err(err("expected a cell as \"COLxROW\", e.g. 4x4".into()));
-        };
-        let x: i64 = a
-            .trim()
-            .parse()
-            .map_err(|e| err(format!("column {a:?}: {e}")))?;
-        let y: i64 = b
-            .trim()
-            .parse()
-            .map_err(|e| err(format!("row {b:?}: {e}")))?;
-        let cs = gdgr_core::consts::CELL_SIZE;
-        out.push(Goal([
-            (x as f32 + 0.5) * cs - maze.width() as f32 * cs / 2.0,
-            maze.height() as f32 * cs / 2.0 - (y as f32 + 0.5) * cs,
-        ]));
-    }
-    Ok(out)
-}
-
 /// Why `goal` cannot be a goal of `maze`, if it cannot.
 pub fn check_goal(maze: &Maze, goal: Goal) -> Option<(Refusal, String)> {
     let p = goal.0;

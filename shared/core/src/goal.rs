@@ -25,8 +25,8 @@ fn syntax_error(input: &str, index: usize, item: &str, reason: String) -> CoreEr
     }
 }
 
-/// Parses `"x,y;x,y;..."` (world metres) and checks every goal lies in a free cell of `maze`.
-pub fn parse_goals(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
+/// Parses `"x,y;x,y;..."` (world metres) without checking the points against a maze.
+pub fn parse_points(input: &str) -> Result<Vec<Goal>> {
     let syntax = |index, item: &str, reason: String| syntax_error(input, index, item, reason);
     let mut out = Vec::new();
     for (i, item) in input.split(';').map(str::trim).enumerate() {
@@ -54,14 +54,22 @@ pub fn parse_goals(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
                 return Err(syntax(i + 1, item, format!("{p:?} is not finite")));
             }
         }
-        maze.check_free("goal", xy, 0.0)?;
         out.push(Goal(xy));
     }
     Ok(out)
 }
 
-/// Parses `"4x4,7x3"` (gr_envs cells) into cell-centre goals, checking each cell is free.
-pub fn parse_goal_cells(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
+/// Parses `"x,y;x,y;..."` (world metres) and checks every goal lies in a free cell of `maze`.
+pub fn parse_goals(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
+    let goals = parse_points(input)?;
+    for g in &goals {
+        maze.check_free("goal", g.0, 0.0)?;
+    }
+    Ok(goals)
+}
+
+/// Every item of `"4x4,7x3"` as (1-based index, item, column, row); any integers.
+fn cell_items(input: &str) -> Result<Vec<(usize, &str, i64, i64)>> {
     let syntax = |index, item: &str, reason: String| syntax_error(input, index, item, reason);
     let mut out = Vec::new();
     for (i, item) in input.split(',').map(str::trim).enumerate() {
@@ -74,31 +82,47 @@ pub fn parse_goal_cells(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
         };
         let x = a
             .trim()
-            .parse::<usize>()
+            .parse::<i64>()
             .map_err(|e| syntax(i + 1, item, format!("column {a:?}: {e}")))?;
         let y = b
             .trim()
-            .parse::<usize>()
+            .parse::<i64>()
             .map_err(|e| syntax(i + 1, item, format!("row {b:?}: {e}")))?;
-        let cell = Cell::new(x, y);
-        if x >= maze.width() || y >= maze.height() {
-            return Err(syntax(
-                i + 1,
-                item,
-                format!(
-                    "cell {cell} is outside the {}x{} maze {}",
-                    maze.width(),
-                    maze.height(),
-                    maze.name()
-                ),
-            ));
+        out.push((i + 1, item, x, y));
+    }
+    Ok(out)
+}
+
+/// Parses `"4x4,7x3"` (gr_envs cells: column x, row y) into cell centres of `maze`, without
+/// checking that the cells are free or inside it (a cell outside gets the centre it would have).
+pub fn parse_cells(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
+    Ok(cell_items(input)?
+        .into_iter()
+        .map(|(_, _, x, y)| Goal(maze.cell_center_of(x, y)))
+        .collect())
+}
+
+/// Parses `"4x4,7x3"` (gr_envs cells) into cell-centre goals, checking each cell is free.
+pub fn parse_goal_cells(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
+    let mut out = Vec::new();
+    for (index, item, x, y) in cell_items(input)? {
+        let syntax = |reason: String| syntax_error(input, index, item, reason);
+        let inside =
+            (0..maze.width() as i64).contains(&x) && (0..maze.height() as i64).contains(&y);
+        if !inside {
+            return Err(syntax(format!(
+                "cell ({x},{y}) is outside the {}x{} maze {}",
+                maze.width(),
+                maze.height(),
+                maze.name()
+            )));
         }
+        let cell = Cell::new(x as usize, y as usize);
         if maze.is_wall(cell) {
-            return Err(syntax(
-                i + 1,
-                item,
-                format!("cell {cell} is a wall in maze {}", maze.name()),
-            ));
+            return Err(syntax(format!(
+                "cell {cell} is a wall in maze {}",
+                maze.name()
+            )));
         }
         out.push(Goal(maze.cell_center(cell)));
     }
@@ -140,9 +164,37 @@ mod tests {
             ("12x3", "outside"),
             ("4-4", "COLxROW"),
             ("ax4", "column"),
+            ("-1x3", "outside"),
         ] {
             let e = parse_goal_cells(bad, &m).unwrap_err().to_string();
             assert!(e.contains(needle), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn unchecked_forms_parse_syntax_only() {
+        let m = Maze::builtin("four_rooms").unwrap();
+        // inside a wall and outside the map: accepted, the centre a cell outside would have
+        assert_eq!(
+            parse_points("0,4; 7,0").unwrap(),
+            vec![Goal([0.0, 4.0]), Goal([7.0, 0.0])]
+        );
+        let c = parse_cells("4x4,5x1,-1x0", &m).unwrap();
+        assert_eq!(c[0], Goal(m.cell_center(Cell::new(4, 4))));
+        assert_eq!(c[1], Goal(m.cell_center(Cell::new(5, 1))));
+        let w = m.cell_center(Cell::new(0, 0));
+        assert_eq!(c[2], Goal([w[0] - crate::consts::CELL_SIZE, w[1]]));
+        assert!(
+            parse_points("1,1;")
+                .unwrap_err()
+                .to_string()
+                .contains("item 2")
+        );
+        assert!(
+            parse_cells("4-4", &m)
+                .unwrap_err()
+                .to_string()
+                .contains("COLxROW")
+        );
     }
 }

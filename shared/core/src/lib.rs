@@ -12,5 +12,5 @@ pub mod maze;
 
 pub use env::{EnvConfig, GoalMode, StartMode, dynamics_hash};
 pub use error::{CoreError, Result};
-pub use goal::{Goal, parse_goal_cells, parse_goals};
+pub use goal::{Goal, parse_cells, parse_goal_cells, parse_goals, parse_points};
 pub use maze::{Cell, Maze, WallBox};

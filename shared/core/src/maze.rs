@@ -239,9 +239,15 @@ impl Maze {
 
     /// World coordinates of a cell's centre.
     pub fn cell_center(&self, cell: Cell) -> [f32; 2] {
+        self.cell_center_of(cell.x as i64, cell.y as i64)
+    }
+
+    /// The centre of the cell at column `x`, row `y`, for any integers: a cell outside the map
+    /// gets the centre it would have.
+    pub fn cell_center_of(&self, x: i64, y: i64) -> [f32; 2] {
         [
-            (cell.x as f32 + 0.5) * CELL_SIZE - self.width as f32 * CELL_SIZE / 2.0,
-            self.height as f32 * CELL_SIZE / 2.0 - (cell.y as f32 + 0.5) * CELL_SIZE,
+            (x as f32 + 0.5) * CELL_SIZE - self.width as f32 * CELL_SIZE / 2.0,
+            self.height as f32 * CELL_SIZE / 2.0 - (y as f32 + 0.5) * CELL_SIZE,
         ]
     }
 

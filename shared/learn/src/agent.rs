@@ -4,16 +4,16 @@
 //! with Gaussian action noise (`gdgr_recognize::trace::expert_trace`), and the goal-conditioned
 //! policy sampling stochastically from its tanh-squashed Gaussian ([`policy_trace`]).
 
+use gdgr_core::Maze;
 use gdgr_core::consts::ACT_DIM;
-use gdgr_core::{EnvConfig, GoalMode, Maze, StartMode};
-use gdgr_recognize::trace::{Trace, expert_trace};
+use gdgr_recognize::RecognizeError;
+use gdgr_recognize::trace::{Trace, expert_trace, run_trace};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::{LearnError, Result};
 use crate::policy::Policy;
-use crate::sim::PointMazeEnv;
 
 /// Which agent to run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,46 +56,18 @@ pub fn policy_trace(
     seed: u64,
     max_steps: u32,
 ) -> Result<Trace> {
-    if max_steps == 0 {
-        return Err(LearnError::Config("max_steps must be at least 1".into()));
-    }
-    let cfg = EnvConfig {
-        max_episode_steps: max_steps,
-        goal: GoalMode::Fixed(goal),
-        start: StartMode::Fixed(start),
-        ..EnvConfig::default()
-    };
-    let sim = |e: crate::sim::SimError| LearnError::Sim(e.to_string());
-    let mut env = PointMazeEnv::new(maze, cfg, seed).map_err(sim)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
-    let obs = env.reset_to(start, goal).map_err(sim)?;
-    let mut states = vec![obs.observation];
-    let mut actions = Vec::new();
-    let mut success = false;
-    for _ in 0..max_steps {
-        let s = *states.last().expect("states is never empty");
+    run_trace(maze, start, goal, seed, max_steps, |s| {
         let out = policy.forward(&[s], &[goal])[0];
         let mut a = [0.0f32; ACT_DIM];
         for (k, ak) in a.iter_mut().enumerate() {
             let eps: f32 = StandardNormal.sample(&mut rng);
             *ak = (out.mean[k] + out.log_std[k].exp() * eps).tanh();
         }
-        let r = env.step(a).map_err(sim)?;
-        actions.push(a);
-        states.push(r.obs.observation);
-        if r.success {
-            success = true;
-            break;
-        }
-        if r.truncated {
-            break;
-        }
-    }
-    Ok(Trace {
-        start,
-        goal,
-        states,
-        actions,
-        success,
+        a
+    })
+    .map_err(|e| match e {
+        RecognizeError::Config { what, reason } => LearnError::Config(format!("{what} {reason}")),
+        e => LearnError::Sim(e.to_string()),
     })
 }

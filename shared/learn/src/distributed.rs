@@ -505,6 +505,40 @@ impl Rollout {
     }
 }
 
+/// The settings of a new training run on the command line, shared by the learner and simulator
+/// services (each flattens it into its own arguments; a run folder's settings take precedence).
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainingArgs {
+    /// Maze to train on (a new run).
+    #[arg(long, default_value = "four_rooms")]
+    pub map: String,
+    /// Hyperparameter preset (a new run): a table of --learner-config.
+    #[arg(long, default_value = "fast")]
+    pub preset: String,
+    /// Learner configuration file (a new run; the built-in presets if it does not exist).
+    #[arg(long, default_value = "config/learner.toml", value_name = "FILE")]
+    pub learner_config: std::path::PathBuf,
+    /// Override a config field, TOML syntax (repeatable; a new run).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Goal-directed training on one fixed goal "x,y" (world metres; a new run).
+    #[arg(long)]
+    pub goal: Option<String>,
+}
+
+impl TrainingArgs {
+    /// [`training_setup`] of these values.
+    pub fn setup(&self) -> Result<(crate::LearnerConfig, Maze, EnvConfig)> {
+        training_setup(
+            &self.learner_config,
+            &self.preset,
+            &self.sets,
+            &self.map,
+            self.goal.as_deref(),
+        )
+    }
+}
+
 /// The settings of a run from command-line values, as `gdgr train` reads them: the table
 /// `preset` of `config_file` if that file exists (else the built-in preset), then the `key=value`
 /// overrides; the maze by name or path; random goals, or the one goal `"x,y"` (world metres).

@@ -615,19 +615,7 @@ impl Trainer {
     /// Evaluates now, appends to the curve (and `curve.csv` in the run folder).
     pub fn record_eval(&mut self) -> Result<EvalReport> {
         let r = self.evaluate()?;
-        self.latest_eval = Some(r);
-        self.curve.push(CurvePoint {
-            updates: self.sac.updates,
-            env_steps: self.env_steps,
-            wall_secs: self.wall_secs,
-            success_rate: r.success_rate,
-            mean_return: r.mean_return,
-            mean_steps: r.mean_steps,
-            mean_steps_to_goal: r.mean_steps_to_goal,
-        });
-        if let Some(dir) = &self.run_dir {
-            write_curve(&dir.join("curve.csv"), &self.curve)?;
-        }
+        self.record_eval_report(self.sac.updates, self.env_steps, r)?;
         Ok(r)
     }
 

@@ -167,6 +167,32 @@ pub fn line_chart_svg(
     Ok(())
 }
 
+/// The learning curve of a goal-conditioned training run, `(gradient updates, evaluation success
+/// rate)` in order, as `path` (the run folder's `curve.svg`). No point: no file.
+pub fn learning_curve_svg(
+    path: &Path,
+    points: impl IntoIterator<Item = (u64, f32)>,
+) -> Result<(), PlotError> {
+    let success: Vec<(f64, f64)> = points
+        .into_iter()
+        .map(|(updates, rate)| (updates as f64, f64::from(rate)))
+        .collect();
+    if success.is_empty() {
+        return Ok(());
+    }
+    line_chart_svg(
+        path,
+        "goal-conditioned SAC+HER: evaluation success",
+        "gradient updates",
+        "success rate",
+        &[Series {
+            name: "success rate",
+            points: &success,
+        }],
+        Some((0.0, 1.0)),
+    )
+}
+
 fn draw_chart(
     root: &Area<'_>,
     title: &str,

@@ -34,4 +34,4 @@ pub use model::{GoalModel, ModelError, discounted_value_to_steps};
 pub use recognizer::{
     Belief, HistoryEntry, Observation, Recognizer, RecognizerConfig, Scorer, ValueEvidence,
 };
-pub use trace::{Trace, expert_trace, expert_trace_with, prefix, sorted_random_subset};
+pub use trace::{Trace, expert_trace, expert_trace_with, prefix, run_trace, sorted_random_subset};

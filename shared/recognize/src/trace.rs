@@ -81,6 +81,21 @@ pub fn expert_trace_with(
     seed: u64,
     max_steps: u32,
 ) -> Result<Trace> {
+    let mut expert = Expert::new(maze, goal, params, seed)?;
+    run_trace(maze, start, goal, seed, max_steps, |s| expert.act(s))
+}
+
+/// One episode of the agent `act` (state -> action) from `start` toward `goal` (exact points,
+/// world metres) in `PointMazeEnv` seeded with `seed`, until the goal is reached or the episode
+/// is truncated at `max_steps` steps. The loop every observed agent shares.
+pub fn run_trace(
+    maze: &Maze,
+    start: [f32; 2],
+    goal: [f32; 2],
+    seed: u64,
+    max_steps: u32,
+    mut act: impl FnMut([f32; 4]) -> [f32; 2],
+) -> Result<Trace> {
     if max_steps == 0 {
         return Err(RecognizeError::Config {
             what: "max_steps",
@@ -94,14 +109,13 @@ pub fn expert_trace_with(
         ..EnvConfig::default()
     };
     let mut env = PointMazeEnv::new(maze, cfg, seed)?;
-    let mut expert = Expert::new(maze, goal, params, seed)?;
     let obs = env.reset_to(start, goal)?;
     let mut states = vec![obs.observation];
     let mut actions = Vec::new();
     let mut success = false;
     for _ in 0..max_steps {
         let s = *states.last().expect("non-empty");
-        let a = expert.act(s);
+        let a = act(s);
         let r = env.step(a)?;
         actions.push(a);
         states.push(r.obs.observation);

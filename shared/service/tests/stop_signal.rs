@@ -16,6 +16,9 @@ fn sigterm_is_sticky_and_does_not_kill_the_process() {
     assert!(rt.node().wait(std::time::Duration::ZERO).is_err());
     // ...and having been read there once, the runtime still reports it.
     assert!(rt.stop_requested());
-    assert!(rt.stop_requested(), "the second check must still see the stop");
+    assert!(
+        rt.stop_requested(),
+        "the second check must still see the stop"
+    );
     assert!(gdgr_service::stop_signalled());
 }

@@ -96,9 +96,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     let after = |s: Option<f64>| s.filter(|_| misbehave).map(Duration::from_secs_f64);
     let crash = after(args.crash_after);
     let hang = after(args.hang_after);
+    // The stop flag is sticky: mark (and log) the first SIGTERM only.
+    let mut termed = false;
     loop {
         std::thread::sleep(HEARTBEAT_PERIOD / 5);
-        if rt.stop_requested() {
+        if !termed && rt.stop_requested() {
+            termed = true;
             mark(&args.mark_dir, &args.kind, instance, "term");
             tracing::info!("SIGTERM received");
             if !args.ignore_sigterm {
