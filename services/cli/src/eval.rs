@@ -27,6 +27,10 @@ pub struct EvalArgs {
     /// Override the recogniser's robust clamp (nats per observation), for ablations.
     #[arg(long)]
     pub clamp: Option<f64>,
+    /// Override the penalty, in nats, for a goal the agent reached and went on from (0: off),
+    /// for ablations; the ceiling keeps the default (the agents here stop at their goal).
+    #[arg(long, value_name = "NATS")]
+    pub passed_goal_penalty: Option<f64>,
     /// Output folder: eval.csv, eval.md, eval_prefix.svg, eval_subset.svg.
     #[arg(long, default_value = "runs/eval")]
     pub out: PathBuf,
@@ -86,6 +90,12 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             .validate(1)
             .map_err(|e| input(format!("--clamp: {e}")))?;
     }
+    if let Some(p) = a.passed_goal_penalty {
+        cfg.recognizer.passed_goal_penalty = p;
+        cfg.recognizer
+            .validate(1)
+            .map_err(|e| input(format!("--passed-goal-penalty: {e}")))?;
+    }
     let n = cfg.n_traces();
     let bar = indicatif::ProgressBar::new(n as u64).with_style(
         indicatif::ProgressStyle::with_template(
@@ -102,13 +112,14 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     std::fs::write(&csv, eval::csv(&rows)).with_context(|| format!("writing {}", csv.display()))?;
     let md = eval::markdown(&rows);
     let head = format!(
-        "# gdgr eval ({}, seed {}, {n} traces, {:.0} s)\n\nLevels {:?}; ours = the GC policy `{}` with the recogniser's settings (clamp {}); ceiling = the agent's true generative model, exact Bayes on actions.\n\n",
+        "# gdgr eval ({}, seed {}, {n} traces, {:.0} s)\n\nLevels {:?}; ours = the GC policy `{}` with the recogniser's settings (clamp {}, passed-goal penalty {}); ceiling = the agent's true generative model, exact Bayes on actions.\n\n",
         if a.quick { "--quick" } else { "full" },
         a.seed,
         t.elapsed().as_secs_f64(),
         LEVELS,
         a.policy.display(),
-        cfg.recognizer.clamp
+        cfg.recognizer.clamp,
+        cfg.recognizer.passed_goal_penalty
     );
     let mdp = a.out.join("eval.md");
     std::fs::write(&mdp, format!("{head}{md}"))

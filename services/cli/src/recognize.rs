@@ -21,7 +21,9 @@ pub struct RecognizeArgs {
     #[command(flatten)]
     pub task: GoalArgs,
     /// CSV with a header: `t` (optional step index; gaps allowed), `x,y,vx,vy` (state), `ax,ay`
-    /// (action, optional), world metres in the Gymnasium-Robotics PointMaze frame.
+    /// (action, optional), world metres in the Gymnasium-Robotics PointMaze frame. The last row
+    /// ends the episode (as `gdgr feed` marks it): a goal within reach of it is where the agent
+    /// arrived.
     #[arg(long)]
     pub observations: PathBuf,
     /// Which goal-conditioned model scores the candidates.
@@ -92,11 +94,20 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     let mut rec = Recognizer::for_maze(&maze, &goals, config).map_err(input)?;
     let t = std::time::Instant::now();
     let mut skipped = 0usize;
+    let mut last_taken = false;
     for o in obs.iter().copied() {
-        if let Err(e) = rec.observe(model.as_ref(), o) {
-            tracing::warn!(error = %e, "observation skipped");
-            skipped += 1;
-        }
+        last_taken = match rec.observe(model.as_ref(), o) {
+            Ok(_) => true,
+            Err(e) => {
+                tracing::warn!(error = %e, "observation skipped");
+                skipped += 1;
+                false
+            }
+        };
+    }
+    // The file's last row ends the episode, as `gdgr feed` marks it END_OF_TRACE.
+    if last_taken {
+        rec.end_of_trace();
     }
     let micros = t.elapsed().as_secs_f64() * 1e6 / obs.len().max(1) as f64;
     if rec.n_observations() == 0 {

@@ -17,7 +17,7 @@ use gdgr_learn::{Policy, PolicyGoalModel, PolicyMeta};
 use gdgr_recognize::trace::{Trace, expert_trace, prefix, sorted_random_subset};
 use gdgr_recognize::{
     Case, ExpertModel, ExpertModelConfig, GoalModel, Metrics, RecognizerConfig, ValueEvidence,
-    gr_libs_tasks, metrics, recognise_in_maze,
+    gr_libs_tasks, metrics, recognise_trace_in_maze,
 };
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -284,12 +284,22 @@ pub fn run(
                     } else {
                         sorted_random_subset(&all, level, &mut rng)?
                     };
+                    // The view saw the episode end when it holds the trace's last state.
+                    let ended = obs.last().map(|o| o.step) == all.last().map(|o| o.step);
                     let a = acc.entry((ai, p.tasks, mode, li)).or_default();
                     for (which, model, rc) in [
                         (0, &ours_model as &dyn GoalModel, &ours_cfg),
                         (1, ceiling_model, &ceil_cfg),
                     ] {
-                        let r = recognise_in_maze(maze, model, &p.goals, &obs, rc, Some(p.truth))?;
+                        let r = recognise_trace_in_maze(
+                            maze,
+                            model,
+                            &p.goals,
+                            &obs,
+                            ended,
+                            rc,
+                            Some(p.truth),
+                        )?;
                         let case = Case {
                             truth: labels[p.truth],
                             predicted: labels[r.argmax],

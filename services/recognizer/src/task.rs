@@ -152,6 +152,9 @@ impl LiveTask {
         let before = self.rec.argmax();
         let n_before = self.rec.n_observations() as u64;
         self.rec.observe(&self.model, obs)?;
+        if o.is_end_of_trace() && !o.is_aborted() {
+            self.rec.end_of_trace();
+        }
         self.recognition += t.elapsed();
         if n_before == 0 || self.rec.argmax() != before {
             self.settled_after = n_before + 1;

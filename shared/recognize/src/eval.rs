@@ -68,6 +68,7 @@ pub fn recognise(
         model,
         goals,
         observations,
+        false,
         truth,
     )
 }
@@ -82,6 +83,20 @@ pub fn recognise_in_maze(
     config: &RecognizerConfig,
     truth: Option<usize>,
 ) -> Result<RecognitionResult> {
+    recognise_trace_in_maze(maze, model, goals, observations, false, config, truth)
+}
+
+/// [`recognise_in_maze`], and with `ended` the observations end where the agent's episode ended
+/// ([`Recognizer::end_of_trace`] after the last one).
+pub fn recognise_trace_in_maze(
+    maze: &Maze,
+    model: &dyn GoalModel,
+    goals: &[Goal],
+    observations: &[Observation],
+    ended: bool,
+    config: &RecognizerConfig,
+    truth: Option<usize>,
+) -> Result<RecognitionResult> {
     let config = RecognizerConfig {
         keep_history: true,
         ..config.clone()
@@ -91,6 +106,7 @@ pub fn recognise_in_maze(
         model,
         goals,
         observations,
+        ended,
         truth,
     )
 }
@@ -100,6 +116,7 @@ fn run(
     model: &dyn GoalModel,
     goals: &[Goal],
     observations: &[Observation],
+    ended: bool,
     truth: Option<usize>,
 ) -> Result<RecognitionResult> {
     if let Some(t) = truth
@@ -116,6 +133,9 @@ fn run(
     let t0 = Instant::now();
     for o in observations {
         r.observe(model, *o)?;
+    }
+    if ended {
+        r.end_of_trace();
     }
     let elapsed = t0.elapsed().as_secs_f64() * 1e6;
     let b = r.belief().clone();

@@ -196,6 +196,19 @@ pub struct RecognizerConfig {
     /// inverse dynamics ([`crate::dynamics`]) and score it like an observed one ([`Scorer::Loglik`]
     /// only; needs the maze, from [`Recognizer::for_maze`] or [`GoalModel::maze`]).
     pub infer_actions: bool,
+    /// An agent stops at its goal (its episode ends on success), so a goal whose success radius
+    /// held an observed state that later observations followed was passed, not pursued: its
+    /// evidence drops by this many nats, once ([`Scorer::Loglik`] and [`Scorer::Value`]). 0 turns
+    /// it off, for agents that may go on after reaching their goal.
+    pub passed_goal_penalty: f64,
+    /// The success radius for [`RecognizerConfig::passed_goal_penalty`] and
+    /// [`RecognizerConfig::arrival_margin`], metres.
+    pub goal_radius: f32,
+    /// When the trace ends ([`Recognizer::end_of_trace`]) with the last observed position within
+    /// the success radius of a goal, the agent arrived there (its episode ends on success): that
+    /// goal leads the final belief by this many nats over the best other one. 0 turns it off
+    /// ([`Scorer::Loglik`] and [`Scorer::Value`]).
+    pub arrival_margin: f64,
 }
 
 /// Default action temperature (see the crate docs for the measurement).
@@ -211,6 +224,11 @@ pub const DEFAULT_CLAMP: f64 = 0.5;
 /// lose 0.03-0.05. On 60 random goal sets (expert 0.1, full trace): clamp 0.5 0.68, 2 0.73,
 /// 8 0.63, unclamped 0.60.
 pub const LEARNED_POLICY_CLAMP: f64 = 2.0;
+/// Default [`RecognizerConfig::passed_goal_penalty`], nats (see the crate docs for the
+/// measurement).
+pub const DEFAULT_PASSED_GOAL_PENALTY: f64 = 6.0;
+/// Default [`RecognizerConfig::arrival_margin`], nats (posterior about 0.99 for the goal reached).
+pub const DEFAULT_ARRIVAL_MARGIN: f64 = 5.0;
 
 impl Default for RecognizerConfig {
     fn default() -> Self {
@@ -226,6 +244,9 @@ impl Default for RecognizerConfig {
             action_tolerance: 1e-3,
             keep_history: true,
             infer_actions: true,
+            passed_goal_penalty: DEFAULT_PASSED_GOAL_PENALTY,
+            goal_radius: gdgr_core::consts::DEFAULT_SUCCESS_THRESHOLD,
+            arrival_margin: DEFAULT_ARRIVAL_MARGIN,
         }
     }
 }
@@ -254,6 +275,14 @@ impl RecognizerConfig {
         };
         nonneg("beta", self.beta)?;
         nonneg("value_beta", self.value_beta)?;
+        nonneg("passed_goal_penalty", self.passed_goal_penalty)?;
+        nonneg("arrival_margin", self.arrival_margin)?;
+        if !(self.goal_radius.is_finite() && self.goal_radius >= 0.0) {
+            return Err(RecognizeError::Config {
+                what: "goal_radius",
+                reason: format!("must be finite and >= 0 metres, got {}", self.goal_radius),
+            });
+        }
         if !(self.clamp.is_finite() && self.clamp > 0.0) {
             return Err(RecognizeError::Config {
                 what: "clamp",
@@ -337,6 +366,8 @@ pub struct Recognizer {
     dist_sum: Vec<f64>,
     dist_count: u64,
     prev: Option<Prev>,
+    /// Goals already found passed ([`RecognizerConfig::passed_goal_penalty`]).
+    passed: Vec<bool>,
     n_observations: usize,
     /// Observations that carried evidence.
     n_informative: usize,
@@ -377,6 +408,7 @@ impl Recognizer {
             dist_sum: vec![0.0; n],
             dist_count: 0,
             prev: None,
+            passed: vec![false; n],
             n_observations: 0,
             n_informative: 0,
             history: Vec::new(),
@@ -458,6 +490,7 @@ impl Recognizer {
         self.dist_sum = vec![0.0; n];
         self.dist_count = 0;
         self.prev = None;
+        self.passed = vec![false; n];
         self.n_observations = 0;
         self.n_informative = 0;
         self.history.clear();
@@ -548,6 +581,7 @@ impl Recognizer {
         let mut informative = false;
         let mut action_scored = false;
         let mut new_value: Option<Vec<f32>> = None;
+        let mut passed = self.passed.clone();
 
         match self.config.scorer {
             Scorer::Loglik | Scorer::Value => {
@@ -627,6 +661,20 @@ impl Recognizer {
                         new_value = Some(buf.clone());
                     }
                 }
+                // The agent was within reach of these goals and went on.
+                if self.config.passed_goal_penalty > 0.0
+                    && let Some(p) = &self.prev
+                {
+                    let r2 = self.config.goal_radius * self.config.goal_radius;
+                    for (i, g) in self.goals.iter().enumerate() {
+                        let (dx, dy) = (p.state[0] - g[0], p.state[1] - g[1]);
+                        if !passed[i] && dx * dx + dy * dy <= r2 {
+                            passed[i] = true;
+                            evidence[i] -= self.config.passed_goal_penalty;
+                            informative = true;
+                        }
+                    }
+                }
                 let top = evidence.iter().copied().fold(f64::NEG_INFINITY, f64::max);
                 if top.is_finite() {
                     evidence.iter_mut().for_each(|e| *e -= top);
@@ -674,6 +722,7 @@ impl Recognizer {
             value: new_value,
         });
         self.log_evidence = evidence;
+        self.passed = passed;
         self.dist_sum = dist_sum;
         self.dist_count = dist_count;
         self.n_observations += 1;
@@ -694,12 +743,63 @@ impl Recognizer {
         Ok(&self.belief)
     }
 
+    /// The trace has ended (the episode is over; the live feed's END_OF_TRACE): a goal within
+    /// reach of the last observed position is where the agent arrived, and leads the belief by
+    /// [`RecognizerConfig::arrival_margin`] ([`Recognizer::history`]'s last entry is updated).
+    /// Evidence is not changed: a later observation continues from it as if the trace went on.
+    pub fn end_of_trace(&mut self) -> &Belief {
+        if let Some(p) = &self.prev {
+            let shown = self.with_arrival(p.state);
+            self.belief =
+                self.compute_belief(p.step, &shown, &self.dist_sum.clone(), self.dist_count);
+            if let Some(h) = self.history.last_mut() {
+                h.posterior = self.belief.posterior.clone();
+                h.argmax = self.belief.argmax;
+            }
+        }
+        &self.belief
+    }
+
     /// Takes every observation in order; stops at the first error (earlier ones stay taken).
     pub fn observe_all(&mut self, model: &dyn GoalModel, obs: &[Observation]) -> Result<&Belief> {
         for o in obs {
             self.observe(model, *o)?;
         }
         Ok(&self.belief)
+    }
+
+    /// The accumulated evidence with [`RecognizerConfig::arrival_margin`] for the goals within
+    /// reach of the position in `state`.
+    fn with_arrival(&self, state: [f32; 4]) -> Vec<f64> {
+        let mut shown = self.log_evidence.clone();
+        if self.config.arrival_margin <= 0.0 || self.config.scorer.is_distance() {
+            return shown;
+        }
+        let r2 = self.config.goal_radius * self.config.goal_radius;
+        let here: Vec<bool> = self
+            .goals
+            .iter()
+            .map(|g| {
+                let (dx, dy) = (state[0] - g[0], state[1] - g[1]);
+                dx * dx + dy * dy <= r2
+            })
+            .collect();
+        if !here.iter().any(|&h| h) {
+            return shown;
+        }
+        // Goals are compared by log prior + evidence: lift those reached above every other one.
+        let score = |i: usize| self.log_prior[i] + self.log_evidence[i];
+        let best_other = (0..shown.len())
+            .filter(|&i| !here[i])
+            .map(score)
+            .fold(f64::NEG_INFINITY, f64::max);
+        for i in (0..shown.len()).filter(|&i| here[i]) {
+            if best_other.is_finite() {
+                let lift = best_other + self.config.arrival_margin - score(i);
+                shown[i] += lift.max(0.0);
+            }
+        }
+        shown
     }
 
     fn compute_belief(

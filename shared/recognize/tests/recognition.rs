@@ -736,3 +736,83 @@ fn latency_of_observe_with_ten_goals() {
         );
     }
 }
+
+/// A model that cannot tell goals apart: only the arrival and passed-goal terms move the belief.
+struct Indifferent;
+impl GoalModel for Indifferent {
+    fn action_log_likelihood(
+        &self,
+        _: [f32; 4],
+        _: [f32; 2],
+        _: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        out.fill(-1.0);
+        Ok(())
+    }
+    fn value(&self, _: [f32; 4], _: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {
+        out.fill(-10.0);
+        Ok(())
+    }
+    fn mean_action(
+        &self,
+        _: [f32; 4],
+        _: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), ModelError> {
+        out.fill([0.0, 0.0]);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_goal_reached_at_the_end_leads_and_a_goal_passed_falls_behind() {
+    let goals = [Goal([0.0, 0.0]), Goal([2.0, 0.0]), Goal([0.0, 2.0])];
+    // Along the x axis: through goal 0's radius, on to goal 1, and the trace ends on entering
+    // its radius (x = 1.6), as an episode ends on success.
+    let path: Vec<Observation> = (0..=14)
+        .map(|i| {
+            let x = -0.5 + 0.15 * i as f32;
+            Observation::new(i, [x, 0.0, 0.5, 0.0], Some([0.3, 0.0]))
+        })
+        .collect();
+    let cfg = RecognizerConfig::default();
+    let mut r = Recognizer::new(&goals, cfg.clone()).unwrap();
+    r.observe_all(&Indifferent, &path).unwrap();
+    let p = r.posterior().to_vec();
+    // Before the end: goal 0 was passed (penalised once), goals 1 and 2 tie.
+    assert!((p[1] - p[2]).abs() < 1e-9, "{p:?}");
+    let expect = (-cfg.passed_goal_penalty).exp();
+    assert!((p[0] / p[1] - expect).abs() < 1e-6, "{p:?}");
+    // The trace ends within reach of goal 1: it leads the best other by the arrival margin.
+    let b = r.end_of_trace().clone();
+    assert_eq!(b.argmax, 1);
+    let ratio = b.posterior[1] / b.posterior[2];
+    assert!(
+        (ratio.ln() - cfg.arrival_margin).abs() < 1e-6,
+        "{:?}",
+        b.posterior
+    );
+    assert_eq!(r.history().last().unwrap().argmax, 1);
+    // Both terms off: the model's indifference shows.
+    let off = RecognizerConfig {
+        passed_goal_penalty: 0.0,
+        arrival_margin: 0.0,
+        ..cfg
+    };
+    let mut r = Recognizer::new(&goals, off).unwrap();
+    r.observe_all(&Indifferent, &path).unwrap();
+    let b = r.end_of_trace();
+    assert!(
+        b.posterior.iter().all(|v| (v - 1.0 / 3.0).abs() < 1e-9),
+        "{:?}",
+        b.posterior
+    );
+    // A bad setting is refused by name.
+    let bad = RecognizerConfig {
+        arrival_margin: f64::NAN,
+        ..RecognizerConfig::default()
+    };
+    let e = Recognizer::new(&goals, bad).unwrap_err().to_string();
+    assert!(e.contains("arrival_margin"), "{e}");
+}
