@@ -1,8 +1,9 @@
 //! The live path through a real `gdgr-recognizer` process gives the offline answer.
 //!
 //! One recognizer per test (its own instance prefix and store folder). Traces come from the
-//! expert in our simulator; the offline answer is `gdgr_recognize::recognise_in_maze` with the
-//! shipped GC policy (what `gdgr recognize` runs; one case also runs the `gdgr` binary). The
+//! expert in our simulator; the offline answer is `gdgr_recognize::recognise_trace_in_maze` with
+//! the shipped GC policy, the trace ended (as the feed's END_OF_TRACE says; what `gdgr recognize`
+//! runs; one case also runs the `gdgr` binary). The
 //! store owner is played by the test, and is absent at first: outcomes must wait for it.
 //!
 //! The binaries are those of `cargo build --release` (or `cargo test --release --workspace`),
@@ -22,7 +23,7 @@ use gdgr_msg::{
 };
 use gdgr_recognize::{
     Observation, RecognitionResult, RecognizerConfig, expert_trace, gr_libs_tasks,
-    recognise_in_maze, trace::sorted_random_subset, write_observations_csv,
+    recognise_trace_in_maze, trace::sorted_random_subset, write_observations_csv,
 };
 use gdgr_tests::{ChildGuard, release_bin, repo_root, unique_prefix};
 use rand::SeedableRng;
@@ -41,11 +42,12 @@ fn offline(
     let dir = repo_root().join("policies/four_rooms");
     let (policy, meta) = Policy::load(&dir)?;
     let model = PolicyGoalModel::new(policy, &meta, maze.clone());
-    Ok(recognise_in_maze(
+    Ok(recognise_trace_in_maze(
         maze,
         &model,
         goals,
         obs,
+        true,
         &RecognizerConfig::for_learned_policy(),
         Some(truth),
     )?)
@@ -79,27 +81,27 @@ struct Harness {
 }
 
 impl Harness {
-    fn start(tag: &str) -> Result<Self> {
+    fn start(tag: &str, extra: &[&str]) -> Result<Self> {
         set_iceoryx_log_level(LogLevel::Error);
         let prefix = unique_prefix(tag);
         let state = std::env::temp_dir().join(format!("gdgr-state-{prefix}"));
         std::fs::create_dir_all(&state)?;
         let policy = repo_root().join("policies/four_rooms");
-        let rec = ChildGuard::spawn(
-            release_bin("gdgr-recognizer")?,
-            &[
-                "--log",
-                "error",
-                "--prefix",
-                &prefix,
-                "--state",
-                state.to_str().unwrap(),
-                "--policy",
-                policy.to_str().unwrap(),
-                "--idle-timeout",
-                &IDLE_SECS.to_string(),
-            ],
-        )?;
+        let idle = IDLE_SECS.to_string();
+        let mut args = vec![
+            "--log",
+            "error",
+            "--prefix",
+            &prefix,
+            "--state",
+            state.to_str().unwrap(),
+            "--policy",
+            policy.to_str().unwrap(),
+            "--idle-timeout",
+            &idle,
+        ];
+        args.extend_from_slice(extra);
+        let rec = ChildGuard::spawn(release_bin("gdgr-recognizer")?, &args)?;
         rec.expect_line("ready", T)
             .context("recognizer did not start")?;
         let node = create_node(&format!("recognizer-live-test-{}", std::process::id()))?;
@@ -180,7 +182,7 @@ fn assert_same(live: &Posterior, off: &RecognitionResult, what: &str) -> Result<
 
 #[test]
 fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()> {
-    let h = Harness::start("live")?;
+    let h = Harness::start("live", &[])?;
     let maze = Maze::load("four_rooms")?;
     let domain = gdgr_core::dynamics_hash(&maze, &gdgr_core::EnvConfig::default());
     let tasks = gr_libs_tasks("four_rooms")?;
@@ -371,6 +373,35 @@ fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()>
             ensure!(o.is_correct() == Some(true), "task {id}: wrong outcome");
             ensure!(o.adaptation_micros == 5);
         }
+    }
+    Ok(())
+}
+
+#[test]
+fn a_polling_recognizer_gives_the_same_answer() -> Result<()> {
+    let h = Harness::start("spin", &["--spin-micros", "2000"])?;
+    let maze = Maze::load("four_rooms")?;
+    let domain = gdgr_core::dynamics_hash(&maze, &gdgr_core::EnvConfig::default());
+    let gr = &gr_libs_tasks("four_rooms")?[0];
+    let goals = gr.goal_points(&maze);
+    let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    for truth in 0..g.len() {
+        let trace = expert_trace(&maze, gr.start_point(&maze), g[truth], 0.1, 7, 1000)?;
+        ensure!(trace.success, "expert trace to goal {truth} failed");
+        let id = 300 + truth as u64;
+        let t = RecognitionTask::new(id, domain, &g, &vec![0; g.len()], None, 0, 0)?;
+        ensure!(
+            h.submit(&t)? == RequestStatus::Accepted,
+            "task {id} not accepted"
+        );
+        let obs = trace.observations();
+        let live = h.run(id, &to_wire(id, &obs, true), true)?.unwrap();
+        let off = offline(&maze, &goals, &obs, truth)?;
+        assert_same(&live, &off, &format!("polling, goal {truth}"))?;
+        ensure!(
+            off.correct == Some(true),
+            "goal {truth}: offline answer is wrong"
+        );
     }
     Ok(())
 }

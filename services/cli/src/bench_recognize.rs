@@ -47,6 +47,11 @@ pub struct RecognizeBench {
     /// Seed of the goals and traces.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Poll instead of sleeping for this many microseconds after each message, on both sides:
+    /// the recognizer's `--spin-micros` and this client's wait for the posterior. 0 (default):
+    /// both sleep on iceoryx2 events, and each hop pays the wake-up of an idle core.
+    #[arg(long, default_value_t = 0, value_name = "MICROS")]
+    pub spin_micros: u64,
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -156,10 +161,15 @@ pub fn bench(a: &RecognizeBench) -> anyhow::Result<()> {
     let n = a.observations + WARMUP;
     let wire = feed(&maze, &goals, n, 1, &mut rng)?;
     println!(
-        "recognition latency, {} goals, GC policy {}, {} timed observations (+{WARMUP} warm-up)",
+        "recognition latency, {} goals, GC policy {}, {} timed observations (+{WARMUP} warm-up), {}",
         a.goals,
         a.policy.display(),
-        a.observations
+        a.observations,
+        if a.spin_micros == 0 {
+            "both ends sleep on events".to_string()
+        } else {
+            format!("both ends poll {} us after each message", a.spin_micros)
+        }
     );
 
     // in process
@@ -190,7 +200,10 @@ pub fn bench(a: &RecognizeBench) -> anyhow::Result<()> {
     set_iceoryx_log_level(LogLevel::Error);
     let prefix = format!("bench-{}", std::process::id());
     let mut child = Command::new(&exe)
-        .args(["--log", "error", "--prefix", &prefix, "--policy"])
+        .args(["--log", "error", "--prefix", &prefix])
+        .arg("--spin-micros")
+        .arg(a.spin_micros.to_string())
+        .arg("--policy")
         .arg(&a.policy)
         .arg("--state")
         .arg(&state)
@@ -245,10 +258,25 @@ pub fn bench(a: &RecognizeBench) -> anyhow::Result<()> {
         o.task_id = task_id;
         let t = Instant::now();
         tx.send(&o)?;
+        let spin = Duration::from_micros(a.spin_micros);
         loop {
-            let p = rx
-                .recv_timeout(Duration::from_secs(5))?
-                .with_context(|| format!("no posterior for step {} within 5 s", o.step))?;
+            let polled = if spin.is_zero() {
+                None
+            } else {
+                let mut got = None;
+                while got.is_none() && t.elapsed() < spin {
+                    got = rx.try_recv()?;
+                }
+                // the recognizer's notifications are not waited for: drop them
+                rx.drain_events()?;
+                got
+            };
+            let p = match polled {
+                Some(p) => p,
+                None => rx
+                    .recv_timeout(Duration::from_secs(5))?
+                    .with_context(|| format!("no posterior for step {} within 5 s", o.step))?,
+            };
             if p.payload().step == o.step {
                 break;
             }

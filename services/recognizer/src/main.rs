@@ -35,6 +35,11 @@ struct Args {
     /// A task whose feed stays silent this long (seconds) ends with the observations it has.
     #[arg(long, default_value_t = 30.0)]
     idle_timeout: f64,
+    /// After an observation, poll the feeds this many microseconds (a busy core) before sleeping
+    /// again; each observation restarts the window. 0 always sleeps on the feeds' events. Polling
+    /// saves the wake-up of an idle core per observation (`gdgr bench recognize` measures both).
+    #[arg(long, default_value_t = 0, value_name = "MICROS")]
+    spin_micros: u64,
 }
 
 fn run(a: &Args) -> anyhow::Result<()> {
@@ -51,6 +56,7 @@ fn run(a: &Args) -> anyhow::Result<()> {
         models,
         ServeConfig {
             idle_timeout: Duration::from_secs_f64(a.idle_timeout),
+            spin: Duration::from_micros(a.spin_micros),
         },
     );
     service.run(&mut rt, || {

@@ -39,6 +39,11 @@ pub const SHUTDOWN_FLUSH: Duration = Duration::from_secs(3);
 pub struct ServeConfig {
     /// A task without observations for this long ends (feed vanished) with what it has.
     pub idle_timeout: Duration,
+    /// After each wake-up that took an observation, poll the feeds (no sleep) for this long before
+    /// blocking again; each observation taken restarts the window. Zero: always block. Polling
+    /// saves the wake-up of an idle core per observation (tens of microseconds on a VM) at the
+    /// cost of a busy core while a feed is faster than the window.
+    pub spin: Duration,
 }
 
 /// Counters of one run, printed at the end and readable by tests.
@@ -157,7 +162,7 @@ impl Service {
                 } else {
                     ProcessState::Busy
                 });
-                if changed {
+                if changed || self.spin_for_observations(rt, &server, &outcomes) {
                     break;
                 }
             }
@@ -165,6 +170,33 @@ impl Service {
         rt.beat_now(ProcessState::Stopping);
         self.flush_on_stop(rt, &outcomes);
         Ok(())
+    }
+
+    /// Polls (no sleep) for [`ServeConfig::spin`] after the last observation taken; true when
+    /// the task set changed (the WaitSet must be rebuilt).
+    fn spin_for_observations(
+        &mut self,
+        rt: &mut Runtime,
+        server: &Server<RecognitionTask, TaskAck>,
+        outcomes: &Client<TaskOutcome, OutcomeAck>,
+    ) -> bool {
+        if self.config.spin.is_zero() || self.tasks.is_empty() {
+            return false;
+        }
+        let mut until = Instant::now() + self.config.spin;
+        while Instant::now() < until && !rt.stop_requested() {
+            let seen = self.stats.observations;
+            if self.step(rt, server, outcomes) {
+                return true;
+            }
+            rt.beat(ProcessState::Busy);
+            if self.stats.observations != seen {
+                until = Instant::now() + self.config.spin;
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+        false
     }
 
     fn wait_timeout(&self) -> Duration {
