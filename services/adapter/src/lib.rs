@@ -37,6 +37,8 @@ pub const DEFAULT_POLICY_DIR: &str = "policies/four_rooms";
 pub const SUMMARY_PERIOD: Duration = Duration::from_secs(2);
 /// Longest wait on one service before the loop beats and looks at the other.
 const POLL: Duration = Duration::from_millis(50);
+/// How often the adapter beats while a worker thread adapts a task.
+const BUSY_BEAT: Duration = Duration::from_millis(20);
 
 /// The goal-adaptation worker: serves `adapt` and `outcome`, owns the store.
 #[derive(Parser, Debug)]
@@ -380,12 +382,17 @@ fn run(args: &Args) -> anyhow::Result<()> {
             let task = *req.payload();
             rt.beat_now(ProcessState::Busy);
             // Adapt on a worker thread; this one keeps beating (a fine-tune takes seconds).
+            let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
             let result = std::thread::scope(|s| {
-                let h = s.spawn(|| handle_adapt(&store, &mut adapter, &state, &task));
-                while !h.is_finished() {
+                let h = s.spawn(|| {
+                    let r = handle_adapt(&store, &mut adapter, &state, &task);
+                    let _ = done_tx.send(());
+                    r
+                });
+                // Woken the moment the work is done (a panicked worker just finishes).
+                while done_rx.recv_timeout(BUSY_BEAT).is_err() && !h.is_finished() {
                     rt.beat(ProcessState::Busy);
                     greet_readers();
-                    std::thread::sleep(Duration::from_millis(20));
                 }
                 h.join()
             });
