@@ -112,14 +112,15 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     std::fs::write(&csv, eval::csv(&rows)).with_context(|| format!("writing {}", csv.display()))?;
     let md = eval::markdown(&rows);
     let head = format!(
-        "# gdgr eval ({}, seed {}, {n} traces, {:.0} s)\n\nLevels {:?}; ours = the GC policy `{}` with the recogniser's settings (clamp {}, passed-goal penalty {}); ceiling = the agent's true generative model, exact Bayes on actions.\n\n",
+        "# gdgr eval ({}, seed {}, {n} traces, {:.0} s)\n\nLevels {:?}; ours = the GC policy `{}` with the recogniser's settings (clamp {}, passed-goal penalty {}, arrival margin {} at the end of a trace the view saw end); ceiling = the agent's true generative model, exact Bayes on actions.\n\n",
         if a.quick { "--quick" } else { "full" },
         a.seed,
         t.elapsed().as_secs_f64(),
         LEVELS,
         a.policy.display(),
         cfg.recognizer.clamp,
-        cfg.recognizer.passed_goal_penalty
+        cfg.recognizer.passed_goal_penalty,
+        cfg.recognizer.arrival_margin
     );
     let mdp = a.out.join("eval.md");
     std::fs::write(&mdp, format!("{head}{md}"))
