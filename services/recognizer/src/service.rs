@@ -156,13 +156,15 @@ impl Service {
                     stop = true;
                     break;
                 }
+                let seen = self.stats.observations;
                 let changed = self.step(rt, &server, &outcomes);
                 rt.beat(if self.tasks.is_empty() {
                     ProcessState::Ready
                 } else {
                     ProcessState::Busy
                 });
-                if changed || self.spin_for_observations(rt, &server, &outcomes) {
+                let took = self.stats.observations != seen;
+                if changed || (took && self.spin_for_observations(rt, &server, &outcomes)) {
                     break;
                 }
             }

@@ -665,10 +665,8 @@ impl Recognizer {
                 if self.config.passed_goal_penalty > 0.0
                     && let Some(p) = &self.prev
                 {
-                    let r2 = self.config.goal_radius * self.config.goal_radius;
-                    for (i, g) in self.goals.iter().enumerate() {
-                        let (dx, dy) = (p.state[0] - g[0], p.state[1] - g[1]);
-                        if !passed[i] && dx * dx + dy * dy <= r2 {
+                    for (i, near) in self.within_reach(p.state).into_iter().enumerate() {
+                        if near && !passed[i] {
                             passed[i] = true;
                             evidence[i] -= self.config.passed_goal_penalty;
                             informative = true;
@@ -768,6 +766,18 @@ impl Recognizer {
         Ok(&self.belief)
     }
 
+    /// Per goal: the position in `state` is within [`RecognizerConfig::goal_radius`] of it.
+    fn within_reach(&self, state: [f32; 4]) -> Vec<bool> {
+        let r2 = self.config.goal_radius * self.config.goal_radius;
+        self.goals
+            .iter()
+            .map(|g| {
+                let (dx, dy) = (state[0] - g[0], state[1] - g[1]);
+                dx * dx + dy * dy <= r2
+            })
+            .collect()
+    }
+
     /// The accumulated evidence with [`RecognizerConfig::arrival_margin`] for the goals within
     /// reach of the position in `state`.
     fn with_arrival(&self, state: [f32; 4]) -> Vec<f64> {
@@ -775,15 +785,7 @@ impl Recognizer {
         if self.config.arrival_margin <= 0.0 || self.config.scorer.is_distance() {
             return shown;
         }
-        let r2 = self.config.goal_radius * self.config.goal_radius;
-        let here: Vec<bool> = self
-            .goals
-            .iter()
-            .map(|g| {
-                let (dx, dy) = (state[0] - g[0], state[1] - g[1]);
-                dx * dx + dy * dy <= r2
-            })
-            .collect();
+        let here = self.within_reach(state);
         if !here.iter().any(|&h| h) {
             return shown;
         }

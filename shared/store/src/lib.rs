@@ -76,7 +76,9 @@ pub use records::{
     PosteriorSample, TaskId, TaskProducts, TaskRecord, TaskTimings, now_ms, summarise_posterior,
     weights_digest,
 };
-pub use store::{ExperienceLimits, ExperienceStats, SCHEMA_VERSION, Store, StoreOptions, TREES};
+pub use store::{
+    ExperienceLimits, ExperienceStats, SCHEMA_VERSION, Store, StoreOptions, TREES, open_raw,
+};
 
 /// The CLI's default store directory (overridden by `--state DIR` and `GDGR_STATE`).
 pub const DEFAULT_STATE_DIR: &str = "./gdgr-state";

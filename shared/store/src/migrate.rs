@@ -186,7 +186,7 @@ pub mod v0 {
             op: "writing a v0 fixture",
             source,
         };
-        let db = sled::open(dir).map_err(sled_err)?;
+        let db = crate::store::open_raw(dir)?;
         let tree = |n: &str| db.open_tree(n).map_err(sled_err);
         let meta = tree(META)?;
         meta.insert(b"kind", b"gdgr-store".as_slice())

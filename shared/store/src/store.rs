@@ -175,11 +175,26 @@ fn write_marker(path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// How long [`open_sled`] waits for a held lock before reporting [`StoreError::Locked`].
+pub const LOCK_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// Opens the sled database at `dir`, naming a held lock and turning sled's refusals (and panics
 /// during its recovery) into errors.
+///
+/// A lock is retried for [`LOCK_GRACE`]: sled releases its lock when its last handle goes, and
+/// its background flusher may hold one for a moment after this process dropped the database.
 pub(crate) fn open_sled(dir: &Path, cache_capacity: u64) -> Result<sled::Db> {
     let cfg = sled::Config::new().path(dir).cache_capacity(cache_capacity);
-    let opened = catch_unwind(AssertUnwindSafe(|| cfg.open()));
+    let deadline = std::time::Instant::now() + LOCK_GRACE;
+    let opened = loop {
+        let opened = catch_unwind(AssertUnwindSafe(|| cfg.open()));
+        match &opened {
+            Ok(Err(e)) if is_lock_error(e) && std::time::Instant::now() < deadline => {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            _ => break opened,
+        }
+    };
     match opened {
         Ok(Ok(db)) => Ok(db),
         Ok(Err(e)) if is_lock_error(&e) => Err(StoreError::Locked {
@@ -201,6 +216,12 @@ pub(crate) fn open_sled(dir: &Path, cache_capacity: u64) -> Result<sled::Db> {
             })
         }
     }
+}
+
+/// The sled database under a store folder, raw (no schema check), with [`open_sled`]'s lock
+/// grace: for tools and tests that must reach past [`Store`] (damage a record, write a fixture).
+pub fn open_raw(dir: &Path) -> Result<sled::Db> {
+    open_sled(dir, 64 << 20)
 }
 
 /// What the meta tree says about the store, read without writing.

@@ -10,7 +10,7 @@ use gdgr_core::Goal;
 use gdgr_store::*;
 
 fn raw_tree(dir: &std::path::Path, tree: &str, f: impl FnOnce(&sled::Tree)) {
-    let db = sled::open(dir).unwrap();
+    let db = gdgr_store::open_raw(dir).unwrap();
     let t = db.open_tree(tree).unwrap();
     f(&t);
     db.flush().unwrap();
@@ -244,7 +244,7 @@ fn an_empty_database_from_an_interrupted_creation_is_initialised() {
     // a crash after sled created the trees but before the first transaction was durable
     let dir = TempDir::new("interrupted");
     {
-        let db = sled::open(dir.path()).unwrap();
+        let db = gdgr_store::open_raw(dir.path()).unwrap();
         for t in TREES {
             db.open_tree(t).unwrap();
         }
@@ -259,7 +259,7 @@ fn an_empty_database_from_an_interrupted_creation_is_initialised() {
 fn foreign_databases_and_missing_stores_are_named() {
     let dir = TempDir::new("foreign");
     {
-        let db = sled::open(dir.path()).unwrap();
+        let db = gdgr_store::open_raw(dir.path()).unwrap();
         db.open_tree("users").unwrap().insert("alice", "x").unwrap();
         db.flush().unwrap();
     }

@@ -30,7 +30,7 @@ fn v0_store(dir: &std::path::Path, garbage: bool) -> (DomainRecord, Vec<u8>, Vec
         .collect();
     v0::write_fixture(dir, &domain, &[(gc, weights.clone())], &evals).unwrap();
     if garbage {
-        let db = sled::open(dir).unwrap();
+        let db = gdgr_store::open_raw(dir).unwrap();
         db.open_tree("goal_evals")
             .unwrap()
             .insert(
@@ -126,7 +126,7 @@ fn a_migration_that_meets_garbage_changes_nothing() {
         Store::open(dir.path()),
         Err(StoreError::SchemaMismatch { found: 0, .. })
     ));
-    let db = sled::open(dir.path()).unwrap();
+    let db = gdgr_store::open_raw(dir.path()).unwrap();
     let evals = db.open_tree("goal_evals").unwrap();
     assert_eq!(evals.len(), 6);
     let first = evals.iter().next().unwrap().unwrap().1;
