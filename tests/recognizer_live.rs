@@ -48,7 +48,7 @@ fn offline(
         goals,
         obs,
         true,
-        &RecognizerConfig::for_learned_policy(),
+        &RecognizerConfig::for_observed_agents(),
         Some(truth),
     )?)
 }

@@ -1,5 +1,8 @@
-//! `gdgr eval`: the recognizer on expert and GC-policy traces at every observability level,
-//! beside each level's ceiling (`gdgr_recognizer::eval`). Writes CSV, markdown and SVG.
+//! `gdgr eval`: the recognizer on the zoo's observed agents (styles we tuned on and styles held
+//! out, `gdgr_experiments::zoo_eval`): accuracy beside the true-model ceiling, log-loss, Brier
+//! and ECE per level and mode, reliability diagrams, and the learning curve of the observer
+//! model on a held-out style. `--synthetic` runs the older suite on traces simulated on the fly
+//! (`gdgr_recognizer::eval`).
 
 use std::path::PathBuf;
 
@@ -14,10 +17,20 @@ use crate::train::SHIPPED_POLICY_DIR;
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// The small size for tests and CI (1 trace per gr_libs (task, goal), 8 random goal sets,
-    /// per agent) instead of the full one (4 and 100).
+    /// The small size for tests and CI: 10 traces per zoo set and a short learning curve
+    /// (synthetic suite: 1 trace per gr_libs (task, goal), 8 random goal sets, per agent).
     #[arg(long)]
     pub quick: bool,
+    /// The zoo: every `<map>/<style>.csv|json` set under this folder is evaluated.
+    #[arg(long, default_value = "tests/data/zoo")]
+    pub zoo: PathBuf,
+    /// The policy that generated the `sac-seed7` style (its true-model ceiling).
+    #[arg(long, default_value = "policies/zoo_sac_seed7")]
+    pub agent_policy: PathBuf,
+    /// Run the older synthetic suite instead (expert and GC-policy traces simulated on the fly,
+    /// the `loglik` recognizer).
+    #[arg(long)]
+    pub synthetic: bool,
     /// Seed of every trace, start and observed subset.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -31,7 +44,8 @@ pub struct EvalArgs {
     /// for ablations; the ceiling keeps the default (the agents here stop at their goal).
     #[arg(long, value_name = "NATS")]
     pub passed_goal_penalty: Option<f64>,
-    /// Output folder: eval.csv, eval.md, eval_prefix.svg, eval_subset.svg.
+    /// Output folder: zoo.csv, zoo.md, reliability_<map>_<style>.svg, learning.csv|svg
+    /// (synthetic: eval.csv, eval.md, eval_prefix.svg, eval_subset.svg).
     #[arg(long, default_value = "runs/eval")]
     pub out: PathBuf,
 }
@@ -75,6 +89,176 @@ fn plot(rows: &[Row], mode: &str, path: &std::path::Path) -> anyhow::Result<()> 
 }
 
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
+    if a.synthetic { synthetic(a) } else { zoo(a) }
+}
+
+fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
+    use gdgr_experiments::zoo_eval::{self, EvalSpec, Format, LearnSpec};
+    let (policy, meta) = Policy::load(&a.policy)
+        .map_err(|e| input(format!("loading the policy in {}: {e}", a.policy.display())))?;
+    let maze = Maze::parse(&meta.map, &meta.maze_ascii).map_err(input)?;
+    let gc = gdgr_learn::PolicyGoalModel::new(policy, &meta, maze.clone());
+    let agent = match Policy::load(&a.agent_policy) {
+        Ok((p, m)) => Some(gdgr_learn::PolicyGoalModel::new(p, &m, maze.clone())),
+        Err(e) => {
+            tracing::warn!(policy = %a.agent_policy.display(), error = %e, "no agent policy: the sac-seed7 ceiling is not computed");
+            None
+        }
+    };
+    let mut sets = Vec::new();
+    for map in gdgr_zoo::list_maps(&a.zoo).map_err(input)? {
+        for style in gdgr_zoo::list_styles(&a.zoo, &map).map_err(input)? {
+            sets.push((map.clone(), style));
+        }
+    }
+    if sets.is_empty() {
+        return Err(input(format!("no zoo set under {}", a.zoo.display())));
+    }
+    let mut config = gdgr_recognize::RecognizerConfig::for_observed_agents();
+    if let Some(p) = a.passed_goal_penalty {
+        config.passed_goal_penalty = p;
+        config
+            .validate(1)
+            .map_err(|e| input(format!("--passed-goal-penalty: {e}")))?;
+    }
+    let spec = EvalSpec {
+        dir: a.zoo.clone(),
+        sets: sets.clone(),
+        config: config.clone(),
+        policy: Some((meta.map.as_str(), &gc)),
+        agent_policy: agent.as_ref().map(|m| m as &dyn gdgr_recognize::GoalModel),
+        formats: Format::ALL.to_vec(),
+        max_traces: a.quick.then_some(10),
+        seed: a.seed,
+    };
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} eval [{bar:30}] {pos}/{len} traces, {elapsed} (eta {eta})",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
+    );
+    let t = std::time::Instant::now();
+    let rows = zoo_eval::run(&spec, |k, n| {
+        bar.set_length(n as u64);
+        bar.set_position(k as u64)
+    })?;
+    bar.finish_and_clear();
+    let eval_s = t.elapsed().as_secs_f64();
+    // The learning curve on a held-out style (four_rooms, mujoco-pd, if present).
+    let learn_style = "mujoco-pd";
+    let curve = if sets.iter().any(|(m, s)| m == &meta.map && s == learn_style) {
+        let (n_learn, n_test, cps) = if a.quick {
+            (10, 10, vec![0, 10])
+        } else {
+            (30, 30, vec![0, 5, 10, 20, 30])
+        };
+        Some(zoo_eval::learning_curve(&LearnSpec {
+            dir: a.zoo.clone(),
+            map: meta.map.clone(),
+            style: learn_style.into(),
+            n_learn,
+            n_test,
+            checkpoints: cps,
+            levels: vec![0.3, 0.5, 0.7],
+            config: config.clone(),
+            policy: Some(&gc),
+            seed: a.seed,
+        })?)
+    } else {
+        None
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let csv = a.out.join("zoo.csv");
+    std::fs::write(&csv, zoo_eval::csv(&rows))
+        .with_context(|| format!("writing {}", csv.display()))?;
+    let mut md = format!(
+        "# gdgr eval: the zoo ({}, seed {}, {} sets, {:.0} s)\n\nOurs = `RecognizerConfig::for_observed_agents()` (scorer `marginal`) with the GC policy `{}` as action model on {} (elsewhere heading and end evidence only). Ceiling = exact Bayes with the style's true generative model (n/a where it is not known). Held-out styles were never used to choose a setting: {:?}.\n\n",
+        if a.quick { "--quick" } else { "full" },
+        a.seed,
+        sets.len(),
+        eval_s,
+        a.policy.display(),
+        meta.map,
+        zoo_eval::HELD_OUT
+    );
+    for f in Format::ALL {
+        md.push_str(&zoo_eval::markdown(&rows, f));
+        md.push('\n');
+    }
+    if let Some(c) = &curve {
+        md.push_str(&format!(
+            "## Learning the observed agent ({} / {learn_style}, held out)\n\nPrefix accuracy on {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it).\n\n| learned traces | demonstrations | observer weight | obs | accuracy | log-loss |\n|---|---|---|---|---|---|\n",
+            meta.map,
+            c.first().map_or(0, |p| p.n)
+        ));
+        for p in c {
+            md.push_str(&format!(
+                "| {} | {} | {} | {} | {:.3} | {:.3} |\n",
+                p.learned_traces,
+                p.demonstrations,
+                p.observer_weight.map_or("-".into(), |w| format!("{w:.2}")),
+                p.level,
+                p.accuracy,
+                p.log_loss
+            ));
+        }
+        let learn_csv = a.out.join("learning.csv");
+        let mut s =
+            String::from("learned_traces,demonstrations,observability,n,accuracy,log_loss\n");
+        for p in c {
+            s.push_str(&format!(
+                "{},{},{},{},{:.4},{:.4}\n",
+                p.learned_traces, p.demonstrations, p.level, p.n, p.accuracy, p.log_loss
+            ));
+        }
+        std::fs::write(&learn_csv, s)
+            .with_context(|| format!("writing {}", learn_csv.display()))?;
+        let mut names = Vec::new();
+        let mut pts = Vec::new();
+        for level in [0.3, 0.5, 0.7] {
+            names.push(format!("prefix {level}"));
+            pts.push(
+                c.iter()
+                    .filter(|p| p.level == level)
+                    .map(|p| (p.learned_traces as f64, p.accuracy))
+                    .collect::<Vec<_>>(),
+            );
+        }
+        let series: Vec<gdgr_plot::Series> = names
+            .iter()
+            .zip(&pts)
+            .map(|(n, p)| gdgr_plot::Series { name: n, points: p })
+            .collect();
+        gdgr_plot::line_chart_svg(
+            &a.out.join("learning.svg"),
+            &format!("Recognition of a recurring agent ({learn_style}, held out) by task index"),
+            "traces learned from",
+            "prefix accuracy on held-out traces",
+            &series,
+            Some((0.0, 1.0)),
+        )?;
+    }
+    let mdp = a.out.join("zoo.md");
+    std::fs::write(&mdp, &md).with_context(|| format!("writing {}", mdp.display()))?;
+    let svgs = zoo_eval::reliability_svgs(&rows, &a.out)?;
+    print!("{md}");
+    println!(
+        "\nwrote {}, {}, {} reliability diagrams{} in {}",
+        csv.display(),
+        mdp.display(),
+        svgs.len(),
+        if curve.is_some() {
+            ", learning.csv, learning.svg"
+        } else {
+            ""
+        },
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn synthetic(a: &EvalArgs) -> anyhow::Result<()> {
     let (policy, meta) = Policy::load(&a.policy)
         .map_err(|e| input(format!("loading the policy in {}: {e}", a.policy.display())))?;
     let maze = Maze::parse(&meta.map, &meta.maze_ascii).map_err(input)?;

@@ -11,11 +11,11 @@ pub struct GoalArgs {
     /// Maze of the task (the one the GC policy was trained on).
     #[arg(long, default_value = "four_rooms")]
     pub map: String,
-    /// Goals in world metres, "x,y;x,y;...".
-    #[arg(long, conflicts_with = "goal_cells")]
+    /// Goals in world metres, "x,y;x,y;..." (a leading '-' is a coordinate, not a flag).
+    #[arg(long, conflicts_with = "goal_cells", allow_hyphen_values = true)]
     pub goals: Option<String>,
     /// Goals as gr_envs cells (column x, row y), "4x4,7x3,...".
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub goal_cells: Option<String>,
 }
 
@@ -66,5 +66,42 @@ impl GoalArgs {
             )));
         }
         Ok(g)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser, Debug)]
+    struct Cmd {
+        #[command(flatten)]
+        goals: GoalArgs,
+    }
+
+    fn parse(args: &[&str]) -> Result<GoalArgs, clap::Error> {
+        Cmd::try_parse_from(args).map(|c| c.goals)
+    }
+
+    #[test]
+    fn goals_may_start_with_a_minus() {
+        let g = parse(&["test", "--goals", "-1,1;2,2"]).unwrap();
+        assert_eq!(g.goals.as_deref(), Some("-1,1;2,2"));
+        let g = parse(&["test", "--goals=-1,1;2,2"]).unwrap();
+        assert_eq!(g.goals.as_deref(), Some("-1,1;2,2"));
+        let g = parse(&["test", "--goals", "-1.5,-2;-3,4", "--map", "u_maze"]).unwrap();
+        assert_eq!(g.goals.as_deref(), Some("-1.5,-2;-3,4"));
+        assert_eq!(g.map, "u_maze");
+        let g = parse(&["test", "--goal-cells", "-1x2,3x4"]).unwrap();
+        assert_eq!(g.goal_cells.as_deref(), Some("-1x2,3x4"));
+        assert!(g.goals.is_none() && g.given());
+    }
+
+    #[test]
+    fn goals_and_goal_cells_still_conflict() {
+        let e = parse(&["test", "--goals", "-1,1;2,2", "--goal-cells", "4x4,7x3"]).unwrap_err();
+        assert_eq!(e.kind(), clap::error::ErrorKind::ArgumentConflict);
     }
 }

@@ -18,6 +18,7 @@ mod status;
 mod store;
 mod train;
 mod train_procs;
+mod zoo;
 
 use std::process::ExitCode;
 
@@ -92,6 +93,10 @@ enum Command {
     /// the supervisor, and the store's summary from its owner (or from the store itself when no
     /// supervisor runs). Exit code 1 when no supervisor is running.
     Status(status::StatusArgs),
+    /// The development zoo of observed agents that are not our policy (pd-expert, waypoint,
+    /// detour, other trained policies): generate sets into tests/data/zoo, list them.
+    #[command(subcommand)]
+    Zoo(zoo::ZooCommand),
 }
 
 fn main() -> ExitCode {
@@ -114,6 +119,7 @@ fn main() -> ExitCode {
         Command::Adapt(args) => adapt::adapt(&args),
         Command::Bench(cmd) => bench::dispatch(cmd),
         Command::Status(args) => status::status(&args),
+        Command::Zoo(cmd) => zoo::zoo_main(cmd),
     };
     exit::report(result)
 }

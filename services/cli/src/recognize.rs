@@ -1,13 +1,18 @@
 //! `gdgr recognize`: RecognitionInferencePhase offline over an observation file, one update per
-//! observation, exactly as the live recognizer will run it.
+//! observation, exactly as the live recognizer runs it; with `--state` it uses the observer model
+//! the store holds for `--agent`, and with `--learn` the trace then goes into the store as a
+//! demonstration (UpdateInformationStatePhase for observed agents).
 
 use std::path::PathBuf;
 
 use clap::{ArgGroup, Args, ValueEnum};
 use gdgr_core::{EnvConfig, Goal, GoalMode, Maze};
 use gdgr_learn::{Policy, PolicyGoalModel};
+use gdgr_recognize::model::MazeOnly;
+use gdgr_recognize::observer::ObserverState;
 use gdgr_recognize::{
-    ExpertModel, ExpertModelConfig, GoalModel, Recognizer, RecognizerConfig, read_observations_csv,
+    ExpertModel, ExpertModelConfig, GoalModel, Recognizer, RecognizerConfig, Scorer,
+    read_observations_csv,
 };
 
 use crate::exit::input;
@@ -26,9 +31,29 @@ pub struct RecognizeArgs {
     /// arrived.
     #[arg(long)]
     pub observations: PathBuf,
-    /// Which goal-conditioned model scores the candidates.
-    #[arg(long, value_enum, default_value_t = ModelKind::Policy)]
+    /// Which goal-conditioned model scores the candidates' actions (`auto`: the GC policy when it
+    /// was trained on `--map`, else none: heading and end-of-trace evidence only).
+    #[arg(long, value_enum, default_value_t = ModelKind::Auto)]
     pub model: ModelKind,
+    /// How evidence is combined: `marginal` (default) is calibrated for agents that are not our
+    /// policy (geodesic heading with the agent's rationality integrated out, action evidence
+    /// averaged over models and temperatures with a "none of them" hypothesis, soft end of
+    /// trace); `loglik` is the action log-likelihood of the model as if the agent were it.
+    #[arg(long, value_enum, default_value_t = ScorerArg::Marginal)]
+    pub scorer: ScorerArg,
+    /// Information-state store (created empty if DIR does not exist): recognition also uses the
+    /// observer model stored for `--agent`, weighted by how well it explained that agent before.
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
+    /// After recognising, learn from the trace: if it ended within 0.6 m of a candidate goal it
+    /// is a demonstration of that goal (no label needed); it is stored for `--agent` and the
+    /// agent's model updated before the command exits. Needs `--state`.
+    #[arg(long, requires = "state")]
+    pub learn: bool,
+    /// The observed agent whose demonstrations and model are used (1-64 letters, digits, '-',
+    /// '_', '.'): one store serves several observed agents.
+    #[arg(long, default_value = gdgr_adapt::observers::DEFAULT_AGENT)]
+    pub agent: String,
     /// Policy folder for `--model policy` (the shipped policy by default).
     #[arg(long, default_value = SHIPPED_POLICY_DIR)]
     pub policy: PathBuf,
@@ -41,7 +66,17 @@ pub struct RecognizeArgs {
 }
 
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScorerArg {
+    Marginal,
+    Loglik,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModelKind {
+    /// The GC policy when it was trained on the map, else none.
+    Auto,
+    /// No action model: where the agent went (geodesic heading) and where it stopped.
+    None,
     /// The goal-conditioned SAC policy conditioned on each candidate goal.
     Policy,
     /// The expert controller (path planner + PD) with Gaussian noise: the true model of expert traces.
@@ -57,6 +92,25 @@ pub fn build_model(
     noise: f32,
 ) -> anyhow::Result<Box<dyn GoalModel>> {
     Ok(match kind {
+        ModelKind::None => Box::new(MazeOnly(maze.clone())),
+        ModelKind::Auto => match Policy::load(policy_dir) {
+            Ok((policy, meta)) => {
+                let env = EnvConfig {
+                    goal: GoalMode::Random,
+                    ..meta.env.clone()
+                };
+                if meta.check_matches(maze, &env).is_ok() {
+                    Box::new(PolicyGoalModel::new(policy, &meta, maze.clone()))
+                } else {
+                    tracing::info!(map = maze.name(), policy = %policy_dir.display(), "the policy was trained on another map: heading evidence only");
+                    Box::new(MazeOnly(maze.clone()))
+                }
+            }
+            Err(e) => {
+                tracing::warn!(policy = %policy_dir.display(), error = %e, "no policy: heading evidence only");
+                Box::new(MazeOnly(maze.clone()))
+            }
+        },
         ModelKind::Policy => {
             let (policy, meta) = Policy::load(policy_dir).map_err(|e| {
                 input(format!(
@@ -86,18 +140,44 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     let goals = a.task.resolve(&maze, Check::Recognition)?;
     let obs = read_observations_csv(&a.observations).map_err(input)?;
     let model = build_model(a.model, &maze, &goals, &a.policy, a.expert_noise)?;
-    // the live recognizer's settings for the policy (same answer as the live path)
-    let config = match a.model {
-        ModelKind::Policy => RecognizerConfig::for_learned_policy(),
-        ModelKind::Expert => RecognizerConfig::default(),
+    let mut config = match (a.scorer, a.model) {
+        (ScorerArg::Marginal, _) => RecognizerConfig::for_observed_agents(),
+        (ScorerArg::Loglik, ModelKind::Expert) => RecognizerConfig::default(),
+        (ScorerArg::Loglik, _) => RecognizerConfig::for_learned_policy(),
     };
+    // The store, when given: the observer model of the agent.
+    let store = match &a.state {
+        Some(dir) => {
+            gdgr_store::check_agent_name(&a.agent).map_err(|e| input(format!("--agent: {e}")))?;
+            Some(gdgr_store::Store::open(dir).map_err(|e| {
+                anyhow::anyhow!("opening the information state {}: {e}", dir.display())
+            })?)
+        }
+        None => None,
+    };
+    let observer_state = match &store {
+        Some(s) => gdgr_adapt::observers::load_observer(s, &a.agent)
+            .map_err(|e| anyhow::anyhow!("reading observed agent {:?}: {e}", a.agent))?,
+        None => ObserverState::default(),
+    };
+    let mut observer = None;
+    let (models, weights) = if config.scorer == Scorer::Marginal {
+        observer_state.models(&maze, &goals, model.as_ref(), &mut observer)
+    } else {
+        (vec![model.as_ref()], None)
+    };
+    observer_state.configure(&mut config, weights.clone());
     let mut rec = Recognizer::for_maze(&maze, &goals, config).map_err(input)?;
     let t = std::time::Instant::now();
     let mut skipped = 0usize;
     let mut last_taken = false;
+    let mut taken = Vec::with_capacity(obs.len());
     for o in obs.iter().copied() {
-        last_taken = match rec.observe(model.as_ref(), o) {
-            Ok(_) => true,
+        last_taken = match rec.observe_with(&models, o) {
+            Ok(_) => {
+                taken.push(o);
+                true
+            }
             Err(e) => {
                 tracing::warn!(error = %e, "observation skipped");
                 skipped += 1;
@@ -116,6 +196,25 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
             a.observations.display()
         )));
     }
+    let model_posterior = rec.model_posterior();
+    let learned = match (&store, a.learn) {
+        (Some(s), true) => Some(
+            gdgr_adapt::observers::learn_trace(
+                s,
+                &a.agent,
+                &maze,
+                &goals,
+                &taken,
+                model_posterior.as_deref(),
+            )
+            .map_err(|e| anyhow::anyhow!("learning from the trace of agent {:?}: {e}", a.agent))?,
+        ),
+        _ => None,
+    };
+    let observer_weight = weights
+        .as_ref()
+        .filter(|w| w.len() > 1)
+        .map(|w| w[1] / w.iter().sum::<f64>());
     if a.json {
         let v = serde_json::json!({
             "goal_index": rec.argmax(),
@@ -126,15 +225,36 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
             "observations": rec.n_observations(),
             "skipped": skipped,
             "model": model.name(),
+            "scorer": rec.config().scorer.name(),
+            "agent": a.agent,
+            "observer": {
+                "demonstrations": observer_state.demos,
+                "fitted": observer.is_some(),
+                "prior_weight": observer_weight,
+            },
+            "model_posterior": model_posterior,
+            "learned": learned,
             "micros_per_observation": micros,
         });
         println!("{v}");
     } else {
         println!(
-            "{} observations ({skipped} skipped), model {}, {micros:.0} us per observation",
+            "{} observations ({skipped} skipped), model {}, scorer {}, {micros:.0} us per observation",
             rec.n_observations(),
-            model.name()
+            model.name(),
+            rec.config().scorer.name()
         );
+        if store.is_some() {
+            println!(
+                "observed agent {:?}: {} demonstrations, {}",
+                a.agent,
+                observer_state.demos,
+                match observer_weight {
+                    Some(w) => format!("its fitted model used with prior weight {w:.2}"),
+                    None => "no fitted model yet".into(),
+                }
+            );
+        }
         println!(
             "{:>4}  {:>16}  {:>9}  {:>4}",
             "goal", "position", "posterior", "rank"
@@ -148,6 +268,22 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
             );
         }
         println!("recognised goal: {} {}", rec.argmax(), goals[rec.argmax()]);
+        if let Some(l) = &learned {
+            match l.demonstrated_goal {
+                Some(g) => println!(
+                    "learned: a demonstration of goal {g} {} (ended {:.2} m from it); agent {:?} now has {} demonstrations ({:.1} ms)",
+                    goals[g],
+                    l.end_distance.unwrap_or(f32::NAN),
+                    l.agent,
+                    l.demonstrations,
+                    l.seconds * 1e3
+                ),
+                None => println!(
+                    "learned nothing: the trace did not end within {} m of a candidate goal (cut short)",
+                    gdgr_recognize::observer::DEMO_REACH
+                ),
+            }
+        }
     }
     Ok(())
 }

@@ -166,3 +166,107 @@ fn policy_eval_prints_json_with_the_success_rate() {
     assert!(s >= 0.85, "shipped policy success {s} on 50 pairs");
     assert_eq!(v["episodes"], 50);
 }
+
+const ZOO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/zoo");
+
+fn json(o: &Output) -> serde_json::Value {
+    assert_eq!(o.status.code(), Some(0), "{}", text(o));
+    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {}", text(o)))
+}
+
+#[test]
+fn recognize_learns_an_observed_agent_into_the_store() {
+    let d = tmp("learn");
+    // Real-MuJoCo traces of a style the recognizer was never tuned on (logger rows: the state
+    // after the last action is not in the file).
+    let set = gdgr_zoo::read_set(Path::new(ZOO), "four_rooms", "mujoco-pd").unwrap();
+    let goals_arg = |t: &gdgr_zoo::ZooTrace| {
+        let s: Vec<String> = t
+            .meta
+            .goals
+            .iter()
+            .map(|g| format!("{},{}", g[0], g[1]))
+            .collect();
+        format!("--goals={}", s.join(";"))
+    };
+    let run = |t: &gdgr_zoo::ZooTrace, file: &str, extra: &[&str]| {
+        let obs = t.observations(true, true);
+        gdgr_recognize::write_observations_csv(d.join(file), &obs).unwrap();
+        let g = goals_arg(t);
+        let mut args = vec![
+            "recognize",
+            "--map",
+            "four_rooms",
+            g.as_str(),
+            "--observations",
+            file,
+            "--json",
+            "--policy",
+            POLICY,
+        ];
+        args.extend_from_slice(extra);
+        gdgr(&d, &args)
+    };
+    let learn = ["--state", "st", "--learn", "--agent", "mujoco"];
+    let t0 = &set.traces[0];
+    let v = json(&run(t0, "t0.csv", &learn));
+    let n = t0.meta.goals.len();
+    assert_eq!(v["posterior"].as_array().unwrap().len(), n, "{v}");
+    assert_eq!(v["ranking"].as_array().unwrap().len(), n, "{v}");
+    assert!(v["goal_index"].as_u64().unwrap() < n as u64);
+    assert_eq!(v["agent"], "mujoco");
+    assert_eq!(v["observer"]["demonstrations"], 0);
+    // It ended at its goal: a demonstration of the true goal, labelled by hindsight alone.
+    assert_eq!(
+        v["learned"]["demonstrated_goal"], t0.meta.truth as u64,
+        "{v}"
+    );
+    assert_eq!(v["learned"]["demonstrations"], 1);
+    // The next trace sees it; a trace cut short teaches nothing.
+    let v = json(&run(&set.traces[1], "t1.csv", &learn));
+    assert_eq!(v["observer"]["demonstrations"], 1, "{v}");
+    assert_eq!(v["learned"]["demonstrations"], 2);
+    let mut cut = set.traces[2].clone();
+    let k = cut.states.len() / 3;
+    cut.states.truncate(k);
+    cut.actions.truncate(k);
+    let v = json(&run(&cut, "cut.csv", &learn));
+    assert!(v["learned"]["demonstrated_goal"].is_null(), "{v}");
+    assert_eq!(v["learned"]["demonstrations"], 2);
+    // Another agent in the same store starts from nothing.
+    let v = json(&run(
+        t0,
+        "t0.csv",
+        &["--state", "st", "--agent", "someone-else"],
+    ));
+    assert_eq!(v["observer"]["demonstrations"], 0);
+    assert!(v["learned"].is_null());
+    // A state dir that does not exist yet is created, as an empty store.
+    let v = json(&run(t0, "t0.csv", &["--state", "new/sub"]));
+    assert_eq!(v["agent"], "default");
+    assert!(d.join("new/sub").is_dir());
+    // Bad input: exit 2 with the reason.
+    for (extra, want) in [
+        (&["--learn"][..], "--state"),
+        (&["--state", "st", "--agent", "no spaces"][..], "agent"),
+    ] {
+        let o = run(t0, "t0.csv", extra);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(text(&o).contains(want), "{want:?} in {}", text(&o));
+    }
+    let dup = gdgr(
+        &d,
+        &[
+            "recognize",
+            "--goals=-1,1;-1,1;2,2",
+            "--observations",
+            "t0.csv",
+        ],
+    );
+    assert_eq!(dup.status.code(), Some(2), "{}", text(&dup));
+    assert!(
+        text(&dup).contains("same point as goal 0"),
+        "{}",
+        text(&dup)
+    );
+}

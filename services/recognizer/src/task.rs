@@ -74,7 +74,7 @@ impl LiveTask {
         let goals: Vec<Goal> = task.goals().iter().map(|g| Goal(*g)).collect();
         let config = RecognizerConfig {
             keep_history: false,
-            ..RecognizerConfig::for_learned_policy()
+            ..RecognizerConfig::for_observed_agents()
         };
         let rec = Recognizer::for_maze(models.maze(), &goals, config)
             .map_err(|source| Refusal::Goals { task: id, source })?;

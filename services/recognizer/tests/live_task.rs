@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use gdgr_core::{Goal, Maze};
 use gdgr_msg::{Observation as Wire, RecognitionTask};
 use gdgr_recognize::{
-    RecognizerConfig, expert_trace, gr_libs_tasks, recognise_in_maze, trace::sorted_random_subset,
+    RecognizerConfig, expert_trace, gr_libs_tasks, recognise_trace_in_maze,
+    trace::sorted_random_subset,
 };
 use gdgr_recognizer::{LiveTask, Models, Refusal};
 use rand::SeedableRng;
@@ -84,12 +85,14 @@ fn live_task_matches_the_offline_library_and_counts_skips() {
             obs.clone()
         };
         let model = m.task_model(&vec![0; g.len()]).unwrap();
-        let off = recognise_in_maze(
+        // the feed's last sample is END_OF_TRACE: the offline run ends the trace too
+        let off = recognise_trace_in_maze(
             &maze,
             &model,
             &goals,
             &offline_obs,
-            &RecognizerConfig::for_learned_policy(),
+            true,
+            &RecognizerConfig::for_observed_agents(),
             Some(truth),
         )
         .unwrap();

@@ -21,6 +21,7 @@
 
 pub mod config;
 pub mod error;
+pub mod observers;
 
 use std::path::Path;
 use std::time::Instant;

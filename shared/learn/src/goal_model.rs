@@ -51,6 +51,31 @@ impl GoalModel for PolicyGoalModel {
         Ok(())
     }
 
+    fn action_log_likelihood_scaled(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        check_len(
+            "scaled action log-likelihood",
+            goals.len() * scales.len(),
+            out.len(),
+        )?;
+        let ns = scales.len();
+        for (i, a) in self.policy.forward(&[obs], goals).into_iter().enumerate() {
+            for (k, s) in scales.iter().enumerate() {
+                let ls = s.ln();
+                let log_std = [a.log_std[0] + ls, a.log_std[1] + ls];
+                out[i * ns + k] =
+                    tanh_gaussian_log_lik(a.mean, log_std, action, BOUND_TOLERANCE) as f32;
+            }
+        }
+        Ok(())
+    }
+
     fn value(&self, obs: [f32; 4], goals: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {
         check_len("value", goals.len(), out.len())?;
         for (o, v) in out.iter_mut().zip(self.policy.value(&[obs], goals)) {

@@ -289,6 +289,96 @@ pub fn task_svg(
     Ok(())
 }
 
+/// One curve of a reliability diagram: per non-empty confidence bin, `(mean confidence,
+/// accuracy, number of cases)`, in bin order.
+pub struct ReliabilitySeries<'a> {
+    pub label: &'a str,
+    pub points: Vec<(f64, f64, usize)>,
+}
+
+/// A reliability diagram: confidence (the top goal's probability) on x, accuracy on y, both in
+/// `[0, 1]`; the diagonal `y = x` in dashed grey ("perfectly calibrated"); each series a line
+/// through its bins, each bin a disc whose area grows with its number of cases (largest bin of the
+/// figure: radius 8 px); a legend. Points with `n == 0` or a non-finite coordinate are not drawn;
+/// no drawable point at all is an error.
+pub fn reliability_svg(
+    path: &Path,
+    title: &str,
+    series: &[ReliabilitySeries<'_>],
+) -> Result<(), PlotError> {
+    let e = perr(path);
+    let root = SVGBackend::new(path, (640, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    draw_reliability(&root, title, series).map_err(&e)?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+fn draw_reliability(
+    root: &Area<'_>,
+    title: &str,
+    series: &[ReliabilitySeries<'_>],
+) -> Result<(), String> {
+    let e = |x: String| x;
+    let drawable = |&(x, y, n): &(f64, f64, usize)| n > 0 && x.is_finite() && y.is_finite();
+    let max_n = series
+        .iter()
+        .flat_map(|s| s.points.iter().filter(|p| drawable(p)))
+        .map(|p| p.2)
+        .max()
+        .ok_or_else(|| e("no reliability point to draw".into()))?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..1f64, 0f64..1f64)
+        .map_err(|x| e(x.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("confidence (probability of the top goal)")
+        .y_desc("accuracy (top goal is the true one)")
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    let grey = RGBColor(120, 120, 120);
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(0.0, 0.0), (1.0, 1.0)],
+            6,
+            4,
+            grey.stroke_width(1),
+        ))
+        .map_err(|x| e(x.to_string()))?
+        .label("perfectly calibrated")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], grey.stroke_width(1)));
+    for (i, s) in series.iter().enumerate() {
+        let c = color(i);
+        let pts: Vec<(f64, f64, usize)> = s.points.iter().copied().filter(drawable).collect();
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|&(x, y, _)| (x, y)),
+                c.stroke_width(2),
+            ))
+            .map_err(|x| e(x.to_string()))?
+            .label(s.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        chart
+            .draw_series(pts.iter().map(|&(x, y, n)| {
+                let r = 2.0 + 6.0 * (n as f64 / max_n as f64).sqrt();
+                Circle::new((x, y), r.round() as u32, c.filled())
+            }))
+            .map_err(|x| e(x.to_string()))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -358,6 +448,49 @@ mod tests {
         .unwrap();
         let svg = std::fs::read_to_string(&t).unwrap();
         assert!(svg.contains("g0") && svg.contains("posterior"), "{svg}");
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn draws_a_reliability_diagram() {
+        let dir = std::env::temp_dir().join(format!("gdgr-plot-rel-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("reliability.svg");
+        reliability_svg(
+            &p,
+            "calibration",
+            &[
+                ReliabilitySeries {
+                    label: "learned model",
+                    points: vec![(0.35, 0.2, 4), (0.55, 0.5, 10), (0.92, 0.97, 30)],
+                },
+                ReliabilitySeries {
+                    label: "true model",
+                    // An empty bin and a NaN are skipped, not drawn.
+                    points: vec![(0.3, 0.3, 0), (0.6, f64::NAN, 3), (0.8, 0.78, 12)],
+                },
+            ],
+        )
+        .unwrap();
+        let svg = std::fs::read_to_string(&p).unwrap();
+        for label in [
+            "calibration",
+            "learned model",
+            "true model",
+            "perfectly calibrated",
+        ] {
+            assert!(svg.contains(label), "{label} missing from {svg}");
+        }
+        assert!(
+            svg.contains("<polyline") && svg.contains("<circle"),
+            "{svg}"
+        );
+        let empty = ReliabilitySeries {
+            label: "nothing",
+            points: vec![(0.5, 0.5, 0)],
+        };
+        assert!(reliability_svg(&dir.join("none.svg"), "none", &[empty]).is_err());
+        assert!(reliability_svg(&dir.join("none.svg"), "none", &[]).is_err());
         std::fs::remove_dir_all(dir).ok();
     }
 }

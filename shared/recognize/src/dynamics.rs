@@ -66,6 +66,27 @@ pub fn infer_action(maze: Option<&Maze>, s: [f32; 4], s_next: [f32; 4]) -> Optio
     Some(a)
 }
 
+/// The position one step after state `s` under action `a`, away from walls (the forward map
+/// the inversion above inverts): `v' = v_c + h (100 a - b v_c) / (m + h b)`, `x' = x + h v'`.
+/// Used to recover the state a Gymnasium logger leaves out (the one after the last action).
+pub fn predict_position(s: [f32; 4], a: [f32; 2]) -> [f32; 2] {
+    let (m, b, h, gear) = (
+        BALL_MASS as f64,
+        JOINT_DAMPING as f64,
+        DT as f64,
+        ACTION_GEAR as f64,
+    );
+    let lim = ACTION_LIMIT as f64;
+    let mut p = [0.0f32; 2];
+    for j in 0..2 {
+        let vc = (s[2 + j] as f64).clamp(-(VELOCITY_LIMIT as f64), VELOCITY_LIMIT as f64);
+        let aj = (a[j] as f64).clamp(-lim, lim);
+        let v1 = vc + h * (gear * aj - b * vc) / (m + h * b);
+        p[j] = (s[j] as f64 + h * v1) as f32;
+    }
+    p
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -104,6 +125,15 @@ mod tests {
             s = s1;
         }
         assert!(checked > 100, "checked {checked}, skipped {skipped}");
+        // The forward map agrees with the simulator away from walls.
+        let s0 = env.reset_to([-4.0, 4.0], [4.0, -4.0]).unwrap().observation;
+        let a = [0.6, -0.3];
+        let s1 = env.step(a).unwrap().obs.observation;
+        let p = predict_position(s0, a);
+        assert!(
+            (p[0] - s1[0]).abs() < 1e-4 && (p[1] - s1[1]).abs() < 1e-4,
+            "{p:?} vs {s1:?}"
+        );
         // Not one step apart: refused.
         assert!(infer_action(None, [0.0, 0.0, 1.0, 0.0], [0.5, 0.0, 1.0, 0.0]).is_none());
     }

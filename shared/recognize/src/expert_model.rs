@@ -189,6 +189,29 @@ impl GoalModel for ExpertModel {
         })
     }
 
+    fn action_log_likelihood_scaled(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        check_len(
+            "action_log_likelihood_scaled",
+            goals.len() * scales.len(),
+            out.len(),
+        )?;
+        let tol = self.cfg.bound_tol as f64;
+        let ns = scales.len();
+        self.for_each_goal(goals, |i, k| {
+            let m = self.experts[k].mean_action(obs);
+            for (j, s) in scales.iter().enumerate() {
+                out[i * ns + j] = clipped_gaussian_log_lik2(m, self.sigma * s, action, tol) as f32;
+            }
+        })
+    }
+
     fn value(&self, obs: [f32; 4], goals: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {
         check_len("value", goals.len(), out.len())?;
         let step_len = self.cfg.speed * DT;

@@ -212,18 +212,31 @@ impl Geodesic {
 
     /// Geodesic distance from `p` to each field's goal (`INFINITY` if unreachable).
     pub fn distances(&self, p: [f32; 2], fields: &[GoalField], out: &mut [f32]) {
+        self.distances_and_directions(p, fields, out, None);
+    }
+
+    /// [`Geodesic::distances`], and with `dirs` the unit direction of the first leg of each
+    /// shortest path (toward the goal or the first corner on the way; `[0, 0]` at the goal or
+    /// where unreachable): the direction an optimal agent at `p` heads in. Same cost.
+    pub fn distances_and_directions(
+        &self,
+        p: [f32; 2],
+        fields: &[GoalField],
+        out: &mut [f32],
+        mut dirs: Option<&mut [[f32; 2]]>,
+    ) {
         let (q, extra) = self.free_point(p);
         // Nodes seen from q, found lazily: only when some goal is not in direct sight.
         let mut seen: Option<Vec<(usize, f32)>> = None;
-        for (f, o) in fields.iter().zip(out.iter_mut()) {
+        for (k, (f, o)) in fields.iter().zip(out.iter_mut()).enumerate() {
             let g = f.free_goal;
             let direct = if self.visible(q, g) {
                 dist(q, g)
             } else {
                 f32::INFINITY
             };
-            let via = if direct.is_finite() {
-                f32::INFINITY
+            let (via, via_node) = if direct.is_finite() {
+                (f32::INFINITY, None)
             } else {
                 let s = seen.get_or_insert_with(|| {
                     (0..self.nodes.len())
@@ -232,10 +245,28 @@ impl Geodesic {
                         .collect()
                 });
                 s.iter()
-                    .map(|&(m, dm)| dm + f.node_to_goal[m])
-                    .fold(f32::INFINITY, f32::min)
+                    .map(|&(m, dm)| (dm + f.node_to_goal[m], Some(m)))
+                    .fold((f32::INFINITY, None), |a, b| if b.0 < a.0 { b } else { a })
             };
             *o = direct.min(via) + extra + f.extra;
+            if let Some(d) = dirs.as_deref_mut() {
+                let target = if direct.is_finite() {
+                    Some(g)
+                } else {
+                    via_node.map(|m| self.nodes[m])
+                };
+                d[k] = match target {
+                    Some(t) => {
+                        let len = dist(q, t);
+                        if len > EPS {
+                            [(t[0] - q[0]) / len, (t[1] - q[1]) / len]
+                        } else {
+                            [0.0, 0.0]
+                        }
+                    }
+                    None => [0.0, 0.0],
+                };
+            }
         }
     }
 

@@ -10,6 +10,7 @@
 //!
 //! This crate does not depend on the learner: the learned policy plugs in through [`GoalModel`].
 
+pub mod calibration;
 pub mod csvio;
 pub mod dynamics;
 pub mod error;
@@ -17,11 +18,17 @@ pub mod eval;
 pub mod expert_model;
 pub mod geodesic;
 pub mod grlibs;
+pub mod marginal;
 pub mod math;
 pub mod model;
+pub mod observer;
 pub mod recognizer;
 pub mod trace;
 
+pub use calibration::{
+    Calibration, CalibrationError, ECE_BINS, Forecast, LOG_LOSS_FLOOR, ReliabilityBin, brier,
+    calibration, ece, log_loss, reliability,
+};
 pub use csvio::{read_observations_csv, write_observations_csv};
 pub use error::{RecognizeError, Result};
 pub use eval::{

@@ -242,6 +242,52 @@ pub fn argmax(v: &[f64]) -> usize {
     best
 }
 
+/// ln I0(k), the log of the modified Bessel function of the first kind, order 0, for k >= 0: the
+/// power series below 50 (relative error below 1e-14), the asymptotic expansion above (below 1e-10).
+pub fn ln_bessel_i0(k: f64) -> f64 {
+    let k = k.abs();
+    if k < 50.0 {
+        // I0(k) = sum_j ((k/2)^2)^j / (j!)^2
+        let q = 0.25 * k * k;
+        let (mut term, mut sum) = (1.0f64, 1.0f64);
+        for j in 1..400 {
+            term *= q / (j as f64 * j as f64);
+            sum += term;
+            if term < 1e-17 * sum {
+                break;
+            }
+        }
+        sum.ln()
+    } else {
+        let inv = 1.0 / (8.0 * k);
+        k - 0.5 * (2.0 * std::f64::consts::PI * k).ln()
+            + (1.0 + inv * (1.0 + inv * (9.0 / 2.0 + inv * (225.0 / 6.0)))).ln()
+    }
+}
+
+/// ln of the von Mises density at an angle whose cosine to the mean direction is `cos_angle`,
+/// with concentration `kappa >= 0`: `kappa cos - ln(2 pi I0(kappa))`. `kappa = 0` is the uniform
+/// density on the circle, `-ln(2 pi)`.
+pub fn von_mises_log_pdf(cos_angle: f64, kappa: f64) -> f64 {
+    kappa * cos_angle - (2.0 * std::f64::consts::PI).ln() - ln_bessel_i0(kappa)
+}
+
+/// ln((1 - eps) exp(a) + eps exp(b)): a two-component mixture of log-densities.
+pub fn log_mix(a: f64, b: f64, eps: f64) -> f64 {
+    if eps <= 0.0 {
+        return a;
+    }
+    if eps >= 1.0 {
+        return b;
+    }
+    let (x, y) = ((1.0 - eps).ln() + a, eps.ln() + b);
+    let m = x.max(y);
+    if m == f64::NEG_INFINITY {
+        return m;
+    }
+    m + ((x - m).exp() + (y - m).exp()).ln()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -374,5 +420,31 @@ mod tests {
         assert!((kl_divergence(&[1.0, 0.0], &[0.5, 0.5]) - LN_2).abs() < 1e-15);
         assert_eq!(kl_divergence(&[0.5, 0.5], &[1.0, 0.0]), f64::INFINITY);
         assert_eq!(ranking_desc(&[0.1, 0.5, 0.5, 0.2]), vec![1, 2, 3, 0]);
+    }
+
+    #[test]
+    fn bessel_and_von_mises() {
+        // I0(0) = 1, I0(1) = 1.2660658777520082, I0(10) = 2815.716628466254, I0(20) = 4.355828255955353e7
+        assert!(ln_bessel_i0(0.0).abs() < 1e-15);
+        assert!((ln_bessel_i0(1.0) - 1.266_065_877_752_008_2f64.ln()).abs() < 1e-12);
+        assert!((ln_bessel_i0(10.0) - 2_815.716_628_466_254f64.ln()).abs() < 1e-10);
+        assert!((ln_bessel_i0(20.0) - 4.355_828_255_955_353e7f64.ln()).abs() < 1e-8);
+        // The density integrates to 1 over the circle for several concentrations.
+        for kappa in [0.0, 0.5, 2.0, 8.0, 32.0] {
+            let n = 20_000;
+            let s: f64 = (0..n)
+                .map(|i| {
+                    let th = 2.0 * std::f64::consts::PI * (i as f64 + 0.5) / n as f64;
+                    von_mises_log_pdf(th.cos(), kappa).exp()
+                })
+                .sum::<f64>()
+                * 2.0
+                * std::f64::consts::PI
+                / n as f64;
+            assert!((s - 1.0).abs() < 1e-6, "kappa {kappa}: {s}");
+        }
+        assert!((log_mix(-1.0, -3.0, 0.0) + 1.0).abs() < 1e-15);
+        let m = log_mix(-1.0, -3.0, 0.25);
+        assert!((m - (0.75 * (-1.0f64).exp() + 0.25 * (-3.0f64).exp()).ln()).abs() < 1e-12);
     }
 }

@@ -68,6 +68,22 @@ pub trait GoalModel {
         ))
     }
 
+    /// `ln p_k(action | obs, goal)` for copies of the model whose action spread is multiplied by
+    /// each of `scales` (1 = the model itself; 2 = twice the standard deviation): `out[i *
+    /// scales.len() + k]` for goal `i` and scale `k`. The marginal scorer integrates the observed
+    /// agent's temperature over these ([`crate::marginal`]). Optional: a model without a spread
+    /// answers [`ModelError::Unsupported`] and is scored at scale 1.
+    fn action_log_likelihood_scaled(
+        &self,
+        _obs: [f32; 4],
+        _action: [f32; 2],
+        _goals: &[[f32; 2]],
+        _scales: &[f32],
+        _out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        Err(ModelError::Unsupported("a scalable action spread"))
+    }
+
     /// A short name for logs and reports.
     fn name(&self) -> &str {
         "model"
@@ -77,6 +93,51 @@ pub trait GoalModel {
     /// consecutive states away from walls ([`crate::dynamics`]).
     fn maze(&self) -> Option<&gdgr_core::Maze> {
         None
+    }
+}
+
+/// A model that knows only the maze: no actions, no values. With [`crate::Scorer::Marginal`] it
+/// gives heading and end-of-trace evidence alone (a maze without a trained policy).
+#[derive(Debug, Clone)]
+pub struct MazeOnly(pub gdgr_core::Maze);
+
+impl GoalModel for MazeOnly {
+    fn action_log_likelihood(
+        &self,
+        _obs: [f32; 4],
+        _action: [f32; 2],
+        _goals: &[[f32; 2]],
+        _out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        Err(ModelError::Unsupported(
+            "action likelihoods (a maze-only model)",
+        ))
+    }
+
+    fn value(
+        &self,
+        _obs: [f32; 4],
+        _goals: &[[f32; 2]],
+        _out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        Err(ModelError::Unsupported("values (a maze-only model)"))
+    }
+
+    fn mean_action(
+        &self,
+        _obs: [f32; 4],
+        _goals: &[[f32; 2]],
+        _out: &mut [[f32; 2]],
+    ) -> Result<(), ModelError> {
+        Err(ModelError::Unsupported("mean actions (a maze-only model)"))
+    }
+
+    fn name(&self) -> &str {
+        "maze-only"
+    }
+
+    fn maze(&self) -> Option<&gdgr_core::Maze> {
+        Some(&self.0)
     }
 }
 

@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dynamics::infer_action;
 use crate::error::{RecognizeError, Result};
+use crate::marginal::{MarginalConfig, MarginalState};
 use crate::math::{entropy, ranking_desc, softmax_log};
 use crate::model::{GoalModel, ModelError};
 
@@ -102,6 +103,10 @@ pub enum Scorer {
     Loglik,
     /// Value progress only (actions ignored): for state-only feeds, robust to the agent's style.
     Value,
+    /// Calibrated for agents that are not ours ([`crate::marginal`]): geodesic heading evidence
+    /// with the agent's rationality integrated out, action evidence averaged over models and
+    /// temperatures with a "none of them" hypothesis, and soft end-of-trace evidence.
+    Marginal,
     /// gr_libs' "Wasserstein": mean over steps and action components of |a - mean action|.
     #[serde(rename = "gr_libs_l1")]
     GrLibsL1,
@@ -111,9 +116,10 @@ pub enum Scorer {
 }
 
 impl Scorer {
-    pub const ALL: [Scorer; 4] = [
+    pub const ALL: [Scorer; 5] = [
         Scorer::Loglik,
         Scorer::Value,
+        Scorer::Marginal,
         Scorer::GrLibsL1,
         Scorer::GrLibsZ,
     ];
@@ -122,6 +128,7 @@ impl Scorer {
         match self {
             Scorer::Loglik => "loglik",
             Scorer::Value => "value",
+            Scorer::Marginal => "marginal",
             Scorer::GrLibsL1 => "gr_libs_l1",
             Scorer::GrLibsZ => "gr_libs_z",
         }
@@ -148,7 +155,7 @@ impl std::str::FromStr for Scorer {
             .ok_or_else(|| RecognizeError::Config {
                 what: "scorer",
                 reason: format!(
-                    "unknown scorer {s:?}; choose one of loglik, value, gr_libs_l1, gr_libs_z"
+                    "unknown scorer {s:?}; choose one of loglik, value, marginal, gr_libs_l1, gr_libs_z"
                 ),
             })
     }
@@ -209,6 +216,8 @@ pub struct RecognizerConfig {
     /// goal leads the final belief by this many nats over the best other one. 0 turns it off
     /// ([`Scorer::Loglik`] and [`Scorer::Value`]).
     pub arrival_margin: f64,
+    /// Settings of [`Scorer::Marginal`].
+    pub marginal: MarginalConfig,
 }
 
 /// Default action temperature (see the crate docs for the measurement).
@@ -227,6 +236,8 @@ pub const LEARNED_POLICY_CLAMP: f64 = 2.0;
 /// Default [`RecognizerConfig::passed_goal_penalty`], nats (see the crate docs for the
 /// measurement).
 pub const DEFAULT_PASSED_GOAL_PENALTY: f64 = 6.0;
+/// [`RecognizerConfig::passed_goal_penalty`] of [`RecognizerConfig::for_observed_agents`], nats.
+pub const MARGINAL_PASSED_GOAL_PENALTY: f64 = 3.0;
 /// Default [`RecognizerConfig::arrival_margin`], nats (posterior about 0.99 for the goal reached).
 pub const DEFAULT_ARRIVAL_MARGIN: f64 = 5.0;
 
@@ -247,6 +258,7 @@ impl Default for RecognizerConfig {
             passed_goal_penalty: DEFAULT_PASSED_GOAL_PENALTY,
             goal_radius: gdgr_core::consts::DEFAULT_SUCCESS_THRESHOLD,
             arrival_margin: DEFAULT_ARRIVAL_MARGIN,
+            marginal: MarginalConfig::default(),
         }
     }
 }
@@ -261,8 +273,21 @@ impl RecognizerConfig {
         }
     }
 
+    /// The settings for observed agents that are not ours (the deployed default):
+    /// [`Scorer::Marginal`] with the passed-goal penalty [`MARGINAL_PASSED_GOAL_PENALTY`].
+    pub fn for_observed_agents() -> Self {
+        Self {
+            scorer: Scorer::Marginal,
+            passed_goal_penalty: MARGINAL_PASSED_GOAL_PENALTY,
+            ..Self::default()
+        }
+    }
+
     /// Checks every number; `n_goals` for the prior's length.
     pub fn validate(&self, n_goals: usize) -> Result<()> {
+        self.marginal
+            .validate()
+            .map_err(|(what, reason)| RecognizeError::Config { what, reason })?;
         let nonneg = |what: &'static str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
@@ -349,6 +374,8 @@ struct Prev {
     state: [f32; 4],
     /// Its action was observed and scored: it explains the next single step.
     action_scored: bool,
+    /// The action observed in it.
+    action: Option<[f32; 2]>,
     /// V(state, g) if already computed.
     value: Option<Vec<f32>>,
 }
@@ -368,6 +395,10 @@ pub struct Recognizer {
     prev: Option<Prev>,
     /// Goals already found passed ([`RecognizerConfig::passed_goal_penalty`]).
     passed: Vec<bool>,
+    /// [`Scorer::Marginal`]: its hypothesis banks (made at the first observation).
+    marginal: Option<MarginalState>,
+    /// [`Scorer::Marginal`]: the passed-goal penalties so far, per goal (<= 0).
+    penalties: Vec<f64>,
     n_observations: usize,
     /// Observations that carried evidence.
     n_informative: usize,
@@ -390,6 +421,14 @@ impl Recognizer {
                 });
             }
         }
+        for (j, g) in goals.iter().enumerate() {
+            if let Some(i) = goals[..j].iter().position(|h| h.0 == g.0) {
+                return Err(RecognizeError::BadGoal {
+                    index: j,
+                    reason: format!("{g} is the same point as goal {i}: each candidate once"),
+                });
+            }
+        }
         config.validate(goals.len())?;
         let n = goals.len();
         let log_prior = match &config.prior {
@@ -409,6 +448,8 @@ impl Recognizer {
             dist_count: 0,
             prev: None,
             passed: vec![false; n],
+            marginal: None,
+            penalties: vec![0.0; n],
             n_observations: 0,
             n_informative: 0,
             history: Vec::new(),
@@ -478,6 +519,14 @@ impl Recognizer {
     pub fn n_informative(&self) -> usize {
         self.n_informative
     }
+    /// [`Scorer::Marginal`]: the posterior over the action models given to
+    /// [`Recognizer::observe_with`] (by name, "none" last): how well each explained the agent.
+    pub fn model_posterior(&self) -> Option<Vec<(String, f64)>> {
+        self.marginal
+            .as_ref()
+            .and_then(|m| m.model_posterior(&self.log_prior))
+    }
+
     /// Step index of the last accepted observation.
     pub fn last_step(&self) -> Option<u64> {
         self.prev.as_ref().map(|p| p.step)
@@ -491,6 +540,8 @@ impl Recognizer {
         self.dist_count = 0;
         self.prev = None;
         self.passed = vec![false; n];
+        self.marginal = None;
+        self.penalties = vec![0.0; n];
         self.n_observations = 0;
         self.n_informative = 0;
         self.history.clear();
@@ -563,6 +614,20 @@ impl Recognizer {
 
     /// Takes one observation into account. On any error nothing changes.
     pub fn observe(&mut self, model: &dyn GoalModel, obs: Observation) -> Result<&Belief> {
+        self.observe_with(&[model], obs)
+    }
+
+    /// [`Recognizer::observe`] with several action models: `models[0]` is the primary one (values,
+    /// the gr_libs scores, the maze); [`Scorer::Marginal`] averages over all of them (e.g. the GC
+    /// policy and a fitted model of the observed agent, [`crate::observer`]). Every call of one
+    /// task must pass the same models in the same order.
+    pub fn observe_with(&mut self, models: &[&dyn GoalModel], obs: Observation) -> Result<&Belief> {
+        let Some(&model) = models.first() else {
+            return Err(RecognizeError::Config {
+                what: "models",
+                reason: "at least one goal model is needed".into(),
+            });
+        };
         let step = self.check(&obs)?;
         let index = self.n_observations;
         let n = self.goals.len();
@@ -582,8 +647,59 @@ impl Recognizer {
         let mut action_scored = false;
         let mut new_value: Option<Vec<f32>> = None;
         let mut passed = self.passed.clone();
+        let mut marginal_state = None;
+        let mut penalties = None;
 
         match self.config.scorer {
+            Scorer::Marginal => {
+                let mut st = match &self.marginal {
+                    Some(st) => st.clone(),
+                    None => MarginalState::new(
+                        self.config.marginal.clone(),
+                        self.maze.as_ref().or_else(|| model.maze()),
+                        &self.goals,
+                    ),
+                };
+                let tol = crate::math::DEFAULT_TANH_BOUND_TOL;
+                if let Some(a) = action {
+                    informative |= st
+                        .observe_action(models, &self.goals, obs.state, a, tol)
+                        .map_err(merr)?;
+                    action_scored = true;
+                }
+                if self.config.infer_actions
+                    && let Some(p) = &self.prev
+                    && step - p.step == 1
+                    && !p.action_scored
+                    && let Some(maze) = self.maze.as_ref().or_else(|| model.maze())
+                    && let Some(a) = infer_action(Some(maze), p.state, obs.state)
+                {
+                    informative |= st
+                        .observe_action(models, &self.goals, p.state, a, tol)
+                        .map_err(merr)?;
+                }
+                informative |= st.observe_position([obs.state[0], obs.state[1]]);
+                let mut pen = self.penalties.clone();
+                if self.config.passed_goal_penalty > 0.0
+                    && let Some(p) = &self.prev
+                {
+                    for (i, near) in self.within_reach(p.state).into_iter().enumerate() {
+                        if near && !passed[i] {
+                            passed[i] = true;
+                            pen[i] -= self.config.passed_goal_penalty;
+                            informative = true;
+                        }
+                    }
+                }
+                evidence = st.log_evidence();
+                evidence.iter_mut().zip(&pen).for_each(|(e, p)| *e += p);
+                let top = evidence.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                if top.is_finite() {
+                    evidence.iter_mut().for_each(|e| *e -= top);
+                }
+                marginal_state = Some(st);
+                penalties = Some(pen);
+            }
             Scorer::Loglik | Scorer::Value => {
                 let mut buf = vec![0.0f32; n];
                 let robust = self.config.robust.then_some(self.config.clamp);
@@ -713,10 +829,17 @@ impl Recognizer {
         }
 
         // Commit.
+        if let Some(st) = marginal_state {
+            self.marginal = Some(st);
+        }
+        if let Some(p) = penalties {
+            self.penalties = p;
+        }
         self.prev = Some(Prev {
             step,
             state: obs.state,
             action_scored,
+            action,
             value: new_value,
         });
         self.log_evidence = evidence;
@@ -747,7 +870,19 @@ impl Recognizer {
     /// Evidence is not changed: a later observation continues from it as if the trace went on.
     pub fn end_of_trace(&mut self) -> &Belief {
         if let Some(p) = &self.prev {
-            let shown = self.with_arrival(p.state);
+            let shown = if self.config.scorer == Scorer::Marginal {
+                let mut e = self.log_evidence.clone();
+                if let Some(end) = self
+                    .marginal
+                    .as_ref()
+                    .and_then(|m| m.end_evidence(p.state, p.action))
+                {
+                    e.iter_mut().zip(end).for_each(|(e, x)| *e += x);
+                }
+                e
+            } else {
+                self.with_arrival(p.state)
+            };
             self.belief =
                 self.compute_belief(p.step, &shown, &self.dist_sum.clone(), self.dist_count);
             if let Some(h) = self.history.last_mut() {

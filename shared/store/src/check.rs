@@ -484,6 +484,36 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
         }
     }
 
+    // observed agents: every demonstration belongs to an observer record that counts it
+    let mut observer_demos = std::collections::BTreeMap::new();
+    for (k, o) in cx.records::<crate::observers::ObserverRecord>()? {
+        if k != o.agent.as_bytes() {
+            cx.bad(
+                crate::store::OBSERVERS,
+                &k,
+                format!("the record is agent {:?}, not its key", o.agent),
+            );
+            continue;
+        }
+        observer_demos.insert(o.agent.clone(), o.demos);
+    }
+    for (k, d) in cx.records::<crate::observers::Demonstration>()? {
+        match observer_demos.get(&d.agent) {
+            None => cx.problems.push(format!(
+                "demonstration {} of agent {:?} has no observer record",
+                d.seq, d.agent
+            )),
+            Some(&n) if d.seq >= n => cx.problems.push(format!(
+                "demonstration {} of agent {:?}: its observer record counts only {n}",
+                d.seq, d.agent
+            )),
+            Some(_) => {}
+        }
+        if let Err(e) = d.validate() {
+            cx.bad(crate::store::DEMOS, &k, e.to_string());
+        }
+    }
+
     // experiences
     let (mut n_exp, mut exp_sum) = (0u64, 0u64);
     let exp_tree = cx.tree(EXPERIENCES)?;

@@ -62,6 +62,7 @@ pub mod error;
 pub mod inspect;
 pub mod keys;
 pub mod migrate;
+pub mod observers;
 pub mod records;
 pub mod store;
 
@@ -70,6 +71,9 @@ pub use check::{BadRecord, CheckReport, TreeCount};
 pub use error::{Result, StoreError};
 pub use inspect::{DomainSummary, InspectReport};
 pub use migrate::{MIGRATIONS, MigrateReport, MigrationStep, StepReport};
+pub use observers::{
+    Demonstration, MAX_AGENT_NAME, MAX_DEMOS_PER_AGENT, ObserverRecord, check_agent_name,
+};
 pub use records::{
     DecisionKind, DomainId, DomainRecord, Experience, ExperienceSource, Found, GcPolicyMeta,
     GoalDecision, GoalEval, GoalPolicy, GoalPolicyMeta, GoalRef, MAX_POSTERIOR_SAMPLES, PolicyEval,

@@ -28,9 +28,14 @@ pub const EXPERIENCES: &str = "experiences";
 /// Tasks the adapter has adapted, keyed by the wire task id (see [`crate::adapted`]). Added to
 /// schema v1 without a version bump: a store written before it simply has the tree empty.
 pub const ADAPTED_TASKS: &str = "adapted_tasks";
+/// Observed agents' fitted models (see [`crate::observers`]); added to schema v1 like
+/// [`ADAPTED_TASKS`].
+pub const OBSERVERS: &str = "observers";
+/// Observed agents' demonstrations (see [`crate::observers`]).
+pub const DEMOS: &str = "demos";
 
 /// Every tree of schema v1, in a fixed order.
-pub const TREES: [&str; 10] = [
+pub const TREES: [&str; 12] = [
     META,
     DOMAINS,
     GC_POLICIES,
@@ -41,6 +46,8 @@ pub const TREES: [&str; 10] = [
     TASKS,
     EXPERIENCES,
     ADAPTED_TASKS,
+    OBSERVERS,
+    DEMOS,
 ];
 
 pub(crate) mod meta_keys {
@@ -110,6 +117,8 @@ pub(crate) struct Trees {
     pub tasks: sled::Tree,
     pub experiences: sled::Tree,
     pub adapted: sled::Tree,
+    pub observers: sled::Tree,
+    pub demos: sled::Tree,
 }
 
 impl Trees {
@@ -129,6 +138,8 @@ impl Trees {
             tasks: t(TASKS)?,
             experiences: t(EXPERIENCES)?,
             adapted: t(ADAPTED_TASKS)?,
+            observers: t(OBSERVERS)?,
+            demos: t(DEMOS)?,
         })
     }
 }

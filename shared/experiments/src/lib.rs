@@ -1,0 +1,13 @@
+//! gdgr-experiments: experiments over the library crates, kept out of the binaries.
+//!
+//! - [`zoo_eval`]: recognition of the zoo's observed agents (`tests/data/zoo`, styles we tuned
+//!   on and styles held out of all tuning): accuracy beside each style's true-model ceiling,
+//!   log-loss, Brier score and expected calibration error per observability level and mode,
+//!   reliability diagrams; and the learning curve of the observer model along a task sequence.
+//!
+//! **Invariant:** experiments only read files and call library crates; no IPC, no services, no
+//! store writes outside a temporary directory. Every figure they print is computed in the run.
+
+#![forbid(unsafe_code)]
+
+pub mod zoo_eval;

@@ -1,0 +1,397 @@
+//! Calibration of recognition posteriors: how well the probabilities a recogniser gives its
+//! candidate goals match how often those goals turn out to be the true one.
+//!
+//! One recognition case is a [`Forecast`]: the posterior over the candidate goals and the index of
+//! the true goal. The scores, all pure functions:
+//!
+//! - [`log_loss`]: `-ln p_truth` (floored at [`LOG_LOSS_FLOOR`]), lower is better;
+//! - [`brier`]: the multi-class Brier score `sum_i (p_i - 1[i == truth])^2`, in `[0, 2]`;
+//! - [`reliability`]: equal-width bins over the top goal's probability, each with its mean
+//!   confidence and its accuracy (the points of a reliability diagram);
+//! - [`ece`]: the expected calibration error over those bins, in `[0, 1]`;
+//! - [`calibration`]: all of the above averaged over a set of cases, with the uniform prior's
+//!   log-loss as the line a recogniser must never cross. It checks every case first and refuses
+//!   the set ([`CalibrationError`], naming the case) rather than score a malformed posterior.
+//!
+//! The single-case helpers ([`log_loss`], [`brier`]) assume a valid forecast (see
+//! [`check_forecast`]).
+
+use serde::Serialize;
+
+/// Smallest probability [`log_loss`] takes the logarithm of, so a true goal given probability 0
+/// costs `-ln 1e-12 ≈ 27.6` nats instead of infinity.
+pub const LOG_LOSS_FLOOR: f64 = 1e-12;
+
+/// Number of equal-width confidence bins [`calibration`] computes the ECE over.
+pub const ECE_BINS: usize = 10;
+
+/// How far from 1 the sum of a posterior may be before [`calibration`] refuses it.
+pub const SUM_TOLERANCE: f64 = 1e-6;
+
+/// One recognition case: the posterior over the candidate goals, and the index of the true goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Forecast {
+    pub posterior: Vec<f64>,
+    pub truth: usize,
+}
+
+/// A malformed case, named by its index in the slice given to [`calibration`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    #[error("case {case}: the posterior has no goal")]
+    NoGoals { case: usize },
+    #[error("case {case}: probability of goal {goal} is {value}, not a finite number")]
+    NotFinite {
+        case: usize,
+        goal: usize,
+        value: f64,
+    },
+    #[error("case {case}: probability of goal {goal} is {value}, negative")]
+    Negative {
+        case: usize,
+        goal: usize,
+        value: f64,
+    },
+    #[error("case {case}: the true goal {truth} is out of range (the posterior has {goals} goals)")]
+    TruthOutOfRange {
+        case: usize,
+        truth: usize,
+        goals: usize,
+    },
+    #[error("case {case}: the posterior sums to {sum}, not 1 (tolerance {SUM_TOLERANCE})")]
+    BadSum { case: usize, sum: f64 },
+}
+
+/// Checks case number `case`: at least one goal, every probability finite and non-negative, the
+/// truth a valid index, and the sum within [`SUM_TOLERANCE`] of 1.
+pub fn check_forecast(case: usize, f: &Forecast) -> Result<(), CalibrationError> {
+    let goals = f.posterior.len();
+    if goals == 0 {
+        return Err(CalibrationError::NoGoals { case });
+    }
+    for (goal, &value) in f.posterior.iter().enumerate() {
+        if !value.is_finite() {
+            return Err(CalibrationError::NotFinite { case, goal, value });
+        }
+        if value < 0.0 {
+            return Err(CalibrationError::Negative { case, goal, value });
+        }
+    }
+    if f.truth >= goals {
+        return Err(CalibrationError::TruthOutOfRange {
+            case,
+            truth: f.truth,
+            goals,
+        });
+    }
+    let sum: f64 = f.posterior.iter().sum();
+    if (sum - 1.0).abs() > SUM_TOLERANCE {
+        return Err(CalibrationError::BadSum { case, sum });
+    }
+    Ok(())
+}
+
+/// Log-loss of one case in nats: `-ln max(p_truth, LOG_LOSS_FLOOR)`. Assumes a valid forecast.
+pub fn log_loss(f: &Forecast) -> f64 {
+    -f.posterior[f.truth].max(LOG_LOSS_FLOOR).ln()
+}
+
+/// Multi-class Brier score of one case: `sum_i (p_i - 1[i == truth])^2`, 0 for a certain correct
+/// answer, 2 for a certain wrong one. Assumes a valid forecast.
+pub fn brier(f: &Forecast) -> f64 {
+    f.posterior
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| {
+            let y = if i == f.truth { 1.0 } else { 0.0 };
+            (p - y) * (p - y)
+        })
+        .sum()
+}
+
+/// The recogniser's answer: the index of the largest probability, the first one on ties.
+/// `None` for an empty posterior.
+pub fn top_goal(posterior: &[f64]) -> Option<usize> {
+    let mut best: Option<usize> = None;
+    for (i, &p) in posterior.iter().enumerate() {
+        if best.is_none_or(|b| p > posterior[b]) {
+            best = Some(i);
+        }
+    }
+    best
+}
+
+/// One bin of a reliability diagram: the cases whose top probability is in `[lo, hi)` (the last
+/// bin is `[lo, 1]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReliabilityBin {
+    pub lo: f64,
+    pub hi: f64,
+    /// Number of cases in the bin.
+    pub n: usize,
+    /// Mean top probability of those cases (NaN when the bin is empty).
+    pub mean_confidence: f64,
+    /// Fraction of those cases whose top goal ([`top_goal`]) is the truth (NaN when empty).
+    pub accuracy: f64,
+}
+
+/// Which of `bins` equal-width bins over `[0, 1]` the confidence `c` falls in (1.0 in the last).
+fn bin_of(c: f64, bins: usize) -> usize {
+    ((c * bins as f64).floor().max(0.0) as usize).min(bins - 1)
+}
+
+/// The reliability diagram of `cases`: `bins` equal-width bins over the top goal's probability
+/// in `[0, 1]`, every bin returned (empty ones with `n == 0` and NaN means), lowest first.
+/// Assumes valid forecasts.
+///
+/// # Panics
+/// If `bins == 0`.
+pub fn reliability(cases: &[Forecast], bins: usize) -> Vec<ReliabilityBin> {
+    assert!(bins > 0, "a reliability diagram needs at least one bin");
+    let mut n = vec![0usize; bins];
+    let mut confidence = vec![0.0f64; bins];
+    let mut correct = vec![0usize; bins];
+    for f in cases {
+        let Some(top) = top_goal(&f.posterior) else {
+            continue;
+        };
+        let c = f.posterior[top];
+        let b = bin_of(c, bins);
+        n[b] += 1;
+        confidence[b] += c;
+        correct[b] += usize::from(top == f.truth);
+    }
+    (0..bins)
+        .map(|b| {
+            let (mean_confidence, accuracy) = if n[b] == 0 {
+                (f64::NAN, f64::NAN)
+            } else {
+                (confidence[b] / n[b] as f64, correct[b] as f64 / n[b] as f64)
+            };
+            ReliabilityBin {
+                lo: b as f64 / bins as f64,
+                hi: (b + 1) as f64 / bins as f64,
+                n: n[b],
+                mean_confidence,
+                accuracy,
+            }
+        })
+        .collect()
+}
+
+/// Expected calibration error over `bins` equal-width confidence bins:
+/// `sum_b (n_b / N) |accuracy_b - mean_confidence_b|`, in `[0, 1]`; NaN for no case.
+/// Assumes valid forecasts.
+///
+/// # Panics
+/// If `bins == 0`.
+pub fn ece(cases: &[Forecast], bins: usize) -> f64 {
+    let bins = reliability(cases, bins);
+    let total: usize = bins.iter().map(|b| b.n).sum();
+    if total == 0 {
+        return f64::NAN;
+    }
+    bins.iter()
+        .filter(|b| b.n > 0)
+        .map(|b| b.n as f64 / total as f64 * (b.accuracy - b.mean_confidence).abs())
+        .sum()
+}
+
+/// Calibration of a set of recognition cases. Means over the cases; NaN when `n == 0`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Calibration {
+    /// Number of cases.
+    pub n: usize,
+    /// Mean [`log_loss`] (nats).
+    pub log_loss: f64,
+    /// Mean [`brier`] score.
+    pub brier: f64,
+    /// [`ece`] over [`ECE_BINS`] bins.
+    pub ece: f64,
+    /// Mean of `ln(number of goals)`: the log-loss of the uniform posterior on the same cases.
+    pub uniform_log_loss: f64,
+}
+
+/// Checks every case ([`check_forecast`]) and scores the set. An empty set gives `n == 0` and
+/// NaN for the rest; the first malformed case is an error naming it.
+pub fn calibration(cases: &[Forecast]) -> Result<Calibration, CalibrationError> {
+    for (i, f) in cases.iter().enumerate() {
+        check_forecast(i, f)?;
+    }
+    let n = cases.len();
+    let mean = |g: &dyn Fn(&Forecast) -> f64| {
+        if n == 0 {
+            f64::NAN
+        } else {
+            cases.iter().map(g).sum::<f64>() / n as f64
+        }
+    };
+    Ok(Calibration {
+        n,
+        log_loss: mean(&log_loss),
+        brier: mean(&brier),
+        ece: ece(cases, ECE_BINS),
+        uniform_log_loss: mean(&|f| (f.posterior.len() as f64).ln()),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fc(posterior: &[f64], truth: usize) -> Forecast {
+        Forecast {
+            posterior: posterior.to_vec(),
+            truth,
+        }
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-9
+    }
+
+    /// Six cases worked by hand (see `reliability_by_hand` and `calibration_by_hand`).
+    fn six() -> Vec<Forecast> {
+        vec![
+            fc(&[0.9, 0.1], 0),      // top 0.9, right
+            fc(&[0.2, 0.8], 0),      // top 0.8, wrong
+            fc(&[0.65, 0.35], 0),    // top 0.65, right
+            fc(&[0.5, 0.5], 1),      // tie: top is goal 0 at 0.5, wrong
+            fc(&[0.0, 1.0], 1),      // top 1.0, right (in the last bin)
+            fc(&[0.3, 0.3, 0.4], 0), // top 0.4, wrong
+        ]
+    }
+
+    #[test]
+    fn log_loss_by_hand() {
+        // -ln 0.3 = 1.2039728043259361
+        assert!(close(
+            log_loss(&fc(&[0.5, 0.3, 0.2], 1)),
+            1.2039728043259361
+        ));
+        assert_eq!(log_loss(&fc(&[1.0, 0.0], 0)), 0.0);
+        // Floored: -ln 1e-12 = 27.631021115928547
+        assert!(close(log_loss(&fc(&[1.0, 0.0], 1)), 27.631021115928547));
+        assert!(close(-LOG_LOSS_FLOOR.ln(), 27.631021115928547));
+    }
+
+    #[test]
+    fn brier_by_hand() {
+        // (0.5)^2 + (0.3 - 1)^2 + (0.2)^2 = 0.25 + 0.49 + 0.04
+        assert!(close(brier(&fc(&[0.5, 0.3, 0.2], 1)), 0.78));
+        assert_eq!(brier(&fc(&[1.0, 0.0], 0)), 0.0);
+        assert_eq!(brier(&fc(&[1.0, 0.0], 1)), 2.0);
+        // 4 goals uniform, truth 2: 3 * 1/16 + (3/4)^2 = 0.1875 + 0.5625
+        assert!(close(brier(&fc(&[0.25; 4], 2)), 0.75));
+    }
+
+    #[test]
+    fn top_goal_takes_the_first_on_ties() {
+        assert_eq!(top_goal(&[0.5, 0.5]), Some(0));
+        assert_eq!(top_goal(&[0.2, 0.4, 0.4]), Some(1));
+        assert_eq!(top_goal(&[]), None);
+    }
+
+    #[test]
+    fn reliability_by_hand() {
+        // Bins [0, .25) [.25, .5) [.5, .75) [.75, 1]:
+        //   bin 0: none
+        //   bin 1: 0.4 (wrong)                  -> n 1, conf 0.4,   acc 0
+        //   bin 2: 0.65 (right), 0.5 (wrong)    -> n 2, conf 0.575, acc 0.5
+        //   bin 3: 0.9 (right), 0.8 (wrong), 1.0 (right) -> n 3, conf 0.9, acc 2/3
+        let r = reliability(&six(), 4);
+        assert_eq!(r.len(), 4);
+        assert_eq!((r[0].lo, r[0].hi, r[0].n), (0.0, 0.25, 0));
+        assert!(r[0].mean_confidence.is_nan() && r[0].accuracy.is_nan());
+        assert_eq!(r[1].n, 1);
+        assert!(close(r[1].mean_confidence, 0.4) && close(r[1].accuracy, 0.0));
+        assert_eq!(r[2].n, 2);
+        assert!(close(r[2].mean_confidence, 0.575) && close(r[2].accuracy, 0.5));
+        assert_eq!((r[3].lo, r[3].hi, r[3].n), (0.75, 1.0, 3));
+        assert!(close(r[3].mean_confidence, 0.9) && close(r[3].accuracy, 2.0 / 3.0));
+    }
+
+    #[test]
+    fn ece_by_hand() {
+        // (1/6)|0 - 0.4| + (2/6)|0.5 - 0.575| + (3/6)|2/3 - 0.9| = (0.4 + 0.15 + 0.7) / 6 = 5/24
+        assert!(close(ece(&six(), 4), 5.0 / 24.0));
+        // One bin: conf mean (0.9+0.8+0.65+0.5+1+0.4)/6 = 4.25/6, acc 3/6: |0.5 - 0.708333|
+        assert!(close(ece(&six(), 1), 4.25 / 6.0 - 0.5));
+        assert!(ece(&[], ECE_BINS).is_nan());
+    }
+
+    #[test]
+    fn calibration_by_hand() {
+        let c = calibration(&six()).unwrap();
+        assert_eq!(c.n, 6);
+        // -(ln .9 + ln .2 + ln .65 + ln .5 + ln 1 + ln .3) / 6 = 4.042701329... / 6
+        let ll = -(0.9f64.ln() + 0.2f64.ln() + 0.65f64.ln() + 0.5f64.ln() + 0.3f64.ln()) / 6.0;
+        assert!(close(ll, 0.673783554845), "{ll}");
+        assert!(close(c.log_loss, ll));
+        // (0.02 + 1.28 + 0.245 + 0.5 + 0 + 0.74) / 6 = 2.785 / 6
+        assert!(close(c.brier, 2.785 / 6.0));
+        // Bins of width 0.1: 0.4 | 0.5 | 0.65 | 0.8 | 0.9, 1.0 (wrong, wrong, right, wrong,
+        // right+right): (|0-.4| + |0-.5| + |1-.65| + |0-.8| + 2|1-.95|) / 6 = 2.15 / 6
+        assert!(close(c.ece, 2.15 / 6.0));
+        // (5 ln 2 + ln 3) / 6 = 0.760724699...
+        assert!(close(
+            c.uniform_log_loss,
+            (5.0 * 2f64.ln() + 3f64.ln()) / 6.0
+        ));
+        assert!(close(c.uniform_log_loss, 0.760724698578));
+    }
+
+    #[test]
+    fn empty_set_is_nan() {
+        let c = calibration(&[]).unwrap();
+        assert_eq!(c.n, 0);
+        assert!(c.log_loss.is_nan() && c.brier.is_nan() && c.ece.is_nan());
+        assert!(c.uniform_log_loss.is_nan());
+    }
+
+    #[test]
+    fn malformed_cases_are_refused_by_index() {
+        let ok = fc(&[0.5, 0.5], 0);
+        let bad = |f: Forecast| calibration(&[ok.clone(), ok.clone(), f]).unwrap_err();
+        assert!(matches!(
+            bad(fc(&[f64::NAN, 1.0], 0)),
+            CalibrationError::NotFinite { case: 2, goal: 0, value } if value.is_nan()
+        ));
+        assert!(matches!(
+            bad(fc(&[0.0, f64::INFINITY], 0)),
+            CalibrationError::NotFinite {
+                case: 2,
+                goal: 1,
+                ..
+            }
+        ));
+        assert!(matches!(
+            bad(fc(&[1.2, -0.2], 0)),
+            CalibrationError::Negative {
+                case: 2,
+                goal: 1,
+                ..
+            }
+        ));
+        assert_eq!(
+            bad(fc(&[0.5, 0.5], 2)),
+            CalibrationError::TruthOutOfRange {
+                case: 2,
+                truth: 2,
+                goals: 2
+            }
+        );
+        assert!(matches!(
+            bad(fc(&[0.5, 0.4], 0)),
+            CalibrationError::BadSum { case: 2, sum } if close(sum, 0.9)
+        ));
+        assert_eq!(bad(fc(&[], 0)), CalibrationError::NoGoals { case: 2 });
+        let msg = bad(fc(&[0.5, 0.5], 7)).to_string();
+        assert!(
+            msg.contains("case 2") && msg.contains("out of range"),
+            "{msg}"
+        );
+        // Within the tolerance is accepted.
+        assert!(calibration(&[fc(&[0.5, 0.5 + 1e-9], 0)]).is_ok());
+    }
+}

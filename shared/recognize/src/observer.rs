@@ -1,0 +1,673 @@
+//! A goal-conditioned model of one observed agent, fitted to its demonstrations (behaviour
+//! cloning in closed form).
+//!
+//! The agent's action is modelled in the frame of the shortest path to the goal: `u` is the
+//! unit direction of the first leg of the geodesic from the ball to the goal
+//! ([`Geodesic::distances_and_directions`]), `w` its left normal. With the features
+//! `f = [1, s, v.u, v.w, s v.u]` (`s = min(d, SLOW_RADIUS) / SLOW_RADIUS`, `d` the geodesic
+//! distance, `v` the velocity), the action's components along `u` and `w` are linear in `f`
+//! plus isotropic Gaussian noise, clipped to [-1, 1]:
+//!
+//! `a = clip(R(u) W f + N(0, sigma^2 I), -1, 1)`.
+//!
+//! The model is rotation-invariant (what the agent learned heading east it applies heading
+//! north) and fits any steering style that pushes along its route with its own gain, damping and
+//! slowing-down: PD controllers, pure pursuit, tired humans. It is fitted by ridge regression from
+//! sufficient statistics ([`ObserverStats`], 46 numbers whatever the number of demonstrations),
+//! so an update costs one pass over the new trace and a 5x5 solve: well under a millisecond.
+//! Actions the demonstration did not log are recovered by inverse dynamics
+//! ([`crate::dynamics`]); steps near walls are skipped there.
+
+use gdgr_core::{Goal, Maze};
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::infer_action;
+use crate::geodesic::{Geodesic, GoalField};
+use crate::math::{DEFAULT_CLIP_BOUND_TOL, clipped_gaussian_log_lik2};
+use crate::model::{GoalModel, ModelError, check_len};
+use crate::recognizer::Observation;
+
+/// Number of features.
+pub const FEATURES: usize = 5;
+/// Within this geodesic distance of its goal an agent may slow down (metres).
+pub const SLOW_RADIUS: f32 = 1.5;
+/// Ridge penalty of the fit.
+pub const RIDGE: f64 = 1e-2;
+/// Smallest noise the model assumes (a deterministic agent is still not modelled exactly).
+pub const SIGMA_FLOOR: f64 = 0.05;
+/// Fewest scored steps before a model is used.
+pub const MIN_STEPS: u64 = 50;
+/// Layout version of [`ObserverState::to_stats`]: [`ObserverStats::to_vec`], then the heading
+/// chords and the heading log-likelihoods.
+pub const STATS_FORMAT: u32 = 2;
+/// Numbers in [`ObserverStats::to_vec`].
+pub const REGRESSION_STATS: usize = FEATURES * FEATURES + 2 * FEATURES + 2;
+
+/// Sufficient statistics of the regression: `X^T X`, `X^T Y`, `sum |y|^2`, the count.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObserverStats {
+    pub xtx: [[f64; FEATURES]; FEATURES],
+    /// Per output component (along the path, across it).
+    pub xty: [[f64; FEATURES]; 2],
+    pub yty: f64,
+    pub n: u64,
+}
+
+impl Default for ObserverStats {
+    fn default() -> Self {
+        Self {
+            xtx: [[0.0; FEATURES]; FEATURES],
+            xty: [[0.0; FEATURES]; 2],
+            yty: 0.0,
+            n: 0,
+        }
+    }
+}
+
+impl ObserverStats {
+    /// Flattened for the store: `xtx` row-major, `xty`, `yty`, `n`.
+    pub fn to_vec(&self) -> Vec<f64> {
+        let mut v: Vec<f64> = self.xtx.iter().flatten().copied().collect();
+        v.extend(self.xty.iter().flatten());
+        v.push(self.yty);
+        v.push(self.n as f64);
+        v
+    }
+
+    /// From [`ObserverStats::to_vec`]'s layout.
+    pub fn from_slice(v: &[f64]) -> Result<Self, String> {
+        let want = REGRESSION_STATS;
+        if v.len() != want {
+            return Err(format!(
+                "observer statistics hold {} numbers, expected {want}",
+                v.len()
+            ));
+        }
+        if v.iter().any(|x| !x.is_finite()) || v[want - 1] < 0.0 {
+            return Err("observer statistics hold a non-finite or negative count".into());
+        }
+        let mut s = Self::default();
+        for i in 0..FEATURES {
+            for j in 0..FEATURES {
+                s.xtx[i][j] = v[i * FEATURES + j];
+            }
+        }
+        let o = FEATURES * FEATURES;
+        for k in 0..2 {
+            for j in 0..FEATURES {
+                s.xty[k][j] = v[o + k * FEATURES + j];
+            }
+        }
+        s.yty = v[want - 2];
+        s.n = v[want - 1] as u64;
+        Ok(s)
+    }
+
+    fn add(&mut self, f: &[f64; FEATURES], y: [f64; 2]) {
+        for i in 0..FEATURES {
+            for j in 0..FEATURES {
+                self.xtx[i][j] += f[i] * f[j];
+            }
+            self.xty[0][i] += f[i] * y[0];
+            self.xty[1][i] += f[i] * y[1];
+        }
+        self.yty += y[0] * y[0] + y[1] * y[1];
+        self.n += 1;
+    }
+
+    /// Adds every statistic of `other`.
+    pub fn merge(&mut self, other: &ObserverStats) {
+        for i in 0..FEATURES {
+            for j in 0..FEATURES {
+                self.xtx[i][j] += other.xtx[i][j];
+            }
+            for k in 0..2 {
+                self.xty[k][i] += other.xty[k][i];
+            }
+        }
+        self.yty += other.yty;
+        self.n += other.n;
+    }
+
+    /// The ridge fit: weights per output component and the pooled noise std; `None` with fewer
+    /// than [`MIN_STEPS`] steps.
+    pub fn fit(&self) -> Option<ObserverFit> {
+        if self.n < MIN_STEPS {
+            return None;
+        }
+        let mut a = self.xtx;
+        for (i, row) in a.iter_mut().enumerate() {
+            row[i] += RIDGE;
+        }
+        let l = cholesky(&a)?;
+        let mut w = [[0.0; FEATURES]; 2];
+        let mut sse = self.yty;
+        for k in 0..2 {
+            w[k] = cholesky_solve(&l, &self.xty[k]);
+            // sse_k = y'y - 2 w'X'y + w'X'X w
+            let xtxw: Vec<f64> = (0..FEATURES)
+                .map(|i| (0..FEATURES).map(|j| self.xtx[i][j] * w[k][j]).sum())
+                .collect();
+            let wxy: f64 = (0..FEATURES).map(|i| w[k][i] * self.xty[k][i]).sum();
+            let wxxw: f64 = (0..FEATURES).map(|i| w[k][i] * xtxw[i]).sum();
+            sse += -2.0 * wxy + wxxw;
+        }
+        let sigma = (sse.max(0.0) / (2.0 * self.n as f64))
+            .sqrt()
+            .max(SIGMA_FLOOR);
+        Some(ObserverFit { w, sigma })
+    }
+}
+
+/// Lower Cholesky factor of a symmetric positive-definite matrix.
+fn cholesky(a: &[[f64; FEATURES]; FEATURES]) -> Option<[[f64; FEATURES]; FEATURES]> {
+    let mut l = [[0.0; FEATURES]; FEATURES];
+    for i in 0..FEATURES {
+        for j in 0..=i {
+            let s: f64 = (0..j).map(|k| l[i][k] * l[j][k]).sum();
+            if i == j {
+                let d = a[i][i] - s;
+                if !(d > 0.0 && d.is_finite()) {
+                    return None;
+                }
+                l[i][j] = d.sqrt();
+            } else {
+                l[i][j] = (a[i][j] - s) / l[j][j];
+            }
+        }
+    }
+    Some(l)
+}
+
+fn cholesky_solve(l: &[[f64; FEATURES]; FEATURES], b: &[f64; FEATURES]) -> [f64; FEATURES] {
+    let mut y = [0.0; FEATURES];
+    for i in 0..FEATURES {
+        y[i] = (b[i] - (0..i).map(|k| l[i][k] * y[k]).sum::<f64>()) / l[i][i];
+    }
+    let mut x = [0.0; FEATURES];
+    for i in (0..FEATURES).rev() {
+        x[i] = (y[i] - (i + 1..FEATURES).map(|k| l[k][i] * x[k]).sum::<f64>()) / l[i][i];
+    }
+    x
+}
+
+/// A fitted model: `a = clip(R(u) W f + N(0, sigma^2 I))`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ObserverFit {
+    pub w: [[f64; FEATURES]; 2],
+    pub sigma: f64,
+}
+
+/// The features and the path frame for one state and goal.
+fn features(s: [f32; 4], d: f32, u: [f32; 2]) -> ([f64; FEATURES], [f64; 2], [f64; 2]) {
+    let u = [u[0] as f64, u[1] as f64];
+    let w = [-u[1], u[0]];
+    let v = [s[2] as f64, s[3] as f64];
+    let sl = (d.min(SLOW_RADIUS) / SLOW_RADIUS) as f64;
+    let vu = v[0] * u[0] + v[1] * u[1];
+    let vw = v[0] * w[0] + v[1] * w[1];
+    ([1.0, sl, vu, vw, sl * vu], u, w)
+}
+
+/// The statistics of one demonstration toward `goal`: every observation with an action (logged,
+/// or recovered from the next state), away from the goal itself (where the path direction is
+/// undefined).
+pub fn demonstration_stats(maze: &Maze, goal: [f32; 2], obs: &[Observation]) -> ObserverStats {
+    let geo = Geodesic::new(maze, gdgr_core::consts::BALL_RADIUS);
+    let field = [geo.goal_field(goal)];
+    let mut stats = ObserverStats::default();
+    let mut d = [0.0f32];
+    let mut dir = [[0.0f32; 2]];
+    let mut prev_step: Option<u64> = None;
+    for (i, o) in obs.iter().enumerate() {
+        let step = o.step.unwrap_or(prev_step.map_or(0, |p| p + 1));
+        prev_step = Some(step);
+        let a = match o.action {
+            Some(a) => Some(a),
+            None => obs.get(i + 1).and_then(|n| {
+                let next_step = n.step.unwrap_or(step + 1);
+                (next_step == step + 1)
+                    .then(|| infer_action(Some(maze), o.state, n.state))
+                    .flatten()
+            }),
+        };
+        let Some(a) = a else { continue };
+        geo.distances_and_directions([o.state[0], o.state[1]], &field, &mut d, Some(&mut dir));
+        if !d[0].is_finite() || (dir[0][0] == 0.0 && dir[0][1] == 0.0) {
+            continue;
+        }
+        let (f, u, w) = features(o.state, d[0], dir[0]);
+        let a = [a[0].clamp(-1.0, 1.0) as f64, a[1].clamp(-1.0, 1.0) as f64];
+        stats.add(&f, [a[0] * u[0] + a[1] * u[1], a[0] * w[0] + a[1] * w[1]]);
+    }
+    stats
+}
+
+/// Within this distance of a candidate goal, the predicted end of a trace makes it a
+/// demonstration of that goal (metres; the success radius is 0.45 and a Gymnasium logger stops
+/// one state short of it).
+pub const DEMO_REACH: f32 = 0.6;
+
+/// Hindsight labelling: the candidate goal a trace ended at, and the distance, if its predicted
+/// final position (the state after the last logged action, [`crate::dynamics::predict_position`])
+/// lies within `reach` of exactly one nearest goal. `None` for a trace cut short.
+pub fn hindsight_goal(goals: &[Goal], obs: &[Observation], reach: f32) -> Option<(usize, f32)> {
+    let last = obs.last()?;
+    let p = match last.action {
+        Some(a) => crate::dynamics::predict_position(last.state, a),
+        None => [last.state[0], last.state[1]],
+    };
+    goals
+        .iter()
+        .enumerate()
+        .map(|(i, g)| {
+            (
+                i,
+                ((p[0] - g.0[0]).powi(2) + (p[1] - g.0[1]).powi(2)).sqrt(),
+            )
+        })
+        .filter(|(_, d)| d.is_finite() && *d <= reach)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// The running mean of each action model's posterior weight over an agent's traces, after one
+/// more trace (`n_before` traces were averaged in `old`). Names absent from `old` start at the
+/// new value; the result keeps `posterior`'s names and order.
+pub fn update_model_weights(
+    old: &[(String, f64)],
+    n_before: u64,
+    posterior: &[(String, f64)],
+) -> Vec<(String, f64)> {
+    posterior
+        .iter()
+        .map(|(name, p)| {
+            let w = match old.iter().find(|(n, _)| n == name) {
+                Some((_, o)) => (o * n_before as f64 + p) / (n_before + 1) as f64,
+                None => *p,
+            };
+            (name.clone(), w)
+        })
+        .collect()
+}
+
+/// Prior weights for `names` (in order) from stored running means: each model's mean weight,
+/// floored at `floor` so that no model is ever ruled out for good, `default` for a model never
+/// weighed before; `None` when nothing is stored.
+pub fn prior_weights(
+    stored: &[(String, f64)],
+    names: &[&str],
+    floor: f64,
+    default: f64,
+) -> Option<Vec<f64>> {
+    if stored.is_empty() {
+        return None;
+    }
+    Some(
+        names
+            .iter()
+            .map(|n| {
+                stored
+                    .iter()
+                    .find(|(s, _)| s == n)
+                    .map_or(default.max(floor), |(_, w)| w.max(floor))
+            })
+            .collect(),
+    )
+}
+
+/// The fitted model of one agent for one task's goals, as a [`GoalModel`].
+#[derive(Debug, Clone)]
+pub struct ObserverModel {
+    fit: ObserverFit,
+    maze: Maze,
+    geo: Geodesic,
+    goals: Vec<[f32; 2]>,
+    fields: Vec<GoalField>,
+    name: String,
+}
+
+impl ObserverModel {
+    /// `fit` for `goals` in `maze`; `name` identifies it in reports (e.g. `observer:default`).
+    pub fn new(maze: &Maze, goals: &[Goal], fit: ObserverFit, name: impl Into<String>) -> Self {
+        let geo = Geodesic::new(maze, gdgr_core::consts::BALL_RADIUS);
+        let fields = goals.iter().map(|g| geo.goal_field(g.0)).collect();
+        Self {
+            fit,
+            maze: maze.clone(),
+            geo,
+            goals: goals.iter().map(|g| g.0).collect(),
+            fields,
+            name: name.into(),
+        }
+    }
+
+    pub fn fit(&self) -> &ObserverFit {
+        &self.fit
+    }
+
+    fn means(&self, obs: [f32; 4], goals: &[[f32; 2]]) -> Result<Vec<[f32; 2]>, ModelError> {
+        let fields: std::borrow::Cow<'_, [GoalField]> = if goals == self.goals.as_slice() {
+            std::borrow::Cow::Borrowed(&self.fields)
+        } else {
+            std::borrow::Cow::Owned(
+                goals
+                    .iter()
+                    .map(|g| {
+                        self.goals
+                            .iter()
+                            .position(|h| h == g)
+                            .map(|k| self.fields[k].clone())
+                            .ok_or(ModelError::UnknownGoal { goal: *g })
+                    })
+                    .collect::<Result<_, _>>()?,
+            )
+        };
+        let n = goals.len();
+        let mut d = vec![0.0f32; n];
+        let mut dir = vec![[0.0f32; 2]; n];
+        self.geo
+            .distances_and_directions([obs[0], obs[1]], &fields, &mut d, Some(&mut dir));
+        Ok((0..n)
+            .map(|i| {
+                if !d[i].is_finite() || (dir[i][0] == 0.0 && dir[i][1] == 0.0) {
+                    // At the goal (or cut off from it): no push is expected.
+                    return [0.0, 0.0];
+                }
+                let (f, u, w) = features(obs, d[i], dir[i]);
+                let ap: f64 = (0..FEATURES).map(|j| self.fit.w[0][j] * f[j]).sum();
+                let aw: f64 = (0..FEATURES).map(|j| self.fit.w[1][j] * f[j]).sum();
+                [
+                    (ap * u[0] + aw * w[0]) as f32,
+                    (ap * u[1] + aw * w[1]) as f32,
+                ]
+            })
+            .collect())
+    }
+}
+
+impl GoalModel for ObserverModel {
+    fn action_log_likelihood(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        check_len("observer action log-likelihood", goals.len(), out.len())?;
+        for (o, m) in out.iter_mut().zip(self.means(obs, goals)?) {
+            *o = clipped_gaussian_log_lik2(m, self.fit.sigma as f32, action, DEFAULT_CLIP_BOUND_TOL)
+                as f32;
+        }
+        Ok(())
+    }
+
+    fn action_log_likelihood_scaled(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        check_len(
+            "observer scaled action log-likelihood",
+            goals.len() * scales.len(),
+            out.len(),
+        )?;
+        let ns = scales.len();
+        for (i, m) in self.means(obs, goals)?.into_iter().enumerate() {
+            for (k, s) in scales.iter().enumerate() {
+                out[i * ns + k] = clipped_gaussian_log_lik2(
+                    m,
+                    self.fit.sigma as f32 * s,
+                    action,
+                    DEFAULT_CLIP_BOUND_TOL,
+                ) as f32;
+            }
+        }
+        Ok(())
+    }
+
+    fn value(&self, obs: [f32; 4], goals: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {
+        // Minus the geodesic distance at the ball's top speed, in steps (as the expert model).
+        check_len("observer value", goals.len(), out.len())?;
+        let fields: Vec<GoalField> = goals.iter().map(|g| self.geo.goal_field(*g)).collect();
+        self.geo.distances([obs[0], obs[1]], &fields, out);
+        let step = gdgr_core::consts::VELOCITY_LIMIT * gdgr_core::consts::DT;
+        out.iter_mut().for_each(|v| *v = -(*v / step).min(1e4));
+        Ok(())
+    }
+
+    fn mean_action(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), ModelError> {
+        check_len("observer mean action", goals.len(), out.len())?;
+        for (o, m) in out.iter_mut().zip(self.means(obs, goals)?) {
+            *o = [m[0].clamp(-1.0, 1.0), m[1].clamp(-1.0, 1.0)];
+        }
+        Ok(())
+    }
+
+    fn action_spread(
+        &self,
+        _obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), ModelError> {
+        check_len("observer action spread", goals.len(), out.len())?;
+        out.iter_mut().for_each(|o| *o = [self.fit.sigma as f32; 2]);
+        Ok(())
+    }
+
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn maze(&self) -> Option<&Maze> {
+        Some(&self.maze)
+    }
+}
+
+/// The in-memory information state of one observed agent (what the store keeps).
+#[derive(Debug, Clone, Default)]
+pub struct ObserverState {
+    /// The fitted model's sufficient statistics over every demonstration.
+    pub stats: ObserverStats,
+    /// Demonstrations learned from.
+    pub demos: u64,
+    /// Traces whose model posterior was averaged into `weights`.
+    pub traces: u64,
+    /// Per action model name: the running mean of its posterior weight on this agent.
+    pub weights: Vec<(String, f64)>,
+    /// Per heading hypothesis (route x kappa, [`crate::marginal::MarginalConfig::heading_prior`]
+    /// order): the summed heading log-likelihood of the demonstrations under their goal, and
+    /// the chords behind it.
+    pub heading_ll: Vec<f64>,
+    pub heading_chords: f64,
+}
+
+/// How many chords' worth of evidence the learned heading prior carries: enough to move the
+/// agent's rationality off the uniform grid, not so much that one odd trace cannot move it back.
+pub const HEADING_PRIOR_CHORDS: f64 = 20.0;
+
+/// The name the observer model goes by in model weights.
+pub const OBSERVER_MODEL: &str = "observer";
+
+impl ObserverState {
+    /// The numbers the store keeps ([`STATS_FORMAT`]).
+    pub fn to_stats(&self) -> Vec<f64> {
+        let mut v = self.stats.to_vec();
+        v.push(self.heading_chords);
+        v.extend(&self.heading_ll);
+        v
+    }
+
+    /// From the store: [`ObserverState::to_stats`]'s numbers, the demonstration count and the
+    /// model weights.
+    pub fn from_stats(
+        format: u32,
+        v: &[f64],
+        demos: u64,
+        weights: Vec<(String, f64)>,
+    ) -> Result<Self, String> {
+        if format != STATS_FORMAT {
+            return Err(format!(
+                "observer statistics format {format}, this build reads {STATS_FORMAT}"
+            ));
+        }
+        if v.len() < REGRESSION_STATS + 1 {
+            return Err(format!(
+                "observer statistics hold {} numbers, expected at least {}",
+                v.len(),
+                REGRESSION_STATS + 1
+            ));
+        }
+        let stats = ObserverStats::from_slice(&v[..REGRESSION_STATS])?;
+        let heading_chords = v[REGRESSION_STATS];
+        let heading_ll = v[REGRESSION_STATS + 1..].to_vec();
+        if !(heading_chords.is_finite() && heading_chords >= 0.0)
+            || heading_ll.iter().any(|x| !x.is_finite())
+        {
+            return Err("observer heading statistics hold a non-finite number".into());
+        }
+        Ok(Self {
+            stats,
+            demos,
+            traces: demos,
+            weights,
+            heading_ll,
+            heading_chords,
+        })
+    }
+
+    /// Sets what this agent's state teaches into `cfg`: the action models' prior weights (from
+    /// [`ObserverState::models`]) and the learned heading prior.
+    pub fn configure(&self, cfg: &mut crate::RecognizerConfig, weights: Option<Vec<f64>>) {
+        cfg.marginal.model_weights = weights;
+        cfg.marginal.heading_prior = self.heading_prior(&cfg.marginal);
+    }
+
+    /// The action models for a task: `primary` (the GC policy or a maze-only model) and, once
+    /// fitted, the observer model; with their prior weights.
+    pub fn models<'m>(
+        &self,
+        maze: &Maze,
+        goals: &[Goal],
+        primary: &'m dyn GoalModel,
+        observer: &'m mut Option<ObserverModel>,
+    ) -> (Vec<&'m dyn GoalModel>, Option<Vec<f64>>) {
+        *observer = self
+            .stats
+            .fit()
+            .map(|fit| ObserverModel::new(maze, goals, fit, OBSERVER_MODEL));
+        let mut models: Vec<&dyn GoalModel> = vec![primary];
+        if let Some(o) = observer.as_ref() {
+            models.push(o);
+        }
+        let names: Vec<&str> = models.iter().map(|m| m.name()).collect();
+        let weights = prior_weights(&self.weights, &names, 0.05, 1.0 / names.len() as f64);
+        (models, weights)
+    }
+
+    /// The heading prior for the marginal scorer learned from the demonstrations: the mean
+    /// log-likelihood per chord of each hypothesis, times [`HEADING_PRIOR_CHORDS`]; `None`
+    /// before any demonstration or when the hypothesis grid of `cfg` differs.
+    pub fn heading_prior(&self, cfg: &crate::marginal::MarginalConfig) -> Option<Vec<f64>> {
+        let nh = cfg.routes.len() * cfg.heading_kappas.len();
+        (self.heading_chords > 0.0 && self.heading_ll.len() == nh).then(|| {
+            self.heading_ll
+                .iter()
+                .map(|l| l / self.heading_chords * HEADING_PRIOR_CHORDS)
+                .collect()
+        })
+    }
+
+    /// UpdateInformationStatePhase for one recognised trace: a trace that ended within reach
+    /// of a candidate goal ([`hindsight_goal`]) is a demonstration of it: the statistics take it
+    /// in and the model weights average in how well each model explained it
+    /// (`model_posterior`). A trace cut short teaches nothing. Returns the demonstrated goal
+    /// and its end distance.
+    pub fn learn(
+        &mut self,
+        maze: &Maze,
+        goals: &[Goal],
+        obs: &[Observation],
+        model_posterior: Option<&[(String, f64)]>,
+    ) -> Option<(usize, f32)> {
+        let (goal, d) = hindsight_goal(goals, obs, DEMO_REACH)?;
+        if let Some(p) = model_posterior {
+            self.weights = update_model_weights(&self.weights, self.traces, p);
+            self.traces += 1;
+        }
+        self.stats
+            .merge(&demonstration_stats(maze, goals[goal].0, obs));
+        // The agent's heading under the goal it went to, per (route, kappa).
+        let cfg = crate::marginal::MarginalConfig::default();
+        let mut st = crate::marginal::MarginalState::new(cfg, Some(maze), &[goals[goal].0]);
+        for o in obs {
+            st.observe_position([o.state[0], o.state[1]]);
+        }
+        let ll = st.heading_loglik(0);
+        if self.heading_ll.len() != ll.len() {
+            self.heading_ll = vec![0.0; ll.len()];
+            self.heading_chords = 0.0;
+        }
+        self.heading_ll
+            .iter_mut()
+            .zip(&ll)
+            .for_each(|(a, b)| *a += b);
+        self.heading_chords += st.chords() as f64;
+        self.demos += 1;
+        Some((goal, d))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fit_recovers_a_linear_agent_and_the_stats_round_trip() {
+        // Synthetic agent: a_u = 0.8 - 0.5 v_u, a_w = -0.4 v_w, noise 0.1.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut s = ObserverStats::default();
+        for _ in 0..2000 {
+            let vu: f64 = rng.random_range(-1.0..3.0);
+            let vw: f64 = rng.random_range(-1.0..1.0);
+            let sl: f64 = rng.random_range(0.0..1.0);
+            let f = [1.0, sl, vu, vw, sl * vu];
+            let n: [f64; 2] = [rng.random_range(-0.17..0.17), rng.random_range(-0.17..0.17)];
+            s.add(&f, [0.8 - 0.5 * vu + n[0], -0.4 * vw + n[1]]);
+        }
+        let fit = s.fit().unwrap();
+        assert!(
+            (fit.w[0][0] - 0.8).abs() < 0.05 && (fit.w[0][2] + 0.5).abs() < 0.05,
+            "{fit:?}"
+        );
+        assert!((fit.w[1][3] + 0.4).abs() < 0.05, "{fit:?}");
+        // uniform(-0.17, 0.17) has std 0.098
+        assert!((fit.sigma - 0.098).abs() < 0.01, "{fit:?}");
+        let back = ObserverStats::from_slice(&s.to_vec()).unwrap();
+        assert_eq!(back, s);
+        assert!(ObserverStats::from_slice(&s.to_vec()[1..]).is_err());
+        let st = ObserverState {
+            stats: s.clone(),
+            heading_ll: vec![-3.0, -1.0],
+            heading_chords: 4.0,
+            ..Default::default()
+        };
+        let v = st.to_stats();
+        let back = ObserverState::from_stats(STATS_FORMAT, &v, 0, vec![]).unwrap();
+        assert_eq!(
+            (back.stats, back.heading_ll, back.heading_chords),
+            (s, vec![-3.0, -1.0], 4.0)
+        );
+        assert!(ObserverState::from_stats(STATS_FORMAT + 1, &v, 0, vec![]).is_err());
+        assert!(ObserverState::from_stats(STATS_FORMAT, &v[..10], 0, vec![]).is_err());
+        assert!(ObserverStats::default().fit().is_none());
+    }
+}

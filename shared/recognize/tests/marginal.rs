@@ -1,0 +1,131 @@
+//! The marginal scorer (`Scorer::Marginal`): calibrated behaviour on agents no model explains,
+//! soft end-of-trace evidence for logger-format traces, and sampling-rate invariance.
+
+use gdgr_core::{Goal, Maze};
+use gdgr_recognize::model::MazeOnly;
+use gdgr_recognize::{Observation, Recognizer, RecognizerConfig};
+
+fn four_rooms() -> Maze {
+    Maze::builtin("four_rooms").unwrap()
+}
+
+fn goals(m: &Maze, cells: &[(usize, usize)]) -> Vec<Goal> {
+    cells
+        .iter()
+        .map(|&(x, y)| Goal(m.cell_center(gdgr_core::Cell::new(x, y))))
+        .collect()
+}
+
+/// Positions along a polyline at `speed` m/s, one per 0.01 s step, with consistent velocities.
+fn drive(points: &[[f32; 2]], speed: f32) -> Vec<Observation> {
+    let mut out = Vec::new();
+    let mut t = 0u64;
+    for w in points.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+        let n = (len / (speed * 0.01)).ceil() as usize;
+        let v = [(b[0] - a[0]) / len * speed, (b[1] - a[1]) / len * speed];
+        for i in 0..n {
+            let f = i as f32 / n as f32;
+            out.push(Observation::new(
+                t,
+                [
+                    a[0] + (b[0] - a[0]) * f,
+                    a[1] + (b[1] - a[1]) * f,
+                    v[0],
+                    v[1],
+                ],
+                None,
+            ));
+            t += 1;
+        }
+    }
+    out
+}
+
+fn run(maze: &Maze, goals: &[Goal], obs: &[Observation], ended: bool) -> Vec<f64> {
+    let model = MazeOnly(maze.clone());
+    let mut r = Recognizer::for_maze(maze, goals, RecognizerConfig::for_observed_agents()).unwrap();
+    for o in obs {
+        r.observe(&model, *o).unwrap();
+    }
+    if ended {
+        r.end_of_trace();
+    }
+    r.posterior().to_vec()
+}
+
+#[test]
+fn an_agent_that_heads_for_no_goal_leaves_the_posterior_near_the_prior() {
+    let m = four_rooms();
+    // Circles in the top-left room, around (2.5, 2.5), for three laps.
+    let c = m.cell_center(gdgr_core::Cell::new(2, 2));
+    let ring: Vec<[f32; 2]> = (0..=36)
+        .map(|i| {
+            let a = i as f32 / 12.0 * std::f32::consts::TAU;
+            [c[0] + 0.8 * a.cos(), c[1] + 0.8 * a.sin()]
+        })
+        .collect();
+    let g = goals(&m, &[(7, 3), (3, 7), (8, 8), (8, 2)]);
+    let p = run(&m, &g, &drive(&ring, 1.0), false);
+    let top = p.iter().copied().fold(0.0, f64::max);
+    assert!(
+        top < 0.5,
+        "an agent going round in circles is no evidence: {p:?}"
+    );
+}
+
+#[test]
+fn a_straight_approach_is_recognised_and_a_logger_trace_ends_at_its_goal() {
+    let m = four_rooms();
+    // From (1,1) straight right toward (3,1), goal A; (4,1) lies further on the same line.
+    let start = m.cell_center(gdgr_core::Cell::new(1, 1));
+    let a = m.cell_center(gdgr_core::Cell::new(3, 1));
+    let g = goals(&m, &[(3, 1), (4, 1), (1, 4)]);
+    // The logger's last row is 0.47 m short of A (the state inside the radius is not written).
+    let stop = [a[0] - 0.47, a[1]];
+    let obs = drive(&[start, stop], 1.5);
+    let open = run(&m, &g, &obs, false);
+    // Moving right: (1,4) below is ruled out, A and the goal beyond it stay open.
+    assert!(open[2] < 0.05, "{open:?}");
+    assert!(
+        open[0] > 0.2 && open[1] > 0.2,
+        "A and B are both ahead: {open:?}"
+    );
+    let ended = run(&m, &g, &obs, true);
+    assert!(ended[0] > 0.9, "the trace ended at A: {ended:?}");
+}
+
+#[test]
+fn the_evidence_does_not_depend_on_the_sampling_rate() {
+    let m = four_rooms();
+    let path = [
+        m.cell_center(gdgr_core::Cell::new(1, 1)),
+        m.cell_center(gdgr_core::Cell::new(4, 2)),
+        m.cell_center(gdgr_core::Cell::new(5, 2)),
+        m.cell_center(gdgr_core::Cell::new(7, 3)),
+    ];
+    let g = goals(&m, &[(7, 3), (3, 7), (8, 8), (7, 1)]);
+    let obs = drive(&path, 1.5);
+    let every: Vec<f64> = run(&m, &g, &obs, false);
+    let fifth: Vec<Observation> = obs.iter().step_by(5).copied().collect();
+    let sparse = run(&m, &g, &fifth, false);
+    for (a, b) in every.iter().zip(&sparse) {
+        assert!(
+            (a - b).abs() < 0.1,
+            "every step {every:?} vs every 5th {sparse:?}"
+        );
+    }
+    assert!(every[0] > 0.5, "{every:?}");
+}
+
+#[test]
+fn duplicate_goals_are_refused_by_index() {
+    let m = four_rooms();
+    let g = goals(&m, &[(7, 3), (3, 7), (7, 3)]);
+    let e = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("goal 2") || e.contains("2"), "{e}");
+    assert!(e.contains("same point as goal 0"), "{e}");
+}

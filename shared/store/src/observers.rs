@@ -1,0 +1,258 @@
+//! Observed agents: the demonstrations the store has seen of each, and the model fitted to them.
+//!
+//! UpdateInformationStatePhase learns the observed agent: a trace that ended within reach of
+//! one of its candidate goals is a demonstration of that goal (hindsight, no label needed). Per
+//! agent name (`default` unless the user names it):
+//!
+//! * `demos`: `agent \0 ++ seq u64 BE` -> [`Demonstration`], the most recent
+//!   [`MAX_DEMOS_PER_AGENT`] kept (the oldest dropped in the inserting transaction);
+//! * `observers`: `agent` -> [`ObserverRecord`]: counts, the fitted model's sufficient statistics
+//!   (constant size, whatever the number of demonstrations; their layout belongs to
+//!   `gdgr_recognize::observer`, named by `stats_format`) and how well each action model has
+//!   explained this agent so far.
+//!
+//! [`Store::add_demonstration`] writes both in one transaction and flushes before it returns: a
+//! crash loses no acknowledged demonstration and never leaves a record without its demonstration.
+//! Both trees were added to schema v1 without a version bump: a store written before them has
+//! them empty.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, StoreError};
+use crate::records::{Record, decode, encode};
+use crate::store::Store;
+
+/// Demonstrations kept per observed agent (the oldest are dropped first).
+pub const MAX_DEMOS_PER_AGENT: u64 = 500;
+/// Longest agent name, bytes.
+pub const MAX_AGENT_NAME: usize = 64;
+
+/// One demonstration: the observations of a trace and the goal it ended at.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Demonstration {
+    pub agent: String,
+    /// Its position among the agent's demonstrations (0, 1, ...).
+    pub seq: u64,
+    /// The candidate goals of the task, world metres.
+    pub goals: Vec<[f32; 2]>,
+    /// The goal it ended within reach of (index into `goals`).
+    pub goal: usize,
+    /// Distance from the predicted final position to that goal, metres.
+    pub end_distance: f32,
+    /// Observed steps (`None`: the step after the previous one).
+    pub steps: Vec<Option<u64>>,
+    pub states: Vec<[f32; 4]>,
+    /// The action at each observation, where observed.
+    pub actions: Vec<Option<[f32; 2]>>,
+    pub recorded_ms: u64,
+}
+
+impl Record for Demonstration {
+    const TREE: &'static str = crate::store::DEMOS;
+    const FORMAT: u8 = 1;
+    const WHAT: &'static str = "demonstration";
+}
+
+/// What the store knows of one observed agent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObserverRecord {
+    pub agent: String,
+    /// Demonstrations ever added (the kept ones are the last [`MAX_DEMOS_PER_AGENT`]).
+    pub demos: u64,
+    /// Observations in them.
+    pub steps: u64,
+    /// Layout version of `stats` (owned by `gdgr_recognize::observer`).
+    pub stats_format: u32,
+    /// The fitted model's sufficient statistics over every demonstration.
+    pub stats: Vec<f64>,
+    /// Per action model name: a running mean of its posterior weight on this agent's traces.
+    pub model_weights: Vec<(String, f64)>,
+    pub updated_ms: u64,
+}
+
+impl Record for ObserverRecord {
+    const TREE: &'static str = crate::store::OBSERVERS;
+    const FORMAT: u8 = 1;
+    const WHAT: &'static str = "observer";
+}
+
+/// Checks an agent name: 1 to [`MAX_AGENT_NAME`] bytes of letters, digits, `-`, `_`, `.`.
+pub fn check_agent_name(name: &str) -> Result<()> {
+    let ok = !name.is_empty()
+        && name.len() <= MAX_AGENT_NAME
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if ok {
+        Ok(())
+    } else {
+        Err(StoreError::Invalid {
+            what: "agent name",
+            reason: format!("{name:?}: use 1 to {MAX_AGENT_NAME} letters, digits, '-', '_' or '.'"),
+        })
+    }
+}
+
+fn demo_prefix(agent: &str) -> Vec<u8> {
+    let mut k = agent.as_bytes().to_vec();
+    k.push(0);
+    k
+}
+
+fn demo_key(agent: &str, seq: u64) -> Vec<u8> {
+    let mut k = demo_prefix(agent);
+    k.extend_from_slice(&seq.to_be_bytes());
+    k
+}
+
+impl Demonstration {
+    /// Checks lengths, indices and numbers.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |reason: String| {
+            Err(StoreError::Invalid {
+                what: "demonstration",
+                reason,
+            })
+        };
+        check_agent_name(&self.agent)?;
+        if self.states.is_empty() {
+            return bad("it has no observations".into());
+        }
+        if self.steps.len() != self.states.len() || self.actions.len() != self.states.len() {
+            return bad(format!(
+                "{} states, {} steps, {} actions (one each per observation)",
+                self.states.len(),
+                self.steps.len(),
+                self.actions.len()
+            ));
+        }
+        if self.goal >= self.goals.len() {
+            return bad(format!(
+                "goal {} is out of range: {} goals",
+                self.goal,
+                self.goals.len()
+            ));
+        }
+        let finite = self.goals.iter().flatten().all(|v| v.is_finite())
+            && self.states.iter().flatten().all(|v| v.is_finite())
+            && self
+                .actions
+                .iter()
+                .flatten()
+                .flatten()
+                .all(|v| v.is_finite())
+            && self.end_distance.is_finite();
+        if !finite {
+            return bad("it holds a non-finite number".into());
+        }
+        Ok(())
+    }
+}
+
+impl Store {
+    /// Adds a demonstration of `record.agent` and replaces its observer record with `record`
+    /// (which must count it), dropping the agent's oldest demonstration beyond
+    /// [`MAX_DEMOS_PER_AGENT`], in one transaction; flushed. Returns the demonstration's seq.
+    pub fn add_demonstration(&self, demo: &Demonstration, record: &ObserverRecord) -> Result<u64> {
+        demo.validate()?;
+        if demo.agent != record.agent {
+            return Err(StoreError::Invalid {
+                what: "observer",
+                reason: format!(
+                    "the record is agent {:?}, the demonstration agent {:?}",
+                    record.agent, demo.agent
+                ),
+            });
+        }
+        if record.stats.iter().any(|v| !v.is_finite())
+            || record.model_weights.iter().any(|(_, w)| !w.is_finite())
+        {
+            return Err(StoreError::Invalid {
+                what: "observer",
+                reason: format!("agent {:?}: a non-finite statistic", record.agent),
+            });
+        }
+        let prev = self.observer(&record.agent)?;
+        let seq = prev.as_ref().map_or(0, |p| p.demos);
+        if record.demos != seq + 1 {
+            return Err(StoreError::Invalid {
+                what: "observer",
+                reason: format!(
+                    "agent {:?}: the new record counts {} demonstrations, the store {} + 1",
+                    record.agent, record.demos, seq
+                ),
+            });
+        }
+        let demo = Demonstration {
+            seq,
+            ..demo.clone()
+        };
+        let dk = demo_key(&demo.agent, seq);
+        let dv = encode(&demo);
+        let ok = record.agent.as_bytes().to_vec();
+        let ov = encode(record);
+        let drop =
+            (seq >= MAX_DEMOS_PER_AGENT).then(|| demo_key(&demo.agent, seq - MAX_DEMOS_PER_AGENT));
+        let expected_prev = prev.map(|p| encode(&p));
+        use sled::Transactional;
+        (&self.t.demos, &self.t.observers)
+            .transaction(|(demos, observers)| {
+                // Another writer in between (never, with one owner) would make the count wrong.
+                let now = observers.get(&ok)?;
+                if now.as_deref() != expected_prev.as_deref() {
+                    return Err(sled::transaction::ConflictableTransactionError::Abort(
+                        StoreError::Invalid {
+                            what: "observer",
+                            reason: "changed while a demonstration was being added".into(),
+                        },
+                    ));
+                }
+                demos.insert(dk.as_slice(), dv.as_slice())?;
+                if let Some(k) = &drop {
+                    demos.remove(k.as_slice())?;
+                }
+                observers.insert(ok.as_slice(), ov.as_slice())?;
+                Ok(())
+            })
+            .map_err(|e| StoreError::from_tx(&self.path, "adding a demonstration", e))?;
+        self.flush()?;
+        Ok(seq)
+    }
+
+    /// The observer record of `agent`, if any demonstration was added.
+    pub fn observer(&self, agent: &str) -> Result<Option<ObserverRecord>> {
+        check_agent_name(agent)?;
+        self.t
+            .observers
+            .get(agent.as_bytes())
+            .map_err(StoreError::sled(&self.path, "reading an observer"))?
+            .map(|v| decode(&self.path, agent.as_bytes(), &v))
+            .transpose()
+    }
+
+    /// Every observer record.
+    pub fn observers(&self) -> Result<Vec<ObserverRecord>> {
+        let mut out = Vec::new();
+        for kv in self.t.observers.iter() {
+            let (k, v) = kv.map_err(StoreError::sled(&self.path, "scanning observers"))?;
+            out.push(decode(&self.path, &k, &v)?);
+        }
+        Ok(out)
+    }
+
+    /// The kept demonstrations of `agent`, oldest first.
+    pub fn demonstrations(&self, agent: &str) -> Result<Vec<Demonstration>> {
+        check_agent_name(agent)?;
+        let mut out = Vec::new();
+        for kv in self.t.demos.scan_prefix(demo_prefix(agent)) {
+            let (k, v) = kv.map_err(StoreError::sled(&self.path, "scanning demonstrations"))?;
+            out.push(decode(&self.path, &k, &v)?);
+        }
+        Ok(out)
+    }
+
+    /// Demonstrations kept, all agents.
+    pub fn demonstration_count(&self) -> u64 {
+        self.t.demos.len() as u64
+    }
+}
