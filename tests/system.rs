@@ -11,7 +11,7 @@
 //! Needs the release binaries (`cargo test --release --workspace` builds them).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -262,9 +262,12 @@ fn killing_each_service_mid_task_loses_nothing() -> Result<()> {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut sys = System::start("kill")?;
     let err_path = sys.dir.join("run.stderr");
+    // stdout to a file too: the JSON summary outgrows a pipe's 64 KiB buffer, and a pipe
+    // nobody reads until the run exits would block the run on its last write
+    let out_path = sys.dir.join("run.stdout");
     let mut run = sys
         .run_command("tasks_slow.toml", "run")?
-        .stdout(Stdio::piped())
+        .stdout(std::fs::File::create(&out_path)?)
         .stderr(std::fs::File::create(&err_path)?)
         .spawn()?;
     let streaming = |p: &Path| {
@@ -313,8 +316,7 @@ fn killing_each_service_mid_task_loses_nothing() -> Result<()> {
         ensure!(Instant::now() < deadline, "gdgr run did not finish");
         std::thread::sleep(Duration::from_millis(200));
     };
-    let mut stdout = Vec::new();
-    std::io::Read::read_to_end(run.stdout.as_mut().context("stdout")?, &mut stdout)?;
+    let stdout = std::fs::read(&out_path)?;
     let stderr = std::fs::read_to_string(&err_path)?;
     ensure!(
         status.success(),
