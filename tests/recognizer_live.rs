@@ -342,16 +342,42 @@ fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()>
     // the store owner arrives late: every outcome is still delivered, once, with the right counts
     std::thread::sleep(Duration::from_millis(500));
     let server = h.ep().outcome_server()?;
+    let demos = h.ep().demo_server()?;
     let mut got: Vec<TaskOutcome> = Vec::new();
+    let mut traces: Vec<(u64, usize, String)> = Vec::new();
     let t0 = Instant::now();
-    while got.len() < expected.len() && t0.elapsed() < T {
-        if let Some(req) = server.wait_request(Duration::from_millis(200))? {
+    while (got.len() < expected.len() || traces.len() < expected.len()) && t0.elapsed() < T {
+        if let Some(req) = server.wait_request(Duration::from_millis(100))? {
             let o = *req.payload();
             server.respond(req, &OutcomeAck::new(o.task_id, AckStatus::Stored))?;
             if !got.iter().any(|g| g.task_id == o.task_id) {
                 got.push(o);
             }
         }
+        while let Some(req) = demos.try_receive()? {
+            let (id, rows, agent) = (
+                req.payload().task_id,
+                req.payload().rows().len(),
+                req.payload().agent().to_string(),
+            );
+            demos.respond(req, &OutcomeAck::new(id, AckStatus::Stored))?;
+            if !traces.iter().any(|t| t.0 == id) {
+                traces.push((id, rows, agent));
+            }
+        }
+    }
+    // every task's trace reached the store owner too, one row per accepted observation
+    for (id, n, _) in &expected {
+        let t = traces
+            .iter()
+            .find(|t| t.0 == *id)
+            .with_context(|| format!("no trace for task {id}"))?;
+        ensure!(
+            t.1 as u64 == *n && t.2 == "default",
+            "task {id}: trace of {} rows for agent {:?}, expected {n} for \"default\"",
+            t.1,
+            t.2
+        );
     }
     for (id, n, bad) in &expected {
         let o = got

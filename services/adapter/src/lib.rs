@@ -12,6 +12,9 @@
 //!   and replies. A repeated request for an adapted task gets the recorded decisions again.
 //! * `outcome`: `Store::complete_task` (one transaction, flushed) then `Stored`; a repeat is
 //!   `Duplicate`; an unknown task id is `Rejected` (logged).
+//! * `demo`: the observed agent's trace ([`handle_demo`]): a hindsight demonstration learned
+//!   into the agent's observer model (one flushed transaction, idempotent per task), exported
+//!   to `gdgr_store::observer_export_path` for the recognizer.
 //! * SIGTERM/SIGINT: the request in flight is finished, the store flushed, exit 0.
 
 use std::path::{Path, PathBuf};
@@ -22,7 +25,7 @@ use clap::Parser;
 use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, Refusal, TaskOptions};
 use gdgr_core::Goal;
 use gdgr_msg::{
-    AckStatus, AdaptationDecision, AdaptationReply, DecisionKind as WireKind, GrTask,
+    AckStatus, AdaptationDecision, AdaptationReply, DecisionKind as WireKind, DemoRequest, GrTask,
     GrTaskOptions, OutcomeAck, ProcessKind, ProcessState, RefusalReason, StoreSummary, TaskOutcome,
 };
 use gdgr_service::{Runtime, ServiceArgs, exit};
@@ -276,6 +279,104 @@ pub fn handle_adapt(
     Ok(AdaptationReply::new(task.task_id, &ds)?)
 }
 
+/// UpdateInformationStatePhase for an observed agent's trace (`demo`): if it ended within reach
+/// of one of its task's goals it is a demonstration of that goal, and the agent's stored model
+/// learns it in one flushed transaction (`gdgr_adapt::observers::learn_trace`), then the
+/// recognizer's copy is exported. Idempotent per wire task: a trace handed over again (the
+/// acknowledgement was lost in a crash) is not learned twice. The ack status: `Stored` once
+/// durable (also when the trace taught nothing), `Duplicate` for a trace already learned,
+/// `Rejected` for a task this store never adapted or a trace the store refused.
+pub fn handle_demo(
+    store: &Store,
+    maze: &gdgr_core::Maze,
+    state: &Path,
+    d: &DemoRequest,
+) -> AckStatus {
+    let task = d.task_id;
+    let a = match store.adapted(task) {
+        Ok(Some(a)) => a,
+        Ok(None) => {
+            tracing::warn!(
+                task,
+                "rejecting the trace of a task this store never adapted"
+            );
+            return AckStatus::Rejected;
+        }
+        Err(e) => {
+            tracing::error!(task, error = %e, "rejecting a trace: reading its adapted task failed");
+            return AckStatus::Rejected;
+        }
+    };
+    let agent = d.agent();
+    let obs: Vec<gdgr_recognize::Observation> = d
+        .rows()
+        .iter()
+        .map(|r| gdgr_recognize::Observation {
+            step: r.step(),
+            state: r.state,
+            action: r.action(),
+        })
+        .collect();
+    let mut weights = vec![(
+        gdgr_learn::GC_POLICY_MODEL.to_string(),
+        f64::from(d.policy_weight),
+    )];
+    if let Some(w) = d.observer_weight() {
+        weights.push((
+            gdgr_recognize::observer::OBSERVER_MODEL.to_string(),
+            f64::from(w),
+        ));
+    }
+    let learned = gdgr_adapt::observers::learn_trace(
+        store,
+        agent,
+        maze,
+        &a.task.goals,
+        &obs,
+        Some(&weights),
+        Some(task),
+    );
+    match learned {
+        Ok(l) if l.already_learned => {
+            tracing::info!(task, agent, "trace already learned (handed over again)");
+            AckStatus::Duplicate
+        }
+        Ok(l) => {
+            tracing::info!(
+                task,
+                agent,
+                demonstrated_goal = ?l.demonstrated_goal,
+                demonstrations = l.demonstrations,
+                fitted = l.fitted,
+                seconds = l.seconds,
+                "learned the observed agent from its trace"
+            );
+            if l.demonstrated_goal.is_some() {
+                export_observer(store, state, agent);
+            }
+            AckStatus::Stored
+        }
+        Err(e) => {
+            tracing::error!(task, agent, error = %e, "rejecting a trace: the store refused it");
+            AckStatus::Rejected
+        }
+    }
+}
+
+/// Exports the observer record of `agent` for the recognizer (a derived cache: a failure is
+/// logged and the next update or start-up writes it again).
+pub fn export_observer(store: &Store, state: &Path, agent: &str) {
+    match store.observer(agent) {
+        Ok(Some(r)) => {
+            if let Err(e) = r.export(state) {
+                tracing::warn!(agent, error = %e, "observer model not exported");
+            }
+        }
+        Ok(None) => {}
+        Err(e) => tracing::warn!(agent, error = %e, "observer model not read for export"),
+    }
+}
+
 /// UpdateInformationStatePhase for an outcome; the ack status.
 pub fn handle_outcome(store: &Store, o: &TaskOutcome) -> AckStatus {
     let a = match store.adapted(o.task_id) {
@@ -345,11 +446,15 @@ fn run(args: &Args) -> anyhow::Result<()> {
     for m in store.goal_policies(adapter.domain, adapter.gc_version)? {
         adapter.export(&store, &state, gdgr_store::goal_policy_id(&m))?;
     }
+    for r in store.observers()? {
+        export_observer(&store, &state, &r.agent);
+    }
     let pending = store.pending_adapted()?.len();
     tracing::info!(state = %state.display(), domain = %adapter.domain, gc = adapter.gc_version, pending, "store open; serving adapt and outcome");
     let ep = rt.endpoints();
     let adapt = ep.adapt_server()?;
     let outcome = ep.outcome_server()?;
+    let demos = ep.demo_server()?;
     let summary_tx = ep.store_summary_sender()?;
     let publish = |adapter: &Adapter| match summary(&store, adapter) {
         Ok(s) => {
@@ -428,6 +533,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             publish(&adapter);
             last_summary = Instant::now();
+            rt.beat(ProcessState::Ready);
+        }
+        while let Some(req) = demos.try_receive()? {
+            let d = req.payload();
+            let (task, status) = (d.task_id, handle_demo(&store, &adapter.maze, &state, d));
+            if let Err(e) = demos.respond(req, &OutcomeAck::new(task, status)) {
+                tracing::warn!(task, error = %e, "trace ack not delivered (client gone?)");
+            }
             rt.beat(ProcessState::Ready);
         }
         if last_summary.elapsed() >= SUMMARY_PERIOD {

@@ -55,6 +55,11 @@ pub struct FeedArgs {
     /// Send observations without their actions (and ask the recognizer for a states-only task).
     #[arg(long)]
     pub states_only: bool,
+    /// The observed agent (with --goals): the recognizer scores with the observer model the
+    /// store owner learned of it. A task started here was not adapted by the store owner, so
+    /// its trace is not learned from (`gdgr run` tasks are).
+    #[arg(long, default_value = gdgr_core::consts::DEFAULT_AGENT)]
+    pub agent: String,
 }
 
 #[derive(Args, Debug)]
@@ -147,7 +152,9 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
             0
         };
         let t = RecognitionTask::new(task, hash, &g, &vec![0; g.len()], None, 0, flags)
-            .map_err(input)?;
+            .map_err(input)?
+            .with_agent(&a.agent)
+            .map_err(|e| input(format!("--agent {:?}: {e}", a.agent)))?;
         let client = ep.recognize_client()?;
         let pending = client.send(&t)?;
         let nobody = || {

@@ -206,6 +206,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
                 &goals,
                 &taken,
                 model_posterior.as_deref(),
+                None,
             )
             .map_err(|e| anyhow::anyhow!("learning from the trace of agent {:?}: {e}", a.agent))?,
         ),

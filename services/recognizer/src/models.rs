@@ -10,6 +10,7 @@ use std::rc::Rc;
 use gdgr_core::{EnvConfig, GoalMode, Maze};
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_recognize::model::{GoalModel, ModelError, check_len};
+use gdgr_recognize::observer::ObserverState;
 
 /// The policy id of the goal-conditioned policy.
 pub const GC_POLICY_ID: u64 = 0;
@@ -23,6 +24,12 @@ pub enum ModelsError {
     Load {
         id: u64,
         dir: PathBuf,
+        reason: String,
+    },
+    #[error("observed agent {agent:?} ({}): {reason}", path.display())]
+    Observer {
+        agent: String,
+        path: PathBuf,
         reason: String,
     },
 }
@@ -94,6 +101,24 @@ impl Models {
         &self.gc_dir
     }
 
+    /// What the store owner last exported of observed agent `agent` (an empty state when it
+    /// exported nothing: the agent was never learned). A bad export is an error naming its file.
+    pub fn observer(&self, agent: &str) -> Result<ObserverState, ModelsError> {
+        let bad = |reason: String| ModelsError::Observer {
+            agent: agent.to_string(),
+            path: gdgr_store::observer_export_path(&self.state, agent),
+            reason,
+        };
+        match gdgr_store::ObserverRecord::read_export(&self.state, agent) {
+            Ok(None) => Ok(ObserverState::default()),
+            Ok(Some(r)) => {
+                ObserverState::from_stats(r.stats_format, &r.stats, r.demos, r.model_weights)
+                    .map_err(bad)
+            }
+            Err(e) => Err(bad(e.to_string())),
+        }
+    }
+
     /// The folder of policy `id`.
     pub fn dir_of(&self, id: u64) -> PathBuf {
         if id == GC_POLICY_ID {
@@ -146,7 +171,7 @@ impl Models {
             }
         }
         let name = match parts.as_slice() {
-            [(GC_POLICY_ID, ..)] => "gc-policy",
+            [(GC_POLICY_ID, ..)] => gdgr_learn::GC_POLICY_MODEL,
             [_] => "goal-policy",
             _ => "gc-policy+goal-policies",
         };
@@ -209,6 +234,31 @@ impl GoalModel for TaskModel {
         self.each("action log-likelihood", goals, out, |m, g, o| {
             m.action_log_likelihood(obs, action, g, o)
         })
+    }
+
+    fn action_log_likelihood_scaled(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        let k = scales.len();
+        check_len("scaled action log-likelihood", goals.len() * k, out.len())?;
+        check_len("scaled action log-likelihood", self.n_goals, goals.len())?;
+        if let [(m, _)] = self.parts.as_slice() {
+            return m.action_log_likelihood_scaled(obs, action, goals, scales, out);
+        }
+        for (m, idx) in &self.parts {
+            let sub: Vec<[f32; 2]> = idx.iter().map(|&i| goals[i]).collect();
+            let mut tmp = vec![0.0; idx.len() * k];
+            m.action_log_likelihood_scaled(obs, action, &sub, scales, &mut tmp)?;
+            for (j, &i) in idx.iter().enumerate() {
+                out[i * k..(i + 1) * k].copy_from_slice(&tmp[j * k..(j + 1) * k]);
+            }
+        }
+        Ok(())
     }
 
     fn value(&self, obs: [f32; 4], goals: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {

@@ -1,9 +1,10 @@
 //! The recognizer's loop: serves `recognize`, follows `feed/<task>` of every accepted task,
 //! publishes `posterior/<task>` after every update, and hands each finished task's outcome to
-//! the store owner on `outcome`, retrying until it is acknowledged.
+//! the store owner on `outcome` and its trace on `demo` (UpdateInformationStatePhase learns
+//! the observed agent from it), each retried until it is acknowledged.
 //!
 //! One thread, one loop: it blocks on an iceoryx2 WaitSet over the `recognize` server, the
-//! `outcome` client and every task's feed, with a timeout of at most [`HEARTBEAT_PERIOD`], and
+//! `outcome` and `demo` clients and every task's feed, with a timeout of at most [`HEARTBEAT_PERIOD`], and
 //! beats after every wake-up. The WaitSet is rebuilt when the set of tasks changes.
 
 use std::collections::{BTreeMap, HashSet, VecDeque};
@@ -13,8 +14,8 @@ use std::time::{Duration, Instant};
 use gdgr_msg::iceoryx2::prelude::*;
 use gdgr_msg::iceoryx2::waitset::WaitSetRunResult;
 use gdgr_msg::{
-    AckStatus, Client, Ipc, IpcError, Observation, OutcomeAck, Pending, Posterior, ProcessState,
-    Receiver, RecognitionTask, RequestStatus, Sender, Server, TaskAck, TaskOutcome,
+    AckStatus, Client, DemoRequest, Ipc, IpcError, Observation, OutcomeAck, Pending, Posterior,
+    ProcessState, Receiver, RecognitionTask, RequestStatus, Sender, Server, TaskAck, TaskOutcome,
 };
 use gdgr_service::{HEARTBEAT_PERIOD, Runtime};
 
@@ -57,6 +58,8 @@ pub struct Stats {
     pub finished: u64,
     pub abandoned: u64,
     pub outcomes_acked: u64,
+    /// Traces the store owner acknowledged (learned from, or found teaching nothing).
+    pub demos_acked: u64,
 }
 
 struct Active {
@@ -66,20 +69,40 @@ struct Active {
     wire_rejections_seen: u64,
 }
 
-struct Queued {
-    outcome: TaskOutcome,
-    pending: Option<Pending<TaskOutcome, OutcomeAck>>,
+/// A message for the store owner, sent until it is acknowledged: a task's outcome or its trace.
+trait ForOwner: gdgr_msg::Message {
+    const WHAT: &'static str;
+    fn task_id(&self) -> u64;
+}
+
+impl ForOwner for TaskOutcome {
+    const WHAT: &'static str = "outcome";
+    fn task_id(&self) -> u64 {
+        self.task_id
+    }
+}
+
+impl ForOwner for DemoRequest {
+    const WHAT: &'static str = "demonstration";
+    fn task_id(&self) -> u64 {
+        self.task_id
+    }
+}
+
+struct Queued<M: ForOwner> {
+    msg: Box<M>,
+    pending: Option<Pending<M, OutcomeAck>>,
     sent_at: Instant,
     next_try: Instant,
     backoff: Duration,
     attempts: u32,
 }
 
-impl Queued {
-    fn new(outcome: TaskOutcome) -> Self {
+impl<M: ForOwner> Queued<M> {
+    fn new(msg: Box<M>) -> Self {
         let now = Instant::now();
         Self {
-            outcome,
+            msg,
             pending: None,
             sent_at: now,
             next_try: now,
@@ -91,12 +114,122 @@ impl Queued {
     fn retry_later(&mut self, why: &str) {
         self.pending = None;
         self.next_try = Instant::now() + self.backoff;
+        let (task, what) = (self.msg.task_id(), M::WHAT);
         if self.attempts == 1 {
-            tracing::warn!(task = self.outcome.task_id, why, retry_in = ?self.backoff, "outcome not acknowledged yet; kept queued");
+            tracing::warn!(task, what, why, retry_in = ?self.backoff, "not acknowledged by the store owner yet; kept queued");
         } else {
-            tracing::debug!(task = self.outcome.task_id, why, attempts = self.attempts, retry_in = ?self.backoff, "outcome still queued");
+            tracing::debug!(task, what, why, attempts = self.attempts, retry_in = ?self.backoff, "still queued for the store owner");
         }
         self.backoff = (self.backoff * 2).min(OUTCOME_RETRY_MAX);
+    }
+}
+
+/// Messages for the store owner, oldest first, each re-sent until acknowledged.
+struct Outbox<M: ForOwner>(VecDeque<Queued<M>>);
+
+impl<M: ForOwner> Outbox<M> {
+    fn next_retry(&self, now: Instant) -> Option<Duration> {
+        self.0
+            .iter()
+            .filter(|q| q.pending.is_none())
+            .map(|q| q.next_try.saturating_duration_since(now))
+            .min()
+    }
+
+    /// Reads acknowledgements and (re)sends what is due; returns how many were acknowledged.
+    fn deliver(&mut self, client: &Client<M, OutcomeAck>) -> u64 {
+        let now = Instant::now();
+        let mut in_flight = self.0.iter().filter(|q| q.pending.is_some()).count();
+        let mut done = Vec::new();
+        for (i, q) in self.0.iter_mut().enumerate() {
+            let task = q.msg.task_id();
+            if let Some(p) = &q.pending {
+                match client.try_response(p) {
+                    Ok(Some(ack)) if ack.task_id == task => match ack.status() {
+                        Ok(AckStatus::Stored) | Ok(AckStatus::Duplicate) => {
+                            tracing::info!(
+                                task,
+                                what = M::WHAT,
+                                attempts = q.attempts,
+                                "stored by the store owner"
+                            );
+                            done.push(i);
+                        }
+                        Ok(AckStatus::Rejected) | Err(_) => {
+                            tracing::error!(
+                                task,
+                                what = M::WHAT,
+                                "the store owner refused it; dropped (its log says why)"
+                            );
+                            done.push(i);
+                        }
+                    },
+                    Ok(Some(ack)) => {
+                        tracing::warn!(
+                            task,
+                            what = M::WHAT,
+                            acked = ack.task_id,
+                            "ack for another task"
+                        );
+                        q.retry_later("ack for another task");
+                    }
+                    Ok(None) if q.sent_at.elapsed() > OUTCOME_ACK_TIMEOUT => {
+                        q.retry_later("no answer");
+                    }
+                    Ok(None) => {}
+                    Err(IpcError::NoResponse { .. }) => q.retry_later("no store owner answered"),
+                    Err(e) => q.retry_later(&e.to_string()),
+                }
+                if q.pending.is_none() {
+                    in_flight -= 1;
+                }
+            } else if now >= q.next_try && in_flight < OUTCOMES_IN_FLIGHT {
+                q.attempts += 1;
+                match client.send(&q.msg) {
+                    Ok(p) => {
+                        q.pending = Some(p);
+                        q.sent_at = Instant::now();
+                        in_flight += 1;
+                    }
+                    Err(e) => q.retry_later(&e.to_string()),
+                }
+            }
+        }
+        for i in done.iter().rev() {
+            self.0.remove(*i);
+        }
+        done.len() as u64
+    }
+
+    fn log_lost(&self) {
+        for q in &self.0 {
+            tracing::error!(
+                task = q.msg.task_id(),
+                what = M::WHAT,
+                "stopping with it unacknowledged: it is lost"
+            );
+        }
+    }
+}
+
+/// The store owner's two services, as the recognizer's clients.
+pub struct OwnerClients {
+    outcomes: Client<TaskOutcome, OutcomeAck>,
+    demos: Client<DemoRequest, OutcomeAck>,
+}
+
+impl OwnerClients {
+    pub fn open(rt: &Runtime) -> Result<Self, IpcError> {
+        let ep = rt.endpoints();
+        Ok(Self {
+            outcomes: ep.outcome_client()?,
+            demos: ep.demo_client()?,
+        })
+    }
+
+    fn drain_events(&self) {
+        let _ = self.outcomes.drain_events();
+        let _ = self.demos.drain_events();
     }
 }
 
@@ -107,7 +240,8 @@ pub struct Service {
     tasks: BTreeMap<u64, Active>,
     seen: HashSet<u64>,
     lingering: VecDeque<(Instant, Sender<Posterior>)>,
-    outbox: VecDeque<Queued>,
+    outbox: Outbox<TaskOutcome>,
+    demos: Outbox<DemoRequest>,
     pub stats: Stats,
 }
 
@@ -119,7 +253,8 @@ impl Service {
             tasks: BTreeMap::new(),
             seen: HashSet::new(),
             lingering: VecDeque::new(),
-            outbox: VecDeque::new(),
+            outbox: Outbox(VecDeque::new()),
+            demos: Outbox(VecDeque::new()),
             stats: Stats::default(),
         }
     }
@@ -127,7 +262,7 @@ impl Service {
     /// Runs until SIGINT/SIGTERM. `on_ready` is called once every port exists.
     pub fn run(&mut self, rt: &mut Runtime, on_ready: impl FnOnce()) -> anyhow::Result<()> {
         let server = rt.endpoints().recognize_server()?;
-        let outcomes = rt.endpoints().outcome_client()?;
+        let outcomes = OwnerClients::open(rt)?;
         rt.beat_now(ProcessState::Ready);
         on_ready();
         let mut stop = false;
@@ -137,7 +272,8 @@ impl Service {
                 self.tasks.values().map(|a| a.feed.clone()).collect();
             let waitset = WaitSetBuilder::new().create::<Ipc>()?;
             let _g_server = waitset.attach_notification(server.listener())?;
-            let _g_outcome = waitset.attach_notification(outcomes.listener())?;
+            let _g_outcome = waitset.attach_notification(outcomes.outcomes.listener())?;
+            let _g_demo = waitset.attach_notification(outcomes.demos.listener())?;
             let _g_feeds = feeds
                 .iter()
                 .map(|f| waitset.attach_notification(f.listener()))
@@ -180,7 +316,7 @@ impl Service {
         &mut self,
         rt: &mut Runtime,
         server: &Server<RecognitionTask, TaskAck>,
-        outcomes: &Client<TaskOutcome, OutcomeAck>,
+        outcomes: &OwnerClients,
     ) -> bool {
         if self.config.spin.is_zero() || self.tasks.is_empty() {
             return false;
@@ -203,11 +339,9 @@ impl Service {
 
     fn wait_timeout(&self) -> Duration {
         let now = Instant::now();
-        let next_retry = self
-            .outbox
-            .iter()
-            .filter(|q| q.pending.is_none())
-            .map(|q| q.next_try.saturating_duration_since(now))
+        let next_retry = [self.outbox.next_retry(now), self.demos.next_retry(now)]
+            .into_iter()
+            .flatten()
             .min()
             .unwrap_or(HEARTBEAT_PERIOD);
         next_retry.min(HEARTBEAT_PERIOD)
@@ -218,13 +352,13 @@ impl Service {
         &mut self,
         rt: &Runtime,
         server: &Server<RecognitionTask, TaskAck>,
-        outcomes: &Client<TaskOutcome, OutcomeAck>,
+        outcomes: &OwnerClients,
     ) -> bool {
         let _ = server.drain_events();
-        let _ = outcomes.drain_events();
+        outcomes.drain_events();
         let mut changed = self.serve_requests(rt, server);
         changed |= self.follow_feeds();
-        self.deliver_outcomes(outcomes);
+        self.deliver(outcomes);
         let now = Instant::now();
         while self
             .lingering
@@ -387,92 +521,45 @@ impl Service {
                     abandoned,
                     "task finished"
                 );
-                self.outbox.push_back(Queued::new(o));
+                self.outbox.0.push_back(Queued::new(Box::new(o)));
             }
             Err(e) => tracing::error!(task = id, error = %e, "outcome invalid; not sent"),
+        }
+        match a.live.demonstration() {
+            Some(Ok(d)) => self.demos.0.push_back(Queued::new(d)),
+            Some(Err(e)) => {
+                tracing::error!(task = id, error = %e, "demonstration invalid; not sent")
+            }
+            None => {}
         }
         self.lingering.push_back((Instant::now(), a.posterior));
     }
 
-    fn deliver_outcomes(&mut self, client: &Client<TaskOutcome, OutcomeAck>) {
-        let now = Instant::now();
-        let mut in_flight = self.outbox.iter().filter(|q| q.pending.is_some()).count();
-        let mut done = Vec::new();
-        for (i, q) in self.outbox.iter_mut().enumerate() {
-            if let Some(p) = &q.pending {
-                match client.try_response(p) {
-                    Ok(Some(ack)) if ack.task_id == q.outcome.task_id => match ack.status() {
-                        Ok(AckStatus::Stored) | Ok(AckStatus::Duplicate) => {
-                            tracing::info!(
-                                task = ack.task_id,
-                                attempts = q.attempts,
-                                "outcome stored"
-                            );
-                            done.push(i);
-                        }
-                        Ok(AckStatus::Rejected) | Err(_) => {
-                            tracing::error!(
-                                task = ack.task_id,
-                                "the store owner refused the outcome; dropped (its log says why)"
-                            );
-                            done.push(i);
-                        }
-                    },
-                    Ok(Some(ack)) => {
-                        tracing::warn!(
-                            task = q.outcome.task_id,
-                            acked = ack.task_id,
-                            "outcome ack for another task"
-                        );
-                        q.retry_later("ack for another task");
-                    }
-                    Ok(None) if q.sent_at.elapsed() > OUTCOME_ACK_TIMEOUT => {
-                        q.retry_later("no answer");
-                    }
-                    Ok(None) => {}
-                    Err(IpcError::NoResponse { .. }) => q.retry_later("no store owner answered"),
-                    Err(e) => q.retry_later(&e.to_string()),
-                }
-                if q.pending.is_none() {
-                    in_flight -= 1;
-                }
-            } else if now >= q.next_try && in_flight < OUTCOMES_IN_FLIGHT {
-                q.attempts += 1;
-                match client.send(&q.outcome) {
-                    Ok(p) => {
-                        q.pending = Some(p);
-                        q.sent_at = Instant::now();
-                        in_flight += 1;
-                    }
-                    Err(e) => q.retry_later(&e.to_string()),
-                }
-            }
-        }
-        for i in done.into_iter().rev() {
-            self.outbox.remove(i);
-            self.stats.outcomes_acked += 1;
-        }
+    fn deliver(&mut self, owner: &OwnerClients) {
+        self.stats.outcomes_acked += self.outbox.deliver(&owner.outcomes);
+        self.stats.demos_acked += self.demos.deliver(&owner.demos);
     }
 
-    fn flush_on_stop(&mut self, rt: &mut Runtime, client: &Client<TaskOutcome, OutcomeAck>) {
+    fn flush_on_stop(&mut self, rt: &mut Runtime, owner: &OwnerClients) {
         let ids: Vec<u64> = self.tasks.keys().copied().collect();
         for id in ids {
             self.finish(id, true);
         }
         let deadline = Instant::now() + SHUTDOWN_FLUSH;
-        while !self.outbox.is_empty() && Instant::now() < deadline {
-            self.deliver_outcomes(client);
-            let _ = client
+        while !(self.outbox.0.is_empty() && self.demos.0.is_empty()) && Instant::now() < deadline {
+            self.deliver(owner);
+            let _ = owner
+                .outcomes
                 .listener()
-                .timed_wait(|_| {}, Duration::from_millis(50));
+                .timed_wait(|_| {}, Duration::from_millis(25));
+            let _ = owner
+                .demos
+                .listener()
+                .timed_wait(|_| {}, Duration::from_millis(25));
             rt.beat(ProcessState::Stopping);
         }
-        for q in &self.outbox {
-            tracing::error!(
-                task = q.outcome.task_id,
-                "stopping with the outcome unacknowledged: it is lost"
-            );
-        }
+        self.outbox.log_lost();
+        self.demos.log_lost();
     }
 
     /// Tasks being followed.
@@ -482,6 +569,11 @@ impl Service {
 
     /// Outcomes waiting for an acknowledgement.
     pub fn queued_outcomes(&self) -> usize {
-        self.outbox.len()
+        self.outbox.0.len()
+    }
+
+    /// Demonstrations (traces for the store owner) waiting for an acknowledgement.
+    pub fn queued_demonstrations(&self) -> usize {
+        self.demos.0.len()
     }
 }

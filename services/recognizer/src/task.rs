@@ -5,9 +5,11 @@ use std::time::{Duration, Instant};
 
 use gdgr_core::Goal;
 use gdgr_msg::{
-    Observation as WireObservation, OutcomeCounts, OutcomeTimings, Posterior, RecognitionTask,
-    TaskOutcome, ValidationError,
+    DemoRequest, DemoRow, MAX_DEMO_ROWS, Observation as WireObservation, OutcomeCounts,
+    OutcomeTimings, Posterior, RecognitionTask, TaskOutcome, ValidationError,
 };
+use gdgr_recognize::model::GoalModel;
+use gdgr_recognize::observer::{OBSERVER_MODEL, ObserverModel};
 use gdgr_recognize::{Observation, RecognizeError, Recognizer, RecognizerConfig};
 
 use crate::models::{Models, ModelsError, TaskModel};
@@ -52,6 +54,14 @@ pub struct LiveTask {
     adaptation_micros: u64,
     rec: Recognizer,
     model: TaskModel,
+    /// The observed agent and, once the store owner has fitted one, its model.
+    agent: String,
+    observer: Option<ObserverModel>,
+    /// Demonstrations of the agent the observer model was fitted on.
+    observer_demos: u64,
+    /// The accepted observations (the last [`MAX_DEMO_ROWS`]), handed to the store owner.
+    trace: std::collections::VecDeque<DemoRow>,
+    trace_total: u64,
     n_rejected: u64,
     /// Observations needed before the argmax took its current value for good.
     settled_after: u64,
@@ -72,15 +82,26 @@ impl LiveTask {
             });
         }
         let goals: Vec<Goal> = task.goals().iter().map(|g| Goal(*g)).collect();
-        let config = RecognizerConfig {
+        let mut config = RecognizerConfig {
             keep_history: false,
             ..RecognizerConfig::for_observed_agents()
         };
-        let rec = Recognizer::for_maze(models.maze(), &goals, config)
-            .map_err(|source| Refusal::Goals { task: id, source })?;
         let model = models
             .task_model(task.policy_ids())
             .map_err(|source| Refusal::Policy { task: id, source })?;
+        // RecognitionInferencePhase with what the information state learned of this agent: its
+        // fitted model beside the policy, weighted by how well it explained the agent so far.
+        // The export is a derived cache: a bad one is logged and the task runs without it.
+        let agent = task.agent().to_string();
+        let state = models.observer(&agent).unwrap_or_else(|e| {
+            tracing::warn!(task = id, error = %e, "observer model not used");
+            Default::default()
+        });
+        let mut observer = None;
+        let (_, weights) = state.models(models.maze(), &goals, &model, &mut observer);
+        state.configure(&mut config, weights);
+        let rec = Recognizer::for_maze(models.maze(), &goals, config)
+            .map_err(|source| Refusal::Goals { task: id, source })?;
         let now = Instant::now();
         Ok(Self {
             task_id: id,
@@ -89,6 +110,11 @@ impl LiveTask {
             adaptation_micros: task.adaptation_micros,
             rec,
             model,
+            agent,
+            observer,
+            observer_demos: state.demos,
+            trace: Default::default(),
+            trace_total: 0,
             n_rejected: 0,
             settled_after: 0,
             arrived: now,
@@ -115,6 +141,16 @@ impl LiveTask {
 
     pub fn model(&self) -> &TaskModel {
         &self.model
+    }
+
+    /// The observed agent's name.
+    pub fn agent(&self) -> &str {
+        &self.agent
+    }
+
+    /// Demonstrations behind the agent's observer model, if the task uses one.
+    pub fn observer_demos(&self) -> Option<u64> {
+        self.observer.as_ref().map(|_| self.observer_demos)
     }
 
     /// Time since the last observation (or the task's arrival).
@@ -151,7 +187,18 @@ impl LiveTask {
         let t = Instant::now();
         let before = self.rec.argmax();
         let n_before = self.rec.n_observations() as u64;
-        self.rec.observe(&self.model, obs)?;
+        match &self.observer {
+            Some(m) => self
+                .rec
+                .observe_with(&[&self.model as &dyn GoalModel, m], obs)?,
+            None => self.rec.observe(&self.model, obs)?,
+        };
+        if self.trace.len() == MAX_DEMO_ROWS {
+            self.trace.pop_front();
+        }
+        self.trace
+            .push_back(DemoRow::new(obs.step, obs.state, obs.action));
+        self.trace_total += 1;
         if o.is_end_of_trace() && !o.is_aborted() {
             self.rec.end_of_trace();
         }
@@ -187,6 +234,39 @@ impl LiveTask {
                 wall_micros: self.arrived.elapsed().as_micros() as u64,
             },
         )
+    }
+
+    /// The trace for the store owner (UpdateInformationStatePhase learns the agent from it),
+    /// with how much each action model explained it; `None` when no observation was accepted.
+    pub fn demonstration(&self) -> Option<Result<Box<DemoRequest>, ValidationError>> {
+        if self.trace.is_empty() {
+            return None;
+        }
+        let rows: Vec<DemoRow> = self.trace.iter().copied().collect();
+        let (mut policy, mut observer) = (1.0f32, None);
+        if let Some(mp) = self.rec.model_posterior() {
+            policy = 0.0;
+            for (name, w) in mp {
+                if name == OBSERVER_MODEL {
+                    observer = Some(w.clamp(0.0, 1.0) as f32);
+                } else {
+                    policy += w as f32;
+                }
+            }
+        }
+        let mut d = DemoRequest::new(
+            self.task_id,
+            &self.agent,
+            &rows,
+            policy.clamp(0.0, 1.0),
+            observer,
+        );
+        if let Ok(d) = &mut d
+            && self.trace_total > rows.len() as u64
+        {
+            d.flags |= DemoRequest::TRUNCATED;
+        }
+        Some(d)
     }
 
     /// The recogniser's own view (argmax in f64, ranking, entropy).

@@ -11,7 +11,7 @@ use gdgr_recognize::observer::{ObserverState, STATS_FORMAT};
 use gdgr_store::{Demonstration, ObserverRecord, Store, StoreError, now_ms};
 
 /// The agent name used when none is given.
-pub const DEFAULT_AGENT: &str = "default";
+pub use gdgr_core::consts::DEFAULT_AGENT;
 
 /// What learning from one trace did.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -29,18 +29,28 @@ pub struct LearnOutcome {
     pub fitted: bool,
     /// Wall time of the update (fit and flushed write), seconds.
     pub seconds: f64,
+    /// The trace of this wire task had been learned already (handed over again after a
+    /// crash): nothing was written.
+    pub already_learned: bool,
 }
 
 /// The observer state of `agent` in `store` (empty if it was never seen).
 pub fn load_observer(store: &Store, agent: &str) -> Result<ObserverState, StoreError> {
-    let Some(r) = store.observer(agent)? else {
-        gdgr_store::check_agent_name(agent)?;
-        return Ok(ObserverState::default());
-    };
-    ObserverState::from_stats(r.stats_format, &r.stats, r.demos, r.model_weights).map_err(
+    match store.observer(agent)? {
+        Some(r) => observer_state(&r),
+        None => {
+            gdgr_store::check_agent_name(agent)?;
+            Ok(ObserverState::default())
+        }
+    }
+}
+
+/// The observer state a stored (or exported) record describes.
+pub fn observer_state(r: &ObserverRecord) -> Result<ObserverState, StoreError> {
+    ObserverState::from_stats(r.stats_format, &r.stats, r.demos, r.model_weights.clone()).map_err(
         |reason| StoreError::Invalid {
             what: "observer",
-            reason: format!("agent {agent:?}: {reason}"),
+            reason: format!("agent {:?}: {reason}", r.agent),
         },
     )
 }
@@ -49,7 +59,8 @@ pub fn load_observer(store: &Store, agent: &str) -> Result<ObserverState, StoreE
 /// it is a demonstration of it; the demonstration and the updated model are written in one
 /// flushed transaction (a crash loses no acknowledged trace). `model_posterior` is the
 /// recognizer's posterior over its action models on this trace. A trace cut short teaches
-/// nothing and writes nothing.
+/// nothing and writes nothing. `source_task`, the wire task id of a live trace, makes the call
+/// idempotent: a trace of a task already learned is not learned again.
 pub fn learn_trace(
     store: &Store,
     agent: &str,
@@ -57,19 +68,31 @@ pub fn learn_trace(
     goals: &[Goal],
     obs: &[Observation],
     model_posterior: Option<&[(String, f64)]>,
+    source_task: Option<u64>,
 ) -> Result<LearnOutcome, StoreError> {
     let t0 = std::time::Instant::now();
-    let mut state = load_observer(store, agent)?;
+    let prev = store.observer(agent)?;
+    let mut state = match &prev {
+        Some(r) => observer_state(r)?,
+        None => ObserverState::default(),
+    };
+    let nothing = |state: &ObserverState, already_learned| LearnOutcome {
+        agent: agent.to_string(),
+        demonstrated_goal: None,
+        end_distance: None,
+        demonstrations: state.demos,
+        seq: None,
+        fitted: state.stats.fit().is_some(),
+        seconds: t0.elapsed().as_secs_f64(),
+        already_learned,
+    };
+    if let (Some(t), Some(r)) = (source_task, &prev)
+        && r.learned(t)
+    {
+        return Ok(nothing(&state, true));
+    }
     let Some((goal, end_distance)) = state.learn(maze, goals, obs, model_posterior) else {
-        return Ok(LearnOutcome {
-            agent: agent.to_string(),
-            demonstrated_goal: None,
-            end_distance: None,
-            demonstrations: state.demos,
-            seq: None,
-            fitted: state.stats.fit().is_some(),
-            seconds: t0.elapsed().as_secs_f64(),
-        });
+        return Ok(nothing(&state, false));
     };
     let seq = state.demos - 1;
     let demo = Demonstration {
@@ -83,18 +106,23 @@ pub fn learn_trace(
         actions: obs.iter().map(|o| o.action).collect(),
         recorded_ms: now_ms(),
     };
+    let mut recent_tasks = prev
+        .as_ref()
+        .map_or_else(Vec::new, |r| r.recent_tasks.clone());
+    if let Some(t) = source_task {
+        recent_tasks.push(t);
+        let extra = recent_tasks.len().saturating_sub(gdgr_store::RECENT_TASKS);
+        recent_tasks.drain(..extra);
+    }
     let record = ObserverRecord {
         agent: agent.to_string(),
         demos: state.demos,
-        steps: 0,
+        steps: prev.as_ref().map_or(0, |r| r.steps) + obs.len() as u64,
         stats_format: STATS_FORMAT,
         stats: state.to_stats(),
         model_weights: state.weights.clone(),
         updated_ms: now_ms(),
-    };
-    let record = ObserverRecord {
-        steps: store.observer(agent)?.map_or(0, |r| r.steps) + obs.len() as u64,
-        ..record
+        recent_tasks,
     };
     let seq = store.add_demonstration(&demo, &record)?;
     Ok(LearnOutcome {
@@ -105,5 +133,6 @@ pub fn learn_trace(
         seq: Some(seq),
         fitted: state.stats.fit().is_some(),
         seconds: t0.elapsed().as_secs_f64(),
+        already_learned: false,
     })
 }

@@ -38,3 +38,18 @@ pub const OBS_DIM: usize = 4;
 pub const GOAL_DIM: usize = 2;
 /// Action width: [ax, ay].
 pub const ACT_DIM: usize = 2;
+/// The observed agent a recognition is about when none is named (`gdgr recognize --agent`, a
+/// live task's agent field).
+pub const DEFAULT_AGENT: &str = "default";
+/// Longest observed-agent name, bytes (letters, digits, `-`, `_`, `.`).
+pub const MAX_AGENT_NAME: usize = 64;
+
+/// Whether `name` is a valid observed-agent name: 1 to [`MAX_AGENT_NAME`] bytes of ASCII
+/// letters, digits, `-`, `_` and `.`.
+pub fn is_agent_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= MAX_AGENT_NAME
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+}

@@ -11,6 +11,9 @@ use crate::policy::{Policy, PolicyMeta};
 /// saturates puts finite probability there; the density alone would be infinite or zero).
 pub const BOUND_TOLERANCE: f64 = 1e-3;
 
+/// The action-model name of the GC policy (what observer model weights are keyed by).
+pub const GC_POLICY_MODEL: &str = "gc-policy";
+
 /// A GC policy conditioned on each candidate goal in turn.
 pub struct PolicyGoalModel {
     policy: Policy,
@@ -111,7 +114,7 @@ impl GoalModel for PolicyGoalModel {
     }
 
     fn name(&self) -> &str {
-        "gc-policy"
+        GC_POLICY_MODEL
     }
 
     fn maze(&self) -> Option<&Maze> {

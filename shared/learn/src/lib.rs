@@ -35,7 +35,7 @@ pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summariz
 pub use finetune::{
     FineTuneReport, FineTuneSpec, fine_tune, pack_policy, pack_policy_dir, unpack_policy_to_dir,
 };
-pub use goal_model::PolicyGoalModel;
+pub use goal_model::{GC_POLICY_MODEL, PolicyGoalModel};
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};
 pub use trainer::{CurvePoint, Event, Progress, Trainer};

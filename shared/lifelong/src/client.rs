@@ -278,7 +278,8 @@ fn attempt_task(
         Some(task.true_goal as u32),
         (result.ready_secs * 1e6) as u64,
         flags,
-    )?;
+    )?
+    .with_agent(&cx.agent.name)?;
     let timeout = Duration::from_secs(30);
     let ack = request(
         rt,

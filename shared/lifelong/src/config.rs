@@ -44,6 +44,9 @@ pub enum AgentKindName {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AgentConfig {
+    /// The observed agent's name: the recognizer scores with the observer model the store
+    /// learned of it and hands it the trace to learn from. Default `default`.
+    pub name: String,
     pub kind: AgentKindName,
     pub noise: f32,
     pub max_steps: u32,
@@ -55,6 +58,7 @@ pub struct AgentConfig {
 impl Default for AgentConfig {
     fn default() -> Self {
         Self {
+            name: gdgr_core::consts::DEFAULT_AGENT.to_string(),
             kind: AgentKindName::Expert,
             noise: 0.1,
             max_steps: 1000,
@@ -151,6 +155,12 @@ impl TaskSequence {
             a.max_steps
         );
         anyhow::ensure!(a.observe_every >= 1, "agent.observe_every must be >= 1");
+        anyhow::ensure!(
+            gdgr_core::consts::is_agent_name(&a.name),
+            "agent.name {:?}: use 1 to {} letters, digits, '-', '_' or '.'",
+            a.name,
+            gdgr_core::consts::MAX_AGENT_NAME
+        );
         let r = &self.random;
         anyhow::ensure!(
             2 <= r.min_goals && r.min_goals <= r.max_goals && r.max_goals <= gdgr_msg::MAX_GOALS,

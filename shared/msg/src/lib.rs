@@ -25,7 +25,8 @@
 //! | [`Posterior`] | `posterior/<task>` | 160 |
 //! | [`Heartbeat`] | `heartbeat` | 32 |
 //! | [`TaskOutcome`] -> [`OutcomeAck`] | `outcome` | 200 -> 16 |
-//! | [`RecognitionTask`] -> [`TaskAck`] | `recognize` | 560 -> 24 |
+//! | [`RecognitionTask`] -> [`TaskAck`] | `recognize` | 624 -> 24 |
+//! | [`DemoRequest`] ([`DemoRow`]) -> [`OutcomeAck`] | `demo` | 41 064 (40) -> 16 |
 //! | [`AgentRequest`] -> [`TaskAck`] | `agent` | 64 -> 24 |
 //! | [`SupervisorStatus`] ([`ChildStatus`]) | `status` | 664 (40) |
 //! | [`StoreSummary`] | `store-summary` | 80 |
@@ -38,6 +39,7 @@ pub mod ports;
 pub mod qos;
 
 mod adapt;
+mod demo;
 mod heartbeat;
 mod observation;
 mod outcome;
@@ -52,6 +54,7 @@ pub use codes::{
     AckStatus, AgentKind, DecisionKind, Health, ProcessKind, ProcessState, RefusalReason,
     RequestStatus,
 };
+pub use demo::{AgentName, DemoRequest, DemoRow, MAX_DEMO_ROWS};
 pub use error::{IpcError, NameError, Problem, UnknownCode, ValidationError};
 pub use heartbeat::Heartbeat;
 pub use names::{ServiceKind, ServiceNames};
@@ -105,7 +108,10 @@ mod layout_tests {
         assert_eq!(size_of::<Posterior>(), 160);
         assert_eq!(size_of::<Heartbeat>(), 32);
         assert_eq!(size_of::<TaskOutcome>(), 200);
-        assert_eq!(size_of::<RecognitionTask>(), 560);
+        assert_eq!(size_of::<RecognitionTask>(), 624);
+        assert_eq!((size_of::<DemoRow>(), align_of::<DemoRow>()), (40, 8));
+        assert_eq!(size_of::<DemoRequest>(), 104 + 40 * MAX_DEMO_ROWS);
+        assert_eq!(size_of::<DemoRequest>(), 41_064);
         assert_eq!(size_of::<TaskAck>(), 24);
         assert_eq!(size_of::<AgentRequest>(), 64);
         assert_eq!(size_of::<ChildStatus>(), 40);

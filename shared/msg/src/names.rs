@@ -31,6 +31,8 @@ pub enum ServiceKind {
     Adapt,
     /// Request-response [`crate::TaskOutcome`] -> [`crate::OutcomeAck`].
     Outcome,
+    /// Request-response [`crate::DemoRequest`] -> [`crate::OutcomeAck`].
+    Demo,
     /// Every process to the supervisor: publish-subscribe [`crate::Heartbeat`].
     Heartbeat,
     /// Request-response [`crate::RecognitionTask`] -> [`crate::TaskAck`] (to the recognizer).
@@ -53,6 +55,7 @@ impl ServiceKind {
             ServiceKind::Transitions => "transitions".into(),
             ServiceKind::Adapt => "adapt".into(),
             ServiceKind::Outcome => "outcome".into(),
+            ServiceKind::Demo => "demo".into(),
             ServiceKind::Heartbeat => "heartbeat".into(),
             ServiceKind::Recognize => "recognize".into(),
             ServiceKind::Agent => "agent".into(),

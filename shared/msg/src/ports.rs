@@ -41,9 +41,9 @@ use crate::error::{IpcError, ValidationError, ice};
 use crate::names::{ServiceKind, ServiceNames};
 use crate::qos::{self, Delivery, EventQos, PubSubQos, RequestResponseQos, event};
 use crate::{
-    AdaptationReply, AgentRequest, GrTask, Heartbeat, Observation, OutcomeAck, PolicyWeightsHeader,
-    Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck, TaskOutcome,
-    TransitionChunk, Validate,
+    AdaptationReply, AgentRequest, DemoRequest, GrTask, Heartbeat, Observation, OutcomeAck,
+    PolicyWeightsHeader, Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck,
+    TaskOutcome, TransitionChunk, Validate,
 };
 
 /// The iceoryx2 service variant of every gdgr port: inter-process shared memory.
@@ -955,6 +955,14 @@ impl<'a> Endpoints<'a> {
 
     pub fn outcome_server(&self) -> Result<Server<TaskOutcome, OutcomeAck>, IpcError> {
         Server::open(self.node, &self.name(ServiceKind::Outcome)?, &qos::OUTCOME)
+    }
+
+    pub fn demo_client(&self) -> Result<Client<DemoRequest, OutcomeAck>, IpcError> {
+        Client::open(self.node, &self.name(ServiceKind::Demo)?, &qos::DEMO)
+    }
+
+    pub fn demo_server(&self) -> Result<Server<DemoRequest, OutcomeAck>, IpcError> {
+        Server::open(self.node, &self.name(ServiceKind::Demo)?, &qos::DEMO)
     }
 
     pub fn recognize_client(&self) -> Result<Client<RecognitionTask, TaskAck>, IpcError> {

@@ -15,6 +15,7 @@
 //! | `heartbeat`        | pub-sub | 64          | 4           | 72    | 4      | 0       | latest wins     |
 //! | `adapt`            | req-res | 2           | 8           | 12    | 4 req / 4 resp | - | reliable, 5 s |
 //! | `outcome`          | req-res | 2           | 8           | 12    | 16 req / 2 resp | - | reliable, 5 s |
+//! | `demo`             | req-res | 2           | 8           | 12    | 4 req / 2 resp | - | reliable, 5 s |
 //! | `recognize`        | req-res | 2           | 8           | 12    | 8 req / 2 resp | - | reliable, 5 s |
 //! | `agent`            | req-res | 2           | 8           | 12    | 4 req / 2 resp | - | reliable, 5 s |
 //! | `status`           | pub-sub | 2           | 8           | 12    | 2      | 1       | latest wins     |
@@ -199,6 +200,16 @@ pub const OUTCOME: RequestResponseQos = RequestResponseQos {
     delivery: RELIABLE,
 };
 
+/// A demonstration is 41 KB: few in flight (the recognizer sends one per ended task).
+pub const DEMO: RequestResponseQos = RequestResponseQos {
+    max_servers: 2,
+    max_clients: 8,
+    max_nodes: 12,
+    max_active_requests_per_client: 4,
+    response_buffer: 2,
+    delivery: RELIABLE,
+};
+
 pub const RECOGNIZE: RequestResponseQos = RequestResponseQos {
     max_servers: 2,
     max_clients: 8,
@@ -254,6 +265,7 @@ mod tests {
         assert!(!TRANSITIONS.delivery.safe_overflow());
         assert!(!ADAPT.delivery.safe_overflow());
         assert!(!OUTCOME.delivery.safe_overflow());
+        assert!(!DEMO.delivery.safe_overflow());
         assert!(WEIGHTS.delivery.safe_overflow());
         assert!(POSTERIOR.delivery.safe_overflow());
         assert!(HEARTBEAT.delivery.safe_overflow());

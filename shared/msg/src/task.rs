@@ -10,17 +10,18 @@ use iceoryx2::prelude::*;
 
 use crate::check::Check;
 use crate::codes::{AgentKind, RequestStatus};
+use crate::demo::AgentName;
 use crate::error::{Problem, ValidationError};
 use crate::{GOAL_DIM, MAX_GOALS, Validate};
 
 /// A recognition task for the recognizer.
 ///
-/// Layout (560 bytes, align 8): `task_id` 0, `domain_hash` 8, `adaptation_micros` 16,
+/// Layout (624 bytes, align 8): `task_id` 0, `domain_hash` 8, `adaptation_micros` 16,
 /// `policy_ids` 24..280, `goals` 280..536, `n_goals` 536, `true_goal` 540, `flags` 544,
-/// `reserved` 548..560. Entries at `n_goals..` are zero.
+/// `reserved` 548..560, `agent` 560..624. Entries at `n_goals..` are zero.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.RecognitionTask.v1")]
+#[type_name("gdgr.RecognitionTask.v2")]
 pub struct RecognitionTask {
     pub task_id: u64,
     /// The environment's dynamics hash; the recognizer refuses a domain its policy was not
@@ -39,6 +40,9 @@ pub struct RecognitionTask {
     /// Bit set of [`RecognitionTask::STATES_ONLY`].
     pub flags: u32,
     pub reserved: [u32; 3],
+    /// The observed agent (all zeros: `default`): the recognizer scores with its observer
+    /// model and hands its trace to the store owner under this name.
+    pub agent: AgentName,
 }
 
 const TASK: Check = Check("RecognitionTask");
@@ -78,6 +82,19 @@ impl RecognitionTask {
         Ok(t)
     }
 
+    /// The same task about the observed agent `agent`.
+    pub fn with_agent(mut self, agent: &str) -> Result<Self, ValidationError> {
+        self.agent = AgentName::new(agent)?;
+        Ok(self)
+    }
+
+    /// The observed agent's name (validated by [`Validate::validate`]).
+    pub fn agent(&self) -> &str {
+        self.agent
+            .as_str()
+            .unwrap_or(gdgr_core::consts::DEFAULT_AGENT)
+    }
+
     pub fn goals(&self) -> &[[f32; GOAL_DIM]] {
         &self.goals[..(self.n_goals as usize).min(MAX_GOALS)]
     }
@@ -114,7 +131,8 @@ impl Validate for RecognitionTask {
             ));
         }
         TASK.bits("flags", self.flags as u64, Self::STATES_ONLY as u64)?;
-        TASK.zero_tail("reserved", &self.reserved, 0)
+        TASK.zero_tail("reserved", &self.reserved, 0)?;
+        self.agent.check(TASK, "agent")
     }
 }
 

@@ -72,7 +72,8 @@ pub use error::{Result, StoreError};
 pub use inspect::{DomainSummary, InspectReport};
 pub use migrate::{MIGRATIONS, MigrateReport, MigrationStep, StepReport};
 pub use observers::{
-    Demonstration, MAX_AGENT_NAME, MAX_DEMOS_PER_AGENT, ObserverRecord, check_agent_name,
+    Demonstration, MAX_AGENT_NAME, MAX_DEMOS_PER_AGENT, ObserverRecord, RECENT_TASKS,
+    check_agent_name, observer_export_path,
 };
 pub use records::{
     DecisionKind, DomainId, DomainRecord, Experience, ExperienceSource, Found, GcPolicyMeta,

@@ -24,8 +24,7 @@ use crate::store::Store;
 
 /// Demonstrations kept per observed agent (the oldest are dropped first).
 pub const MAX_DEMOS_PER_AGENT: u64 = 500;
-/// Longest agent name, bytes.
-pub const MAX_AGENT_NAME: usize = 64;
+pub use gdgr_core::consts::MAX_AGENT_NAME;
 
 /// One demonstration: the observations of a trace and the goal it ended at.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -68,6 +67,20 @@ pub struct ObserverRecord {
     /// Per action model name: a running mean of its posterior weight on this agent's traces.
     pub model_weights: Vec<(String, f64)>,
     pub updated_ms: u64,
+    /// The wire task ids of the last [`RECENT_TASKS`] traces learned from (live ones): a trace
+    /// handed over again after a crash between the write and its acknowledgement is recognised
+    /// and not learned twice.
+    pub recent_tasks: Vec<u64>,
+}
+
+/// Wire task ids kept in [`ObserverRecord::recent_tasks`].
+pub const RECENT_TASKS: usize = 64;
+
+impl ObserverRecord {
+    /// Whether the trace of wire task `task` was already learned.
+    pub fn learned(&self, task: u64) -> bool {
+        self.recent_tasks.contains(&task)
+    }
 }
 
 impl Record for ObserverRecord {
@@ -78,12 +91,7 @@ impl Record for ObserverRecord {
 
 /// Checks an agent name: 1 to [`MAX_AGENT_NAME`] bytes of letters, digits, `-`, `_`, `.`.
 pub fn check_agent_name(name: &str) -> Result<()> {
-    let ok = !name.is_empty()
-        && name.len() <= MAX_AGENT_NAME
-        && name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
-    if ok {
+    if gdgr_core::consts::is_agent_name(name) {
         Ok(())
     } else {
         Err(StoreError::Invalid {
@@ -254,5 +262,64 @@ impl Store {
     /// Demonstrations kept, all agents.
     pub fn demonstration_count(&self) -> u64 {
         self.t.demos.len() as u64
+    }
+}
+
+/// Where the store owner exports the observer record of `agent` for the recognizer:
+/// `<state>/exports/observers/<agent>.observer` (a derived cache like the policy exports: the
+/// owner rewrites it after every update and at start-up, and deleting it loses nothing).
+pub fn observer_export_path(state: &std::path::Path, agent: &str) -> std::path::PathBuf {
+    state
+        .join("exports")
+        .join("observers")
+        .join(format!("{agent}.observer"))
+}
+
+impl ObserverRecord {
+    /// Writes the export of this record (to a temporary file, then renamed: a reader never
+    /// sees half a file). Returns its path.
+    pub fn export(&self, state: &std::path::Path) -> Result<std::path::PathBuf> {
+        check_agent_name(&self.agent)?;
+        let path = observer_export_path(state, &self.agent);
+        let io = |e: std::io::Error| StoreError::Invalid {
+            what: "observer export",
+            reason: format!("{}: {e}", path.display()),
+        };
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let tmp = path.with_extension("observer.tmp");
+        std::fs::write(&tmp, encode(self)).map_err(io)?;
+        std::fs::rename(&tmp, &path).map_err(io)?;
+        Ok(path)
+    }
+
+    /// The exported record of `agent` under `state`, if the owner exported one.
+    pub fn read_export(state: &std::path::Path, agent: &str) -> Result<Option<Self>> {
+        check_agent_name(agent)?;
+        let path = observer_export_path(state, agent);
+        let bytes = match std::fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => {
+                return Err(StoreError::Invalid {
+                    what: "observer export",
+                    reason: format!("{}: {e}", path.display()),
+                });
+            }
+        };
+        let r: Self = crate::records::decode_raw(agent.as_bytes(), &bytes).map_err(|reason| {
+            StoreError::Invalid {
+                what: "observer export",
+                reason: format!("{}: {reason}", path.display()),
+            }
+        })?;
+        if r.agent != agent {
+            return Err(StoreError::Invalid {
+                what: "observer export",
+                reason: format!("{}: it holds agent {:?}", path.display(), r.agent),
+            });
+        }
+        Ok(Some(r))
     }
 }

@@ -29,6 +29,7 @@ fn record(agent: &str, demos: u64) -> ObserverRecord {
         stats: vec![demos as f64; 40],
         model_weights: vec![("gc-policy".into(), 0.3), ("observer".into(), 0.7)],
         updated_ms: 2,
+        recent_tasks: vec![],
     }
 }
 
