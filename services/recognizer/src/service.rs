@@ -427,6 +427,8 @@ impl Service {
             goals = live.n_goals(),
             passes = live.model().passes(),
             states_only = task.flags & RecognitionTask::STATES_ONLY != 0,
+            agent = live.agent(),
+            observer_demos = ?live.observer_demos(),
             "recognize: task accepted"
         );
         self.tasks.insert(
