@@ -1,7 +1,8 @@
 //! Quick zoo evaluation for development: `cargo run --release -p gdgr-experiments --example zoo --
 //! <map/style>... [--max N] [--set key=value]...` prints the state+action table.
 //! Settings keys: scorer, clamp, kappas (comma list), step, heps, hweight, scales, aeps, none,
-//! actions, pen, eta, r, sigma.
+//! actions, pen, eta, r, sigma. `ZOO_DIR` (default tests/data/zoo) and `AGENT_POLICY` (the policy
+//! behind `sac-*` styles, default policies/zoo_sac_seed7) pick other sets.
 
 use std::path::PathBuf;
 
@@ -16,6 +17,7 @@ fn main() -> anyhow::Result<()> {
     let mut cfg = RecognizerConfig::for_observed_agents();
     let mut formats = vec![Format::StateAction];
     let mut summary = false;
+
     let mut i = 0;
     while i < args.len() {
         match args[i].as_str() {
@@ -53,6 +55,7 @@ fn main() -> anyhow::Result<()> {
                         cfg.marginal.action_scales = list(v).into_iter().map(|x| x as f32).collect()
                     }
                     "aspace" => cfg.marginal.action_spacing = v.parse()?,
+                    "aweight" => cfg.marginal.action_weight = v.parse()?,
                     "aeps" => cfg.marginal.action_eps = v.parse()?,
                     "none" => cfg.marginal.none_prior = v.parse()?,
                     "actions" => cfg.marginal.actions = v.parse()?,
@@ -75,7 +78,11 @@ fn main() -> anyhow::Result<()> {
     let (policy, meta) = Policy::load(root.join("policies/four_rooms"))?;
     let maze = gdgr_core::Maze::builtin("four_rooms")?;
     let gc = PolicyGoalModel::new(policy, &meta, maze.clone());
-    let agent = Policy::load(root.join("policies/zoo_sac_seed7"))
+
+    let agent_dir = std::env::var("AGENT_POLICY")
+        .map(PathBuf::from)
+        .unwrap_or(root.join("policies/zoo_sac_seed7"));
+    let agent = Policy::load(agent_dir)
         .ok()
         .map(|(p, m)| PolicyGoalModel::new(p, &m, maze.clone()));
     let spec = EvalSpec {

@@ -40,7 +40,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::geodesic::{Geodesic, GoalField};
-use crate::math::{log_mix, log_sum_exp, von_mises_log_pdf};
+use crate::math::{LogMix, ln_add_exp, log_sum_exp, von_mises_log_pdf};
 use crate::model::{GoalModel, ModelError};
 
 /// Settings of the [`crate::Scorer::Marginal`] scorer.
@@ -77,6 +77,10 @@ pub struct MarginalConfig {
     /// Spread scales of each action model integrated over (uniform prior). Each >= 1 is a
     /// widened (hotter) copy of the model.
     pub action_scales: Vec<f32>,
+    /// Weight of the action stream's log-likelihood (1 = as derived; below 1 tempers it: a
+    /// power posterior, for a model that is not the agent and whose per-goal differences are
+    /// therefore overstated).
+    pub action_weight: f64,
     /// Distance travelled between two scored actions, metres (0: every action). The residuals
     /// of a model that is not the agent are correlated from step to step; scoring every step as
     /// independent evidence makes the posterior confidently wrong (measured: see the crate docs).
@@ -121,11 +125,20 @@ pub const DEFAULT_HEADING_STEP: f32 = 0.25;
 /// waypoint) with `examples/zoo`: 0.1 (the tightest path) mean accuracy 0.81 / 0.80, mean ECE
 /// 0.087 / 0.101; 0.25: 0.85 / 0.83, 0.069 / 0.082; 0.4: 0.86 / 0.82, 0.075 / 0.050.
 pub const DEFAULT_HEADING_CLEARANCE: f32 = 0.35;
-/// Default [`MarginalConfig::action_spacing`], metres. Measured (`examples/zoo`, `examples/learn`):
-/// every action (0): GC-policy traces 1.000 mean accuracy, but the fitted observer model on a
-/// held-out style drove the log-loss from 1.29 to 3.86 (prefix 0.3) while lifting accuracy;
-/// 0.25 m: GC-policy 0.985, the observer's log-loss 1.31 -> 1.37 with the same accuracy gain;
-/// 0.1 m: GC-policy 0.985, the observer's log-loss 1.31 -> 1.70 (above the uniform 1.59).
+/// Default [`MarginalConfig::action_spacing`], metres. Measured (`examples/zoo`, `examples/learn`),
+/// first with 0 / 0.1 / 0.25: every action (0): GC-policy traces 1.000 mean accuracy, but the
+/// fitted observer model on mujoco-pd drove the log-loss from 1.29 to 3.86 (prefix 0.3); 0.25 m:
+/// GC-policy 0.985, the observer's log-loss 1.31 -> 1.37; 0.1 m: the observer's log-loss 1.31 ->
+/// 1.70 (above the uniform 1.59). Then 0.25 / 0.5 / 0.75 on the tuning sets of 2026-12-16 (mean
+/// over every level, state + action, 60 traces each): an earlier checkpoint of our own training
+/// run as the observed agent (`runs/four_rooms_fast/export_u45000`, random tasks / gr_libs tasks)
+/// log-loss 0.509 / 0.435 / 0.448 and 0.451 / 0.358 / 0.373, accuracy 0.842 / 0.857 / 0.835;
+/// the shipped policy itself 0.970 / 0.972 / 0.970 accuracy, log-loss 0.080 / 0.092 / 0.106;
+/// pd-expert and waypoint within 0.01 in both. But 0.5 m takes away what the fitted observer
+/// model adds (`examples/learn four_rooms pd-expert`, prefix 0.3 / 0.5 / 0.7 accuracy fresh ->
+/// after 30 demonstrations: 0.25 m 0.50 / 0.73 / 0.77 -> 0.57 / 0.73 / 0.87; 0.5 m 0.53 / 0.77 /
+/// 0.77 -> 0.50 / 0.70 / 0.77; waypoint at 0.25 m 0.50 / 0.60 / 0.77 -> 0.63 / 0.67 / 0.87), so
+/// 0.25 m stays. See MEASUREMENTS.md.
 pub const DEFAULT_ACTION_SPACING: f32 = 0.25;
 /// Default [`MarginalConfig::subgoal_prior`]. Measured (`examples/zoo`, all levels, state +
 /// action): tuning styles pd-expert / waypoint mean log-loss 0.335 / 0.397 at 0 and 0.354 / 0.398
@@ -135,6 +148,11 @@ pub const DEFAULT_ACTION_SPACING: f32 = 0.25;
 pub const DEFAULT_SUBGOAL_PRIOR: f64 = 0.2;
 /// Default [`MarginalConfig::subgoal_switch`].
 pub const DEFAULT_SUBGOAL_SWITCH: f64 = 0.1;
+/// Default [`MarginalConfig::action_weight`]. Measured on the same tuning sets (spacing 0.25):
+/// 0.6 / 0.4 / 0.25 cut the earlier checkpoint's log-loss 0.509 -> 0.429 / 0.418 / 0.430 but
+/// made the posterior on our own policy's traces underconfident (ECE 0.023 -> 0.046 / 0.062 /
+/// 0.089) at unchanged accuracy: no setting below 1 helps both; kept for ablations.
+pub const DEFAULT_ACTION_WEIGHT: f64 = 1.0;
 /// Default spread scales of the action models.
 pub const DEFAULT_ACTION_SCALES: [f32; 4] = [1.0, 2.0, 4.0, 8.0];
 
@@ -151,6 +169,7 @@ impl Default for MarginalConfig {
             heading_weight: 1.0,
             heading_prior: None,
             action_scales: DEFAULT_ACTION_SCALES.to_vec(),
+            action_weight: DEFAULT_ACTION_WEIGHT,
             action_spacing: DEFAULT_ACTION_SPACING,
             action_eps: 0.05,
             none_prior: 0.25,
@@ -267,6 +286,12 @@ impl MarginalConfig {
             ));
         }
         prob("marginal.action_eps", self.action_eps, false)?;
+        if !(self.action_weight.is_finite() && self.action_weight >= 0.0) {
+            return Err((
+                "marginal.action_weight",
+                format!("must be finite and >= 0, got {}", self.action_weight),
+            ));
+        }
         if !(self.action_spacing.is_finite() && self.action_spacing >= 0.0) {
             return Err((
                 "marginal.action_spacing",
@@ -513,7 +538,7 @@ impl MarginalState {
             self.cfg.subgoal_switch.ln(),
             (1.0 - self.cfg.subgoal_switch).max(1e-300).ln(),
         );
-        let eps = self.cfg.heading_eps;
+        let mix = LogMix::new(self.cfg.heading_eps);
         let vm_norm = &self.vm_norm;
         let emit = |a0: f32, b0: f32, norm: f32, k: usize, kappa: f64| {
             let r = if a0.is_finite() && b0.is_finite() {
@@ -521,7 +546,7 @@ impl MarginalState {
             } else {
                 0.0
             };
-            log_mix(kappa * r - vm_norm[k], uniform, eps)
+            mix.mix(kappa * r - vm_norm[k], uniform)
         };
         for (ri, route) in self.cfg.routes.iter().enumerate() {
             let norm = match route {
@@ -540,8 +565,7 @@ impl MarginalState {
                     let e = emit(da[ri][g], dp[ri][g], norm, k, kappa);
                     let cur = self.heading[h * self.n + g];
                     let stay = if mt > 0 {
-                        let m = cur.max(switch_in);
-                        m + ((cur - m).exp() + (switch_in - m).exp()).ln()
+                        ln_add_exp(cur, switch_in)
                     } else {
                         cur
                     };
@@ -610,6 +634,7 @@ impl MarginalState {
         let mut terms = vec![0.0f64; models.len() * ns * n];
         let mut buf = vec![0.0f32; n * ns];
         let u = generic_action_log_density(a, tol);
+        let amix = LogMix::new(self.cfg.action_eps);
         for (mi, m) in models.iter().enumerate() {
             match m.action_log_likelihood_scaled(s, a, goals, &scales, &mut buf) {
                 Ok(()) => {
@@ -622,7 +647,7 @@ impl MarginalState {
                                     m.name()
                                 )));
                             }
-                            terms[(mi * ns + k) * n + g] = log_mix(l, u, self.cfg.action_eps);
+                            terms[(mi * ns + k) * n + g] = amix.mix(l, u);
                         }
                     }
                 }
@@ -651,7 +676,7 @@ impl MarginalState {
                         }
                         // Scale 1 for every slot: the hypothesis bank keeps its shape.
                         for k in 0..ns {
-                            terms[(mi * ns + k) * n + g] = log_mix(l, u, self.cfg.action_eps);
+                            terms[(mi * ns + k) * n + g] = amix.mix(l, u);
                         }
                     }
                 }
@@ -698,9 +723,7 @@ impl MarginalState {
                 let direct = self.heading[k * n + g];
                 let on = if mt > 0 {
                     // still on a detour: the goal comes later, whichever it is
-                    let s = self.sub_total[k];
-                    let m = direct.max(s);
-                    m + ((direct - m).exp() + (s - m).exp()).ln()
+                    ln_add_exp(direct, self.sub_total[k])
                 } else {
                     direct
                 };
@@ -712,7 +735,7 @@ impl MarginalState {
                 let h = b.log_prior.len();
                 tmp.extend((0..h).map(|i| b.log_prior[i] + b.loglik[i * n + g] - b.none));
                 tmp.push(self.cfg.none_prior.ln());
-                *o += log_sum_exp(&tmp);
+                *o += self.cfg.action_weight * log_sum_exp(&tmp);
             }
         }
         out
@@ -740,7 +763,7 @@ impl MarginalState {
                     let d = (((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2)) as f64).sqrt();
                     let over = (d - r).max(0.0);
                     let arrived = -z.ln() - over * over / (2.0 * sg * sg);
-                    log_mix(cut, arrived, eta)
+                    crate::math::log_mix(cut, arrived, eta)
                 })
                 .collect(),
         )

@@ -274,22 +274,86 @@ pub fn von_mises_log_pdf(cos_angle: f64, kappa: f64) -> f64 {
 
 /// ln((1 - eps) exp(a) + eps exp(b)): a two-component mixture of log-densities.
 pub fn log_mix(a: f64, b: f64, eps: f64) -> f64 {
-    if eps <= 0.0 {
-        return a;
-    }
-    if eps >= 1.0 {
-        return b;
-    }
-    let (x, y) = ((1.0 - eps).ln() + a, eps.ln() + b);
-    let m = x.max(y);
-    if m == f64::NEG_INFINITY {
+    LogMix::new(eps).mix(a, b)
+}
+
+/// `ln(e^a + e^b)`, with one `exp` and one `ln_1p`.
+pub fn ln_add_exp(a: f64, b: f64) -> f64 {
+    let m = a.max(b);
+    if m == f64::NEG_INFINITY || m == f64::INFINITY {
         return m;
     }
-    m + ((x - m).exp() + (y - m).exp()).ln()
+    let e = (-(a - b).abs()).exp();
+    // ln(1 + e) = e - e^2 / 2 + O(e^3): exact to 1e-13 below 1e-4, and far cheaper.
+    m + if e < 1e-4 {
+        e * (1.0 - 0.5 * e)
+    } else {
+        e.ln_1p()
+    }
+}
+
+/// [`log_mix`] with its weight's logarithms computed once, for hot loops.
+#[derive(Debug, Clone, Copy)]
+pub struct LogMix {
+    eps: f64,
+    ln_keep: f64,
+    ln_eps: f64,
+}
+
+impl LogMix {
+    pub fn new(eps: f64) -> Self {
+        Self {
+            eps,
+            ln_keep: (1.0 - eps).ln(),
+            ln_eps: eps.ln(),
+        }
+    }
+
+    /// `ln((1 - eps) e^a + eps e^b)`.
+    #[inline]
+    pub fn mix(&self, a: f64, b: f64) -> f64 {
+        if self.eps <= 0.0 {
+            return a;
+        }
+        if self.eps >= 1.0 {
+            return b;
+        }
+        ln_add_exp(self.ln_keep + a, self.ln_eps + b)
+    }
 }
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn fast_log_mix_matches_the_direct_formula() {
+        let direct = |a: f64, b: f64, eps: f64| ((1.0 - eps) * a.exp() + eps * b.exp()).ln();
+        for &(a, b) in &[
+            (0.0, 0.0),
+            (-3.0, 2.0),
+            (5.0, -40.0),
+            (-700.0, -699.5),
+            (1e-9, -1e-9),
+        ] {
+            for &eps in &[1e-6, 0.05, 0.5, 0.95] {
+                let want = direct(a, b, eps);
+                let got = log_mix(a, b, eps);
+                assert!(
+                    (got - want).abs() <= 1e-12 * want.abs().max(1.0),
+                    "{a} {b} {eps}: {got} vs {want}"
+                );
+            }
+            let want = (a.exp() + b.exp()).ln();
+            assert!((ln_add_exp(a, b) - want).abs() <= 1e-12 * want.abs().max(1.0));
+        }
+        assert_eq!(ln_add_exp(f64::NEG_INFINITY, -2.0), -2.0);
+        assert_eq!(
+            ln_add_exp(f64::NEG_INFINITY, f64::NEG_INFINITY),
+            f64::NEG_INFINITY
+        );
+        assert_eq!(log_mix(1.0, 2.0, 0.0), 1.0);
+        assert_eq!(log_mix(1.0, 2.0, 1.0), 2.0);
+    }
     use super::*;
 
     /// Composite Simpson on [a, b] with n (even) intervals.

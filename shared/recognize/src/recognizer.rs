@@ -691,11 +691,15 @@ impl Recognizer {
                         }
                     }
                 }
-                evidence = st.log_evidence();
-                evidence.iter_mut().zip(&pen).for_each(|(e, p)| *e += p);
-                let top = evidence.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                if top.is_finite() {
-                    evidence.iter_mut().for_each(|e| *e -= top);
+                // Nothing scored (most observations: the agent has not moved far enough for a
+                // chord or an action): the evidence is the last one, not recomputed.
+                if informative || self.marginal.is_none() {
+                    evidence = st.log_evidence();
+                    evidence.iter_mut().zip(&pen).for_each(|(e, p)| *e += p);
+                    let top = evidence.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    if top.is_finite() {
+                        evidence.iter_mut().for_each(|e| *e -= top);
+                    }
                 }
                 marginal_state = Some(st);
                 penalties = Some(pen);

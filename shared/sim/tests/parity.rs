@@ -1,5 +1,6 @@
 //! Parity with MuJoCo: replays every sequence of the recorded Gymnasium-Robotics PointMaze rollouts
-//! (`shared/reference/mujoco_rollouts.csv`, or `GDGR_PARITY_CSV`) and compares positions.
+//! (`tests/data/sim/mujoco_rollouts.csv`, a copy of the project's reference recording; or
+//! `GDGR_PARITY_CSV`) and compares positions.
 //!
 //! Run `cargo test --release -p gdgr-sim --test parity -- --nocapture` to see the tables.
 
@@ -28,7 +29,7 @@ fn csv_path() -> PathBuf {
     match std::env::var_os("GDGR_PARITY_CSV") {
         Some(p) => PathBuf::from(p),
         None => PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/reference/mujoco_rollouts.csv"),
+            .join("../../tests/data/sim/mujoco_rollouts.csv"),
     }
 }
 

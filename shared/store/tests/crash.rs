@@ -104,7 +104,22 @@ fn verify(dir: &std::path::Path, acked: &BTreeSet<u64>, max_unacked: usize) -> u
         "{unacked} tasks without an ack after {max_unacked} kills"
     );
     let head = s.experience_stats().unwrap().head;
-    let d = s.domains().unwrap()[0].id;
+    // A kill during start-up can come before the writer registered its domain or its GC
+    // version: then nothing else may be there either.
+    let domain = s.domains().unwrap().first().map(|d| d.id);
+    let gc = domain.and_then(|d| s.latest_gc(d).unwrap().map(|g| g.version));
+    let (Some(d), Some(gc)) = (domain, gc) else {
+        assert!(
+            tasks.is_empty(),
+            "{} tasks without a domain or GC version",
+            tasks.len()
+        );
+        assert!(
+            s.experiences(0, usize::MAX).unwrap().is_empty(),
+            "experiences without a domain or GC version"
+        );
+        return 0;
+    };
     for (id, t) in &tasks {
         assert_eq!(t.label, format!("writer-{id}"));
         assert_eq!(t.products.goal_evals.len(), EVALS, "task {id}");
@@ -141,7 +156,6 @@ fn verify(dir: &std::path::Path, acked: &BTreeSet<u64>, max_unacked: usize) -> u
         }
     }
     // no companion record without its task
-    let gc = s.latest_gc(d).unwrap().unwrap().version;
     for e in s.goal_evals(d, gc).unwrap() {
         let t = e.source_task.expect("every eval comes from a task here");
         assert!(

@@ -1,0 +1,60 @@
+//! Development diagnostic: for each trace of one zoo set, at one prefix level, the posterior of
+//! ours (with and without the action stream) beside the truth, for the cases ours gets wrong.
+//! `cargo run --release -p gdgr-experiments --example why -- <map/style> <level>`;
+//! `ZOO_DIR` picks the zoo folder (default tests/data/zoo).
+
+use std::path::PathBuf;
+
+use gdgr_experiments::zoo_eval;
+use gdgr_learn::{Policy, PolicyGoalModel};
+use gdgr_recognize::{GoalModel, RecognizerConfig};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (map, style) = args[0].split_once('/').expect("map/style");
+    let level: f64 = args[1].parse()?;
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = std::env::var("ZOO_DIR")
+        .map(PathBuf::from)
+        .unwrap_or(root.join("tests/data/zoo"));
+    let set = gdgr_zoo::read_set(&dir, map, style)?;
+    let maze = gdgr_core::Maze::load(map)?;
+    let (policy, meta) = Policy::load(root.join("policies/four_rooms"))?;
+    let gc = PolicyGoalModel::new(policy, &meta, maze.clone());
+    let models: Vec<&dyn GoalModel> = vec![&gc];
+    let cfg = RecognizerConfig::for_observed_agents();
+    let mut off = cfg.clone();
+    off.marginal.actions = false;
+    for (i, t) in set.traces.iter().enumerate() {
+        let goals = t.meta.goal_points();
+        let obs = t.observations(true, true);
+        let k = ((obs.len() as f64 * level).ceil() as usize).clamp(1, obs.len());
+        let p = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], false, &cfg)?;
+        let q = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], false, &off)?;
+        let p = p.last().unwrap();
+        let q = q.last().unwrap();
+        let am = |v: &[f64]| (0..v.len()).max_by(|a, b| v[*a].total_cmp(&v[*b])).unwrap();
+        if am(p) != t.meta.truth {
+            let f = |v: &[f64]| {
+                v.iter()
+                    .map(|x| format!("{x:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            let gs: Vec<String> = goals
+                .iter()
+                .map(|g| format!("({:.1},{:.1})", g.0[0], g.0[1]))
+                .collect();
+            println!(
+                "#{i} truth {} start ({:.1},{:.1}) goals {}\n   ours  {}\n   noact {}",
+                t.meta.truth,
+                obs[0].state[0],
+                obs[0].state[1],
+                gs.join(" "),
+                f(p),
+                f(q)
+            );
+        }
+    }
+    Ok(())
+}
