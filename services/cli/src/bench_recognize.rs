@@ -294,11 +294,17 @@ pub fn bench(a: &RecognizeBench) -> anyhow::Result<()> {
             "NOT met"
         }
     );
-    // play the store owner for the task's outcome, so the recognizer stops with nothing queued
+    // play the store owner for the task's outcome and its trace, so the recognizer stops with
+    // nothing queued (both acknowledged; the bench keeps no store)
     let outcomes = ep.outcome_server()?;
     if let Some(req) = outcomes.wait_request(Duration::from_secs(3))? {
         let id = req.payload().task_id;
         outcomes.respond(req, &OutcomeAck::new(id, AckStatus::Stored))?;
+    }
+    let demos = ep.demo_server()?;
+    if let Some(req) = demos.wait_request(Duration::from_secs(3))? {
+        let id = req.payload().task_id;
+        demos.respond(req, &OutcomeAck::new(id, AckStatus::Stored))?;
     }
     drop(reaper);
     let _ = std::fs::remove_dir_all(&state);

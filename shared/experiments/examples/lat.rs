@@ -41,6 +41,39 @@ fn main() -> anyhow::Result<()> {
             Box::new(|c| c.marginal.action_scales = vec![1.0]),
         ),
     ];
+    {
+        let g2: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+        let mut out = vec![0.0f32; 40];
+        let mut ts = Vec::new();
+        for i in 0..3000 {
+            let s = std::time::Instant::now();
+            gc.action_log_likelihood_scaled(
+                [0.1 * (i % 7) as f32, 1.0, 0.5, -0.5],
+                [0.3, -0.2],
+                &g2,
+                &[1.0, 2.0, 4.0, 8.0],
+                &mut out,
+            )?;
+            ts.push(s.elapsed().as_secs_f64() * 1e6);
+        }
+        ts.sort_by(|a, b| a.total_cmp(b));
+        println!(
+            "policy forward + 4 scales, 10 goals: p50 {:.1} p99 {:.1}",
+            ts[1500], ts[2970]
+        );
+        let mut ts = Vec::new();
+        for i in 0..3000 {
+            let obs = [0.1 * (i % 7) as f32, 1.0, 0.5, -0.5];
+            let s = std::time::Instant::now();
+            std::hint::black_box(gc.policy().forward(&[obs], &g2));
+            ts.push(s.elapsed().as_secs_f64() * 1e6);
+        }
+        ts.sort_by(|a, b| a.total_cmp(b));
+        println!(
+            "actor forward alone, 10 goals: p50 {:.1} p99 {:.1}",
+            ts[1500], ts[2970]
+        );
+    }
     for (name, f) in variants {
         let mut cfg = RecognizerConfig::for_observed_agents();
         f(&mut cfg);

@@ -2,7 +2,7 @@
 //! pass over all candidate goals per observation.
 
 use gdgr_core::Maze;
-use gdgr_recognize::math::tanh_gaussian_log_lik;
+use gdgr_recognize::math::{Scales, TanhActionLik, tanh_gaussian_log_lik};
 use gdgr_recognize::model::{GoalModel, ModelError, check_len, discounted_value_to_steps};
 
 use crate::policy::{Policy, PolicyMeta};
@@ -68,13 +68,15 @@ impl GoalModel for PolicyGoalModel {
             out.len(),
         )?;
         let ns = scales.len();
-        for (i, a) in self.policy.forward(&[obs], goals).into_iter().enumerate() {
-            for (k, s) in scales.iter().enumerate() {
-                let ls = s.ln();
-                let log_std = [a.log_std[0] + ls, a.log_std[1] + ls];
-                out[i * ns + k] =
-                    tanh_gaussian_log_lik(a.mean, log_std, action, BOUND_TOLERANCE) as f32;
-            }
+        let lik = TanhActionLik::new(action, BOUND_TOLERANCE);
+        let scales = Scales::new(scales);
+        for (a, o) in self
+            .policy
+            .forward(&[obs], goals)
+            .into_iter()
+            .zip(out.chunks_mut(ns))
+        {
+            lik.log_lik_scaled(a.mean, a.log_std, &scales, o);
         }
         Ok(())
     }

@@ -164,6 +164,90 @@ pub fn tanh_gaussian_log_lik(mu: [f32; 2], log_std: [f32; 2], a: [f32; 2], bound
         .sum()
 }
 
+/// [`tanh_gaussian_log_lik`] of one observed action under many (mean, spread) pairs: the parts
+/// that depend on the action alone (`atanh`, the Jacobian, which bound it is at) are computed
+/// once, leaving one `exp` per component and pair (none per spread scale). The recognizer scores
+/// every candidate goal at several temperatures per action.
+#[derive(Debug, Clone, Copy)]
+pub struct TanhActionLik {
+    comps: [TanhComp; 2],
+}
+
+#[derive(Debug, Clone, Copy)]
+enum TanhComp {
+    /// At the upper bound: `ln P(u >= edge_u)`.
+    Upper(f64),
+    /// At the lower bound: `ln P(u <= -edge_u)`.
+    Lower(f64),
+    /// Inside: `u = atanh(a)`, `jac = ln(1 - a^2)`.
+    Inside { u: f64, jac: f64 },
+}
+
+impl TanhActionLik {
+    pub fn new(a: [f32; 2], bound_tol: f64) -> Self {
+        let edge = 1.0 - bound_tol;
+        let comp = |a: f64| {
+            if a >= edge {
+                TanhComp::Upper(atanh(edge))
+            } else if a <= -edge {
+                TanhComp::Lower(atanh(edge))
+            } else {
+                let a = a.clamp(-1.0 + TANH_EPS, 1.0 - TANH_EPS);
+                TanhComp::Inside {
+                    u: atanh(a),
+                    jac: (-a).ln_1p() + a.ln_1p(),
+                }
+            }
+        };
+        Self {
+            comps: [comp(a[0] as f64), comp(a[1] as f64)],
+        }
+    }
+
+    /// `out[k]` = [`tanh_gaussian_log_lik`]`(mu, log_std + ln s_k, a)` for each spread scale
+    /// `s_k` of `scales`.
+    pub fn log_lik_scaled(
+        &self,
+        mu: [f32; 2],
+        log_std: [f32; 2],
+        scales: &Scales,
+        out: &mut [f32],
+    ) {
+        for (k, o) in out.iter_mut().enumerate().take(scales.ln.len()) {
+            let mut lp = 0.0;
+            for (j, c) in self.comps.iter().enumerate() {
+                let (m, ls) = (mu[j] as f64, log_std[j] as f64);
+                let inv = (-ls).exp() * scales.inv[k];
+                lp += match *c {
+                    TanhComp::Upper(e) => log_ndtr((m - e) * inv),
+                    TanhComp::Lower(e) => log_ndtr((-e - m) * inv),
+                    TanhComp::Inside { u, jac } => {
+                        let z = (u - m) * inv;
+                        -0.5 * z * z - (ls + scales.ln[k]) - HALF_LN_2PI - jac
+                    }
+                };
+            }
+            *o = lp as f32;
+        }
+    }
+}
+
+/// Spread scales with their logarithms and inverses, for [`TanhActionLik::log_lik_scaled`].
+#[derive(Debug, Clone)]
+pub struct Scales {
+    ln: Vec<f64>,
+    inv: Vec<f64>,
+}
+
+impl Scales {
+    pub fn new(scales: &[f32]) -> Self {
+        Self {
+            ln: scales.iter().map(|s| (*s as f64).ln()).collect(),
+            inv: scales.iter().map(|s| 1.0 / *s as f64).collect(),
+        }
+    }
+}
+
 /// ln sum exp(x_i); `-inf` for an empty slice or all `-inf`.
 pub fn log_sum_exp(x: &[f64]) -> f64 {
     let m = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -324,6 +408,36 @@ impl LogMix {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn scaled_action_likelihood_matches_the_direct_one() {
+        let scales = [1.0f32, 2.0, 4.0, 8.0];
+        let sc = Scales::new(&scales);
+        for a in [[0.3f32, -0.7], [1.0, 0.2], [-0.9995, 0.9999], [0.0, -1.0]] {
+            let lik = TanhActionLik::new(a, DEFAULT_TANH_BOUND_TOL);
+            for (mu, ls) in [
+                ([0.5f32, -1.0], [-1.0f32, -2.5]),
+                ([-2.0, 3.0], [0.3, -0.1]),
+            ] {
+                let mut out = [0.0f32; 4];
+                lik.log_lik_scaled(mu, ls, &sc, &mut out);
+                for (k, s) in scales.iter().enumerate() {
+                    let l = s.ln();
+                    let want = tanh_gaussian_log_lik(
+                        mu,
+                        [ls[0] + l, ls[1] + l],
+                        a,
+                        DEFAULT_TANH_BOUND_TOL,
+                    ) as f32;
+                    assert!(
+                        (out[k] - want).abs() <= 1e-4 * want.abs().max(1.0),
+                        "a {a:?} mu {mu:?} scale {s}: {} vs {want}",
+                        out[k]
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn fast_log_mix_matches_the_direct_formula() {

@@ -448,7 +448,11 @@ fn truncates_at_the_step_limit() {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
     /// Whatever the actions, the ball stays in the maze's free space, overlapping walls no deeper
-    /// than MuJoCo's own worst case (a 5.2 m/s ball moves 0.052 m a step, less the 0.004 m margin).
+    /// than one step of travel: each velocity component is clipped to 5 m/s, so the ball moves
+    /// at most 5 * sqrt(2) * 0.01 = 0.071 m a step (diagonally). Against a wall face only the
+    /// normal component counts (at most 0.05 m, less the 0.004 m margin: MuJoCo's own worst
+    /// case is 0.048 m); a diagonal hit on a wall block's corner can go deeper (found by this
+    /// test on 2026-12-16: 0.057 m, `sim.proptest-regressions`).
     #[test]
     fn ball_stays_out_of_walls(seed in 0u64..1000, actions in prop::collection::vec((-1.5f32..1.5, -1.5f32..1.5), 50..400)) {
         let maze = four_rooms();
@@ -462,7 +466,8 @@ proptest! {
             for _ in 0..(1 + k % 5) {
                 let s = p.step(a).unwrap();
                 prop_assert!(s.iter().all(|v| v.is_finite()));
-                prop_assert!(p.penetration() < 0.05, "penetration {}", p.penetration());
+                let one_step = VELOCITY_LIMIT * std::f32::consts::SQRT_2 * DT;
+                prop_assert!(p.penetration() < one_step, "penetration {} >= {one_step}", p.penetration());
                 prop_assert!(maze.check_free("ball", [s[0], s[1]], 0.0).is_ok(), "ball at {:?}", s);
             }
         }
