@@ -17,6 +17,8 @@
 //!   to `gdgr_store::observer_export_path` for the recognizer.
 //! * SIGTERM/SIGINT: the request in flight is finished, the store flushed, exit 0.
 
+#![forbid(unsafe_code)]
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 

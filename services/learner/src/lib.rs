@@ -18,6 +18,8 @@
 //! Stdout (for tests and the CLI): `ready updates=U env_steps=E` once the ports are open,
 //! `done updates=U env_steps=E episodes=N` at the end.
 
+#![forbid(unsafe_code)]
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::thread::JoinHandle;

@@ -7,6 +7,8 @@
 //! **Architecture invariant:** the recognition itself is `gdgr-recognize`; this crate only
 //! routes wire messages to it and its answers back.
 
+#![forbid(unsafe_code)]
+
 pub mod eval;
 pub mod models;
 pub mod service;

@@ -19,6 +19,8 @@
 //! Stdout: `ready worker=W worlds=N layout=L` once the ports are open, then a `stats ...` line
 //! about every 2 s (chunks sent, send failures, policy version, env steps, episodes, successes).
 
+#![forbid(unsafe_code)]
+
 pub mod agent;
 
 use std::path::PathBuf;

@@ -19,6 +19,8 @@
 //!   evaluations and goal policies go into the store as soon as they are measured, so the next
 //!   task hits the cache even before this task's outcome is written.
 
+#![forbid(unsafe_code)]
+
 pub mod config;
 pub mod error;
 pub mod observers;

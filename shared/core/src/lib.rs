@@ -4,6 +4,8 @@
 //! the environment settings. It never simulates, learns, stores or talks to another process.
 //! Every constant of the domain lives in [`consts`], once.
 
+#![forbid(unsafe_code)]
+
 pub mod consts;
 pub mod env;
 pub mod error;

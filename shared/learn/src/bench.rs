@@ -31,18 +31,13 @@ pub struct BenchReport {
 pub fn process_cpu_secs() -> f64 {
     #[cfg(target_os = "linux")]
     {
-        #[repr(C)]
-        struct RUsage {
-            fields: [i64; 18],
-        }
-        unsafe extern "C" {
-            fn getrusage(who: i32, usage: *mut RUsage) -> i32;
-        }
-        let mut r = RUsage { fields: [0; 18] };
-        // SAFETY: getrusage(RUSAGE_SELF) fills a struct rusage (2 timevals + 14 longs on 64-bit Linux).
-        if unsafe { getrusage(0, &mut r) } == 0 {
-            let f = r.fields;
-            return f[0] as f64 + f[1] as f64 * 1e-6 + f[2] as f64 + f[3] as f64 * 1e-6;
+        // SAFETY: an all-zero rusage is a valid value of the plain C struct, which getrusage
+        // fills for RUSAGE_SELF.
+        let mut r: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: `r` is a valid, writable rusage.
+        if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut r) } == 0 {
+            let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+            return t(r.ru_utime) + t(r.ru_stime);
         }
     }
     f64::NAN

@@ -52,17 +52,11 @@ pub fn tune_allocator() {
     {
         static ONCE: std::sync::Once = std::sync::Once::new();
         ONCE.call_once(|| {
-            unsafe extern "C" {
-                fn mallopt(param: i32, value: i32) -> i32;
-            }
-            const M_TRIM_THRESHOLD: i32 = -1;
-            const M_TOP_PAD: i32 = -2;
-            const M_MMAP_THRESHOLD: i32 = -3;
             // SAFETY: mallopt only changes glibc allocator tunables; any values are valid.
             unsafe {
-                mallopt(M_MMAP_THRESHOLD, 256 << 20);
-                mallopt(M_TRIM_THRESHOLD, 512 << 20);
-                mallopt(M_TOP_PAD, 64 << 20);
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 256 << 20);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+                libc::mallopt(libc::M_TOP_PAD, 64 << 20);
             }
         });
     }

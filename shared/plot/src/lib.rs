@@ -3,6 +3,8 @@
 //!
 //! This crate draws what it is given. It never simulates, learns or reads a store.
 
+#![forbid(unsafe_code)]
+
 use std::path::Path;
 
 use gdgr_core::Maze;

@@ -10,6 +10,8 @@
 //!
 //! This crate does not depend on the learner: the learned policy plugs in through [`GoalModel`].
 
+#![forbid(unsafe_code)]
+
 pub mod calibration;
 pub mod csvio;
 pub mod dynamics;

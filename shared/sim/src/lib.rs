@@ -9,6 +9,8 @@
 //! margin, solref, solimp), reproduced exactly in [`contact`] and applied as a force; see
 //! `docs/SIMULATOR.md` for why, and for the parity figures against recorded MuJoCo rollouts.
 
+#![forbid(unsafe_code)]
+
 mod batch;
 mod contact;
 mod engine;

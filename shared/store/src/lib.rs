@@ -56,6 +56,8 @@
 //!
 //! This crate knows neither the learner nor the simulator: policies are opaque bytes plus metadata.
 
+#![forbid(unsafe_code)]
+
 pub mod adapted;
 pub mod check;
 pub mod error;
