@@ -40,7 +40,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::geodesic::{Geodesic, GoalField};
-use crate::math::{LogMix, ln_add_exp, log_sum_exp, von_mises_log_pdf};
+use crate::math::{LogMix, RobustVonMises, ln_add_exp, log_sum_exp};
 use crate::model::{GoalModel, ModelError};
 
 /// Settings of the [`crate::Scorer::Marginal`] scorer.
@@ -371,8 +371,9 @@ pub struct MarginalState {
     sub: Vec<f64>,
     /// ln sum_i alpha of the targets, per hypothesis (kept with `sub`).
     sub_total: Vec<f64>,
-    /// ln(2 pi I0(kappa)) per concentration.
-    vm_norm: Vec<f64>,
+    /// The robust von Mises log-density of a chord's heading, per concentration (shared by
+    /// the per-observation copies).
+    vm: Arc<Vec<RobustVonMises>>,
     /// Heading: accumulated ln p(chords | g, route, kappa), `[(r * kappas + k) * n + g]`.
     heading: Vec<f64>,
     /// The anchor of the next chord and its distances to the goals, per route.
@@ -442,10 +443,10 @@ impl MarginalState {
         } else {
             Vec::new()
         };
-        let vm_norm = cfg
+        let vm = cfg
             .heading_kappas
             .iter()
-            .map(|&k| -von_mises_log_pdf(0.0, k))
+            .map(|&k| RobustVonMises::new(k, cfg.heading_eps))
             .collect();
         Self {
             heading: vec![direct0; nhyp * n],
@@ -454,7 +455,7 @@ impl MarginalState {
             target_grids: Arc::new(target_grids),
             sub,
             sub_total,
-            vm_norm,
+            vm: Arc::new(vm),
             cfg,
             n,
             geo: geo.map(Arc::new),
@@ -531,29 +532,27 @@ impl MarginalState {
         }
         let l1 = dx.abs() + dy.abs();
         let dp = self.distances(p).expect("geodesic present");
-        let uniform = -(2.0 * std::f64::consts::PI).ln();
         let nk = self.cfg.heading_kappas.len();
         let mt = self.sub.len() / (nk * self.cfg.routes.len()).max(1);
         let (ln_sw, ln_stay) = (
             self.cfg.subgoal_switch.ln(),
             (1.0 - self.cfg.subgoal_switch).max(1e-300).ln(),
         );
-        let mix = LogMix::new(self.cfg.heading_eps);
-        let vm_norm = &self.vm_norm;
-        let emit = |a0: f32, b0: f32, norm: f32, k: usize, kappa: f64| {
+        let vm = &self.vm;
+        let emit = |a0: f32, b0: f32, norm: f32, k: usize| {
             let r = if a0.is_finite() && b0.is_finite() {
-                ((a0 - b0) as f64 / norm as f64).clamp(-1.0, 1.0)
+                (a0 - b0) as f64 / norm as f64
             } else {
                 0.0
             };
-            mix.mix(kappa * r - vm_norm[k], uniform)
+            vm[k].eval(r)
         };
         for (ri, route) in self.cfg.routes.iter().enumerate() {
             let norm = match route {
                 Route::AnyAngle => len,
                 Route::Grid4 => l1,
             };
-            for (k, &kappa) in self.cfg.heading_kappas.iter().enumerate() {
+            for k in 0..nk {
                 let h = ri * nk + k;
                 // Agents still heading for an intermediate target may turn to their goal now.
                 let switch_in = if mt > 0 {
@@ -562,7 +561,7 @@ impl MarginalState {
                     f64::NEG_INFINITY
                 };
                 for g in 0..self.n {
-                    let e = emit(da[ri][g], dp[ri][g], norm, k, kappa);
+                    let e = emit(da[ri][g], dp[ri][g], norm, k);
                     let cur = self.heading[h * self.n + g];
                     let stay = if mt > 0 {
                         ln_add_exp(cur, switch_in)
@@ -572,7 +571,7 @@ impl MarginalState {
                     self.heading[h * self.n + g] = stay + e;
                 }
                 for i in 0..mt {
-                    let e = emit(da[ri][self.n + i], dp[ri][self.n + i], norm, k, kappa);
+                    let e = emit(da[ri][self.n + i], dp[ri][self.n + i], norm, k);
                     self.sub[h * mt + i] += ln_stay + e;
                 }
                 if mt > 0 {

@@ -213,11 +213,12 @@ impl TanhActionLik {
         scales: &Scales,
         out: &mut [f32],
     ) {
+        let inv_std = [(-(log_std[0] as f64)).exp(), (-(log_std[1] as f64)).exp()];
         for (k, o) in out.iter_mut().enumerate().take(scales.ln.len()) {
             let mut lp = 0.0;
             for (j, c) in self.comps.iter().enumerate() {
                 let (m, ls) = (mu[j] as f64, log_std[j] as f64);
-                let inv = (-ls).exp() * scales.inv[k];
+                let inv = inv_std[j] * scales.inv[k];
                 lp += match *c {
                     TanhComp::Upper(e) => log_ndtr((m - e) * inv),
                     TanhComp::Lower(e) => log_ndtr((-e - m) * inv),
@@ -406,8 +407,96 @@ impl LogMix {
     }
 }
 
+/// `ln((1 - eps) VM(r; kappa) + eps / (2 pi))`: the robust von Mises log-density of a heading
+/// whose angle to the modelled direction has cosine `r` in [-1, 1] (clamped), tabulated.
+///
+/// The heading stream evaluates this for every (route, concentration, goal or target) at every
+/// chord, about 400 times; directly it costs an `exp` and a `ln_1p` each, most of a chord's time.
+/// The table holds the value and slope at `max(256, 16 kappa)` uniform intervals and interpolates
+/// by cubic Hermite: the error is at most `h^4 / 384 max|f|` with `|f| <= kappa^4 / 4`,
+/// so `(kappa h)^4 / 1536 <= 1.6e-7` nats (tested against [`RobustVonMises::exact`]).
+#[derive(Debug, Clone)]
+pub struct RobustVonMises {
+    kappa: f64,
+    mix: LogMix,
+    /// Intervals per unit of `r`.
+    scale: f64,
+    /// `(f(r_i), h f'(r_i))` at `r_i = -1 + i h`.
+    nodes: Vec<(f64, f64)>,
+}
+
+impl RobustVonMises {
+    pub fn new(kappa: f64, eps: f64) -> Self {
+        let intervals = (16.0 * kappa).ceil().max(256.0) as usize;
+        let h = 2.0 / intervals as f64;
+        let mut t = Self {
+            kappa,
+            mix: LogMix::new(eps),
+            scale: 1.0 / h,
+            nodes: Vec::with_capacity(intervals + 1),
+        };
+        for i in 0..=intervals {
+            let r = (-1.0 + i as f64 * h).min(1.0);
+            let (f, d) = t.exact_with_slope(r);
+            t.nodes.push((f, h * d));
+        }
+        t
+    }
+
+    /// The direct formula.
+    pub fn exact(&self, r: f64) -> f64 {
+        self.exact_with_slope(r.clamp(-1.0, 1.0)).0
+    }
+
+    /// f(r) and f'(r) = kappa (1 - eps) VM / ((1 - eps) VM + eps / (2 pi)).
+    fn exact_with_slope(&self, r: f64) -> (f64, f64) {
+        let vm = von_mises_log_pdf(r, self.kappa);
+        let f = self.mix.mix(vm, -(2.0 * std::f64::consts::PI).ln());
+        let share = if self.mix.eps <= 0.0 {
+            1.0
+        } else if self.mix.eps >= 1.0 {
+            0.0
+        } else {
+            (self.mix.ln_keep + vm - f).exp().min(1.0)
+        };
+        (f, self.kappa * share)
+    }
+
+    /// f(r) by interpolation; `r` is clamped to [-1, 1].
+    #[inline]
+    pub fn eval(&self, r: f64) -> f64 {
+        let x = (r.clamp(-1.0, 1.0) + 1.0) * self.scale;
+        let i = (x as usize).min(self.nodes.len() - 2);
+        let t = x - i as f64;
+        let ((p0, m0), (p1, m1)) = (self.nodes[i], self.nodes[i + 1]);
+        let (t2, t3) = (t * t, t * t * t);
+        (2.0 * t3 - 3.0 * t2 + 1.0) * p0
+            + (t3 - 2.0 * t2 + t) * m0
+            + (3.0 * t2 - 2.0 * t3) * p1
+            + (t3 - t2) * m1
+    }
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn robust_von_mises_table_matches_the_direct_formula() {
+        for &eps in &[0.0, 0.05, 0.3, 1.0] {
+            for &kappa in &[0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 100.0] {
+                let t = RobustVonMises::new(kappa, eps);
+                let mut worst = 0.0f64;
+                for i in 0..=20_000 {
+                    let r = -1.0 + i as f64 * 1e-4;
+                    worst = worst.max((t.eval(r) - t.exact(r)).abs());
+                }
+                assert!(worst <= 2e-7, "kappa {kappa} eps {eps}: error {worst}");
+                // Outside [-1, 1]: clamped, as the exact one.
+                assert_eq!(t.eval(1.5), t.eval(1.0));
+                assert!((t.eval(-3.0) - t.exact(-1.0)).abs() <= 2e-7);
+            }
+        }
+    }
 
     #[test]
     fn scaled_action_likelihood_matches_the_direct_one() {

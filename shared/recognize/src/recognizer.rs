@@ -482,6 +482,7 @@ impl Recognizer {
         }
         let mut r = Self::new(goals, config)?;
         r.maze = Some(maze.clone());
+        r.marginal = r.fresh_marginal(None);
         Ok(r)
     }
 
@@ -540,12 +541,31 @@ impl Recognizer {
         self.dist_count = 0;
         self.prev = None;
         self.passed = vec![false; n];
-        self.marginal = None;
+        self.marginal = self.fresh_marginal(None);
         self.penalties = vec![0.0; n];
         self.n_observations = 0;
         self.n_informative = 0;
         self.history.clear();
         self.belief = self.compute_belief(0, &self.log_evidence.clone(), &self.dist_sum.clone(), 0);
+    }
+
+    /// The marginal scorer's state before any observation, if it is the scorer and a maze is
+    /// known (the recognizer's or `model`'s). Built at task start by [`Recognizer::for_maze`]:
+    /// the goals' and intermediate targets' distance fields are set-up, not per-observation
+    /// work.
+    fn fresh_marginal(&self, model: Option<&dyn GoalModel>) -> Option<MarginalState> {
+        if self.config.scorer != Scorer::Marginal {
+            return None;
+        }
+        let maze = self
+            .maze
+            .as_ref()
+            .or_else(|| model.and_then(|m| m.maze()))?;
+        Some(MarginalState::new(
+            self.config.marginal.clone(),
+            Some(maze),
+            &self.goals,
+        ))
     }
 
     /// Checks an observation without changing anything; returns its step index.
@@ -654,11 +674,11 @@ impl Recognizer {
             Scorer::Marginal => {
                 let mut st = match &self.marginal {
                     Some(st) => st.clone(),
-                    None => MarginalState::new(
-                        self.config.marginal.clone(),
-                        self.maze.as_ref().or_else(|| model.maze()),
-                        &self.goals,
-                    ),
+                    // Without a maze at construction ([`Recognizer::new`]): the model's, or
+                    // none (heading and end streams off).
+                    None => self.fresh_marginal(Some(model)).unwrap_or_else(|| {
+                        MarginalState::new(self.config.marginal.clone(), None, &self.goals)
+                    }),
                 };
                 let tol = crate::math::DEFAULT_TANH_BOUND_TOL;
                 if let Some(a) = action {
@@ -693,7 +713,7 @@ impl Recognizer {
                 }
                 // Nothing scored (most observations: the agent has not moved far enough for a
                 // chord or an action): the evidence is the last one, not recomputed.
-                if informative || self.marginal.is_none() {
+                if informative || self.n_observations == 0 {
                     evidence = st.log_evidence();
                     evidence.iter_mut().zip(&pen).for_each(|(e, p)| *e += p);
                     let top = evidence.iter().copied().fold(f64::NEG_INFINITY, f64::max);
