@@ -254,7 +254,81 @@ fn a_task_sequence_is_recognised_live_and_a_second_run_hits_the_cache() -> Resul
         st["store"]["tasks"].as_u64().unwrap_or(0) >= 6,
         "the store must hold both runs' tasks: {st:#}"
     );
-    sys.stop()
+
+    // A task started at the recognizer by `gdgr feed` (the store owner never adapted it): its
+    // trace still teaches the store the observed agent.
+    let trace = sys.dir.join("feed.csv");
+    let made = Command::new(release_bin("gdgr")?)
+        .current_dir(repo_root())
+        .args([
+            "sim",
+            "demo",
+            "--goal-cell",
+            "7x3",
+            "--noise",
+            "0.1",
+            "--trace",
+        ])
+        .arg(&trace)
+        .output()?;
+    ensure!(
+        made.status.success(),
+        "gdgr sim demo: {}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let fed = Command::new(release_bin("gdgr")?)
+        .current_dir(repo_root())
+        .args([
+            "feed",
+            "--prefix",
+            &sys.prefix,
+            "--task",
+            "4242",
+            "--goal-cells",
+            "4x4,7x3,3x7",
+        ])
+        .args(["--agent", "walker", "--timeout", "30", "--observations"])
+        .arg(&trace)
+        .output()?;
+    let fed_out = String::from_utf8_lossy(&fed.stdout).to_string();
+    ensure!(
+        fed.status.success() && fed_out.contains("final posterior: goal 1"),
+        "gdgr feed: {fed_out}\n{}",
+        String::from_utf8_lossy(&fed.stderr)
+    );
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !logs(&sys.state()).contains("learned the observed agent from its trace") {
+        ensure!(
+            Instant::now() < deadline,
+            "the store owner did not learn the fed trace within 30 s:\n{}",
+            logs(&sys.state())
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    sys.stop()?;
+    let inspect = Command::new(release_bin("gdgr")?)
+        .args(["store", "inspect", "--state"])
+        .arg(sys.state())
+        .output()?;
+    let text = String::from_utf8_lossy(&inspect.stdout).to_string();
+    let walker = text.lines().find(|l| l.starts_with("walker "));
+    ensure!(
+        inspect.status.success()
+            && walker.is_some_and(|l| l.split_whitespace().nth(1) == Some("1")),
+        "gdgr store inspect must list walker with 1 demonstration:\n{text}"
+    );
+    Ok(())
+}
+
+/// Every log file of a deployment's state dir, concatenated.
+fn logs(state: &Path) -> String {
+    let mut all = String::new();
+    if let Ok(dir) = std::fs::read_dir(state.join("logs")) {
+        for e in dir.flatten() {
+            all += &std::fs::read_to_string(e.path()).unwrap_or_default();
+        }
+    }
+    all
 }
 
 #[test]

@@ -287,7 +287,8 @@ pub fn handle_adapt(
 /// recognizer's copy is exported. Idempotent per wire task: a trace handed over again (the
 /// acknowledgement was lost in a crash) is not learned twice. The ack status: `Stored` once
 /// durable (also when the trace taught nothing), `Duplicate` for a trace already learned,
-/// `Rejected` for a task this store never adapted or a trace the store refused.
+/// `Rejected` for a trace whose goals differ from its adapted task's, goals in a wall (a task
+/// started at the recognizer) or a trace the store refused.
 pub fn handle_demo(
     store: &Store,
     maze: &gdgr_core::Maze,
@@ -295,15 +296,32 @@ pub fn handle_demo(
     d: &DemoRequest,
 ) -> AckStatus {
     let task = d.task_id;
-    let a = match store.adapted(task) {
-        Ok(Some(a)) => a,
-        Ok(None) => {
-            tracing::warn!(
-                task,
-                "rejecting the trace of a task this store never adapted"
-            );
-            return AckStatus::Rejected;
+    // The goals it was recognised against: those this store adapted for the task, or, for a
+    // task started at the recognizer directly (`gdgr feed --goal-cells`), the request's own.
+    let (goals, learn_key) = match store.adapted(task) {
+        Ok(Some(a)) => {
+            let same = a.task.goals.len() == d.goals().len()
+                && a.task.goals.iter().zip(d.goals()).all(|(g, w)| g.0 == *w);
+            if !same {
+                tracing::warn!(
+                    task,
+                    "rejecting a trace: its goals differ from the task this store adapted"
+                );
+                return AckStatus::Rejected;
+            }
+            (a.task.goals, task)
         }
+        Ok(None) => match direct_task_goals(maze, d.goals()) {
+            Ok(g) => (g, direct_trace_key(d)),
+            Err(why) => {
+                tracing::warn!(
+                    task,
+                    why,
+                    "rejecting the trace of a task started at the recognizer"
+                );
+                return AckStatus::Rejected;
+            }
+        },
         Err(e) => {
             tracing::error!(task, error = %e, "rejecting a trace: reading its adapted task failed");
             return AckStatus::Rejected;
@@ -333,10 +351,10 @@ pub fn handle_demo(
         store,
         agent,
         maze,
-        &a.task.goals,
+        &goals,
         &obs,
         Some(&weights),
-        Some(task),
+        Some(learn_key),
     );
     match learned {
         Ok(l) if l.already_learned => {
@@ -363,6 +381,38 @@ pub fn handle_demo(
             AckStatus::Rejected
         }
     }
+}
+
+/// The goals of a task the store never adapted, checked as a task's would be: each in a free cell
+/// of `maze`, no two equal.
+fn direct_task_goals(maze: &gdgr_core::Maze, goals: &[[f32; 2]]) -> Result<Vec<Goal>, String> {
+    for (i, g) in goals.iter().enumerate() {
+        maze.check_free("goal", *g, 0.0)
+            .map_err(|e| format!("goal {i}: {e}"))?;
+        if let Some(j) = goals[..i].iter().position(|h| h == g) {
+            return Err(format!("goals {j} and {i} are the same point"));
+        }
+    }
+    Ok(goals.iter().map(|g| Goal(*g)).collect())
+}
+
+/// The idempotency key of a trace from a task started at the recognizer: its wire id is the
+/// user's choice (`gdgr feed --task`) and is reused across deployments, so the key is the
+/// content (id, goals, rows), top bit set so that it never equals an adapted task's wire id.
+/// The same trace handed over again is a duplicate; a new trace under an old id is learned.
+fn direct_trace_key(d: &DemoRequest) -> u64 {
+    let mut bytes = d.task_id.to_le_bytes().to_vec();
+    for v in d.goals().iter().flatten() {
+        bytes.extend(v.to_le_bytes());
+    }
+    for r in d.rows() {
+        bytes.extend(r.step.to_le_bytes());
+        bytes.extend(r.flags.to_le_bytes());
+        for v in r.state.iter().chain(&r.action) {
+            bytes.extend(v.to_le_bytes());
+        }
+    }
+    gdgr_core::maze::fnv1a(&bytes) | 1 << 63
 }
 
 /// Exports the observer record of `agent` for the recognizer (a derived cache: a failure is

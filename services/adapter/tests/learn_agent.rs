@@ -101,14 +101,86 @@ fn live_traces_teach_the_store_the_observed_agent_once_each() {
     assert_eq!(LiveTask::new(&rt, &models).unwrap().observer_demos(), None);
 }
 
+/// A noiseless expert trace from `start` to `goal` as demonstration rows.
+fn expert_rows(maze: &Maze, start: [f32; 2], goal: [f32; 2]) -> Vec<gdgr_msg::DemoRow> {
+    let trace = expert_trace(maze, start, goal, 0.0, 3, 1000).unwrap();
+    trace
+        .observations()
+        .iter()
+        .map(|o| gdgr_msg::DemoRow::new(o.step, o.state, o.action))
+        .collect()
+}
+
+/// `gdgr feed --goal-cells` starts a task at the recognizer, never at the store owner: its trace
+/// carries the goals it was scored against and is learned with them, once per content (the wire
+/// id is the user's and comes back in the next deployment).
 #[test]
-fn traces_of_unknown_tasks_are_rejected_and_write_nothing() {
-    let state = tmp("demo-unknown");
+fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() {
+    let state = tmp("demo-direct");
     let store = Store::open(&state).unwrap();
     let maze = Maze::load("four_rooms").unwrap();
-    let rows = vec![gdgr_msg::DemoRow::new(Some(0), [1.0, 1.0, 0.0, 0.0], Some([0.1, 0.0])); 5];
-    let d = gdgr_msg::DemoRequest::new(42, "walker", &rows, 1.0, None).unwrap();
+    let task = &gr_libs_tasks("four_rooms").unwrap()[0];
+    let g: Vec<[f32; 2]> = task.goal_points(&maze).iter().map(|g| g.0).collect();
+    let demo = |truth: usize| {
+        let rows = expert_rows(&maze, task.start_point(&maze), g[truth]);
+        gdgr_msg::DemoRequest::new(7, "walker", &g, &rows, 1.0, None).unwrap()
+    };
+    let first = demo(0);
+    assert_eq!(
+        handle_demo(&store, &maze, &state, &first),
+        AckStatus::Stored
+    );
+    assert_eq!(store.observer("walker").unwrap().unwrap().demos, 1);
+    assert_eq!(store.demonstrations("walker").unwrap()[0].goal, 0);
+    // handed over again after a lost ack: not learned twice
+    assert_eq!(
+        handle_demo(&store, &maze, &state, &first),
+        AckStatus::Duplicate
+    );
+    // the same wire id in a later deployment, another trace: learned
+    assert_eq!(
+        handle_demo(&store, &maze, &state, &demo(1)),
+        AckStatus::Stored
+    );
+    assert_eq!(store.observer("walker").unwrap().unwrap().demos, 2);
+    assert!(gdgr_store::observer_export_path(&state, "walker").is_file());
+
+    // goals in a wall or twice the same: rejected, nothing written
+    let mut bad = demo(0);
+    bad.goals[1] = [0.0, 0.0]; // the centre of four_rooms is a wall
+    assert_eq!(
+        handle_demo(&store, &maze, &state, &bad),
+        AckStatus::Rejected
+    );
+    let mut twice = demo(0);
+    twice.goals[1] = twice.goals[0];
+    assert_eq!(
+        handle_demo(&store, &maze, &state, &twice),
+        AckStatus::Rejected
+    );
+    assert_eq!(store.observer("walker").unwrap().unwrap().demos, 2);
+    assert_eq!(store.demonstration_count(), 2);
+}
+
+/// A trace under the wire id of an adapted task, but with other goals, is not learned.
+#[test]
+fn traces_whose_goals_differ_from_their_adapted_task_are_rejected_and_write_nothing() {
+    let state = tmp("demo-mismatch");
+    let store = Store::open(&state).unwrap();
+    let policy = root().join("policies/four_rooms");
+    let mut adapter = Adapter::open(&store, &policy, AdaptConfig::default()).unwrap();
+    let maze = Maze::load("four_rooms").unwrap();
+    let task = &gr_libs_tasks("four_rooms").unwrap()[0];
+    let g: Vec<[f32; 2]> = task.goal_points(&maze).iter().map(|g| g.0).collect();
+    let gr = GrTask::new(42, adapter.domain.0, &g, GrTaskOptions::default()).unwrap();
+    handle_adapt(&store, &mut adapter, &state, &gr).unwrap();
+    let rows = expert_rows(&maze, task.start_point(&maze), g[0]);
+    let other: Vec<[f32; 2]> = g.iter().rev().copied().collect();
+    let d = gdgr_msg::DemoRequest::new(42, "walker", &other, &rows, 1.0, None).unwrap();
     assert_eq!(handle_demo(&store, &maze, &state, &d), AckStatus::Rejected);
     assert!(store.observer("walker").unwrap().is_none());
     assert_eq!(store.demonstration_count(), 0);
+    let d = gdgr_msg::DemoRequest::new(42, "walker", &g, &rows, 1.0, None).unwrap();
+    assert_eq!(handle_demo(&store, &maze, &state, &d), AckStatus::Stored);
+    assert_eq!(store.demonstration_count(), 1);
 }

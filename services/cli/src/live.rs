@@ -55,9 +55,9 @@ pub struct FeedArgs {
     /// Send observations without their actions (and ask the recognizer for a states-only task).
     #[arg(long)]
     pub states_only: bool,
-    /// The observed agent (with --goals): the recognizer scores with the observer model the
-    /// store owner learned of it. A task started here was not adapted by the store owner, so
-    /// its trace is not learned from (`gdgr run` tasks are).
+    /// The observed agent (with --goals or --goal-cells): the recognizer scores with the
+    /// observer model the store owner learned of it, and when the trace ends the store owner
+    /// learns it (a demonstration of the goal it ended within reach of), as for `gdgr run` tasks.
     #[arg(long, default_value = gdgr_core::consts::DEFAULT_AGENT)]
     pub agent: String,
 }

@@ -257,6 +257,7 @@ impl LiveTask {
         let mut d = DemoRequest::new(
             self.task_id,
             &self.agent,
+            self.rec.goals(),
             &rows,
             policy.clamp(0.0, 1.0),
             observer,

@@ -10,7 +10,7 @@ use iceoryx2::prelude::*;
 
 use crate::check::Check;
 use crate::error::{Problem, ValidationError};
-use crate::{ACT_DIM, OBS_DIM, Validate};
+use crate::{ACT_DIM, GOAL_DIM, MAX_GOALS, OBS_DIM, Validate};
 use gdgr_core::consts::{DEFAULT_AGENT, MAX_AGENT_NAME};
 
 /// Most observations one demonstration carries; a longer trace sends its last
@@ -124,13 +124,16 @@ impl DemoRow {
 
 /// A recognised trace of an observed agent, for the store owner.
 ///
-/// Layout (41 064 bytes, align 8): `task_id` 0, `n_rows` 8, `flags` 12, `agent` 16..80,
-/// `policy_weight` 80, `observer_weight` 84, `reserved` 88..104, `rows` 104..41 064.
+/// Layout (41 320 bytes, align 8): `task_id` 0, `n_rows` 8, `flags` 12, `agent` 16..80,
+/// `policy_weight` 80, `observer_weight` 84, `n_goals` 88, `reserved` 92..104, `goals`
+/// 104..360, `rows` 360..41 320. Goals at `n_goals..` must be zero.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.DemoRequest.v1")]
+#[type_name("gdgr.DemoRequest.v2")]
 pub struct DemoRequest {
-    /// The wire task id the trace was recognised under (the owner adapted it).
+    /// The wire task id the trace was recognised under: a task the owner adapted, or one
+    /// started at the recognizer directly (`gdgr feed --goal-cells`), which the owner learns
+    /// with [`DemoRequest::goals`].
     pub task_id: u64,
     pub n_rows: u32,
     /// Bit set of [`DemoRequest::TRUNCATED`].
@@ -141,7 +144,11 @@ pub struct DemoRequest {
     pub policy_weight: f32,
     /// Its posterior weight of the agent's observer model, in [0, 1]; -1 when it had none.
     pub observer_weight: f32,
-    pub reserved: [u32; 4],
+    /// Number of valid entries in `goals`, 1..=MAX_GOALS.
+    pub n_goals: u32,
+    pub reserved: [u32; 3],
+    /// The candidate goals the trace was recognised against, `[x, y]`.
+    pub goals: [[f32; GOAL_DIM]; MAX_GOALS],
     /// The observations, oldest first; entries at `n_rows..` are zero.
     pub rows: [DemoRow; MAX_DEMO_ROWS],
 }
@@ -155,7 +162,9 @@ impl Default for DemoRequest {
             agent: AgentName::default(),
             policy_weight: 0.0,
             observer_weight: -1.0,
-            reserved: [0; 4],
+            n_goals: 0,
+            reserved: [0; 3],
+            goals: [[0.0; GOAL_DIM]; MAX_GOALS],
             rows: [DemoRow::default(); MAX_DEMO_ROWS],
         }
     }
@@ -171,11 +180,13 @@ impl DemoRequest {
     pub fn new(
         task_id: u64,
         agent: &str,
+        goals: &[[f32; GOAL_DIM]],
         rows: &[DemoRow],
         policy_weight: f32,
         observer_weight: Option<f32>,
     ) -> Result<Box<Self>, ValidationError> {
         DEMO.count("n_rows", rows.len() as u64, 1, u64::MAX)?;
+        DEMO.count("n_goals", goals.len() as u64, 1, MAX_GOALS as u64)?;
         let mut d = Box::new(Self {
             task_id,
             agent: AgentName::new(agent)?,
@@ -187,10 +198,17 @@ impl DemoRequest {
         if keep.len() < rows.len() {
             d.flags |= Self::TRUNCATED;
         }
+        d.n_goals = goals.len() as u32;
+        d.goals[..goals.len()].copy_from_slice(goals);
         d.n_rows = keep.len() as u32;
         d.rows[..keep.len()].copy_from_slice(keep);
         d.validate()?;
         Ok(d)
+    }
+
+    /// The valid goals (call on a validated request; clamped to the capacity).
+    pub fn goals(&self) -> &[[f32; GOAL_DIM]] {
+        &self.goals[..(self.n_goals as usize).min(MAX_GOALS)]
     }
 
     pub fn rows(&self) -> &[DemoRow] {
@@ -217,6 +235,14 @@ impl Validate for DemoRequest {
             DEMO.range("observer_weight", None, self.observer_weight, 0.0, 1.0)?;
         }
         DEMO.zero_tail("reserved", &self.reserved, 0)?;
+        DEMO.count("n_goals", self.n_goals as u64, 1, MAX_GOALS as u64)?;
+        let ng = self.n_goals as usize;
+        for (i, g) in self.goals[..ng].iter().enumerate() {
+            if !g.iter().all(|v| v.is_finite()) {
+                return Err(DEMO.err("goals", Some(i), Problem::NotFinite));
+            }
+        }
+        DEMO.zero_tail("goals", &self.goals[ng..], ng)?;
         let n = self.n_rows as usize;
         for (i, r) in self.rows[..n].iter().enumerate() {
             if !r.state.iter().chain(&r.action).all(|v| v.is_finite()) {
@@ -255,31 +281,56 @@ mod tests {
         assert_eq!(bad.as_str(), None);
     }
 
+    const G2: [[f32; 2]; 2] = [[1.0, 2.0], [-3.0, 4.0]];
+
     #[test]
     fn demo_requests_validate_and_keep_the_tail() {
         let row =
             |i: usize| DemoRow::new(Some(i as u64), [i as f32, 1.0, 0.0, 0.0], Some([0.1, 0.2]));
         let rows: Vec<DemoRow> = (0..MAX_DEMO_ROWS + 10).map(row).collect();
-        let d = DemoRequest::new(3, "walker", &rows, 0.5, None).unwrap();
+        let d = DemoRequest::new(3, "walker", &G2, &rows, 0.5, None).unwrap();
         assert_eq!(d.rows().len(), MAX_DEMO_ROWS);
         assert_eq!(d.rows()[0].step(), Some(10));
         assert_ne!(d.flags & DemoRequest::TRUNCATED, 0);
         assert_eq!(d.agent(), "walker");
         assert_eq!(d.observer_weight(), None);
 
-        assert!(DemoRequest::new(3, "walker", &[], 0.5, None).is_err());
-        assert!(DemoRequest::new(3, "walker", &rows[..2], 1.5, None).is_err());
+        assert!(DemoRequest::new(3, "walker", &G2, &[], 0.5, None).is_err());
+        assert!(DemoRequest::new(3, "walker", &G2, &rows[..2], 1.5, None).is_err());
         let mut nan = rows[..2].to_vec();
         nan[1].state[0] = f32::NAN;
-        let e = DemoRequest::new(3, "walker", &nan, 0.5, None).unwrap_err();
+        let e = DemoRequest::new(3, "walker", &G2, &nan, 0.5, None).unwrap_err();
         assert_eq!((e.field, e.index), ("rows.state", Some(1)));
 
-        let mut d = DemoRequest::new(3, "walker", &rows[..2], 0.5, Some(0.25)).unwrap();
+        let mut d = DemoRequest::new(3, "walker", &G2, &rows[..2], 0.5, Some(0.25)).unwrap();
         assert_eq!(d.observer_weight(), Some(0.25));
         d.rows[5].state[0] = 1.0; // past n_rows
         assert!(d.validate().is_err());
         d.rows[5] = DemoRow::default();
         d.agent.0[0] = b' ';
         assert_eq!(d.validate().unwrap_err().field, "agent");
+        d.agent = AgentName::new("walker").unwrap();
+
+        // the goals it was recognised against travel with it
+        assert_eq!(d.goals(), &G2);
+        assert!(DemoRequest::new(3, "walker", &[], &rows[..2], 0.5, None).is_err());
+        assert!(
+            DemoRequest::new(
+                3,
+                "walker",
+                &[[0.0; 2]; MAX_GOALS + 1],
+                &rows[..2],
+                0.5,
+                None
+            )
+            .is_err()
+        );
+        let e =
+            DemoRequest::new(3, "walker", &[[1.0, f32::NAN]], &rows[..2], 0.5, None).unwrap_err();
+        assert_eq!((e.field, e.index), ("goals", Some(0)));
+        d.goals[2] = [1.0, 1.0]; // past n_goals
+        assert_eq!(d.validate().unwrap_err().field, "goals");
+        d.goals[2] = [0.0, 0.0];
+        d.validate().unwrap();
     }
 }

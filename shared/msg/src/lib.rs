@@ -26,7 +26,7 @@
 //! | [`Heartbeat`] | `heartbeat` | 32 |
 //! | [`TaskOutcome`] -> [`OutcomeAck`] | `outcome` | 200 -> 16 |
 //! | [`RecognitionTask`] -> [`TaskAck`] | `recognize` | 624 -> 24 |
-//! | [`DemoRequest`] ([`DemoRow`]) -> [`OutcomeAck`] | `demo` | 41 064 (40) -> 16 |
+//! | [`DemoRequest`] ([`DemoRow`]) -> [`OutcomeAck`] | `demo` | 41 320 (40) -> 16 |
 //! | [`AgentRequest`] -> [`TaskAck`] | `agent` | 64 -> 24 |
 //! | [`SupervisorStatus`] ([`ChildStatus`]) | `status` | 664 (40) |
 //! | [`StoreSummary`] | `store-summary` | 80 |
@@ -110,8 +110,10 @@ mod layout_tests {
         assert_eq!(size_of::<TaskOutcome>(), 200);
         assert_eq!(size_of::<RecognitionTask>(), 624);
         assert_eq!((size_of::<DemoRow>(), align_of::<DemoRow>()), (40, 8));
-        assert_eq!(size_of::<DemoRequest>(), 104 + 40 * MAX_DEMO_ROWS);
-        assert_eq!(size_of::<DemoRequest>(), 41_064);
+        assert_eq!(size_of::<DemoRequest>(), 360 + 40 * MAX_DEMO_ROWS);
+        assert_eq!(std::mem::offset_of!(DemoRequest, goals), 104);
+        assert_eq!(std::mem::offset_of!(DemoRequest, rows), 360);
+        assert_eq!(size_of::<DemoRequest>(), 41_320);
         assert_eq!(size_of::<TaskAck>(), 24);
         assert_eq!(size_of::<AgentRequest>(), 64);
         assert_eq!(size_of::<ChildStatus>(), 40);

@@ -32,8 +32,23 @@ pub struct InspectReport {
     pub next_task_id: TaskId,
     /// Newest first.
     pub last_tasks: Vec<(TaskId, TaskRecord)>,
+    /// Observed agents the store has learned (UpdateInformationStatePhase), by name.
+    pub observers: Vec<ObserverSummary>,
     /// Records the summary could not decode (run `check` for the full list).
     pub warnings: Vec<String>,
+}
+
+/// One observed agent in [`InspectReport::observers`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObserverSummary {
+    pub agent: String,
+    /// Demonstrations ever learned.
+    pub demos: u64,
+    /// Observations in them.
+    pub steps: u64,
+    /// Running mean of each action model's posterior weight on this agent's traces.
+    pub model_weights: Vec<(String, f64)>,
+    pub updated_ms: u64,
 }
 
 impl Store {
@@ -90,7 +105,22 @@ impl Store {
                 }
             }
         }
+        let mut observers = Vec::new();
+        for kv in self.t.observers.iter() {
+            let (k, v) = kv.map_err(crate::StoreError::sled(&self.path, "scanning observers"))?;
+            match decode::<crate::ObserverRecord>(&self.path, &k, &v) {
+                Ok(r) => observers.push(ObserverSummary {
+                    agent: r.agent,
+                    demos: r.demos,
+                    steps: r.steps,
+                    model_weights: r.model_weights,
+                    updated_ms: r.updated_ms,
+                }),
+                Err(e) => warnings.push(e.to_string()),
+            }
+        }
         Ok(InspectReport {
+            observers,
             path: self.path.clone(),
             schema_version: SCHEMA_VERSION,
             trees,
@@ -247,6 +277,31 @@ impl fmt::Display for InspectReport {
                     opt(t.true_goal),
                     t.timings.ready_s,
                     t.timings.inference_s
+                )?;
+            }
+        }
+        if self.observers.is_empty() {
+            writeln!(f, "observed agents: none learned")?;
+        } else {
+            writeln!(
+                f,
+                "{:<24} {:>6} {:>8} {:<20} model weights",
+                "observed agent", "demos", "steps", "updated"
+            )?;
+            for o in &self.observers {
+                let w: Vec<String> = o
+                    .model_weights
+                    .iter()
+                    .map(|(m, w)| format!("{m} {w:.2}"))
+                    .collect();
+                writeln!(
+                    f,
+                    "{:<24} {:>6} {:>8} {:<20} {}",
+                    o.agent,
+                    o.demos,
+                    o.steps,
+                    fmt_time(o.updated_ms),
+                    w.join(", ")
                 )?;
             }
         }

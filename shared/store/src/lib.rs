@@ -71,7 +71,7 @@ pub mod store;
 pub use adapted::{AdaptedState, AdaptedTask, export_dir, goal_policy_id};
 pub use check::{BadRecord, CheckReport, TreeCount};
 pub use error::{Result, StoreError};
-pub use inspect::{DomainSummary, InspectReport};
+pub use inspect::{DomainSummary, InspectReport, ObserverSummary};
 pub use migrate::{MIGRATIONS, MigrateReport, MigrationStep, StepReport};
 pub use observers::{
     Demonstration, MAX_AGENT_NAME, MAX_DEMOS_PER_AGENT, ObserverRecord, RECENT_TASKS,

@@ -67,9 +67,10 @@ pub struct ObserverRecord {
     /// Per action model name: a running mean of its posterior weight on this agent's traces.
     pub model_weights: Vec<(String, f64)>,
     pub updated_ms: u64,
-    /// The wire task ids of the last [`RECENT_TASKS`] traces learned from (live ones): a trace
-    /// handed over again after a crash between the write and its acknowledgement is recognised
-    /// and not learned twice.
+    /// The keys of the last [`RECENT_TASKS`] live traces learned from: the wire task id of an
+    /// adapted task, or a content hash with the top bit set for a task started at the
+    /// recognizer (`gdgr feed`, whose ids users reuse). A trace handed over again after a crash
+    /// between the write and its acknowledgement is recognised and not learned twice.
     pub recent_tasks: Vec<u64>,
 }
 
