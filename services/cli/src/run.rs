@@ -50,9 +50,15 @@ pub struct RunArgs {
     /// Run only the first N tasks of the sequence.
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
-    /// Override the observed agent: expert or gc-policy.
+    /// Override the observed agent's kind: our expert, our GC policy, or the zoo's waypoint or
+    /// detour agent (neither ours).
     #[arg(long, value_enum)]
     pub agent: Option<AgentChoice>,
+    /// Override the observed agent's name (whose model the store learns and scores with);
+    /// "{task}" in it becomes the task's number, a new agent every task: the no-learning
+    /// control of a learning curve.
+    #[arg(long, value_name = "NAME")]
+    pub agent_name: Option<String>,
     /// Print the summary as JSON on stdout (the human report goes to stderr).
     #[arg(long)]
     pub json: bool,
@@ -62,6 +68,8 @@ pub struct RunArgs {
 pub enum AgentChoice {
     Expert,
     GcPolicy,
+    Waypoint,
+    Detour,
 }
 
 fn load_sequence(a: &RunArgs) -> anyhow::Result<TaskSequence> {
@@ -184,7 +192,14 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         seq.agent.kind = match k {
             AgentChoice::Expert => AgentKindName::Expert,
             AgentChoice::GcPolicy => AgentKindName::GcPolicy,
+            AgentChoice::Waypoint => AgentKindName::Waypoint,
+            AgentChoice::Detour => AgentKindName::Detour,
         };
+    }
+    if let Some(n) = &a.agent_name {
+        seq.agent.name = n.clone();
+        seq.check()
+            .map_err(|e| input(format!("--agent-name: {e:#}")))?;
     }
     let maze = Maze::load(&seq.map).map_err(input)?;
     let mut tasks = plan(&seq, &maze).map_err(input)?;

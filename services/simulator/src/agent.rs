@@ -1,4 +1,5 @@
 //! The observed agent: on an [`AgentRequest`] (service `agent`), simulate the agent's episode
+//! (our expert, the GC policy, or the zoo's waypoint and detour agents, which are neither)
 //! and stream its trace onto `feed/<task>`, at the requested rate, with END_OF_TRACE on the last
 //! observation. One trace at a time; a request that arrives while one streams waits its turn in
 //! iceoryx2's request buffer.
@@ -11,8 +12,10 @@ use gdgr_core::Maze;
 use gdgr_learn::Policy;
 use gdgr_learn::agent::{AgentSpec, observed_trace};
 use gdgr_msg::{
-    AgentKind, AgentRequest, Endpoints, Observation, RequestStatus, Sender, Server, TaskAck,
+    AgentKind, AgentRequest, Endpoints, Observation, Posterior, Receiver, RequestStatus, Sender,
+    Server, TaskAck,
 };
+use gdgr_recognize::trace::Trace;
 
 /// Longest the agent waits for the recognizer to subscribe to a new feed before streaming.
 pub const SUBSCRIBER_WAIT: Duration = Duration::from_secs(5);
@@ -20,13 +23,42 @@ pub const SUBSCRIBER_WAIT: Duration = Duration::from_secs(5);
 /// keeps beating while it streams.
 const BURST: usize = 64;
 
+/// Longest the agent waits, after the first observation, for the recognizer's first posterior
+/// before streaming the rest (see [`Streaming::posteriors`]).
+pub const HANDSHAKE: Duration = Duration::from_secs(2);
+
 struct Streaming {
     task_id: u64,
     sender: Sender<Observation>,
+    /// The task's posteriors, until the first one arrives: the recognizer attaches to a new
+    /// publisher at its first receive, and samples sent before that are lost (a burst at
+    /// `rate_hz` 0 lost whole traces), so the rest waits for its first answer.
+    posteriors: Option<Receiver<Posterior>>,
     trace: Vec<Observation>,
     next: usize,
     rate_hz: f32,
     started: Instant,
+}
+
+/// The episode of the agent `req` asks for, `kind` its validated kind (`policy` needed for the
+/// GC-policy agent).
+pub fn agent_trace(
+    kind: AgentKind,
+    req: &AgentRequest,
+    policy: Option<&Policy>,
+    maze: &Maze,
+) -> anyhow::Result<Trace> {
+    let (s, g, noise, seed, steps) = (req.start, req.goal, req.noise, req.seed, req.max_steps);
+    Ok(match kind {
+        AgentKind::Expert => {
+            observed_trace(AgentSpec::Expert { noise }, None, maze, s, g, seed, steps)?
+        }
+        AgentKind::GcPolicy => {
+            observed_trace(AgentSpec::GcPolicy, policy, maze, s, g, seed, steps)?
+        }
+        AgentKind::Waypoint => gdgr_zoo::agents::waypoint_trace(maze, s, g, noise, seed, steps)?,
+        AgentKind::Detour => gdgr_zoo::agents::detour_trace(maze, s, g, noise, seed, steps)?,
+    })
 }
 
 /// Serves `agent` requests for one maze.
@@ -112,23 +144,12 @@ impl AgentServer {
     fn start(&mut self, endpoints: &Endpoints, req: &AgentRequest) -> anyhow::Result<u64> {
         self.maze.check_free("agent start", req.start, 0.0)?;
         self.maze.check_free("agent goal", req.goal, 0.0)?;
-        let spec = match req.kind()? {
-            AgentKind::Expert => AgentSpec::Expert { noise: req.noise },
-            AgentKind::GcPolicy => AgentSpec::GcPolicy,
+        let kind = req.kind()?;
+        let policy = match kind {
+            AgentKind::GcPolicy => Some(self.gc_policy()?.clone()),
+            _ => None,
         };
-        let policy = match spec {
-            AgentSpec::GcPolicy => Some(self.gc_policy()?.clone()),
-            AgentSpec::Expert { .. } => None,
-        };
-        let trace = observed_trace(
-            spec,
-            policy.as_ref(),
-            &self.maze,
-            req.start,
-            req.goal,
-            req.seed,
-            req.max_steps,
-        )?;
+        let trace = agent_trace(kind, req, policy.as_ref(), &self.maze)?;
         let every = req.observe_every.max(1) as usize;
         let with_actions = req.with_actions == 1;
         let n = trace.states.len();
@@ -173,9 +194,11 @@ impl AgentServer {
             "agent trace streaming"
         );
         let n_steps = trace.len() as u64;
+        let posteriors = Some(endpoints.posterior_receiver(req.task_id)?);
         self.streaming = Some(Streaming {
             task_id: req.task_id,
             sender,
+            posteriors,
             trace: obs,
             next: 0,
             rate_hz: req.rate_hz,
@@ -199,6 +222,23 @@ impl AgentServer {
                 return Ok(());
             }
             s.next += 1;
+            if s.next == 1
+                && s.trace.len() > 1
+                && let Some(p) = s.posteriors.take()
+            {
+                match p.recv_timeout(HANDSHAKE) {
+                    Ok(Some(_)) => {}
+                    Ok(None) => tracing::warn!(
+                        task = s.task_id,
+                        "no posterior within {HANDSHAKE:?} of the first observation; streaming anyway"
+                    ),
+                    Err(e) => {
+                        tracing::warn!(task = s.task_id, error = %e, "posterior handshake failed; streaming anyway")
+                    }
+                }
+                s.started = Instant::now();
+                break;
+            }
         }
         if s.next >= s.trace.len() {
             tracing::info!(task = s.task_id, "agent trace done");
@@ -248,4 +288,41 @@ fn serve(prefix: &str, maze: &Maze, policy_dirs: &[PathBuf]) -> anyhow::Result<(
         server.poll(&endpoints, AGENT_POLL)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every kind of observed agent the live system can run reaches its goal from its start.
+    #[test]
+    fn every_agent_kind_reaches_its_goal() {
+        let maze = Maze::builtin("four_rooms").unwrap();
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let (policy, _) = Policy::load(&root.join("policies/four_rooms")).unwrap();
+        let (start, goal) = ([-4.0f32, 4.0], [3.0f32, -3.0]);
+        for kind in [
+            AgentKind::Expert,
+            AgentKind::GcPolicy,
+            AgentKind::Waypoint,
+            AgentKind::Detour,
+        ] {
+            let req = AgentRequest::new(1, kind, start, goal, 0.1, 5, 1000, 0.0).unwrap();
+            let t = agent_trace(kind, &req, Some(&policy), &maze).unwrap();
+            assert!(
+                t.success,
+                "{kind:?} did not reach its goal in {} steps",
+                t.len()
+            );
+            let first = t.states[0];
+            assert!(
+                (first[0] - start[0]).hypot(first[1] - start[1]) < 0.3,
+                "{kind:?} {first:?}"
+            );
+        }
+        // the GC-policy agent without a policy is a clear error, not a panic
+        let req =
+            AgentRequest::new(1, AgentKind::GcPolicy, start, goal, 0.1, 5, 1000, 0.0).unwrap();
+        assert!(agent_trace(AgentKind::GcPolicy, &req, None, &maze).is_err());
+    }
 }

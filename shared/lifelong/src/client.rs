@@ -52,6 +52,9 @@ pub struct TaskResult {
     /// Fraction of the received posteriors before the true goal stayed on top for good
     /// (1.0 if it never settled there).
     pub settled_fraction: Option<f64>,
+    /// Whether the true goal was on top after each [`PREFIX_LEVELS`] fraction of the trace (by
+    /// step: the last posterior at or before that step); empty if the task failed.
+    pub prefix_correct: Vec<bool>,
     /// Posteriors received: (step, probabilities).
     pub history: Vec<(u64, Vec<f32>)>,
     /// The observed positions, from the live feed.
@@ -144,20 +147,44 @@ fn decision_rows(reply: &AdaptationReply) -> anyhow::Result<Vec<DecisionRow>> {
         .collect()
 }
 
+/// The observed fractions of each trace at which `gdgr run` checks the posterior (the learning
+/// target's levels: recognition of a recurring agent should improve there along a sequence).
+pub const PREFIX_LEVELS: [f64; 3] = [0.3, 0.5, 0.7];
+
+fn argmax(p: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in p.iter().enumerate() {
+        if v > p[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// For each of [`PREFIX_LEVELS`]: whether the argmax of the last posterior at or before that
+/// fraction of the trace's final step is `truth` (false before any posterior).
+pub fn prefix_correct(history: &[(u64, Vec<f32>)], truth: usize) -> Vec<bool> {
+    let Some(last) = history.last().map(|(s, _)| *s) else {
+        return Vec::new();
+    };
+    PREFIX_LEVELS
+        .iter()
+        .map(|f| {
+            let cut = (f * last as f64).floor() as u64;
+            history
+                .iter()
+                .take_while(|(s, _)| *s <= cut)
+                .last()
+                .is_some_and(|(_, p)| argmax(p) == truth)
+        })
+        .collect()
+}
+
 /// Fraction of `history` before the argmax became `truth` for good; 1.0 if it never did.
 pub fn settled_fraction(history: &[(u64, Vec<f32>)], truth: usize) -> Option<f64> {
     if history.is_empty() {
         return None;
     }
-    let argmax = |p: &[f32]| {
-        let mut best = 0;
-        for (i, &v) in p.iter().enumerate() {
-            if v > p[best] {
-                best = i;
-            }
-        }
-        best
-    };
     let last_wrong = history.iter().rposition(|(_, p)| argmax(p) != truth);
     Some(match last_wrong {
         None => 0.0,
@@ -193,6 +220,7 @@ pub fn run_task(
         confidence: None,
         correct: false,
         settled_fraction: None,
+        prefix_correct: Vec::new(),
         history: Vec::new(),
         trajectory: Vec::new(),
         wall_secs: 0.0,
@@ -279,7 +307,7 @@ fn attempt_task(
         (result.ready_secs * 1e6) as u64,
         flags,
     )?
-    .with_agent(&cx.agent.name)?;
+    .with_agent(&cx.agent.name_for_task(task.index))?;
     let timeout = Duration::from_secs(30);
     let ack = request(
         rt,
@@ -296,6 +324,8 @@ fn attempt_task(
     let kind = match cx.agent.kind {
         AgentKindName::Expert => AgentKind::Expert,
         AgentKindName::GcPolicy => AgentKind::GcPolicy,
+        AgentKindName::Waypoint => AgentKind::Waypoint,
+        AgentKindName::Detour => AgentKind::Detour,
     };
     let mut areq = AgentRequest::new(
         task_id,
@@ -328,7 +358,10 @@ fn attempt_task(
             let s = o.payload().state;
             result.trajectory.push([s[0], s[1]]);
         }
-        if let Some(p) = posterior.recv_timeout(Duration::from_millis(50))? {
+        // Every queued posterior, not one per pass: the service keeps only the newest 8 and
+        // the prefix accuracies read the history by step.
+        let mut next = posterior.recv_timeout(Duration::from_millis(50))?;
+        while let Some(p) = next {
             let p = *p.payload();
             result.history.push((p.step, p.probabilities().to_vec()));
             if p.is_final() {
@@ -346,8 +379,10 @@ fn attempt_task(
                 result.confidence = probs.get(p.argmax as usize).copied();
                 result.correct = p.argmax as usize == task.true_goal;
                 result.settled_fraction = settled_fraction(&result.history, task.true_goal);
+                result.prefix_correct = prefix_correct(&result.history, task.true_goal);
                 return Ok(());
             }
+            next = posterior.try_recv()?;
         }
         anyhow::ensure!(
             Instant::now() < deadline,
@@ -378,5 +413,30 @@ mod tests {
         assert_eq!(settled_fraction(&h(&[1, 1]), 1), Some(0.0));
         assert_eq!(settled_fraction(&h(&[1, 0]), 1), Some(1.0));
         assert_eq!(settled_fraction(&[], 1), None);
+    }
+
+    #[test]
+    fn prefix_correctness_reads_the_last_posterior_before_each_level() {
+        // steps 0, 10, ..., 100 (one posterior lost: step 40); argmax 0 up to step 30, then 1
+        let h: Vec<(u64, Vec<f32>)> = (0..=10u64)
+            .filter(|t| *t != 4)
+            .map(|t| {
+                (
+                    t * 10,
+                    if t <= 3 {
+                        vec![0.6, 0.4]
+                    } else {
+                        vec![0.3, 0.7]
+                    },
+                )
+            })
+            .collect();
+        // 30% -> step 30 (goal 0), 50% -> step 50 (goal 1), 70% -> step 70 (goal 1)
+        assert_eq!(prefix_correct(&h, 1), vec![false, true, true]);
+        assert_eq!(prefix_correct(&h, 0), vec![true, false, false]);
+        assert!(prefix_correct(&[], 0).is_empty());
+        // the first posterior after the cut does not count
+        let late = vec![(40u64, vec![0.1, 0.9]), (100, vec![0.1, 0.9])];
+        assert_eq!(prefix_correct(&late, 1), vec![false, true, true]);
     }
 }

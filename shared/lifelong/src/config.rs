@@ -39,6 +39,8 @@ fn default_seed() -> u64 {
 pub enum AgentKindName {
     Expert,
     GcPolicy,
+    Waypoint,
+    Detour,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,6 +55,15 @@ pub struct AgentConfig {
     pub rate_hz: f32,
     pub observe_every: u32,
     pub with_actions: bool,
+}
+
+impl AgentConfig {
+    /// The agent's name in task `index` (0-based): `name` with `{task}` replaced by the task's
+    /// number (1-based). A name without `{task}` is one recurring agent, learned along the
+    /// sequence; with it every task observes a new agent (the control of a learning curve).
+    pub fn name_for_task(&self, index: usize) -> String {
+        self.name.replacen("{task}", &(index + 1).to_string(), 1)
+    }
 }
 
 impl Default for AgentConfig {
@@ -137,7 +148,8 @@ impl TaskSequence {
         Self::parse(DEFAULT_TASKS_TOML, "(embedded)").expect("the embedded task sequence parses")
     }
 
-    fn check(&self) -> anyhow::Result<()> {
+    /// Checks every field (what `parse` runs; again after a command-line override).
+    pub fn check(&self) -> anyhow::Result<()> {
         let a = &self.agent;
         anyhow::ensure!(
             a.noise.is_finite() && (0.0..=10.0).contains(&a.noise),
@@ -156,8 +168,11 @@ impl TaskSequence {
         );
         anyhow::ensure!(a.observe_every >= 1, "agent.observe_every must be >= 1");
         anyhow::ensure!(
-            gdgr_core::consts::is_agent_name(&a.name),
-            "agent.name {:?}: use 1 to {} letters, digits, '-', '_' or '.'",
+            gdgr_core::consts::is_agent_name(
+                &a.name_for_task((self.tasks.len() + self.random.count).saturating_sub(1))
+            ),
+            "agent.name {:?}: use 1 to {} letters, digits, '-', '_' or '.' (and at most one \
+             \"{{task}}\", the task's number)",
             a.name,
             gdgr_core::consts::MAX_AGENT_NAME
         );
@@ -204,6 +219,27 @@ mod tests {
         )
         .unwrap();
         assert_eq!(on_disk, DEFAULT_TASKS_TOML);
+    }
+
+    #[test]
+    fn agent_names_may_number_a_new_agent_per_task() {
+        let seq =
+            |name: &str| TaskSequence::parse(&format!("[agent]\nname = \"{name}\"\n"), "(test)");
+        let one = seq("robot-w").unwrap();
+        assert_eq!(one.agent.name_for_task(0), "robot-w");
+        assert_eq!(one.agent.name_for_task(7), "robot-w");
+        let each = seq("robot-w-{task}").unwrap();
+        assert_eq!(each.agent.name_for_task(0), "robot-w-1");
+        assert_eq!(each.agent.name_for_task(7), "robot-w-8");
+        for bad in ["a-{task}-{task}", "{tasks}", "a b"] {
+            let e = seq(bad).unwrap_err();
+            assert!(format!("{e:#}").contains("agent.name"), "{bad}: {e:#}");
+        }
+        // the longest substitution (the last task's number; 5 random tasks by default) must fit
+        let long = "x".repeat(gdgr_core::consts::MAX_AGENT_NAME - 1) + "{task}";
+        assert!(seq(&long).is_ok());
+        let too_long = "x".repeat(gdgr_core::consts::MAX_AGENT_NAME) + "{task}";
+        assert!(seq(&too_long).is_err());
     }
 
     #[test]

@@ -17,6 +17,9 @@ pub mod plan;
 pub mod report;
 pub mod system;
 
-pub use client::{DecisionRow, Services, TaskContext, TaskResult, run_task, settled_fraction};
+pub use client::{
+    DecisionRow, PREFIX_LEVELS, Services, TaskContext, TaskResult, prefix_correct, run_task,
+    settled_fraction,
+};
 pub use config::{DEFAULT_TASKS_FILE, DEFAULT_TASKS_TOML, TaskSequence};
 pub use plan::{PlannedTask, plan};

@@ -5,9 +5,12 @@ use std::path::Path;
 
 use anyhow::Context;
 use gdgr_core::Maze;
-use gdgr_plot::{Marker, Path2, Series, task_svg};
+use gdgr_plot::{Marker, Path2, Series, line_chart_svg, task_svg};
 
-use crate::client::TaskResult;
+use crate::client::{PREFIX_LEVELS, TaskResult};
+
+/// Tasks in the trailing mean of `accuracy_by_task.svg`.
+pub const ACCURACY_WINDOW: usize = 10;
 
 /// "2 cache, 1 zero-shot" style summary of a task's decisions.
 pub fn decision_summary(r: &TaskResult) -> String {
@@ -45,12 +48,17 @@ fn goal_label(r: &TaskResult, i: Option<usize>) -> String {
 /// The summary as a markdown table.
 pub fn markdown(results: &[TaskResult]) -> String {
     let mut s = String::from(
-        "| task | goals | decisions | recognised | true | correct | ready (s) | settled | observations | attempts |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| task | goals | decisions | recognised | true | correct | at 30/50/70% | ready (s) | settled | observations | attempts |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
+        let prefix: Vec<&str> = r
+            .prefix_correct
+            .iter()
+            .map(|c| if *c { "yes" } else { "no" })
+            .collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} |",
             r.task.name,
             r.task.goals.len(),
             decision_summary(r),
@@ -62,6 +70,11 @@ pub fn markdown(results: &[TaskResult]) -> String {
                 "yes"
             } else {
                 "no"
+            },
+            if prefix.is_empty() {
+                "-".to_string()
+            } else {
+                prefix.join("/")
             },
             r.ready_secs,
             r.settled_fraction
@@ -77,10 +90,108 @@ pub fn markdown(results: &[TaskResult]) -> String {
         "\n{correct} of {} tasks recognised correctly ({done} completed).",
         results.len()
     );
+    if let Some(t) = prefix_table(results) {
+        s += &t;
+    }
     s
 }
 
-/// Writes `summary.md`, `summary.json` and `task-<k>-<name>.svg` into `out`.
+/// Accuracy at each of [`PREFIX_LEVELS`] over the first and the second half of the completed
+/// tasks (a recurring agent learned along the sequence should score higher in the second), with
+/// a 95% Wilson interval; `None` below 4 completed tasks.
+pub fn prefix_table(results: &[TaskResult]) -> Option<String> {
+    let done: Vec<&TaskResult> = results
+        .iter()
+        .filter(|r| !r.prefix_correct.is_empty())
+        .collect();
+    if done.len() < 4 {
+        return None;
+    }
+    let (a, b) = done.split_at(done.len() / 2);
+    let mut s = String::from(
+        "\nWhether the true goal led after 30/50/70% of each trace, read from the posteriors this \
+         job received (`posterior/<task>` keeps the newest 8: at `rate_hz = 0` most are dropped \
+         and these figures mean little; 1000 Hz keeps them):\n",
+    );
+    s += &format!(
+        "\n| observed | tasks 1-{} | tasks {}-{} |\n|---|---|---|\n",
+        a.len(),
+        a.len() + 1,
+        done.len()
+    );
+    for (k, level) in PREFIX_LEVELS.iter().enumerate() {
+        let cell = |h: &[&TaskResult]| {
+            let hits = h.iter().filter(|r| r.prefix_correct[k]).count();
+            let (lo, hi) = wilson(hits, h.len());
+            format!(
+                "{:.2} [{lo:.2}, {hi:.2}] ({hits}/{})",
+                hits as f64 / h.len() as f64,
+                h.len()
+            )
+        };
+        let _ = writeln!(s, "| {:.0}% | {} | {} |", level * 100.0, cell(a), cell(b));
+    }
+    Some(s)
+}
+
+/// 95% Wilson score interval of `hits` successes in `n` trials.
+fn wilson(hits: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (n, p, z) = (n as f64, hits as f64 / n as f64, 1.96f64);
+    let c = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let h = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / (1.0 + z * z / n);
+    ((c - h).max(0.0), (c + h).min(1.0))
+}
+
+/// Accuracy by task index at each of [`PREFIX_LEVELS`], a trailing mean over `window` tasks, as
+/// `path`; nothing below 2 completed tasks.
+pub fn accuracy_by_task_svg(
+    path: &Path,
+    results: &[TaskResult],
+    window: usize,
+) -> anyhow::Result<()> {
+    let done: Vec<(usize, &TaskResult)> = results
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| !r.prefix_correct.is_empty())
+        .collect();
+    if done.len() < 2 {
+        return Ok(());
+    }
+    let curves: Vec<(String, Vec<(f64, f64)>)> = PREFIX_LEVELS
+        .iter()
+        .enumerate()
+        .map(|(k, level)| {
+            let pts = (0..done.len())
+                .map(|j| {
+                    let from = (j + 1).saturating_sub(window);
+                    let w = &done[from..=j];
+                    let hits = w.iter().filter(|(_, r)| r.prefix_correct[k]).count();
+                    ((done[j].0 + 1) as f64, hits as f64 / w.len() as f64)
+                })
+                .collect();
+            (format!("{:.0}% observed", level * 100.0), pts)
+        })
+        .collect();
+    let series: Vec<Series<'_>> = curves
+        .iter()
+        .map(|(n, p)| Series { name: n, points: p })
+        .collect();
+    line_chart_svg(
+        path,
+        &format!("accuracy by task index (trailing mean of {window} tasks)"),
+        "task",
+        "accuracy",
+        &series,
+        Some((0.0, 1.0)),
+    )
+    .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Writes `summary.md`, `summary.json`, `task-<k>-<name>.svg` and `accuracy_by_task.svg` into
+/// `out`.
 pub fn write_all(out: &Path, maze: &Maze, results: &[TaskResult]) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let md = out.join("summary.md");
@@ -91,7 +202,7 @@ pub fn write_all(out: &Path, maze: &Maze, results: &[TaskResult]) -> anyhow::Res
     for r in results {
         task_figure(out, maze, r)?;
     }
-    Ok(())
+    accuracy_by_task_svg(&out.join("accuracy_by_task.svg"), results, ACCURACY_WINDOW)
 }
 
 /// The maze with the goals, start and trajectory beside the posterior over time.
@@ -153,4 +264,24 @@ pub fn task_figure(out: &Path, maze: &Maze, r: &TaskResult) -> anyhow::Result<()
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_matches_known_values() {
+        // 10 of 20: 0.50 [0.299, 0.701]; 0 of 10: [0, 0.278]; 10 of 10: [0.722, 1]
+        let (lo, hi) = wilson(10, 20);
+        assert!(
+            (lo - 0.2993).abs() < 1e-3 && (hi - 0.7007).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = wilson(0, 10);
+        assert!(lo == 0.0 && (hi - 0.2775).abs() < 1e-3, "{hi}");
+        let (lo, hi) = wilson(10, 10);
+        assert!((lo - 0.7225).abs() < 1e-3 && hi == 1.0, "{lo}");
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+    }
 }

@@ -138,6 +138,11 @@ code_enum! {
         Expert = 1,
         /// The goal-conditioned policy, sampling stochastically.
         GcPolicy = 2,
+        /// The zoo's waypoint agent (8-connected A*, pure pursuit, its own speed profile) with
+        /// Gaussian action noise: not our controller, not our policy.
+        Waypoint = 3,
+        /// The zoo's detour agent (a wrong room first, hesitations) with Gaussian action noise.
+        Detour = 4,
     }
 }
 
