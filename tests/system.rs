@@ -297,14 +297,25 @@ fn a_task_sequence_is_recognised_live_and_a_second_run_hits_the_cache() -> Resul
         String::from_utf8_lossy(&fed.stderr)
     );
     let deadline = Instant::now() + Duration::from_secs(30);
-    while !logs(&sys.state()).contains("learned the observed agent from its trace") {
-        ensure!(
-            Instant::now() < deadline,
-            "the store owner did not learn the fed trace within 30 s:\n{}",
-            logs(&sys.state())
-        );
-        std::thread::sleep(Duration::from_millis(200));
+    // ... and its outcome is acknowledged as not kept (no adaptation record), not refused.
+    for line in [
+        "learned the observed agent from its trace",
+        "keeps no record of it (a task it did not adapt)",
+    ] {
+        while !logs(&sys.state()).contains(line) {
+            ensure!(
+                Instant::now() < deadline,
+                "not logged within 30 s of the fed trace: {line:?}\n{}",
+                logs(&sys.state())
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
     }
+    ensure!(
+        !logs(&sys.state()).contains("the store owner refused it"),
+        "a refusal in the logs:\n{}",
+        logs(&sys.state())
+    );
     sys.stop()?;
     let inspect = Command::new(release_bin("gdgr")?)
         .args(["store", "inspect", "--state"])

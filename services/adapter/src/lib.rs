@@ -434,11 +434,13 @@ pub fn handle_outcome(store: &Store, o: &TaskOutcome) -> AckStatus {
     let a = match store.adapted(o.task_id) {
         Ok(Some(a)) => a,
         Ok(None) => {
-            tracing::warn!(
+            // A task started at the recognizer (`gdgr feed`): there is no adaptation record to
+            // complete (its trace was learned on `demo`).
+            tracing::info!(
                 task = o.task_id,
-                "rejecting the outcome of a task this store never adapted"
+                "outcome of a task this store never adapted (started at the recognizer): not kept"
             );
-            return AckStatus::Rejected;
+            return AckStatus::NotKept;
         }
         Err(e) => {
             tracing::error!(task = o.task_id, error = %e, "rejecting an outcome: reading its adapted task failed");

@@ -160,6 +160,19 @@ fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() 
     );
     assert_eq!(store.observer("walker").unwrap().unwrap().demos, 2);
     assert_eq!(store.demonstration_count(), 2);
+
+    // its outcome: acknowledged as not kept (no adaptation record to complete), nothing written
+    let tasks_before = store.inspect().unwrap().last_tasks.len();
+    let o = gdgr_msg::TaskOutcome::new(
+        7,
+        &[0.9, 0.05, 0.05],
+        None,
+        Default::default(),
+        Default::default(),
+    )
+    .unwrap();
+    assert_eq!(gdgr_adapter::handle_outcome(&store, &o), AckStatus::NotKept);
+    assert_eq!(store.inspect().unwrap().last_tasks.len(), tasks_before);
 }
 
 /// A trace under the wire id of an adapted task, but with other goals, is not learned.

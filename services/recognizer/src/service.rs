@@ -155,6 +155,14 @@ impl<M: ForOwner> Outbox<M> {
                             );
                             done.push(i);
                         }
+                        Ok(AckStatus::NotKept) => {
+                            tracing::info!(
+                                task,
+                                what = M::WHAT,
+                                "the store owner keeps no record of it (a task it did not adapt)"
+                            );
+                            done.push(i);
+                        }
                         Ok(AckStatus::Rejected) | Err(_) => {
                             tracing::error!(
                                 task,

@@ -116,6 +116,9 @@ code_enum! {
         Duplicate = 2,
         /// Not stored; the store owner logs why.
         Rejected = 3,
+        /// Valid, but the store keeps no record of it: the outcome of a task the store owner
+        /// never adapted (started at the recognizer, `gdgr feed`). Not an error.
+        NotKept = 4,
     }
 }
 
