@@ -8,6 +8,7 @@
 //! (inference API for the recognizer), [`bench`].
 
 pub mod agent;
+pub mod bc;
 pub mod bench;
 pub mod config;
 pub mod dist;

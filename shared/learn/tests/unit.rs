@@ -456,3 +456,64 @@ fn n_step_returns_sum_recomputed_rewards_within_the_episode() {
         assert!((batch.next_input[i * 6] - want_x).abs() < 1e-6);
     }
 }
+
+/// Behaviour cloning fits the actor to another agent's actions: the demonstrated actions'
+/// log-likelihood under the policy rises, on rows held out of the fit too; bad input is refused.
+#[test]
+fn behaviour_cloning_raises_the_likelihood_of_the_demonstrated_actions() {
+    use gdgr_learn::bc::{BcConfig, DemoStep, behaviour_clone};
+    let maze = Maze::builtin("four_rooms").unwrap();
+    let mut t = Trainer::new(small_cfg(), maze, EnvConfig::default(), 9).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    // another agent: heads straight for the goal at 60% throttle, whatever the walls
+    let mut step = || {
+        let obs: [f32; 4] = [
+            rng.random_range(-4.0..4.0),
+            rng.random_range(-4.0..4.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        ];
+        let goal: [f32; 2] = [rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0)];
+        let (dx, dy): (f32, f32) = (goal[0] - obs[0], goal[1] - obs[1]);
+        let n = dx.hypot(dy).max(1e-3);
+        DemoStep {
+            obs,
+            goal,
+            action: [0.6 * dx / n, 0.6 * dy / n],
+        }
+    };
+    let fit: Vec<DemoStep> = (0..2000).map(|_| step()).collect();
+    let held: Vec<DemoStep> = (0..300).map(|_| step()).collect();
+    let mean_ll = |p: &Policy, rows: &[DemoStep]| {
+        rows.iter()
+            .map(|d| p.log_likelihood(&d.obs, &d.action, &[d.goal])[0] as f64)
+            .sum::<f64>()
+            / rows.len() as f64
+    };
+    let (before_fit, before_held) = (mean_ll(&t.policy(), &fit), mean_ll(&t.policy(), &held));
+    let cfg = BcConfig {
+        steps: 300,
+        batch_size: 128,
+        learning_rate: 1e-3,
+        seed: 2,
+    };
+    let curve = behaviour_clone(&mut t.sac, &fit, &cfg).unwrap();
+    let (after_fit, after_held) = (mean_ll(&t.policy(), &fit), mean_ll(&t.policy(), &held));
+    assert!(
+        curve.last().unwrap() < curve.first().unwrap(),
+        "loss {curve:?}"
+    );
+    assert!(
+        after_fit > before_fit + 1.0,
+        "fit rows: {before_fit} -> {after_fit}"
+    );
+    assert!(
+        after_held > before_held + 1.0,
+        "held-out rows: {before_held} -> {after_held}"
+    );
+
+    assert!(behaviour_clone(&mut t.sac, &[], &cfg).is_err());
+    let mut nan = fit[0];
+    nan.action[1] = f32::NAN;
+    assert!(behaviour_clone(&mut t.sac, &[nan], &cfg).is_err());
+}
