@@ -198,8 +198,9 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
             let last = *acked.last().context("nothing acknowledged")?;
             let a = call(&out, &outcome(last), Duration::from_secs(2), T)?.context("no ack")?;
             ensure!(a.status()? == AckStatus::Duplicate, "{a:?}");
+            // a task it never adapted (started at the recognizer): acknowledged, not kept
             let a = call(&out, &outcome(999_999), Duration::from_secs(2), T)?.context("no ack")?;
-            ensure!(a.status()? == AckStatus::Rejected, "{a:?}");
+            ensure!(a.status()? == AckStatus::NotKept, "{a:?}");
             send_signal(pid, libc::SIGTERM)?;
             let status = child.wait_exit(Duration::from_secs(30))?;
             ensure!(
