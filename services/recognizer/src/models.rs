@@ -161,7 +161,9 @@ impl Models {
         Ok(m)
     }
 
-    /// The model of one task: `policy_ids[i]` scores goal `i`.
+    /// The model of one task: `policy_ids[i]` scores goal `i`; any further point it is asked
+    /// about (the marginal scorer's intermediate targets, queried after the goals) is scored by
+    /// the GC policy.
     pub fn task_model(&self, policy_ids: &[u64]) -> Result<TaskModel, ModelsError> {
         let mut parts: Vec<(u64, Rc<PolicyGoalModel>, Vec<usize>)> = Vec::new();
         for (i, &id) in policy_ids.iter().enumerate() {
@@ -177,6 +179,8 @@ impl Models {
         };
         Ok(TaskModel {
             name,
+            gc_part: parts.iter().position(|p| p.0 == GC_POLICY_ID),
+            gc: self.get(GC_POLICY_ID)?,
             parts: parts.into_iter().map(|(_, m, idx)| (m, idx)).collect(),
             n_goals: policy_ids.len(),
             maze: self.maze.clone(),
@@ -185,38 +189,68 @@ impl Models {
 }
 
 /// The goal models of one task as one [`GoalModel`]: goals sharing a policy are scored in one
-/// batched forward pass (a task on the GC policy alone: one pass for all its goals).
+/// batched forward pass (a task on the GC policy alone: one pass for all its goals and the
+/// points queried after them).
 pub struct TaskModel {
     name: &'static str,
     parts: Vec<(Rc<PolicyGoalModel>, Vec<usize>)>,
+    /// Which of `parts` is the GC policy's, if any goal uses it.
+    gc_part: Option<usize>,
+    /// The GC policy: it scores every queried point after the task's goals.
+    gc: Rc<PolicyGoalModel>,
     n_goals: usize,
     maze: Maze,
 }
 
 impl TaskModel {
-    /// Forward passes per query (the number of distinct policies of the task).
+    /// Forward passes per query of the task's goals (the number of distinct policies of the
+    /// task).
     pub fn passes(&self) -> usize {
         self.parts.len()
     }
 
+    /// Calls `f` once per policy with the points it scores among `goals` (the task's goals, then
+    /// any further points) and scatters its `k` outputs per point into `out`.
     fn each<T: Copy + Default>(
         &self,
         what: &'static str,
         goals: &[[f32; 2]],
+        k: usize,
         out: &mut [T],
         f: impl Fn(&PolicyGoalModel, &[[f32; 2]], &mut [T]) -> Result<(), ModelError>,
     ) -> Result<(), ModelError> {
-        check_len(what, goals.len(), out.len())?;
-        check_len(what, self.n_goals, goals.len())?;
-        if let [(m, _)] = self.parts.as_slice() {
-            return f(m, goals, out);
+        check_len(what, goals.len() * k, out.len())?;
+        if goals.len() < self.n_goals {
+            return Err(ModelError::OutputLength {
+                what,
+                goals: self.n_goals,
+                got: goals.len(),
+            });
         }
-        for (m, idx) in &self.parts {
+        let extra = self.n_goals..goals.len();
+        // One policy for everything: one pass over all points.
+        if let [_] = self.parts.as_slice()
+            && (extra.is_empty() || self.gc_part == Some(0))
+        {
+            return f(&self.parts[0].0, goals, out);
+        }
+        let mut passes: Vec<(&PolicyGoalModel, Vec<usize>)> = self
+            .parts
+            .iter()
+            .map(|(m, idx)| (m.as_ref(), idx.clone()))
+            .collect();
+        if !extra.is_empty() {
+            match self.gc_part {
+                Some(i) => passes[i].1.extend(extra),
+                None => passes.push((self.gc.as_ref(), extra.collect())),
+            }
+        }
+        for (m, idx) in passes {
             let sub: Vec<[f32; 2]> = idx.iter().map(|&i| goals[i]).collect();
-            let mut tmp = vec![T::default(); idx.len()];
+            let mut tmp = vec![T::default(); idx.len() * k];
             f(m, &sub, &mut tmp)?;
-            for (&i, v) in idx.iter().zip(tmp) {
-                out[i] = v;
+            for (j, &i) in idx.iter().enumerate() {
+                out[i * k..(i + 1) * k].copy_from_slice(&tmp[j * k..(j + 1) * k]);
             }
         }
         Ok(())
@@ -231,7 +265,7 @@ impl GoalModel for TaskModel {
         goals: &[[f32; 2]],
         out: &mut [f32],
     ) -> Result<(), ModelError> {
-        self.each("action log-likelihood", goals, out, |m, g, o| {
+        self.each("action log-likelihood", goals, 1, out, |m, g, o| {
             m.action_log_likelihood(obs, action, g, o)
         })
     }
@@ -244,25 +278,17 @@ impl GoalModel for TaskModel {
         scales: &[f32],
         out: &mut [f32],
     ) -> Result<(), ModelError> {
-        let k = scales.len();
-        check_len("scaled action log-likelihood", goals.len() * k, out.len())?;
-        check_len("scaled action log-likelihood", self.n_goals, goals.len())?;
-        if let [(m, _)] = self.parts.as_slice() {
-            return m.action_log_likelihood_scaled(obs, action, goals, scales, out);
-        }
-        for (m, idx) in &self.parts {
-            let sub: Vec<[f32; 2]> = idx.iter().map(|&i| goals[i]).collect();
-            let mut tmp = vec![0.0; idx.len() * k];
-            m.action_log_likelihood_scaled(obs, action, &sub, scales, &mut tmp)?;
-            for (j, &i) in idx.iter().enumerate() {
-                out[i * k..(i + 1) * k].copy_from_slice(&tmp[j * k..(j + 1) * k]);
-            }
-        }
-        Ok(())
+        self.each(
+            "scaled action log-likelihood",
+            goals,
+            scales.len(),
+            out,
+            |m, g, o| m.action_log_likelihood_scaled(obs, action, g, scales, o),
+        )
     }
 
     fn value(&self, obs: [f32; 4], goals: &[[f32; 2]], out: &mut [f32]) -> Result<(), ModelError> {
-        self.each("value", goals, out, |m, g, o| m.value(obs, g, o))
+        self.each("value", goals, 1, out, |m, g, o| m.value(obs, g, o))
     }
 
     fn mean_action(
@@ -271,7 +297,7 @@ impl GoalModel for TaskModel {
         goals: &[[f32; 2]],
         out: &mut [[f32; 2]],
     ) -> Result<(), ModelError> {
-        self.each("mean action", goals, out, |m, g, o| {
+        self.each("mean action", goals, 1, out, |m, g, o| {
             m.mean_action(obs, g, o)
         })
     }
@@ -282,7 +308,7 @@ impl GoalModel for TaskModel {
         goals: &[[f32; 2]],
         out: &mut [[f32; 2]],
     ) -> Result<(), ModelError> {
-        self.each("action spread", goals, out, |m, g, o| {
+        self.each("action spread", goals, 1, out, |m, g, o| {
             m.action_spread(obs, g, o)
         })
     }

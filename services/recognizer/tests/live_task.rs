@@ -156,22 +156,23 @@ fn goals_over_several_policies_score_as_one() {
         .map(|i| if i % 2 == 1 { 7 } else { 0 })
         .collect();
     let mut posts = Vec::new();
-    for ids in [vec![0; g.len()], ids_mixed] {
+    // All on 7: the points the scorer asks about after the goals (its intermediate targets) go
+    // to the GC policy in a pass of their own.
+    for ids in [vec![0; g.len()], ids_mixed, vec![7; g.len()]] {
         let t = RecognitionTask::new(3, m.domain_hash(), &g, &ids, None, 0, 0).unwrap();
         let mut live = LiveTask::new(&t, &m).unwrap();
-        assert_eq!(live.model().passes(), if ids.contains(&7) { 2 } else { 1 });
+        let both = ids.contains(&7) && ids.contains(&0);
+        assert_eq!(live.model().passes(), if both { 2 } else { 1 });
         let mut p = None;
         for o in wire(3, &trace.observations()) {
             p = Some(live.observe(&o).unwrap());
         }
         posts.push(p.unwrap());
     }
-    assert_eq!(posts[0].argmax, posts[1].argmax);
-    for (a, b) in posts[0]
-        .probabilities()
-        .iter()
-        .zip(posts[1].probabilities())
-    {
-        assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    for other in &posts[1..] {
+        assert_eq!(posts[0].argmax, other.argmax);
+        for (a, b) in posts[0].probabilities().iter().zip(other.probabilities()) {
+            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+        }
     }
 }

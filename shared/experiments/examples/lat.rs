@@ -28,9 +28,15 @@ fn main() -> anyhow::Result<()> {
     .map(|g| gdgr_core::Goal([g[0], g[1]]))
     .collect();
     let models: Vec<&dyn GoalModel> = vec![&gc];
+    let burn_gc = BurnActor(&gc);
+    let burn_models: Vec<&dyn GoalModel> = vec![&burn_gc];
     let variants: Vec<(&str, Box<dyn Fn(&mut RecognizerConfig)>)> = vec![
         ("default", Box::new(|_c| {})),
         ("no subgoal", Box::new(|c| c.marginal.subgoal_prior = 0.0)),
+        (
+            "no action subgoal",
+            Box::new(|c| c.marginal.action_subgoals = false),
+        ),
         ("no actions", Box::new(|c| c.marginal.actions = false)),
         (
             "any route only",
@@ -39,6 +45,13 @@ fn main() -> anyhow::Result<()> {
         (
             "1 scale",
             Box::new(|c| c.marginal.action_scales = vec![1.0]),
+        ),
+        // The recognizer as it was before the host actor and the action stream's detour
+        // hypothesis (2026-12-16, fourth session): burn's forward pass, actions scored for the
+        // goals only.
+        (
+            "burn, no action subgoal",
+            Box::new(|c| c.marginal.action_subgoals = false),
         ),
     ];
     {
@@ -61,28 +74,103 @@ fn main() -> anyhow::Result<()> {
             "policy forward + 4 scales, 10 goals: p50 {:.1} p99 {:.1}",
             ts[1500], ts[2970]
         );
-        let mut ts = Vec::new();
+        // Interleaved, so that the VM's drift hits every row count alike.
+        let counts = [10usize, 18, 26];
+        let gs: Vec<Vec<[f32; 2]>> = counts
+            .iter()
+            .map(|&r| g2.iter().cycle().take(r).copied().collect())
+            .collect();
+        let mut ts = vec![Vec::new(); counts.len()];
         for i in 0..3000 {
             let obs = [0.1 * (i % 7) as f32, 1.0, 0.5, -0.5];
-            let s = std::time::Instant::now();
-            std::hint::black_box(gc.policy().forward(&[obs], &g2));
-            ts.push(s.elapsed().as_secs_f64() * 1e6);
+            for (k, g) in gs.iter().enumerate() {
+                let mut out = vec![0.0f32; g.len() * 4];
+                let s = std::time::Instant::now();
+                gc.action_log_likelihood_scaled(
+                    obs,
+                    [0.3, -0.2],
+                    g,
+                    &[1.0, 2.0, 4.0, 8.0],
+                    &mut out,
+                )?;
+                ts[k].push(s.elapsed().as_secs_f64() * 1e6);
+            }
         }
-        ts.sort_by(|a, b| a.total_cmp(b));
-        println!(
-            "actor forward alone, 10 goals: p50 {:.1} p99 {:.1}",
-            ts[1500], ts[2970]
-        );
+        for (k, t) in ts.iter_mut().enumerate() {
+            t.sort_by(|a, b| a.total_cmp(b));
+            println!(
+                "policy forward + 4 scales, {} goals: p50 {:.1} p99 {:.1}",
+                counts[k], t[1500], t[2970]
+            );
+        }
     }
+    // Each stream of the marginal scorer alone, on the same observations: a chord
+    // (`observe_position` when it scores) and an action (`observe_action`).
+    {
+        use gdgr_recognize::marginal::{MarginalConfig, MarginalState};
+        let g2: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+        for (name, sub, asub) in [
+            ("no targets", 0.0, false),
+            ("heading targets", 0.2, false),
+            ("both targets", 0.2, true),
+        ] {
+            let cfg = MarginalConfig {
+                subgoal_prior: sub,
+                action_subgoals: asub,
+                ..MarginalConfig::default()
+            };
+            let (mut tc, mut ta) = (Vec::new(), Vec::new());
+            for t in set.traces.iter().take(30) {
+                let mut st = MarginalState::new(cfg.clone(), Some(&maze), &g2);
+                for o in t.observations(true, true) {
+                    let s = std::time::Instant::now();
+                    let chord = st.observe_position([o.state[0], o.state[1]]);
+                    let e = s.elapsed().as_secs_f64() * 1e6;
+                    if chord {
+                        tc.push(e);
+                    }
+                    if let Some(a) = o.action {
+                        let s = std::time::Instant::now();
+                        if st.observe_action(&models, &g2, o.state, a, 1e-3)? {
+                            ta.push(s.elapsed().as_secs_f64() * 1e6);
+                        }
+                    }
+                }
+            }
+            let q = |v: &mut Vec<f64>, p: f64| {
+                v.sort_by(|a, b| a.total_cmp(b));
+                v[((v.len() as f64 * p) as usize).min(v.len() - 1)]
+            };
+            println!(
+                "{name:16} chord n {} p50 {:.1} p99 {:.1} | action n {} p50 {:.1} p99 {:.1}",
+                tc.len(),
+                q(&mut tc, 0.5),
+                q(&mut tc, 0.99),
+                ta.len(),
+                q(&mut ta, 0.5),
+                q(&mut ta, 0.99)
+            );
+        }
+    }
+    // `LAT_ONLY=<name>` times one variant (for a profiler).
+    let only = std::env::var("LAT_ONLY").ok();
     for (name, f) in variants {
+        if only.as_deref().is_some_and(|o| o != name) {
+            continue;
+        }
         let mut cfg = RecognizerConfig::for_observed_agents();
         f(&mut cfg);
+        let models = if name.starts_with("burn") {
+            &burn_models
+        } else {
+            &models
+        };
         let mut ts = Vec::new();
         for t in set.traces.iter().take(30) {
             let mut r = Recognizer::for_maze(&maze, &goals, cfg.clone())?;
             for o in t.observations(true, true) {
                 let s = std::time::Instant::now();
-                r.observe_with(&models, o)?;
+                r.observe_with(models, o)?;
                 ts.push(s.elapsed().as_secs_f64() * 1e6);
             }
         }
@@ -98,4 +186,65 @@ fn main() -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The GC policy through burn's forward pass (what `PolicyGoalModel` did before its host actor).
+struct BurnActor<'a>(&'a PolicyGoalModel);
+
+impl GoalModel for BurnActor<'_> {
+    fn action_log_likelihood(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.action_log_likelihood_scaled(obs, action, goals, &[1.0], out)
+    }
+    fn action_log_likelihood_scaled(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        let lik = gdgr_recognize::math::TanhActionLik::new(
+            action,
+            gdgr_learn::goal_model::BOUND_TOLERANCE,
+        );
+        let sc = gdgr_recognize::math::Scales::new(scales);
+        for (a, o) in self
+            .0
+            .policy()
+            .forward(&[obs], goals)
+            .into_iter()
+            .zip(out.chunks_mut(scales.len()))
+        {
+            lik.log_lik_scaled(a.mean, a.log_std, &sc, o);
+        }
+        Ok(())
+    }
+    fn value(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.0.value(obs, goals, out)
+    }
+    fn mean_action(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.0.mean_action(obs, goals, out)
+    }
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+    fn maze(&self) -> Option<&gdgr_core::Maze> {
+        self.0.maze()
+    }
 }

@@ -48,6 +48,7 @@ fn main() -> anyhow::Result<()> {
                     }
                     "rho" => cfg.marginal.subgoal_prior = v.parse()?,
                     "sw" => cfg.marginal.subgoal_switch = v.parse()?,
+                    "asub" => cfg.marginal.action_subgoals = v.parse()?,
                     "clear" => cfg.marginal.heading_clearance = v.parse()?,
                     "heps" => cfg.marginal.heading_eps = v.parse()?,
                     "hweight" => cfg.marginal.heading_weight = v.parse()?,

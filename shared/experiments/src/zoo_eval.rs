@@ -619,14 +619,14 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 /// The rows of one format as a markdown table (held-out styles marked).
 pub fn markdown(rows: &[Row], format: Format) -> String {
     let mut s = format!(
-        "Format: {}. `uniform` = ln n, the log-loss of the uniform prior; bold: log-loss above it, ECE above {ECE_GOAL}, or accuracy more than {GAP_GOAL} under the ceiling.\n\n| map | style | mode | obs | n | accuracy | ceiling | confidence | log-loss | uniform | ceiling log-loss | Brier | ECE | ceiling ECE |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "Format: {}. `uniform` = ln n, the log-loss of the uniform prior; bold: log-loss above it, ECE above {ECE_GOAL}, or accuracy more than {GAP_GOAL} under the ceiling. `ECE floor`: the ECE a perfectly calibrated forecaster with the same confidences shows on this many cases (sampling noise; `calibration::ece_floor`).\n\n| map | style | mode | obs | n | accuracy | ceiling | confidence | log-loss | uniform | ceiling log-loss | Brier | ECE | ECE floor | ceiling ECE |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         format.name()
     );
     for r in rows.iter().filter(|r| r.format == format) {
         let c = &r.calibration;
         let bold = |cond: bool, t: String| if cond { format!("**{t}**") } else { t };
         s.push_str(&format!(
-            "| {} | {}{} | {} | {} | {} | {} | {} | {:.3} | {} | {:.2} | {} | {:.3} | {} | {} |\n",
+            "| {} | {}{} | {} | {} | {} | {} | {} | {:.3} | {} | {:.2} | {} | {:.3} | {} | {:.3} | {} |\n",
             r.map,
             r.style,
             if r.held_out { " (held out)" } else { "" },
@@ -647,6 +647,7 @@ pub fn markdown(rows: &[Row], format: Format) -> String {
             opt(r.ceiling_calibration.as_ref().map(|c| c.log_loss), 2),
             c.brier,
             bold(c.ece > ECE_GOAL, format!("{:.3}", c.ece)),
+            c.ece_floor,
             opt(r.ceiling_calibration.as_ref().map(|c| c.ece), 3),
         ));
     }
@@ -656,12 +657,12 @@ pub fn markdown(rows: &[Row], format: Format) -> String {
 /// The rows as CSV (one line per row).
 pub fn csv(rows: &[Row]) -> String {
     let mut s = String::from(
-        "map,style,held_out,mode,format,observability,n,accuracy,log_loss,uniform_log_loss,brier,ece,ceiling_accuracy,ceiling_log_loss,ceiling_ece,ended_near_goal\n",
+        "map,style,held_out,mode,format,observability,n,accuracy,log_loss,uniform_log_loss,brier,ece,ceiling_accuracy,ceiling_log_loss,ceiling_ece,ended_near_goal,ece_floor\n",
     );
     for r in rows {
         let c = &r.calibration;
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{:.4}\n",
             r.map,
             r.style,
             r.held_out,
@@ -677,7 +678,8 @@ pub fn csv(rows: &[Row]) -> String {
             opt(r.ceiling_accuracy, 4),
             opt(r.ceiling_calibration.as_ref().map(|c| c.log_loss), 4),
             opt(r.ceiling_calibration.as_ref().map(|c| c.ece), 4),
-            r.ended_near_goal
+            r.ended_near_goal,
+            c.ece_floor
         ));
     }
     s

@@ -5,7 +5,8 @@ use gdgr_core::Maze;
 use gdgr_recognize::math::{Scales, TanhActionLik, tanh_gaussian_log_lik};
 use gdgr_recognize::model::{GoalModel, ModelError, check_len, discounted_value_to_steps};
 
-use crate::policy::{Policy, PolicyMeta};
+use crate::host_actor::HostActor;
+use crate::policy::{ActorOut, Policy, PolicyMeta};
 
 /// Actions within this distance of +-1 are scored by the mass of the bound region (a policy that
 /// saturates puts finite probability there; the density alone would be infinite or zero).
@@ -14,9 +15,11 @@ pub const BOUND_TOLERANCE: f64 = 1e-3;
 /// The action-model name of the GC policy (what observer model weights are keyed by).
 pub const GC_POLICY_MODEL: &str = "gc-policy";
 
-/// A GC policy conditioned on each candidate goal in turn.
+/// A GC policy conditioned on each candidate goal in turn. Its actor runs on the host
+/// ([`HostActor`], a snapshot of the weights taken here).
 pub struct PolicyGoalModel {
     policy: Policy,
+    host: HostActor,
     maze: Maze,
     gamma: f32,
     max_steps: f32,
@@ -27,6 +30,7 @@ impl PolicyGoalModel {
     /// [`PolicyMeta::check_matches`]).
     pub fn new(policy: Policy, meta: &PolicyMeta, maze: Maze) -> Self {
         Self {
+            host: HostActor::new(&policy.actor),
             policy,
             maze,
             gamma: meta.config.gamma,
@@ -36,6 +40,11 @@ impl PolicyGoalModel {
 
     pub fn policy(&self) -> &Policy {
         &self.policy
+    }
+
+    /// The actor's outputs for `obs` and each goal.
+    fn actor(&self, obs: [f32; 4], goals: &[[f32; 2]]) -> Vec<ActorOut> {
+        self.policy.forward_host(&self.host, &[obs], goals)
     }
 }
 
@@ -48,7 +57,7 @@ impl GoalModel for PolicyGoalModel {
         out: &mut [f32],
     ) -> Result<(), ModelError> {
         check_len("action log-likelihood", goals.len(), out.len())?;
-        for (o, a) in out.iter_mut().zip(self.policy.forward(&[obs], goals)) {
+        for (o, a) in out.iter_mut().zip(self.actor(obs, goals)) {
             *o = tanh_gaussian_log_lik(a.mean, a.log_std, action, BOUND_TOLERANCE) as f32;
         }
         Ok(())
@@ -70,12 +79,7 @@ impl GoalModel for PolicyGoalModel {
         let ns = scales.len();
         let lik = TanhActionLik::new(action, BOUND_TOLERANCE);
         let scales = Scales::new(scales);
-        for (a, o) in self
-            .policy
-            .forward(&[obs], goals)
-            .into_iter()
-            .zip(out.chunks_mut(ns))
-        {
+        for (a, o) in self.actor(obs, goals).into_iter().zip(out.chunks_mut(ns)) {
             lik.log_lik_scaled(a.mean, a.log_std, &scales, o);
         }
         Ok(())
@@ -96,8 +100,8 @@ impl GoalModel for PolicyGoalModel {
         out: &mut [[f32; 2]],
     ) -> Result<(), ModelError> {
         check_len("mean action", goals.len(), out.len())?;
-        for (o, a) in out.iter_mut().zip(self.policy.act(&[obs], goals)) {
-            *o = a;
+        for (o, a) in out.iter_mut().zip(self.actor(obs, goals)) {
+            *o = crate::dist::deterministic_action(a.mean);
         }
         Ok(())
     }
@@ -109,7 +113,7 @@ impl GoalModel for PolicyGoalModel {
         out: &mut [[f32; 2]],
     ) -> Result<(), ModelError> {
         check_len("action spread", goals.len(), out.len())?;
-        for (o, a) in out.iter_mut().zip(self.policy.forward(&[obs], goals)) {
+        for (o, a) in out.iter_mut().zip(self.actor(obs, goals)) {
             *o = [a.log_std[0].exp(), a.log_std[1].exp()];
         }
         Ok(())

@@ -18,6 +18,7 @@ pub mod eval;
 pub mod finetune;
 pub mod goal_model;
 pub mod her;
+pub mod host_actor;
 pub mod nets;
 pub mod policy;
 pub mod sac;

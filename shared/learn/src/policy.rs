@@ -19,6 +19,7 @@ use crate::config::LearnerConfig;
 use crate::dist::{deterministic_action, log_prob_of_action};
 use crate::error::{LearnError, Result, io_err};
 use crate::eval::EvalReport;
+use crate::host_actor::HostActor;
 use crate::nets::{Actor, Critic, InputScaling, N_CRITICS};
 use crate::sac::{tensor2, to_vec};
 
@@ -130,7 +131,26 @@ impl Policy {
         }
         let d = self.scaling.input_dim();
         let x = tensor2(&self.features(obs, goals), [n, d], &self.device);
-        let out = to_vec(self.actor.forward(x));
+        self.actor_outs(&to_vec(self.actor.forward(x)), n)
+    }
+
+    /// [`Policy::forward`] through `host`, a [`HostActor`] snapshot of this policy's actor (the
+    /// same numbers up to float rounding, without burn's per-operation cost).
+    pub fn forward_host(
+        &self,
+        host: &HostActor,
+        obs: &[[f32; OBS_DIM]],
+        goals: &[[f32; GOAL_DIM]],
+    ) -> Vec<ActorOut> {
+        let n = goals.len();
+        if n == 0 {
+            return Vec::new();
+        }
+        self.actor_outs(&host.forward(&self.features(obs, goals), n), n)
+    }
+
+    /// `[mean, raw log_std]` rows -> outputs with the log std clamped.
+    fn actor_outs(&self, out: &[f32], n: usize) -> Vec<ActorOut> {
         (0..n)
             .map(|i| {
                 let r = &out[i * 2 * ACT_DIM..(i + 1) * 2 * ACT_DIM];

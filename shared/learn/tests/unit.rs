@@ -517,3 +517,44 @@ fn behaviour_cloning_raises_the_likelihood_of_the_demonstrated_actions() {
     nan.action[1] = f32::NAN;
     assert!(behaviour_clone(&mut t.sac, &[nan], &cfg).is_err());
 }
+
+#[test]
+fn the_host_actor_computes_what_the_burn_actor_does() {
+    // The shipped policy and a fresh random one: every output within float rounding.
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let (shipped, _) = Policy::load(root.join("policies/four_rooms")).unwrap();
+    let cfg = LearnerConfig::default();
+    let fresh = Policy::init(&cfg, shipped.scaling.clone(), 3);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for policy in [&shipped, &fresh] {
+        let host = gdgr_learn::host_actor::HostActor::new(&policy.actor);
+        assert_eq!(host.input_dim(), policy.scaling.input_dim());
+        for rows in [1usize, 10, 26, 33] {
+            let obs = [
+                rng.random_range(-4.0..4.0),
+                rng.random_range(-4.0..4.0),
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+            ];
+            let goals: Vec<[f32; 2]> = (0..rows)
+                .map(|_| [rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0)])
+                .collect();
+            let a = policy.forward(&[obs], &goals);
+            let b = policy.forward_host(&host, &[obs], &goals);
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(&b) {
+                for (u, v) in x
+                    .mean
+                    .iter()
+                    .chain(&x.log_std)
+                    .zip(y.mean.iter().chain(&y.log_std))
+                {
+                    assert!(
+                        (u - v).abs() <= 1e-4 * (1.0 + u.abs()),
+                        "{u} vs {v} ({rows} rows)"
+                    );
+                }
+            }
+        }
+    }
+}

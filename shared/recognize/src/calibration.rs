@@ -197,6 +197,43 @@ pub fn ece(cases: &[Forecast], bins: usize) -> f64 {
         .sum()
 }
 
+/// Draws of [`ece_floor`] in [`calibration`].
+pub const ECE_FLOOR_DRAWS: usize = 400;
+
+/// The sampling floor of [`ece`] on these cases: its mean over `draws` simulated sets in which
+/// each case's top goal is right with exactly the probability the forecast gives it (a perfectly
+/// calibrated forecaster with the same confidences), from a fixed `seed`. With few cases even
+/// perfect calibration shows an ECE well above 0 (about 0.1 for 60 cases spread over the
+/// bins): an ECE near this floor is as calibrated as that many cases can show. NaN for no case.
+/// Assumes valid forecasts.
+///
+/// # Panics
+/// If `bins == 0`.
+pub fn ece_floor(cases: &[Forecast], bins: usize, draws: usize, seed: u64) -> f64 {
+    use rand::{Rng, SeedableRng};
+    assert!(bins > 0, "the ECE needs at least one bin");
+    let tops: Vec<(usize, f64)> = cases
+        .iter()
+        .filter_map(|f| top_goal(&f.posterior).map(|t| f.posterior[t]))
+        .map(|c| (bin_of(c, bins), c))
+        .collect();
+    if tops.is_empty() || draws == 0 {
+        return f64::NAN;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut gap = vec![0.0f64; bins];
+    let mut total = 0.0;
+    for _ in 0..draws {
+        gap.iter_mut().for_each(|g| *g = 0.0);
+        for &(b, c) in &tops {
+            let right = rng.random::<f64>() < c;
+            gap[b] += f64::from(u8::from(right)) - c;
+        }
+        total += gap.iter().map(|g| g.abs()).sum::<f64>() / tops.len() as f64;
+    }
+    total / draws as f64
+}
+
 /// Calibration of a set of recognition cases. Means over the cases; NaN when `n == 0`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Calibration {
@@ -208,6 +245,9 @@ pub struct Calibration {
     pub brier: f64,
     /// [`ece`] over [`ECE_BINS`] bins.
     pub ece: f64,
+    /// [`ece_floor`] of the same cases ([`ECE_FLOOR_DRAWS`] draws, seed 0): what a perfectly
+    /// calibrated forecaster with these confidences would show.
+    pub ece_floor: f64,
     /// Mean of `ln(number of goals)`: the log-loss of the uniform posterior on the same cases.
     pub uniform_log_loss: f64,
 }
@@ -231,6 +271,7 @@ pub fn calibration(cases: &[Forecast]) -> Result<Calibration, CalibrationError> 
         log_loss: mean(&log_loss),
         brier: mean(&brier),
         ece: ece(cases, ECE_BINS),
+        ece_floor: ece_floor(cases, ECE_BINS, ECE_FLOOR_DRAWS, 0),
         uniform_log_loss: mean(&|f| (f.posterior.len() as f64).ln()),
     })
 }
@@ -318,6 +359,28 @@ mod tests {
         // One bin: conf mean (0.9+0.8+0.65+0.5+1+0.4)/6 = 4.25/6, acc 3/6: |0.5 - 0.708333|
         assert!(close(ece(&six(), 1), 4.25 / 6.0 - 0.5));
         assert!(ece(&[], ECE_BINS).is_nan());
+    }
+
+    #[test]
+    fn ece_floor_is_the_ece_of_a_calibrated_forecaster_and_shrinks_with_more_cases() {
+        // Sure forecasts (top probability 1 and right): no sampling noise at all.
+        let sure: Vec<Forecast> = (0..50).map(|_| fc(&[1.0, 0.0], 0)).collect();
+        assert_eq!(ece_floor(&sure, ECE_BINS, 100, 1), 0.0);
+        // Confidence 0.7 throughout: one bin, |Binomial(n, 0.7) / n - 0.7|, whose mean is
+        // about sqrt(2 / pi) * sqrt(0.21 / n): 0.047 for n = 60, 0.0094 for n = 1500.
+        let at = |n: usize| -> Vec<Forecast> { (0..n).map(|_| fc(&[0.7, 0.3], 0)).collect() };
+        let (f60, f1500) = (
+            ece_floor(&at(60), ECE_BINS, 2000, 2),
+            ece_floor(&at(1500), ECE_BINS, 2000, 2),
+        );
+        assert!((f60 - 0.047).abs() < 0.006, "{f60}");
+        assert!((f1500 - 0.0094).abs() < 0.0015, "{f1500}");
+        // Seeded: the same answer twice.
+        assert_eq!(
+            ece_floor(&at(60), ECE_BINS, 50, 3),
+            ece_floor(&at(60), ECE_BINS, 50, 3)
+        );
+        assert!(ece_floor(&[], ECE_BINS, 10, 0).is_nan());
     }
 
     #[test]

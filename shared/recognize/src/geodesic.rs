@@ -218,10 +218,10 @@ impl Geodesic {
     /// [`Geodesic::distances`], and with `dirs` the unit direction of the first leg of each
     /// shortest path (toward the goal or the first corner on the way; `[0, 0]` at the goal or
     /// where unreachable): the direction an optimal agent at `p` heads in. Same cost.
-    pub fn distances_and_directions(
+    pub fn distances_and_directions<F: std::borrow::Borrow<GoalField>>(
         &self,
         p: [f32; 2],
-        fields: &[GoalField],
+        fields: &[F],
         out: &mut [f32],
         mut dirs: Option<&mut [[f32; 2]]>,
     ) {
@@ -229,6 +229,7 @@ impl Geodesic {
         // Nodes seen from q, found lazily: only when some goal is not in direct sight.
         let mut seen: Option<Vec<(usize, f32)>> = None;
         for (k, (f, o)) in fields.iter().zip(out.iter_mut()).enumerate() {
+            let f: &GoalField = f.borrow();
             let g = f.free_goal;
             let direct = if self.visible(q, g) {
                 dist(q, g)

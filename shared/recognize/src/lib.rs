@@ -29,7 +29,7 @@ pub mod trace;
 
 pub use calibration::{
     Calibration, CalibrationError, ECE_BINS, Forecast, LOG_LOSS_FLOOR, ReliabilityBin, brier,
-    calibration, ece, log_loss, reliability,
+    calibration, ece, ece_floor, log_loss, reliability,
 };
 pub use csvio::{read_observations_csv, write_observations_csv};
 pub use error::{RecognizeError, Result};

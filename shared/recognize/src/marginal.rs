@@ -27,7 +27,11 @@
 //!   [`MarginalConfig::none_prior`]: `A(O | g) = sum_{m,s} P(m, s) prod_t p_{m,s}(a_t | x_t, g) +
 //!   P(none) prod_t u(a_t)`. When the models do not explain the agent, `none` dominates and the
 //!   action stream stops discriminating; when one does (our own policy), it is the sharpest
-//!   evidence there is.
+//!   evidence there is. With [`MarginalConfig::action_subgoals`] each (model, scale) hypothesis
+//!   also allows the detour of the heading stream: the agent first steers the way the model would
+//!   to an intermediate target, then to its goal (a hidden Markov chain over "still on the way to
+//!   target i" and "on the way to g"), so that another agent's route choice, which a model of
+//!   ours would only take toward some other goal, is not counted as evidence for that goal.
 //! - **End** `E` (at the end of a trace): the episode of a goal-reaching agent ends on arrival.
 //!   The state after the last logged action is predicted from it (Gymnasium loggers omit it), and
 //!   its distance to each goal scored under "arrived at g" (uniform within
@@ -65,6 +69,12 @@ pub struct MarginalConfig {
     /// Per heading observation, the probability that an agent heading for an intermediate
     /// target turns to its goal (mean detour: 1 / this chords).
     pub subgoal_switch: f64,
+    /// Apply the intermediate-target hypothesis to the action stream too: each action model is
+    /// also asked how it would steer toward every intermediate target, and an agent whose
+    /// actions first follow the way to somewhere else (another door, another route) and then to
+    /// its goal is explained as such, instead of as evidence for whichever goal that way leads
+    /// to. Same prior and switch probability per scored action as the heading stream.
+    pub action_subgoals: bool,
     /// Weight of the uniform direction in each heading observation.
     pub heading_eps: f64,
     /// Prior log-weights of the heading hypotheses, one per (route, kappa) in that order
@@ -148,6 +158,15 @@ pub const DEFAULT_ACTION_SPACING: f32 = 0.25;
 pub const DEFAULT_SUBGOAL_PRIOR: f64 = 0.2;
 /// Default [`MarginalConfig::subgoal_switch`].
 pub const DEFAULT_SUBGOAL_SWITCH: f64 = 0.1;
+/// Default [`MarginalConfig::action_subgoals`]. Measured on the tuning sets (`examples/zoo
+/// --summary`, mean over every level, state + action; off -> on): the earlier checkpoint of our
+/// own run as the observed agent, random tasks log-loss 0.509 -> 0.449, accuracy 0.842 -> 0.850,
+/// ECE 0.070 -> 0.065; on the gr_libs tasks 0.447 -> 0.276, 0.853 -> 0.880, 0.068 -> 0.050;
+/// pd-expert and waypoint within 0.01; the shipped policy's own traces 0.081 -> 0.090, accuracy
+/// 0.970 both, ECE 0.023 -> 0.028. Cost: the action models are asked about the 16 targets of
+/// four_rooms besides the goals (10 goals: 26 rows of the GC policy's forward pass instead of 10,
+/// p50 35 -> 53 us). See MEASUREMENTS.md.
+pub const DEFAULT_ACTION_SUBGOALS: bool = true;
 /// Default [`MarginalConfig::action_weight`]. Measured on the same tuning sets (spacing 0.25):
 /// 0.6 / 0.4 / 0.25 cut the earlier checkpoint's log-loss 0.509 -> 0.429 / 0.418 / 0.430 but
 /// made the posterior on our own policy's traces underconfident (ECE 0.023 -> 0.046 / 0.062 /
@@ -165,6 +184,7 @@ impl Default for MarginalConfig {
             heading_clearance: DEFAULT_HEADING_CLEARANCE,
             subgoal_prior: DEFAULT_SUBGOAL_PRIOR,
             subgoal_switch: DEFAULT_SUBGOAL_SWITCH,
+            action_subgoals: DEFAULT_ACTION_SUBGOALS,
             heading_eps: 0.05,
             heading_weight: 1.0,
             heading_prior: None,
@@ -339,6 +359,19 @@ pub fn generic_action_log_density(a: [f32; 2], tol: f64) -> f64 {
         .sum()
 }
 
+/// The intermediate targets of the detour hypothesis ([`MarginalConfig::subgoal_prior`]) in
+/// `maze`: the centres of the free cells of every other row and column (a quarter of them: a
+/// detour needs a direction, not an exact cell; the cost of each chord grows with their number).
+/// With [`MarginalConfig::action_subgoals`] the action models are asked about them after the
+/// goals, so a model built for a fixed goal list (the observer model) is built for these too.
+pub fn intermediate_targets(maze: &gdgr_core::Maze) -> Vec<[f32; 2]> {
+    maze.free_cells()
+        .iter()
+        .filter(|c| c.x % 2 == 1 && c.y % 2 == 1)
+        .map(|c| maze.cell_center(*c))
+        .collect()
+}
+
 /// The hypotheses of the action stream for `n_models` models.
 #[derive(Debug, Clone)]
 struct ActionBank {
@@ -349,6 +382,28 @@ struct ActionBank {
     /// Accumulated ln u(actions) (the "none" hypothesis).
     none: f64,
     scales: usize,
+    /// ln alpha of "still heading for intermediate target i" ([`MarginalConfig::action_subgoals`]),
+    /// `[h * targets + i]` per hypothesis `h = m * scales + s`; empty when off.
+    sub: Vec<f64>,
+    /// ln sum_i alpha of the targets, per hypothesis (kept with `sub`).
+    sub_total: Vec<f64>,
+    /// Per model: whether it answers for the intermediate targets (a model built for a fixed
+    /// goal list refuses them with [`ModelError::UnknownGoal`]: its detour hypothesis is then
+    /// scored with the generic action density).
+    targets_ok: Vec<bool>,
+}
+
+impl ActionBank {
+    /// ln p(actions | g) under hypothesis `h`, whether the agent is on its way to `g` or still
+    /// on a detour (the goal comes later, whichever it is).
+    fn loglik(&self, h: usize, g: usize, n: usize) -> f64 {
+        let direct = self.loglik[h * n + g];
+        if self.sub_total.is_empty() {
+            direct
+        } else {
+            ln_add_exp(direct, self.sub_total[h])
+        }
+    }
 }
 
 /// The online state of the marginal scorer for one task.
@@ -363,10 +418,15 @@ pub struct MarginalState {
     free_area: f64,
     /// Grid distance fields per goal, for [`Route::Grid4`].
     grids: Arc<Vec<Grid4Field>>,
-    /// Intermediate targets ([`MarginalConfig::subgoal_prior`] > 0): their geodesic fields and
-    /// grid fields.
-    target_fields: Arc<Vec<GoalField>>,
+    /// The geodesic fields of the goals then of the intermediate targets
+    /// ([`MarginalConfig::subgoal_prior`] > 0), for [`Route::AnyAngle`]: one distance query
+    /// finds the corners in sight once for all of them.
+    route_fields: Arc<Vec<GoalField>>,
+    /// The intermediate targets' grid fields.
     target_grids: Arc<Vec<Grid4Field>>,
+    /// The intermediate targets' positions, after the goals in the action models' goal list
+    /// when [`MarginalConfig::action_subgoals`] is on.
+    targets: Arc<Vec<[f32; 2]>>,
     /// ln alpha of "still heading for target i", `[(r * kappas + k) * m + i]`.
     sub: Vec<f64>,
     /// ln sum_i alpha of the targets, per hypothesis (kept with `sub`).
@@ -404,20 +464,16 @@ impl MarginalState {
             }
             _ => Vec::new(),
         };
-        // Intermediate targets: the free cells of every other row and column (a quarter of
-        // them: a detour needs a direction, not an exact cell; the cost of each chord grows with
-        // their number).
         let targets: Vec<[f32; 2]> = match maze {
-            Some(m) if cfg.subgoal_prior > 0.0 => m
-                .free_cells()
-                .iter()
-                .filter(|c| c.x % 2 == 1 && c.y % 2 == 1)
-                .map(|c| m.cell_center(*c))
-                .collect(),
+            Some(m) if cfg.subgoal_prior > 0.0 => intermediate_targets(m),
             _ => Vec::new(),
         };
-        let target_fields: Vec<GoalField> = match (&geo, cfg.routes.contains(&Route::AnyAngle)) {
-            (Some(g), true) => targets.iter().map(|t| g.goal_field(*t)).collect(),
+        let route_fields: Vec<GoalField> = match (&geo, cfg.routes.contains(&Route::AnyAngle)) {
+            (Some(g), true) => fields
+                .iter()
+                .cloned()
+                .chain(targets.iter().map(|t| g.goal_field(*t)))
+                .collect(),
             _ => Vec::new(),
         };
         let target_grids: Vec<Grid4Field> = match maze {
@@ -451,8 +507,9 @@ impl MarginalState {
         Self {
             heading: vec![direct0; nhyp * n],
             grids: Arc::new(grids),
-            target_fields: Arc::new(target_fields),
+            route_fields: Arc::new(route_fields),
             target_grids: Arc::new(target_grids),
+            targets: Arc::new(targets),
             sub,
             sub_total,
             vm: Arc::new(vm),
@@ -495,12 +552,8 @@ impl MarginalState {
                 .iter()
                 .map(|r| match r {
                     Route::AnyAngle => {
-                        let mut d = vec![0.0f32; self.n + self.target_fields.len()];
-                        let (dg, dt) = d.split_at_mut(self.n);
-                        geo.distances(p, &self.fields, dg);
-                        if !self.target_fields.is_empty() {
-                            geo.distances(p, &self.target_fields, dt);
-                        }
+                        let mut d = vec![0.0f32; self.route_fields.len()];
+                        geo.distances(p, &self.route_fields, &mut d);
                         d
                     }
                     Route::Grid4 => self
@@ -605,6 +658,12 @@ impl MarginalState {
         let n = self.n;
         let scales = self.cfg.action_scales.clone();
         let ns = scales.len();
+        // The intermediate targets follow the goals in the goal list the models are asked about.
+        let mt = if self.cfg.action_subgoals {
+            self.targets.len()
+        } else {
+            0
+        };
         if self.actions.is_none() {
             let w = match &self.cfg.model_weights {
                 Some(w) if w.len() == models.len() => w.clone(),
@@ -621,61 +680,112 @@ impl MarginalState {
                     );
                 }
             }
+            let nh = models.len() * ns;
+            let (direct0, sub, sub_total) = if mt > 0 {
+                (
+                    (1.0 - self.cfg.subgoal_prior).ln(),
+                    vec![(self.cfg.subgoal_prior / mt as f64).ln(); nh * mt],
+                    vec![self.cfg.subgoal_prior.ln(); nh],
+                )
+            } else {
+                (0.0, Vec::new(), Vec::new())
+            };
             self.actions = Some(ActionBank {
                 log_prior,
-                loglik: vec![0.0; models.len() * ns * n],
+                loglik: vec![direct0; nh * n],
                 none: 0.0,
                 scales: ns,
+                sub,
+                sub_total,
+                targets_ok: vec![mt > 0; models.len()],
             });
             self.action_names = models.iter().map(|m| m.name().to_string()).collect();
         }
-        // Compute every term first: on an error nothing changes.
-        let mut terms = vec![0.0f64; models.len() * ns * n];
-        let mut buf = vec![0.0f32; n * ns];
+        let nq = n + mt;
+        let queried: std::borrow::Cow<'_, [[f32; 2]]> = if mt > 0 {
+            std::borrow::Cow::Owned(goals.iter().chain(self.targets.iter()).copied().collect())
+        } else {
+            std::borrow::Cow::Borrowed(goals)
+        };
+        // Compute every term first: on an error nothing changes. `terms[(m * ns + k) * nq + q]`
+        // for the goals then the targets.
+        let mut terms = vec![0.0f64; models.len() * ns * nq];
+        let mut buf = vec![0.0f32; nq * ns];
         let u = generic_action_log_density(a, tol);
         let amix = LogMix::new(self.cfg.action_eps);
+        let check = |m: &dyn GoalModel, q: usize, l: f64| {
+            if l.is_nan() || l == f64::INFINITY {
+                Err(ModelError::Other(format!(
+                    "action log-likelihood of model {} for goal {q} is {l}",
+                    m.name()
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        let mut targets_ok = self
+            .actions
+            .as_ref()
+            .map(|b| b.targets_ok.clone())
+            .unwrap_or_default();
+        if targets_ok.len() != models.len() {
+            return Err(ModelError::Other(format!(
+                "{} action models given, the task started with {}",
+                models.len(),
+                targets_ok.len()
+            )));
+        }
         for (mi, m) in models.iter().enumerate() {
-            match m.action_log_likelihood_scaled(s, a, goals, &scales, &mut buf) {
+            // Ask about the goals and the targets, or the goals only.
+            let mut nm = if targets_ok[mi] { nq } else { n };
+            let mut res =
+                m.action_log_likelihood_scaled(s, a, &queried[..nm], &scales, &mut buf[..nm * ns]);
+            if nm > n && matches!(res, Err(ModelError::UnknownGoal { .. })) {
+                targets_ok[mi] = false;
+                nm = n;
+                res = m.action_log_likelihood_scaled(s, a, goals, &scales, &mut buf[..n * ns]);
+            }
+            // The targets a model does not answer for are scored as "none of the models".
+            for k in 0..ns {
+                terms[(mi * ns + k) * nq + nm..(mi * ns + k + 1) * nq].fill(u);
+            }
+            match res {
                 Ok(()) => {
-                    for g in 0..n {
+                    for q in 0..nm {
                         for k in 0..ns {
-                            let l = buf[g * ns + k] as f64;
-                            if l.is_nan() || l == f64::INFINITY {
-                                return Err(ModelError::Other(format!(
-                                    "action log-likelihood of model {} for goal {g} is {l}",
-                                    m.name()
-                                )));
-                            }
-                            terms[(mi * ns + k) * n + g] = amix.mix(l, u);
+                            let l = buf[q * ns + k] as f64;
+                            check(*m, q, l)?;
+                            terms[(mi * ns + k) * nq + q] = amix.mix(l, u);
                         }
                     }
                 }
                 Err(ModelError::Unsupported(_)) => {
-                    let mut one = vec![0.0f32; n];
-                    match m.action_log_likelihood(s, a, goals, &mut one) {
+                    let mut one = vec![0.0f32; nm];
+                    let mut r = m.action_log_likelihood(s, a, &queried[..nm], &mut one);
+                    if nm > n && matches!(r, Err(ModelError::UnknownGoal { .. })) {
+                        targets_ok[mi] = false;
+                        nm = n;
+                        for k in 0..ns {
+                            terms[(mi * ns + k) * nq + n..(mi * ns + k + 1) * nq].fill(u);
+                        }
+                        one.truncate(n);
+                        r = m.action_log_likelihood(s, a, goals, &mut one);
+                    }
+                    match r {
                         Ok(()) => {}
                         // A model without actions explains every goal alike (as "none").
                         Err(ModelError::Unsupported(_)) => {
-                            for k in 0..ns {
-                                for g in 0..n {
-                                    terms[(mi * ns + k) * n + g] = u;
-                                }
-                            }
+                            terms[mi * ns * nq..(mi + 1) * ns * nq].fill(u);
                             continue;
                         }
                         Err(e) => return Err(e),
                     }
-                    for g in 0..n {
-                        let l = one[g] as f64;
-                        if l.is_nan() || l == f64::INFINITY {
-                            return Err(ModelError::Other(format!(
-                                "action log-likelihood of model {} for goal {g} is {l}",
-                                m.name()
-                            )));
-                        }
+                    for q in 0..nm {
+                        let l = one[q] as f64;
+                        check(*m, q, l)?;
                         // Scale 1 for every slot: the hypothesis bank keeps its shape.
                         for k in 0..ns {
-                            terms[(mi * ns + k) * n + g] = amix.mix(l, u);
+                            terms[(mi * ns + k) * nq + q] = amix.mix(l, u);
                         }
                     }
                 }
@@ -683,17 +793,36 @@ impl MarginalState {
             }
         }
         let bank = self.actions.as_mut().expect("initialised above");
-        if bank.loglik.len() != terms.len() {
-            return Err(ModelError::Other(format!(
-                "{} action models given, the task started with {}",
-                models.len(),
-                bank.loglik.len() / (bank.scales * n)
-            )));
+        let (ln_sw, ln_stay) = (
+            self.cfg.subgoal_switch.ln(),
+            (1.0 - self.cfg.subgoal_switch).max(1e-300).ln(),
+        );
+        for h in 0..models.len() * ns {
+            let t = &terms[h * nq..(h + 1) * nq];
+            // Agents still on their way to an intermediate target may turn to their goal now.
+            let switch_in = if mt > 0 {
+                ln_sw + bank.sub_total[h]
+            } else {
+                f64::NEG_INFINITY
+            };
+            for g in 0..n {
+                let cur = bank.loglik[h * n + g];
+                let stay = if mt > 0 {
+                    ln_add_exp(cur, switch_in)
+                } else {
+                    cur
+                };
+                bank.loglik[h * n + g] = stay + t[g];
+            }
+            if mt > 0 {
+                let sub = &mut bank.sub[h * mt..(h + 1) * mt];
+                sub.iter_mut()
+                    .zip(&t[n..])
+                    .for_each(|(v, e)| *v += ln_stay + e);
+                bank.sub_total[h] = log_sum_exp(sub);
+            }
         }
-        bank.loglik
-            .iter_mut()
-            .zip(&terms)
-            .for_each(|(l, t)| *l += t);
+        bank.targets_ok = targets_ok;
         self.last_action_at = Some([s[0], s[1]]);
         bank.none += u;
         self.scored_actions += 1;
@@ -732,7 +861,7 @@ impl MarginalState {
             if let Some(b) = &self.actions {
                 tmp.clear();
                 let h = b.log_prior.len();
-                tmp.extend((0..h).map(|i| b.log_prior[i] + b.loglik[i * n + g] - b.none));
+                tmp.extend((0..h).map(|i| b.log_prior[i] + b.loglik(i, g, n) - b.none));
                 tmp.push(self.cfg.none_prior.ln());
                 *o += self.cfg.action_weight * log_sum_exp(&tmp);
             }
@@ -781,7 +910,7 @@ impl MarginalState {
             for k in 0..b.scales {
                 let i = m * b.scales + k;
                 for g in 0..n {
-                    t.push(log_prior_goals[g] + b.log_prior[i] + b.loglik[i * n + g] - b.none);
+                    t.push(log_prior_goals[g] + b.log_prior[i] + b.loglik(i, g, n) - b.none);
                 }
             }
             logs.push(log_sum_exp(&t));

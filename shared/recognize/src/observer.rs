@@ -346,22 +346,18 @@ impl ObserverModel {
     }
 
     fn means(&self, obs: [f32; 4], goals: &[[f32; 2]]) -> Result<Vec<[f32; 2]>, ModelError> {
-        let fields: std::borrow::Cow<'_, [GoalField]> = if goals == self.goals.as_slice() {
-            std::borrow::Cow::Borrowed(&self.fields)
-        } else {
-            std::borrow::Cow::Owned(
-                goals
+        // The fields of the goals asked about, in their order (any subset of the goals the model
+        // was built for), by reference.
+        let fields: Vec<&GoalField> = goals
+            .iter()
+            .map(|g| {
+                self.goals
                     .iter()
-                    .map(|g| {
-                        self.goals
-                            .iter()
-                            .position(|h| h == g)
-                            .map(|k| self.fields[k].clone())
-                            .ok_or(ModelError::UnknownGoal { goal: *g })
-                    })
-                    .collect::<Result<_, _>>()?,
-            )
-        };
+                    .position(|h| h == g)
+                    .map(|k| &self.fields[k])
+                    .ok_or(ModelError::UnknownGoal { goal: *g })
+            })
+            .collect::<Result<_, _>>()?;
         let n = goals.len();
         let mut d = vec![0.0f32; n];
         let mut dir = vec![[0.0f32; 2]; n];
@@ -559,10 +555,20 @@ impl ObserverState {
         primary: &'m dyn GoalModel,
         observer: &'m mut Option<ObserverModel>,
     ) -> (Vec<&'m dyn GoalModel>, Option<Vec<f64>>) {
-        *observer = self
-            .stats
-            .fit()
-            .map(|fit| ObserverModel::new(maze, goals, fit, OBSERVER_MODEL));
+        // Built for the intermediate targets too, after the goals: the marginal scorer asks
+        // how the agent would steer toward them (its detour hypothesis).
+        *observer = self.stats.fit().map(|fit| {
+            let all: Vec<Goal> = goals
+                .iter()
+                .copied()
+                .chain(
+                    crate::marginal::intermediate_targets(maze)
+                        .into_iter()
+                        .map(Goal),
+                )
+                .collect();
+            ObserverModel::new(maze, &all, fit, OBSERVER_MODEL)
+        });
         let mut models: Vec<&dyn GoalModel> = vec![primary];
         if let Some(o) = observer.as_ref() {
             models.push(o);

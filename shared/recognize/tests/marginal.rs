@@ -129,3 +129,108 @@ fn duplicate_goals_are_refused_by_index() {
     assert!(e.contains("goal 2") || e.contains("2"), "{e}");
     assert!(e.contains("same point as goal 0"), "{e}");
 }
+
+/// Steers straight at whatever point it is asked about (walls ignored: the test stays in one
+/// room), full push, spread 0.1 per component times the scale.
+struct Pursuit(Maze);
+
+impl Pursuit {
+    fn mean(obs: [f32; 4], g: [f32; 2]) -> [f32; 2] {
+        let (dx, dy) = (g[0] - obs[0], g[1] - obs[1]);
+        let len = (dx * dx + dy * dy).sqrt().max(1e-6);
+        [dx / len, dy / len]
+    }
+}
+
+impl gdgr_recognize::GoalModel for Pursuit {
+    fn action_log_likelihood(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.action_log_likelihood_scaled(obs, action, goals, &[1.0], out)
+    }
+    fn action_log_likelihood_scaled(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        for (i, g) in goals.iter().enumerate() {
+            for (k, s) in scales.iter().enumerate() {
+                out[i * scales.len() + k] = gdgr_recognize::math::clipped_gaussian_log_lik2(
+                    Self::mean(obs, *g),
+                    0.1 * s,
+                    action,
+                    gdgr_recognize::math::DEFAULT_CLIP_BOUND_TOL,
+                ) as f32;
+            }
+        }
+        Ok(())
+    }
+    fn value(
+        &self,
+        _: [f32; 4],
+        _: &[[f32; 2]],
+        _: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        Err(gdgr_recognize::model::ModelError::Unsupported("values"))
+    }
+    fn mean_action(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        for (o, g) in out.iter_mut().zip(goals) {
+            *o = Self::mean(obs, *g);
+        }
+        Ok(())
+    }
+    fn maze(&self) -> Option<&Maze> {
+        Some(&self.0)
+    }
+}
+
+#[test]
+fn actions_that_first_follow_the_way_to_somewhere_else_do_not_condemn_the_true_goal() {
+    let m = four_rooms();
+    // In the top-left room: from (1,1) the agent first steers for (3,3) (an intermediate point),
+    // then turns down-left for its goal A at (1,4). On the first leg every action is exactly what
+    // the model would do for B at (4,4), which lies straight on beyond (3,3).
+    let p = |x, y| m.cell_center(gdgr_core::Cell::new(x, y));
+    let (start, via, a) = (p(1, 1), p(3, 3), p(1, 4));
+    let g = goals(&m, &[(1, 4), (4, 4), (4, 1)]);
+    let turn = [
+        via[0] + (a[0] - via[0]) * 0.4,
+        via[1] + (a[1] - via[1]) * 0.4,
+    ];
+    let mut obs = drive(&[start, via, turn], 1.5);
+    for o in obs.iter_mut() {
+        let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt();
+        o.action = Some([o.state[2] / n, o.state[3] / n]);
+    }
+    let model = Pursuit(m.clone());
+    let posterior = |on: bool| {
+        let mut cfg = RecognizerConfig::for_observed_agents();
+        cfg.marginal.action_subgoals = on;
+        let mut r = Recognizer::for_maze(&m, &g, cfg).unwrap();
+        for o in &obs {
+            r.observe_with(&[&model], *o).unwrap();
+        }
+        r.posterior().to_vec()
+    };
+    let (with, without) = (posterior(true), posterior(false));
+    eprintln!("with {with:?} without {without:?}");
+    // Without the hypothesis the first leg's actions count as evidence for B alone.
+    assert!(without[0] < 0.5, "{without:?}");
+    assert!(
+        with[0] > 0.5,
+        "after the turn A leads: {with:?} (without: {without:?})"
+    );
+    assert!(with[0] > without[0] + 0.2, "{with:?} vs {without:?}");
+}
