@@ -173,7 +173,7 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
     std::fs::write(&csv, zoo_eval::csv(&rows))
         .with_context(|| format!("writing {}", csv.display()))?;
     let mut md = format!(
-        "# gdgr eval: the zoo ({}, seed {}, {} sets, {:.0} s)\n\nOurs = `RecognizerConfig::for_observed_agents()` (scorer `marginal`) with the GC policy `{}` as action model on {} (elsewhere heading and end evidence only). Ceiling = exact Bayes with the style's true generative model (n/a where it is not known). Held-out styles were never used to choose a setting: {:?}.\n\n",
+        "# gdgr eval: the zoo ({}, seed {}, {} sets, {:.0} s)\n\nOurs = `RecognizerConfig::for_observed_agents()` (scorer `marginal`) with the GC policy `{}` as action model on {} (elsewhere heading and end evidence only). Ceiling = exact Bayes with the style's true generative model (n/a where it is not known). Held-out styles, not used for tuning (exceptions disclosed in `shared/recognize/MEASUREMENTS.md`: detour after `subgoal_prior`, one rejected variant of the intermediate targets): {:?}.\n\n",
         if a.quick { "--quick" } else { "full" },
         a.seed,
         sets.len(),

@@ -33,7 +33,7 @@ fn main() -> anyhow::Result<()> {
         let q = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], false, &off)?;
         let p = p.last().unwrap();
         let q = q.last().unwrap();
-        let am = |v: &[f64]| (0..v.len()).max_by(|a, b| v[*a].total_cmp(&v[*b])).unwrap();
+        let am = gdgr_recognize::math::argmax;
         if am(p) != t.meta.truth {
             let f = |v: &[f64]| {
                 v.iter()

@@ -10,7 +10,8 @@
 //! and expected calibration error of the top goal (10 bins, [`gdgr_recognize::calibration`]);
 //! the uniform prior's log-loss (ln n, the line never to cross); and, where the style's
 //! generative model is known ([`ceiling_kind`]), the same figures of exact Bayes with it: the
-//! ceiling. Styles in [`HELD_OUT`] were never used to choose a setting.
+//! ceiling. Styles in [`HELD_OUT`] are not used for tuning (the exceptions are disclosed in
+//! `shared/recognize/MEASUREMENTS.md`).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -21,7 +22,7 @@ use gdgr_recognize::calibration::{
     Calibration, Forecast, ReliabilityBin, calibration, reliability,
 };
 use gdgr_recognize::dynamics::predict_position;
-use gdgr_recognize::math::{clipped_gaussian_log_lik2, softmax_log};
+use gdgr_recognize::math::{argmax, clipped_gaussian_log_lik2, softmax_log};
 use gdgr_recognize::observer::{DEMO_REACH, ObserverState};
 use gdgr_recognize::trace::kept;
 use gdgr_recognize::{
@@ -193,16 +194,6 @@ struct Acc {
 
 fn correct(f: &Forecast) -> bool {
     argmax(&f.posterior) == f.truth
-}
-
-fn argmax(p: &[f64]) -> usize {
-    let mut best = 0;
-    for (i, v) in p.iter().enumerate() {
-        if *v > p[best] {
-            best = i;
-        }
-    }
-    best
 }
 
 /// Runs the recognizer over `obs`; the posterior after each observation, the last one after
