@@ -372,6 +372,25 @@ pub fn intermediate_targets(maze: &gdgr_core::Maze) -> Vec<[f32; 2]> {
         .collect()
 }
 
+/// `ln (sum_h exp(log_prior[h] + loglik[h * n + g]) + exp(shared))` for each of the `n` goals:
+/// a mixture over hypotheses `h` plus a goal-independent term (`-inf` for none).
+fn goal_mixture(log_prior: &[f64], loglik: &[f64], n: usize, shared: f64) -> Vec<f64> {
+    let mut tmp = Vec::with_capacity(log_prior.len() + 1);
+    (0..n)
+        .map(|g| {
+            tmp.clear();
+            tmp.extend(
+                log_prior
+                    .iter()
+                    .enumerate()
+                    .map(|(h, p)| p + loglik[h * n + g]),
+            );
+            tmp.push(shared);
+            log_sum_exp(&tmp)
+        })
+        .collect()
+}
+
 /// The hypotheses of the action stream for `n_models` models.
 #[derive(Debug, Clone)]
 struct ActionBank {
@@ -842,29 +861,30 @@ impl MarginalState {
             }
             _ => vec![-(nh as f64).ln(); nh],
         };
-        let mut out = vec![0.0; n];
-        let mut tmp = Vec::with_capacity(nh.max(8));
-        for (g, o) in out.iter_mut().enumerate() {
-            tmp.clear();
-            let mt = self.sub.len() / nh.max(1);
-            tmp.extend((0..nh).map(|k| {
-                let direct = self.heading[k * n + g];
-                let on = if mt > 0 {
-                    // still on a detour: the goal comes later, whichever it is
-                    ln_add_exp(direct, self.sub_total[k])
-                } else {
-                    direct
-                };
-                prior[k] + on
-            }));
-            *o = self.cfg.heading_weight * log_sum_exp(&tmp);
-            if let Some(b) = &self.actions {
-                tmp.clear();
-                let h = b.log_prior.len();
-                tmp.extend((0..h).map(|i| b.log_prior[i] + b.loglik(i, g, n) - b.none));
-                tmp.push(self.cfg.none_prior.ln());
-                *o += self.cfg.action_weight * log_sum_exp(&tmp);
-            }
+        // Per goal, ln sum_h P(h) (p(O | g, h) + p(O | detour, h)): the detour term is the same
+        // for every goal, so it is summed once.
+        let detour = if self.sub_total.is_empty() {
+            f64::NEG_INFINITY
+        } else {
+            log_sum_exp(
+                &prior
+                    .iter()
+                    .zip(&self.sub_total)
+                    .map(|(p, t)| p + t)
+                    .collect::<Vec<_>>(),
+            )
+        };
+        let mut out = goal_mixture(&prior, &self.heading, n, detour);
+        out.iter_mut().for_each(|o| *o *= self.cfg.heading_weight);
+        if let Some(b) = &self.actions {
+            // The same for the action stream, with "none of the models" beside the detour.
+            let lp: Vec<f64> = b.log_prior.iter().map(|p| p - b.none).collect();
+            let mut shared: Vec<f64> = lp.iter().zip(&b.sub_total).map(|(p, t)| p + t).collect();
+            shared.push(self.cfg.none_prior.ln());
+            let a = goal_mixture(&lp, &b.loglik, n, log_sum_exp(&shared));
+            out.iter_mut()
+                .zip(a)
+                .for_each(|(o, e)| *o += self.cfg.action_weight * e);
         }
         out
     }
