@@ -372,6 +372,37 @@ pub fn intermediate_targets(maze: &gdgr_core::Maze) -> Vec<[f32; 2]> {
         .collect()
 }
 
+/// One observation of one hypothesis's detour chain (both streams): agents still on their way to
+/// an intermediate target may turn to their goal now (`ln_switch_stay` = ln of the switch and of
+/// the stay probability), then every goal's `direct` and every target's `sub` log-likelihood
+/// takes its emission. Without targets (`sub` empty, `sub_total` `None`) only the emissions.
+fn detour_step(
+    direct: &mut [f64],
+    sub: &mut [f64],
+    sub_total: Option<&mut f64>,
+    goal_emission: impl Fn(usize) -> f64,
+    target_emission: impl Fn(usize) -> f64,
+    (ln_sw, ln_stay): (f64, f64),
+) {
+    match sub_total {
+        Some(total) if !sub.is_empty() => {
+            let switch_in = ln_sw + *total;
+            for (g, d) in direct.iter_mut().enumerate() {
+                *d = ln_add_exp(*d, switch_in) + goal_emission(g);
+            }
+            for (i, v) in sub.iter_mut().enumerate() {
+                *v += ln_stay + target_emission(i);
+            }
+            *total = log_sum_exp(sub);
+        }
+        _ => {
+            for (g, d) in direct.iter_mut().enumerate() {
+                *d += goal_emission(g);
+            }
+        }
+    }
+}
+
 /// `ln (sum_h exp(log_prior[h] + loglik[h * n + g]) + exp(shared))` for each of the `n` goals:
 /// a mixture over hypotheses `h` plus a goal-independent term (`-inf` for none).
 fn goal_mixture(log_prior: &[f64], loglik: &[f64], n: usize, shared: f64) -> Vec<f64> {
@@ -626,29 +657,15 @@ impl MarginalState {
             };
             for k in 0..nk {
                 let h = ri * nk + k;
-                // Agents still heading for an intermediate target may turn to their goal now.
-                let switch_in = if mt > 0 {
-                    ln_sw + self.sub_total[h]
-                } else {
-                    f64::NEG_INFINITY
-                };
-                for g in 0..self.n {
-                    let e = emit(da[ri][g], dp[ri][g], norm, k);
-                    let cur = self.heading[h * self.n + g];
-                    let stay = if mt > 0 {
-                        ln_add_exp(cur, switch_in)
-                    } else {
-                        cur
-                    };
-                    self.heading[h * self.n + g] = stay + e;
-                }
-                for i in 0..mt {
-                    let e = emit(da[ri][self.n + i], dp[ri][self.n + i], norm, k);
-                    self.sub[h * mt + i] += ln_stay + e;
-                }
-                if mt > 0 {
-                    self.sub_total[h] = log_sum_exp(&self.sub[h * mt..(h + 1) * mt]);
-                }
+                let n = self.n;
+                detour_step(
+                    &mut self.heading[h * n..(h + 1) * n],
+                    &mut self.sub[h * mt..(h + 1) * mt],
+                    self.sub_total.get_mut(h),
+                    |g| emit(da[ri][g], dp[ri][g], norm, k),
+                    |i| emit(da[ri][n + i], dp[ri][n + i], norm, k),
+                    (ln_sw, ln_stay),
+                );
             }
         }
         self.anchor = Some((p, dp));
@@ -818,28 +835,14 @@ impl MarginalState {
         );
         for h in 0..models.len() * ns {
             let t = &terms[h * nq..(h + 1) * nq];
-            // Agents still on their way to an intermediate target may turn to their goal now.
-            let switch_in = if mt > 0 {
-                ln_sw + bank.sub_total[h]
-            } else {
-                f64::NEG_INFINITY
-            };
-            for g in 0..n {
-                let cur = bank.loglik[h * n + g];
-                let stay = if mt > 0 {
-                    ln_add_exp(cur, switch_in)
-                } else {
-                    cur
-                };
-                bank.loglik[h * n + g] = stay + t[g];
-            }
-            if mt > 0 {
-                let sub = &mut bank.sub[h * mt..(h + 1) * mt];
-                sub.iter_mut()
-                    .zip(&t[n..])
-                    .for_each(|(v, e)| *v += ln_stay + e);
-                bank.sub_total[h] = log_sum_exp(sub);
-            }
+            detour_step(
+                &mut bank.loglik[h * n..(h + 1) * n],
+                &mut bank.sub[h * mt..(h + 1) * mt],
+                bank.sub_total.get_mut(h),
+                |g| t[g],
+                |i| t[n + i],
+                (ln_sw, ln_stay),
+            );
         }
         bank.targets_ok = targets_ok;
         self.last_action_at = Some([s[0], s[1]]);
