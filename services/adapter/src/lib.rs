@@ -288,12 +288,15 @@ pub fn handle_adapt(
 /// acknowledgement was lost in a crash) is not learned twice. The ack status: `Stored` once
 /// durable (also when the trace taught nothing), `Duplicate` for a trace already learned,
 /// `Rejected` for a trace whose goals differ from its adapted task's, goals in a wall (a task
-/// started at the recognizer) or a trace the store refused.
+/// started at the recognizer) or a trace the store refused. With `gc` (the GC policy as a goal
+/// model), the agent's learned parts are weighed on the trace first (their gates: the recognizer's
+/// default settings, the GC policy for every goal).
 pub fn handle_demo(
     store: &Store,
     maze: &gdgr_core::Maze,
     state: &Path,
     d: &DemoRequest,
+    gc: Option<&dyn gdgr_recognize::GoalModel>,
 ) -> AckStatus {
     let task = d.task_id;
     // The goals it was recognised against: those this store adapted for the task, or, for a
@@ -347,6 +350,7 @@ pub fn handle_demo(
             f64::from(w),
         ));
     }
+    let base = gdgr_recognize::RecognizerConfig::for_observed_agents();
     let learned = gdgr_adapt::observers::learn_trace(
         store,
         agent,
@@ -355,6 +359,7 @@ pub fn handle_demo(
         &obs,
         Some(&weights),
         Some(learn_key),
+        gc.map(|m| (m, &base)),
     );
     match learned {
         Ok(l) if l.already_learned => {
@@ -368,6 +373,7 @@ pub fn handle_demo(
                 demonstrated_goal = ?l.demonstrated_goal,
                 demonstrations = l.demonstrations,
                 fitted = l.fitted,
+                gains = ?l.gains,
                 seconds = l.seconds,
                 "learned the observed agent from its trace"
             );
@@ -496,6 +502,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut rt = Runtime::start(ProcessKind::Adapter, &args.service)?;
     let store = Store::open(&state).with_context(|| "opening the store as its owner")?;
     let mut adapter = Adapter::open(&store, &args.policy, cfg)?;
+    // The GC policy as a goal model: the gates of observed agents' learned parts are weighed
+    // with it (`handle_demo`).
+    let gc_model = gdgr_learn::PolicyGoalModel::new(
+        adapter.gc.clone(),
+        &adapter.gc_meta,
+        adapter.maze.clone(),
+    );
     adapter.export(&store, &state, 0)?;
     for m in store.goal_policies(adapter.domain, adapter.gc_version)? {
         adapter.export(&store, &state, gdgr_store::goal_policy_id(&m))?;
@@ -591,7 +604,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
         }
         while let Some(req) = demos.try_receive()? {
             let d = req.payload();
-            let (task, status) = (d.task_id, handle_demo(&store, &adapter.maze, &state, d));
+            let (task, status) = (
+                d.task_id,
+                handle_demo(&store, &adapter.maze, &state, d, Some(&gc_model)),
+            );
             if let Err(e) = demos.respond(req, &OutcomeAck::new(task, status)) {
                 tracing::warn!(task, error = %e, "trace ack not delivered (client gone?)");
             }

@@ -75,10 +75,13 @@ fn live_traces_teach_the_store_the_observed_agent_once_each() {
         assert_eq!(demo.rows().len(), obs.len());
         assert_eq!(demo.agent(), "walker");
 
-        assert_eq!(handle_demo(&store, &maze, &state, &demo), AckStatus::Stored);
+        assert_eq!(
+            handle_demo(&store, &maze, &state, &demo, None),
+            AckStatus::Stored
+        );
         // the ack was lost and the recognizer hands the same trace over again
         assert_eq!(
-            handle_demo(&store, &maze, &state, &demo),
+            handle_demo(&store, &maze, &state, &demo, None),
             AckStatus::Duplicate
         );
         let rec = store.observer("walker").unwrap().unwrap();
@@ -127,19 +130,19 @@ fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() 
     };
     let first = demo(0);
     assert_eq!(
-        handle_demo(&store, &maze, &state, &first),
+        handle_demo(&store, &maze, &state, &first, None),
         AckStatus::Stored
     );
     assert_eq!(store.observer("walker").unwrap().unwrap().demos, 1);
     assert_eq!(store.demonstrations("walker").unwrap()[0].goal, 0);
     // handed over again after a lost ack: not learned twice
     assert_eq!(
-        handle_demo(&store, &maze, &state, &first),
+        handle_demo(&store, &maze, &state, &first, None),
         AckStatus::Duplicate
     );
     // the same wire id in a later deployment, another trace: learned
     assert_eq!(
-        handle_demo(&store, &maze, &state, &demo(1)),
+        handle_demo(&store, &maze, &state, &demo(1), None),
         AckStatus::Stored
     );
     assert_eq!(store.observer("walker").unwrap().unwrap().demos, 2);
@@ -149,13 +152,13 @@ fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() 
     let mut bad = demo(0);
     bad.goals[1] = [0.0, 0.0]; // the centre of four_rooms is a wall
     assert_eq!(
-        handle_demo(&store, &maze, &state, &bad),
+        handle_demo(&store, &maze, &state, &bad, None),
         AckStatus::Rejected
     );
     let mut twice = demo(0);
     twice.goals[1] = twice.goals[0];
     assert_eq!(
-        handle_demo(&store, &maze, &state, &twice),
+        handle_demo(&store, &maze, &state, &twice, None),
         AckStatus::Rejected
     );
     assert_eq!(store.observer("walker").unwrap().unwrap().demos, 2);
@@ -190,10 +193,16 @@ fn traces_whose_goals_differ_from_their_adapted_task_are_rejected_and_write_noth
     let rows = expert_rows(&maze, task.start_point(&maze), g[0]);
     let other: Vec<[f32; 2]> = g.iter().rev().copied().collect();
     let d = gdgr_msg::DemoRequest::new(42, "walker", &other, &rows, 1.0, None).unwrap();
-    assert_eq!(handle_demo(&store, &maze, &state, &d), AckStatus::Rejected);
+    assert_eq!(
+        handle_demo(&store, &maze, &state, &d, None),
+        AckStatus::Rejected
+    );
     assert!(store.observer("walker").unwrap().is_none());
     assert_eq!(store.demonstration_count(), 0);
     let d = gdgr_msg::DemoRequest::new(42, "walker", &g, &rows, 1.0, None).unwrap();
-    assert_eq!(handle_demo(&store, &maze, &state, &d), AckStatus::Stored);
+    assert_eq!(
+        handle_demo(&store, &maze, &state, &d, None),
+        AckStatus::Stored
+    );
     assert_eq!(store.demonstration_count(), 1);
 }

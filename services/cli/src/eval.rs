@@ -44,7 +44,8 @@ pub struct EvalArgs {
     /// for ablations; the ceiling keeps the default (the agents here stop at their goal).
     #[arg(long, value_name = "NATS")]
     pub passed_goal_penalty: Option<f64>,
-    /// Output folder: zoo.csv, zoo.md, reliability_<map>_<style>.svg, learning.csv|svg
+    /// Output folder: zoo.csv, zoo.md, reliability_<map>_<style>.svg, learning.csv,
+    /// learning_<style>.svg (every held-out style on the policy's map)
     /// (synthetic: eval.csv, eval.md, eval_prefix.svg, eval_subset.svg).
     #[arg(long, default_value = "runs/eval")]
     pub out: PathBuf,
@@ -145,35 +146,37 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     let eval_s = t.elapsed().as_secs_f64();
-    // The learning curve on a held-out style (four_rooms, mujoco-pd, if present).
-    let learn_style = "mujoco-pd";
-    let curve = if sets.iter().any(|(m, s)| m == &meta.map && s == learn_style) {
-        let (n_learn, n_test, cps) = if a.quick {
-            (10, 10, vec![0, 10])
-        } else {
-            (30, 30, vec![0, 5, 10, 20, 30])
-        };
-        Some(zoo_eval::learning_curve(&LearnSpec {
+    // The learning curve of every held-out style on the policy's map.
+    let (n_learn, n_test, cps) = if a.quick {
+        (10, 10, vec![0, 10])
+    } else {
+        (30, 30, vec![0, 5, 10, 20, 30])
+    };
+    let mut curves = Vec::new();
+    for style in zoo_eval::HELD_OUT {
+        if !sets.iter().any(|(m, s)| m == &meta.map && s == style) {
+            continue;
+        }
+        let c = zoo_eval::learning_curve(&LearnSpec {
             dir: a.zoo.clone(),
             map: meta.map.clone(),
-            style: learn_style.into(),
+            style: style.into(),
             n_learn,
             n_test,
-            checkpoints: cps,
+            checkpoints: cps.clone(),
             levels: vec![0.3, 0.5, 0.7],
             config: config.clone(),
             policy: Some(&gc),
             seed: a.seed,
-        })?)
-    } else {
-        None
-    };
+        })?;
+        curves.push((style, c));
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let csv = a.out.join("zoo.csv");
     std::fs::write(&csv, zoo_eval::csv(&rows))
         .with_context(|| format!("writing {}", csv.display()))?;
     let mut md = format!(
-        "# gdgr eval: the zoo ({}, seed {}, {} sets, {:.0} s)\n\nOurs = `RecognizerConfig::for_observed_agents()` (scorer `marginal`) with the GC policy `{}` as action model on {} (elsewhere heading and end evidence only). Ceiling = exact Bayes with the style's true generative model (n/a where it is not known). Held-out styles, not used for tuning (exceptions disclosed in `shared/recognize/MEASUREMENTS.md`: detour after `subgoal_prior`, one rejected variant of the intermediate targets): {:?}.\n\n",
+        "# gdgr eval: the zoo ({}, seed {}, {} sets, {:.0} s)\n\nOurs = `RecognizerConfig::for_observed_agents()` (scorer `marginal`) with the GC policy `{}` as action model on {} (elsewhere heading and end evidence only). Ceiling = exact Bayes with the style's true generative model (n/a where it is not known). Held-out styles, not used for tuning (exceptions disclosed in `shared/recognize/MEASUREMENTS.md`: detour after `subgoal_prior`, one rejected variant of the intermediate targets; the errand tuning style shares the detour agent's idea, a drive somewhere else first, with another planner, controller and choice of cell): {:?}.\n\n",
         if a.quick { "--quick" } else { "full" },
         a.seed,
         sets.len(),
@@ -186,34 +189,36 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
         md.push_str(&zoo_eval::markdown(&rows, f));
         md.push('\n');
     }
-    if let Some(c) = &curve {
+    let mut learn_csv =
+        String::from("style,learned_traces,demonstrations,observability,n,accuracy,log_loss\n");
+    for (style, c) in &curves {
         md.push_str(&format!(
-            "## Learning the observed agent ({} / {learn_style}, held out)\n\nPrefix accuracy on {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it).\n\n| learned traces | demonstrations | observer weight | obs | accuracy | log-loss |\n|---|---|---|---|---|---|\n",
+            "## Learning the observed agent ({} / {style}, held out)\n\nPrefix accuracy and log-loss of the true goal on {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it). Observer weight: the fitted model's prior weight in the action stream; detour prior: the agent's learned `subgoal_prior`; gates: whether the fitted observer model and the learned heading prior are used (each only while it has predicted this agent's goals better than without it).\n\n| learned traces | demonstrations | observer weight | detour prior | gates (observer, heading) | obs | accuracy | log-loss |\n|---|---|---|---|---|---|---|---|\n",
             meta.map,
             c.first().map_or(0, |p| p.n)
         ));
         for p in c {
+            let open = |b: bool| if b { "on" } else { "off" };
             md.push_str(&format!(
-                "| {} | {} | {} | {} | {:.3} | {:.3} |\n",
+                "| {} | {} | {} | {} | {}, {} | {} | {:.3} | {:.3} |\n",
                 p.learned_traces,
                 p.demonstrations,
                 p.observer_weight.map_or("-".into(), |w| format!("{w:.2}")),
+                p.detour_prior.map_or("-".into(), |w| format!("{w:.2}")),
+                open(p.observer_open),
+                open(p.heading_open),
                 p.level,
                 p.accuracy,
                 p.log_loss
             ));
         }
-        let learn_csv = a.out.join("learning.csv");
-        let mut s =
-            String::from("learned_traces,demonstrations,observability,n,accuracy,log_loss\n");
+        md.push('\n');
         for p in c {
-            s.push_str(&format!(
-                "{},{},{},{},{:.4},{:.4}\n",
+            learn_csv.push_str(&format!(
+                "{style},{},{},{},{},{:.4},{:.4}\n",
                 p.learned_traces, p.demonstrations, p.level, p.n, p.accuracy, p.log_loss
             ));
         }
-        std::fs::write(&learn_csv, s)
-            .with_context(|| format!("writing {}", learn_csv.display()))?;
         let mut names = Vec::new();
         let mut pts = Vec::new();
         for level in [0.3, 0.5, 0.7] {
@@ -231,13 +236,17 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
             .map(|(n, p)| gdgr_plot::Series { name: n, points: p })
             .collect();
         gdgr_plot::line_chart_svg(
-            &a.out.join("learning.svg"),
-            &format!("Recognition of a recurring agent ({learn_style}, held out) by task index"),
+            &a.out.join(format!("learning_{style}.svg")),
+            &format!("Recognition of a recurring agent ({style}, held out) by task index"),
             "traces learned from",
             "prefix accuracy on held-out traces",
             &series,
             Some((0.0, 1.0)),
         )?;
+    }
+    if !curves.is_empty() {
+        let path = a.out.join("learning.csv");
+        std::fs::write(&path, learn_csv).with_context(|| format!("writing {}", path.display()))?;
     }
     let mdp = a.out.join("zoo.md");
     std::fs::write(&mdp, &md).with_context(|| format!("writing {}", mdp.display()))?;
@@ -248,10 +257,10 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
         csv.display(),
         mdp.display(),
         svgs.len(),
-        if curve.is_some() {
-            ", learning.csv, learning.svg"
+        if curves.is_empty() {
+            String::new()
         } else {
-            ""
+            format!(", learning.csv, {} learning_<style>.svg", curves.len())
         },
         a.out.display()
     );

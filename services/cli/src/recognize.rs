@@ -166,6 +166,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     } else {
         (vec![model.as_ref()], None)
     };
+    let base = config.clone();
     observer_state.configure(&mut config, weights.clone());
     let mut rec = Recognizer::for_maze(&maze, &goals, config).map_err(input)?;
     let t = std::time::Instant::now();
@@ -207,6 +208,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
                 &taken,
                 model_posterior.as_deref(),
                 None,
+                (base.scorer == Scorer::Marginal).then_some((model.as_ref(), &base)),
             )
             .map_err(|e| anyhow::anyhow!("learning from the trace of agent {:?}: {e}", a.agent))?,
         ),
@@ -230,8 +232,12 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
             "agent": a.agent,
             "observer": {
                 "demonstrations": observer_state.demos,
-                "fitted": observer.is_some(),
+                "fitted": observer_state.stats.fit().is_some(),
+                "used": observer.is_some(),
                 "prior_weight": observer_weight,
+                "heading_prior_used": observer_state.heading_open()
+                    && observer_state.heading_prior(&base.marginal).is_some(),
+                "detour_prior": observer_state.subgoal_prior(base.marginal.subgoal_prior),
             },
             "model_posterior": model_posterior,
             "learned": learned,
@@ -250,9 +256,10 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
                 "observed agent {:?}: {} demonstrations, {}",
                 a.agent,
                 observer_state.demos,
-                match observer_weight {
-                    Some(w) => format!("its fitted model used with prior weight {w:.2}"),
-                    None => "no fitted model yet".into(),
+                match (observer_weight, observer_state.stats.fit().is_some()) {
+                    (Some(w), _) => format!("its fitted model used with prior weight {w:.2}"),
+                    (None, true) => "its fitted model not used (it has predicted this agent's goals worse than without it)".into(),
+                    (None, false) => "no fitted model yet".into(),
                 }
             );
         }

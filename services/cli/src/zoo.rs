@@ -49,6 +49,8 @@ pub enum StyleArg {
     Waypoint,
     /// Detours through a far-off cell, hesitations, PD on 4-connected cell centres.
     Detour,
+    /// The waypoint agent, but half its episodes first drive to a random cell (an errand).
+    Errand,
     /// A trained GC policy from --policy, stored under --name.
     Policy,
 }
@@ -134,6 +136,7 @@ fn spec(a: &ZooGenerateArgs) -> anyhow::Result<GenerateSpec> {
         StyleArg::PdExpert => Style::PdExpert,
         StyleArg::Waypoint => Style::Waypoint,
         StyleArg::Detour => Style::Detour,
+        StyleArg::Errand => Style::Errand,
         StyleArg::Policy => {
             let (Some(dir), Some(name)) = (&a.policy, &a.name) else {
                 return Err(input(

@@ -6,8 +6,8 @@
 //! The store owner calls these (the adapter in a deployment, `gdgr recognize --state` offline).
 
 use gdgr_core::{Goal, Maze};
-use gdgr_recognize::Observation;
-use gdgr_recognize::observer::{ObserverState, STATS_FORMAT};
+use gdgr_recognize::observer::{GateGains, ObserverState, STATS_FORMAT};
+use gdgr_recognize::{GoalModel, Observation, RecognizerConfig};
 use gdgr_store::{Demonstration, ObserverRecord, Store, StoreError, now_ms};
 
 /// The agent name used when none is given.
@@ -32,6 +32,8 @@ pub struct LearnOutcome {
     /// The trace of this wire task had been learned already (handed over again after a
     /// crash): nothing was written.
     pub already_learned: bool,
+    /// How much each learned part helped predict this trace's goal (the gates), when weighed.
+    pub gains: Option<GateGains>,
 }
 
 /// The observer state of `agent` in `store` (empty if it was never seen).
@@ -60,7 +62,11 @@ pub fn observer_state(r: &ObserverRecord) -> Result<ObserverState, StoreError> {
 /// flushed transaction (a crash loses no acknowledged trace). `model_posterior` is the
 /// recognizer's posterior over its action models on this trace. A trace cut short teaches
 /// nothing and writes nothing. `source_task`, the wire task id of a live trace, makes the call
-/// idempotent: a trace of a task already learned is not learned again.
+/// idempotent: a trace of a task already learned is not learned again. With `gate` (the primary
+/// action model and the recognizer's settings before the agent's), the agent's learned parts are
+/// first weighed on this trace ([`ObserverState::gate_gains`]), so each stays in use only while it
+/// predicts the agent's goals better than without it.
+#[allow(clippy::too_many_arguments)]
 pub fn learn_trace(
     store: &Store,
     agent: &str,
@@ -69,6 +75,7 @@ pub fn learn_trace(
     obs: &[Observation],
     model_posterior: Option<&[(String, f64)]>,
     source_task: Option<u64>,
+    gate: Option<(&dyn GoalModel, &RecognizerConfig)>,
 ) -> Result<LearnOutcome, StoreError> {
     let t0 = std::time::Instant::now();
     let prev = store.observer(agent)?;
@@ -85,11 +92,26 @@ pub fn learn_trace(
         fitted: state.stats.fit().is_some(),
         seconds: t0.elapsed().as_secs_f64(),
         already_learned,
+        gains: None,
     };
     if let (Some(t), Some(r)) = (source_task, &prev)
         && r.learned(t)
     {
         return Ok(nothing(&state, true));
+    }
+    let gains = match gate {
+        Some((primary, base)) => {
+            state
+                .gate_gains(maze, goals, obs, primary, base)
+                .map_err(|e| StoreError::Invalid {
+                    what: "trace",
+                    reason: format!("agent {agent:?}: weighing its learned parts: {e}"),
+                })?
+        }
+        None => None,
+    };
+    if let Some(g) = &gains {
+        state.record_gains(g);
     }
     let Some((goal, end_distance)) = state.learn(maze, goals, obs, model_posterior) else {
         return Ok(nothing(&state, false));
@@ -134,5 +156,6 @@ pub fn learn_trace(
         fitted: state.stats.fit().is_some(),
         seconds: t0.elapsed().as_secs_f64(),
         already_learned: false,
+        gains,
     })
 }

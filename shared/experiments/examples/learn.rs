@@ -33,8 +33,15 @@ fn main() -> anyhow::Result<()> {
     })?;
     for p in c {
         println!(
-            "{:>3} traces {:>3} demos w {:?} obs {} acc {:.3} ll {:.3}",
-            p.learned_traces, p.demonstrations, p.observer_weight, p.level, p.accuracy, p.log_loss
+            "{:>3} traces {:>3} demos w {:?} obs {} acc {:.3} ll {:.3} gates {} {}",
+            p.learned_traces,
+            p.demonstrations,
+            p.observer_weight,
+            p.level,
+            p.accuracy,
+            p.log_loss,
+            p.observer_open,
+            p.heading_open
         );
     }
     eprintln!("{:.1} s", t.elapsed().as_secs_f64());

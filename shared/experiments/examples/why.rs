@@ -1,7 +1,8 @@
 //! Development diagnostic: for each trace of one zoo set, at one prefix level, the posterior of
 //! ours (with and without the action stream) beside the truth, for the cases ours gets wrong.
 //! `cargo run --release -p gdgr-experiments --example why -- <map/style> <level>`;
-//! `ZOO_DIR` picks the zoo folder (default tests/data/zoo).
+//! `ZOO_DIR` picks the zoo folder (default tests/data/zoo); `RHO` overrides the detour prior
+//! (`marginal.subgoal_prior`).
 
 use std::path::PathBuf;
 
@@ -22,7 +23,10 @@ fn main() -> anyhow::Result<()> {
     let (policy, meta) = Policy::load(root.join("policies/four_rooms"))?;
     let gc = PolicyGoalModel::new(policy, &meta, maze.clone());
     let models: Vec<&dyn GoalModel> = vec![&gc];
-    let cfg = RecognizerConfig::for_observed_agents();
+    let mut cfg = RecognizerConfig::for_observed_agents();
+    if let Ok(v) = std::env::var("RHO") {
+        cfg.marginal.subgoal_prior = v.parse()?;
+    }
     let mut off = cfg.clone();
     off.marginal.actions = false;
     for (i, t) in set.traces.iter().enumerate() {
@@ -46,7 +50,8 @@ fn main() -> anyhow::Result<()> {
                 .map(|g| format!("({:.1},{:.1})", g.0[0], g.0[1]))
                 .collect();
             println!(
-                "#{i} truth {} start ({:.1},{:.1}) goals {}\n   ours  {}\n   noact {}",
+                "#{i} ll {:.2} k {k} truth {} start ({:.1},{:.1}) goals {}\n   ours  {}\n   noact {}",
+                -p[t.meta.truth].max(1e-300).ln(),
                 t.meta.truth,
                 obs[0].state[0],
                 obs[0].state[1],

@@ -764,6 +764,11 @@ pub struct CurvePoint {
     pub log_loss: f64,
     /// The prior weight the observer model had (`None` before it existed).
     pub observer_weight: Option<f64>,
+    /// The agent's learned detour prior (`None` before any demonstration was weighed).
+    pub detour_prior: Option<f64>,
+    /// Whether the gates let the observer model and the learned heading prior in.
+    pub observer_open: bool,
+    pub heading_open: bool,
 }
 
 /// Recognises one trace fully (ended) with the agent's current models; returns the final
@@ -845,6 +850,9 @@ pub fn learning_curve(spec: &LearnSpec<'_>) -> anyhow::Result<Vec<CurvePoint>> {
                     accuracy: frac(&f),
                     log_loss: cal.log_loss,
                     observer_weight: w,
+                    detour_prior: state.subgoal_prior(spec.config.marginal.subgoal_prior),
+                    observer_open: state.observer_open(),
+                    heading_open: state.heading_open(),
                 });
             }
         }
@@ -853,6 +861,9 @@ pub fn learning_curve(spec: &LearnSpec<'_>) -> anyhow::Result<Vec<CurvePoint>> {
             let obs = t.observations(true, true);
             let (_, mp) =
                 recognise_with_observer(&maze, &goals, &obs, &state, primary, &spec.config, true)?;
+            if let Some(g) = state.gate_gains(&maze, &goals, &obs, primary, &spec.config)? {
+                state.record_gains(&g);
+            }
             state.learn(&maze, &goals, &obs, mp.as_deref());
         }
     }

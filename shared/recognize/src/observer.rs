@@ -38,8 +38,13 @@ pub const SIGMA_FLOOR: f64 = 0.05;
 /// Fewest scored steps before a model is used.
 pub const MIN_STEPS: u64 = 50;
 /// Layout version of [`ObserverState::to_stats`]: [`ObserverStats::to_vec`], then the heading
-/// chords and the heading log-likelihoods.
-pub const STATS_FORMAT: u32 = 2;
+/// chords, the detour statistics (demonstrations weighed, summed detour responsibility), the
+/// gate statistics (per learned part, the observer model then the heading prior: demonstrations
+/// weighed, summed gain), then the heading log-likelihoods. Format 2 (without the detour and gate
+/// statistics) is still read.
+pub const STATS_FORMAT: u32 = 3;
+/// The layout before the detour statistics.
+const STATS_FORMAT_V2: u32 = 2;
 /// Numbers in [`ObserverStats::to_vec`].
 pub const REGRESSION_STATS: usize = FEATURES * FEATURES + 2 * FEATURES + 2;
 
@@ -483,7 +488,43 @@ pub struct ObserverState {
     /// the chords behind it.
     pub heading_ll: Vec<f64>,
     pub heading_chords: f64,
+    /// Demonstrations weighed for the detour propensity, and the sum of their posterior
+    /// probabilities of having started on a detour ([`detour_responsibility`]).
+    pub detour_demos: f64,
+    pub detour_sum: f64,
+    /// The gate of the observer model: demonstrations weighed, and the summed gain in goal
+    /// prediction of including it ([`GateGains`]).
+    pub gate_observer: (f64, f64),
+    /// The same for the learned heading prior.
+    pub gate_heading: (f64, f64),
 }
+
+/// Numbers [`ObserverState::to_stats`] keeps between the regression and the heading
+/// log-likelihoods (format 3).
+const STATS_HEAD: usize = 7;
+
+/// A learned part (the observer model, the heading prior) is used until this many
+/// demonstrations were weighed for its gate; from then on only while its summed gain is >= 0.
+pub const GATE_MIN_DEMOS: f64 = 3.0;
+/// The gate scores goal prediction at these fractions of a demonstration (prefixes).
+pub const GATE_CHECKPOINTS: [f64; 9] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9];
+
+/// How much each learned part improved the prediction of a demonstration's goal: the mean over
+/// [`GATE_CHECKPOINTS`] of ln P(goal | prefix) with every learned part, minus the same without
+/// that part (prequential: the agent's state before it learned this demonstration). `None`: the
+/// part did not exist yet.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct GateGains {
+    pub observer: Option<f64>,
+    pub heading: Option<f64>,
+}
+
+/// How many demonstrations' worth of weight the default detour prior keeps in the learned one
+/// ([`ObserverState::subgoal_prior`]): a Beta prior centred on the default.
+pub const DETOUR_PRIOR_DEMOS: f64 = 3.0;
+/// The learned detour prior stays within these bounds: no agent is taken to never detour, or to
+/// always.
+pub const DETOUR_PRIOR_BOUNDS: (f64, f64) = (0.02, 0.8);
 
 /// How many chords' worth of evidence the learned heading prior carries: enough to move the
 /// agent's rationality off the uniform grid, not so much that one odd trace cannot move it back.
@@ -497,6 +538,10 @@ impl ObserverState {
     pub fn to_stats(&self) -> Vec<f64> {
         let mut v = self.stats.to_vec();
         v.push(self.heading_chords);
+        v.push(self.detour_demos);
+        v.push(self.detour_sum);
+        v.extend([self.gate_observer.0, self.gate_observer.1]);
+        v.extend([self.gate_heading.0, self.gate_heading.1]);
         v.extend(&self.heading_ll);
         v
     }
@@ -509,25 +554,55 @@ impl ObserverState {
         demos: u64,
         weights: Vec<(String, f64)>,
     ) -> Result<Self, String> {
-        if format != STATS_FORMAT {
+        let head = match format {
+            STATS_FORMAT => STATS_HEAD,
+            STATS_FORMAT_V2 => 1,
+            _ => {
+                return Err(format!(
+                    "observer statistics format {format}, this build reads {STATS_FORMAT_V2} and {STATS_FORMAT}"
+                ));
+            }
+        };
+        if v.len() < REGRESSION_STATS + head {
             return Err(format!(
-                "observer statistics format {format}, this build reads {STATS_FORMAT}"
-            ));
-        }
-        if v.len() < REGRESSION_STATS + 1 {
-            return Err(format!(
-                "observer statistics hold {} numbers, expected at least {}",
+                "observer statistics (format {format}) hold {} numbers, expected at least {}",
                 v.len(),
-                REGRESSION_STATS + 1
+                REGRESSION_STATS + head
             ));
         }
         let stats = ObserverStats::from_slice(&v[..REGRESSION_STATS])?;
         let heading_chords = v[REGRESSION_STATS];
-        let heading_ll = v[REGRESSION_STATS + 1..].to_vec();
+        let at = |i: usize| {
+            if head == STATS_HEAD {
+                v[REGRESSION_STATS + i]
+            } else {
+                0.0
+            }
+        };
+        let (detour_demos, detour_sum) = (at(1), at(2));
+        let (gate_observer, gate_heading) = ((at(3), at(4)), (at(5), at(6)));
+        if [gate_observer, gate_heading]
+            .iter()
+            .any(|(n, g)| !(n.is_finite() && *n >= 0.0 && g.is_finite()))
+        {
+            return Err(
+                "observer gate statistics hold a negative count or a non-finite gain".into(),
+            );
+        }
+        let heading_ll = v[REGRESSION_STATS + head..].to_vec();
         if !(heading_chords.is_finite() && heading_chords >= 0.0)
             || heading_ll.iter().any(|x| !x.is_finite())
         {
             return Err("observer heading statistics hold a non-finite number".into());
+        }
+        if !(detour_demos.is_finite()
+            && detour_demos >= 0.0
+            && detour_sum.is_finite()
+            && (0.0..=detour_demos).contains(&detour_sum))
+        {
+            return Err(format!(
+                "observer detour statistics are out of range: {detour_sum} of {detour_demos} demonstrations"
+            ));
         }
         Ok(Self {
             stats,
@@ -536,18 +611,65 @@ impl ObserverState {
             weights,
             heading_ll,
             heading_chords,
+            detour_demos,
+            detour_sum,
+            gate_observer,
+            gate_heading,
         })
     }
 
     /// Sets what this agent's state teaches into `cfg`: the action models' prior weights (from
-    /// [`ObserverState::models`]) and the learned heading prior.
+    /// [`ObserverState::models`]), the learned heading prior and the learned detour prior.
     pub fn configure(&self, cfg: &mut crate::RecognizerConfig, weights: Option<Vec<f64>>) {
+        self.configure_parts(cfg, weights, Self::open(self.gate_heading));
+    }
+
+    /// [`ObserverState::configure`] with the heading prior used or not, whatever its gate says.
+    fn configure_parts(
+        &self,
+        cfg: &mut crate::RecognizerConfig,
+        weights: Option<Vec<f64>>,
+        heading: bool,
+    ) {
         cfg.marginal.model_weights = weights;
-        cfg.marginal.heading_prior = self.heading_prior(&cfg.marginal);
+        cfg.marginal.heading_prior = self.heading_prior(&cfg.marginal).filter(|_| heading);
+        if let Some(p) = self.subgoal_prior(cfg.marginal.subgoal_prior) {
+            cfg.marginal.subgoal_prior = p;
+        }
+    }
+
+    /// Whether a gate `(demonstrations, summed gain)` lets its part in: before
+    /// [`GATE_MIN_DEMOS`] always, then while the summed gain is >= 0.
+    fn open((n, gain): (f64, f64)) -> bool {
+        n < GATE_MIN_DEMOS || gain >= 0.0
+    }
+
+    /// Whether the observer model's gate lets it in ([`ObserverState::models`]).
+    pub fn observer_open(&self) -> bool {
+        Self::open(self.gate_observer)
+    }
+
+    /// Whether the learned heading prior's gate lets it in ([`ObserverState::configure`]).
+    pub fn heading_open(&self) -> bool {
+        Self::open(self.gate_heading)
+    }
+
+    /// The agent's detour propensity learned from its demonstrations: the posterior mean of a
+    /// Beta prior centred on `default` with [`DETOUR_PRIOR_DEMOS`] demonstrations' weight, given
+    /// each demonstration's probability of having started on a detour; within
+    /// [`DETOUR_PRIOR_BOUNDS`]. `None` before any demonstration was weighed, or when the detour
+    /// hypothesis is off (`default` 0).
+    pub fn subgoal_prior(&self, default: f64) -> Option<f64> {
+        (self.detour_demos > 0.0 && default > 0.0).then(|| {
+            let a = DETOUR_PRIOR_DEMOS;
+            ((self.detour_sum + a * default) / (self.detour_demos + a))
+                .clamp(DETOUR_PRIOR_BOUNDS.0, DETOUR_PRIOR_BOUNDS.1)
+        })
     }
 
     /// The action models for a task: `primary` (the GC policy or a maze-only model) and, once
-    /// fitted, the observer model; with their prior weights.
+    /// fitted and while its gate lets it in ([`GateGains`]), the observer model; with their prior
+    /// weights.
     pub fn models<'m>(
         &self,
         maze: &Maze,
@@ -555,9 +677,20 @@ impl ObserverState {
         primary: &'m dyn GoalModel,
         observer: &'m mut Option<ObserverModel>,
     ) -> (Vec<&'m dyn GoalModel>, Option<Vec<f64>>) {
+        self.models_with(maze, goals, primary, observer, self.observer_open())
+    }
+
+    fn models_with<'m>(
+        &self,
+        maze: &Maze,
+        goals: &[Goal],
+        primary: &'m dyn GoalModel,
+        observer: &'m mut Option<ObserverModel>,
+        use_observer: bool,
+    ) -> (Vec<&'m dyn GoalModel>, Option<Vec<f64>>) {
         // Built for the intermediate targets too, after the goals: the marginal scorer asks
         // how the agent would steer toward them (its detour hypothesis).
-        *observer = self.stats.fit().map(|fit| {
+        *observer = self.stats.fit().filter(|_| use_observer).map(|fit| {
             let all: Vec<Goal> = goals
                 .iter()
                 .copied()
@@ -591,9 +724,80 @@ impl ObserverState {
         })
     }
 
+    /// The gains of this state's learned parts on one recognised trace ([`GateGains`]), computed
+    /// before the trace is learned: `None` for a trace that is not a demonstration (cut short).
+    /// Replays the trace three times with `primary` and `base` (every learned part; without the
+    /// observer model; without the heading prior).
+    pub fn gate_gains(
+        &self,
+        maze: &Maze,
+        goals: &[Goal],
+        obs: &[Observation],
+        primary: &dyn GoalModel,
+        base: &crate::RecognizerConfig,
+    ) -> crate::Result<Option<GateGains>> {
+        let Some((truth, _)) = hindsight_goal(goals, obs, DEMO_REACH) else {
+            return Ok(None);
+        };
+        let fitted = self.stats.fit().is_some();
+        let has_heading = self.heading_prior(&base.marginal).is_some();
+        if !fitted && !has_heading {
+            return Ok(Some(GateGains::default()));
+        }
+        let score = |use_observer: bool, heading: bool| -> crate::Result<f64> {
+            let mut observer = None;
+            let (models, weights) =
+                self.models_with(maze, goals, primary, &mut observer, use_observer);
+            let mut cfg = base.clone();
+            self.configure_parts(&mut cfg, weights, heading);
+            cfg.keep_history = false;
+            let mut r = crate::Recognizer::for_maze(maze, goals, cfg)?;
+            let marks: Vec<usize> = GATE_CHECKPOINTS
+                .iter()
+                .map(|f| crate::trace::kept(obs.len(), *f))
+                .collect();
+            let mut total = 0.0;
+            for (i, o) in obs.iter().enumerate() {
+                r.observe_with(&models, *o)?;
+                let hits = marks.iter().filter(|&&k| k == i + 1).count();
+                if hits > 0 {
+                    total += hits as f64 * r.posterior()[truth].max(1e-300).ln();
+                }
+            }
+            Ok(total / marks.len() as f64)
+        };
+        let all = score(true, true)?;
+        Ok(Some(GateGains {
+            observer: if fitted {
+                Some(all - score(false, true)?)
+            } else {
+                None
+            },
+            heading: if has_heading {
+                Some(all - score(true, false)?)
+            } else {
+                None
+            },
+        }))
+    }
+
+    /// Adds one trace's [`GateGains`] to the gates.
+    pub fn record_gains(&mut self, g: &GateGains) {
+        for (gate, gain) in [
+            (&mut self.gate_observer, g.observer),
+            (&mut self.gate_heading, g.heading),
+        ] {
+            if let Some(v) = gain.filter(|v| v.is_finite()) {
+                gate.0 += 1.0;
+                gate.1 += v;
+            }
+        }
+    }
+
     /// UpdateInformationStatePhase for one recognised trace: a trace that ended within reach
     /// of a candidate goal ([`hindsight_goal`]) is a demonstration of it: the statistics take it
-    /// in and the model weights average in how well each model explained it
+    /// in (the action regression, the heading per hypothesis, the probability that it started
+    /// on a detour) and the model weights average in how well each model explained it
     /// (`model_posterior`). A trace cut short teaches nothing. Returns the demonstrated goal
     /// and its end distance.
     pub fn learn(
@@ -608,14 +812,14 @@ impl ObserverState {
             self.weights = update_model_weights(&self.weights, self.traces, p);
             self.traces += 1;
         }
-        self.stats
-            .merge(&demonstration_stats(maze, goals[goal].0, obs));
         // The agent's heading under the goal it went to, per (route, kappa).
         let cfg = crate::marginal::MarginalConfig::default();
         let mut st = crate::marginal::MarginalState::new(cfg, Some(maze), &[goals[goal].0]);
         for o in obs {
             st.observe_position([o.state[0], o.state[1]]);
         }
+        self.stats
+            .merge(&demonstration_stats(maze, goals[goal].0, obs));
         let ll = st.heading_loglik(0);
         if self.heading_ll.len() != ll.len() {
             self.heading_ll = vec![0.0; ll.len()];
@@ -626,9 +830,51 @@ impl ObserverState {
             .zip(&ll)
             .for_each(|(a, b)| *a += b);
         self.heading_chords += st.chords() as f64;
+        // How likely it is that the agent went somewhere else first: its detour propensity.
+        if let Some(r) = responsibility(&st, maze, goals[goal].0, obs) {
+            self.detour_demos += 1.0;
+            self.detour_sum += r;
+        }
         self.demos += 1;
         Some((goal, d))
     }
+}
+
+/// The posterior probability that an agent whose positions are `obs` started on a detour before
+/// heading for `goal` (the goal it went to), under the heading model with the default settings:
+/// `1 - (1 - rho) p(O | no detour) / p(O)`. `None` when the trace holds no chord (nothing to
+/// weigh) or the default has no detour hypothesis.
+pub fn detour_responsibility(maze: &Maze, goal: [f32; 2], obs: &[Observation]) -> Option<f64> {
+    let cfg = crate::marginal::MarginalConfig::default();
+    let mut st = crate::marginal::MarginalState::new(cfg, Some(maze), &[goal]);
+    for o in obs {
+        st.observe_position([o.state[0], o.state[1]]);
+    }
+    responsibility(&st, maze, goal, obs)
+}
+
+/// [`detour_responsibility`] given `with`, the one-goal heading state already run over `obs`.
+fn responsibility(
+    with: &crate::marginal::MarginalState,
+    maze: &Maze,
+    goal: [f32; 2],
+    obs: &[Observation],
+) -> Option<f64> {
+    let rho = with.config().subgoal_prior;
+    if rho <= 0.0 || with.chords() == 0 {
+        return None;
+    }
+    let direct_only = crate::marginal::MarginalConfig {
+        subgoal_prior: 0.0,
+        ..with.config().clone()
+    };
+    let mut without = crate::marginal::MarginalState::new(direct_only, Some(maze), &[goal]);
+    for o in obs {
+        without.observe_position([o.state[0], o.state[1]]);
+    }
+    let (l_mix, l_direct) = (with.log_evidence()[0], without.log_evidence()[0]);
+    let r = 1.0 - (1.0 - rho) * (l_direct - l_mix).exp();
+    r.is_finite().then(|| r.clamp(0.0, 1.0))
 }
 
 #[cfg(test)]
@@ -664,14 +910,28 @@ mod tests {
             stats: s.clone(),
             heading_ll: vec![-3.0, -1.0],
             heading_chords: 4.0,
+            detour_demos: 2.0,
+            detour_sum: 1.5,
             ..Default::default()
         };
         let v = st.to_stats();
         let back = ObserverState::from_stats(STATS_FORMAT, &v, 0, vec![]).unwrap();
         assert_eq!(
-            (back.stats, back.heading_ll, back.heading_chords),
-            (s, vec![-3.0, -1.0], 4.0)
+            (back.stats.clone(), back.heading_ll, back.heading_chords),
+            (s.clone(), vec![-3.0, -1.0], 4.0)
         );
+        // A store written before the detour statistics is still read, with none.
+        let mut old = s.to_vec();
+        old.extend([4.0, -3.0, -1.0]);
+        let back = ObserverState::from_stats(2, &old, 0, vec![]).unwrap();
+        assert_eq!(
+            (back.heading_ll, back.heading_chords, back.detour_demos),
+            (vec![-3.0, -1.0], 4.0, 0.0)
+        );
+        // Detour statistics out of range (more detours than demonstrations) are refused.
+        let mut bad = v.clone();
+        bad[REGRESSION_STATS + 2] = 5.0;
+        assert!(ObserverState::from_stats(STATS_FORMAT, &bad, 0, vec![]).is_err());
         assert!(ObserverState::from_stats(STATS_FORMAT + 1, &v, 0, vec![]).is_err());
         assert!(ObserverState::from_stats(STATS_FORMAT, &v[..10], 0, vec![]).is_err());
         assert!(ObserverStats::default().fit().is_none());

@@ -5,6 +5,9 @@
 //!   free side cells), equal-cost routes broken at random per episode, pure pursuit of a point
 //!   [`WaypointParams::lookahead`] ahead on the cell-centre polyline, a speed profile (cruise speed
 //!   drawn per episode, slowing near the goal), velocity P control `a = clip(k (v_des - v))`;
+//!   The same agent with [`WaypointParams::errand_probability`] [`ERRAND_PROBABILITY`] is the
+//!   "errand" style: half its episodes first drive to a random cell at least 2 m from the start
+//!   and the goal (a wrong room first, a stop on the way), with the same planner and controller;
 //! - [`DetourAgent`] ("detour"): suboptimal: often drives through a random far-off cell first,
 //!   hesitates (stops for a while) at random moments, PD on the next 4-connected BFS cell centre
 //!   without shortcuts, `a = clip(kp (wp - p) - kd v)`;
@@ -242,7 +245,23 @@ pub struct WaypointParams {
     pub gain: f32,
     /// Farther than this from the path the agent replans from where it is, metres.
     pub replan_distance: f32,
+    /// Probability per episode of running an errand first: driving to a random free cell's
+    /// centre at least [`WaypointParams::errand_min_distance`] from both the start and the goal
+    /// (a wrong room, a stop on the way), then to the goal. 0: never ("waypoint"); the
+    /// "errand" style sets [`ERRAND_PROBABILITY`].
+    pub errand_probability: f64,
+    /// Straight-line distance of the errand cell's centre from the start and from the goal,
+    /// metres, at least.
+    pub errand_min_distance: f32,
+    /// The errand is done within this distance of its cell's centre, metres.
+    pub errand_radius: f32,
+    /// ... and the whole route through the errand cell is at most this many cells long (8-connected
+    /// A* cost, a diagonal counting sqrt 2), so the episode still fits the step limit.
+    pub errand_max_cells: u32,
 }
+
+/// [`WaypointParams::errand_probability`] of the "errand" style.
+pub const ERRAND_PROBABILITY: f64 = 0.5;
 
 impl Default for WaypointParams {
     fn default() -> Self {
@@ -255,6 +274,10 @@ impl Default for WaypointParams {
             min_speed_fraction: 0.3,
             gain: 1.6,
             replan_distance: 0.6,
+            errand_probability: 0.0,
+            errand_min_distance: 2.0,
+            errand_radius: 0.4,
+            errand_max_cells: 14,
         }
     }
 }
@@ -276,6 +299,9 @@ pub struct WaypointAgent {
     arc: Vec<f32>,
     /// The segment the agent is on.
     seg: usize,
+    /// The errand's point while it is not done, and the costs to its cell.
+    errand: Option<([f32; 2], Vec<u32>)>,
+    started: bool,
 }
 
 impl WaypointAgent {
@@ -293,6 +319,25 @@ impl WaypointAgent {
             ("replan_distance", params.replan_distance),
         ] {
             check_positive(what, v)?;
+        }
+        if !(0.0..=1.0).contains(&params.errand_probability) {
+            return Err(ZooError::Invalid {
+                what: "errand_probability",
+                reason: format!(
+                    "must be a probability in [0, 1], got {}",
+                    params.errand_probability
+                ),
+            });
+        }
+        check_positive("errand_radius", params.errand_radius)?;
+        if !(params.errand_min_distance.is_finite() && params.errand_min_distance >= 0.0) {
+            return Err(ZooError::Invalid {
+                what: "errand_min_distance",
+                reason: format!(
+                    "must be a finite number >= 0, got {}",
+                    params.errand_min_distance
+                ),
+            });
         }
         if !(params.cruise_max.is_finite() && params.cruise_max >= params.cruise_min) {
             return Err(ZooError::Invalid {
@@ -320,6 +365,8 @@ impl WaypointAgent {
             path: Vec::new(),
             arc: Vec::new(),
             seg: 0,
+            errand: None,
+            started: false,
         })
     }
 
@@ -334,6 +381,44 @@ impl WaypointAgent {
             },
             seed,
         )
+    }
+
+    /// The errand's point, while the errand is not done (decided at the first action).
+    pub fn errand(&self) -> Option<[f32; 2]> {
+        self.errand.as_ref().map(|(p, _)| *p)
+    }
+
+    fn choose_errand(&mut self, p: [f32; 2]) {
+        if !self.rng.random_bool(self.params.errand_probability) {
+            return;
+        }
+        let Some(start) = locate(&self.maze, p) else {
+            return;
+        };
+        // 8-connected costs are symmetric: from the start to c is from c to the start.
+        let from_start = costs_to(&self.maze, start);
+        let far = self.params.errand_min_distance;
+        let max = u64::from(self.params.errand_max_cells) * u64::from(STRAIGHT);
+        let candidates: Vec<Cell> = self
+            .maze
+            .free_cells()
+            .into_iter()
+            .filter(|c| {
+                let q = self.maze.cell_center(*c);
+                let (a, b) = (
+                    from_start[index(&self.maze, *c)],
+                    self.costs[index(&self.maze, *c)],
+                );
+                dist(q, p) >= far
+                    && dist(q, self.goal) >= far
+                    && a != u32::MAX
+                    && b != u32::MAX
+                    && u64::from(a) + u64::from(b) <= max
+            })
+            .collect();
+        if let Some(c) = candidates.choose(&mut self.rng) {
+            self.errand = Some((self.maze.cell_center(*c), costs_to(&self.maze, *c)));
+        }
     }
 
     /// This episode's cruise speed, m/s.
@@ -356,6 +441,16 @@ impl WaypointAgent {
     pub fn mean_action(&mut self, obs: [f32; 4]) -> [f32; 2] {
         let p = [obs[0], obs[1]];
         let v = [obs[2], obs[3]];
+        if !self.started {
+            self.started = true;
+            self.choose_errand(p);
+        }
+        if let Some((e, _)) = &self.errand
+            && dist(*e, p) < self.params.errand_radius
+        {
+            self.errand = None;
+            self.path.clear();
+        }
         if self.path.is_empty() {
             self.plan(p);
         }
@@ -366,7 +461,12 @@ impl WaypointAgent {
         }
         let total = *self.arc.last().unwrap_or(&0.0);
         let target = self.point_at(s + self.params.lookahead);
-        let remaining = (total - s).max(0.0);
+        // Only the goal slows the agent down, not the errand's point.
+        let remaining = if self.errand.is_some() {
+            f32::INFINITY
+        } else {
+            (total - s).max(0.0)
+        };
         let frac = (remaining / self.params.slow_radius).clamp(self.params.min_speed_fraction, 1.0);
         let speed = self.cruise * frac;
         let e = [target[0] - p[0], target[1] - p[1]];
@@ -380,19 +480,22 @@ impl WaypointAgent {
         clip2([k * (vd[0] - v[0]), k * (vd[1] - v[1])])
     }
 
-    /// Plans a route from `p`: a random one among the cheapest 8-connected cell paths.
+    /// Plans a route from `p` to the errand's point while it is not done, else to the goal: a
+    /// random one among the cheapest 8-connected cell paths.
     fn plan(&mut self, p: [f32; 2]) {
+        let (end, costs) = match &self.errand {
+            Some((e, c)) => (*e, c),
+            None => (self.goal, &self.costs),
+        };
         let mut path = vec![p];
         if let Some(mut c) = locate(&self.maze, p) {
             let mut cells = Vec::new();
-            while self.costs[index(&self.maze, c)] != 0
-                && self.costs[index(&self.maze, c)] != u32::MAX
-            {
-                let dc = self.costs[index(&self.maze, c)];
+            while costs[index(&self.maze, c)] != 0 && costs[index(&self.maze, c)] != u32::MAX {
+                let dc = costs[index(&self.maze, c)];
                 let best: Vec<Cell> = neighbours8(&self.maze, c)
                     .into_iter()
                     .filter(|(n, w)| {
-                        let dn = self.costs[index(&self.maze, *n)];
+                        let dn = costs[index(&self.maze, *n)];
                         dn != u32::MAX && dn + w == dc
                     })
                     .map(|(n, _)| n)
@@ -407,7 +510,7 @@ impl WaypointAgent {
             cells.pop();
             path.extend(cells.iter().map(|c| self.maze.cell_center(*c)));
         }
-        path.push(self.goal);
+        path.push(end);
         let mut arc = vec![0.0];
         for w in path.windows(2) {
             arc.push(arc.last().copied().unwrap_or(0.0) + dist(w[0], w[1]));
@@ -444,7 +547,7 @@ impl WaypointAgent {
         (self.arc[i] + t * (self.arc[i + 1] - self.arc[i]), d)
     }
 
-    /// The point at arc length `s` (clamped to the route's end, the goal).
+    /// The point at arc length `s` (clamped to the route's end: the errand's point or the goal).
     fn point_at(&self, s: f32) -> [f32; 2] {
         let n = self.path.len();
         for i in self.seg..n.saturating_sub(1) {
@@ -459,7 +562,7 @@ impl WaypointAgent {
                 return [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t];
             }
         }
-        self.goal
+        self.path.last().copied().unwrap_or(self.goal)
     }
 }
 
@@ -791,6 +894,25 @@ pub fn waypoint_trace(
 ) -> Result<Trace> {
     let mut agent = WaypointAgent::with_noise(maze, goal, noise, seed)?;
     run_trace(maze, start, goal, seed, max_steps, |s| agent.act(s)).map_err(sim_err("waypoint"))
+}
+
+/// One episode of the "errand" style: [`WaypointAgent`] with default settings but
+/// [`ERRAND_PROBABILITY`], action noise `noise`.
+pub fn errand_trace(
+    maze: &Maze,
+    start: [f32; 2],
+    goal: [f32; 2],
+    noise: f32,
+    seed: u64,
+    max_steps: u32,
+) -> Result<Trace> {
+    let params = WaypointParams {
+        noise,
+        errand_probability: ERRAND_PROBABILITY,
+        ..Default::default()
+    };
+    let mut agent = WaypointAgent::new(maze, goal, params, seed)?;
+    run_trace(maze, start, goal, seed, max_steps, |s| agent.act(s)).map_err(sim_err("errand"))
 }
 
 /// One episode of [`DetourAgent`] (default settings, action noise `noise`).

@@ -22,8 +22,8 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 
 use crate::agents::{
-    DetourParams, MAX_STEPS, PolicyAgent, WaypointParams, detour_trace, expert_trace,
-    waypoint_trace,
+    DetourParams, ERRAND_PROBABILITY, MAX_STEPS, PolicyAgent, WaypointParams, detour_trace,
+    errand_trace, expert_trace, waypoint_trace,
 };
 use crate::error::{Result, ZooError};
 use crate::format::{FORMAT, ZooManifest, ZooSet, ZooTrace, ZooTraceMeta, check_name};
@@ -43,17 +43,20 @@ pub enum Style {
     Waypoint,
     /// [`crate::agents::DetourAgent`], "detour".
     Detour,
+    /// [`crate::agents::WaypointAgent`] that runs an errand first in some episodes, "errand".
+    Errand,
     /// A trained GC policy loaded from `dir`, stored as style `name` (e.g. "sac-seed7").
     Policy { dir: PathBuf, name: String },
 }
 
 impl Style {
-    /// The built-in style of this name (`pd-expert`, `waypoint`, `detour`).
+    /// The built-in style of this name (`pd-expert`, `waypoint`, `detour`, `errand`).
     pub fn builtin(name: &str) -> Option<Self> {
         match name {
             "pd-expert" => Some(Self::PdExpert),
             "waypoint" => Some(Self::Waypoint),
             "detour" => Some(Self::Detour),
+            "errand" => Some(Self::Errand),
             _ => None,
         }
     }
@@ -64,6 +67,7 @@ impl Style {
             Self::PdExpert => "pd-expert",
             Self::Waypoint => "waypoint",
             Self::Detour => "detour",
+            Self::Errand => "errand",
             Self::Policy { name, .. } => name,
         }
     }
@@ -93,6 +97,20 @@ impl Style {
                     w.slow_radius,
                     w.min_speed_fraction,
                     w.gain
+                )
+            }
+            Self::Errand => {
+                let w = WaypointParams::default();
+                format!(
+                    "The planner-driven waypoint agent (A* over 8-connected cells, pure pursuit {} m ahead, cruise U({}, {}) m/s, velocity P control {}) running an errand first with probability {} per episode: it drives to a random free cell centre at least {} m (straight line) from the start and from the goal, with a route through it of at most {} cells, to within {} m of it, then to its goal; i.i.d. Gaussian action noise, clipped to [-1, 1].",
+                    w.lookahead,
+                    w.cruise_min,
+                    w.cruise_max,
+                    w.gain,
+                    ERRAND_PROBABILITY,
+                    w.errand_min_distance,
+                    w.errand_max_cells,
+                    w.errand_radius
                 )
             }
             Self::Detour => {
@@ -359,6 +377,7 @@ pub fn generate(spec: &GenerateSpec, mut progress: impl FnMut(usize)) -> Result<
             (Style::PdExpert, _) => expert_trace(&maze, start, goal, noise, seed, spec.max_steps),
             (Style::Waypoint, _) => waypoint_trace(&maze, start, goal, noise, seed, spec.max_steps),
             (Style::Detour, _) => detour_trace(&maze, start, goal, noise, seed, spec.max_steps),
+            (Style::Errand, _) => errand_trace(&maze, start, goal, noise, seed, spec.max_steps),
             (Style::Policy { .. }, Some(p)) => p.trace(&maze, start, goal, seed, spec.max_steps),
             (Style::Policy { .. }, None) => Err(ZooError::Agent("no policy loaded".into())),
         }

@@ -23,7 +23,9 @@ pub mod error;
 pub mod format;
 pub mod generate;
 
-pub use agents::{DetourAgent, DetourParams, PolicyAgent, WaypointAgent, WaypointParams};
+pub use agents::{
+    DetourAgent, DetourParams, ERRAND_PROBABILITY, PolicyAgent, WaypointAgent, WaypointParams,
+};
 pub use error::{Result, ZooError};
 pub use format::{
     FORMAT, ZooManifest, ZooSet, ZooTrace, ZooTraceMeta, list_maps, list_styles, read_set,

@@ -3,10 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use gdgr_core::{Cell, Maze};
-use gdgr_zoo::agents::{MAX_STEPS, detour_trace, expert_trace, waypoint_trace};
+use gdgr_zoo::agents::{MAX_STEPS, detour_trace, errand_trace, expert_trace, waypoint_trace};
 use gdgr_zoo::{
-    DetourAgent, GenerateSpec, Style, ZooError, ZooSet, generate, list_maps, list_styles, read_set,
-    write_set,
+    DetourAgent, GenerateSpec, Style, WaypointAgent, WaypointParams, ZooError, ZooSet, generate,
+    list_maps, list_styles, read_set, write_set,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -399,6 +399,69 @@ fn detour_agent_detours_and_hesitates() {
         vias += usize::from(a.via().is_some());
     }
     assert!((6..=18).contains(&vias), "{vias} detours in 20 episodes");
+}
+
+#[test]
+fn errand_agent_drives_to_its_errand_first_then_to_its_goal() {
+    let maze = Maze::builtin("four_rooms").unwrap();
+    let (start, goal) = (cell(&maze, 1, 1), cell(&maze, 4, 4));
+    let always = WaypointParams {
+        errand_probability: 1.0,
+        ..Default::default()
+    };
+    for seed in 0..8 {
+        let mut a = WaypointAgent::new(&maze, goal, always, seed).unwrap();
+        let mut errand = None;
+        let mut passed = false;
+        let t = gdgr_recognize::trace::run_trace(&maze, start, goal, seed, MAX_STEPS, |s| {
+            let act = a.act(s);
+            errand = errand.or(a.errand());
+            if let Some(e) = errand {
+                passed |= ((s[0] - e[0]).powi(2) + (s[1] - e[1]).powi(2)).sqrt() < 0.45;
+            }
+            act
+        })
+        .unwrap();
+        let e = errand.expect("an errand with probability 1");
+        let far = |p: [f32; 2]| ((p[0] - e[0]).powi(2) + (p[1] - e[1]).powi(2)).sqrt() >= 2.0;
+        assert!(
+            far(start) && far(goal),
+            "seed {seed}: errand {e:?} too near"
+        );
+        assert!(passed, "seed {seed}: never came near its errand {e:?}");
+        assert!(
+            t.success,
+            "seed {seed}: did not reach the goal after the errand"
+        );
+        assert!(a.errand().is_none(), "seed {seed}: the errand is done");
+    }
+    // Probability 0 is the waypoint agent, step for step.
+    let w = waypoint_trace(&maze, start, goal, 0.1, 3, MAX_STEPS).unwrap();
+    let mut a = WaypointAgent::new(
+        &maze,
+        goal,
+        WaypointParams {
+            noise: 0.1,
+            ..Default::default()
+        },
+        3,
+    )
+    .unwrap();
+    let same =
+        gdgr_recognize::trace::run_trace(&maze, start, goal, 3, MAX_STEPS, |s| a.act(s)).unwrap();
+    assert_eq!(w.observations(), same.observations());
+    // Some errand traces differ from the waypoint agent's, and all still arrive.
+    let differ = (0..10)
+        .filter(|&seed| {
+            let e = errand_trace(&maze, start, goal, 0.0, seed, MAX_STEPS).unwrap();
+            assert!(e.success, "errand seed {seed}");
+            e.observations()
+                != waypoint_trace(&maze, start, goal, 0.0, seed, MAX_STEPS)
+                    .unwrap()
+                    .observations()
+        })
+        .count();
+    assert!((2..=9).contains(&differ), "{differ} of 10 errand episodes");
 }
 
 /// Random free start and goal cells: the success rate of waypoint and detour at noise 0 and 0.1.
