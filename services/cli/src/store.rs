@@ -46,6 +46,7 @@ pub fn dispatch(cmd: StoreCommand) -> anyhow::Result<()> {
             }
             let store = Store::open(&dir)?;
             print!("{}", store.inspect_with(a.tasks)?);
+            print_learned_agents(&store)?;
             Ok(())
         }
         StoreCommand::Check(a) => {
@@ -65,4 +66,43 @@ pub fn dispatch(cmd: StoreCommand) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// What the store has learned of each observed agent, decoded: its fitted model and learned
+/// rationality (each used or turned off by its gate) and its detour prior.
+fn print_learned_agents(store: &Store) -> anyhow::Result<()> {
+    let records = store.observers()?;
+    if records.is_empty() {
+        return Ok(());
+    }
+    let defaults = gdgr_recognize::marginal::MarginalConfig::default();
+    println!(
+        "{:<24} {:<26} {:<24} detour prior",
+        "observed agent", "fitted model", "learned rationality"
+    );
+    for r in &records {
+        let s = match gdgr_adapt::observers::observer_state(r) {
+            Ok(s) => s,
+            Err(e) => {
+                println!("{:<24} unreadable: {e}", r.agent);
+                continue;
+            }
+        };
+        let gate = |open: bool| if open { "used" } else { "off (gate)" };
+        let fitted = if s.stats.fit().is_some() {
+            gate(s.observer_open())
+        } else {
+            "not fitted yet"
+        };
+        let heading = if s.heading_prior(&defaults).is_some() {
+            gate(s.heading_open())
+        } else {
+            "none yet"
+        };
+        let detour = s
+            .subgoal_prior(defaults.subgoal_prior)
+            .map_or("-".to_string(), |p| format!("{p:.2}"));
+        println!("{:<24} {fitted:<26} {heading:<24} {detour}", r.agent);
+    }
+    Ok(())
 }

@@ -233,6 +233,26 @@ fn recognize_learns_an_observed_agent_into_the_store() {
     let v = json(&run(&cut, "cut.csv", &learn));
     assert!(v["learned"]["demonstrated_goal"].is_null(), "{v}");
     assert_eq!(v["learned"]["demonstrations"], 2);
+    // The learned detour prior, and what the store inspection says the agent has learned.
+    assert!(v["observer"]["detour_prior"].as_f64().is_some(), "{v}");
+    let o = gdgr(&d, &["store", "inspect", "--state", "st"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let learned = text(&o)
+        .lines()
+        .skip_while(|l| !l.contains("learned rationality"))
+        .nth(1)
+        .unwrap_or_default()
+        .to_string();
+    assert!(learned.starts_with("mujoco"), "{}", text(&o));
+    assert!(
+        learned
+            .split_whitespace()
+            .last()
+            .unwrap()
+            .parse::<f64>()
+            .is_ok(),
+        "a learned detour prior: {learned:?}"
+    );
     // Another agent in the same store starts from nothing.
     let v = json(&run(
         t0,

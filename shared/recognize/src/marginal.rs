@@ -372,6 +372,25 @@ pub fn intermediate_targets(maze: &gdgr_core::Maze) -> Vec<[f32; 2]> {
         .collect()
 }
 
+/// Asks a model about the first `nq` points (the goals, then the intermediate targets) with `ask`
+/// (given how many), or about the `n` goals only once it refuses a point it does not know
+/// ([`ModelError::UnknownGoal`]: a model built for a fixed goal list); `targets_ok` remembers that.
+/// Returns how many points were answered and the answer.
+fn ask_goals_then_targets(
+    targets_ok: &mut bool,
+    n: usize,
+    nq: usize,
+    mut ask: impl FnMut(usize) -> Result<(), ModelError>,
+) -> (usize, Result<(), ModelError>) {
+    let k = if *targets_ok { nq } else { n };
+    let r = ask(k);
+    if k > n && matches!(r, Err(ModelError::UnknownGoal { .. })) {
+        *targets_ok = false;
+        return (n, ask(n));
+    }
+    (k, r)
+}
+
 /// One observation of one hypothesis's detour chain (both streams): agents still on their way to
 /// an intermediate target may turn to their goal now (`ln_switch_stay` = ln of the switch and of
 /// the stay probability), then every goal's `direct` and every target's `sub` log-likelihood
@@ -751,8 +770,13 @@ impl MarginalState {
         let amix = LogMix::new(self.cfg.action_eps);
         let check = |m: &dyn GoalModel, q: usize, l: f64| {
             if l.is_nan() || l == f64::INFINITY {
+                let what = if q < n {
+                    format!("goal {q}")
+                } else {
+                    format!("intermediate target {} ({:?})", q - n, queried[q])
+                };
                 Err(ModelError::Other(format!(
-                    "action log-likelihood of model {} for goal {q} is {l}",
+                    "action log-likelihood of model {} for {what} is {l}",
                     m.name()
                 )))
             } else {
@@ -772,60 +796,45 @@ impl MarginalState {
             )));
         }
         for (mi, m) in models.iter().enumerate() {
-            // Ask about the goals and the targets, or the goals only.
-            let mut nm = if targets_ok[mi] { nq } else { n };
-            let mut res =
-                m.action_log_likelihood_scaled(s, a, &queried[..nm], &scales, &mut buf[..nm * ns]);
-            if nm > n && matches!(res, Err(ModelError::UnknownGoal { .. })) {
-                targets_ok[mi] = false;
-                nm = n;
-                res = m.action_log_likelihood_scaled(s, a, goals, &scales, &mut buf[..n * ns]);
-            }
-            // The targets a model does not answer for are scored as "none of the models".
-            for k in 0..ns {
-                terms[(mi * ns + k) * nq + nm..(mi * ns + k + 1) * nq].fill(u);
-            }
-            match res {
-                Ok(()) => {
-                    for q in 0..nm {
-                        for k in 0..ns {
-                            let l = buf[q * ns + k] as f64;
-                            check(*m, q, l)?;
-                            terms[(mi * ns + k) * nq + q] = amix.mix(l, u);
-                        }
-                    }
-                }
+            // Ask about the goals and the targets, or the goals only (the scaled call first).
+            let (mut nm, res) = ask_goals_then_targets(&mut targets_ok[mi], n, nq, |k| {
+                m.action_log_likelihood_scaled(s, a, &queried[..k], &scales, &mut buf[..k * ns])
+            });
+            let mut one = Vec::new();
+            let res = match res {
                 Err(ModelError::Unsupported(_)) => {
-                    let mut one = vec![0.0f32; nm];
-                    let mut r = m.action_log_likelihood(s, a, &queried[..nm], &mut one);
-                    if nm > n && matches!(r, Err(ModelError::UnknownGoal { .. })) {
-                        targets_ok[mi] = false;
-                        nm = n;
-                        for k in 0..ns {
-                            terms[(mi * ns + k) * nq + n..(mi * ns + k + 1) * nq].fill(u);
-                        }
-                        one.truncate(n);
-                        r = m.action_log_likelihood(s, a, goals, &mut one);
-                    }
+                    // Scale 1 for every slot: the hypothesis bank keeps its shape.
+                    one = vec![0.0f32; nq];
+                    let (k, r) = ask_goals_then_targets(&mut targets_ok[mi], n, nm, |k| {
+                        m.action_log_likelihood(s, a, &queried[..k], &mut one[..k])
+                    });
+                    nm = k;
                     match r {
-                        Ok(()) => {}
                         // A model without actions explains every goal alike (as "none").
                         Err(ModelError::Unsupported(_)) => {
                             terms[mi * ns * nq..(mi + 1) * ns * nq].fill(u);
                             continue;
                         }
-                        Err(e) => return Err(e),
-                    }
-                    for q in 0..nm {
-                        let l = one[q] as f64;
-                        check(*m, q, l)?;
-                        // Scale 1 for every slot: the hypothesis bank keeps its shape.
-                        for k in 0..ns {
-                            terms[(mi * ns + k) * nq + q] = amix.mix(l, u);
-                        }
+                        r => r,
                     }
                 }
-                Err(e) => return Err(e),
+                r => r,
+            };
+            res?;
+            // The targets a model does not answer for are scored as "none of the models".
+            for k in 0..ns {
+                terms[(mi * ns + k) * nq + nm..(mi * ns + k + 1) * nq].fill(u);
+            }
+            for q in 0..nm {
+                for k in 0..ns {
+                    let l = if one.is_empty() {
+                        buf[q * ns + k]
+                    } else {
+                        one[q]
+                    } as f64;
+                    check(*m, q, l)?;
+                    terms[(mi * ns + k) * nq + q] = amix.mix(l, u);
+                }
             }
         }
         let bank = self.actions.as_mut().expect("initialised above");

@@ -234,3 +234,139 @@ fn actions_that_first_follow_the_way_to_somewhere_else_do_not_condemn_the_true_g
     );
     assert!(with[0] > without[0] + 0.2, "{with:?} vs {without:?}");
 }
+
+/// [`Pursuit`] built for a fixed goal list (as the observer model of a task would be, or any
+/// user model): a point it does not know is refused with `UnknownGoal` (or, with `nan`, answered
+/// with NaN); `scaled` false refuses widened spreads. Counts the calls that asked about more points
+/// than its goals.
+struct FixedGoals {
+    inner: Pursuit,
+    goals: Vec<[f32; 2]>,
+    scaled: bool,
+    nan: bool,
+    asked_beyond: std::cell::Cell<usize>,
+}
+
+impl FixedGoals {
+    fn check(&self, goals: &[[f32; 2]]) -> Result<(), gdgr_recognize::model::ModelError> {
+        if goals.len() > self.goals.len() {
+            self.asked_beyond.set(self.asked_beyond.get() + 1);
+        }
+        match goals.iter().position(|g| !self.goals.contains(g)) {
+            Some(i) if !self.nan => {
+                Err(gdgr_recognize::model::ModelError::UnknownGoal { goal: goals[i] })
+            }
+            _ => Ok(()),
+        }
+    }
+    fn poison(&self, goals: &[[f32; 2]], out: &mut [f32], per: usize) {
+        for (i, g) in goals.iter().enumerate() {
+            if !self.goals.contains(g) {
+                out[i * per..(i + 1) * per].fill(f32::NAN);
+            }
+        }
+    }
+}
+
+impl gdgr_recognize::GoalModel for FixedGoals {
+    fn action_log_likelihood(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.check(goals)?;
+        self.inner.action_log_likelihood(obs, action, goals, out)?;
+        self.poison(goals, out, 1);
+        Ok(())
+    }
+    fn action_log_likelihood_scaled(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        if !self.scaled {
+            return Err(gdgr_recognize::model::ModelError::Unsupported("scales"));
+        }
+        self.check(goals)?;
+        self.inner
+            .action_log_likelihood_scaled(obs, action, goals, scales, out)?;
+        self.poison(goals, out, scales.len());
+        Ok(())
+    }
+    fn value(
+        &self,
+        o: [f32; 4],
+        g: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.inner.value(o, g, out)
+    }
+    fn mean_action(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.check(goals)?;
+        self.inner.mean_action(obs, goals, out)
+    }
+    fn maze(&self) -> Option<&Maze> {
+        self.inner.maze()
+    }
+}
+
+/// A model that does not know the intermediate targets is asked about them once, then about
+/// the goals only (its detour hypothesis scored with the generic density), with and without
+/// widened spreads; a model that answers NaN for a target is refused with an error naming it.
+#[test]
+fn a_model_built_for_its_goals_only_is_asked_about_the_targets_once() {
+    let m = four_rooms();
+    let p = |x, y| m.cell_center(gdgr_core::Cell::new(x, y));
+    let g = goals(&m, &[(1, 4), (4, 4), (4, 1)]);
+    let mut obs = drive(&[p(1, 1), p(1, 4)], 1.5);
+    for o in obs.iter_mut() {
+        let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
+        o.action = Some([o.state[2] / n, o.state[3] / n]);
+    }
+    let points: Vec<[f32; 2]> = g.iter().map(|g| g.0).collect();
+    for scaled in [true, false] {
+        let model = FixedGoals {
+            inner: Pursuit(m.clone()),
+            goals: points.clone(),
+            scaled,
+            nan: false,
+            asked_beyond: Default::default(),
+        };
+        let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
+        for o in &obs {
+            r.observe_with(&[&model], *o).unwrap();
+        }
+        let post = r.posterior();
+        assert!(
+            post.iter().all(|v| v.is_finite()) && post[0] > 0.9,
+            "scaled {scaled}: {post:?}"
+        );
+        // Asked about the targets once, then never again (the scaled call that refuses scales
+        // is refused before it looks at the points).
+        assert_eq!(model.asked_beyond.get(), 1, "scaled {scaled}");
+    }
+    let model = FixedGoals {
+        inner: Pursuit(m.clone()),
+        goals: points,
+        scaled: true,
+        nan: true,
+        asked_beyond: Default::default(),
+    };
+    let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
+    let e = obs
+        .iter()
+        .find_map(|o| r.observe_with(&[&model], *o).err())
+        .expect("a NaN likelihood is refused")
+        .to_string();
+    assert!(e.contains("intermediate target"), "{e}");
+}
