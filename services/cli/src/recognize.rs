@@ -41,13 +41,15 @@ pub struct RecognizeArgs {
     /// trace); `loglik` is the action log-likelihood of the model as if the agent were it.
     #[arg(long, value_enum, default_value_t = ScorerArg::Marginal)]
     pub scorer: ScorerArg,
-    /// Information-state store (created empty if DIR does not exist): recognition also uses the
-    /// observer model stored for `--agent`, weighted by how well it explained that agent before.
+    /// Information-state store (created empty if DIR does not exist): recognition also uses what
+    /// it learned of `--agent`: its fitted model and rationality (each only while it has predicted
+    /// that agent's goals better than without it) and how often it detours.
     #[arg(long, value_name = "DIR")]
     pub state: Option<PathBuf>,
     /// After recognising, learn from the trace: if it ended within 0.6 m of a candidate goal it
-    /// is a demonstration of that goal (no label needed); it is stored for `--agent` and the
-    /// agent's model updated before the command exits. Needs `--state`.
+    /// is a demonstration of that goal (no label needed); it is stored for `--agent`, the agent's
+    /// learned parts are first weighed on it, and its model is updated before the command exits.
+    /// Needs `--state`.
     #[arg(long, requires = "state")]
     pub learn: bool,
     /// The observed agent whose demonstrations and model are used (1-64 letters, digits, '-',
