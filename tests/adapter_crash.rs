@@ -5,6 +5,8 @@
 //! half-written one. Also: unknown domains and unknown task ids are refused, a repeated outcome
 //! is `Duplicate`, SIGTERM stops the owner cleanly (exit 0).
 
+use std::path::Path;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail, ensure};
@@ -17,20 +19,25 @@ use gdgr_tests::*;
 
 const T: Duration = Duration::from_secs(60);
 
-fn spawn_adapter(prefix: &str, state: &str) -> Result<ChildGuard> {
+/// The adapter, with `tmp` as its system temp dir: a SIGKILL skips the removal of its scratch
+/// folders, and they are left in `tmp` (removed by the test) instead of /tmp.
+fn spawn_adapter(prefix: &str, state: &str, tmp: &Path) -> Result<ChildGuard> {
     let policy = repo_root().join("policies/four_rooms");
-    ChildGuard::spawn(
-        env!("CARGO_BIN_EXE_test-adapter"),
-        &[
-            "--prefix",
-            prefix,
-            "--state",
-            state,
-            "--policy",
-            policy.to_str().unwrap(),
-            "--log",
-            "warn",
-        ],
+    let program = Path::new(env!("CARGO_BIN_EXE_test-adapter"));
+    ChildGuard::spawn_cmd(
+        Command::new(program)
+            .args([
+                "--prefix",
+                prefix,
+                "--state",
+                state,
+                "--policy",
+                policy.to_str().unwrap(),
+                "--log",
+                "warn",
+            ])
+            .env("TMPDIR", tmp),
+        program,
     )
 }
 
@@ -97,8 +104,12 @@ fn outcome(task_id: u64) -> TaskOutcome {
 fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
     set_iceoryx_log_level(LogLevel::Error);
     let prefix = unique_prefix("adapt-crash");
-    let state = std::env::temp_dir().join(format!("gdgr-adapter-crash-{prefix}"));
-    let _ = std::fs::remove_dir_all(&state);
+    // The adapter creates its state dir inside a fresh one, which the guard removes when the
+    // test ends, passed or failed (it is declared before every adapter process, so drops after).
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!("gdgr-adapter-crash-{prefix}-"))
+        .tempdir()?;
+    let state = tmp.path().join("state");
     let state_s = state.to_str().unwrap().to_string();
     let node = create_node("adapter-crash-test")?;
     let names = ServiceNames::new(&prefix)?;
@@ -117,7 +128,7 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
     let mut next_task = 1u64;
     let kills = 6;
     for round in 0..=kills {
-        let child = spawn_adapter(&prefix, &state_s)?;
+        let child = spawn_adapter(&prefix, &state_s, tmp.path())?;
         let pid = child.id();
         let acked_before = acked.len();
         // the first reply proves the owner is up
@@ -261,6 +272,5 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
         gc_export.display()
     );
     drop(store);
-    let _ = std::fs::remove_dir_all(&state);
     Ok(())
 }

@@ -45,10 +45,14 @@ fn config_file() -> PathBuf {
     repo_root().join("config/learner.toml")
 }
 
-fn run_dir(prefix: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("gdgr-{prefix}"));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A run folder that does not exist yet (the learner creates it) inside a fresh directory that
+/// the returned guard removes on drop; declare the guard before the processes so it drops last.
+fn run_dir(prefix: &str) -> Result<(tempfile::TempDir, PathBuf)> {
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!("gdgr-{prefix}-"))
+        .tempdir()?;
+    let run = tmp.path().join("run");
+    Ok((tmp, run))
 }
 
 fn learner_args(prefix: &str, run: &Path, sets: &[String], updates: u64) -> Vec<String> {
@@ -134,7 +138,7 @@ fn wait_until(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) -> Re
 #[test]
 fn learner_and_simulators_learn_on_the_empty_map() -> Result<()> {
     let prefix = unique_prefix("learn");
-    let run = run_dir(&prefix);
+    let (_tmp, run) = run_dir(&prefix)?;
     let sets = sets(&["eval_every=1000", "checkpoint_every=1000"]);
 
     // the untrained policy of this seed, measured in process (the learner starts from it)
@@ -179,14 +183,13 @@ fn learner_and_simulators_learn_on_the_empty_map() -> Result<()> {
         Trainer::resume(&run)?.updates() == 3000,
         "final checkpoint missing"
     );
-    let _ = std::fs::remove_dir_all(&run);
     Ok(())
 }
 
 #[test]
 fn simulator_survives_a_killed_learner() -> Result<()> {
     let prefix = unique_prefix("survive");
-    let run = run_dir(&prefix);
+    let (_tmp, run) = run_dir(&prefix)?;
     let sets = sets(&[
         "eval_every=0",
         "checkpoint_every=200",
@@ -277,6 +280,5 @@ fn simulator_survives_a_killed_learner() -> Result<()> {
         status.success(),
         "simulator exited with {status} after SIGTERM"
     );
-    let _ = std::fs::remove_dir_all(&run);
     Ok(())
 }

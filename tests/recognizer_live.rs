@@ -9,7 +9,6 @@
 //! The binaries are those of `cargo build --release` (or `cargo test --release --workspace`),
 //! found next to this test's executable.
 
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -67,25 +66,23 @@ fn to_wire(task: u64, obs: &[Observation], end: bool) -> Vec<Wire> {
         .collect()
 }
 
-impl Drop for Harness {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self._state);
-    }
-}
-
 struct Harness {
     _rec: ChildGuard,
     node: gdgr_msg::iceoryx2::prelude::Node<gdgr_msg::Ipc>,
     names: ServiceNames,
-    _state: PathBuf,
+    /// The recognizer's state dir, removed on drop; the last field, so it drops after the
+    /// recognizer process is killed.
+    _state: tempfile::TempDir,
 }
 
 impl Harness {
     fn start(tag: &str, extra: &[&str]) -> Result<Self> {
         set_iceoryx_log_level(LogLevel::Error);
         let prefix = unique_prefix(tag);
-        let state = std::env::temp_dir().join(format!("gdgr-state-{prefix}"));
-        std::fs::create_dir_all(&state)?;
+        let state_dir = tempfile::Builder::new()
+            .prefix(&format!("gdgr-state-{prefix}-"))
+            .tempdir()?;
+        let state = state_dir.path();
         let policy = repo_root().join("policies/four_rooms");
         let idle = IDLE_SECS.to_string();
         let mut args = vec![
@@ -110,7 +107,7 @@ impl Harness {
             _rec: rec,
             node,
             names,
-            _state: state,
+            _state: state_dir,
         })
     }
 
@@ -263,7 +260,7 @@ fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()>
 
         if mode == "gaps" {
             // the gdgr binary, offline, on the same file
-            let csv = h._state.join("gaps.csv");
+            let csv = h._state.path().join("gaps.csv");
             write_observations_csv(&csv, &obs)?;
             let cells: Vec<String> = gr
                 .goals

@@ -25,6 +25,9 @@ struct Deployment {
     prefix: String,
     dir: PathBuf,
     sup: Option<ChildGuard>,
+    /// Removes `dir` on drop: a field, so after `Drop::drop` has stopped the supervisor and
+    /// killed every child.
+    _tmp: tempfile::TempDir,
 }
 
 impl Deployment {
@@ -65,23 +68,30 @@ impl Deployment {
         release_bin("gdgr-supervisor")?;
         release_bin("gdgr")?;
         let prefix = unique_prefix(tag);
-        let dir = std::env::temp_dir().join(format!("gdgr-sup-{prefix}"));
+        let tmp = tempfile::Builder::new()
+            .prefix(&format!("gdgr-sup-{prefix}-"))
+            .tempdir()?;
+        let dir = tmp.path().to_path_buf();
         std::fs::create_dir_all(dir.join("marks"))?;
         std::fs::write(dir.join("config.toml"), Self::config(&prefix, &dir, extra))?;
         let up = repo_root().join("deploy/gdgr-up");
-        let sup = ChildGuard::spawn(
+        // TMPDIR: the supervisor's prefix lock (under the system temp dir) goes into `dir` too.
+        let sup = ChildGuard::spawn_cmd(
+            Command::new(&up)
+                .args([
+                    "-c",
+                    dir.join("config.toml").to_str().unwrap(),
+                    "--pid-file",
+                    dir.join("sup.pid").to_str().unwrap(),
+                ])
+                .env("TMPDIR", &dir),
             &up,
-            &[
-                "-c",
-                dir.join("config.toml").to_str().unwrap(),
-                "--pid-file",
-                dir.join("sup.pid").to_str().unwrap(),
-            ],
         )?;
         Ok(Self {
             prefix,
             dir,
             sup: Some(sup),
+            _tmp: tmp,
         })
     }
 
@@ -151,7 +161,6 @@ impl Drop for Deployment {
         for pid in self.all_started_pids() {
             let _ = send_signal(pid, libc::SIGKILL);
         }
-        let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
 
@@ -246,7 +255,12 @@ fn a_killed_child_is_restarted_with_backoff() -> Result<()> {
 
 #[test]
 fn a_hung_child_is_detected_and_restarted() -> Result<()> {
-    let dir_once = std::env::temp_dir().join(format!("gdgr-hang-once-{}", unique_prefix("h")));
+    // The child's --once marker file, in a directory removed when the test ends (declared
+    // before the deployment, so it drops after the children are killed).
+    let once_dir = tempfile::Builder::new()
+        .prefix(&format!("gdgr-hang-once-{}-", unique_prefix("h")))
+        .tempdir()?;
+    let dir_once = once_dir.path().join("once");
     let once = dir_once.display().to_string();
     let d = Deployment::start("hang", &|kind| {
         if kind == "recognizer" {
@@ -349,6 +363,7 @@ fn a_second_supervisor_on_the_same_prefix_is_refused() -> Result<()> {
     let out = Command::new(release_bin("gdgr-supervisor")?)
         .args(["--config", d.dir.join("config.toml").to_str().unwrap()])
         .args(["--state", other.to_str().unwrap()])
+        .env("TMPDIR", &d.dir)
         .stdin(Stdio::null())
         .output()?;
     let err = String::from_utf8_lossy(&out.stderr);
@@ -358,6 +373,7 @@ fn a_second_supervisor_on_the_same_prefix_is_refused() -> Result<()> {
     let out = Command::new(repo_root().join("deploy/gdgr-up"))
         .args(["-c", d.dir.join("config.toml").to_str().unwrap()])
         .args(["--pid-file", d.dir.join("sup.pid").to_str().unwrap()])
+        .env("TMPDIR", &d.dir)
         .stdin(Stdio::null())
         .output()?;
     assert_eq!(out.status.code(), Some(1));
@@ -373,7 +389,10 @@ fn a_second_supervisor_on_the_same_prefix_is_refused() -> Result<()> {
 fn detached_start_and_gdgr_down() -> Result<()> {
     release_bin("gdgr-supervisor")?;
     let prefix = unique_prefix("detach");
-    let dir = std::env::temp_dir().join(format!("gdgr-sup-{prefix}"));
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!("gdgr-sup-{prefix}-"))
+        .tempdir()?;
+    let dir = tmp.path().to_path_buf();
     std::fs::create_dir_all(dir.join("marks"))?;
     std::fs::write(
         dir.join("config.toml"),
@@ -383,6 +402,7 @@ fn detached_start_and_gdgr_down() -> Result<()> {
     let up = Command::new(repo_root().join("deploy/gdgr-up"))
         .args(["-c", dir.join("config.toml").to_str().unwrap(), "--detach"])
         .args(["--pid-file", pid_file.to_str().unwrap()])
+        .env("TMPDIR", &dir)
         .stdin(Stdio::null())
         .output()?;
     assert_eq!(
@@ -395,6 +415,7 @@ fn detached_start_and_gdgr_down() -> Result<()> {
         prefix,
         dir: dir.clone(),
         sup: None,
+        _tmp: tmp,
     };
     d.wait_status("all five up", all_up)?;
     let pid: u32 = std::fs::read_to_string(&pid_file)?.trim().parse()?;

@@ -28,6 +28,8 @@ struct System {
     prefix: String,
     dir: PathBuf,
     sup: Option<ChildGuard>,
+    /// Removes `dir` on drop: a field, so after `Drop::drop` has stopped the supervisor.
+    _tmp: tempfile::TempDir,
 }
 
 impl System {
@@ -42,8 +44,10 @@ impl System {
             release_bin(&format!("gdgr-{k}"))?;
         }
         let prefix = unique_prefix(tag);
-        let dir = std::env::temp_dir().join(format!("gdgr-sys-{prefix}"));
-        std::fs::create_dir_all(&dir)?;
+        let tmp = tempfile::Builder::new()
+            .prefix(&format!("gdgr-sys-{prefix}-"))
+            .tempdir()?;
+        let dir = tmp.path().to_path_buf();
         let mut cfg = format!(
             "prefix = \"{prefix}\"\nstate_dir = \"{}\"\nlog_level = \"info\"\nbin_dir = \"{}\"\n\
              heartbeat_timeout_ms = 10000\ndrain_timeout_ms = 20000\nstatus_period_ms = 500\n\
@@ -59,20 +63,25 @@ impl System {
         }
         let cfg_path = dir.join("deploy.toml");
         std::fs::write(&cfg_path, cfg)?;
-        let sup = ChildGuard::spawn_in(
-            &repo_root(),
+        // TMPDIR: the supervisor's prefix lock and the services' scratch folders (under the
+        // system temp dir) go into `dir` too.
+        let sup = ChildGuard::spawn_cmd(
+            Command::new(&gdgr_up)
+                .current_dir(repo_root())
+                .args([
+                    "-c",
+                    cfg_path.to_str().context("temp path")?,
+                    "--pid-file",
+                    dir.join("sup.pid").to_str().context("temp path")?,
+                ])
+                .env("TMPDIR", &dir),
             &gdgr_up,
-            &[
-                "-c",
-                cfg_path.to_str().context("temp path")?,
-                "--pid-file",
-                dir.join("sup.pid").to_str().context("temp path")?,
-            ],
         )?;
         let sys = Self {
             prefix,
             dir,
             sup: Some(sup),
+            _tmp: tmp,
         };
         sys.wait_until("every service up", Duration::from_secs(90), |st| {
             KINDS

@@ -49,7 +49,9 @@ impl ChildGuard {
         )
     }
 
-    fn spawn_cmd(cmd: &mut Command, program: &Path) -> Result<Self> {
+    /// [`ChildGuard::spawn`] of a prepared command (its environment, working directory, args);
+    /// `program` names it in errors.
+    pub fn spawn_cmd(cmd: &mut Command, program: &Path) -> Result<Self> {
         let mut child = cmd
             .stdin(Stdio::null())
             .stdout(Stdio::piped())

@@ -18,16 +18,18 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("gdgr-adapter-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh state directory, removed when the returned guard drops (also when the test fails).
+fn tmp(tag: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("gdgr-adapter-{tag}-"))
+        .tempdir()
+        .unwrap()
 }
 
 #[test]
 fn live_traces_teach_the_store_the_observed_agent_once_each() {
-    let state = tmp("learn-agent");
+    let dir = tmp("learn-agent");
+    let state = dir.path();
     let store = Store::open(&state).unwrap();
     let policy = root().join("policies/four_rooms");
     let mut adapter = Adapter::open(&store, &policy, AdaptConfig::default()).unwrap();
@@ -119,7 +121,8 @@ fn expert_rows(maze: &Maze, start: [f32; 2], goal: [f32; 2]) -> Vec<gdgr_msg::De
 /// id is the user's and comes back in the next deployment).
 #[test]
 fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() {
-    let state = tmp("demo-direct");
+    let dir = tmp("demo-direct");
+    let state = dir.path();
     let store = Store::open(&state).unwrap();
     let maze = Maze::load("four_rooms").unwrap();
     let task = &gr_libs_tasks("four_rooms").unwrap()[0];
@@ -181,7 +184,8 @@ fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() 
 /// A trace under the wire id of an adapted task, but with other goals, is not learned.
 #[test]
 fn traces_whose_goals_differ_from_their_adapted_task_are_rejected_and_write_nothing() {
-    let state = tmp("demo-mismatch");
+    let dir = tmp("demo-mismatch");
+    let state = dir.path();
     let store = Store::open(&state).unwrap();
     let policy = root().join("policies/four_rooms");
     let mut adapter = Adapter::open(&store, &policy, AdaptConfig::default()).unwrap();

@@ -1,6 +1,6 @@
 //! The `gdgr` binary as a user runs it: outputs, JSON and exit codes (0 ok, 1 failure, 2 bad input).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 const POLICY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../policies/four_rooms");
@@ -13,10 +13,12 @@ fn gdgr(dir: &Path, args: &[&str]) -> Output {
         .expect("gdgr runs")
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("gdgr-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh working directory, removed when the returned guard drops (also when the test fails).
+fn tmp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("gdgr-cli-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn text(o: &Output) -> String {
@@ -29,7 +31,8 @@ fn text(o: &Output) -> String {
 
 #[test]
 fn sim_demo_prints_a_summary_and_writes_an_svg() {
-    let d = tmp("demo");
+    let dir = tmp("demo");
+    let d = dir.path();
     let o = gdgr(&d, &["sim", "demo"]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let out = String::from_utf8_lossy(&o.stdout);
@@ -46,7 +49,8 @@ fn sim_demo_prints_a_summary_and_writes_an_svg() {
 
 #[test]
 fn bad_input_exits_2_with_the_reason() {
-    let d = tmp("bad");
+    let dir = tmp("bad");
+    let d = dir.path();
     std::fs::write(d.join("x.csv"), "hello\n").unwrap();
     std::fs::write(d.join("tasks.toml"), "map = \"four_rooms\"\n[[task]]\nname = \"A\"\nstart = \"1x1\"\ngoals = \"4x4,0x0\"\ntrue_goal = 0\n").unwrap();
     let cases: [&[&str]; 8] = [
@@ -97,7 +101,8 @@ fn bad_input_exits_2_with_the_reason() {
 
 #[test]
 fn recognize_names_the_goal_of_an_expert_trace_with_both_models() {
-    let d = tmp("recognize");
+    let dir = tmp("recognize");
+    let d = dir.path();
     for (cell, truth) in [("7x3", 1), ("3x7", 2), ("4x4", 0)] {
         let o = gdgr(
             &d,
@@ -147,7 +152,8 @@ fn recognize_names_the_goal_of_an_expert_trace_with_both_models() {
 
 #[test]
 fn policy_eval_prints_json_with_the_success_rate() {
-    let d = tmp("eval");
+    let dir = tmp("eval");
+    let d = dir.path();
     let o = gdgr(
         &d,
         &[
@@ -176,7 +182,8 @@ fn json(o: &Output) -> serde_json::Value {
 
 #[test]
 fn recognize_learns_an_observed_agent_into_the_store() {
-    let d = tmp("learn");
+    let dir = tmp("learn");
+    let d = dir.path();
     // Real-MuJoCo traces of a style the recognizer was never tuned on (logger rows: the state
     // after the last action is not in the file).
     let set = gdgr_zoo::read_set(Path::new(ZOO), "four_rooms", "mujoco-pd").unwrap();

@@ -21,11 +21,12 @@ fn models(state: &Path) -> Models {
     Models::open(state, &root().join("policies/four_rooms")).unwrap()
 }
 
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("gdgr-recognizer-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh state directory, removed when the returned guard drops (also when the test fails).
+fn tmp(tag: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("gdgr-recognizer-{tag}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn wire(task: u64, obs: &[gdgr_recognize::Observation]) -> Vec<Wire> {
@@ -44,7 +45,8 @@ fn wire(task: u64, obs: &[gdgr_recognize::Observation]) -> Vec<Wire> {
 
 #[test]
 fn live_task_matches_the_offline_library_and_counts_skips() {
-    let state = tmp("match");
+    let state_dir = tmp("match");
+    let state = state_dir.path();
     let m = models(&state);
     let maze = Maze::load("four_rooms").unwrap();
     let task = &gr_libs_tasks("four_rooms").unwrap()[2];
@@ -114,7 +116,8 @@ fn live_task_matches_the_offline_library_and_counts_skips() {
 
 #[test]
 fn refusals_name_the_problem() {
-    let state = tmp("refuse");
+    let state_dir = tmp("refuse");
+    let state = state_dir.path();
     let m = models(&state);
     let g = [[-3.0f32, 3.0], [2.0, -2.0]];
     let t = RecognitionTask::new(1, m.domain_hash() ^ 1, &g, &[0, 0], None, 0, 0).unwrap();
@@ -140,7 +143,8 @@ fn refusals_name_the_problem() {
 #[test]
 fn goals_over_several_policies_score_as_one() {
     // Policy 7 is a copy of the GC policy: a task split over ids 0 and 7 must match the task on 0.
-    let state = tmp("mixed");
+    let state_dir = tmp("mixed");
+    let state = state_dir.path();
     let dir = gdgr_store::export_dir(&state, 7);
     std::fs::create_dir_all(&dir).unwrap();
     for f in ["actor.bpk", "critic.bpk", "policy.json"] {

@@ -10,8 +10,11 @@ fn sup() -> Command {
 
 #[test]
 fn bad_configuration_and_missing_binaries_are_bad_input() {
-    let dir = std::env::temp_dir().join(format!("gdgr-sup-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::Builder::new()
+        .prefix("gdgr-sup-cli-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path();
     let cfg = dir.join("bad.toml");
     std::fs::write(&cfg, "[restart]\nbackoff_multiplier = 0.5\n").unwrap();
     let out = sup().arg("--config").arg(&cfg).output().unwrap();
@@ -45,14 +48,16 @@ fn bad_configuration_and_missing_binaries_are_bad_input() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn dry_run_prints_the_plan() {
     let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/default.toml");
-    let dir = std::env::temp_dir().join(format!("gdgr-sup-dry-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::Builder::new()
+        .prefix("gdgr-sup-dry-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path();
     for b in [
         "gdgr-adapter",
         "gdgr-learner",
@@ -90,5 +95,4 @@ fn dry_run_prints_the_plan() {
         ]
     );
     assert!(text.starts_with("prefix dry state gdgr-state log gdgr-state/logs/supervisor.log"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -11,16 +11,21 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn temp_store(name: &str) -> (PathBuf, Store) {
-    let d = std::env::temp_dir().join(format!("gdgr-adapt-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+/// A store that creates its directory inside a fresh temporary one; the guard (first, so it
+/// drops last) removes everything, also when the test fails.
+fn temp_store(name: &str) -> (tempfile::TempDir, PathBuf, Store) {
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!("gdgr-adapt-{name}-"))
+        .tempdir()
+        .unwrap();
+    let d = tmp.path().join("store");
     let s = Store::open(&d).unwrap();
-    (d, s)
+    (tmp, d, s)
 }
 
 #[test]
 fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
-    let (dir, store) = temp_store("cache");
+    let (_tmp, dir, store) = temp_store("cache");
     let cfg = AdaptConfig::default();
     let k = cfg.eval_episodes as u64;
     let mut a = Adapter::open(&store, &root().join("policies/four_rooms"), cfg).unwrap();
@@ -86,13 +91,12 @@ fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
     a.adapt(&store, &goals[..1], TaskOptions::default(), &mut |_, _| {})
         .unwrap();
     assert_eq!(a.stats.eval_rollouts, 0);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_poorly_handled_goal_is_fine_tuned_and_its_success_rises() {
     // The early checkpoint (93% overall): find the free cell it handles worst.
-    let (dir, store) = temp_store("finetune");
+    let (_tmp, dir, store) = temp_store("finetune");
     let cfg = AdaptConfig {
         eval_episodes: 20,
         fine_tune_updates: 3000,
@@ -158,5 +162,4 @@ fn a_poorly_handled_goal_is_fine_tuned_and_its_success_rises() {
     assert_eq!(again.goals[0].kind, DecisionKind::CacheHit);
     assert_eq!(again.goals[0].policy_id, g.policy_id);
     assert_eq!(a.stats.eval_rollouts, rollouts);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -314,7 +314,11 @@ fn policy_save_load_round_trip_gives_identical_outputs() {
     let maze = Maze::builtin("four_rooms").unwrap();
     let mut t = Trainer::new(small_cfg(), maze, EnvConfig::default(), 9).unwrap();
     t.run_updates(50, &mut |_| {}).unwrap();
-    let dir = std::env::temp_dir().join(format!("gdgr_learn_policy_{}", std::process::id()));
+    let tmp = tempfile::Builder::new()
+        .prefix("gdgr_learn_policy_")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path().join("policy");
     t.export_policy(&dir, None).unwrap();
     let (loaded, meta) = Policy::load(&dir).unwrap();
     assert_eq!(probe(&t.policy()), probe(&loaded));
@@ -326,7 +330,6 @@ fn policy_save_load_round_trip_gives_identical_outputs() {
         meta.check_matches(&Maze::builtin("empty").unwrap(), &EnvConfig::default())
             .is_err()
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -348,8 +351,11 @@ fn training_is_deterministic_and_checkpoints_resume_exactly() {
         "same seed, same result"
     );
 
-    let dir = std::env::temp_dir().join(format!("gdgr_learn_ckpt_{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
+    let tmp = tempfile::Builder::new()
+        .prefix("gdgr_learn_ckpt_")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path().join("run");
     let c = run(Some(&dir));
     c.checkpoint().unwrap();
     let mut r = Trainer::resume(&dir).unwrap();
@@ -364,7 +370,6 @@ fn training_is_deterministic_and_checkpoints_resume_exactly() {
     r.run_updates(10, &mut |_| {}).unwrap();
     assert_eq!(r.updates(), 70);
     assert!(r.buffer_len() >= 300);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -374,7 +379,11 @@ fn optimizer_state_survives_checkpoint() {
     let maze = Maze::builtin("empty").unwrap();
     let mut t = Trainer::new(small_cfg(), maze, EnvConfig::default(), 21).unwrap();
     t.run_updates(30, &mut |_| {}).unwrap();
-    let dir = std::env::temp_dir().join(format!("gdgr_learn_opt_{}", std::process::id()));
+    let tmp = tempfile::Builder::new()
+        .prefix("gdgr_learn_opt_")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path().join("trainer");
     t.save(&dir).unwrap();
     let mut l = Trainer::load(&dir).unwrap();
     let scaling = t.sac.scaling;
@@ -398,7 +407,6 @@ fn optimizer_state_survives_checkpoint() {
     }
     assert_eq!(probe(&t.policy()), probe(&l.policy()));
     assert_eq!(t.sac.log_alpha, l.sac.log_alpha);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -387,8 +387,11 @@ mod tests {
 
     #[test]
     fn draws_a_maze_and_a_chart() {
-        let dir = std::env::temp_dir().join(format!("gdgr-plot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::Builder::new()
+            .prefix("gdgr-plot-")
+            .tempdir()
+            .unwrap();
+        let dir = tmp.path();
         let m = Maze::builtin("four_rooms").unwrap();
         let p = dir.join("maze.svg");
         let traj = [[-4.0, 4.0], [-3.0, 3.0], [0.0, 3.0]];
@@ -450,13 +453,15 @@ mod tests {
         .unwrap();
         let svg = std::fs::read_to_string(&t).unwrap();
         assert!(svg.contains("g0") && svg.contains("posterior"), "{svg}");
-        std::fs::remove_dir_all(dir).ok();
     }
 
     #[test]
     fn draws_a_reliability_diagram() {
-        let dir = std::env::temp_dir().join(format!("gdgr-plot-rel-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::Builder::new()
+            .prefix("gdgr-plot-rel-")
+            .tempdir()
+            .unwrap();
+        let dir = tmp.path();
         let p = dir.join("reliability.svg");
         reliability_svg(
             &p,
@@ -493,6 +498,5 @@ mod tests {
         };
         assert!(reliability_svg(&dir.join("none.svg"), "none", &[empty]).is_err());
         assert!(reliability_svg(&dir.join("none.svg"), "none", &[]).is_err());
-        std::fs::remove_dir_all(dir).ok();
     }
 }

@@ -600,8 +600,11 @@ fn csv_files_round_trip_and_feed_the_recogniser() {
     .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let obs = sorted_random_subset(&trace.observations(), 0.5, &mut rng).unwrap();
-    let dir = std::env::temp_dir().join(format!("gdgr-recognize-csv-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::Builder::new()
+        .prefix("gdgr-recognize-csv-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path();
     let path = dir.join("obs.csv");
     write_observations_csv(&path, &obs).unwrap();
     let back = read_observations_csv(&path).unwrap();
@@ -618,7 +621,6 @@ fn csv_files_round_trip_and_feed_the_recogniser() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("missing.csv"), "{e}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// A learned-policy stand-in: the tanh-Gaussian helpers with the expert's mean as tanh(mu).

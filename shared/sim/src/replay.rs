@@ -229,10 +229,13 @@ mod tests {
         assert_eq!(rows.len(), 3);
         let seqs = sequences(&rows).unwrap();
         assert_eq!(seqs.iter().map(|s| s.len()).collect::<Vec<_>>(), vec![2, 1]);
-        let dir = std::env::temp_dir().join(format!("gdgr-sim-replay-{}.csv", std::process::id()));
-        write_csv(&dir, &rows).unwrap();
-        assert_eq!(read_csv(&dir).unwrap(), rows);
-        std::fs::remove_file(&dir).ok();
+        let tmp = tempfile::Builder::new()
+            .prefix("gdgr-sim-replay-")
+            .tempdir()
+            .unwrap();
+        let path = tmp.path().join("replay.csv");
+        write_csv(&path, &rows).unwrap();
+        assert_eq!(read_csv(&path).unwrap(), rows);
     }
 
     #[test]

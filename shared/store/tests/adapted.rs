@@ -18,8 +18,12 @@ fn decision(g: Goal) -> GoalDecision {
 
 #[test]
 fn pending_then_done_once() {
-    let dir = std::env::temp_dir().join(format!("gdgr-store-adapted-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    // The store creates its directory inside a fresh one that the guard removes on drop.
+    let tmp = tempfile::Builder::new()
+        .prefix("gdgr-store-adapted-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path().join("store");
     let s = Store::open(&dir).unwrap();
     let d = DomainRecord::new(&Maze::builtin("four_rooms").unwrap(), &EnvConfig::default());
     s.put_domain(&d).unwrap();
@@ -78,5 +82,4 @@ fn pending_then_done_once() {
         dir.join("exports").join("5"),
         "the documented layout"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -11,11 +11,12 @@ use gdgr_zoo::{
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("gdgr-zoo-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh directory, removed when the returned guard drops (also when the test fails).
+fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("gdgr-zoo-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn small_spec(style: Style) -> GenerateSpec {
@@ -40,7 +41,8 @@ fn files(dir: &Path) -> (PathBuf, PathBuf) {
 
 #[test]
 fn round_trip_write_read_write() {
-    let dir = temp_dir("roundtrip");
+    let tmp = temp_dir("roundtrip");
+    let dir = tmp.path();
     let set = small_set();
     assert_eq!(set.traces.len(), 8);
     write_set(&dir, &set).unwrap();
@@ -67,7 +69,8 @@ fn round_trip_write_read_write() {
     // Reading what was written and writing it again gives the same bytes.
     let (csv, json) = files(&dir);
     let (c1, j1) = (std::fs::read(&csv).unwrap(), std::fs::read(&json).unwrap());
-    let dir2 = temp_dir("roundtrip2");
+    let tmp2 = temp_dir("roundtrip2");
+    let dir2 = tmp2.path();
     write_set(&dir2, &back).unwrap();
     let (csv2, json2) = files(&dir2);
     assert_eq!(c1, std::fs::read(csv2).unwrap());
@@ -100,8 +103,9 @@ fn corrupt(
     csv_edit: impl Fn(String) -> String,
     json_edit: impl Fn(String) -> String,
 ) -> ZooError {
-    let dir = temp_dir(name);
-    write_set(&dir, &small_set()).unwrap();
+    let tmp = temp_dir(name);
+    let dir = tmp.path();
+    write_set(dir, &small_set()).unwrap();
     let (csv, json) = files(&dir);
     let c = std::fs::read_to_string(&csv).unwrap();
     std::fs::write(&csv, csv_edit(c)).unwrap();
@@ -175,7 +179,8 @@ fn csv_errors_name_file_and_line() {
         &["line 7", "column ay", "outside [-1, 1]"],
     );
     // Within the tolerance is fine.
-    let dir = temp_dir("tolerance");
+    let tmp = temp_dir("tolerance");
+    let dir = tmp.path();
     write_set(&dir, &small_set()).unwrap();
     let (csv, _) = files(&dir);
     let c = std::fs::read_to_string(&csv).unwrap();
@@ -331,7 +336,8 @@ fn manifest_errors_are_named() {
     });
     assert_msg(&e, "waypoint.json", &["style is \"detour\""]);
     // An extra top-level field is tolerated and kept.
-    let dir = temp_dir("extra-top");
+    let tmp = temp_dir("extra-top");
+    let dir = tmp.path();
     write_set(&dir, &small_set()).unwrap();
     let (_, json) = files(&dir);
     let j = std::fs::read_to_string(&json).unwrap();
@@ -352,7 +358,8 @@ fn manifest_errors_are_named() {
     // An invalid set is refused on write, and nothing is written.
     let mut bad = small_set();
     bad.traces[0].actions[0][0] = 2.0;
-    let dir = temp_dir("refuse");
+    let tmp2 = temp_dir("refuse");
+    let dir = tmp2.path();
     let e = write_set(&dir, &bad).unwrap_err();
     assert_msg(&e, "waypoint.json", &["refusing", "trace 0, t = 0, ax"]);
     assert!(!dir.join("four_rooms/waypoint.csv").exists());
@@ -510,10 +517,11 @@ fn generator_is_deterministic() {
     for style in [Style::Waypoint, Style::Detour, Style::PdExpert] {
         let name = style.name().to_string();
         let spec = small_spec(style);
-        let (d1, d2) = (
+        let (t1, t2) = (
             temp_dir(&format!("det1-{name}")),
             temp_dir(&format!("det2-{name}")),
         );
+        let (d1, d2) = (t1.path(), t2.path());
         write_set(&d1, &generate(&spec, |_| {}).unwrap()).unwrap();
         let mut calls = 0;
         write_set(&d2, &generate(&spec, |_| calls += 1).unwrap()).unwrap();
@@ -586,7 +594,8 @@ fn policy_style_generates_one_noise_level() {
     let set = generate(&spec, |_| {}).unwrap();
     assert_eq!(set.traces.len(), 3);
     assert_eq!(set.manifest.style, "sac-shipped");
-    let out = temp_dir("policy");
+    let tmp = temp_dir("policy");
+    let out = tmp.path();
     write_set(&out, &set).unwrap();
     let back = read_set(&out, "four_rooms", "sac-shipped").unwrap();
     assert_eq!(back.traces.len(), 3);
