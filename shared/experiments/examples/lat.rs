@@ -1,7 +1,10 @@
 //! Development profile of the deployed recognizer's per-observation cost, by part: `cargo run
 //! --release -p gdgr-experiments --example lat` times `Recognizer::observe_with` (10 goals, the
-//! shipped GC policy, 30 pd-expert traces) with each evidence stream switched off in turn. The
-//! benchmark of record is `gdgr bench recognize`.
+//! shipped GC policy, 30 pd-expert traces) with each evidence stream switched off in turn.
+//! `LAT_ONLY=<variant>` times that variant alone (for a profiler, or alternated between
+//! processes), `LAT_REPS=k` runs the 30 traces k times. Each trace is a new task, so its first
+//! observation (about 100 us: caches cold after the task's set-up) is among the slowest 1%. The
+//! benchmark of record is `gdgr bench recognize` (one long task).
 
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_recognize::{GoalModel, Recognizer, RecognizerConfig};
@@ -32,6 +35,12 @@ fn main() -> anyhow::Result<()> {
     let burn_models: Vec<&dyn GoalModel> = vec![&burn_gc];
     let variants: Vec<(&str, Box<dyn Fn(&mut RecognizerConfig)>)> = vec![
         ("default", Box::new(|_c| {})),
+        // Before the staggered streams (2026-12-17): an action due on a chord's observation is
+        // scored on it.
+        (
+            "unstaggered",
+            Box::new(|c| c.marginal.stagger_actions = false),
+        ),
         ("no subgoal", Box::new(|c| c.marginal.subgoal_prior = 0.0)),
         (
             "no action subgoal",
@@ -54,7 +63,9 @@ fn main() -> anyhow::Result<()> {
             Box::new(|c| c.marginal.action_subgoals = false),
         ),
     ];
-    {
+    // `LAT_ONLY=<name>` times one variant and nothing else (for a profiler).
+    let only = std::env::var("LAT_ONLY").ok();
+    if only.is_none() {
         let g2: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
         let mut out = vec![0.0f32; 40];
         let mut ts = Vec::new();
@@ -106,7 +117,7 @@ fn main() -> anyhow::Result<()> {
     }
     // Each stream of the marginal scorer alone, on the same observations: a chord
     // (`observe_position` when it scores) and an action (`observe_action`).
-    {
+    if only.is_none() {
         use gdgr_recognize::marginal::{MarginalConfig, MarginalState};
         let g2: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
         for (name, sub, asub) in [
@@ -152,8 +163,6 @@ fn main() -> anyhow::Result<()> {
             );
         }
     }
-    // `LAT_ONLY=<name>` times one variant (for a profiler).
-    let only = std::env::var("LAT_ONLY").ok();
     for (name, f) in variants {
         if only.as_deref().is_some_and(|o| o != name) {
             continue;
@@ -166,7 +175,11 @@ fn main() -> anyhow::Result<()> {
             &models
         };
         let mut ts = Vec::new();
-        for t in set.traces.iter().take(30) {
+        let reps: usize = std::env::var("LAT_REPS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1);
+        for t in set.traces.iter().take(30).cycle().take(30 * reps) {
             let mut r = Recognizer::for_maze(&maze, &goals, cfg.clone())?;
             for o in t.observations(true, true) {
                 let s = std::time::Instant::now();

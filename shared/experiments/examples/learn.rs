@@ -33,7 +33,7 @@ fn main() -> anyhow::Result<()> {
     })?;
     for p in c {
         println!(
-            "{:>3} traces {:>3} demos w {:?} obs {} acc {:.3} ll {:.3} gates {} {}",
+            "{:>3} traces {:>3} demos w {:?} obs {} acc {:.3} ll {:.3} gates {} {} detour prior {:?}",
             p.learned_traces,
             p.demonstrations,
             p.observer_weight,
@@ -41,7 +41,8 @@ fn main() -> anyhow::Result<()> {
             p.accuracy,
             p.log_loss,
             p.observer_open,
-            p.heading_open
+            p.heading_open,
+            p.detour_prior
         );
     }
     eprintln!("{:.1} s", t.elapsed().as_secs_f64());

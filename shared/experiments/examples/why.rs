@@ -33,8 +33,10 @@ fn main() -> anyhow::Result<()> {
         let goals = t.meta.goal_points();
         let obs = t.observations(true, true);
         let k = ((obs.len() as f64 * level).ceil() as usize).clamp(1, obs.len());
-        let p = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], false, &cfg)?;
-        let q = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], false, &off)?;
+        // The whole trace ended (as `gdgr eval` scores full observation): end evidence too.
+        let ended = k == obs.len();
+        let p = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], ended, &cfg)?;
+        let q = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], ended, &off)?;
         let p = p.last().unwrap();
         let q = q.last().unwrap();
         let am = gdgr_recognize::math::argmax;

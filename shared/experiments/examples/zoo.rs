@@ -1,6 +1,6 @@
 //! Quick zoo evaluation for development: `cargo run --release -p gdgr-experiments --example zoo --
 //! <map/style>... [--max N] [--set key=value]...` prints the state+action table.
-//! Settings keys: scorer, clamp, kappas (comma list), step, heps, hweight, scales, aeps, none,
+//! Settings keys: scorer, clamp, stagger, kappas (comma list), step, heps, hweight, scales, aeps, none,
 //! actions, pen, eta, r, sigma. `ZOO_DIR` (default tests/data/zoo) and `AGENT_POLICY` (the policy
 //! behind `sac-*` styles, default policies/zoo_sac_seed7) pick other sets.
 
@@ -56,6 +56,7 @@ fn main() -> anyhow::Result<()> {
                         cfg.marginal.action_scales = list(v).into_iter().map(|x| x as f32).collect()
                     }
                     "aspace" => cfg.marginal.action_spacing = v.parse()?,
+                    "stagger" => cfg.marginal.stagger_actions = v.parse()?,
                     "aweight" => cfg.marginal.action_weight = v.parse()?,
                     "aeps" => cfg.marginal.action_eps = v.parse()?,
                     "none" => cfg.marginal.none_prior = v.parse()?,

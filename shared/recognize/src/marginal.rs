@@ -95,6 +95,13 @@ pub struct MarginalConfig {
     /// of a model that is not the agent are correlated from step to step; scoring every step as
     /// independent evidence makes the posterior confidently wrong (measured: see the crate docs).
     pub action_spacing: f32,
+    /// An action due on an observation that also scored a chord is scored on the next
+    /// observation instead (at most one observation late; [`MarginalConfig::action_spacing`]
+    /// then counts from there). With equal spacings the two streams fire on the same
+    /// observations; staggered, the costliest observation pays for one stream, not both (the
+    /// per-observation latency target). Recognition is unchanged within noise: see
+    /// MEASUREMENTS.md.
+    pub stagger_actions: bool,
     /// Per-step weight of the generic action density in each action hypothesis.
     pub action_eps: f64,
     /// Prior probability that none of the action models describes the agent.
@@ -191,6 +198,7 @@ impl Default for MarginalConfig {
             action_scales: DEFAULT_ACTION_SCALES.to_vec(),
             action_weight: DEFAULT_ACTION_WEIGHT,
             action_spacing: DEFAULT_ACTION_SPACING,
+            stagger_actions: true,
             action_eps: 0.05,
             none_prior: 0.25,
             actions: true,
@@ -513,6 +521,12 @@ pub struct MarginalState {
     scored_actions: usize,
     /// Where the last action was scored.
     last_action_at: Option<[f32; 2]>,
+    /// Observations seen by [`MarginalState::observe_position`] (called once per observation).
+    observations: u64,
+    /// Whether the current observation scored a chord.
+    chord_now: bool,
+    /// The observation whose due action was put off ([`MarginalConfig::stagger_actions`]).
+    deferred_at: Option<u64>,
 }
 
 impl MarginalState {
@@ -593,6 +607,9 @@ impl MarginalState {
             action_names: Vec::new(),
             scored_actions: 0,
             last_action_at: None,
+            observations: 0,
+            chord_now: false,
+            deferred_at: None,
         }
     }
 
@@ -637,8 +654,15 @@ impl MarginalState {
     }
 
     /// The position of a new observation: scores a chord once the agent has moved far enough
-    /// from the anchor. Returns whether evidence was added.
+    /// from the anchor. Returns whether evidence was added. Call once per observation, before
+    /// [`MarginalState::observe_action`] for the same observation.
     pub fn observe_position(&mut self, p: [f32; 2]) -> bool {
+        self.observations += 1;
+        self.chord_now = self.chord(p);
+        self.chord_now
+    }
+
+    fn chord(&mut self, p: [f32; 2]) -> bool {
         if self.geo.is_none() {
             return false;
         }
@@ -694,6 +718,9 @@ impl MarginalState {
 
     /// One action `a` in state `s`, scored by every model. Models that cannot widen their spread
     /// ([`GoalModel::action_log_likelihood_scaled`] unsupported) are scored at scale 1 only.
+    /// Returns whether it was scored: not when within [`MarginalConfig::action_spacing`] of the
+    /// last scored action, nor when put off to the next observation
+    /// ([`MarginalConfig::stagger_actions`]).
     pub fn observe_action(
         &mut self,
         models: &[&dyn GoalModel],
@@ -708,6 +735,13 @@ impl MarginalState {
         if let Some(p) = self.last_action_at
             && ((s[0] - p[0]).powi(2) + (s[1] - p[1]).powi(2)).sqrt() < self.cfg.action_spacing
         {
+            return Ok(false);
+        }
+        if self.cfg.stagger_actions
+            && self.chord_now
+            && self.deferred_at.is_none_or(|d| d + 1 != self.observations)
+        {
+            self.deferred_at = Some(self.observations);
             return Ok(false);
         }
         let n = self.n;

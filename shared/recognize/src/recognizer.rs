@@ -681,6 +681,9 @@ impl Recognizer {
                     }),
                 };
                 let tol = crate::math::DEFAULT_TANH_BOUND_TOL;
+                // The position first: an action due on an observation that scores a chord may
+                // be put off to the next one (`MarginalConfig::stagger_actions`).
+                informative |= st.observe_position([obs.state[0], obs.state[1]]);
                 if let Some(a) = action {
                     informative |= st
                         .observe_action(models, &self.goals, obs.state, a, tol)
@@ -698,7 +701,6 @@ impl Recognizer {
                         .observe_action(models, &self.goals, p.state, a, tol)
                         .map_err(merr)?;
                 }
-                informative |= st.observe_position([obs.state[0], obs.state[1]]);
                 let mut pen = self.penalties.clone();
                 if self.config.passed_goal_penalty > 0.0
                     && let Some(p) = &self.prev

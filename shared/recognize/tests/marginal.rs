@@ -370,3 +370,66 @@ fn a_model_built_for_its_goals_only_is_asked_about_the_targets_once() {
         .to_string();
     assert!(e.contains("intermediate target"), "{e}");
 }
+
+#[test]
+fn an_action_due_on_a_chords_observation_is_scored_on_the_next_one() {
+    use gdgr_recognize::marginal::{MarginalConfig, MarginalState};
+    let m = four_rooms();
+    let p = |x, y| m.cell_center(gdgr_core::Cell::new(x, y));
+    let points: Vec<[f32; 2]> = goals(&m, &[(1, 4), (4, 4), (4, 1)])
+        .iter()
+        .map(|g| g.0)
+        .collect();
+    let model = Pursuit(m.clone());
+    // Per observation: (chord scored, action scored).
+    let run = |stagger: bool, speed: f32| -> Vec<(bool, bool)> {
+        let cfg = MarginalConfig {
+            stagger_actions: stagger,
+            ..MarginalConfig::default()
+        };
+        let mut st = MarginalState::new(cfg, Some(&m), &points);
+        drive(&[p(1, 1), p(1, 4), p(4, 4)], speed)
+            .iter()
+            .map(|o| {
+                let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
+                let a = [o.state[2] / n, o.state[3] / n];
+                let chord = st.observe_position([o.state[0], o.state[1]]);
+                let act = st
+                    .observe_action(&[&model], &points, o.state, a, 1e-3)
+                    .unwrap();
+                (chord, act)
+            })
+            .collect()
+    };
+    let both = |v: &[(bool, bool)]| v.iter().filter(|(c, a)| *c && *a).count();
+    let actions = |v: &[(bool, bool)]| v.iter().filter(|(_, a)| *a).count();
+    // A slow agent (1.5 cm per observation): with equal spacings the two streams fire together.
+    let (plain, staggered) = (run(false, 1.5), run(true, 1.5));
+    assert!(both(&plain) > 10, "the streams coincide unstaggered");
+    assert_eq!(both(&staggered), 0, "no observation pays for both");
+    assert!(
+        actions(&staggered).abs_diff(actions(&plain)) <= 1,
+        "as many actions scored: {} vs {}",
+        actions(&staggered),
+        actions(&plain)
+    );
+    for (i, w) in staggered.windows(2).enumerate() {
+        if w[0].0 && !w[0].1 && plain[i].1 {
+            assert!(
+                w[1].1,
+                "the action put off at observation {i} is scored on the next"
+            );
+        }
+    }
+    // A fast one (30 cm per observation: a chord on every observation): an action is put off
+    // once, never twice in a row.
+    let fast = run(true, 30.0);
+    assert!(
+        fast.iter().skip(1).all(|(c, _)| *c),
+        "a chord every observation"
+    );
+    assert!(
+        fast.windows(2).all(|w| w[0].1 || w[1].1),
+        "never two observations in a row without an action: {fast:?}"
+    );
+}

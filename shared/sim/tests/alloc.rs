@@ -6,24 +6,38 @@
 //! only ones allowed here.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use gdgr_core::{EnvConfig, Maze};
 use gdgr_sim::BatchEnv;
 
+// Counted per thread: the test harness's own threads allocate at times of their own (seen as 4
+// extra in a loaded full-suite run), and only the stepping thread's allocations are the claim.
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count() {
+    // `try_with`: during thread teardown the slot may be gone; such allocations are not ours.
+    let _ = ALLOCS.try_with(|n| n.set(n.get() + 1));
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(Cell::get)
+}
+
 struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -51,7 +65,7 @@ fn batch_step_does_not_allocate() {
         }
         env.step(&actions).unwrap();
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = allocs();
     for k in 0..1000 {
         for (i, a) in actions.iter_mut().enumerate() {
             *a = if (k / 7 + i) % 2 == 0 {
@@ -62,7 +76,7 @@ fn batch_step_does_not_allocate() {
         }
         env.step(&actions).unwrap();
     }
-    let n = ALLOCS.load(Ordering::Relaxed) - before;
+    let n = allocs() - before;
     // 16 worlds: rapier's own 4 per pipeline step, nothing from this crate (resets included).
     assert!(
         n <= 4 * 1000,
