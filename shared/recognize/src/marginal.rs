@@ -501,9 +501,14 @@ pub struct MarginalState {
     route_fields: Arc<Vec<GoalField>>,
     /// The intermediate targets' grid fields.
     target_grids: Arc<Vec<Grid4Field>>,
-    /// The intermediate targets' positions, after the goals in the action models' goal list
-    /// when [`MarginalConfig::action_subgoals`] is on.
+    /// The intermediate targets' positions.
     targets: Arc<Vec<[f32; 2]>>,
+    /// The points the action models are asked about when [`MarginalConfig::action_subgoals`]
+    /// is on: the goals, then the intermediate targets not at a goal's position (a goal on a
+    /// target's cell centre is asked about once: one forward row fewer).
+    action_points: Arc<Vec<[f32; 2]>>,
+    /// Per intermediate target, its row in `action_points`.
+    target_rows: Arc<Vec<usize>>,
     /// ln alpha of "still heading for target i", `[(r * kappas + k) * m + i]`.
     sub: Vec<f64>,
     /// ln sum_i alpha of the targets, per hypothesis (kept with `sub`).
@@ -565,6 +570,17 @@ impl MarginalState {
             }
             _ => Vec::new(),
         };
+        let mut action_points = goals.to_vec();
+        let target_rows = targets
+            .iter()
+            .map(|t| match goals.iter().position(|g| g == t) {
+                Some(k) => k,
+                None => {
+                    action_points.push(*t);
+                    action_points.len() - 1
+                }
+            })
+            .collect();
         let nhyp = cfg.routes.len() * cfg.heading_kappas.len();
         let mt = targets.len();
         let sub = if mt > 0 {
@@ -593,6 +609,8 @@ impl MarginalState {
             route_fields: Arc::new(route_fields),
             target_grids: Arc::new(target_grids),
             targets: Arc::new(targets),
+            action_points: Arc::new(action_points),
+            target_rows: Arc::new(target_rows),
             sub,
             sub_total,
             vm: Arc::new(vm),
@@ -790,12 +808,16 @@ impl MarginalState {
             });
             self.action_names = models.iter().map(|m| m.name().to_string()).collect();
         }
-        let nq = n + mt;
-        let queried: std::borrow::Cow<'_, [[f32; 2]]> = if mt > 0 {
-            std::borrow::Cow::Owned(goals.iter().chain(self.targets.iter()).copied().collect())
-        } else {
-            std::borrow::Cow::Borrowed(goals)
-        };
+        if goals.len() != n {
+            return Err(ModelError::Other(format!(
+                "{} goals given, the task started with {n}",
+                goals.len()
+            )));
+        }
+        // The goals, then the targets that are not goals (`target_rows` maps them).
+        let points = Arc::clone(&self.action_points);
+        let queried: &[[f32; 2]] = if mt > 0 { &points } else { goals };
+        let nq = queried.len();
         // Compute every term first: on an error nothing changes. `terms[(m * ns + k) * nq + q]`
         // for the goals then the targets.
         let mut terms = vec![0.0f64; models.len() * ns * nq];
@@ -807,7 +829,7 @@ impl MarginalState {
                 let what = if q < n {
                     format!("goal {q}")
                 } else {
-                    format!("intermediate target {} ({:?})", q - n, queried[q])
+                    format!("intermediate target {:?}", queried[q])
                 };
                 Err(ModelError::Other(format!(
                     "action log-likelihood of model {} for {what} is {l}",
@@ -876,6 +898,7 @@ impl MarginalState {
             self.cfg.subgoal_switch.ln(),
             (1.0 - self.cfg.subgoal_switch).max(1e-300).ln(),
         );
+        let rows = &self.target_rows;
         for h in 0..models.len() * ns {
             let t = &terms[h * nq..(h + 1) * nq];
             detour_step(
@@ -883,7 +906,7 @@ impl MarginalState {
                 &mut bank.sub[h * mt..(h + 1) * mt],
                 bank.sub_total.get_mut(h),
                 |g| t[g],
-                |i| t[n + i],
+                |i| t[rows[i]],
                 (ln_sw, ln_stay),
             );
         }

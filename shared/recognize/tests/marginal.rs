@@ -433,3 +433,88 @@ fn an_action_due_on_a_chords_observation_is_scored_on_the_next_one() {
         "never two observations in a row without an action: {fast:?}"
     );
 }
+
+/// [`Pursuit`], recording the points of every scaled query.
+struct Recording {
+    inner: Pursuit,
+    queries: std::cell::RefCell<Vec<Vec<[f32; 2]>>>,
+}
+
+impl gdgr_recognize::GoalModel for Recording {
+    fn action_log_likelihood(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.inner.action_log_likelihood(obs, action, goals, out)
+    }
+    fn action_log_likelihood_scaled(
+        &self,
+        obs: [f32; 4],
+        action: [f32; 2],
+        goals: &[[f32; 2]],
+        scales: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.queries.borrow_mut().push(goals.to_vec());
+        self.inner
+            .action_log_likelihood_scaled(obs, action, goals, scales, out)
+    }
+    fn value(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.inner.value(obs, goals, out)
+    }
+    fn mean_action(
+        &self,
+        obs: [f32; 4],
+        goals: &[[f32; 2]],
+        out: &mut [[f32; 2]],
+    ) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.inner.mean_action(obs, goals, out)
+    }
+    fn maze(&self) -> Option<&Maze> {
+        self.inner.maze()
+    }
+}
+
+#[test]
+fn a_goal_at_an_intermediate_target_is_asked_about_once() {
+    let m = four_rooms();
+    let p = |x, y| m.cell_center(gdgr_core::Cell::new(x, y));
+    let targets = gdgr_recognize::marginal::intermediate_targets(&m);
+    // Two goals on targets' cell centres (odd cells), one not.
+    let g = goals(&m, &[(1, 4), (3, 3), (7, 7)]);
+    let on_targets = g.iter().filter(|g| targets.contains(&g.0)).count();
+    assert_eq!(on_targets, 2, "the test's goals: two on targets");
+    let mut obs = drive(&[p(1, 1), p(1, 4)], 1.5);
+    for o in obs.iter_mut() {
+        let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
+        o.action = Some([o.state[2] / n, o.state[3] / n]);
+    }
+    let model = Recording {
+        inner: Pursuit(m.clone()),
+        queries: Default::default(),
+    };
+    let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
+    for o in &obs {
+        r.observe_with(&[&model], *o).unwrap();
+    }
+    assert!(r.posterior()[0] > 0.9, "{:?}", r.posterior());
+    let queries = model.queries.borrow();
+    assert!(!queries.is_empty());
+    for q in queries.iter() {
+        assert_eq!(q.len(), g.len() + targets.len() - on_targets, "{q:?}");
+        for (i, a) in q.iter().enumerate() {
+            assert!(!q[..i].contains(a), "{a:?} asked twice in {q:?}");
+        }
+        // The goals first, in their order; every target is among the points.
+        assert!(g.iter().zip(q.iter()).all(|(g, a)| g.0 == *a));
+        assert!(targets.iter().all(|t| q.contains(t)));
+    }
+}
