@@ -245,10 +245,23 @@ struct FixedGoals {
     scaled: bool,
     nan: bool,
     asked_beyond: std::cell::Cell<usize>,
+    /// The points of every query.
+    queries: std::cell::RefCell<Vec<Vec<[f32; 2]>>>,
 }
 
 impl FixedGoals {
+    fn new(maze: &Maze, goals: Vec<[f32; 2]>, scaled: bool, nan: bool) -> Self {
+        Self {
+            inner: Pursuit(maze.clone()),
+            goals,
+            scaled,
+            nan,
+            asked_beyond: Default::default(),
+            queries: Default::default(),
+        }
+    }
     fn check(&self, goals: &[[f32; 2]]) -> Result<(), gdgr_recognize::model::ModelError> {
+        self.queries.borrow_mut().push(goals.to_vec());
         if goals.len() > self.goals.len() {
             self.asked_beyond.set(self.asked_beyond.get() + 1);
         }
@@ -335,13 +348,7 @@ fn a_model_built_for_its_goals_only_is_asked_about_the_targets_once() {
     }
     let points: Vec<[f32; 2]> = g.iter().map(|g| g.0).collect();
     for scaled in [true, false] {
-        let model = FixedGoals {
-            inner: Pursuit(m.clone()),
-            goals: points.clone(),
-            scaled,
-            nan: false,
-            asked_beyond: Default::default(),
-        };
+        let model = FixedGoals::new(&m, points.clone(), scaled, false);
         let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
         for o in &obs {
             r.observe_with(&[&model], *o).unwrap();
@@ -355,13 +362,7 @@ fn a_model_built_for_its_goals_only_is_asked_about_the_targets_once() {
         // is refused before it looks at the points).
         assert_eq!(model.asked_beyond.get(), 1, "scaled {scaled}");
     }
-    let model = FixedGoals {
-        inner: Pursuit(m.clone()),
-        goals: points,
-        scaled: true,
-        nan: true,
-        asked_beyond: Default::default(),
-    };
+    let model = FixedGoals::new(&m, points, true, true);
     let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
     let e = obs
         .iter()
@@ -434,55 +435,6 @@ fn an_action_due_on_a_chords_observation_is_scored_on_the_next_one() {
     );
 }
 
-/// [`Pursuit`], recording the points of every scaled query.
-struct Recording {
-    inner: Pursuit,
-    queries: std::cell::RefCell<Vec<Vec<[f32; 2]>>>,
-}
-
-impl gdgr_recognize::GoalModel for Recording {
-    fn action_log_likelihood(
-        &self,
-        obs: [f32; 4],
-        action: [f32; 2],
-        goals: &[[f32; 2]],
-        out: &mut [f32],
-    ) -> Result<(), gdgr_recognize::model::ModelError> {
-        self.inner.action_log_likelihood(obs, action, goals, out)
-    }
-    fn action_log_likelihood_scaled(
-        &self,
-        obs: [f32; 4],
-        action: [f32; 2],
-        goals: &[[f32; 2]],
-        scales: &[f32],
-        out: &mut [f32],
-    ) -> Result<(), gdgr_recognize::model::ModelError> {
-        self.queries.borrow_mut().push(goals.to_vec());
-        self.inner
-            .action_log_likelihood_scaled(obs, action, goals, scales, out)
-    }
-    fn value(
-        &self,
-        obs: [f32; 4],
-        goals: &[[f32; 2]],
-        out: &mut [f32],
-    ) -> Result<(), gdgr_recognize::model::ModelError> {
-        self.inner.value(obs, goals, out)
-    }
-    fn mean_action(
-        &self,
-        obs: [f32; 4],
-        goals: &[[f32; 2]],
-        out: &mut [[f32; 2]],
-    ) -> Result<(), gdgr_recognize::model::ModelError> {
-        self.inner.mean_action(obs, goals, out)
-    }
-    fn maze(&self) -> Option<&Maze> {
-        self.inner.maze()
-    }
-}
-
 #[test]
 fn a_goal_at_an_intermediate_target_is_asked_about_once() {
     let m = four_rooms();
@@ -497,10 +449,16 @@ fn a_goal_at_an_intermediate_target_is_asked_about_once() {
         let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
         o.action = Some([o.state[2] / n, o.state[3] / n]);
     }
-    let model = Recording {
-        inner: Pursuit(m.clone()),
-        queries: Default::default(),
-    };
+    // A model that answers for every point and records what it was asked.
+    let model = FixedGoals::new(
+        &m,
+        g.iter()
+            .map(|g| g.0)
+            .chain(targets.iter().copied())
+            .collect(),
+        true,
+        false,
+    );
     let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
     for o in &obs {
         r.observe_with(&[&model], *o).unwrap();
