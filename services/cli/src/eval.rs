@@ -189,34 +189,47 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
         md.push_str(&zoo_eval::markdown(&rows, f));
         md.push('\n');
     }
-    let mut learn_csv =
-        String::from("style,learned_traces,demonstrations,observability,n,accuracy,log_loss\n");
+    let mut learn_csv = String::from(
+        "style,learned_traces,demonstrations,observability,n,accuracy,log_loss,ece,temperature,floor\n",
+    );
     for (style, c) in &curves {
         md.push_str(&format!(
-            "## Learning the observed agent ({} / {style}, held out)\n\nPrefix accuracy and log-loss of the true goal on {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it). Observer weight: the fitted model's prior weight in the action stream; detour prior: the agent's learned `subgoal_prior`; gates: whether the fitted observer model and the learned heading prior are used (each only while it has predicted this agent's goals better than without it).\n\n| learned traces | demonstrations | observer weight | detour prior | gates (observer, heading) | obs | accuracy | log-loss |\n|---|---|---|---|---|---|---|---|\n",
+            "## Learning the observed agent ({} / {style}, held out)\n\nPrefix accuracy and log-loss of the true goal on {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it). Observer weight: the fitted model's prior weight in the action stream; detour prior: the agent's learned `subgoal_prior`; gates: whether the fitted observer model and the learned heading prior are used (each only while it has predicted this agent's goals better than without it); temperature, floor: the means of the agent's learned calibration map (a temperature below 1 flattens the posterior, above 1 sharpens it; a floor is the probability put on the goals uniformly; none before {} demonstrations).\n\n| learned traces | demonstrations | observer weight | detour prior | gates (observer, heading) | temperature | floor | obs | accuracy | log-loss | ECE |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
             meta.map,
-            c.first().map_or(0, |p| p.n)
+            c.first().map_or(0, |p| p.n),
+            gdgr_recognize::observer::TEMPER_MIN_DEMOS
         ));
         for p in c {
             let open = |b: bool| if b { "on" } else { "off" };
             md.push_str(&format!(
-                "| {} | {} | {} | {} | {}, {} | {} | {:.3} | {:.3} |\n",
+                "| {} | {} | {} | {} | {}, {} | {} | {} | {} | {:.3} | {:.3} | {:.3} |\n",
                 p.learned_traces,
                 p.demonstrations,
                 p.observer_weight.map_or("-".into(), |w| format!("{w:.2}")),
                 p.detour_prior.map_or("-".into(), |w| format!("{w:.2}")),
                 open(p.observer_open),
                 open(p.heading_open),
+                p.temperature.map_or("-".into(), |t| format!("{t:.2}")),
+                p.floor.map_or("-".into(), |t| format!("{t:.3}")),
                 p.level,
                 p.accuracy,
-                p.log_loss
+                p.log_loss,
+                p.ece
             ));
         }
         md.push('\n');
         for p in c {
             learn_csv.push_str(&format!(
-                "{style},{},{},{},{},{:.4},{:.4}\n",
-                p.learned_traces, p.demonstrations, p.level, p.n, p.accuracy, p.log_loss
+                "{style},{},{},{},{},{:.4},{:.4},{:.4},{},{}\n",
+                p.learned_traces,
+                p.demonstrations,
+                p.level,
+                p.n,
+                p.accuracy,
+                p.log_loss,
+                p.ece,
+                p.temperature.map_or(String::new(), |t| format!("{t:.4}")),
+                p.floor.map_or(String::new(), |t| format!("{t:.4}"))
             ));
         }
         let mut names = Vec::new();

@@ -240,6 +240,10 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
                 "heading_prior_used": observer_state.heading_open()
                     && observer_state.heading_prior(&base.marginal).is_some(),
                 "detour_prior": observer_state.subgoal_prior(base.marginal.subgoal_prior),
+                "calibration": observer_state.tempering().map(|t| serde_json::json!({
+                    "temperature": t.mean_temperature(),
+                    "floor": t.mean_floor(),
+                })),
             },
             "model_posterior": model_posterior,
             "learned": learned,
@@ -264,6 +268,13 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
                     (None, false) => "no fitted model yet".into(),
                 }
             );
+            if let Some(t) = observer_state.tempering() {
+                println!(
+                    "posterior calibrated for this agent: mean temperature {:.2}, floor {:.3}",
+                    t.mean_temperature(),
+                    t.mean_floor()
+                );
+            }
         }
         println!(
             "{:>4}  {:>16}  {:>9}  {:>4}",

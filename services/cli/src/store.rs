@@ -69,7 +69,7 @@ pub fn dispatch(cmd: StoreCommand) -> anyhow::Result<()> {
 }
 
 /// What the store has learned of each observed agent, decoded: its fitted model and learned
-/// rationality (each used or turned off by its gate) and its detour prior.
+/// rationality (each used or turned off by its gate), its detour prior and its calibration map.
 fn print_learned_agents(store: &Store) -> anyhow::Result<()> {
     let records = store.observers()?;
     if records.is_empty() {
@@ -77,8 +77,8 @@ fn print_learned_agents(store: &Store) -> anyhow::Result<()> {
     }
     let defaults = gdgr_recognize::marginal::MarginalConfig::default();
     println!(
-        "{:<24} {:<26} {:<24} detour prior",
-        "observed agent", "fitted model", "learned rationality"
+        "{:<24} {:<26} {:<24} {:<13} calibration (temperature, floor)",
+        "observed agent", "fitted model", "learned rationality", "detour prior"
     );
     for r in &records {
         let s = match gdgr_adapt::observers::observer_state(r) {
@@ -102,7 +102,13 @@ fn print_learned_agents(store: &Store) -> anyhow::Result<()> {
         let detour = s
             .subgoal_prior(defaults.subgoal_prior)
             .map_or("-".to_string(), |p| format!("{p:.2}"));
-        println!("{:<24} {fitted:<26} {heading:<24} {detour}", r.agent);
+        let calibration = s.tempering().map_or("-".to_string(), |t| {
+            format!("{:.2}, {:.3}", t.mean_temperature(), t.mean_floor())
+        });
+        println!(
+            "{:<24} {fitted:<26} {heading:<24} {detour:<13} {calibration}",
+            r.agent
+        );
     }
     Ok(())
 }

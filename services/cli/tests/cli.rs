@@ -251,13 +251,12 @@ fn recognize_learns_an_observed_agent_into_the_store() {
         .unwrap_or_default()
         .to_string();
     assert!(learned.starts_with("mujoco"), "{}", text(&o));
+    // Its last two columns: the detour prior, then the calibration map (none before three
+    // demonstrations).
+    let mut cols = learned.split_whitespace().rev();
+    assert_eq!(cols.next(), Some("-"), "no calibration yet: {learned:?}");
     assert!(
-        learned
-            .split_whitespace()
-            .last()
-            .unwrap()
-            .parse::<f64>()
-            .is_ok(),
+        cols.next().unwrap().parse::<f64>().is_ok(),
         "a learned detour prior: {learned:?}"
     );
     // Another agent in the same store starts from nothing.

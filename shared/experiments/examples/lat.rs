@@ -41,6 +41,16 @@ fn main() -> anyhow::Result<()> {
             "unstaggered",
             Box::new(|c| c.marginal.stagger_actions = false),
         ),
+        // A learned agent's calibration map (here its prior alone: every one of the 35
+        // (temperature, floor) hypotheses weighted): what every reported posterior then costs.
+        (
+            "calibrated",
+            Box::new(|c| {
+                c.tempering = gdgr_recognize::calibration::Tempering::learned(
+                    &[0.0; gdgr_recognize::calibration::CALIBRATION_MAPS],
+                )
+            }),
+        ),
         ("no subgoal", Box::new(|c| c.marginal.subgoal_prior = 0.0)),
         (
             "no action subgoal",

@@ -33,13 +33,15 @@ fn main() -> anyhow::Result<()> {
     })?;
     for p in c {
         println!(
-            "{:>3} traces {:>3} demos w {:?} obs {} acc {:.3} ll {:.3} gates {} {} detour prior {:?}",
+            "{:>3} traces {:>3} demos w {:?} obs {} acc {:.3} ll {:.3} ece {:.3} T {:?} gates {} {} detour prior {:?}",
             p.learned_traces,
             p.demonstrations,
             p.observer_weight,
             p.level,
             p.accuracy,
             p.log_loss,
+            p.ece,
+            p.temperature,
             p.observer_open,
             p.heading_open,
             p.detour_prior

@@ -762,6 +762,12 @@ pub struct CurvePoint {
     pub n: usize,
     pub accuracy: f64,
     pub log_loss: f64,
+    /// Expected calibration error of the top goal's probability ([`calibration`]).
+    pub ece: f64,
+    /// The mean temperature and the mean floor of the agent's learned calibration map (`None`
+    /// before it is used).
+    pub temperature: Option<f64>,
+    pub floor: Option<f64>,
     /// The prior weight the observer model had (`None` before it existed).
     pub observer_weight: Option<f64>,
     /// The agent's learned detour prior (`None` before any demonstration was weighed).
@@ -849,6 +855,9 @@ pub fn learning_curve(spec: &LearnSpec<'_>) -> anyhow::Result<Vec<CurvePoint>> {
                     n: f.len(),
                     accuracy: frac(&f),
                     log_loss: cal.log_loss,
+                    ece: cal.ece,
+                    temperature: state.tempering().map(|t| t.mean_temperature()),
+                    floor: state.tempering().map(|t| t.mean_floor()),
                     observer_weight: w,
                     detour_prior: state.subgoal_prior(spec.config.marginal.subgoal_prior),
                     observer_open: state.observer_open(),

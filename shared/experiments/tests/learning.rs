@@ -84,8 +84,9 @@ fn learning_a_detouring_agent_does_not_make_its_recognition_worse() {
     let at = |k: usize| -> Vec<_> { curve.iter().filter(|p| p.learned_traces == k).collect() };
     let (before, after) = (at(0), at(30));
     assert!(before.iter().all(|p| p.observer_open && p.heading_open));
-    // Measured (seed 1): the observer gate closed, the heading prior's stayed open; log-loss
-    // 2.211 / 1.786 / 1.375 -> 2.121 / 1.772 / 1.357; learned detour prior 0.54.
+    // Measured (seed 1): the observer gate closed, the heading prior's stayed open; learned
+    // detour prior 0.54; log-loss 2.211 / 1.803 / 1.376 -> 2.121 / 1.787 / 1.358 without the
+    // calibration map, 1.672 / 1.387 / 1.171 with it (mean temperature 0.93, floor 0.09).
     assert!(after.iter().all(|p| !p.observer_open), "{after:?}");
     for (b, a) in before.iter().zip(&after) {
         assert!(
@@ -94,6 +95,31 @@ fn learning_a_detouring_agent_does_not_make_its_recognition_worse() {
         );
     }
     assert!(after[0].detour_prior.is_some_and(|p| p > 0.4), "{after:?}");
+}
+
+/// The calibration map learned per agent (UpdateInformationStatePhase; the posterior tempered
+/// and floored by how the agent's earlier demonstrations would have been predicted): on two
+/// held-out agents on which the fresh recogniser is overconfident, the log-loss of the true goal
+/// on later traces falls at every level (the map never changes the ranking: see the unit tests of
+/// `gdgr_recognize::calibration`).
+#[test]
+fn a_learned_calibration_map_lowers_the_log_loss_of_overconfident_agents() {
+    // Measured (seed 1), log-loss at 30 / 50 / 70% before -> after 30 traces: detour 2.211 /
+    // 1.803 / 1.376 -> 1.672 / 1.387 / 1.171 (2.121 / 1.787 / 1.358 learned without the map);
+    // sac-seed7 1.343 / 0.644 / 0.403 -> 0.934 / 0.568 / 0.308 (1.231 / 0.588 / 0.393).
+    for (style, drop) in [("detour", 0.15), ("sac-seed7", 0.05)] {
+        let curve = curve_of(style);
+        let at = |k: usize| -> Vec<_> { curve.iter().filter(|p| p.learned_traces == k).collect() };
+        let (before, after) = (at(0), at(30));
+        assert!(before.iter().all(|p| p.temperature.is_none()));
+        assert!(after.iter().all(|p| p.temperature.is_some()), "{after:?}");
+        for (b, a) in before.iter().zip(&after) {
+            assert!(
+                a.log_loss <= b.log_loss - drop,
+                "{style}: the log-loss must fall by {drop}: {b:?} -> {a:?}"
+            );
+        }
+    }
 }
 
 /// UpdateInformationStatePhase learns how often an observed agent detours: demonstrations of an

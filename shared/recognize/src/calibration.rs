@@ -276,6 +276,190 @@ pub fn calibration(cases: &[Forecast]) -> Result<Calibration, CalibrationError> 
     })
 }
 
+/// The temperatures a learned calibration map ([`Tempering`]) mixes: below 1 flattens the
+/// posterior (an agent on which the recogniser was confidently wrong), above 1 sharpens it.
+pub const TEMPERATURES: [f64; 7] = [0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0];
+
+/// Prior over [`TEMPERATURES`] before an agent's demonstrations weigh in: log-normal around 1
+/// with this standard deviation of `ln T` (T = 0.5 or 2 start 0.38 times as likely as 1).
+pub const TEMPERATURE_PRIOR_SD: f64 = 0.5;
+
+/// The floors a learned calibration map mixes: the probability that the recogniser is wrong
+/// about this agent in a way its posterior does not show, the goal then uniform. A floor bounds
+/// the log-loss of a confidently wrong posterior at `ln(n / floor)`.
+pub const FLOORS: [f64; 5] = [0.0, 0.02, 0.05, 0.1, 0.2];
+
+/// Prior over [`FLOORS`]: half on none, the rest spread evenly.
+pub const FLOOR_PRIOR: [f64; 5] = [0.5, 0.125, 0.125, 0.125, 0.125];
+
+/// Number of (temperature, floor) hypotheses of a calibration map: [`TEMPERATURES`] x
+/// [`FLOORS`], temperature-major.
+pub const CALIBRATION_MAPS: usize = TEMPERATURES.len() * FLOORS.len();
+
+/// A calibration map for one observed agent: the reported posterior is the mixture over
+/// (temperature `T`, floor `e`) hypotheses of `(1 - e) softmax(T * s) + e / n`, with `s` the
+/// posterior's logarithm and `n` the number of goals. Every such posterior ranks the goals as
+/// `s` does, so the mixture does too: it changes the probabilities, never the ranking. The
+/// weights are the posterior over the hypotheses given how each would have predicted the agent's
+/// demonstrated goals ([`Tempering::learned`]).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Tempering {
+    pub temperatures: Vec<f64>,
+    pub floors: Vec<f64>,
+    /// One per (temperature, floor), temperature-major, >= 0, summing to 1.
+    pub weights: Vec<f64>,
+}
+
+impl Tempering {
+    /// The posterior over [`TEMPERATURES`] x [`FLOORS`]: the priors
+    /// ([`TEMPERATURE_PRIOR_SD`], [`FLOOR_PRIOR`]) times, per demonstration, the likelihood
+    /// `exp(-mean log-loss)` of its goal at its checkpoints (`summed_loss[k]`: those mean
+    /// log-losses summed over the demonstrations, hypothesis `k`, as [`tempered_log_loss`]
+    /// orders them). `None` for a vector of another length or a non-finite entry.
+    pub fn learned(summed_loss: &[f64]) -> Option<Self> {
+        if summed_loss.len() != CALIBRATION_MAPS || summed_loss.iter().any(|l| !l.is_finite()) {
+            return None;
+        }
+        let logw: Vec<f64> = summed_loss
+            .iter()
+            .enumerate()
+            .map(|(k, l)| {
+                let (t, f) = (TEMPERATURES[k / FLOORS.len()], k % FLOORS.len());
+                -(t.ln() / TEMPERATURE_PRIOR_SD).powi(2) / 2.0 + FLOOR_PRIOR[f].ln() - l
+            })
+            .collect();
+        let mut weights = vec![0.0; logw.len()];
+        crate::math::softmax_log(&logw, &mut weights);
+        Some(Self {
+            temperatures: TEMPERATURES.to_vec(),
+            floors: FLOORS.to_vec(),
+            weights,
+        })
+    }
+
+    /// Checks the map: at least one temperature and one floor, one weight per pair,
+    /// temperatures finite and > 0, floors in [0, 1], weights finite, >= 0 and summing to 1
+    /// within [`SUM_TOLERANCE`].
+    pub fn validate(&self) -> Result<(), String> {
+        let (nt, nf) = (self.temperatures.len(), self.floors.len());
+        if nt == 0 || nf == 0 || self.weights.len() != nt * nf {
+            return Err(format!(
+                "{nt} temperatures, {nf} floors and {} weights: need one weight per pair, at least one pair",
+                self.weights.len()
+            ));
+        }
+        if let Some(t) = self
+            .temperatures
+            .iter()
+            .find(|t| !(t.is_finite() && **t > 0.0))
+        {
+            return Err(format!("temperature {t}: each must be finite and > 0"));
+        }
+        if let Some(f) = self.floors.iter().find(|f| !(0.0..=1.0).contains(*f)) {
+            return Err(format!("floor {f}: each must lie in [0, 1]"));
+        }
+        if let Some(w) = self.weights.iter().find(|w| !(w.is_finite() && **w >= 0.0)) {
+            return Err(format!("weight {w}: each must be finite and >= 0"));
+        }
+        let sum: f64 = self.weights.iter().sum();
+        if (sum - 1.0).abs() > SUM_TOLERANCE {
+            return Err(format!("the weights sum to {sum}, not 1"));
+        }
+        Ok(())
+    }
+
+    /// The weighted mean temperature (a summary for people: 1 = as recognised).
+    pub fn mean_temperature(&self) -> f64 {
+        self.weights
+            .iter()
+            .enumerate()
+            .map(|(k, w)| w * self.temperatures[k / self.floors.len()])
+            .sum()
+    }
+
+    /// The weighted mean floor (a summary for people: 0 = none).
+    pub fn mean_floor(&self) -> f64 {
+        self.weights
+            .iter()
+            .enumerate()
+            .map(|(k, w)| w * self.floors[k % self.floors.len()])
+            .sum()
+    }
+
+    /// Writes the calibrated posterior of the log-posterior `scores` into `out` (same length).
+    /// Temperatures whose summed weight is below [`SKIPPED_WEIGHT`] are left out (their weight
+    /// goes to the others): one softmax per temperature in use is the cost.
+    pub fn apply(&self, scores: &[f64], out: &mut [f64]) {
+        let n = scores.len();
+        out.iter_mut().for_each(|o| *o = 0.0);
+        let best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !best.is_finite() {
+            // No goal has a finite score: nothing to calibrate (as `softmax_log`: uniform).
+            out.iter_mut().for_each(|o| *o = 1.0 / n as f64);
+            return;
+        }
+        let mut e = vec![0.0; n];
+        let mut uniform = 0.0;
+        for (t, row) in self
+            .temperatures
+            .iter()
+            .zip(self.weights.chunks(self.floors.len()))
+        {
+            if row.iter().sum::<f64>() < SKIPPED_WEIGHT {
+                continue;
+            }
+            let on: f64 = row
+                .iter()
+                .zip(&self.floors)
+                .map(|(w, f)| w * (1.0 - f))
+                .sum();
+            uniform += row
+                .iter()
+                .zip(&self.floors)
+                .map(|(w, f)| w * f)
+                .sum::<f64>();
+            let mut z = 0.0;
+            for (x, s) in e.iter_mut().zip(scores) {
+                *x = (t * (s - best)).exp();
+                z += *x;
+            }
+            let k = on / z;
+            out.iter_mut().zip(&e).for_each(|(o, x)| *o += k * x);
+        }
+        out.iter_mut().for_each(|o| *o += uniform / n as f64);
+        let sum: f64 = out.iter().sum();
+        out.iter_mut().for_each(|o| *o /= sum);
+    }
+}
+
+/// A temperature of a [`Tempering`] whose hypotheses weigh less than this in total is not
+/// computed (a change of at most this much in any probability).
+pub const SKIPPED_WEIGHT: f64 = 1e-4;
+
+/// The log-loss of goal `truth` under each hypothesis of a calibration map
+/// (`(1 - e) softmax(T * scores) + e / n` for every temperature of [`TEMPERATURES`] and floor of
+/// [`FLOORS`], temperature-major; `scores`: a log-posterior, any shift), floored as
+/// [`log_loss`] is. What a demonstration adds to an agent's [`Tempering::learned`], per
+/// checkpoint.
+pub fn tempered_log_loss(scores: &[f64], truth: usize) -> [f64; CALIBRATION_MAPS] {
+    let mut out = [0.0; CALIBRATION_MAPS];
+    let n = scores.len() as f64;
+    let best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !best.is_finite() {
+        // No goal has a finite score: the posterior is uniform under every hypothesis.
+        out.iter_mut().for_each(|o| *o = n.ln());
+        return out;
+    }
+    for (row, t) in out.chunks_mut(FLOORS.len()).zip(TEMPERATURES) {
+        let z: f64 = scores.iter().map(|s| (t * (s - best)).exp()).sum();
+        let p = (t * (scores[truth] - best)).exp() / z;
+        for (o, f) in row.iter_mut().zip(FLOORS) {
+            *o = -((1.0 - f) * p + f / n).max(LOG_LOSS_FLOOR).ln();
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -456,5 +640,123 @@ mod tests {
         );
         // Within the tolerance is accepted.
         assert!(calibration(&[fc(&[0.5, 0.5 + 1e-9], 0)]).is_ok());
+    }
+
+    /// A summed-loss vector that puts (nearly) all weight on hypothesis `k`.
+    fn only(k: usize) -> Vec<f64> {
+        (0..CALIBRATION_MAPS)
+            .map(|i| if i == k { 0.0 } else { 60.0 })
+            .collect()
+    }
+
+    fn add_loss(summed: &mut [f64], scores: &[f64], truth: usize) {
+        tempered_log_loss(scores, truth)
+            .iter()
+            .zip(summed.iter_mut())
+            .for_each(|(l, s)| *s += l);
+    }
+
+    #[test]
+    fn tempering_changes_probabilities_never_the_ranking() {
+        let scores = [-0.3, -2.0, -5.0, 0.0];
+        let mixed = vec![1.0 / CALIBRATION_MAPS as f64; CALIBRATION_MAPS];
+        for weights in [
+            Tempering::learned(&only(4 * FLOORS.len())).unwrap().weights,
+            Tempering::learned(&only(2)).unwrap().weights,
+            mixed,
+        ] {
+            let t = Tempering {
+                temperatures: TEMPERATURES.to_vec(),
+                floors: FLOORS.to_vec(),
+                weights,
+            };
+            t.validate().unwrap();
+            let mut out = [0.0; 4];
+            t.apply(&scores, &mut out);
+            assert!(close(out.iter().sum::<f64>(), 1.0));
+            assert_eq!(
+                crate::math::ranking_desc(&out),
+                crate::math::ranking_desc(&scores)
+            );
+        }
+        // Temperature 1 without a floor is the plain posterior; 0.25 is flatter; a floor of
+        // 0.2 puts at least 0.05 on each of 4 goals.
+        let mut p = [0.0; 4];
+        Tempering::learned(&only(4 * FLOORS.len()))
+            .unwrap()
+            .apply(&scores, &mut p);
+        let mut direct = [0.0; 4];
+        crate::math::softmax_log(&scores, &mut direct);
+        assert!(p.iter().zip(&direct).all(|(a, b)| (a - b).abs() < 1e-9));
+        let mut f = [0.0; 4];
+        Tempering::learned(&only(0)).unwrap().apply(&scores, &mut f);
+        assert!(f[3] < p[3] && f[2] > p[2]);
+        let mut g = [0.0; 4];
+        Tempering::learned(&only(4 * FLOORS.len() + 4))
+            .unwrap()
+            .apply(&scores, &mut g);
+        assert!(g.iter().all(|x| *x >= 0.05 - 1e-9), "{g:?}");
+        // The log-losses are those of the posteriors applied.
+        let l = tempered_log_loss(&scores, 2);
+        assert!((l[4 * FLOORS.len()] + direct[2].ln()).abs() < 1e-9);
+        assert!((l[4 * FLOORS.len() + 4] + g[2].ln()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_learned_map_follows_the_demonstrations() {
+        // Before any demonstration the priors alone: centred on temperature 1.
+        let prior = Tempering::learned(&[0.0; CALIBRATION_MAPS]).unwrap();
+        assert!((prior.mean_temperature() - 1.0).abs() < 0.1);
+        // Demonstrations whose goal the recogniser put at 1e-4 while confident elsewhere: the
+        // learned map flattens the posterior and floors it.
+        let mut summed = [0.0; CALIBRATION_MAPS];
+        for _ in 0..10 {
+            add_loss(&mut summed, &[0.0, 5.0, -5.0], 2);
+        }
+        let t = Tempering::learned(&summed).unwrap();
+        let mut p = [0.0; 3];
+        t.apply(&[0.0, 5.0, -5.0], &mut p);
+        assert!(
+            p[2] > 0.05 && (t.mean_temperature() < 0.7 || t.mean_floor() > 0.1),
+            "{p:?} {t:?}"
+        );
+        // Confidently right ones sharpen it and drop the floor.
+        let mut summed = [0.0; CALIBRATION_MAPS];
+        for _ in 0..10 {
+            add_loss(&mut summed, &[0.0, 1.0, -1.0], 1);
+        }
+        let t = Tempering::learned(&summed).unwrap();
+        assert!(
+            t.mean_temperature() > 1.4 && t.mean_floor() < prior.mean_floor(),
+            "{t:?}"
+        );
+        assert!(Tempering::learned(&[0.0; 6]).is_none());
+        assert!(Tempering::learned(&[f64::NAN; CALIBRATION_MAPS]).is_none());
+    }
+
+    #[test]
+    fn a_malformed_tempering_is_refused() {
+        let bad = |temperatures: Vec<f64>, floors: Vec<f64>, weights: Vec<f64>| {
+            Tempering {
+                temperatures,
+                floors,
+                weights,
+            }
+            .validate()
+            .is_err()
+        };
+        assert!(bad(vec![], vec![0.0], vec![]));
+        assert!(bad(vec![1.0], vec![], vec![]));
+        assert!(bad(vec![1.0], vec![0.0], vec![0.5, 0.5]));
+        assert!(bad(vec![0.0], vec![0.0], vec![1.0]));
+        assert!(bad(vec![f64::NAN], vec![0.0], vec![1.0]));
+        assert!(bad(vec![1.0], vec![1.5], vec![1.0]));
+        assert!(bad(vec![1.0, 2.0], vec![0.0], vec![0.7, 0.7]));
+        assert!(bad(vec![1.0, 2.0], vec![0.0], vec![-0.5, 1.5]));
+        assert!(!bad(
+            vec![1.0, 2.0],
+            vec![0.0, 0.1],
+            vec![0.25, 0.25, 0.25, 0.25]
+        ));
     }
 }

@@ -40,9 +40,14 @@ pub const MIN_STEPS: u64 = 50;
 /// Layout version of [`ObserverState::to_stats`]: [`ObserverStats::to_vec`], then the heading
 /// chords, the detour statistics (demonstrations weighed, summed detour responsibility), the
 /// gate statistics (per learned part, the observer model then the heading prior: demonstrations
-/// weighed, summed gain), then the heading log-likelihoods. Format 2 (without the detour and gate
-/// statistics) is still read.
-pub const STATS_FORMAT: u32 = 3;
+/// weighed, summed gain), the calibration statistics' head (demonstrations weighed, the number
+/// of temperatures), then the heading log-likelihoods, then the calibration statistics (per
+/// (temperature, floor) hypothesis of a calibration map ([`crate::calibration::CALIBRATION_MAPS`]), the summed log-loss). Formats 2 (without
+/// the detour, gate and calibration statistics) and 3 (without the calibration statistics) are
+/// still read.
+pub const STATS_FORMAT: u32 = 4;
+/// The layout before the calibration statistics.
+const STATS_FORMAT_V3: u32 = 3;
 /// The layout before the detour statistics.
 const STATS_FORMAT_V2: u32 = 2;
 /// Numbers in [`ObserverStats::to_vec`].
@@ -497,11 +502,18 @@ pub struct ObserverState {
     pub gate_observer: (f64, f64),
     /// The same for the learned heading prior.
     pub gate_heading: (f64, f64),
+    /// The calibration map's statistics: demonstrations weighed, and per temperature of
+    /// (temperature, floor) hypothesis of [`crate::calibration::tempered_log_loss`] the summed mean log-loss of their goals
+    /// ([`GateGains::temper_loss`]; empty before the first).
+    pub temper_demos: f64,
+    pub temper_loss: Vec<f64>,
 }
 
 /// Numbers [`ObserverState::to_stats`] keeps between the regression and the heading
-/// log-likelihoods (format 3).
-const STATS_HEAD: usize = 7;
+/// log-likelihoods (format 4).
+const STATS_HEAD: usize = 9;
+/// The same in format 3.
+const STATS_HEAD_V3: usize = 7;
 
 /// A learned part (the observer model, the heading prior) is used until this many
 /// demonstrations were weighed for its gate; from then on only while its summed gain is >= 0.
@@ -513,10 +525,15 @@ pub const GATE_CHECKPOINTS: [f64; 9] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 
 /// [`GATE_CHECKPOINTS`] of ln P(goal | prefix) with every learned part, minus the same without
 /// that part (prequential: the agent's state before it learned this demonstration). `None`: the
 /// part did not exist yet.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct GateGains {
     pub observer: Option<f64>,
     pub heading: Option<f64>,
+    /// What the calibration map learns from the demonstration: per temperature of
+    /// (temperature, floor) hypothesis of [`crate::calibration::tempered_log_loss`], the mean log-loss of its goal at the
+    /// [`GATE_CHECKPOINTS`] and at its end (after the end-of-trace evidence), as the agent's
+    /// state before this demonstration recognised it with the learned parts its gates let in.
+    pub temper_loss: Option<Vec<f64>>,
 }
 
 /// How many demonstrations' worth of weight the default detour prior keeps in the learned one
@@ -530,6 +547,10 @@ pub const DETOUR_PRIOR_BOUNDS: (f64, f64) = (0.02, 0.8);
 /// agent's rationality off the uniform grid, not so much that one odd trace cannot move it back.
 pub const HEADING_PRIOR_CHORDS: f64 = 20.0;
 
+/// The calibration map is used from this many weighed demonstrations on: one odd trace does
+/// not retune every later posterior.
+pub const TEMPER_MIN_DEMOS: f64 = 3.0;
+
 /// The name the observer model goes by in model weights.
 pub const OBSERVER_MODEL: &str = "observer";
 
@@ -542,7 +563,9 @@ impl ObserverState {
         v.push(self.detour_sum);
         v.extend([self.gate_observer.0, self.gate_observer.1]);
         v.extend([self.gate_heading.0, self.gate_heading.1]);
+        v.extend([self.temper_demos, self.temper_loss.len() as f64]);
         v.extend(&self.heading_ll);
+        v.extend(&self.temper_loss);
         v
     }
 
@@ -556,10 +579,11 @@ impl ObserverState {
     ) -> Result<Self, String> {
         let head = match format {
             STATS_FORMAT => STATS_HEAD,
+            STATS_FORMAT_V3 => STATS_HEAD_V3,
             STATS_FORMAT_V2 => 1,
             _ => {
                 return Err(format!(
-                    "observer statistics format {format}, this build reads {STATS_FORMAT_V2} and {STATS_FORMAT}"
+                    "observer statistics format {format}, this build reads {STATS_FORMAT_V2} to {STATS_FORMAT}"
                 ));
             }
         };
@@ -573,7 +597,7 @@ impl ObserverState {
         let stats = ObserverStats::from_slice(&v[..REGRESSION_STATS])?;
         let heading_chords = v[REGRESSION_STATS];
         let at = |i: usize| {
-            if head == STATS_HEAD {
+            if i < head {
                 v[REGRESSION_STATS + i]
             } else {
                 0.0
@@ -589,7 +613,23 @@ impl ObserverState {
                 "observer gate statistics hold a negative count or a non-finite gain".into(),
             );
         }
-        let heading_ll = v[REGRESSION_STATS + head..].to_vec();
+        let (temper_demos, temper_len) = (at(7), at(8));
+        let tail = v.len() - REGRESSION_STATS - head;
+        if !(temper_demos.is_finite()
+            && temper_demos >= 0.0
+            && temper_len.fract() == 0.0
+            && (0.0..=tail as f64).contains(&temper_len))
+        {
+            return Err(format!(
+                "observer calibration statistics are out of range: {temper_len} temperatures over {temper_demos} demonstrations, {tail} numbers left"
+            ));
+        }
+        let split = v.len() - temper_len as usize;
+        let heading_ll = v[REGRESSION_STATS + head..split].to_vec();
+        let temper_loss = v[split..].to_vec();
+        if temper_loss.iter().any(|x| !x.is_finite()) {
+            return Err("observer calibration statistics hold a non-finite number".into());
+        }
         if !(heading_chords.is_finite() && heading_chords >= 0.0)
             || heading_ll.iter().any(|x| !x.is_finite())
         {
@@ -615,6 +655,8 @@ impl ObserverState {
             detour_sum,
             gate_observer,
             gate_heading,
+            temper_demos,
+            temper_loss,
         })
     }
 
@@ -636,6 +678,17 @@ impl ObserverState {
         if let Some(p) = self.subgoal_prior(cfg.marginal.subgoal_prior) {
             cfg.marginal.subgoal_prior = p;
         }
+        cfg.tempering = self.tempering();
+    }
+
+    /// The agent's calibration map learned from its demonstrations
+    /// ([`crate::calibration::Tempering::learned`]); `None` before [`TEMPER_MIN_DEMOS`] were
+    /// weighed (or when the temperature grid of the statistics is not this build's).
+    pub fn tempering(&self) -> Option<crate::calibration::Tempering> {
+        if self.temper_demos < TEMPER_MIN_DEMOS {
+            return None;
+        }
+        crate::calibration::Tempering::learned(&self.temper_loss)
     }
 
     /// Whether a gate `(demonstrations, summed gain)` lets its part in: before
@@ -726,8 +779,9 @@ impl ObserverState {
 
     /// The gains of this state's learned parts on one recognised trace ([`GateGains`]), computed
     /// before the trace is learned: `None` for a trace that is not a demonstration (cut short).
-    /// Replays the trace three times with `primary` and `base` (every learned part; without the
-    /// observer model; without the heading prior).
+    /// Replays the trace with `primary` and `base`: with the learned parts the gates let in (the
+    /// calibration statistics), and for each gate with every learned part, without the observer
+    /// model and without the heading prior.
     pub fn gate_gains(
         &self,
         maze: &Maze,
@@ -741,10 +795,16 @@ impl ObserverState {
         };
         let fitted = self.stats.fit().is_some();
         let has_heading = self.heading_prior(&base.marginal).is_some();
-        if !fitted && !has_heading {
-            return Ok(Some(GateGains::default()));
-        }
-        let score = |use_observer: bool, heading: bool| -> crate::Result<f64> {
+        let marks: Vec<usize> = GATE_CHECKPOINTS
+            .iter()
+            .map(|f| crate::trace::kept(obs.len(), *f))
+            .collect();
+        // One replay: the mean over the checkpoints of ln P(goal | prefix), the posterior as
+        // computed (no calibration map); with `temper`, also the calibration statistics.
+        let score = |use_observer: bool,
+                     heading: bool,
+                     temper: bool|
+         -> crate::Result<(f64, Option<Vec<f64>>)> {
             let mut observer = None;
             let (models, weights) =
                 self.models_with(maze, goals, primary, &mut observer, use_observer);
@@ -752,32 +812,55 @@ impl ObserverState {
             self.configure_parts(&mut cfg, weights, heading);
             cfg.keep_history = false;
             let mut r = crate::Recognizer::for_maze(maze, goals, cfg)?;
-            let marks: Vec<usize> = GATE_CHECKPOINTS
-                .iter()
-                .map(|f| crate::trace::kept(obs.len(), *f))
-                .collect();
             let mut total = 0.0;
+            let mut temper_loss = [0.0; crate::calibration::CALIBRATION_MAPS];
+            let mut add = |scores: &[f64], times: usize| {
+                let t = crate::calibration::tempered_log_loss(scores, truth);
+                temper_loss
+                    .iter_mut()
+                    .zip(t)
+                    .for_each(|(a, b)| *a += times as f64 * b);
+            };
             for (i, o) in obs.iter().enumerate() {
                 r.observe_with(&models, *o)?;
                 let hits = marks.iter().filter(|&&k| k == i + 1).count();
                 if hits > 0 {
-                    total += hits as f64 * r.posterior()[truth].max(1e-300).ln();
+                    let scores = &r.belief().scores;
+                    let ln_p = scores[truth] - crate::math::log_sum_exp(scores);
+                    total += hits as f64 * ln_p.max(1e-300f64.ln());
+                    if temper {
+                        add(scores, hits);
+                    }
                 }
             }
-            Ok(total / marks.len() as f64)
+            if temper {
+                add(&r.end_of_trace().scores, 1);
+            }
+            let checkpoints = (marks.len() + 1) as f64;
+            Ok((
+                total / marks.len() as f64,
+                temper.then(|| temper_loss.iter().map(|l| l / checkpoints).collect()),
+            ))
         };
-        let all = score(true, true)?;
+        let (open_observer, open_heading) = (self.observer_open(), self.heading_open());
+        let (deployed, temper_loss) = score(open_observer, open_heading, true)?;
+        let all = if (open_observer || !fitted) && (open_heading || !has_heading) {
+            deployed
+        } else {
+            score(true, true, false)?.0
+        };
         Ok(Some(GateGains {
             observer: if fitted {
-                Some(all - score(false, true)?)
+                Some(all - score(false, true, false)?.0)
             } else {
                 None
             },
             heading: if has_heading {
-                Some(all - score(true, false)?)
+                Some(all - score(true, false, false)?.0)
             } else {
                 None
             },
+            temper_loss,
         }))
     }
 
@@ -791,6 +874,21 @@ impl ObserverState {
                 gate.0 += 1.0;
                 gate.1 += v;
             }
+        }
+        if let Some(t) = g
+            .temper_loss
+            .as_ref()
+            .filter(|t| t.iter().all(|x| x.is_finite()))
+        {
+            if self.temper_loss.len() != t.len() {
+                self.temper_loss = vec![0.0; t.len()];
+                self.temper_demos = 0.0;
+            }
+            self.temper_loss
+                .iter_mut()
+                .zip(t)
+                .for_each(|(a, b)| *a += b);
+            self.temper_demos += 1.0;
         }
     }
 
@@ -912,14 +1010,40 @@ mod tests {
             heading_chords: 4.0,
             detour_demos: 2.0,
             detour_sum: 1.5,
+            temper_demos: 3.0,
+            temper_loss: (0..crate::calibration::CALIBRATION_MAPS)
+                .map(|k| k as f64 / 10.0)
+                .collect(),
             ..Default::default()
         };
         let v = st.to_stats();
         let back = ObserverState::from_stats(STATS_FORMAT, &v, 0, vec![]).unwrap();
         assert_eq!(
-            (back.stats.clone(), back.heading_ll, back.heading_chords),
-            (s.clone(), vec![-3.0, -1.0], 4.0)
+            (back.stats.clone(), &back.heading_ll, back.heading_chords),
+            (s.clone(), &vec![-3.0, -1.0], 4.0)
         );
+        assert_eq!(
+            (back.temper_demos, &back.temper_loss),
+            (3.0, &st.temper_loss)
+        );
+        assert!(back.tempering().is_some());
+        // A store written before the calibration statistics (format 3) is read without them.
+        let mut v3 = s.to_vec();
+        v3.extend([4.0, 2.0, 1.5, 0.0, 0.0, 0.0, 0.0, -3.0, -1.0]);
+        let back = ObserverState::from_stats(STATS_FORMAT_V3, &v3, 0, vec![]).unwrap();
+        assert_eq!(
+            (&back.heading_ll, back.detour_sum, back.temper_demos),
+            (&vec![-3.0, -1.0], 1.5, 0.0)
+        );
+        assert!(back.temper_loss.is_empty() && back.tempering().is_none());
+        // Calibration statistics that claim more numbers than there are, or hold a NaN, are
+        // refused.
+        let mut bad = v.clone();
+        bad[REGRESSION_STATS + 8] = 1e6;
+        assert!(ObserverState::from_stats(STATS_FORMAT, &bad, 0, vec![]).is_err());
+        let mut bad = v.clone();
+        *bad.last_mut().unwrap() = f64::NAN;
+        assert!(ObserverState::from_stats(STATS_FORMAT, &bad, 0, vec![]).is_err());
         // A store written before the detour statistics is still read, with none.
         let mut old = s.to_vec();
         old.extend([4.0, -3.0, -1.0]);

@@ -28,6 +28,7 @@
 use gdgr_core::Goal;
 use serde::{Deserialize, Serialize};
 
+use crate::calibration::Tempering;
 use crate::dynamics::infer_action;
 use crate::error::{RecognizeError, Result};
 use crate::marginal::{MarginalConfig, MarginalState};
@@ -218,6 +219,11 @@ pub struct RecognizerConfig {
     pub arrival_margin: f64,
     /// Settings of [`Scorer::Marginal`].
     pub marginal: MarginalConfig,
+    /// A calibration map for the observed agent, applied to every reported posterior
+    /// (likelihood scorers only; the ranking is unchanged). `None`: the posterior as computed.
+    /// The observer store learns one per agent from its demonstrations
+    /// ([`crate::observer::ObserverState::tempering`]).
+    pub tempering: Option<Tempering>,
 }
 
 /// Default action temperature (see the crate docs for the measurement).
@@ -259,6 +265,7 @@ impl Default for RecognizerConfig {
             goal_radius: gdgr_core::consts::DEFAULT_SUCCESS_THRESHOLD,
             arrival_margin: DEFAULT_ARRIVAL_MARGIN,
             marginal: MarginalConfig::default(),
+            tempering: None,
         }
     }
 }
@@ -319,6 +326,12 @@ impl RecognizerConfig {
                 what: "action_tolerance",
                 reason: format!("must be finite and >= 0, got {}", self.action_tolerance),
             });
+        }
+        if let Some(t) = &self.tempering {
+            t.validate().map_err(|reason| RecognizeError::Config {
+                what: "tempering",
+                reason,
+            })?;
         }
         if let Some(p) = &self.prior {
             if p.len() != n_goals {
@@ -994,6 +1007,8 @@ impl Recognizer {
             for (p, s) in posterior.iter_mut().zip(&scores) {
                 *p = if *s == best { 1.0 / ties } else { 0.0 };
             }
+        } else if let Some(t) = &self.config.tempering {
+            t.apply(&scores, &mut posterior);
         } else {
             softmax_log(&scores, &mut posterior);
         }

@@ -818,3 +818,45 @@ fn a_goal_reached_at_the_end_leads_and_a_goal_passed_falls_behind() {
     let e = Recognizer::new(&goals, bad).unwrap_err().to_string();
     assert!(e.contains("arrival_margin"), "{e}");
 }
+
+/// A calibration map (an observed agent's, learned by the store) changes the reported
+/// probabilities and never the ranking; a malformed one is refused naming the setting.
+#[test]
+fn a_calibration_map_keeps_the_ranking_and_a_bad_one_is_refused() {
+    use gdgr_recognize::calibration::{CALIBRATION_MAPS, Tempering};
+    let (maze, cases) = four_rooms_cases(0.1, 3);
+    let c = &cases[0];
+    let obs = prefix(&c.trace.observations(), 0.3).unwrap();
+    let model = ExpertModel::new(&maze, &c.goals, ExpertModelConfig::default()).unwrap();
+    // All weight on temperature 0.5 with the floor 0.1.
+    let flat = Tempering::learned(
+        &(0..CALIBRATION_MAPS)
+            .map(|k| if k == 2 * 5 + 3 { 0.0 } else { 60.0 })
+            .collect::<Vec<_>>(),
+    )
+    .unwrap();
+    let plain = RecognizerConfig::default();
+    let calibrated = RecognizerConfig {
+        tempering: Some(flat),
+        ..plain.clone()
+    };
+    let mut a = Recognizer::for_maze(&maze, &c.goals, plain).unwrap();
+    let mut b = Recognizer::for_maze(&maze, &c.goals, calibrated.clone()).unwrap();
+    a.observe_all(&model, &obs).unwrap();
+    b.observe_all(&model, &obs).unwrap();
+    assert_eq!(a.ranking(), b.ranking());
+    let top = a.argmax();
+    assert!(a.posterior()[top] > 0.5, "{:?}", a.posterior());
+    assert!(
+        b.posterior()[top] < a.posterior()[top],
+        "{:?}",
+        b.posterior()
+    );
+    let n = c.goals.len() as f64;
+    assert!(b.posterior().iter().all(|p| *p >= 0.1 / n - 1e-9));
+    assert!((b.posterior().iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    let mut bad = calibrated;
+    bad.tempering.as_mut().unwrap().weights[0] = f64::NAN;
+    let e = Recognizer::for_maze(&maze, &c.goals, bad).unwrap_err();
+    assert!(e.to_string().contains("tempering"), "{e}");
+}
