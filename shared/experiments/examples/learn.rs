@@ -26,7 +26,7 @@ fn main() -> anyhow::Result<()> {
         n_learn,
         n_test,
         checkpoints: vec![0, 5, 10, 20, 30],
-        levels: vec![0.3, 0.5, 0.7],
+        levels: vec![0.3, 0.5, 0.7, 1.0],
         config: RecognizerConfig::for_observed_agents(),
         policy: use_policy.then_some(&gc as &dyn gdgr_recognize::GoalModel),
         seed: 1,

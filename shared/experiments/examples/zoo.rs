@@ -1,7 +1,7 @@
 //! Quick zoo evaluation for development: `cargo run --release -p gdgr-experiments --example zoo --
 //! <map/style>... [--max N] [--set key=value]...` prints the state+action table.
 //! Settings keys: scorer, clamp, stagger, kappas (comma list), step, heps, hweight, scales, aeps, none,
-//! actions, pen, eta, r, sigma. `ZOO_DIR` (default tests/data/zoo) and `AGENT_POLICY` (the policy
+//! actions, pen, eta, r, sigma, temper (temperature,floor: one calibration map). `ZOO_DIR` (default tests/data/zoo) and `AGENT_POLICY` (the policy
 //! behind `sac-*` styles, default policies/zoo_sac_seed7) pick other sets.
 
 use std::path::PathBuf;
@@ -65,6 +65,15 @@ fn main() -> anyhow::Result<()> {
                     "eta" => cfg.marginal.end_arrival_prior = v.parse()?,
                     "r" => cfg.marginal.end_radius = v.parse()?,
                     "sigma" => cfg.marginal.end_sigma = v.parse()?,
+                    // One calibration map for every trace: temperature, then floor.
+                    "temper" => {
+                        let tf = list(v);
+                        cfg.tempering = Some(gdgr_recognize::calibration::Tempering {
+                            temperatures: vec![tf[0]],
+                            floors: vec![tf[1]],
+                            weights: vec![1.0],
+                        });
+                    }
                     _ => anyhow::bail!("unknown key {k}"),
                 }
                 i += 1;
@@ -109,7 +118,20 @@ fn main() -> anyhow::Result<()> {
         styles.dedup();
         let mut line = String::new();
         for st in styles {
-            let sel: Vec<_> = rows.iter().filter(|r| r.style == st).collect();
+            let sel: Vec<_> = rows
+                .iter()
+                .filter(|r| r.style == st && !r.is_pooled())
+                .collect();
+            let pooled: Vec<String> = rows
+                .iter()
+                .filter(|r| r.style == st && r.is_pooled())
+                .map(|r| {
+                    format!(
+                        "{:?} ece {:.3} ll {:.3}",
+                        r.mode, r.calibration.ece, r.calibration.log_loss
+                    )
+                })
+                .collect();
             let n = sel.len() as f64;
             let acc = sel.iter().map(|r| r.accuracy).sum::<f64>() / n;
             let ece = sel.iter().map(|r| r.calibration.ece).sum::<f64>() / n;
@@ -126,7 +148,8 @@ fn main() -> anyhow::Result<()> {
                 gaps.iter().sum::<f64>() / gaps.len() as f64
             };
             line.push_str(&format!(
-                " | {st}: acc {acc:.3} gap {gap:.3} ece {ece:.3}/{emax:.3} ll {ll:.3} over {over}"
+                " | {st}: acc {acc:.3} gap {gap:.3} ece {ece:.3}/{emax:.3} ll {ll:.3} over {over} pooled {}",
+                pooled.join(", ")
             ));
         }
         println!("{}{line}", args.join(" "));

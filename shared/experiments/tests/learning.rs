@@ -86,7 +86,7 @@ fn learning_a_detouring_agent_does_not_make_its_recognition_worse() {
     assert!(before.iter().all(|p| p.observer_open && p.heading_open));
     // Measured (seed 1): the observer gate closed, the heading prior's stayed open; learned
     // detour prior 0.54; log-loss 2.211 / 1.803 / 1.376 -> 2.121 / 1.787 / 1.358 without the
-    // calibration map, 1.672 / 1.387 / 1.171 with it (mean temperature 0.93, floor 0.09).
+    // calibration map, 1.663 / 1.383 / 1.171 with it (mean temperature 0.92, floor 0.14).
     assert!(after.iter().all(|p| !p.observer_open), "{after:?}");
     for (b, a) in before.iter().zip(&after) {
         assert!(
@@ -105,8 +105,8 @@ fn learning_a_detouring_agent_does_not_make_its_recognition_worse() {
 #[test]
 fn a_learned_calibration_map_lowers_the_log_loss_of_overconfident_agents() {
     // Measured (seed 1), log-loss at 30 / 50 / 70% before -> after 30 traces: detour 2.211 /
-    // 1.803 / 1.376 -> 1.672 / 1.387 / 1.171 (2.121 / 1.787 / 1.358 learned without the map);
-    // sac-seed7 1.343 / 0.644 / 0.403 -> 0.934 / 0.568 / 0.308 (1.231 / 0.588 / 0.393).
+    // 1.803 / 1.376 -> 1.663 / 1.383 / 1.171 (2.121 / 1.787 / 1.358 learned without the map);
+    // sac-seed7 1.343 / 0.644 / 0.403 -> 0.931 / 0.569 / 0.307 (1.231 / 0.588 / 0.393).
     for (style, drop) in [("detour", 0.15), ("sac-seed7", 0.05)] {
         let curve = curve_of(style);
         let at = |k: usize| -> Vec<_> { curve.iter().filter(|p| p.learned_traces == k).collect() };

@@ -502,9 +502,8 @@ pub struct ObserverState {
     pub gate_observer: (f64, f64),
     /// The same for the learned heading prior.
     pub gate_heading: (f64, f64),
-    /// The calibration map's statistics: demonstrations weighed, and per temperature of
-    /// (temperature, floor) hypothesis of [`crate::calibration::tempered_log_loss`] the summed mean log-loss of their goals
-    /// ([`GateGains::temper_loss`]; empty before the first).
+    /// The calibration map's statistics: demonstrations weighed, and the sum of their
+    /// [`GateGains::temper_loss`] (one per hypothesis; empty before the first).
     pub temper_demos: f64,
     pub temper_loss: Vec<f64>,
 }
@@ -529,10 +528,10 @@ pub const GATE_CHECKPOINTS: [f64; 9] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 
 pub struct GateGains {
     pub observer: Option<f64>,
     pub heading: Option<f64>,
-    /// What the calibration map learns from the demonstration: per temperature of
-    /// (temperature, floor) hypothesis of [`crate::calibration::tempered_log_loss`], the mean log-loss of its goal at the
-    /// [`GATE_CHECKPOINTS`] and at its end (after the end-of-trace evidence), as the agent's
-    /// state before this demonstration recognised it with the learned parts its gates let in.
+    /// What the calibration map learns from the demonstration, as the agent's state before this
+    /// demonstration recognised it with the learned parts its gates let in: per (temperature,
+    /// floor) hypothesis of [`crate::calibration::tempered_log_loss`], the mean log-loss of its
+    /// goal at the [`GATE_CHECKPOINTS`].
     pub temper_loss: Option<Vec<f64>>,
 }
 
@@ -814,13 +813,6 @@ impl ObserverState {
             let mut r = crate::Recognizer::for_maze(maze, goals, cfg)?;
             let mut total = 0.0;
             let mut temper_loss = [0.0; crate::calibration::CALIBRATION_MAPS];
-            let mut add = |scores: &[f64], times: usize| {
-                let t = crate::calibration::tempered_log_loss(scores, truth);
-                temper_loss
-                    .iter_mut()
-                    .zip(t)
-                    .for_each(|(a, b)| *a += times as f64 * b);
-            };
             for (i, o) in obs.iter().enumerate() {
                 r.observe_with(&models, *o)?;
                 let hits = marks.iter().filter(|&&k| k == i + 1).count();
@@ -829,17 +821,15 @@ impl ObserverState {
                     let ln_p = scores[truth] - crate::math::log_sum_exp(scores);
                     total += hits as f64 * ln_p.max(1e-300f64.ln());
                     if temper {
-                        add(scores, hits);
+                        let w = hits as f64 / marks.len() as f64;
+                        let t = crate::calibration::tempered_log_loss(scores, truth);
+                        temper_loss.iter_mut().zip(t).for_each(|(a, b)| *a += w * b);
                     }
                 }
             }
-            if temper {
-                add(&r.end_of_trace().scores, 1);
-            }
-            let checkpoints = (marks.len() + 1) as f64;
             Ok((
                 total / marks.len() as f64,
-                temper.then(|| temper_loss.iter().map(|l| l / checkpoints).collect()),
+                temper.then(|| temper_loss.to_vec()),
             ))
         };
         let (open_observer, open_heading) = (self.observer_open(), self.heading_open());

@@ -219,10 +219,12 @@ pub struct RecognizerConfig {
     pub arrival_margin: f64,
     /// Settings of [`Scorer::Marginal`].
     pub marginal: MarginalConfig,
-    /// A calibration map for the observed agent, applied to every reported posterior
-    /// (likelihood scorers only; the ranking is unchanged). `None`: the posterior as computed.
-    /// The observer store learns one per agent from its demonstrations
-    /// ([`crate::observer::ObserverState::tempering`]).
+    /// A calibration map for the observed agent, applied to every reported posterior while
+    /// the trace goes on (likelihood scorers only; the ranking is unchanged). The final
+    /// posterior after [`Recognizer::end_of_trace`] is not mapped: with the end evidence it is
+    /// another regime, and a map learned for it raised the final log-loss on every tuning style
+    /// (see MEASUREMENTS.md). `None`: the posterior as computed. The observer store learns one
+    /// per agent from its demonstrations ([`crate::observer::ObserverState::tempering`]).
     pub tempering: Option<Tempering>,
 }
 
@@ -924,6 +926,11 @@ impl Recognizer {
             };
             self.belief =
                 self.compute_belief(p.step, &shown, &self.dist_sum.clone(), self.dist_count);
+            if self.config.tempering.is_some() && !self.config.scorer.is_distance() {
+                // The final posterior as computed (see `RecognizerConfig::tempering`).
+                softmax_log(&self.belief.scores, &mut self.belief.posterior);
+                self.belief.entropy = entropy(&self.belief.posterior);
+            }
             if let Some(h) = self.history.last_mut() {
                 h.posterior = self.belief.posterior.clone();
                 h.argmax = self.belief.argmax;

@@ -855,6 +855,18 @@ fn a_calibration_map_keeps_the_ranking_and_a_bad_one_is_refused() {
     let n = c.goals.len() as f64;
     assert!(b.posterior().iter().all(|p| *p >= 0.1 / n - 1e-9));
     assert!((b.posterior().iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    // The final posterior, with the end evidence, is left as computed.
+    a.end_of_trace();
+    b.end_of_trace();
+    assert!(
+        a.posterior()
+            .iter()
+            .zip(b.posterior())
+            .all(|(x, y)| (x - y).abs() < 1e-12),
+        "{:?} {:?}",
+        a.posterior(),
+        b.posterior()
+    );
     let mut bad = calibrated;
     bad.tempering.as_mut().unwrap().weights[0] = f64::NAN;
     let e = Recognizer::for_maze(&maze, &c.goals, bad).unwrap_err();
