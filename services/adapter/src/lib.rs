@@ -37,7 +37,7 @@ use gdgr_store::{
 };
 
 /// The GC policy imported into a fresh store when `--policy` is not given.
-pub const DEFAULT_POLICY_DIR: &str = "policies/four_rooms";
+pub use gdgr_learn::SHIPPED_POLICY_DIR as DEFAULT_POLICY_DIR;
 /// How often the StoreSummary is republished without writes.
 pub const SUMMARY_PERIOD: Duration = Duration::from_secs(2);
 /// Longest wait on one service before the loop beats and looks at the other.

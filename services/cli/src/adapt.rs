@@ -21,7 +21,7 @@ pub struct AdaptArgs {
     #[arg(long)]
     pub state: Option<PathBuf>,
     /// GC policy folder imported into a fresh store.
-    #[arg(long, default_value = "policies/four_rooms")]
+    #[arg(long, default_value = gdgr_learn::SHIPPED_POLICY_DIR)]
     pub policy: PathBuf,
     /// `[adapt]` settings file (default config/adapt.toml if present, else embedded defaults).
     #[arg(long)]
@@ -252,7 +252,7 @@ pub struct AdaptBench {
     #[arg(long, default_value_t = 5)]
     pub reps: usize,
     /// GC policy folder.
-    #[arg(long, default_value = "policies/four_rooms")]
+    #[arg(long, default_value = gdgr_learn::SHIPPED_POLICY_DIR)]
     pub policy: PathBuf,
     /// Early checkpoint with a goal it handles poorly, for the fine-tune figure.
     #[arg(long, default_value = "runs/four_rooms_fast/export_u45000")]

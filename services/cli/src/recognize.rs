@@ -56,7 +56,8 @@ pub struct RecognizeArgs {
     /// '_', '.'): one store serves several observed agents.
     #[arg(long, default_value = gdgr_adapt::observers::DEFAULT_AGENT)]
     pub agent: String,
-    /// Policy folder for `--model policy` (the shipped policy by default).
+    /// Policy folder for `--model policy` and `auto` (the shipped policy by default; run from a
+    /// folder without it, the copy compiled into this binary).
     #[arg(long, default_value = SHIPPED_POLICY_DIR)]
     pub policy: PathBuf,
     /// Action noise the expert model assumes, for `--model expert`.
@@ -85,6 +86,19 @@ pub enum ModelKind {
     Expert,
 }
 
+/// The policy in `dir`, or the shipped one compiled into this binary when `dir` is the default
+/// folder and the working directory does not hold it (said in the log).
+fn load_policy(dir: &std::path::Path) -> gdgr_learn::Result<(Policy, gdgr_learn::PolicyMeta)> {
+    let (policy, meta, source) = gdgr_learn::load_policy(dir)?;
+    if source == gdgr_learn::PolicySource::Compiled {
+        tracing::info!(
+            policy = %dir.display(),
+            "no such folder here: using the shipped policy compiled into this binary"
+        );
+    }
+    Ok((policy, meta))
+}
+
 /// Builds the chosen model for `goals` in `maze`.
 pub fn build_model(
     kind: ModelKind,
@@ -95,7 +109,7 @@ pub fn build_model(
 ) -> anyhow::Result<Box<dyn GoalModel>> {
     Ok(match kind {
         ModelKind::None => Box::new(MazeOnly(maze.clone())),
-        ModelKind::Auto => match Policy::load(policy_dir) {
+        ModelKind::Auto => match load_policy(policy_dir) {
             Ok((policy, meta)) => {
                 let env = EnvConfig {
                     goal: GoalMode::Random,
@@ -114,7 +128,7 @@ pub fn build_model(
             }
         },
         ModelKind::Policy => {
-            let (policy, meta) = Policy::load(policy_dir).map_err(|e| {
+            let (policy, meta) = load_policy(policy_dir).map_err(|e| {
                 input(format!(
                     "loading the policy in {}: {e}",
                     policy_dir.display()

@@ -11,8 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::exit::input;
 
-/// Where the shipped four-rooms policy lives, relative to the repository root.
-pub const SHIPPED_POLICY_DIR: &str = "policies/four_rooms";
+pub use gdgr_learn::SHIPPED_POLICY_DIR;
 /// The learner's configuration file.
 pub const LEARNER_CONFIG: &str = "config/learner.toml";
 

@@ -267,6 +267,22 @@ fn recognize_learns_an_observed_agent_into_the_store() {
     ));
     assert_eq!(v["observer"]["demonstrations"], 0);
     assert!(v["learned"].is_null());
+    // Run from a folder without `policies/four_rooms` and without `--policy`, the shipped
+    // policy compiled into the binary scores the actions (not heading evidence alone).
+    let g = goals_arg(t0);
+    let v = json(&gdgr(
+        &d,
+        &[
+            "recognize",
+            "--map",
+            "four_rooms",
+            g.as_str(),
+            "--observations",
+            "t0.csv",
+            "--json",
+        ],
+    ));
+    assert_eq!(v["model"], "gc-policy", "{v}");
     // A state dir that does not exist yet is created, as an empty store.
     let v = json(&run(t0, "t0.csv", &["--state", "new/sub"]));
     assert_eq!(v["agent"], "default");

@@ -30,7 +30,7 @@ struct Args {
     #[command(flatten)]
     service: ServiceArgs,
     /// GC policy folder used when the store has not exported one.
-    #[arg(long, default_value = "policies/four_rooms")]
+    #[arg(long, default_value = gdgr_learn::SHIPPED_POLICY_DIR)]
     policy: PathBuf,
     /// A task whose feed stays silent this long (seconds) ends with the observations it has.
     #[arg(long, default_value_t = 30.0)]

@@ -69,7 +69,7 @@ struct Args {
     #[arg(long, value_enum, default_value_t = AgentMode::Auto)]
     agent: AgentMode,
     /// The GC policy a GC-policy agent acts with.
-    #[arg(long, default_value = "policies/four_rooms", value_name = "DIR")]
+    #[arg(long, default_value = gdgr_learn::SHIPPED_POLICY_DIR, value_name = "DIR")]
     agent_policy: PathBuf,
 }
 

@@ -22,6 +22,7 @@ pub mod host_actor;
 pub mod nets;
 pub mod policy;
 pub mod sac;
+pub mod shipped;
 pub mod trainer;
 
 /// The simulator the trainer and evaluation run on.
@@ -40,6 +41,7 @@ pub use finetune::{
 pub use goal_model::{GC_POLICY_MODEL, PolicyGoalModel};
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};
+pub use shipped::{PolicySource, SHIPPED_POLICY_DIR, load_policy};
 pub use trainer::{CurvePoint, Event, Progress, Trainer};
 
 /// Keeps freed tensor buffers in the heap instead of returning them to the OS.
