@@ -750,6 +750,14 @@ impl MarginalState {
         if !self.cfg.actions || models.is_empty() {
             return Ok(false);
         }
+        // Before anything changes: on an error the state is as it was.
+        let n = self.n;
+        if goals.len() != n {
+            return Err(ModelError::Other(format!(
+                "{} goals given, the task started with {n}",
+                goals.len()
+            )));
+        }
         if let Some(p) = self.last_action_at
             && ((s[0] - p[0]).powi(2) + (s[1] - p[1]).powi(2)).sqrt() < self.cfg.action_spacing
         {
@@ -762,7 +770,6 @@ impl MarginalState {
             self.deferred_at = Some(self.observations);
             return Ok(false);
         }
-        let n = self.n;
         let scales = self.cfg.action_scales.clone();
         let ns = scales.len();
         // The intermediate targets follow the goals in the goal list the models are asked about.
@@ -807,12 +814,6 @@ impl MarginalState {
                 targets_ok: vec![mt > 0; models.len()],
             });
             self.action_names = models.iter().map(|m| m.name().to_string()).collect();
-        }
-        if goals.len() != n {
-            return Err(ModelError::Other(format!(
-                "{} goals given, the task started with {n}",
-                goals.len()
-            )));
         }
         // The goals, then the targets that are not goals (`target_rows` maps them).
         let points = Arc::clone(&self.action_points);

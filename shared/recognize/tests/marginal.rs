@@ -476,3 +476,41 @@ fn a_goal_at_an_intermediate_target_is_asked_about_once() {
         assert!(targets.iter().all(|t| q.contains(t)));
     }
 }
+
+/// An action scored against another number of goals than the task's is refused at once, at any
+/// point of the stream (also where it would have been deferred or spaced out), and leaves the
+/// state as it was: the stream goes on exactly as one that never saw it.
+#[test]
+fn an_action_against_another_number_of_goals_is_refused_and_changes_nothing() {
+    use gdgr_recognize::marginal::{MarginalConfig, MarginalState};
+    let m = four_rooms();
+    let p = |x, y| m.cell_center(gdgr_core::Cell::new(x, y));
+    let pts: Vec<[f32; 2]> = goals(&m, &[(1, 4), (3, 3), (7, 7)])
+        .iter()
+        .map(|g| g.0)
+        .collect();
+    let model = Pursuit(m.clone());
+    let mut a = MarginalState::new(MarginalConfig::default(), Some(&m), &pts);
+    let mut b = a.clone();
+    let mut refused = 0;
+    for o in drive(&[p(1, 1), p(1, 4)], 1.5) {
+        let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
+        let act = [o.state[2] / n, o.state[3] / n];
+        let pos = [o.state[0], o.state[1]];
+        assert_eq!(a.observe_position(pos), b.observe_position(pos));
+        assert!(
+            a.observe_action(&[&model], &pts[..2], o.state, act, 1e-3)
+                .is_err()
+        );
+        refused += 1;
+        assert_eq!(
+            a.observe_action(&[&model], &pts, o.state, act, 1e-3)
+                .unwrap(),
+            b.observe_action(&[&model], &pts, o.state, act, 1e-3)
+                .unwrap()
+        );
+    }
+    assert!(refused > 10 && a.scored_actions() > 0);
+    assert_eq!(a.scored_actions(), b.scored_actions());
+    assert_eq!(a.log_evidence(), b.log_evidence());
+}
