@@ -377,9 +377,9 @@ pub fn handle_demo(
                 seconds = l.seconds,
                 "learned the observed agent from its trace"
             );
-            if l.demonstrated_goal.is_some() {
-                export_observer(store, state, agent);
-            }
+            // A demonstration or not, the record changed (a trace cut short updates the
+            // agent's arrival rate): the recognizer's next task of this agent reads it.
+            export_observer(store, state, agent);
             AckStatus::Stored
         }
         Err(e) => {

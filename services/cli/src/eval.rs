@@ -164,7 +164,8 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
             n_learn,
             n_test,
             checkpoints: cps.clone(),
-            levels: vec![0.3, 0.5, 0.7],
+            // Prefixes, and the full trace (with its end evidence).
+            levels: vec![0.3, 0.5, 0.7, 1.0],
             config: config.clone(),
             policy: Some(&gc),
             seed: a.seed,
@@ -194,7 +195,7 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
     );
     for (style, c) in &curves {
         md.push_str(&format!(
-            "## Learning the observed agent ({} / {style}, held out)\n\nPrefix accuracy and log-loss of the true goal on {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it). Observer weight: the fitted model's prior weight in the action stream; detour prior: the agent's learned `subgoal_prior`; gates: whether the fitted observer model and the learned heading prior are used (each only while it has predicted this agent's goals better than without it); temperature, floor: the means of the agent's learned calibration map (a temperature below 1 flattens the posterior, above 1 sharpens it; a floor is the probability put on the goals uniformly; none before {} demonstrations).\n\n| learned traces | demonstrations | observer weight | detour prior | gates (observer, heading) | temperature | floor | obs | accuracy | log-loss | ECE |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+            "## Learning the observed agent ({} / {style}, held out)\n\nAccuracy and log-loss of the true goal at prefixes and on the full trace (obs 1) of {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it). Observer weight: the fitted model's prior weight in the action stream; detour prior: the agent's learned `subgoal_prior`; gates: whether the fitted observer model and the learned heading prior are used (each only while it has predicted this agent's goals better than without it); temperature, floor: the means of the agent's learned calibration map (a temperature below 1 flattens the posterior, above 1 sharpens it; a floor is the probability put on the goals uniformly; none before {} demonstrations).\n\n| learned traces | demonstrations | observer weight | detour prior | gates (observer, heading) | temperature | floor | obs | accuracy | log-loss | ECE |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
             meta.map,
             c.first().map_or(0, |p| p.n),
             gdgr_recognize::observer::TEMPER_MIN_DEMOS
@@ -234,8 +235,12 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
         }
         let mut names = Vec::new();
         let mut pts = Vec::new();
-        for level in [0.3, 0.5, 0.7] {
-            names.push(format!("prefix {level}"));
+        for level in [0.3, 0.5, 0.7, 1.0] {
+            names.push(if level == 1.0 {
+                "full trace".to_string()
+            } else {
+                format!("prefix {level}")
+            });
             pts.push(
                 c.iter()
                     .filter(|p| p.level == level)
@@ -252,7 +257,7 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
             &a.out.join(format!("learning_{style}.svg")),
             &format!("Recognition of a recurring agent ({style}, held out) by task index"),
             "traces learned from",
-            "prefix accuracy on held-out traces",
+            "accuracy on held-out traces",
             &series,
             Some((0.0, 1.0)),
         )?;

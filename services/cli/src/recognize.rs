@@ -254,6 +254,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
                 "heading_prior_used": observer_state.heading_open()
                     && observer_state.heading_prior(&base.marginal).is_some(),
                 "detour_prior": observer_state.subgoal_prior(base.marginal.subgoal_prior),
+                "arrival_prior": observer_state.arrival_prior(base.marginal.end_arrival_prior),
                 "calibration": observer_state.tempering().map(|t| serde_json::json!({
                     "temperature": t.mean_temperature(),
                     "floor": t.mean_floor(),

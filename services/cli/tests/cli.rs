@@ -240,6 +240,12 @@ fn recognize_learns_an_observed_agent_into_the_store() {
     let v = json(&run(&cut, "cut.csv", &learn));
     assert!(v["learned"]["demonstrated_goal"].is_null(), "{v}");
     assert_eq!(v["learned"]["demonstrations"], 2);
+    // ... but it counts towards how often the agent's traces end at a goal: 2 of 3, with the
+    // default 0.5 weighted as 3 traces.
+    let v = json(&run(t0, "t0.csv", &["--state", "st", "--agent", "mujoco"]));
+    assert_eq!(v["observer"]["demonstrations"], 2, "{v}");
+    let arrival = v["observer"]["arrival_prior"].as_f64().unwrap();
+    assert!((arrival - 3.5 / 6.0).abs() < 1e-9, "{v}");
     // The learned detour prior, and what the store inspection says the agent has learned.
     assert!(v["observer"]["detour_prior"].as_f64().is_some(), "{v}");
     let o = gdgr(&d, &["store", "inspect", "--state", "st"]);

@@ -60,8 +60,9 @@ pub fn observer_state(r: &ObserverRecord) -> Result<ObserverState, StoreError> {
 /// Learns from one recognised trace of `agent`: if it ended within reach of a candidate goal
 /// it is a demonstration of it; the demonstration and the updated model are written in one
 /// flushed transaction (a crash loses no acknowledged trace). `model_posterior` is the
-/// recognizer's posterior over its action models on this trace. A trace cut short teaches
-/// nothing and writes nothing. `source_task`, the wire task id of a live trace, makes the call
+/// recognizer's posterior over its action models on this trace. A trace cut short is no
+/// demonstration: it updates only the agent's arrival rate (how often its traces end at a goal;
+/// one flushed write of its record). `source_task`, the wire task id of a live trace, makes the call
 /// idempotent: a trace of a task already learned is not learned again. With `gate` (the primary
 /// action model and the recognizer's settings before the agent's), the agent's learned parts are
 /// first weighed on this trace ([`ObserverState::gate_gains`]), so each stays in use only while it
@@ -113,7 +114,35 @@ pub fn learn_trace(
     if let Some(g) = &gains {
         state.record_gains(g);
     }
-    let Some((goal, end_distance)) = state.learn(maze, goals, obs, model_posterior) else {
+    let mut recent_tasks = prev
+        .as_ref()
+        .map_or_else(Vec::new, |r| r.recent_tasks.clone());
+    if let Some(t) = source_task {
+        recent_tasks.push(t);
+        let extra = recent_tasks.len().saturating_sub(gdgr_store::RECENT_TASKS);
+        recent_tasks.drain(..extra);
+    }
+    let learned = state.learn(maze, goals, obs, model_posterior);
+    let record = ObserverRecord {
+        agent: agent.to_string(),
+        demos: state.demos,
+        steps: prev.as_ref().map_or(0, |r| r.steps)
+            + if learned.is_some() {
+                obs.len() as u64
+            } else {
+                0
+            },
+        stats_format: STATS_FORMAT,
+        stats: state.to_stats(),
+        model_weights: state.weights.clone(),
+        updated_ms: now_ms(),
+        recent_tasks,
+    };
+    let Some((goal, end_distance)) = learned else {
+        // Cut short: no demonstration, but the agent's arrival rate learned it.
+        if !obs.is_empty() {
+            store.update_observer(&record)?;
+        }
         return Ok(nothing(&state, false));
     };
     let seq = state.demos - 1;
@@ -127,24 +156,6 @@ pub fn learn_trace(
         states: obs.iter().map(|o| o.state).collect(),
         actions: obs.iter().map(|o| o.action).collect(),
         recorded_ms: now_ms(),
-    };
-    let mut recent_tasks = prev
-        .as_ref()
-        .map_or_else(Vec::new, |r| r.recent_tasks.clone());
-    if let Some(t) = source_task {
-        recent_tasks.push(t);
-        let extra = recent_tasks.len().saturating_sub(gdgr_store::RECENT_TASKS);
-        recent_tasks.drain(..extra);
-    }
-    let record = ObserverRecord {
-        agent: agent.to_string(),
-        demos: state.demos,
-        steps: prev.as_ref().map_or(0, |r| r.steps) + obs.len() as u64,
-        stats_format: STATS_FORMAT,
-        stats: state.to_stats(),
-        model_weights: state.weights.clone(),
-        updated_ms: now_ms(),
-        recent_tasks,
     };
     let seq = store.add_demonstration(&demo, &record)?;
     Ok(LearnOutcome {

@@ -41,10 +41,11 @@ pub const MIN_STEPS: u64 = 50;
 /// chords, the detour statistics (demonstrations weighed, summed detour responsibility), the
 /// gate statistics (per learned part, the observer model then the heading prior: demonstrations
 /// weighed, summed gain), the calibration statistics' head (demonstrations weighed, the number
-/// of temperatures), then the heading log-likelihoods, then the calibration statistics (per
+/// of maps), the arrival statistics (traces learned from, those that ended within reach of a
+/// candidate), then the heading log-likelihoods, then the calibration statistics (per
 /// (temperature, floor) hypothesis of a calibration map ([`crate::calibration::CALIBRATION_MAPS`]), the summed log-loss). Formats 2 (without
-/// the detour, gate and calibration statistics) and 3 (without the calibration statistics) are
-/// still read.
+/// the detour, gate, calibration and arrival statistics) and 3 (without the calibration and
+/// arrival statistics) are still read.
 pub const STATS_FORMAT: u32 = 4;
 /// The layout before the calibration statistics.
 const STATS_FORMAT_V3: u32 = 3;
@@ -506,11 +507,16 @@ pub struct ObserverState {
     /// [`GateGains::temper_loss`] (one per hypothesis; empty before the first).
     pub temper_demos: f64,
     pub temper_loss: Vec<f64>,
+    /// Traces learned from (each one ended: a demonstration or cut short), and those of them
+    /// that ended within reach of a candidate goal: the agent's arrival rate
+    /// ([`ObserverState::arrival_prior`]).
+    pub ended_traces: f64,
+    pub arrivals: f64,
 }
 
 /// Numbers [`ObserverState::to_stats`] keeps between the regression and the heading
 /// log-likelihoods (format 4).
-const STATS_HEAD: usize = 9;
+const STATS_HEAD: usize = 11;
 /// The same in format 3.
 const STATS_HEAD_V3: usize = 7;
 
@@ -546,6 +552,13 @@ pub const DETOUR_PRIOR_BOUNDS: (f64, f64) = (0.02, 0.8);
 /// agent's rationality off the uniform grid, not so much that one odd trace cannot move it back.
 pub const HEADING_PRIOR_CHORDS: f64 = 20.0;
 
+/// How many traces' worth of weight the default arrival prior keeps in the learned one
+/// ([`ObserverState::arrival_prior`]).
+pub const ARRIVAL_PRIOR_TRACES: f64 = 3.0;
+/// The learned arrival prior stays within these bounds: no agent's end is taken as certain
+/// evidence either way.
+pub const ARRIVAL_PRIOR_BOUNDS: (f64, f64) = (0.05, 0.95);
+
 /// The calibration map is used from this many weighed demonstrations on: one odd trace does
 /// not retune every later posterior.
 pub const TEMPER_MIN_DEMOS: f64 = 3.0;
@@ -563,6 +576,7 @@ impl ObserverState {
         v.extend([self.gate_observer.0, self.gate_observer.1]);
         v.extend([self.gate_heading.0, self.gate_heading.1]);
         v.extend([self.temper_demos, self.temper_loss.len() as f64]);
+        v.extend([self.ended_traces, self.arrivals]);
         v.extend(&self.heading_ll);
         v.extend(&self.temper_loss);
         v
@@ -629,6 +643,15 @@ impl ObserverState {
         if temper_loss.iter().any(|x| !x.is_finite()) {
             return Err("observer calibration statistics hold a non-finite number".into());
         }
+        let (ended_traces, arrivals) = (at(9), at(10));
+        if !(ended_traces.is_finite()
+            && arrivals.is_finite()
+            && (0.0..=ended_traces).contains(&arrivals))
+        {
+            return Err(format!(
+                "observer arrival statistics are out of range: {arrivals} arrivals of {ended_traces} traces"
+            ));
+        }
         if !(heading_chords.is_finite() && heading_chords >= 0.0)
             || heading_ll.iter().any(|x| !x.is_finite())
         {
@@ -656,6 +679,8 @@ impl ObserverState {
             gate_heading,
             temper_demos,
             temper_loss,
+            ended_traces,
+            arrivals,
         })
     }
 
@@ -678,6 +703,21 @@ impl ObserverState {
             cfg.marginal.subgoal_prior = p;
         }
         cfg.tempering = self.tempering();
+        if let Some(p) = self.arrival_prior(cfg.marginal.end_arrival_prior) {
+            cfg.marginal.end_arrival_prior = p;
+        }
+    }
+
+    /// How likely a trace of this agent ends because it arrived at its goal (the marginal
+    /// scorer's `end_arrival_prior`): the posterior mean of a Beta prior centred on `default`
+    /// with [`ARRIVAL_PRIOR_TRACES`] traces' weight, given how many of the traces learned from
+    /// ended within reach of a candidate; within [`ARRIVAL_PRIOR_BOUNDS`]. `None` before any.
+    pub fn arrival_prior(&self, default: f64) -> Option<f64> {
+        (self.ended_traces > 0.0).then(|| {
+            let a = ARRIVAL_PRIOR_TRACES;
+            ((self.arrivals + a * default) / (self.ended_traces + a))
+                .clamp(ARRIVAL_PRIOR_BOUNDS.0, ARRIVAL_PRIOR_BOUNDS.1)
+        })
     }
 
     /// The agent's calibration map learned from its demonstrations
@@ -886,8 +926,8 @@ impl ObserverState {
     /// of a candidate goal ([`hindsight_goal`]) is a demonstration of it: the statistics take it
     /// in (the action regression, the heading per hypothesis, the probability that it started
     /// on a detour) and the model weights average in how well each model explained it
-    /// (`model_posterior`). A trace cut short teaches nothing. Returns the demonstrated goal
-    /// and its end distance.
+    /// (`model_posterior`). A trace cut short teaches only that it was (the arrival rate,
+    /// [`ObserverState::arrival_prior`]). Returns the demonstrated goal and its end distance.
     pub fn learn(
         &mut self,
         maze: &Maze,
@@ -895,7 +935,12 @@ impl ObserverState {
         obs: &[Observation],
         model_posterior: Option<&[(String, f64)]>,
     ) -> Option<(usize, f32)> {
+        if obs.is_empty() {
+            return None;
+        }
+        self.ended_traces += 1.0;
         let (goal, d) = hindsight_goal(goals, obs, DEMO_REACH)?;
+        self.arrivals += 1.0;
         if let Some(p) = model_posterior {
             self.weights = update_model_weights(&self.weights, self.traces, p);
             self.traces += 1;
@@ -1017,6 +1062,16 @@ mod tests {
             (3.0, &st.temper_loss)
         );
         assert!(back.tempering().is_some());
+        let counted = ObserverState {
+            ended_traces: 5.0,
+            arrivals: 4.0,
+            ..st.clone()
+        };
+        let back = ObserverState::from_stats(STATS_FORMAT, &counted.to_stats(), 0, vec![]).unwrap();
+        assert_eq!((back.ended_traces, back.arrivals), (5.0, 4.0));
+        let mut bad = counted.to_stats();
+        bad[REGRESSION_STATS + 10] = 6.0; // more arrivals than traces
+        assert!(ObserverState::from_stats(STATS_FORMAT, &bad, 0, vec![]).is_err());
         // A store written before the calibration statistics (format 3) is read without them.
         let mut v3 = s.to_vec();
         v3.extend([4.0, 2.0, 1.5, 0.0, 0.0, 0.0, 0.0, -3.0, -1.0]);
@@ -1026,6 +1081,7 @@ mod tests {
             (&vec![-3.0, -1.0], 1.5, 0.0)
         );
         assert!(back.temper_loss.is_empty() && back.tempering().is_none());
+        assert_eq!(back.arrival_prior(0.5), None);
         // Calibration statistics that claim more numbers than there are, or hold a NaN, are
         // refused.
         let mut bad = v.clone();
@@ -1049,5 +1105,38 @@ mod tests {
         assert!(ObserverState::from_stats(STATS_FORMAT + 1, &v, 0, vec![]).is_err());
         assert!(ObserverState::from_stats(STATS_FORMAT, &v[..10], 0, vec![]).is_err());
         assert!(ObserverStats::default().fit().is_none());
+    }
+
+    /// Every trace learned from counts towards the agent's arrival rate; only one that ended
+    /// within reach of a candidate is an arrival (and a demonstration).
+    #[test]
+    fn the_arrival_rate_counts_every_trace_and_arrivals_alone() {
+        let maze = Maze::builtin("four_rooms").unwrap();
+        let cell = |x, y| maze.cell_center(gdgr_core::Cell::new(x, y));
+        let goals = [Goal(cell(1, 4)), Goal(cell(7, 7))];
+        let trace = crate::trace::expert_trace(&maze, cell(1, 1), goals[0].0, 0.1, 3, 1000)
+            .unwrap()
+            .observations();
+        let mut st = ObserverState::default();
+        assert_eq!(st.arrival_prior(0.5), None);
+        for _ in 0..2 {
+            assert!(st.learn(&maze, &goals, &trace, None).is_some());
+        }
+        let cut = &trace[..trace.len() / 3];
+        assert!(st.learn(&maze, &goals, cut, None).is_none());
+        assert!(st.learn(&maze, &goals, &[], None).is_none());
+        assert_eq!((st.ended_traces, st.arrivals, st.demos), (3.0, 2.0, 2));
+        // (2 + 3 * 0.5) / (3 + 3)
+        assert!((st.arrival_prior(0.5).unwrap() - 3.5 / 6.0).abs() < 1e-12);
+        let mut cfg = crate::RecognizerConfig::for_observed_agents();
+        st.configure(&mut cfg, None);
+        assert_eq!(
+            cfg.marginal.end_arrival_prior,
+            st.arrival_prior(0.5).unwrap()
+        );
+        // Many arrivals: bounded below certainty.
+        st.ended_traces = 1000.0;
+        st.arrivals = 1000.0;
+        assert_eq!(st.arrival_prior(0.5), Some(ARRIVAL_PRIOR_BOUNDS.1));
     }
 }

@@ -158,6 +158,19 @@ impl Demonstration {
     }
 }
 
+/// A record whose statistics or model weights hold a non-finite number is refused.
+fn check_record_numbers(record: &ObserverRecord) -> Result<()> {
+    if record.stats.iter().any(|v| !v.is_finite())
+        || record.model_weights.iter().any(|(_, w)| !w.is_finite())
+    {
+        return Err(StoreError::Invalid {
+            what: "observer",
+            reason: format!("agent {:?}: a non-finite statistic", record.agent),
+        });
+    }
+    Ok(())
+}
+
 impl Store {
     /// Adds a demonstration of `record.agent` and replaces its observer record with `record`
     /// (which must count it), dropping the agent's oldest demonstration beyond
@@ -173,14 +186,7 @@ impl Store {
                 ),
             });
         }
-        if record.stats.iter().any(|v| !v.is_finite())
-            || record.model_weights.iter().any(|(_, w)| !w.is_finite())
-        {
-            return Err(StoreError::Invalid {
-                what: "observer",
-                reason: format!("agent {:?}: a non-finite statistic", record.agent),
-            });
-        }
+        check_record_numbers(record)?;
         let prev = self.observer(&record.agent)?;
         let seq = prev.as_ref().map_or(0, |p| p.demos);
         if record.demos != seq + 1 {
@@ -198,11 +204,55 @@ impl Store {
         };
         let dk = demo_key(&demo.agent, seq);
         let dv = encode(&demo);
-        let ok = record.agent.as_bytes().to_vec();
-        let ov = encode(record);
         let drop =
             (seq >= MAX_DEMOS_PER_AGENT).then(|| demo_key(&demo.agent, seq - MAX_DEMOS_PER_AGENT));
-        let expected_prev = prev.map(|p| encode(&p));
+        self.replace_observer(prev.as_ref(), record, "adding a demonstration", |demos| {
+            demos.insert(dk.as_slice(), dv.as_slice())?;
+            if let Some(k) = &drop {
+                demos.remove(k.as_slice())?;
+            }
+            Ok(())
+        })?;
+        Ok(seq)
+    }
+
+    /// Replaces the observer record of `record.agent` (or adds it) without a demonstration: what
+    /// a trace that was not one still teaches (how often the agent's traces end at a goal).
+    /// `record` must count the demonstrations the store has; one transaction, flushed.
+    pub fn update_observer(&self, record: &ObserverRecord) -> Result<()> {
+        check_agent_name(&record.agent)?;
+        check_record_numbers(record)?;
+        let prev = self.observer(&record.agent)?;
+        let have = prev.as_ref().map_or(0, |p| p.demos);
+        if record.demos != have {
+            return Err(StoreError::Invalid {
+                what: "observer",
+                reason: format!(
+                    "agent {:?}: the record counts {} demonstrations, the store {have}",
+                    record.agent, record.demos
+                ),
+            });
+        }
+        self.replace_observer(prev.as_ref(), record, "updating an observer", |_| Ok(()))
+    }
+
+    /// Writes `record` over `prev` (checked unchanged inside the transaction) together with
+    /// `demos_write` on the demonstrations tree; flushed.
+    fn replace_observer(
+        &self,
+        prev: Option<&ObserverRecord>,
+        record: &ObserverRecord,
+        doing: &'static str,
+        demos_write: impl Fn(
+            &sled::transaction::TransactionalTree,
+        ) -> std::result::Result<
+            (),
+            sled::transaction::ConflictableTransactionError<StoreError>,
+        >,
+    ) -> Result<()> {
+        let ok = record.agent.as_bytes().to_vec();
+        let ov = encode(record);
+        let expected_prev = prev.map(encode);
         use sled::Transactional;
         (&self.t.demos, &self.t.observers)
             .transaction(|(demos, observers)| {
@@ -212,23 +262,19 @@ impl Store {
                     return Err(sled::transaction::ConflictableTransactionError::Abort(
                         StoreError::Invalid {
                             what: "observer",
-                            reason: "changed while a demonstration was being added".into(),
+                            reason: format!("changed while {doing}"),
                         },
                     ));
                 }
-                demos.insert(dk.as_slice(), dv.as_slice())?;
-                if let Some(k) = &drop {
-                    demos.remove(k.as_slice())?;
-                }
+                demos_write(demos)?;
                 observers.insert(ok.as_slice(), ov.as_slice())?;
                 Ok(())
             })
-            .map_err(|e| StoreError::from_tx(&self.path, "adding a demonstration", e))?;
-        self.flush()?;
-        Ok(seq)
+            .map_err(|e| StoreError::from_tx(&self.path, doing, e))?;
+        self.flush()
     }
 
-    /// The observer record of `agent`, if any demonstration was added.
+    /// The observer record of `agent`, if any trace of it was learned from.
     pub fn observer(&self, agent: &str) -> Result<Option<ObserverRecord>> {
         check_agent_name(agent)?;
         self.t

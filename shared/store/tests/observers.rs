@@ -108,3 +108,37 @@ fn only_the_most_recent_demonstrations_are_kept() {
     assert_eq!(kept.last().unwrap().seq, n - 1);
     assert_eq!(s.observer("c").unwrap().unwrap().demos, n);
 }
+
+/// A trace that was not a demonstration updates the agent's record alone: it must count the
+/// demonstrations the store has, and a refused one writes nothing.
+#[test]
+fn an_observer_record_is_updated_without_a_demonstration_only_as_counted() {
+    let dir = TempDir::new("observers-update");
+    let s = Store::open(dir.path()).unwrap();
+    // A first trace cut short: the record exists with no demonstration.
+    s.update_observer(&record("a", 0)).unwrap();
+    assert_eq!(s.observer("a").unwrap().unwrap(), record("a", 0));
+    assert!(s.demonstrations("a").unwrap().is_empty());
+    s.add_demonstration(&demo("a", 4), &record("a", 1)).unwrap();
+    let mut newer = record("a", 1);
+    newer.stats[0] = 9.0;
+    s.update_observer(&newer).unwrap();
+    let mut nan = record("a", 1);
+    nan.stats[3] = f64::NAN;
+    for (r, want) in [
+        (record("a", 2), "counts 2 demonstrations, the store 1"),
+        (record("a", 0), "counts 0 demonstrations, the store 1"),
+        (nan, "non-finite"),
+        (record("bad name!", 0), "letters, digits"),
+    ] {
+        let e = s.update_observer(&r).unwrap_err().to_string();
+        assert!(e.contains(want), "{want:?} not in {e:?}");
+    }
+    assert_eq!(s.observer("a").unwrap().unwrap(), newer);
+    assert_eq!(s.demonstrations("a").unwrap().len(), 1);
+    drop(s);
+    let s = Store::open(dir.path()).unwrap();
+    assert_eq!(s.observer("a").unwrap().unwrap(), newer);
+    let report = s.verify().unwrap();
+    assert!(report.is_ok(), "{report}");
+}
