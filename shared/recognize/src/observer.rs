@@ -780,9 +780,15 @@ impl ObserverState {
         observer: &'m mut Option<ObserverModel>,
         use_observer: bool,
     ) -> (Vec<&'m dyn GoalModel>, Option<Vec<f64>>) {
-        // Built for the intermediate targets too, after the goals: the marginal scorer asks
-        // how the agent would steer toward them (its detour hypothesis).
-        *observer = self.stats.fit().filter(|_| use_observer).map(|fit| {
+        *observer = self.observer_model(maze, goals).filter(|_| use_observer);
+        self.models_of(primary, observer.as_ref())
+    }
+
+    /// The fitted observer model for a task's goals, `None` before it is fitted. Built for the
+    /// intermediate targets too, after the goals: the marginal scorer asks how the agent would
+    /// steer toward them (its detour hypothesis).
+    fn observer_model(&self, maze: &Maze, goals: &[Goal]) -> Option<ObserverModel> {
+        self.stats.fit().map(|fit| {
             let all: Vec<Goal> = goals
                 .iter()
                 .copied()
@@ -793,9 +799,17 @@ impl ObserverState {
                 )
                 .collect();
             ObserverModel::new(maze, &all, fit, OBSERVER_MODEL)
-        });
+        })
+    }
+
+    /// `primary` and `observer` as the action models, with their prior weights.
+    fn models_of<'m>(
+        &self,
+        primary: &'m dyn GoalModel,
+        observer: Option<&'m ObserverModel>,
+    ) -> (Vec<&'m dyn GoalModel>, Option<Vec<f64>>) {
         let mut models: Vec<&dyn GoalModel> = vec![primary];
-        if let Some(o) = observer.as_ref() {
+        if let Some(o) = observer {
             models.push(o);
         }
         let names: Vec<&str> = models.iter().map(|m| m.name()).collect();
@@ -832,7 +846,9 @@ impl ObserverState {
         let Some((truth, _)) = hindsight_goal(goals, obs, DEMO_REACH) else {
             return Ok(None);
         };
-        let fitted = self.stats.fit().is_some();
+        // Built once for every replay below.
+        let built = self.observer_model(maze, goals);
+        let fitted = built.is_some();
         let has_heading = self.heading_prior(&base.marginal).is_some();
         let marks: Vec<usize> = GATE_CHECKPOINTS
             .iter()
@@ -844,9 +860,8 @@ impl ObserverState {
                      heading: bool,
                      temper: bool|
          -> crate::Result<(f64, Option<Vec<f64>>)> {
-            let mut observer = None;
             let (models, weights) =
-                self.models_with(maze, goals, primary, &mut observer, use_observer);
+                self.models_of(primary, built.as_ref().filter(|_| use_observer));
             let mut cfg = base.clone();
             self.configure_parts(&mut cfg, weights, heading);
             cfg.keep_history = false;
