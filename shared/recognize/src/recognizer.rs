@@ -924,13 +924,15 @@ impl Recognizer {
             } else {
                 self.with_arrival(p.state)
             };
-            self.belief =
-                self.compute_belief(p.step, &shown, &self.dist_sum.clone(), self.dist_count);
-            if self.config.tempering.is_some() && !self.config.scorer.is_distance() {
-                // The final posterior as computed (see `RecognizerConfig::tempering`).
-                softmax_log(&self.belief.scores, &mut self.belief.posterior);
-                self.belief.entropy = entropy(&self.belief.posterior);
-            }
+            // The final posterior as computed: no calibration map (see
+            // `RecognizerConfig::tempering`).
+            self.belief = self.belief_with(
+                p.step,
+                &shown,
+                &self.dist_sum.clone(),
+                self.dist_count,
+                None,
+            );
             if let Some(h) = self.history.last_mut() {
                 h.posterior = self.belief.posterior.clone();
                 h.argmax = self.belief.argmax;
@@ -992,6 +994,24 @@ impl Recognizer {
         dist_sum: &[f64],
         dist_count: u64,
     ) -> Belief {
+        self.belief_with(
+            step,
+            evidence,
+            dist_sum,
+            dist_count,
+            self.config.tempering.as_ref(),
+        )
+    }
+
+    /// [`Recognizer::compute_belief`] with the calibration map `tempering` (or none).
+    fn belief_with(
+        &self,
+        step: u64,
+        evidence: &[f64],
+        dist_sum: &[f64],
+        dist_count: u64,
+        tempering: Option<&Tempering>,
+    ) -> Belief {
         let n = self.goals.len();
         let mut posterior = vec![0.0; n];
         let scores: Vec<f64> = if self.config.scorer.is_distance() {
@@ -1014,7 +1034,7 @@ impl Recognizer {
             for (p, s) in posterior.iter_mut().zip(&scores) {
                 *p = if *s == best { 1.0 / ties } else { 0.0 };
             }
-        } else if let Some(t) = &self.config.tempering {
+        } else if let Some(t) = tempering {
             t.apply(&scores, &mut posterior);
         } else {
             softmax_log(&scores, &mut posterior);

@@ -16,6 +16,12 @@ fn goals(m: &Maze, cells: &[(usize, usize)]) -> Vec<Goal> {
         .collect()
 }
 
+/// The unit action along a state's velocity (an agent steering the way it moves).
+fn along_velocity(s: [f32; 4]) -> [f32; 2] {
+    let n = (s[2].powi(2) + s[3].powi(2)).sqrt().max(1e-6);
+    [s[2] / n, s[3] / n]
+}
+
 /// Positions along a polyline at `speed` m/s, one per 0.01 s step, with consistent velocities.
 fn drive(points: &[[f32; 2]], speed: f32) -> Vec<Observation> {
     let mut out = Vec::new();
@@ -343,8 +349,7 @@ fn a_model_built_for_its_goals_only_is_asked_about_the_targets_once() {
     let g = goals(&m, &[(1, 4), (4, 4), (4, 1)]);
     let mut obs = drive(&[p(1, 1), p(1, 4)], 1.5);
     for o in obs.iter_mut() {
-        let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
-        o.action = Some([o.state[2] / n, o.state[3] / n]);
+        o.action = Some(along_velocity(o.state));
     }
     let points: Vec<[f32; 2]> = g.iter().map(|g| g.0).collect();
     for scaled in [true, false] {
@@ -392,8 +397,7 @@ fn an_action_due_on_a_chords_observation_is_scored_on_the_next_one() {
         drive(&[p(1, 1), p(1, 4), p(4, 4)], speed)
             .iter()
             .map(|o| {
-                let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
-                let a = [o.state[2] / n, o.state[3] / n];
+                let a = along_velocity(o.state);
                 let chord = st.observe_position([o.state[0], o.state[1]]);
                 let act = st
                     .observe_action(&[&model], &points, o.state, a, 1e-3)
@@ -446,8 +450,7 @@ fn a_goal_at_an_intermediate_target_is_asked_about_once() {
     assert_eq!(on_targets, 2, "the test's goals: two on targets");
     let mut obs = drive(&[p(1, 1), p(1, 4)], 1.5);
     for o in obs.iter_mut() {
-        let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
-        o.action = Some([o.state[2] / n, o.state[3] / n]);
+        o.action = Some(along_velocity(o.state));
     }
     // A model that answers for every point and records what it was asked.
     let model = FixedGoals::new(
@@ -494,8 +497,7 @@ fn an_action_against_another_number_of_goals_is_refused_and_changes_nothing() {
     let mut b = a.clone();
     let mut refused = 0;
     for o in drive(&[p(1, 1), p(1, 4)], 1.5) {
-        let n = (o.state[2].powi(2) + o.state[3].powi(2)).sqrt().max(1e-6);
-        let act = [o.state[2] / n, o.state[3] / n];
+        let act = along_velocity(o.state);
         let pos = [o.state[0], o.state[1]];
         assert_eq!(a.observe_position(pos), b.observe_position(pos));
         assert!(

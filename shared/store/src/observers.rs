@@ -220,9 +220,9 @@ impl Store {
     /// a trace that was not one still teaches (how often the agent's traces end at a goal).
     /// `record` must count the demonstrations the store has; one transaction, flushed.
     pub fn update_observer(&self, record: &ObserverRecord) -> Result<()> {
-        check_agent_name(&record.agent)?;
-        check_record_numbers(record)?;
+        // `observer` checks the agent's name first.
         let prev = self.observer(&record.agent)?;
+        check_record_numbers(record)?;
         let have = prev.as_ref().map_or(0, |p| p.demos);
         if record.demos != have {
             return Err(StoreError::Invalid {
