@@ -28,7 +28,8 @@ pub struct RecognizeArgs {
     /// CSV with a header: `t` (optional step index; gaps allowed), `x,y,vx,vy` (state), `ax,ay`
     /// (action, optional), world metres in the Gymnasium-Robotics PointMaze frame. The last row
     /// ends the episode (as `gdgr feed` marks it): a goal within reach of it is where the agent
-    /// arrived.
+    /// arrived. Rows outside the map or refused by the model are skipped with a warning; a file
+    /// with fewer than 2 usable rows, or with more rows skipped than used, is refused (exit 2).
     #[arg(long)]
     pub observations: PathBuf,
     /// Which goal-conditioned model scores the candidates' actions (`auto`: the GC policy when it
@@ -151,6 +152,42 @@ pub fn build_model(
     })
 }
 
+/// Fewest usable rows a trace file must hold: one row shows where the agent is, not where it is
+/// heading, and the answer would be the prior dressed as a recognition.
+pub const MIN_USABLE_ROWS: usize = 2;
+
+/// Refuses a trace with fewer than [`MIN_USABLE_ROWS`] usable rows, or with more rows skipped
+/// (out of the map, inside a wall, refused by the model) than used: an answer from what is left
+/// would describe another trace. Names the first skipped row's reason. Nothing is learned from a
+/// refused trace (the check runs before `--learn`).
+fn check_usable(
+    file: &std::path::Path,
+    used: usize,
+    skipped: usize,
+    first_skip: Option<String>,
+) -> anyhow::Result<()> {
+    let why = first_skip
+        .map(|e| format!("; first skipped: {e}"))
+        .unwrap_or_default();
+    if used < MIN_USABLE_ROWS {
+        return Err(input(format!(
+            "{}: {used} usable observation{} ({skipped} skipped{why}); recognition needs at least \
+             {MIN_USABLE_ROWS} rows",
+            file.display(),
+            if used == 1 { "" } else { "s" },
+        )));
+    }
+    if skipped > used {
+        return Err(input(format!(
+            "{}: {skipped} of {} rows skipped, only {used} usable{why}; fix the file or the \
+             --map it was recorded on",
+            file.display(),
+            skipped + used,
+        )));
+    }
+    Ok(())
+}
+
 pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     let maze = a.task.maze()?;
     let goals = a.task.resolve(&maze, Check::Recognition)?;
@@ -187,6 +224,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     let mut rec = Recognizer::for_maze(&maze, &goals, config).map_err(input)?;
     let t = std::time::Instant::now();
     let mut skipped = 0usize;
+    let mut first_skip = None;
     let mut last_taken = false;
     let mut taken = Vec::with_capacity(obs.len());
     for o in obs.iter().copied() {
@@ -198,6 +236,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
             Err(e) => {
                 tracing::warn!(error = %e, "observation skipped");
                 skipped += 1;
+                first_skip.get_or_insert(e.to_string());
                 false
             }
         };
@@ -207,12 +246,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
         rec.end_of_trace();
     }
     let micros = t.elapsed().as_secs_f64() * 1e6 / obs.len().max(1) as f64;
-    if rec.n_observations() == 0 {
-        return Err(input(format!(
-            "{}: no usable observation ({skipped} skipped)",
-            a.observations.display()
-        )));
-    }
+    check_usable(&a.observations, rec.n_observations(), skipped, first_skip)?;
     let model_posterior = rec.model_posterior();
     let learned = match (&store, a.learn) {
         (Some(s), true) => Some(

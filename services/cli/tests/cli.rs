@@ -302,6 +302,46 @@ fn recognize_learns_an_observed_agent_into_the_store() {
         assert_eq!(o.status.code(), Some(2), "{}", text(&o));
         assert!(text(&o).contains(want), "{want:?} in {}", text(&o));
     }
+    // A one-row trace, and one whose rows are mostly off the map, are refused with the count and
+    // the first skipped row's reason; the store learns nothing from either.
+    let rows = |body: &str, file: &str| {
+        std::fs::write(d.join(file), format!("x,y,vx,vy,ax,ay\n{body}")).unwrap();
+    };
+    rows("-3.5,3.5,0,0,0.5,0\n", "one.csv");
+    rows(
+        "-3.5,3.5,0,0,0.5,0\n-3.4,3.5,0.5,0,0.5,0\n30,3.5,0.5,0,0.5,0\n31,3.5,0.5,0,0.5,0\n32,3.5,0.5,0,0.5,0\n",
+        "off.csv",
+    );
+    let before = json(&run(t0, "t0.csv", &["--state", "st", "--agent", "mujoco"]));
+    for (file, want) in [
+        ("one.csv", "1 usable observation"),
+        ("off.csv", "3 of 5 rows skipped"),
+    ] {
+        let g = goals_arg(t0);
+        let o = gdgr(
+            &d,
+            &[
+                "recognize",
+                "--map",
+                "four_rooms",
+                g.as_str(),
+                "--observations",
+                file,
+                "--state",
+                "st",
+                "--learn",
+                "--agent",
+                "mujoco",
+            ],
+        );
+        assert_eq!(o.status.code(), Some(2), "{file}: {}", text(&o));
+        assert!(text(&o).contains(want), "{want:?} in {}", text(&o));
+        if file == "off.csv" {
+            assert!(text(&o).contains("outside the map"), "{}", text(&o));
+        }
+    }
+    let after = json(&run(t0, "t0.csv", &["--state", "st", "--agent", "mujoco"]));
+    assert_eq!(before["observer"], after["observer"], "nothing learned");
     let dup = gdgr(
         &d,
         &[

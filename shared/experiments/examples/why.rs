@@ -29,14 +29,41 @@ fn main() -> anyhow::Result<()> {
     }
     let mut off = cfg.clone();
     off.marginal.actions = false;
+    let subset = std::env::var("SUBSET").is_ok();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
     for (i, t) in set.traces.iter().enumerate() {
         let goals = t.meta.goal_points();
         let obs = t.observations(true, true);
         let k = ((obs.len() as f64 * level).ceil() as usize).clamp(1, obs.len());
+        // `SUBSET=1`: a sorted random subset of k rows instead of the prefix (as `gdgr eval`'s
+        // subset mode), every case printed with the last row's distance to the truth.
+        let view: Vec<_> = if subset {
+            let mut idx = rand::seq::index::sample(&mut rng, obs.len(), k).into_vec();
+            idx.sort_unstable();
+            idx.iter().map(|&j| obs[j]).collect()
+        } else {
+            obs[..k].to_vec()
+        };
         // The whole trace ended (as `gdgr eval` scores full observation): end evidence too.
-        let ended = k == obs.len();
-        let p = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], ended, &cfg)?;
-        let q = zoo_eval::posteriors(&maze, &models, &goals, &obs[..k], ended, &off)?;
+        let ended = if subset { false } else { k == obs.len() };
+        let p = zoo_eval::posteriors(&maze, &models, &goals, &view, ended, &cfg)?;
+        let q = zoo_eval::posteriors(&maze, &models, &goals, &view, ended, &off)?;
+        if subset {
+            let last = view.last().unwrap().state;
+            let tg = goals[t.meta.truth].0;
+            let pl = p.last().unwrap();
+            println!(
+                "#{i} p_truth {:.3} max {:.3} noact {:.3} last ({:.1},{:.1}) d_truth {:.2} speed {:.2}",
+                pl[t.meta.truth],
+                pl.iter().copied().fold(0.0, f64::max),
+                q.last().unwrap()[t.meta.truth],
+                last[0],
+                last[1],
+                ((last[0] - tg[0]).powi(2) + (last[1] - tg[1]).powi(2)).sqrt(),
+                (last[2].powi(2) + last[3].powi(2)).sqrt()
+            );
+            continue;
+        }
         let p = p.last().unwrap();
         let q = q.last().unwrap();
         let am = gdgr_recognize::math::argmax;

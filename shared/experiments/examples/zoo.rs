@@ -66,6 +66,12 @@ fn main() -> anyhow::Result<()> {
                     "r" => cfg.marginal.end_radius = v.parse()?,
                     "sigma" => cfg.marginal.end_sigma = v.parse()?,
                     // One calibration map for every trace: temperature, then floor.
+                    // The prior's own mixture of maps (what a fresh agent would get).
+                    "temper" if v == "prior" => {
+                        cfg.tempering = gdgr_recognize::calibration::Tempering::learned(
+                            &[0.0; gdgr_recognize::calibration::CALIBRATION_MAPS],
+                        );
+                    }
                     "temper" => {
                         let tf = list(v);
                         cfg.tempering = Some(gdgr_recognize::calibration::Tempering {
