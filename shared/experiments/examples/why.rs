@@ -52,6 +52,20 @@ fn main() -> anyhow::Result<()> {
             let last = view.last().unwrap().state;
             let tg = goals[t.meta.truth].0;
             let pl = p.last().unwrap();
+            let second = (0..goals.len())
+                .filter(|&g| g != t.meta.truth)
+                .max_by(|&a, &b| pl[a].total_cmp(&pl[b]))
+                .unwrap();
+            println!(
+                "#{i} truth ({:.1},{:.1}) runner-up ({:.1},{:.1}) {:.3} n {} k {}",
+                tg[0],
+                tg[1],
+                goals[second].0[0],
+                goals[second].0[1],
+                pl[second],
+                obs.len(),
+                view.len()
+            );
             println!(
                 "#{i} p_truth {:.3} max {:.3} noact {:.3} last ({:.1},{:.1}) d_truth {:.2} speed {:.2}",
                 pl[t.meta.truth],
