@@ -70,10 +70,11 @@ fn call<Req: gdgr_msg::Message, Resp: gdgr_msg::Message>(
     let deadline = Instant::now() + total;
     while Instant::now() < deadline {
         match c.send(req) {
-            Ok(p) => match c.wait_response(&p, per_try) {
-                Ok(Some(r)) => return Ok(Some(r)),
-                Ok(None) | Err(_) => {}
-            },
+            Ok(p) => {
+                if let Ok(Some(r)) = c.wait_response(&p, per_try) {
+                    return Ok(Some(r));
+                }
+            }
             Err(_) => std::thread::sleep(Duration::from_millis(20)),
         }
         std::thread::sleep(Duration::from_millis(10));

@@ -210,7 +210,7 @@ fn simulator_survives_a_killed_learner() -> Result<()> {
                     .is_ok_and(|c| !c.is_empty())
         },
     )?;
-    drop(learner); // SIGKILL
+    learner.kill()?;
     let killed_at = Instant::now();
 
     // the simulator lives on without a learner: after the queued lines, new ones keep coming

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -15,6 +15,7 @@ use gdgr_msg::{
     Observation, OutcomeAck, OutcomeTimings, Posterior, ProcessKind, ProcessState, RefusalReason,
     TaskOutcome, Transition, TransitionChunk,
 };
+use gdgr_service::process::ChildProcess;
 
 /// A prefix no other test, test run or deployment on this machine uses: pid, time, counter, tag.
 pub fn unique_prefix(tag: &str) -> String {
@@ -27,10 +28,11 @@ pub fn unique_prefix(tag: &str) -> String {
     format!("t{}-{:x}-{n}-{tag}", std::process::id(), nanos)
 }
 
-/// A child process that is killed when dropped (so a failing test never leaves it behind), with
-/// its stdout lines delivered through a channel.
+/// A child process that is stopped when dropped (SIGTERM, then SIGKILL after
+/// [`GUARD_STOP_GRACE`]: a failing test never leaves it behind), with its stdout lines delivered
+/// through a channel.
 pub struct ChildGuard {
-    child: Child,
+    child: ChildProcess,
     lines: Receiver<String>,
     name: String,
 }
@@ -52,13 +54,14 @@ impl ChildGuard {
     /// [`ChildGuard::spawn`] of a prepared command (its environment, working directory, args);
     /// `program` names it in errors.
     pub fn spawn_cmd(cmd: &mut Command, program: &Path) -> Result<Self> {
-        let mut child = cmd
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .with_context(|| format!("spawning {}", program.display()))?;
-        let stdout = child.stdout.take().context("child stdout")?;
+        let mut child = ChildProcess::spawn(
+            program.display().to_string(),
+            cmd.stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::inherit()),
+        )?
+        .with_stop_grace(GUARD_STOP_GRACE);
+        let stdout = child.child_mut().stdout.take().context("child stdout")?;
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines() {
@@ -80,7 +83,7 @@ impl ChildGuard {
     }
 
     pub fn id(&self) -> u32 {
-        self.child.id()
+        self.child.pid()
     }
 
     /// The next stdout line, waiting at most `timeout`.
@@ -129,18 +132,22 @@ impl ChildGuard {
             }
         }
         // stdout is closed: the process is exiting; reap it.
-        Ok(self.child.wait()?)
+        Ok(self.child.child_mut().wait()?)
     }
 }
 
-impl Drop for ChildGuard {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
+impl ChildGuard {
+    /// SIGKILL (a crash: no clean-up of its own), then reap it.
+    pub fn kill(mut self) -> Result<ExitStatus> {
+        let name = self.child.name().to_string();
+        let c = self.child.child_mut();
+        c.kill().with_context(|| format!("SIGKILL {name}"))?;
+        Ok(c.wait()?)
     }
 }
+
+/// How long a dropped [`ChildGuard`]'s process may take to exit after SIGTERM.
+pub const GUARD_STOP_GRACE: Duration = Duration::from_secs(2);
 
 /// Parses `word key=value key=value ...` into the map of key to value.
 pub fn parse_counts(line: &str) -> Result<BTreeMap<String, u64>> {
@@ -334,10 +341,5 @@ pub fn release_bin(name: &str) -> Result<std::path::PathBuf> {
 
 /// Sends `sig` to `pid` (a process this test started, directly or through a supervisor).
 pub fn send_signal(pid: u32, sig: i32) -> Result<()> {
-    // SAFETY: kill(2) has no memory effects in this process.
-    let r = unsafe { libc::kill(pid as libc::pid_t, sig) };
-    if r != 0 {
-        bail!("kill({pid}, {sig}): {}", std::io::Error::last_os_error());
-    }
-    Ok(())
+    gdgr_service::process::send_signal(pid, sig).with_context(|| format!("kill({pid}, {sig})"))
 }

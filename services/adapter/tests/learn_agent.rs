@@ -30,7 +30,7 @@ fn tmp(tag: &str) -> tempfile::TempDir {
 fn live_traces_teach_the_store_the_observed_agent_once_each() {
     let dir = tmp("learn-agent");
     let state = dir.path();
-    let store = Store::open(&state).unwrap();
+    let store = Store::open(state).unwrap();
     let policy = root().join("policies/four_rooms");
     let mut adapter = Adapter::open(&store, &policy, AdaptConfig::default()).unwrap();
     let maze = Maze::load("four_rooms").unwrap();
@@ -41,11 +41,11 @@ fn live_traces_teach_the_store_the_observed_agent_once_each() {
         let goals: Vec<Goal> = task.goal_points(&maze);
         let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
         let gr = GrTask::new(id, adapter.domain.0, &g, GrTaskOptions::default()).unwrap();
-        let reply = handle_adapt(&store, &mut adapter, &state, &gr).unwrap();
+        let reply = handle_adapt(&store, &mut adapter, state, &gr).unwrap();
         let ids: Vec<u64> = reply.decisions().iter().map(|d| d.policy_id).collect();
 
         // the recognizer's side: a fresh Models per task reads the export as a restart would
-        let models = Models::open(&state, &policy).unwrap();
+        let models = Models::open(state, &policy).unwrap();
         let rt = RecognitionTask::new(id, models.domain_hash(), &g, &ids, None, 0, 0)
             .unwrap()
             .with_agent("walker")
@@ -78,12 +78,12 @@ fn live_traces_teach_the_store_the_observed_agent_once_each() {
         assert_eq!(demo.agent(), "walker");
 
         assert_eq!(
-            handle_demo(&store, &maze, &state, &demo, None),
+            handle_demo(&store, &maze, state, &demo, None),
             AckStatus::Stored
         );
         // the ack was lost and the recognizer hands the same trace over again
         assert_eq!(
-            handle_demo(&store, &maze, &state, &demo, None),
+            handle_demo(&store, &maze, state, &demo, None),
             AckStatus::Duplicate
         );
         let rec = store.observer("walker").unwrap().unwrap();
@@ -91,13 +91,13 @@ fn live_traces_teach_the_store_the_observed_agent_once_each() {
         let stored = store.demonstrations("walker").unwrap();
         assert_eq!(stored.last().unwrap().goal, truth);
         assert_eq!(stored.last().unwrap().states.len(), obs.len());
-        assert!(gdgr_store::observer_export_path(&state, "walker").is_file());
+        assert!(gdgr_store::observer_export_path(state, "walker").is_file());
     }
     // the first task knew nothing of the agent; later ones are scored with its model
     assert_eq!(demos_seen[0], None, "{demos_seen:?}");
     assert_eq!(demos_seen[3], Some(3), "{demos_seen:?}");
     // another agent's tasks do not see walker's model
-    let models = Models::open(&state, &policy).unwrap();
+    let models = Models::open(state, &policy).unwrap();
     let g: Vec<[f32; 2]> = tasks[0].goal_points(&maze).iter().map(|g| g.0).collect();
     let rt = RecognitionTask::new(999, models.domain_hash(), &g, &vec![0; g.len()], None, 0, 0)
         .unwrap()
@@ -123,7 +123,7 @@ fn expert_rows(maze: &Maze, start: [f32; 2], goal: [f32; 2]) -> Vec<gdgr_msg::De
 fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() {
     let dir = tmp("demo-direct");
     let state = dir.path();
-    let store = Store::open(&state).unwrap();
+    let store = Store::open(state).unwrap();
     let maze = Maze::load("four_rooms").unwrap();
     let task = &gr_libs_tasks("four_rooms").unwrap()[0];
     let g: Vec<[f32; 2]> = task.goal_points(&maze).iter().map(|g| g.0).collect();
@@ -133,35 +133,35 @@ fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() 
     };
     let first = demo(0);
     assert_eq!(
-        handle_demo(&store, &maze, &state, &first, None),
+        handle_demo(&store, &maze, state, &first, None),
         AckStatus::Stored
     );
     assert_eq!(store.observer("walker").unwrap().unwrap().demos, 1);
     assert_eq!(store.demonstrations("walker").unwrap()[0].goal, 0);
     // handed over again after a lost ack: not learned twice
     assert_eq!(
-        handle_demo(&store, &maze, &state, &first, None),
+        handle_demo(&store, &maze, state, &first, None),
         AckStatus::Duplicate
     );
     // the same wire id in a later deployment, another trace: learned
     assert_eq!(
-        handle_demo(&store, &maze, &state, &demo(1), None),
+        handle_demo(&store, &maze, state, &demo(1), None),
         AckStatus::Stored
     );
     assert_eq!(store.observer("walker").unwrap().unwrap().demos, 2);
-    assert!(gdgr_store::observer_export_path(&state, "walker").is_file());
+    assert!(gdgr_store::observer_export_path(state, "walker").is_file());
 
     // goals in a wall or twice the same: rejected, nothing written
     let mut bad = demo(0);
     bad.goals[1] = [0.0, 0.0]; // the centre of four_rooms is a wall
     assert_eq!(
-        handle_demo(&store, &maze, &state, &bad, None),
+        handle_demo(&store, &maze, state, &bad, None),
         AckStatus::Rejected
     );
     let mut twice = demo(0);
     twice.goals[1] = twice.goals[0];
     assert_eq!(
-        handle_demo(&store, &maze, &state, &twice, None),
+        handle_demo(&store, &maze, state, &twice, None),
         AckStatus::Rejected
     );
     assert_eq!(store.observer("walker").unwrap().unwrap().demos, 2);
@@ -186,26 +186,26 @@ fn traces_of_tasks_started_at_the_recognizer_are_learned_with_their_own_goals() 
 fn traces_whose_goals_differ_from_their_adapted_task_are_rejected_and_write_nothing() {
     let dir = tmp("demo-mismatch");
     let state = dir.path();
-    let store = Store::open(&state).unwrap();
+    let store = Store::open(state).unwrap();
     let policy = root().join("policies/four_rooms");
     let mut adapter = Adapter::open(&store, &policy, AdaptConfig::default()).unwrap();
     let maze = Maze::load("four_rooms").unwrap();
     let task = &gr_libs_tasks("four_rooms").unwrap()[0];
     let g: Vec<[f32; 2]> = task.goal_points(&maze).iter().map(|g| g.0).collect();
     let gr = GrTask::new(42, adapter.domain.0, &g, GrTaskOptions::default()).unwrap();
-    handle_adapt(&store, &mut adapter, &state, &gr).unwrap();
+    handle_adapt(&store, &mut adapter, state, &gr).unwrap();
     let rows = expert_rows(&maze, task.start_point(&maze), g[0]);
     let other: Vec<[f32; 2]> = g.iter().rev().copied().collect();
     let d = gdgr_msg::DemoRequest::new(42, "walker", &other, &rows, 1.0, None).unwrap();
     assert_eq!(
-        handle_demo(&store, &maze, &state, &d, None),
+        handle_demo(&store, &maze, state, &d, None),
         AckStatus::Rejected
     );
     assert!(store.observer("walker").unwrap().is_none());
     assert_eq!(store.demonstration_count(), 0);
     let d = gdgr_msg::DemoRequest::new(42, "walker", &g, &rows, 1.0, None).unwrap();
     assert_eq!(
-        handle_demo(&store, &maze, &state, &d, None),
+        handle_demo(&store, &maze, state, &d, None),
         AckStatus::Stored
     );
     assert_eq!(store.demonstration_count(), 1);

@@ -210,13 +210,12 @@ fn peer_steps_per_sec(script: &std::path::Path) -> Result<f64, String> {
             head.split(|c: char| {
                 !(c.is_ascii_digit() || c == '.' || c == 'e' || c == '-' || c == '_')
             })
-            .filter(|t| !t.is_empty())
-            .last()?
+            .rfind(|t| !t.is_empty())?
             .replace('_', "")
             .parse::<f64>()
             .ok()
         })
-        .last()
+        .next_back()
         .ok_or_else(|| {
             format!(
                 "no \"N steps/s\" line in the output of {}",

@@ -5,7 +5,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -18,6 +18,7 @@ use gdgr_msg::{
 };
 use gdgr_recognize::expert_trace;
 use gdgr_recognizer::{LiveTask, Models};
+use gdgr_service::process::{self, ChildProcess};
 use rand::seq::{IndexedRandom, SliceRandom};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -105,28 +106,6 @@ fn feed(
     Ok(out)
 }
 
-struct Reaper(Child);
-
-impl Drop for Reaper {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            // SIGTERM first so the recognizer releases its shared memory; SIGKILL if it hangs.
-            unsafe {
-                libc::kill(self.0.id() as i32, libc::SIGTERM);
-            }
-            let t = Instant::now();
-            while t.elapsed() < Duration::from_secs(5) {
-                if let Ok(Some(_)) = self.0.try_wait() {
-                    return;
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
 pub fn bench(a: &RecognizeBench) -> anyhow::Result<()> {
     if a.goals < 2 || a.goals > gdgr_msg::MAX_GOALS {
         return Err(input(format!(
@@ -185,35 +164,36 @@ pub fn bench(a: &RecognizeBench) -> anyhow::Result<()> {
 
     // end to end
     let exe = match &a.recognizer {
-        Some(p) => p.clone(),
-        None => std::env::current_exe()?
-            .parent()
-            .context("gdgr has no folder")?
-            .join("gdgr-recognizer"),
+        Some(p) if p.is_file() => p.clone(),
+        Some(p) => {
+            return Err(input(format!("--recognizer {}: no such file", p.display())));
+        }
+        None => process::sibling_binary("gdgr-recognizer").map_err(input)?,
     };
-    if !exe.is_file() {
-        return Err(input(format!(
-            "{} not found: build it (cargo build --release -p gdgr-recognizer) or pass --recognizer",
-            exe.display()
-        )));
-    }
     set_iceoryx_log_level(LogLevel::Error);
     let prefix = format!("bench-{}", std::process::id());
-    let mut child = Command::new(&exe)
-        .args(["--log", "error", "--prefix", &prefix])
-        .arg("--spin-micros")
-        .arg(a.spin_micros.to_string())
-        .arg("--policy")
-        .arg(&a.policy)
-        .arg("--state")
-        .arg(&state)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .with_context(|| format!("starting {}", exe.display()))?;
-    let stdout = child.stdout.take().context("recognizer stdout")?;
-    let reaper = Reaper(child);
+    // SIGTERM first when dropped so the recognizer releases its shared memory; SIGKILL if it
+    // hangs.
+    let mut reaper = ChildProcess::spawn(
+        "gdgr-recognizer",
+        Command::new(&exe)
+            .args(["--log", "error", "--prefix", &prefix])
+            .arg("--spin-micros")
+            .arg(a.spin_micros.to_string())
+            .arg("--policy")
+            .arg(&a.policy)
+            .arg("--state")
+            .arg(&state)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit()),
+    )?
+    .with_stop_grace(Duration::from_secs(5));
+    let stdout = reaper
+        .child_mut()
+        .stdout
+        .take()
+        .context("recognizer stdout")?;
     let mut lines = BufReader::new(stdout).lines();
     match lines.next() {
         Some(Ok(l)) if l == "ready" => {}

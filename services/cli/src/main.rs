@@ -3,6 +3,8 @@
 //! Thin: every subcommand parses its arguments, calls the library crates and prints. Exit codes:
 //! 0 success, 1 a failure while working, 2 bad input (arguments, files, values).
 
+#![forbid(unsafe_code)]
+
 mod adapt;
 mod bench;
 mod bench_recognize;

@@ -13,6 +13,7 @@ use gdgr_lifelong::{
 };
 use gdgr_msg::{ProcessKind, ProcessState};
 use gdgr_service::Runtime;
+use gdgr_service::process;
 
 use crate::exit::input;
 use crate::train::SHIPPED_POLICY_DIR;
@@ -82,51 +83,24 @@ fn load_sequence(a: &RunArgs) -> anyhow::Result<TaskSequence> {
     }
 }
 
-/// The service binaries the supervisor starts, and their packages.
-const SERVICE_PACKAGES: [(&str, &str); 5] = [
-    ("gdgr-supervisor", "gdgr-supervisor"),
-    ("gdgr-simulator", "gdgr-simulator"),
-    ("gdgr-learner", "gdgr-learner"),
-    ("gdgr-adapter", "gdgr-adapter"),
-    ("gdgr-recognizer", "gdgr-recognizer"),
+/// The service binaries the supervisor starts.
+const SERVICE_BINARIES: [&str; 5] = [
+    "gdgr-supervisor",
+    "gdgr-simulator",
+    "gdgr-learner",
+    "gdgr-adapter",
+    "gdgr-recognizer",
 ];
 
-/// `cargo run -p gdgr-cli` builds only `gdgr`: when started through cargo (which sets $CARGO),
-/// build the services too, so the README's one command works on a fresh clone and never runs
-/// stale services. Outside cargo the binaries must be installed next to `gdgr`.
+/// The service binaries must be beside `gdgr` (or in `$GDGR_BIN_DIR`); `gdgr` never builds
+/// them. Names every missing one and how to build them.
 fn ensure_service_binaries() -> anyhow::Result<()> {
-    let dir = system::bin_dir()?;
-    let missing: Vec<&str> = SERVICE_PACKAGES
+    let missing: Vec<String> = SERVICE_BINARIES
         .iter()
-        .map(|(bin, _)| *bin)
-        .filter(|b| !dir.join(b).is_file())
+        .filter_map(|b| process::sibling_binary(b).err())
+        .map(|e| e.to_string())
         .collect();
-    let Some(cargo) = std::env::var_os("CARGO") else {
-        anyhow::ensure!(
-            missing.is_empty(),
-            "the service binaries {missing:?} are not in {}: build them (cargo build --release \
-             --workspace) or set GDGR_BIN_DIR",
-            dir.display()
-        );
-        return Ok(());
-    };
-    if std::env::var_os("GDGR_BIN_DIR").is_some() && missing.is_empty() {
-        return Ok(());
-    }
-    eprintln!("building the services (cargo build --release --bins -p gdgr-supervisor ...)");
-    let mut cmd = std::process::Command::new(cargo);
-    cmd.args(["build", "--release", "--bins"]);
-    for (_, pkg) in SERVICE_PACKAGES {
-        cmd.args(["-p", pkg]);
-    }
-    if std::env::var_os("CI").is_some() {
-        cmd.arg("--locked");
-    }
-    let st = cmd
-        .stdout(std::process::Stdio::null())
-        .status()
-        .context("running cargo build for the services")?;
-    anyhow::ensure!(st.success(), "building the services failed ({st})");
+    anyhow::ensure!(missing.is_empty(), "{}", missing.join("; "));
     Ok(())
 }
 

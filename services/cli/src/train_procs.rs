@@ -2,12 +2,13 @@
 //! private instance prefix, a progress bar fed by the learner's `progress.json`, a clean stop.
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, bail};
+use gdgr_service::process::{ChildProcess, sibling_binary};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Deserialize;
 
@@ -25,59 +26,6 @@ struct Progress {
     eval_updates: Option<u64>,
 }
 
-/// A sibling binary of the running `gdgr` (same folder), with a clear error if it is missing.
-pub fn sibling(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the gdgr executable")?;
-    let dir = exe
-        .parent()
-        .ok_or_else(|| anyhow!("{} has no parent folder", exe.display()))?;
-    let path = dir.join(name);
-    if !path.is_file() {
-        bail!(
-            "{name} not found next to {} (build it: cargo build --release -p {name})",
-            exe.display()
-        );
-    }
-    Ok(path)
-}
-
-/// A child that is stopped (SIGTERM, then SIGKILL after a grace period) when dropped.
-struct Proc {
-    name: String,
-    child: Child,
-}
-
-impl Proc {
-    fn terminate(&mut self, grace: Duration) -> Option<ExitStatus> {
-        if let Ok(Some(s)) = self.child.try_wait() {
-            return Some(s);
-        }
-        let _ = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
-        let deadline = Instant::now() + grace;
-        while Instant::now() < deadline {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                return Some(s);
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let _ = self.child.kill();
-        self.child.wait().ok()
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            tracing::debug!(name = %self.name, "stopping child");
-            self.terminate(Duration::from_secs(20));
-        }
-    }
-}
-
 fn read_progress(run: &Path) -> Option<Progress> {
     let text = std::fs::read_to_string(run.join("progress.json")).ok()?;
     serde_json::from_str(&text).ok()
@@ -88,8 +36,8 @@ pub fn train_processes(a: &TrainArgs) -> Result<()> {
     if a.simulators == 0 {
         return Err(crate::exit::input("--simulators must be at least 1"));
     }
-    let learner_bin = sibling("gdgr-learner")?;
-    let sim_bin = sibling("gdgr-simulator")?;
+    let learner_bin = sibling_binary("gdgr-learner")?;
+    let sim_bin = sibling_binary("gdgr-simulator")?;
     let nanos = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());
@@ -125,18 +73,19 @@ pub fn train_processes(a: &TrainArgs) -> Result<()> {
     if let Some(g) = &a.goal {
         largs.extend(["--goal".into(), g.clone()]);
     }
-    let mut child = Command::new(&learner_bin)
-        .args(&largs)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .with_context(|| format!("starting {}", learner_bin.display()))?;
-    let stdout = child.stdout.take().context("learner stdout")?;
-    let mut learner = Proc {
-        name: "gdgr-learner".into(),
-        child,
-    };
+    let mut learner = ChildProcess::spawn(
+        "gdgr-learner",
+        Command::new(&learner_bin)
+            .args(&largs)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit()),
+    )?;
+    let stdout = learner
+        .child_mut()
+        .stdout
+        .take()
+        .context("learner stdout")?;
     let (tx, lines) = mpsc::channel::<String>();
     std::thread::spawn(move || {
         for line in BufReader::new(stdout).lines() {
@@ -154,39 +103,35 @@ pub fn train_processes(a: &TrainArgs) -> Result<()> {
             Ok(_) => {}
             Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline => {}
             Err(_) => {
-                let status = learner.terminate(Duration::from_secs(1));
+                let status = learner.stop(Duration::from_secs(1))?;
                 bail!("gdgr-learner did not start (exit status {status:?}); see its error above");
             }
         }
-        if let Ok(Some(s)) = learner.child.try_wait() {
+        if let Ok(Some(s)) = learner.try_wait() {
             bail!("gdgr-learner exited while starting ({s}); see its error above");
         }
     }
 
     let mut sims = Vec::new();
     for i in 0..a.simulators {
-        let child = Command::new(&sim_bin)
-            .args([
-                "--prefix",
-                &prefix,
-                "--run",
-                &a.out.display().to_string(),
-                "--instance",
-                &i.to_string(),
-                "--seed",
-                &a.seed.to_string(),
-                "--max-steps-per-sec",
-                &a.sim_steps_per_sec.to_string(),
-            ])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .with_context(|| format!("starting {}", sim_bin.display()))?;
-        sims.push(Proc {
-            name: format!("gdgr-simulator {i}"),
-            child,
-        });
+        let name = format!("gdgr-simulator {i}");
+        let mut cmd = Command::new(&sim_bin);
+        cmd.args([
+            "--prefix",
+            &prefix,
+            "--run",
+            &a.out.display().to_string(),
+            "--instance",
+            &i.to_string(),
+            "--seed",
+            &a.seed.to_string(),
+            "--max-steps-per-sec",
+            &a.sim_steps_per_sec.to_string(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit());
+        sims.push(ChildProcess::spawn(name, &mut cmd)?.with_stop_grace(Duration::from_secs(5)));
     }
 
     let bar = ProgressBar::new(a.updates.max(1));
@@ -209,17 +154,17 @@ pub fn train_processes(a: &TrainArgs) -> Result<()> {
                 p.updates_per_sec, p.env_steps, p.train_success_rate, p.state
             ));
         }
-        if let Ok(Some(s)) = learner.child.try_wait() {
+        if let Ok(Some(s)) = learner.try_wait() {
             break s;
         }
         for s in sims.iter_mut() {
-            if let Ok(Some(st)) = s.child.try_wait() {
+            if let Ok(Some(st)) = s.try_wait() {
                 bar.abandon();
-                let name = s.name.clone();
+                let name = s.name().to_string();
                 // stop the learner cleanly (it checkpoints) and the other simulators
-                learner.terminate(Duration::from_secs(60));
+                learner.stop(Duration::from_secs(60))?;
                 for o in sims.iter_mut() {
-                    o.terminate(Duration::from_secs(5));
+                    o.stop(Duration::from_secs(5))?;
                 }
                 bail!(
                     "{name} exited unexpectedly ({st}); the learner was stopped after a checkpoint"
@@ -229,7 +174,7 @@ pub fn train_processes(a: &TrainArgs) -> Result<()> {
     };
     bar.finish();
     for s in sims.iter_mut() {
-        s.terminate(Duration::from_secs(5));
+        s.stop(Duration::from_secs(5))?;
     }
     if !status.success() {
         bail!("gdgr-learner failed ({status}); see its error above");

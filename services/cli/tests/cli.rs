@@ -33,7 +33,7 @@ fn text(o: &Output) -> String {
 fn sim_demo_prints_a_summary_and_writes_an_svg() {
     let dir = tmp("demo");
     let d = dir.path();
-    let o = gdgr(&d, &["sim", "demo"]);
+    let o = gdgr(d, &["sim", "demo"]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -87,7 +87,7 @@ fn bad_input_exits_2_with_the_reason() {
         ],
     ];
     for args in cases {
-        let o = gdgr(&d, args);
+        let o = gdgr(d, args);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
         assert!(
             String::from_utf8_lossy(&o.stderr).contains("gdgr: error:"),
@@ -95,7 +95,7 @@ fn bad_input_exits_2_with_the_reason() {
             text(&o)
         );
     }
-    let o = gdgr(&d, &["store", "inspect", "--state", "no-store-here"]);
+    let o = gdgr(d, &["store", "inspect", "--state", "no-store-here"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
 }
 
@@ -105,7 +105,7 @@ fn recognize_names_the_goal_of_an_expert_trace_with_both_models() {
     let d = dir.path();
     for (cell, truth) in [("7x3", 1), ("3x7", 2), ("4x4", 0)] {
         let o = gdgr(
-            &d,
+            d,
             &[
                 "sim",
                 "demo",
@@ -133,7 +133,7 @@ fn recognize_names_the_goal_of_an_expert_trace_with_both_models() {
                 "--json",
             ];
             args.extend_from_slice(model);
-            let o = gdgr(&d, &args);
+            let o = gdgr(d, &args);
             assert_eq!(o.status.code(), Some(0), "{}", text(&o));
             let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
             assert_eq!(v["goal_index"], truth, "{cell} {model:?}: {v}");
@@ -155,7 +155,7 @@ fn policy_eval_prints_json_with_the_success_rate() {
     let dir = tmp("eval");
     let d = dir.path();
     let o = gdgr(
-        &d,
+        d,
         &[
             "policy",
             "eval",
@@ -212,7 +212,7 @@ fn recognize_learns_an_observed_agent_into_the_store() {
             POLICY,
         ];
         args.extend_from_slice(extra);
-        gdgr(&d, &args)
+        gdgr(d, &args)
     };
     let learn = ["--state", "st", "--learn", "--agent", "mujoco"];
     let t0 = &set.traces[0];
@@ -248,7 +248,7 @@ fn recognize_learns_an_observed_agent_into_the_store() {
     assert!((arrival - 3.5 / 6.0).abs() < 1e-9, "{v}");
     // The learned detour prior, and what the store inspection says the agent has learned.
     assert!(v["observer"]["detour_prior"].as_f64().is_some(), "{v}");
-    let o = gdgr(&d, &["store", "inspect", "--state", "st"]);
+    let o = gdgr(d, &["store", "inspect", "--state", "st"]);
     assert!(o.status.success(), "{}", text(&o));
     let learned = text(&o)
         .lines()
@@ -277,7 +277,7 @@ fn recognize_learns_an_observed_agent_into_the_store() {
     // policy compiled into the binary scores the actions (not heading evidence alone).
     let g = goals_arg(t0);
     let v = json(&gdgr(
-        &d,
+        d,
         &[
             "recognize",
             "--map",
@@ -319,7 +319,7 @@ fn recognize_learns_an_observed_agent_into_the_store() {
     ] {
         let g = goals_arg(t0);
         let o = gdgr(
-            &d,
+            d,
             &[
                 "recognize",
                 "--map",
@@ -343,7 +343,7 @@ fn recognize_learns_an_observed_agent_into_the_store() {
     let after = json(&run(t0, "t0.csv", &["--state", "st", "--agent", "mujoco"]));
     assert_eq!(before["observer"], after["observer"], "nothing learned");
     let dup = gdgr(
-        &d,
+        d,
         &[
             "recognize",
             "--goals=-1,1;-1,1;2,2",

@@ -47,7 +47,7 @@ fn wire(task: u64, obs: &[gdgr_recognize::Observation]) -> Vec<Wire> {
 fn live_task_matches_the_offline_library_and_counts_skips() {
     let state_dir = tmp("match");
     let state = state_dir.path();
-    let m = models(&state);
+    let m = models(state);
     let maze = Maze::load("four_rooms").unwrap();
     let task = &gr_libs_tasks("four_rooms").unwrap()[2];
     let goals: Vec<Goal> = task.goal_points(&maze);
@@ -118,7 +118,7 @@ fn live_task_matches_the_offline_library_and_counts_skips() {
 fn refusals_name_the_problem() {
     let state_dir = tmp("refuse");
     let state = state_dir.path();
-    let m = models(&state);
+    let m = models(state);
     let g = [[-3.0f32, 3.0], [2.0, -2.0]];
     let t = RecognitionTask::new(1, m.domain_hash() ^ 1, &g, &[0, 0], None, 0, 0).unwrap();
     assert!(matches!(LiveTask::new(&t, &m), Err(Refusal::Domain { .. })));
@@ -145,12 +145,12 @@ fn goals_over_several_policies_score_as_one() {
     // Policy 7 is a copy of the GC policy: a task split over ids 0 and 7 must match the task on 0.
     let state_dir = tmp("mixed");
     let state = state_dir.path();
-    let dir = gdgr_store::export_dir(&state, 7);
+    let dir = gdgr_store::export_dir(state, 7);
     std::fs::create_dir_all(&dir).unwrap();
     for f in ["actor.bpk", "critic.bpk", "policy.json"] {
         std::fs::copy(root().join("policies/four_rooms").join(f), dir.join(f)).unwrap();
     }
-    let m = models(&state);
+    let m = models(state);
     let maze = Maze::load("four_rooms").unwrap();
     let task = &gr_libs_tasks("four_rooms").unwrap()[4];
     let goals = task.goal_points(&maze);

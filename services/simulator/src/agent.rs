@@ -299,7 +299,7 @@ mod tests {
     fn every_agent_kind_reaches_its_goal() {
         let maze = Maze::builtin("four_rooms").unwrap();
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-        let (policy, _) = Policy::load(&root.join("policies/four_rooms")).unwrap();
+        let (policy, _) = Policy::load(root.join("policies/four_rooms")).unwrap();
         let (start, goal) = ([-4.0f32, 4.0], [3.0f32, -3.0]);
         for kind in [
             AgentKind::Expert,

@@ -82,11 +82,7 @@ fn run(args: Args) -> Result<()> {
         .map_err(|e| exit::input(format!("{e} (after the command-line overrides)")))?;
     let bin_dir = match &config.bin_dir {
         Some(d) => d.clone(),
-        None => std::env::current_exe()
-            .context("locating this binary")?
-            .parent()
-            .context("this binary has no directory")?
-            .to_path_buf(),
+        None => gdgr_service::process::bin_dir()?,
     };
     let plans = supervise::plan(&config, &bin_dir)?;
     if args.dry_run {

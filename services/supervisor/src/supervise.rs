@@ -455,8 +455,7 @@ impl Supervisor {
                             Some(sig) = sig_rx.recv() => {
                                 // Only while not reaped: the pid is still ours.
                                 if let Some(p) = child.id() {
-                                    // SAFETY: plain syscall.
-                                    unsafe { libc::kill(p as libc::pid_t, sig) };
+                                    let _ = gdgr_service::process::send_signal(p, sig);
                                 }
                             }
                         }

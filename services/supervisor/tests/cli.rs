@@ -25,7 +25,7 @@ fn bad_configuration_and_missing_binaries_are_bad_input() {
     // The default children are looked for in an empty bin dir: every missing one is named.
     let out = sup()
         .args(["--bin-dir"])
-        .arg(&dir)
+        .arg(dir)
         .args([
             "--config",
             concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/default.toml"),
@@ -68,7 +68,7 @@ fn dry_run_prints_the_plan() {
     }
     let out = sup()
         .args(["--config", cfg, "--prefix", "dry", "--bin-dir"])
-        .arg(&dir)
+        .arg(dir)
         .arg("--dry-run")
         .output()
         .unwrap();

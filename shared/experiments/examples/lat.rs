@@ -33,7 +33,8 @@ fn main() -> anyhow::Result<()> {
     let models: Vec<&dyn GoalModel> = vec![&gc];
     let burn_gc = BurnActor(&gc);
     let burn_models: Vec<&dyn GoalModel> = vec![&burn_gc];
-    let variants: Vec<(&str, Box<dyn Fn(&mut RecognizerConfig)>)> = vec![
+    type Variant<'a> = (&'a str, Box<dyn Fn(&mut RecognizerConfig)>);
+    let variants: Vec<Variant> = vec![
         ("default", Box::new(|_c| {})),
         // Before the staggered streams (2026-12-17): an action due on a chord's observation is
         // scored on it.

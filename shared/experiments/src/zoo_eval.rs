@@ -777,6 +777,9 @@ pub struct CurvePoint {
     pub heading_open: bool,
 }
 
+/// A final posterior and the model posterior (model name, probability) when actions were scored.
+pub type PosteriorAndModels = (Vec<f64>, Option<Vec<(String, f64)>>);
+
 /// Recognises one trace fully (ended) with the agent's current models; returns the final
 /// posterior and the model posterior.
 pub fn recognise_with_observer(
@@ -787,7 +790,7 @@ pub fn recognise_with_observer(
     primary: &dyn GoalModel,
     config: &RecognizerConfig,
     ended: bool,
-) -> anyhow::Result<(Vec<f64>, Option<Vec<(String, f64)>>)> {
+) -> anyhow::Result<PosteriorAndModels> {
     let mut observer = None;
     let (models, weights) = state.models(maze, goals, primary, &mut observer);
     let mut cfg = config.clone();

@@ -119,16 +119,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             _ => {}
         })?;
         left = updates.saturating_sub(trainer.updates());
-        if let Some(e) = trainer.latest_eval() {
-            if target > 0.0
-                && e.success_rate >= target
-                && trainer
-                    .curve()
-                    .last()
-                    .is_some_and(|c| c.updates == trainer.updates())
-            {
-                reached = Some(e);
-            }
+        if let Some(e) = trainer.latest_eval()
+            && target > 0.0
+            && e.success_rate >= target
+            && trainer
+                .curve()
+                .last()
+                .is_some_and(|c| c.updates == trainer.updates())
+        {
+            reached = Some(e);
         }
     }
     if trainer.run_dir().is_some() {

@@ -262,7 +262,8 @@ impl LearnerConfig {
         if self.train_episode_steps == 0 {
             return bad("train_episode_steps", "must be at least 1");
         }
-        if !(self.init_alpha > 0.0) {
+        // NaN fails too.
+        if self.init_alpha.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return bad("init_alpha", "must be positive");
         }
         if !self.max_update_ratio.is_finite() || self.max_update_ratio <= 0.0 {
@@ -271,7 +272,7 @@ impl LearnerConfig {
         if self.weights_every == 0 {
             return bad("weights_every", "must be at least 1");
         }
-        if !(self.log_std_min < self.log_std_max) {
+        if self.log_std_min.partial_cmp(&self.log_std_max) != Some(std::cmp::Ordering::Less) {
             return bad("log_std_min", "must be below log_std_max");
         }
         Ok(())

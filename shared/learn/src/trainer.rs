@@ -459,7 +459,8 @@ impl Trainer {
         let u0 = self.sac.updates;
         while self.sac.updates < target {
             self.collect_step()?;
-            if !self.ready_to_update() || self.vec_steps % self.cfg.train_freq as u64 != 0 {
+            if !self.ready_to_update() || !self.vec_steps.is_multiple_of(self.cfg.train_freq as u64)
+            {
                 continue;
             }
             for _ in 0..self.cfg.gradient_steps {

@@ -532,7 +532,7 @@ fn the_host_actor_computes_what_the_burn_actor_does() {
     let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let (shipped, _) = Policy::load(root.join("policies/four_rooms")).unwrap();
     let cfg = LearnerConfig::default();
-    let fresh = Policy::init(&cfg, shipped.scaling.clone(), 3);
+    let fresh = Policy::init(&cfg, shipped.scaling, 3);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     for policy in [&shipped, &fresh] {
         let host = gdgr_learn::host_actor::HostActor::new(&policy.actor);

@@ -11,6 +11,8 @@
 //! **Architecture invariant:** a client of the services. No simulation, learning, recognition
 //! or storage logic lives here; everything goes through gdgr-msg's services.
 
+#![forbid(unsafe_code)]
+
 pub mod client;
 pub mod config;
 pub mod plan;

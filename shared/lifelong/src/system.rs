@@ -1,13 +1,13 @@
 //! Bringing the system up for the job: attach to a running supervisor on the prefix, or start
 //! one (through `gdgr-supervisor`) and stop it again at the end.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use gdgr_msg::{Health, ProcessKind, SupervisorStatus};
 use gdgr_service::Runtime;
+use gdgr_service::process::{ChildProcess, DEFAULT_STOP_GRACE, Stopped, sibling_binary};
 
 /// How long the job listens for a supervisor's status before deciding none runs.
 pub const STATUS_PROBE: Duration = Duration::from_millis(1500);
@@ -78,78 +78,37 @@ pub fn wait_ready(
 
 /// A supervisor this job started; stopped with SIGTERM (and waited for) on drop.
 pub struct SupervisorHandle {
-    child: Child,
+    child: ChildProcess,
 }
 
 impl SupervisorHandle {
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        self.child.pid()
     }
 
     /// SIGTERM, then wait up to `grace` for a clean exit (children drained, store flushed),
     /// then SIGKILL. Returns the exit status if it exited by itself.
     pub fn stop(&mut self, grace: Duration) -> anyhow::Result<Option<std::process::ExitStatus>> {
-        if let Some(st) = self.child.try_wait()? {
-            return Ok(Some(st));
-        }
-        // SAFETY: kill(2) on our own child's pid has no memory effects.
-        unsafe {
-            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
-        }
-        let deadline = Instant::now() + grace;
-        while Instant::now() < deadline {
-            if let Some(st) = self.child.try_wait()? {
-                return Ok(Some(st));
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        tracing::warn!(
-            pid = self.child.id(),
-            "supervisor did not stop in time; killing it"
-        );
-        self.child.kill().ok();
-        self.child.wait().ok();
-        Ok(None)
+        Ok(match self.child.stop(grace)? {
+            Stopped::Exited(s) => Some(s),
+            Stopped::Killed(_) => None,
+        })
     }
-}
-
-impl Drop for SupervisorHandle {
-    fn drop(&mut self) {
-        let _ = self.stop(Duration::from_secs(20));
-    }
-}
-
-/// Where the service binaries are: `$GDGR_BIN_DIR`, else next to the running executable.
-pub fn bin_dir() -> anyhow::Result<PathBuf> {
-    if let Some(d) = std::env::var_os("GDGR_BIN_DIR").filter(|d| !d.is_empty()) {
-        return Ok(d.into());
-    }
-    let exe = std::env::current_exe().context("locating the running executable")?;
-    Ok(exe
-        .parent()
-        .context("the running executable has no folder")?
-        .to_path_buf())
 }
 
 /// Starts `gdgr-supervisor` with `config` (else its embedded defaults) on `prefix` and `state`;
-/// it logs under `<state>/logs/`.
+/// it logs under `<state>/logs/`. Stopped with [`DEFAULT_STOP_GRACE`] when dropped.
 pub fn spawn_supervisor(
     config: Option<&Path>,
     prefix: &str,
     state: &Path,
 ) -> anyhow::Result<SupervisorHandle> {
-    let exe = bin_dir()?.join("gdgr-supervisor");
-    anyhow::ensure!(
-        exe.exists(),
-        "{} not found: build the services first (cargo build --release --workspace)",
-        exe.display()
-    );
+    let exe = sibling_binary("gdgr-supervisor")?;
     let mut cmd = Command::new(&exe);
     if let Some(c) = config {
         cmd.arg("--config").arg(c);
     }
-    let child = cmd
-        .arg("--prefix")
+    cmd.arg("--prefix")
         .arg(prefix)
         .arg("--state")
         .arg(state)
@@ -159,8 +118,8 @@ pub fn spawn_supervisor(
         )
         .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .with_context(|| format!("starting {}", exe.display()))?;
+        .stderr(Stdio::null());
+    let child =
+        ChildProcess::spawn("gdgr-supervisor", &mut cmd)?.with_stop_grace(DEFAULT_STOP_GRACE);
     Ok(SupervisorHandle { child })
 }

@@ -999,8 +999,8 @@ impl MarginalState {
             let mut t = Vec::with_capacity(b.scales * n);
             for k in 0..b.scales {
                 let i = m * b.scales + k;
-                for g in 0..n {
-                    t.push(log_prior_goals[g] + b.log_prior[i] + b.loglik(i, g, n) - b.none);
+                for (g, lp) in log_prior_goals.iter().enumerate().take(n) {
+                    t.push(lp + b.log_prior[i] + b.loglik(i, g, n) - b.none);
                 }
             }
             logs.push(log_sum_exp(&t));

@@ -365,7 +365,7 @@ pub fn log_mix(a: f64, b: f64, eps: f64) -> f64 {
 /// `ln(e^a + e^b)`, with one `exp` and one `ln_1p`.
 pub fn ln_add_exp(a: f64, b: f64) -> f64 {
     let m = a.max(b);
-    if m == f64::NEG_INFINITY || m == f64::INFINITY {
+    if m.is_infinite() {
         return m;
     }
     let e = (-(a - b).abs()).exp();

@@ -153,14 +153,14 @@ impl ObserverStats {
         let l = cholesky(&a)?;
         let mut w = [[0.0; FEATURES]; 2];
         let mut sse = self.yty;
-        for k in 0..2 {
-            w[k] = cholesky_solve(&l, &self.xty[k]);
+        for (wk, xty) in w.iter_mut().zip(&self.xty) {
+            *wk = cholesky_solve(&l, xty);
             // sse_k = y'y - 2 w'X'y + w'X'X w
             let xtxw: Vec<f64> = (0..FEATURES)
-                .map(|i| (0..FEATURES).map(|j| self.xtx[i][j] * w[k][j]).sum())
+                .map(|i| (0..FEATURES).map(|j| self.xtx[i][j] * wk[j]).sum())
                 .collect();
-            let wxy: f64 = (0..FEATURES).map(|i| w[k][i] * self.xty[k][i]).sum();
-            let wxxw: f64 = (0..FEATURES).map(|i| w[k][i] * xtxw[i]).sum();
+            let wxy: f64 = (0..FEATURES).map(|i| wk[i] * xty[i]).sum();
+            let wxxw: f64 = (0..FEATURES).map(|i| wk[i] * xtxw[i]).sum();
             sse += -2.0 * wxy + wxxw;
         }
         let sigma = (sse.max(0.0) / (2.0 * self.n as f64))

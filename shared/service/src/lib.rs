@@ -25,6 +25,7 @@
 
 pub mod exit;
 pub mod logging;
+pub mod process;
 
 use std::path::PathBuf;
 use std::sync::Once;

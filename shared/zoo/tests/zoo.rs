@@ -45,8 +45,8 @@ fn round_trip_write_read_write() {
     let dir = tmp.path();
     let set = small_set();
     assert_eq!(set.traces.len(), 8);
-    write_set(&dir, &set).unwrap();
-    let back = read_set(&dir, "four_rooms", "waypoint").unwrap();
+    write_set(dir, &set).unwrap();
+    let back = read_set(dir, "four_rooms", "waypoint").unwrap();
     assert_eq!(back.manifest, set.manifest);
     assert_eq!(back.traces.len(), set.traces.len());
     for (a, b) in set.traces.iter().zip(&back.traces) {
@@ -67,12 +67,12 @@ fn round_trip_write_read_write() {
         assert_eq!([b.states[0][0], b.states[0][1]], b.meta.start);
     }
     // Reading what was written and writing it again gives the same bytes.
-    let (csv, json) = files(&dir);
+    let (csv, json) = files(dir);
     let (c1, j1) = (std::fs::read(&csv).unwrap(), std::fs::read(&json).unwrap());
     let tmp2 = temp_dir("roundtrip2");
     let dir2 = tmp2.path();
-    write_set(&dir2, &back).unwrap();
-    let (csv2, json2) = files(&dir2);
+    write_set(dir2, &back).unwrap();
+    let (csv2, json2) = files(dir2);
     assert_eq!(c1, std::fs::read(csv2).unwrap());
     assert_eq!(j1, std::fs::read(json2).unwrap());
     let head = String::from_utf8(c1).unwrap();
@@ -84,8 +84,8 @@ fn round_trip_write_read_write() {
             .all(|v| v.split('.').nth(1).is_some_and(|d| d.len() == 5)),
         "{row}"
     );
-    assert_eq!(list_styles(&dir, "four_rooms").unwrap(), vec!["waypoint"]);
-    assert_eq!(list_maps(&dir).unwrap(), vec!["four_rooms"]);
+    assert_eq!(list_styles(dir, "four_rooms").unwrap(), vec!["waypoint"]);
+    assert_eq!(list_maps(dir).unwrap(), vec!["four_rooms"]);
     // Observations: with/without actions and steps.
     let t = &back.traces[0];
     let o = t.observations(true, true);
@@ -106,12 +106,12 @@ fn corrupt(
     let tmp = temp_dir(name);
     let dir = tmp.path();
     write_set(dir, &small_set()).unwrap();
-    let (csv, json) = files(&dir);
+    let (csv, json) = files(dir);
     let c = std::fs::read_to_string(&csv).unwrap();
     std::fs::write(&csv, csv_edit(c)).unwrap();
     let j = std::fs::read_to_string(&json).unwrap();
     std::fs::write(&json, json_edit(j)).unwrap();
-    read_set(&dir, "four_rooms", "waypoint").unwrap_err()
+    read_set(dir, "four_rooms", "waypoint").unwrap_err()
 }
 
 fn same(s: String) -> String {
@@ -181,11 +181,11 @@ fn csv_errors_name_file_and_line() {
     // Within the tolerance is fine.
     let tmp = temp_dir("tolerance");
     let dir = tmp.path();
-    write_set(&dir, &small_set()).unwrap();
-    let (csv, _) = files(&dir);
+    write_set(dir, &small_set()).unwrap();
+    let (csv, _) = files(dir);
     let c = std::fs::read_to_string(&csv).unwrap();
     std::fs::write(&csv, set_field(c, 7, 7, "-1.00090")).unwrap();
-    assert!(read_set(&dir, "four_rooms", "waypoint").is_ok());
+    assert!(read_set(dir, "four_rooms", "waypoint").is_ok());
     let e = corrupt("tgap", |c| set_field(c, 4, 1, "5"), same);
     assert_msg(
         &e,
@@ -338,29 +338,29 @@ fn manifest_errors_are_named() {
     // An extra top-level field is tolerated and kept.
     let tmp = temp_dir("extra-top");
     let dir = tmp.path();
-    write_set(&dir, &small_set()).unwrap();
-    let (_, json) = files(&dir);
+    write_set(dir, &small_set()).unwrap();
+    let (_, json) = files(dir);
     let j = std::fs::read_to_string(&json).unwrap();
     std::fs::write(
         &json,
         j.replacen("{\n", "{\n \"recorded_by\": \"someone\",\n", 1),
     )
     .unwrap();
-    let set = read_set(&dir, "four_rooms", "waypoint").unwrap();
+    let set = read_set(dir, "four_rooms", "waypoint").unwrap();
     assert_eq!(set.manifest.extra["recorded_by"], "someone");
     assert_eq!(
         set.manifest.simulator.as_deref(),
         Some("gdgr-sim (rapier2d)")
     );
     // A missing file is an I/O error naming it.
-    let e = read_set(&dir, "four_rooms", "detour").unwrap_err();
+    let e = read_set(dir, "four_rooms", "detour").unwrap_err();
     assert_msg(&e, "detour.json", &[]);
     // An invalid set is refused on write, and nothing is written.
     let mut bad = small_set();
     bad.traces[0].actions[0][0] = 2.0;
     let tmp2 = temp_dir("refuse");
     let dir = tmp2.path();
-    let e = write_set(&dir, &bad).unwrap_err();
+    let e = write_set(dir, &bad).unwrap_err();
     assert_msg(&e, "waypoint.json", &["refusing", "trace 0, t = 0, ax"]);
     assert!(!dir.join("four_rooms/waypoint.csv").exists());
 }
@@ -522,9 +522,9 @@ fn generator_is_deterministic() {
             temp_dir(&format!("det2-{name}")),
         );
         let (d1, d2) = (t1.path(), t2.path());
-        write_set(&d1, &generate(&spec, |_| {}).unwrap()).unwrap();
+        write_set(d1, &generate(&spec, |_| {}).unwrap()).unwrap();
         let mut calls = 0;
-        write_set(&d2, &generate(&spec, |_| calls += 1).unwrap()).unwrap();
+        write_set(d2, &generate(&spec, |_| calls += 1).unwrap()).unwrap();
         assert_eq!(calls, spec.n_traces());
         for ext in ["csv", "json"] {
             let f = format!("four_rooms/{name}.{ext}");
@@ -596,8 +596,8 @@ fn policy_style_generates_one_noise_level() {
     assert_eq!(set.manifest.style, "sac-shipped");
     let tmp = temp_dir("policy");
     let out = tmp.path();
-    write_set(&out, &set).unwrap();
-    let back = read_set(&out, "four_rooms", "sac-shipped").unwrap();
+    write_set(out, &set).unwrap();
+    let back = read_set(out, "four_rooms", "sac-shipped").unwrap();
     assert_eq!(back.traces.len(), 3);
     spec.noise = vec![0.0, 0.1];
     let e = generate(&spec, |_| {}).unwrap_err();

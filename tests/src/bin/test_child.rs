@@ -113,7 +113,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             tracing::warn!("crashing as asked");
             std::process::exit(3);
         }
-        if !hang.is_some_and(|h| start.elapsed() >= h) {
+        if hang.is_none_or(|h| start.elapsed() < h) {
             rt.beat(ProcessState::Ready);
         }
     }
