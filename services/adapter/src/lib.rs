@@ -418,7 +418,7 @@ fn direct_trace_key(d: &DemoRequest) -> u64 {
             bytes.extend(v.to_le_bytes());
         }
     }
-    gdgr_core::maze::fnv1a(&bytes) | 1 << 63
+    gdgr_core::hash::fnv1a(&bytes) | 1 << 63
 }
 
 /// Exports the observer record of `agent` for the recognizer (a derived cache: a failure is

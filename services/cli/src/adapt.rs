@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use clap::{ArgGroup, Args};
 use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
+use gdgr_core::stats::median;
 use gdgr_core::{Goal, Maze};
 use gdgr_store::{Store, StoreError};
 
@@ -262,11 +263,6 @@ pub struct AdaptBench {
     pub weak_goal: String,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 pub fn bench(b: &AdaptBench) -> anyhow::Result<()> {
     let reps = b.reps.max(1);
     let cfg = AdaptConfig::default();
@@ -315,11 +311,11 @@ pub fn bench(b: &AdaptBench) -> anyhow::Result<()> {
     println!(
         "10 goals, all fresh evaluations (K={} each, one batched run): median {:.1} ms over {reps} (target <= 200 ms)",
         cfg.eval_episodes,
-        median(fresh) * 1e3
+        median(&fresh) * 1e3
     );
     println!(
         "10 goals, all cache hits: median {:.3} ms over {reps}",
-        median(hits) * 1e3
+        median(&hits) * 1e3
     );
     // one fine-tune
     let goal = gdgr_core::parse_points(&b.weak_goal).map_err(input)?;

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::{Args, Subcommand};
+use gdgr_core::stats::median;
 use gdgr_core::{EnvConfig, Maze};
 use gdgr_sim::{BatchEnv, PointMazeEnv};
 use rand::{Rng, SeedableRng};
@@ -71,11 +72,6 @@ fn random_actions(n: usize, seed: u64) -> Vec<[f32; 2]> {
         .collect()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn one_world(maze: &Maze, steps: usize, actions: &[[f32; 2]]) -> anyhow::Result<f64> {
     let mut env = PointMazeEnv::new(maze, EnvConfig::default(), 1)?;
     env.reset();
@@ -118,15 +114,15 @@ fn sim(b: &SimBench) -> anyhow::Result<()> {
     let maze = Maze::load(&b.map).map_err(input)?;
     let actions = random_actions(1 << 16, 7);
     let single = median(
-        (0..b.reps)
+        &(0..b.reps)
             .map(|_| one_world(&maze, b.steps, &actions))
-            .collect::<anyhow::Result<_>>()?,
+            .collect::<anyhow::Result<Vec<f64>>>()?,
     );
     let per_batch_steps = (b.steps / b.worlds).max(100);
     let batched_1 = median(
-        (0..b.reps)
+        &(0..b.reps)
             .map(|_| batch(&maze, b.worlds, per_batch_steps, &actions, 3))
-            .collect::<anyhow::Result<_>>()?,
+            .collect::<anyhow::Result<Vec<f64>>>()?,
     );
     let mut threaded = Vec::new();
     for _ in 0..b.reps {
@@ -145,7 +141,7 @@ fn sim(b: &SimBench) -> anyhow::Result<()> {
         total?;
         threaded.push((b.threads * b.worlds * per_batch_steps) as f64 / t.elapsed().as_secs_f64());
     }
-    let threaded = median(threaded);
+    let threaded = median(&threaded);
     println!(
         "gdgr bench sim: map {}, random actions, median of {} runs",
         maze.name(),

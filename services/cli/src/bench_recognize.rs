@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Args;
+use gdgr_core::stats::Summary;
 use gdgr_core::{Goal, Maze};
 use gdgr_msg::iceoryx2::prelude::LogLevel;
 use gdgr_msg::{
@@ -55,25 +56,13 @@ pub struct RecognizeBench {
     pub spin_micros: u64,
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i]
-}
-
-fn summary(name: &str, mut v: Vec<f64>) -> (f64, f64) {
-    v.sort_by(f64::total_cmp);
-    let (p50, p99) = (percentile(&v, 0.5), percentile(&v, 0.99));
+fn summary(name: &str, v: Vec<f64>) -> (f64, f64) {
+    let s = Summary::of(&v);
     println!(
         "{name:<34} n {:>5}  p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us",
-        v.len(),
-        p50,
-        p99,
-        v.last().copied().unwrap_or(f64::NAN)
+        s.n, s.p50, s.p99, s.max
     );
-    (p50, p99)
+    (s.p50, s.p99)
 }
 
 /// Expert traces toward the task's goals, concatenated with increasing steps.

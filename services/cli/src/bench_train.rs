@@ -6,6 +6,7 @@ use std::process::Command;
 
 use anyhow::Context;
 use clap::Args;
+use gdgr_core::stats::median;
 use gdgr_learn::{LearnerConfig, bench_detailed};
 
 use crate::exit::input;
@@ -38,11 +39,6 @@ pub struct TrainBench {
     /// cores).
     #[arg(long, default_value_t = 1)]
     pub peer_threads: u32,
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 fn peer_python(a: &TrainBench) -> Option<PathBuf> {
@@ -119,7 +115,7 @@ pub fn bench(a: &TrainBench) -> anyhow::Result<()> {
             theirs_cpu.push(c);
         }
     }
-    let (o, oc) = (median(&mut ours), median(&mut ours_cpu));
+    let (o, oc) = (median(&ours), median(&ours_cpu));
     let gflops = |u: f64| u * MFLOP_PER_UPDATE / 1e3;
     println!(
         "gdgr-learn ({} preset, {threads} backend threads): {o:.1} updates/s wall, {oc:.1} per CPU-second; {:.0} GFLOP/s per CPU-second = {:.0}% of one core's {CORE_PEAK_GFLOPS} GFLOP/s peak",
@@ -128,7 +124,7 @@ pub fn bench(a: &TrainBench) -> anyhow::Result<()> {
         100.0 * gflops(oc) / CORE_PEAK_GFLOPS
     );
     if !theirs.is_empty() {
-        let (t, tc) = (median(&mut theirs), median(&mut theirs_cpu));
+        let (t, tc) = (median(&theirs), median(&theirs_cpu));
         println!(
             "stable-baselines3 SAC+HER ({} torch threads): {t:.1} updates/s wall, {tc:.1} per CPU-second; {:.0} GFLOP/s per CPU-second = {:.0}% of peak",
             a.peer_threads,

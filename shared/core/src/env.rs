@@ -5,7 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::consts::*;
 use crate::error::{CoreError, Result};
-use crate::maze::{Maze, fnv1a};
+use crate::hash::fnv1a;
+use crate::maze::Maze;
 
 /// How the goal is chosen at each reset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]

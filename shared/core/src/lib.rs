@@ -10,7 +10,9 @@ pub mod consts;
 pub mod env;
 pub mod error;
 pub mod goal;
+pub mod hash;
 pub mod maze;
+pub mod stats;
 
 pub use env::{EnvConfig, GoalMode, StartMode, dynamics_hash};
 pub use error::{CoreError, Result};

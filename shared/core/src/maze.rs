@@ -354,18 +354,8 @@ impl Maze {
 
     /// A stable 64-bit FNV-1a fingerprint of the grid (name excluded): equal grids, equal hashes.
     pub fn fingerprint(&self) -> u64 {
-        fnv1a(self.to_ascii().as_bytes())
+        crate::hash::fnv1a(self.to_ascii().as_bytes())
     }
-}
-
-/// FNV-1a over bytes: a stable hash for fingerprints that must not change between builds.
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= u64::from(*b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@
 //! observation (about 100 us: caches cold after the task's set-up) is among the slowest 1%. The
 //! benchmark of record is `gdgr bench recognize` (one long task).
 
+use gdgr_core::stats::Summary;
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_recognize::{GoalModel, Recognizer, RecognizerConfig};
 use std::path::PathBuf;
@@ -91,10 +92,10 @@ fn main() -> anyhow::Result<()> {
             )?;
             ts.push(s.elapsed().as_secs_f64() * 1e6);
         }
-        ts.sort_by(|a, b| a.total_cmp(b));
+        let s = Summary::of(&ts);
         println!(
             "policy forward + 4 scales, 10 goals: p50 {:.1} p99 {:.1}",
-            ts[1500], ts[2970]
+            s.p50, s.p99
         );
         // Interleaved, so that the VM's drift hits every row count alike.
         let counts = [10usize, 18, 26];
@@ -118,11 +119,11 @@ fn main() -> anyhow::Result<()> {
                 ts[k].push(s.elapsed().as_secs_f64() * 1e6);
             }
         }
-        for (k, t) in ts.iter_mut().enumerate() {
-            t.sort_by(|a, b| a.total_cmp(b));
+        for (k, t) in ts.iter().enumerate() {
+            let s = Summary::of(t);
             println!(
                 "policy forward + 4 scales, {} goals: p50 {:.1} p99 {:.1}",
-                counts[k], t[1500], t[2970]
+                counts[k], s.p50, s.p99
             );
         }
     }
@@ -159,18 +160,10 @@ fn main() -> anyhow::Result<()> {
                     }
                 }
             }
-            let q = |v: &mut Vec<f64>, p: f64| {
-                v.sort_by(|a, b| a.total_cmp(b));
-                v[((v.len() as f64 * p) as usize).min(v.len() - 1)]
-            };
+            let (c, a) = (Summary::of(&tc), Summary::of(&ta));
             println!(
                 "{name:16} chord n {} p50 {:.1} p99 {:.1} | action n {} p50 {:.1} p99 {:.1}",
-                tc.len(),
-                q(&mut tc, 0.5),
-                q(&mut tc, 0.99),
-                ta.len(),
-                q(&mut ta, 0.5),
-                q(&mut ta, 0.99)
+                c.n, c.p50, c.p99, a.n, a.p50, a.p99
             );
         }
     }
@@ -198,15 +191,10 @@ fn main() -> anyhow::Result<()> {
                 ts.push(s.elapsed().as_secs_f64() * 1e6);
             }
         }
-        ts.sort_by(|a, b| a.total_cmp(b));
-        let q = |p: f64| ts[((ts.len() as f64 * p) as usize).min(ts.len() - 1)];
+        let s = Summary::of(&ts);
         println!(
             "{name:16} n {} p50 {:.1} p90 {:.1} p99 {:.1} max {:.1}",
-            ts.len(),
-            q(0.5),
-            q(0.9),
-            q(0.99),
-            ts[ts.len() - 1]
+            s.n, s.p50, s.p90, s.p99, s.max
         );
     }
     Ok(())

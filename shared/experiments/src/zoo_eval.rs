@@ -432,7 +432,7 @@ pub fn run(
         };
         let ceiling = ceiling_kind(&style, spec.agent_policy);
         let mut rng =
-            ChaCha8Rng::seed_from_u64(spec.seed ^ gdgr_core::maze::fnv1a(style.as_bytes()));
+            ChaCha8Rng::seed_from_u64(spec.seed ^ gdgr_core::hash::fnv1a(style.as_bytes()));
         let take = spec.max_traces.unwrap_or(usize::MAX);
         for trace in set.traces.iter().take(take) {
             let goals = trace.meta.goal_points();

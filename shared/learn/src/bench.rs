@@ -90,10 +90,9 @@ pub fn bench_detailed(cfg: &LearnerConfig, n: u64) -> Result<BenchReport> {
         rates.push(chunk as f64 / t0.elapsed().as_secs_f64());
     }
     let cpu = process_cpu_secs() - cpu0;
-    rates.sort_by(f64::total_cmp);
     let total = (5 * chunk) as f64;
     Ok(BenchReport {
-        updates_per_sec: rates[2],
+        updates_per_sec: gdgr_core::stats::median(&rates),
         updates_per_cpu_sec: total / cpu,
         ms_by_phase: sac.phase_secs.map(|s| 1e3 * s / total),
         threads: crate::trainer::backend_threads(),

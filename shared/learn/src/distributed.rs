@@ -38,15 +38,6 @@ pub struct FlatWeights {
     pub values: Vec<f32>,
 }
 
-fn fnv1a32(bytes: &[u8]) -> u32 {
-    let mut h: u32 = 0x811c_9dc5;
-    for b in bytes {
-        h ^= *b as u32;
-        h = h.wrapping_mul(0x0100_0193);
-    }
-    h
-}
-
 fn layout_descriptor(scaling: &InputScaling, hidden: &[usize]) -> String {
     format!(
         "gdgr.actor.v1 in={} hidden={hidden:?} out={} pos_scale={:08x} vel_scale={:08x} relative_goal={}",
@@ -60,7 +51,7 @@ fn layout_descriptor(scaling: &InputScaling, hidden: &[usize]) -> String {
 
 /// The layout id of an actor with these hidden widths and this input scaling.
 pub fn actor_layout_id(scaling: &InputScaling, hidden: &[usize]) -> u32 {
-    fnv1a32(layout_descriptor(scaling, hidden).as_bytes())
+    gdgr_core::hash::fnv1a_32(layout_descriptor(scaling, hidden).as_bytes())
 }
 
 /// Number of parameters of an actor with these hidden widths and this input scaling.

@@ -61,7 +61,7 @@ pub fn compiled_policy() -> Result<(Policy, PolicyMeta)> {
     }
     let dir = std::env::temp_dir().join(format!(
         "gdgr-shipped-policy-{:016x}",
-        gdgr_core::maze::fnv1a(&all)
+        gdgr_core::hash::fnv1a(&all)
     ));
     let err = |what: &std::path::Path, e: std::io::Error| {
         LearnError::Checkpoint(format!("the shipped policy's copy {}: {e}", what.display()))

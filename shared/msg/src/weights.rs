@@ -63,21 +63,8 @@ impl PolicyWeightsHeader {
     }
 }
 
-/// 64-bit FNV-1a over the little-endian bytes of each value's bit pattern.
-///
-/// Bit-exact: `-0.0` and `0.0` differ, as do NaN payloads. About 1 ms per 200k values.
-pub fn fnv1a_f32(values: &[f32]) -> u64 {
-    const OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
-    const PRIME: u64 = 0x0000_0100_0000_01b3;
-    let mut hash = OFFSET;
-    for v in values {
-        for b in v.to_bits().to_le_bytes() {
-            hash ^= b as u64;
-            hash = hash.wrapping_mul(PRIME);
-        }
-    }
-    hash
-}
+/// The payload checksum: [`gdgr_core::hash::fnv1a_f32`] (bit-exact over each value).
+pub use gdgr_core::hash::fnv1a_f32;
 
 /// An owned copy of a weights sample (header + payload), e.g. for comparing or storing.
 #[derive(Debug, Clone, PartialEq)]

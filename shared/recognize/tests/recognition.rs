@@ -727,14 +727,10 @@ fn latency_of_observe_with_ten_goals() {
                 times.push(t0.elapsed().as_secs_f64() * 1e6);
             }
         }
-        times.sort_by(f64::total_cmp);
-        let q = |p: f64| times[((times.len() - 1) as f64 * p).round() as usize];
+        let s = gdgr_core::stats::Summary::of(&times);
         println!(
             "observe(), expert model, 10 goals, {label}: n {} median {:.1} us, p99 {:.1} us, max {:.1} us",
-            times.len(),
-            q(0.5),
-            q(0.99),
-            times.last().unwrap()
+            s.n, s.p50, s.p99, s.max
         );
     }
 }

@@ -43,7 +43,7 @@ pub fn now_ms() -> u64 {
 
 /// A stable 64-bit digest of weight bytes (FNV-1a), checked on every weights read.
 pub fn weights_digest(bytes: &[u8]) -> u64 {
-    gdgr_core::maze::fnv1a(bytes)
+    gdgr_core::hash::fnv1a(bytes)
 }
 
 /// A record kind: its tree and current format number.

@@ -12,7 +12,7 @@
 use std::path::PathBuf;
 
 use gdgr_core::consts::RESET_NOISE;
-use gdgr_core::maze::fnv1a;
+use gdgr_core::hash::fnv1a;
 use gdgr_core::{Cell, Maze};
 use gdgr_recognize::gr_libs_tasks;
 use gdgr_recognize::trace::Trace;
