@@ -237,7 +237,7 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
         let rec = store.task(task)?.context("its task record is missing")?;
         ensure!(rec.goals.len() == 3 && rec.decisions.len() == 3, "{rec:?}");
         ensure!(
-            rec.recognised == Some(0) && rec.posterior.len() == 1,
+            rec.recognized == Some(0) && rec.posterior.len() == 1,
             "{rec:?}"
         );
     }

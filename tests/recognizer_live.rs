@@ -1,7 +1,7 @@
 //! The live path through a real `gdgr-recognizer` process gives the offline answer.
 //!
 //! One recognizer per test (its own instance prefix and store folder). Traces come from the
-//! expert in our simulator; the offline answer is `gdgr_recognize::recognise_trace_in_maze` with
+//! expert in our simulator; the offline answer is `gdgr_recognize::recognize_trace_in_maze` with
 //! the shipped GC policy, the trace ended (as the feed's END_OF_TRACE says; what `gdgr recognize`
 //! runs; one case also runs the `gdgr` binary). The
 //! store owner is played by the test, and is absent at first: outcomes must wait for it.
@@ -22,7 +22,7 @@ use gdgr_msg::{
 };
 use gdgr_recognize::{
     Observation, RecognitionResult, RecognizerConfig, expert_trace, gr_libs_tasks,
-    recognise_trace_in_maze, trace::sorted_random_subset, write_observations_csv,
+    recognize_trace_in_maze, trace::sorted_random_subset, write_observations_csv,
 };
 use gdgr_tests::{ChildGuard, release_bin, repo_root, unique_prefix};
 use rand::SeedableRng;
@@ -41,7 +41,7 @@ fn offline(
     let dir = repo_root().join("policies/four_rooms");
     let (policy, meta) = Policy::load(&dir)?;
     let model = PolicyGoalModel::new(policy, &meta, maze.clone());
-    Ok(recognise_trace_in_maze(
+    Ok(recognize_trace_in_maze(
         maze,
         &model,
         goals,

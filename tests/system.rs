@@ -2,7 +2,7 @@
 //! with the real services (simulator, learner, adapter, recognizer), then `gdgr run` driving a
 //! task sequence over the live feed.
 //!
-//! * A short sequence: every task ends with a recognised goal, the gr_libs tasks correctly; a
+//! * A short sequence: every task ends with a recognized goal, the gr_libs tasks correctly; a
 //!   second run on the same store performs no training and every goal is a cache hit.
 //! * Kill -9 of each service once while a task is in flight: the supervisor restarts it, the
 //!   sequence completes, the restarts show in `gdgr status` and the log, and the store holds
@@ -196,12 +196,12 @@ fn decisions(results: &[Value]) -> Vec<String> {
         .collect()
 }
 
-fn check_all_recognised(results: &[Value], stderr: &str) -> Result<()> {
+fn check_all_recognized(results: &[Value], stderr: &str) -> Result<()> {
     for r in results {
         let name = r["task"]["name"].as_str().unwrap_or("?");
         ensure!(
-            r["error"].is_null() && r["recognised"].is_u64(),
-            "task {name} ended without a recognised goal: {}\n{stderr}",
+            r["error"].is_null() && r["recognized"].is_u64(),
+            "task {name} ended without a recognized goal: {}\n{stderr}",
             r["error"]
         );
     }
@@ -209,7 +209,7 @@ fn check_all_recognised(results: &[Value], stderr: &str) -> Result<()> {
 }
 
 #[test]
-fn a_task_sequence_is_recognised_live_and_a_second_run_hits_the_cache() -> Result<()> {
+fn a_task_sequence_is_recognized_live_and_a_second_run_hits_the_cache() -> Result<()> {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut sys = System::start("run")?;
 
@@ -218,11 +218,11 @@ fn a_task_sequence_is_recognised_live_and_a_second_run_hits_the_cache() -> Resul
     ensure!(first.status.success(), "first gdgr run failed:\n{err1}");
     let r1 = summary(&first)?;
     ensure!(r1.len() == 3, "3 tasks expected, got {}", r1.len());
-    check_all_recognised(&r1, &err1)?;
+    check_all_recognized(&r1, &err1)?;
     for r in &r1[..2] {
         ensure!(
             r["correct"] == true,
-            "the easy gr_libs task {} was not recognised correctly:\n{err1}",
+            "the easy gr_libs task {} was not recognized correctly:\n{err1}",
             r["task"]["name"]
         );
     }
@@ -246,7 +246,7 @@ fn a_task_sequence_is_recognised_live_and_a_second_run_hits_the_cache() -> Resul
     let err2 = String::from_utf8_lossy(&second.stderr).to_string();
     ensure!(second.status.success(), "second gdgr run failed:\n{err2}");
     let r2 = summary(&second)?;
-    check_all_recognised(&r2, &err2)?;
+    check_all_recognized(&r2, &err2)?;
     let d2 = decisions(&r2);
     ensure!(
         d2.len() == d1.len() && d2.iter().all(|d| d == "CacheHit"),
@@ -423,7 +423,7 @@ fn killing_each_service_mid_task_loses_nothing() -> Result<()> {
     };
     let results = summary(&out)?;
     ensure!(results.len() == 5, "5 tasks expected");
-    check_all_recognised(&results, &stderr)?;
+    check_all_recognized(&results, &stderr)?;
 
     let st = sys.status()?;
     let log = sys.log();

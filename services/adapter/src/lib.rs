@@ -299,7 +299,7 @@ pub fn handle_demo(
     gc: Option<&dyn gdgr_recognize::GoalModel>,
 ) -> AckStatus {
     let task = d.task_id;
-    // The goals it was recognised against: those this store adapted for the task, or, for a
+    // The goals it was recognized against: those this store adapted for the task, or, for a
     // task started at the recognizer directly (`gdgr feed --goal-cells`), the request's own.
     let (goals, learn_key) = match store.adapted(task) {
         Ok(Some(a)) => {
@@ -468,7 +468,7 @@ pub fn handle_outcome(store: &Store, o: &TaskOutcome) -> AckStatus {
         return AckStatus::Rejected;
     }
     let mut rec = a.task.clone();
-    rec.recognised = Some(o.recognised_goal);
+    rec.recognized = Some(o.recognized_goal);
     rec.true_goal = o.true_goal();
     rec.observed_steps = o.n_observations.min(u64::from(u32::MAX)) as u32;
     rec.posterior = vec![PosteriorSample {

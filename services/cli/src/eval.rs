@@ -37,7 +37,7 @@ pub struct EvalArgs {
     /// The GC policy evaluated (and the GC agent).
     #[arg(long, default_value = SHIPPED_POLICY_DIR)]
     pub policy: PathBuf,
-    /// Override the recogniser's robust clamp (nats per observation), for ablations.
+    /// Override the recognizer's robust clamp (nats per observation), for ablations.
     #[arg(long)]
     pub clamp: Option<f64>,
     /// Override the penalty, in nats, for a goal the agent reached and went on from (0: off),
@@ -323,7 +323,7 @@ fn synthetic(a: &EvalArgs) -> anyhow::Result<()> {
     std::fs::write(&csv, eval::csv(&rows)).with_context(|| format!("writing {}", csv.display()))?;
     let md = eval::markdown(&rows);
     let head = format!(
-        "# gdgr eval ({}, seed {}, {n} traces, {:.0} s)\n\nLevels {:?}; ours = the GC policy `{}` with the recogniser's settings (clamp {}, passed-goal penalty {}, arrival margin {} at the end of a trace the view saw end); ceiling = the agent's true generative model, exact Bayes on actions.\n\n",
+        "# gdgr eval ({}, seed {}, {n} traces, {:.0} s)\n\nLevels {:?}; ours = the GC policy `{}` with the recognizer's settings (clamp {}, passed-goal penalty {}, arrival margin {} at the end of a trace the view saw end); ceiling = the agent's true generative model, exact Bayes on actions.\n\n",
         if a.quick { "--quick" } else { "full" },
         a.seed,
         t.elapsed().as_secs_f64(),

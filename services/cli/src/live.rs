@@ -96,7 +96,7 @@ fn stopped(node: &Node<Ipc>) -> bool {
     node.wait(Duration::ZERO).is_err()
 }
 
-/// The wire observations of a file, steps filled in as the recogniser would (next step when empty).
+/// The wire observations of a file, steps filled in as the recognizer would (next step when empty).
 pub fn wire_observations(
     task: u64,
     obs: &[gdgr_recognize::Observation],

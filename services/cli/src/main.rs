@@ -30,7 +30,7 @@ use clap::{Parser, Subcommand};
 
 /// General Dynamic Goal Recognition on Point Maze.
 ///
-/// gdgr recognises, live, which goal an observed agent is heading for while the set of candidate
+/// gdgr recognizes, live, which goal an observed agent is heading for while the set of candidate
 /// goals changes from task to task (Elhadad & Mirsky, "General Dynamic Goal Recognition").
 /// The simulator reproduces Gymnasium-Robotics PointMaze (MuJoCo) on rapier2d.
 ///
@@ -50,7 +50,7 @@ enum Command {
     /// gr_libs tasks L1..L5, then random tasks). Starts the services (supervisor, simulator,
     /// learner, adapter, recognizer) unless a deployment already runs, then for each task:
     /// adaptation (cache hit / zero-shot / fine-tune per goal), an observed agent streaming over
-    /// the live feed, the live posterior, the recognised goal against the truth, and the
+    /// the live feed, the live posterior, the recognized goal against the truth, and the
     /// outcome stored. Ends with a summary table and one SVG per task. A second run reuses the
     /// store (cache hits, no training). With no policy anywhere it trains one first.
     Run(run::RunArgs),
@@ -69,7 +69,7 @@ enum Command {
     /// Policies: evaluation.
     #[command(subcommand)]
     Policy(train::PolicyCommand),
-    /// Recognise the goal of an observed agent from an observation file (offline; one online
+    /// Recognize the goal of an observed agent from an observation file (offline; one online
     /// update per observation, as the live recognizer does).
     Recognize(recognize::RecognizeArgs),
     /// Publish an observation file onto the live feed `feed/<task>` (END_OF_TRACE on the last

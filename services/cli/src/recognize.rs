@@ -47,7 +47,7 @@ pub struct RecognizeArgs {
     /// that agent's goals better than without it) and how often it detours.
     #[arg(long, value_name = "DIR")]
     pub state: Option<PathBuf>,
-    /// After recognising, learn from the trace: if it ended within 0.6 m of a candidate goal it
+    /// After recognizing, learn from the trace: if it ended within 0.6 m of a candidate goal it
     /// is a demonstration of that goal (no label needed); it is stored for `--agent`, the agent's
     /// learned parts are first weighed on it, and its model is updated before the command exits.
     /// Needs `--state`.
@@ -337,7 +337,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
                 rank + 1
             );
         }
-        println!("recognised goal: {} {}", rec.argmax(), goals[rec.argmax()]);
+        println!("recognized goal: {} {}", rec.argmax(), goals[rec.argmax()]);
         if let Some(l) = &learned {
             match l.demonstrated_goal {
                 Some(g) => println!(

@@ -265,10 +265,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
                 );
             }
         }
-        match (&r.error, r.recognised) {
+        match (&r.error, r.recognized) {
             (Some(e), _) => eprintln!("   FAILED after {} attempts: {e}", r.attempts),
             (None, Some(g)) => eprintln!(
-                "   recognised g{g} {} (p = {:.2}) after {} posteriors: {}; true goal on top for good after {:.0}% of the trace",
+                "   recognized g{g} {} (p = {:.2}) after {} posteriors: {}; true goal on top for good after {:.0}% of the trace",
                 t.goal_cells[g],
                 r.confidence.unwrap_or(0.0),
                 r.history.len(),

@@ -1,9 +1,9 @@
-//! Diagnostic sweep: recogniser settings for the GC policy on expert traces toward random goal
+//! Diagnostic sweep: recognizer settings for the GC policy on expert traces toward random goal
 //! sets (3-8 goals, random starts), full observation and 0.5 prefix/subset. Prints accuracy.
 use gdgr_core::{Goal, Maze};
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_recognize::trace::{prefix, sorted_random_subset};
-use gdgr_recognize::{RecognizerConfig, ValueEvidence, expert_trace, recognise_in_maze};
+use gdgr_recognize::{RecognizerConfig, ValueEvidence, expert_trace, recognize_in_maze};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 
@@ -89,7 +89,7 @@ fn main() -> anyhow::Result<()> {
         ];
         for (k, (_, cfg)) in cfgs.iter().enumerate() {
             for (v, obs) in views.iter().enumerate() {
-                let r = recognise_in_maze(&maze, &model, &goals, obs, cfg, Some(truth))?;
+                let r = recognize_in_maze(&maze, &model, &goals, obs, cfg, Some(truth))?;
                 correct[k][v] += (r.correct == Some(true)) as usize;
             }
         }

@@ -6,7 +6,7 @@
 //! cell) and random goal sets of 3-8 goals from random starts. Each trace is observed at every
 //! observability level, as its prefix and as a sorted random subset.
 //!
-//! The ceiling of a level is the accuracy of recognising with the agent's true generative model
+//! The ceiling of a level is the accuracy of recognizing with the agent's true generative model
 //! (the expert model with the agent's noise; the GC policy itself for GC traces) by exact Bayes
 //! on the actions (no clamp; value evidence only where no action explains a step): a short
 //! prefix toward goals that share a path is ambiguous for anyone.
@@ -17,7 +17,7 @@ use gdgr_learn::{Policy, PolicyGoalModel, PolicyMeta};
 use gdgr_recognize::trace::{Trace, expert_trace, prefix, sorted_random_subset};
 use gdgr_recognize::{
     Case, ExpertModel, ExpertModelConfig, GoalModel, Metrics, RecognizerConfig, ValueEvidence,
-    gr_libs_tasks, metrics, recognise_trace_in_maze,
+    gr_libs_tasks, metrics, recognize_trace_in_maze,
 };
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -60,7 +60,7 @@ pub struct EvalConfig {
     /// Random goal sets per agent.
     pub random_sets: usize,
     pub seed: u64,
-    /// The recogniser settings evaluated (the deployed defaults unless ablating).
+    /// The recognizer settings evaluated (the deployed defaults unless ablating).
     pub recognizer: RecognizerConfig,
 }
 
@@ -136,7 +136,7 @@ impl Row {
     }
 }
 
-/// The recogniser settings of the ceiling: exact Bayes on actions with the true model.
+/// The recognizer settings of the ceiling: exact Bayes on actions with the true model.
 pub fn ceiling_config() -> RecognizerConfig {
     RecognizerConfig {
         robust: false,
@@ -291,7 +291,7 @@ pub fn run(
                         (0, &ours_model as &dyn GoalModel, &ours_cfg),
                         (1, ceiling_model, &ceil_cfg),
                     ] {
-                        let r = recognise_trace_in_maze(
+                        let r = recognize_trace_in_maze(
                             maze,
                             model,
                             &p.goals,

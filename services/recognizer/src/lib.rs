@@ -1,7 +1,7 @@
 //! gdgr-recognizer: the RecognitionInferencePhase as a live service.
 //!
 //! Reading order: [`models`] (policy id -> goal policy, combined per task into one
-//! `GoalModel`), [`task`] (one task's recogniser, counts and outcome; no IPC), [`service`]
+//! `GoalModel`), [`task`] (one task's recognizer, counts and outcome; no IPC), [`service`]
 //! (the loop over `recognize`, `feed/<task>`, `posterior/<task>` and `outcome`).
 //!
 //! **Architecture invariant:** the recognition itself is `gdgr-recognize`; this crate only

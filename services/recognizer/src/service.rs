@@ -523,7 +523,7 @@ impl Service {
             Ok(o) => {
                 tracing::info!(
                     task = id,
-                    recognised = o.recognised_goal,
+                    recognized = o.recognized_goal,
                     confidence = o.confidence,
                     observations = o.n_observations,
                     rejected = o.n_rejected,

@@ -1,4 +1,4 @@
-//! One live recognition task: its recogniser, its model and what it counted. No IPC here: the
+//! One live recognition task: its recognizer, its model and what it counted. No IPC here: the
 //! service loop hands it wire observations and sends what it returns.
 
 use std::time::{Duration, Instant};
@@ -46,7 +46,7 @@ pub enum Skip {
     Encode(#[from] ValidationError),
 }
 
-/// A task being recognised.
+/// A task being recognized.
 pub struct LiveTask {
     task_id: u64,
     true_goal: Option<u32>,
@@ -270,7 +270,7 @@ impl LiveTask {
         Some(d)
     }
 
-    /// The recogniser's own view (argmax in f64, ranking, entropy).
+    /// The recognizer's own view (argmax in f64, ranking, entropy).
     pub fn recognizer(&self) -> &Recognizer {
         &self.rec
     }

@@ -1,6 +1,6 @@
 //! `gdgr eval --quick` holds its accuracy floors. The floors sit a little under what the quick
 //! size measured (seed 1, 33 traces per agent; see shared/recognize/MEASUREMENTS.md): a drop
-//! below them is a regression of the recogniser, the policy or the simulator.
+//! below them is a regression of the recognizer, the policy or the simulator.
 
 use std::path::Path;
 

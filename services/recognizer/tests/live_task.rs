@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use gdgr_core::{Goal, Maze};
 use gdgr_msg::{Observation as Wire, RecognitionTask};
 use gdgr_recognize::{
-    RecognizerConfig, expert_trace, gr_libs_tasks, recognise_trace_in_maze,
+    RecognizerConfig, expert_trace, gr_libs_tasks, recognize_trace_in_maze,
     trace::sorted_random_subset,
 };
 use gdgr_recognizer::{LiveTask, Models, Refusal};
@@ -88,7 +88,7 @@ fn live_task_matches_the_offline_library_and_counts_skips() {
         };
         let model = m.task_model(&vec![0; g.len()]).unwrap();
         // the feed's last sample is END_OF_TRACE: the offline run ends the trace too
-        let off = recognise_trace_in_maze(
+        let off = recognize_trace_in_maze(
             &maze,
             &model,
             &goals,
@@ -107,7 +107,7 @@ fn live_task_matches_the_offline_library_and_counts_skips() {
         assert_eq!(out.n_observations, obs.len() as u64);
         assert_eq!(out.n_rejected, 2);
         assert_eq!(out.adaptation_micros, 7);
-        assert_eq!(out.recognised_goal as usize, off.argmax);
+        assert_eq!(out.recognized_goal as usize, off.argmax);
         if let Some(s) = off.stable_from.filter(|_| off.argmax == truth) {
             assert_eq!(out.settled_after as usize, s.observation + 1);
         }

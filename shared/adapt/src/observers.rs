@@ -1,6 +1,6 @@
 //! UpdateInformationStatePhase for observed agents: the store's demonstrations and fitted model
 //! of each agent, read into a [`ObserverState`] for RecognitionInferencePhase and updated from
-//! every recognised trace (see `gdgr_store::observers` for the schema and
+//! every recognized trace (see `gdgr_store::observers` for the schema and
 //! `gdgr_recognize::observer` for the model).
 //!
 //! The store owner calls these (the adapter in a deployment, `gdgr recognize --state` offline).
@@ -57,7 +57,7 @@ pub fn observer_state(r: &ObserverRecord) -> Result<ObserverState, StoreError> {
     )
 }
 
-/// Learns from one recognised trace of `agent`: if it ended within reach of a candidate goal
+/// Learns from one recognized trace of `agent`: if it ended within reach of a candidate goal
 /// it is a demonstration of it; the demonstration and the updated model are written in one
 /// flushed transaction (a crash loses no acknowledged trace). `model_posterior` is the
 /// recognizer's posterior over its action models on this trace. A trace cut short is no

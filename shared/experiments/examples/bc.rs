@@ -1,9 +1,9 @@
-//! Would a copy of the actor cloned on an observed agent's demonstrations recognise it better?
+//! Would a copy of the actor cloned on an observed agent's demonstrations recognize it better?
 //! `cargo run --release -p gdgr-experiments --example bc -- <style> [n_learn n_test steps]`
 //! (four_rooms; default sac-seed7 30 30 500). The first `n_learn` traces of the shuffled set (the
 //! split of `examples/learn`) become demonstrations of the candidate goal they ended within
 //! 0.6 m of (hindsight, no label); the GC actor is warm-started and cloned on them
-//! (`gdgr_learn::bc`); the other `n_test` traces are recognised at 30/50/70% prefixes with the GC
+//! (`gdgr_learn::bc`); the other `n_test` traces are recognized at 30/50/70% prefixes with the GC
 //! policy alone, the clone alone, and both (the deployed marginal scorer averages its action
 //! models). `ZOO_DIR` reads another zoo folder (a tuning set). Development only: nothing here is
 //! in the live path.

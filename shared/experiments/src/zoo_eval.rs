@@ -744,7 +744,7 @@ pub struct LearnSpec<'a> {
     /// Traces learned from, in order (the task sequence), and traces tested on.
     pub n_learn: usize,
     pub n_test: usize,
-    /// After how many learned traces the test set is recognised.
+    /// After how many learned traces the test set is recognized.
     pub checkpoints: Vec<usize>,
     /// Prefix levels measured on the test set.
     pub levels: Vec<f64>,
@@ -780,9 +780,9 @@ pub struct CurvePoint {
 /// A final posterior and the model posterior (model name, probability) when actions were scored.
 pub type PosteriorAndModels = (Vec<f64>, Option<Vec<(String, f64)>>);
 
-/// Recognises one trace fully (ended) with the agent's current models; returns the final
+/// Recognizes one trace fully (ended) with the agent's current models; returns the final
 /// posterior and the model posterior.
-pub fn recognise_with_observer(
+pub fn recognize_with_observer(
     maze: &Maze,
     goals: &[Goal],
     obs: &[Observation],
@@ -872,7 +872,7 @@ pub fn learning_curve(spec: &LearnSpec<'_>) -> anyhow::Result<Vec<CurvePoint>> {
             let goals = t.meta.goal_points();
             let obs = t.observations(true, true);
             let (_, mp) =
-                recognise_with_observer(&maze, &goals, &obs, &state, primary, &spec.config, true)?;
+                recognize_with_observer(&maze, &goals, &obs, &state, primary, &spec.config, true)?;
             if let Some(g) = state.gate_gains(&maze, &goals, &obs, primary, &spec.config)? {
                 state.record_gains(&g);
             }

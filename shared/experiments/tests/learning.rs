@@ -18,7 +18,7 @@ fn root() -> PathBuf {
 }
 
 /// The four_rooms learning curve of `style` with the shipped GC policy: 30 traces learned, 30
-/// recognised at 30/50/70% before and after (seed 1).
+/// recognized at 30/50/70% before and after (seed 1).
 fn curve_of(style: &str) -> Vec<CurvePoint> {
     let (policy, meta) = Policy::load(root().join("policies/four_rooms")).unwrap();
     let maze = Maze::builtin("four_rooms").unwrap();
@@ -99,7 +99,7 @@ fn learning_a_detouring_agent_does_not_make_its_recognition_worse() {
 
 /// The calibration map learned per agent (UpdateInformationStatePhase; the posterior tempered
 /// and floored by how the agent's earlier demonstrations would have been predicted): on two
-/// held-out agents on which the fresh recogniser is overconfident, the log-loss of the true goal
+/// held-out agents on which the fresh recognizer is overconfident, the log-loss of the true goal
 /// on later traces falls at every level (the map never changes the ranking: see the unit tests of
 /// `gdgr_recognize::calibration`).
 #[test]

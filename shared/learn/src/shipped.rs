@@ -3,7 +3,7 @@
 //! The commands name the policy by its folder in the repository ([`SHIPPED_POLICY_DIR`]), a path
 //! relative to the working directory. Run from anywhere else (a script in another folder, an
 //! installed binary), that folder is not there: [`load_policy`] then loads the copy compiled in
-//! here, the same bytes as the repository's folder at build time, instead of recognising
+//! here, the same bytes as the repository's folder at build time, instead of recognizing
 //! without a policy.
 
 use std::path::Path;

@@ -2,7 +2,7 @@
 
 use gdgr_core::{EnvConfig, Goal, GoalMode, Maze};
 use gdgr_learn::{Policy, PolicyGoalModel, evaluate};
-use gdgr_recognize::{RecognizerConfig, expert_trace, gr_libs_tasks, prefix, recognise_in_maze};
+use gdgr_recognize::{RecognizerConfig, expert_trace, gr_libs_tasks, prefix, recognize_in_maze};
 
 const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../policies/four_rooms");
 
@@ -41,7 +41,7 @@ fn shipped_policy_reaches_90_percent_of_200_random_pairs() {
     }
 }
 
-/// Expert traces (noise 0.1) of the gr_libs tasks L1..L5, recognised with the GC policy
+/// Expert traces (noise 0.1) of the gr_libs tasks L1..L5, recognized with the GC policy
 /// conditioned on each candidate: the observed agent is not our policy (model mismatch).
 #[test]
 fn recognition_with_the_policy_on_expert_traces_of_the_gr_libs_tasks() {
@@ -61,10 +61,10 @@ fn recognition_with_the_policy_on_expert_traces_of_the_gr_libs_tasks() {
                 let trace =
                     expert_trace(&maze, start, g.0, 0.1, seed * 31 + truth as u64, 1000).unwrap();
                 let obs = trace.observations();
-                let r = recognise_in_maze(&maze, &model, &goals, &obs, &cfg, Some(truth)).unwrap();
+                let r = recognize_in_maze(&maze, &model, &goals, &obs, &cfg, Some(truth)).unwrap();
                 full += usize::from(r.argmax == truth);
                 let p = prefix(&obs, 0.5).unwrap();
-                let r = recognise_in_maze(&maze, &model, &goals, &p, &cfg, Some(truth)).unwrap();
+                let r = recognize_in_maze(&maze, &model, &goals, &p, &cfg, Some(truth)).unwrap();
                 half += usize::from(r.argmax == truth);
                 n += 1;
             }

@@ -46,7 +46,7 @@ pub struct TaskResult {
     pub decisions: Vec<DecisionRow>,
     /// Adaptation request to reply, seconds ("time to ready").
     pub ready_secs: f64,
-    pub recognised: Option<usize>,
+    pub recognized: Option<usize>,
     pub confidence: Option<f32>,
     pub correct: bool,
     /// Fraction of the received posteriors before the true goal stayed on top for good
@@ -216,7 +216,7 @@ pub fn run_task(
         attempts: 0,
         decisions: Vec::new(),
         ready_secs: 0.0,
-        recognised: None,
+        recognized: None,
         confidence: None,
         correct: false,
         settled_fraction: None,
@@ -261,7 +261,7 @@ fn attempt_task(
 ) -> anyhow::Result<()> {
     result.history.clear();
     result.trajectory.clear();
-    result.recognised = None;
+    result.recognized = None;
     // GoalsAdaptationPhase.
     let gr = GrTask::new(
         task_id,
@@ -375,7 +375,7 @@ fn attempt_task(
                     result.trajectory.push([s[0], s[1]]);
                 }
                 let probs = p.probabilities();
-                result.recognised = Some(p.argmax as usize);
+                result.recognized = Some(p.argmax as usize);
                 result.confidence = probs.get(p.argmax as usize).copied();
                 result.correct = p.argmax as usize == task.true_goal;
                 result.settled_fraction = settled_fraction(&result.history, task.true_goal);

@@ -48,7 +48,7 @@ fn goal_label(r: &TaskResult, i: Option<usize>) -> String {
 /// The summary as a markdown table.
 pub fn markdown(results: &[TaskResult]) -> String {
     let mut s = String::from(
-        "| task | goals | decisions | recognised | true | correct | at 30/50/70% | ready (s) | settled | observations | attempts |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| task | goals | decisions | recognized | true | correct | at 30/50/70% | ready (s) | settled | observations | attempts |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         let prefix: Vec<&str> = r
@@ -62,7 +62,7 @@ pub fn markdown(results: &[TaskResult]) -> String {
             r.task.name,
             r.task.goals.len(),
             decision_summary(r),
-            goal_label(r, r.recognised),
+            goal_label(r, r.recognized),
             goal_label(r, Some(r.task.true_goal)),
             if r.error.is_some() {
                 "error"
@@ -87,7 +87,7 @@ pub fn markdown(results: &[TaskResult]) -> String {
     let correct = results.iter().filter(|r| r.correct).count();
     let _ = writeln!(
         s,
-        "\n{correct} of {} tasks recognised correctly ({done} completed).",
+        "\n{correct} of {} tasks recognized correctly ({done} completed).",
         results.len()
     );
     if let Some(t) = prefix_table(results) {
@@ -239,10 +239,10 @@ pub fn task_figure(out: &Path, maze: &Maze, r: &TaskResult) -> anyhow::Result<()
         .zip(&labels)
         .map(|(p, l)| Series { name: l, points: p })
         .collect();
-    let verdict = match (r.recognised, &r.error) {
+    let verdict = match (r.recognized, &r.error) {
         (_, Some(_)) => "failed".to_string(),
         (Some(g), None) => format!(
-            "recognised g{g} ({})",
+            "recognized g{g} ({})",
             if r.correct { "correct" } else { "wrong" }
         ),
         (None, None) => "no answer".into(),

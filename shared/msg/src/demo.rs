@@ -122,7 +122,7 @@ impl DemoRow {
     }
 }
 
-/// A recognised trace of an observed agent, for the store owner.
+/// A recognized trace of an observed agent, for the store owner.
 ///
 /// Layout (41 320 bytes, align 8): `task_id` 0, `n_rows` 8, `flags` 12, `agent` 16..80,
 /// `policy_weight` 80, `observer_weight` 84, `n_goals` 88, `reserved` 92..104, `goals`
@@ -131,7 +131,7 @@ impl DemoRow {
 #[repr(C)]
 #[type_name("gdgr.DemoRequest.v2")]
 pub struct DemoRequest {
-    /// The wire task id the trace was recognised under: a task the owner adapted, or one
+    /// The wire task id the trace was recognized under: a task the owner adapted, or one
     /// started at the recognizer directly (`gdgr feed --goal-cells`), which the owner learns
     /// with [`DemoRequest::goals`].
     pub task_id: u64,
@@ -147,7 +147,7 @@ pub struct DemoRequest {
     /// Number of valid entries in `goals`, 1..=MAX_GOALS.
     pub n_goals: u32,
     pub reserved: [u32; 3],
-    /// The candidate goals the trace was recognised against, `[x, y]`.
+    /// The candidate goals the trace was recognized against, `[x, y]`.
     pub goals: [[f32; GOAL_DIM]; MAX_GOALS],
     /// The observations, oldest first; entries at `n_rows..` are zero.
     pub rows: [DemoRow; MAX_DEMO_ROWS],
@@ -311,7 +311,7 @@ mod tests {
         assert_eq!(d.validate().unwrap_err().field, "agent");
         d.agent = AgentName::new("walker").unwrap();
 
-        // the goals it was recognised against travel with it
+        // the goals it was recognized against travel with it
         assert_eq!(d.goals(), &G2);
         assert!(DemoRequest::new(3, "walker", &[], &rows[..2], 0.5, None).is_err());
         assert!(

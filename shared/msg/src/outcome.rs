@@ -11,7 +11,7 @@ use crate::{MAX_GOALS, Validate};
 /// Result of one recognition task.
 ///
 /// Layout (200 bytes, align 8): `task_id` 0, `n_observations` 8, `adaptation_micros` 16,
-/// `recognition_micros` 24, `wall_micros` 32, `n_goals` 40, `recognised_goal` 44,
+/// `recognition_micros` 24, `wall_micros` 32, `n_goals` 40, `recognized_goal` 44,
 /// `true_goal` 48, `confidence` 52, `settled_after` 56, `n_rejected` 64, `final_posterior`
 /// 72..200.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -28,13 +28,13 @@ pub struct TaskOutcome {
     /// Wall time from the task's arrival to this outcome.
     pub wall_micros: u64,
     pub n_goals: u32,
-    /// The recognised goal index, `< n_goals`.
-    pub recognised_goal: u32,
+    /// The recognized goal index, `< n_goals`.
+    pub recognized_goal: u32,
     /// The true goal index if known (evaluation runs), -1 otherwise.
     pub true_goal: i32,
-    /// Posterior probability of the recognised goal, in [0, 1].
+    /// Posterior probability of the recognized goal, in [0, 1].
     pub confidence: f32,
-    /// Observations consumed before the argmax settled on `recognised_goal` for good (the
+    /// Observations consumed before the argmax settled on `recognized_goal` for good (the
     /// posterior's summary over time: `settled_after / n_observations` is the fraction of the
     /// trace needed). `<= n_observations`.
     pub settled_after: u64,
@@ -63,7 +63,7 @@ pub struct OutcomeCounts {
 }
 
 impl TaskOutcome {
-    /// A validated outcome; the recognised goal is the argmax of `final_posterior` (first on
+    /// A validated outcome; the recognized goal is the argmax of `final_posterior` (first on
     /// ties) and the confidence its probability.
     pub fn new(
         task_id: u64,
@@ -73,18 +73,18 @@ impl TaskOutcome {
         timings: OutcomeTimings,
     ) -> Result<Self, ValidationError> {
         OUTCOME.count("n_goals", final_posterior.len() as u64, 1, MAX_GOALS as u64)?;
-        let mut recognised_goal = 0;
+        let mut recognized_goal = 0;
         for (i, &p) in final_posterior.iter().enumerate() {
             OUTCOME.range("final_posterior", Some(i), p, 0.0, 1.0)?;
-            if p > final_posterior[recognised_goal] {
-                recognised_goal = i;
+            if p > final_posterior[recognized_goal] {
+                recognized_goal = i;
             }
         }
         let mut posterior = [0.0; MAX_GOALS];
         posterior[..final_posterior.len()].copy_from_slice(final_posterior);
         let n_goals = final_posterior.len() as u32;
-        let confidence = final_posterior[recognised_goal];
-        let recognised_goal = recognised_goal as u32;
+        let confidence = final_posterior[recognized_goal];
+        let recognized_goal = recognized_goal as u32;
         let n_observations = counts.n_observations;
         let o = Self {
             settled_after: counts.settled_after,
@@ -96,7 +96,7 @@ impl TaskOutcome {
             recognition_micros: timings.recognition_micros,
             wall_micros: timings.wall_micros,
             n_goals,
-            recognised_goal,
+            recognized_goal,
             true_goal: true_goal.map_or(-1, |g| g.min(i32::MAX as u32) as i32),
             confidence,
         };
@@ -109,7 +109,7 @@ impl TaskOutcome {
     }
 
     pub fn is_correct(&self) -> Option<bool> {
-        self.true_goal().map(|g| g == self.recognised_goal)
+        self.true_goal().map(|g| g == self.recognized_goal)
     }
 
     pub fn final_posterior(&self) -> &[f32] {
@@ -121,7 +121,7 @@ impl Validate for TaskOutcome {
     fn validate(&self) -> Result<(), ValidationError> {
         OUTCOME.count("n_goals", self.n_goals as u64, 1, MAX_GOALS as u64)?;
         let last = self.n_goals as u64 - 1;
-        OUTCOME.count("recognised_goal", self.recognised_goal as u64, 0, last)?;
+        OUTCOME.count("recognized_goal", self.recognized_goal as u64, 0, last)?;
         if self.true_goal < -1 || self.true_goal as i64 > last as i64 {
             return Err(OUTCOME.err(
                 "true_goal",
@@ -197,7 +197,7 @@ mod tests {
         };
         let post = [0.1, 0.05, 0.8, 0.05];
         let o = TaskOutcome::new(1, &post, Some(2), c, t).unwrap();
-        assert_eq!((o.recognised_goal, o.confidence), (2, 0.8));
+        assert_eq!((o.recognized_goal, o.confidence), (2, 0.8));
         assert_eq!(o.is_correct(), Some(true));
         assert_eq!(o.final_posterior(), &post);
         let o = TaskOutcome::new(1, &post, None, c, t).unwrap();
@@ -224,8 +224,8 @@ mod tests {
         bad.true_goal = -7;
         assert_eq!(bad.validate().unwrap_err().field, "true_goal");
         let mut bad = o;
-        bad.recognised_goal = 4;
-        assert_eq!(bad.validate().unwrap_err().field, "recognised_goal");
+        bad.recognized_goal = 4;
+        assert_eq!(bad.validate().unwrap_err().field, "recognized_goal");
         let mut bad = o;
         bad.final_posterior[5] = 0.5;
         assert_eq!(bad.validate().unwrap_err().field, "final_posterior");

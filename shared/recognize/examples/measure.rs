@@ -1,4 +1,4 @@
-//! Measurements behind the recogniser's defaults and the accuracy tables.
+//! Measurements behind the recognizer's defaults and the accuracy tables.
 //!
 //! `cargo run --release -p gdgr-recognize --example measure -- [SECTION...] [--seeds N] [--map M]`
 //! Sections: `traces`, `beta`, `value`, `combine`, `scorers`, `odd`, `table`, `mismatch` (all by
@@ -313,7 +313,7 @@ fn run(
     let mut per_task = vec![Score::default(); 5];
     for p in prep {
         let obs = observe_set(p, kind, frac, actions);
-        let r = recognise(&p.cached, &p.task.goals, &obs, cfg, Some(p.case.truth)).unwrap();
+        let r = recognize(&p.cached, &p.task.goals, &obs, cfg, Some(p.case.truth)).unwrap();
         per_task[p.case.task].add(&r, p.case.truth);
     }
     per_task
@@ -688,19 +688,19 @@ fn main() {
                         robust: false,
                         ..cfg_r.clone()
                     };
-                    let before_nr = recognise(&p.cached, &p.task.goals, &obs, &cfg_nr, None)
+                    let before_nr = recognize(&p.cached, &p.task.goals, &obs, &cfg_nr, None)
                         .unwrap()
                         .argmax;
-                    let before_r = recognise(&p.cached, &p.task.goals, &obs, &cfg_r, None)
+                    let before_r = recognize(&p.cached, &p.task.goals, &obs, &cfg_r, None)
                         .unwrap()
                         .argmax;
                     let k = with_a[with_a.len() / 2];
                     let a = obs[k].action.unwrap();
                     obs[k].action = Some([-a[0], -a[1]]);
-                    let after_nr = recognise(&p.cached, &p.task.goals, &obs, &cfg_nr, None)
+                    let after_nr = recognize(&p.cached, &p.task.goals, &obs, &cfg_nr, None)
                         .unwrap()
                         .argmax;
-                    let after_r = recognise(&p.cached, &p.task.goals, &obs, &cfg_r, None)
+                    let after_r = recognize(&p.cached, &p.task.goals, &obs, &cfg_r, None)
                         .unwrap()
                         .argmax;
                     n += 1;

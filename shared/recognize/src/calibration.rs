@@ -1,4 +1,4 @@
-//! Calibration of recognition posteriors: how well the probabilities a recogniser gives its
+//! Calibration of recognition posteriors: how well the probabilities a recognizer gives its
 //! candidate goals match how often those goals turn out to be the true one.
 //!
 //! One recognition case is a [`Forecast`]: the posterior over the candidate goals and the index of
@@ -10,7 +10,7 @@
 //!   confidence and its accuracy (the points of a reliability diagram);
 //! - [`ece`]: the expected calibration error over those bins, in `[0, 1]`;
 //! - [`calibration`]: all of the above averaged over a set of cases, with the uniform prior's
-//!   log-loss as the line a recogniser must never cross. It checks every case first and refuses
+//!   log-loss as the line a recognizer must never cross. It checks every case first and refuses
 //!   the set ([`CalibrationError`], naming the case) rather than score a malformed posterior.
 //!
 //! The single-case helpers ([`log_loss`], [`brier`]) assume a valid forecast (see
@@ -109,7 +109,7 @@ pub fn brier(f: &Forecast) -> f64 {
         .sum()
 }
 
-/// The recogniser's answer: the index of the largest probability, the first one on ties.
+/// The recognizer's answer: the index of the largest probability, the first one on ties.
 /// `None` for an empty posterior.
 pub fn top_goal(posterior: &[f64]) -> Option<usize> {
     let mut best: Option<usize> = None;
@@ -277,14 +277,14 @@ pub fn calibration(cases: &[Forecast]) -> Result<Calibration, CalibrationError> 
 }
 
 /// The temperatures a learned calibration map ([`Tempering`]) mixes: below 1 flattens the
-/// posterior (an agent on which the recogniser was confidently wrong), above 1 sharpens it.
+/// posterior (an agent on which the recognizer was confidently wrong), above 1 sharpens it.
 pub const TEMPERATURES: [f64; 7] = [0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0];
 
 /// Prior over [`TEMPERATURES`] before an agent's demonstrations weigh in: log-normal around 1
 /// with this standard deviation of `ln T` (T = 0.5 or 2 start 0.38 times as likely as 1).
 pub const TEMPERATURE_PRIOR_SD: f64 = 0.5;
 
-/// The floors a learned calibration map mixes: the probability that the recogniser is wrong
+/// The floors a learned calibration map mixes: the probability that the recognizer is wrong
 /// about this agent in a way its posterior does not show, the goal then uniform. A floor bounds
 /// the log-loss of a confidently wrong posterior at `ln(n / floor)`.
 pub const FLOORS: [f64; 5] = [0.0, 0.02, 0.05, 0.1, 0.2];
@@ -368,7 +368,7 @@ impl Tempering {
         Ok(())
     }
 
-    /// The weighted mean temperature (a summary for people: 1 = as recognised).
+    /// The weighted mean temperature (a summary for people: 1 = as recognized).
     pub fn mean_temperature(&self) -> f64 {
         self.weights
             .iter()
@@ -707,7 +707,7 @@ mod tests {
         // Before any demonstration the priors alone: centred on temperature 1.
         let prior = Tempering::learned(&[0.0; CALIBRATION_MAPS]).unwrap();
         assert!((prior.mean_temperature() - 1.0).abs() < 0.1);
-        // Demonstrations whose goal the recogniser put at 1e-4 while confident elsewhere: the
+        // Demonstrations whose goal the recognizer put at 1e-4 while confident elsewhere: the
         // learned map flattens the posterior and floors it.
         let mut summed = [0.0; CALIBRATION_MAPS];
         for _ in 0..10 {

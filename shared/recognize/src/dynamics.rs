@@ -6,7 +6,7 @@
 //! exactly: `a = ((m + h b)(v' - v_c) / h + b v_c) / 100`. Because the dynamics are deterministic
 //! and this map is one-to-one, `p(s' | s, g) = p(a* | s, g) |da/ds'|` with a Jacobian that does
 //! not depend on the goal: two consecutive states carry exactly the evidence of the action between
-//! them. The recogniser uses this for state-only feeds.
+//! them. The recognizer uses this for state-only feeds.
 
 use gdgr_core::Maze;
 use gdgr_core::consts::{

@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use crate::model::ModelError;
 
 /// Errors of recognition. Observation errors name the observation (0-based count of observations
-/// given to the recogniser), its step index and the offending field; the recogniser is unchanged.
+/// given to the recognizer), its step index and the offending field; the recognizer is unchanged.
 #[derive(Debug, thiserror::Error)]
 pub enum RecognizeError {
     #[error("observation {index} (step {step}): {what} is {value}, not a finite number")]

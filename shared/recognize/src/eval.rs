@@ -28,7 +28,7 @@ impl StableFrom {
     }
 }
 
-/// The outcome of recognising one observation sequence.
+/// The outcome of recognizing one observation sequence.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RecognitionResult {
     pub scorer: Scorer,
@@ -52,7 +52,7 @@ pub struct RecognitionResult {
 
 /// Feeds `observations` one by one to a fresh [`Recognizer`] and summarises. `truth` (the index of
 /// the true goal) only fills the evaluation fields.
-pub fn recognise(
+pub fn recognize(
     model: &dyn GoalModel,
     goals: &[Goal],
     observations: &[Observation],
@@ -73,9 +73,9 @@ pub fn recognise(
     )
 }
 
-/// [`recognise`] with the goals checked against `maze` and every observed position required to
+/// [`recognize`] with the goals checked against `maze` and every observed position required to
 /// lie inside it ([`Recognizer::for_maze`]).
-pub fn recognise_in_maze(
+pub fn recognize_in_maze(
     maze: &Maze,
     model: &dyn GoalModel,
     goals: &[Goal],
@@ -83,12 +83,12 @@ pub fn recognise_in_maze(
     config: &RecognizerConfig,
     truth: Option<usize>,
 ) -> Result<RecognitionResult> {
-    recognise_trace_in_maze(maze, model, goals, observations, false, config, truth)
+    recognize_trace_in_maze(maze, model, goals, observations, false, config, truth)
 }
 
-/// [`recognise_in_maze`], and with `ended` the observations end where the agent's episode ended
+/// [`recognize_in_maze`], and with `ended` the observations end where the agent's episode ended
 /// ([`Recognizer::end_of_trace`] after the last one).
-pub fn recognise_trace_in_maze(
+pub fn recognize_trace_in_maze(
     maze: &Maze,
     model: &dyn GoalModel,
     goals: &[Goal],

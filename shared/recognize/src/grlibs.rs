@@ -9,7 +9,7 @@
 //! - [`mean_kl_one_hot`]: Graql's score for discrete policies, KL(observed one-hot || policy).
 //!
 //! Unlike gr_libs, each candidate goal is scored with the policy conditioned on *that* goal (its
-//! goal-conditioned recognisers write the observed agent's own goal into every query).
+//! goal-conditioned recognizers write the observed agent's own goal into every query).
 
 use gdgr_core::{Cell, Goal, Maze};
 use serde::{Deserialize, Serialize};

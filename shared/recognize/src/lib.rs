@@ -34,8 +34,8 @@ pub use calibration::{
 pub use csvio::{read_observations_csv, write_observations_csv};
 pub use error::{RecognizeError, Result};
 pub use eval::{
-    Case, Metrics, RecognitionResult, StableFrom, metrics, recognise, recognise_in_maze,
-    recognise_trace_in_maze,
+    Case, Metrics, RecognitionResult, StableFrom, metrics, recognize, recognize_in_maze,
+    recognize_trace_in_maze,
 };
 pub use expert_model::{ExpertModel, ExpertModelConfig};
 pub use grlibs::{GR_LIBS_OBSERVABILITY, GrTask, gr_libs_tasks};

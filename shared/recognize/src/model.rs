@@ -1,4 +1,4 @@
-//! The goal-conditioned model the recogniser scores candidate goals with.
+//! The goal-conditioned model the recognizer scores candidate goals with.
 //!
 //! Every method is batched over the candidate goals: one call scores one observation against all
 //! of them (one forward pass of a learned policy). Implementations: [`crate::ExpertModel`] (the
@@ -35,7 +35,7 @@ pub enum ModelError {
 /// - [`GoalModel::value`]: `V(obs, goal)` in env steps, negative: minus the expected number of
 ///   steps still needed to reach `goal` from `obs` (higher = closer). A discounted value `V_gamma`
 ///   (about `-(1 - gamma^k) / (1 - gamma)` with -1/0 rewards) converts with
-///   [`discounted_value_to_steps`]. The recogniser uses differences of it as state-only evidence.
+///   [`discounted_value_to_steps`]. The recognizer uses differences of it as state-only evidence.
 /// - [`GoalModel::mean_action`]: the policy's mean (deterministic) action in [-1, 1]^2.
 /// - [`GoalModel::action_spread`] (optional): the per-component standard deviation of the action
 ///   around the mean, for the z-score distance.
@@ -89,7 +89,7 @@ pub trait GoalModel {
         "model"
     }
 
-    /// The maze the model was made for, if it knows it: lets the recogniser infer actions from
+    /// The maze the model was made for, if it knows it: lets the recognizer infer actions from
     /// consecutive states away from walls ([`crate::dynamics`]).
     fn maze(&self) -> Option<&gdgr_core::Maze> {
         None

@@ -535,7 +535,7 @@ pub struct GateGains {
     pub observer: Option<f64>,
     pub heading: Option<f64>,
     /// What the calibration map learns from the demonstration, as the agent's state before this
-    /// demonstration recognised it with the learned parts its gates let in: per (temperature,
+    /// demonstration recognized it with the learned parts its gates let in: per (temperature,
     /// floor) hypothesis of [`crate::calibration::tempered_log_loss`], the mean log-loss of its
     /// goal at the [`GATE_CHECKPOINTS`].
     pub temper_loss: Option<Vec<f64>>,
@@ -830,7 +830,7 @@ impl ObserverState {
         })
     }
 
-    /// The gains of this state's learned parts on one recognised trace ([`GateGains`]), computed
+    /// The gains of this state's learned parts on one recognized trace ([`GateGains`]), computed
     /// before the trace is learned: `None` for a trace that is not a demonstration (cut short).
     /// Replays the trace with `primary` and `base`: with the learned parts the gates let in (the
     /// calibration statistics), and for each gate with every learned part, without the observer
@@ -937,7 +937,7 @@ impl ObserverState {
         }
     }
 
-    /// UpdateInformationStatePhase for one recognised trace: a trace that ended within reach
+    /// UpdateInformationStatePhase for one recognized trace: a trace that ended within reach
     /// of a candidate goal ([`hindsight_goal`]) is a demonstration of it: the statistics take it
     /// in (the action regression, the heading per hypothesis, the probability that it started
     /// on a detour) and the model weights average in how well each model explained it

@@ -1,4 +1,4 @@
-//! The online recogniser: one posterior update per observation.
+//! The online recognizer: one posterior update per observation.
 //!
 //! For goals `g_1..g_n` with prior `P(g)`, after observations `o_1..o_t`:
 //!
@@ -177,7 +177,7 @@ pub enum ValueEvidence {
     Always,
 }
 
-/// Settings of the recogniser. Defaults were chosen by measurement (see the crate docs).
+/// Settings of the recognizer. Defaults were chosen by measurement (see the crate docs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RecognizerConfig {
@@ -395,7 +395,7 @@ struct Prev {
     value: Option<Vec<f32>>,
 }
 
-/// An online recogniser for one task (a fixed list of candidate goals).
+/// An online recognizer for one task (a fixed list of candidate goals).
 #[derive(Debug, Clone)]
 pub struct Recognizer {
     goals: Vec<[f32; 2]>,
@@ -422,7 +422,7 @@ pub struct Recognizer {
 }
 
 impl Recognizer {
-    /// A recogniser for `goals` (at least one, finite). States are not checked against a map; use
+    /// A recognizer for `goals` (at least one, finite). States are not checked against a map; use
     /// [`Recognizer::for_maze`] for that.
     pub fn new(goals: &[Goal], config: RecognizerConfig) -> Result<Self> {
         if goals.is_empty() {
@@ -481,7 +481,7 @@ impl Recognizer {
         Ok(r)
     }
 
-    /// A recogniser whose goals must lie in free cells of `maze` and whose observed positions
+    /// A recognizer whose goals must lie in free cells of `maze` and whose observed positions
     /// must lie inside the map.
     pub fn for_maze(
         maze: &gdgr_core::Maze,

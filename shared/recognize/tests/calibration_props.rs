@@ -136,7 +136,7 @@ fn sampled_calibrated_set_has_small_ece() {
             .collect();
         let c = ok(&cases);
         assert!(c.ece < 0.02, "seed {seed}: ece {}", c.ece);
-        // And a recogniser that always says "certain" on the same answers is badly calibrated.
+        // And a recognizer that always says "certain" on the same answers is badly calibrated.
         let overconfident: Vec<Forecast> = cases
             .iter()
             .map(|f| {

@@ -82,7 +82,7 @@ fn an_agent_that_heads_for_no_goal_leaves_the_posterior_near_the_prior() {
 }
 
 #[test]
-fn a_straight_approach_is_recognised_and_a_logger_trace_ends_at_its_goal() {
+fn a_straight_approach_is_recognized_and_a_logger_trace_ends_at_its_goal() {
     let m = four_rooms();
     // From (1,1) straight right toward (3,1), goal A; (4,1) lies further on the same line.
     let start = m.cell_center(gdgr_core::Cell::new(1, 1));

@@ -1,5 +1,5 @@
 //! Recognition with the true generative model (the expert) on the gr_libs four_rooms tasks, and
-//! the recogniser's contract: normalised, order-invariant, robust, refusing bad input unchanged.
+//! the recognizer's contract: normalised, order-invariant, robust, refusing bad input unchanged.
 //!
 //! `cargo test --release -p gdgr-recognize --test recognition`; the latency figure:
 //! `cargo test --release -p gdgr-recognize --test recognition -- --ignored --nocapture`.
@@ -67,7 +67,7 @@ fn accuracy(
         let model = models[c.task].get_or_insert_with(|| {
             ExpertModel::new(maze, &c.goals, ExpertModelConfig::default()).unwrap()
         });
-        let r = recognise(model, &c.goals, &pick(c), cfg, Some(c.truth)).unwrap();
+        let r = recognize(model, &c.goals, &pick(c), cfg, Some(c.truth)).unwrap();
         if r.correct == Some(true) {
             ok += 1;
         } else {
@@ -84,7 +84,7 @@ fn accuracy(
 }
 
 #[test]
-fn expert_model_recognises_the_gr_libs_tasks() {
+fn expert_model_recognizes_the_gr_libs_tasks() {
     let (maze, cases) = four_rooms_cases(0.1, 1);
     assert_eq!(cases.len(), 3 + 4 + 5 + 6 + 7);
     let cfg = RecognizerConfig::default();
@@ -137,7 +137,7 @@ fn expert_model_recognises_the_gr_libs_tasks() {
     };
     let c = &cases[0];
     let model = ExpertModel::new(&maze, &c.goals, ExpertModelConfig::default()).unwrap();
-    let r = recognise(
+    let r = recognize(
         &model,
         &c.goals,
         &c.trace.states_only(),
@@ -266,8 +266,8 @@ fn one_odd_action_does_not_flip_the_robust_answer() {
         let full = c.trace.observations();
         for frac in [0.05, 0.1, 0.2, 0.4, 0.6, 0.8, 1.0] {
             let obs = prefix(&full, frac).unwrap();
-            let before = recognise(&model, &c.goals, &obs, &robust, Some(c.truth)).unwrap();
-            let before_plain = recognise(&model, &c.goals, &obs, &plain, Some(c.truth)).unwrap();
+            let before = recognize(&model, &c.goals, &obs, &robust, Some(c.truth)).unwrap();
+            let before_plain = recognize(&model, &c.goals, &obs, &plain, Some(c.truth)).unwrap();
             // Only where both settings had the truth on top and the robust lead exceeds what one
             // action can do to it (one clamp).
             let lead = before.scores[c.truth] - before.scores[before.ranking[1]];
@@ -281,8 +281,8 @@ fn one_odd_action_does_not_flip_the_robust_answer() {
             }
             let mut odd = obs.clone();
             odd[k].action = Some(adversarial_action(&model, &g, odd[k].state, c.truth));
-            let after = recognise(&model, &c.goals, &odd, &robust, Some(c.truth)).unwrap();
-            let after_plain = recognise(&model, &c.goals, &odd, &plain, Some(c.truth)).unwrap();
+            let after = recognize(&model, &c.goals, &odd, &robust, Some(c.truth)).unwrap();
+            let after_plain = recognize(&model, &c.goals, &odd, &plain, Some(c.truth)).unwrap();
             tried += 1;
             plain_flips += (after_plain.correct == Some(false)) as usize;
             assert_eq!(
@@ -320,12 +320,12 @@ fn gaps_are_handled_and_value_evidence_telescopes() {
         ..Default::default()
     };
     let ends = vec![states[0], *states.last().unwrap()];
-    let two = recognise(&model, &goals, &ends, &cfg, Some(1)).unwrap();
+    let two = recognize(&model, &goals, &ends, &cfg, Some(1)).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let mut some = sorted_random_subset(&states[1..states.len() - 1], 0.2, &mut rng).unwrap();
     some.insert(0, states[0]);
     some.push(*states.last().unwrap());
-    let many = recognise(&model, &goals, &some, &cfg, Some(1)).unwrap();
+    let many = recognize(&model, &goals, &some, &cfg, Some(1)).unwrap();
     for (a, b) in two.posterior.iter().zip(&many.posterior) {
         assert!(
             (a - b).abs() < 1e-4,
@@ -335,9 +335,9 @@ fn gaps_are_handled_and_value_evidence_telescopes() {
         );
     }
     assert_eq!(many.argmax, 1);
-    // Every 10th step, with actions: the recogniser accepts the jumps and uses the gaps.
+    // Every 10th step, with actions: the recognizer accepts the jumps and uses the gaps.
     let every10: Vec<Observation> = trace.observations().into_iter().step_by(10).collect();
-    let r = recognise(
+    let r = recognize(
         &model,
         &goals,
         &every10,
@@ -354,7 +354,7 @@ fn gaps_are_handled_and_value_evidence_telescopes() {
         .into_iter()
         .map(|o| Observation { step: None, ..o })
         .collect();
-    let r2 = recognise(
+    let r2 = recognize(
         &model,
         &goals,
         &unnumbered,
@@ -362,7 +362,7 @@ fn gaps_are_handled_and_value_evidence_telescopes() {
         Some(1),
     )
     .unwrap();
-    let r1 = recognise(
+    let r1 = recognize(
         &model,
         &goals,
         &trace.observations(),
@@ -517,7 +517,7 @@ fn bad_observations_are_refused_by_name_and_change_nothing() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("forward pass failed"), "{e}");
-    // After all the refusals the recogniser continues exactly like one that never saw them.
+    // After all the refusals the recognizer continues exactly like one that never saw them.
     for o in &obs[5..] {
         let a = r.observe(&model, *o).unwrap().clone();
         let b = reference.observe(&model, *o).unwrap().clone();
@@ -573,7 +573,7 @@ fn gr_libs_scores_match_their_offline_definition_and_rank_by_distance() {
             scorer,
             ..Default::default()
         };
-        let on = recognise(&model, &goals, &obs, &cfg, Some(2)).unwrap();
+        let on = recognize(&model, &goals, &obs, &cfg, Some(2)).unwrap();
         for (a, b) in off.iter().zip(&on.scores) {
             assert!((a + b).abs() < 1e-9, "{off:?} vs {:?}", on.scores);
         }
@@ -585,7 +585,7 @@ fn gr_libs_scores_match_their_offline_definition_and_rank_by_distance() {
 }
 
 #[test]
-fn csv_files_round_trip_and_feed_the_recogniser() {
+fn csv_files_round_trip_and_feed_the_recognizer() {
     let maze = Maze::builtin("four_rooms").unwrap();
     let goals = parse_goal_cells_list(&maze, "4x4,7x3,3x7");
     let model = ExpertModel::new(&maze, &goals, ExpertModelConfig::default()).unwrap();
@@ -609,7 +609,7 @@ fn csv_files_round_trip_and_feed_the_recogniser() {
     write_observations_csv(&path, &obs).unwrap();
     let back = read_observations_csv(&path).unwrap();
     assert_eq!(back, obs);
-    let r = recognise(&model, &goals, &back, &RecognizerConfig::default(), Some(2)).unwrap();
+    let r = recognize(&model, &goals, &back, &RecognizerConfig::default(), Some(2)).unwrap();
     assert_eq!(r.argmax, 2);
     std::fs::write(&path, "t,x,y,vx,vy\n0,1,2,3,4\n1,1,2,x3,4\n").unwrap();
     let e = read_observations_csv(&path).unwrap_err().to_string();
@@ -674,7 +674,7 @@ fn a_tanh_gaussian_model_plugs_in_through_the_trait() {
             value_evidence: ValueEvidence::Off,
             ..Default::default()
         };
-        let r = recognise(&model, &goals, &trace.observations(), &cfg, Some(gi)).unwrap();
+        let r = recognize(&model, &goals, &trace.observations(), &cfg, Some(gi)).unwrap();
         assert_eq!(r.argmax, gi, "{:?}", r.posterior);
         assert!(r.scores.iter().all(|s| s.is_finite()));
     }

@@ -273,7 +273,7 @@ impl fmt::Display for InspectReport {
                         count(DecisionKind::FineTuned),
                         count(DecisionKind::Refused)
                     ),
-                    opt(t.recognised),
+                    opt(t.recognized),
                     opt(t.true_goal),
                     t.timings.ready_s,
                     t.timings.inference_s

@@ -34,7 +34,7 @@
 //! process**: the adapter (`services/adapter`, binary `gdgr-adapter`) opens the `Store` once at start-up (the CLI's
 //! `--state DIR` / `GDGR_STATE`, default `./gdgr-state`), holds it for its lifetime (share it
 //! between threads with `Arc<Store>`; it is `Send + Sync`), and is the only writer. Every other
-//! process (recogniser, trainer, CLI commands while a run is active) reaches the information
+//! process (recognizer, trainer, CLI commands while a run is active) reaches the information
 //! state through messages to the owner (request-response over iceoryx2, built in gdgr-msg): `adapt`
 //! (a `GrTask`: the owner decides every goal from the cache, evaluates, fine-tunes, stores the
 //! evaluations and goal policies and the task as pending, then replies) and `outcome` (a

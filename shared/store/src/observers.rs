@@ -70,7 +70,7 @@ pub struct ObserverRecord {
     /// The keys of the last [`RECENT_TASKS`] live traces learned from: the wire task id of an
     /// adapted task, or a content hash with the top bit set for a task started at the
     /// recognizer (`gdgr feed`, whose ids users reuse). A trace handed over again after a crash
-    /// between the write and its acknowledgement is recognised and not learned twice.
+    /// between the write and its acknowledgement is recognized and not learned twice.
     pub recent_tasks: Vec<u64>,
 }
 

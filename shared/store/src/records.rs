@@ -377,7 +377,7 @@ pub fn summarise_posterior(samples: &[PosteriorSample], max: usize) -> Vec<Poste
 /// Wall times of a task, seconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct TaskTimings {
-    /// From receiving the task to being ready to recognise (domain + goal adaptation).
+    /// From receiving the task to being ready to recognize (domain + goal adaptation).
     pub ready_s: f32,
     /// Recognition inference over the observations.
     pub inference_s: f32,
@@ -412,7 +412,7 @@ pub struct TaskRecord {
     /// One decision per goal, in goal order.
     pub decisions: Vec<GoalDecision>,
     /// g*, index into `goals`.
-    pub recognised: Option<u32>,
+    pub recognized: Option<u32>,
     /// The true goal index, if known (evaluation runs).
     pub true_goal: Option<u32>,
     /// Observations the inference saw.
@@ -441,7 +441,7 @@ impl TaskRecord {
             gc_version,
             goals,
             decisions: Vec::new(),
-            recognised: None,
+            recognized: None,
             true_goal: None,
             observed_steps: 0,
             posterior: Vec::new(),
@@ -473,7 +473,7 @@ impl TaskRecord {
             ));
         }
         for (name, idx) in [
-            ("recognised", self.recognised),
+            ("recognized", self.recognized),
             ("true_goal", self.true_goal),
         ] {
             if let Some(i) = idx

@@ -76,7 +76,7 @@ fn write(dir: &str, count: u64, weight_bytes: usize, exp_max: u64) -> Result<()>
                 note: String::new(),
             })
             .collect();
-        task.recognised = Some((id % 3) as u32);
+        task.recognized = Some((id % 3) as u32);
         task.true_goal = Some(0);
         task.posterior = (0..8)
             .map(|s| PosteriorSample {

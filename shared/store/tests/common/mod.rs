@@ -110,7 +110,7 @@ pub fn task(d: DomainId, gc: u32, goals: &[Goal]) -> TaskRecord {
             note: format!("goal {i}"),
         })
         .collect();
-    t.recognised = Some(0);
+    t.recognized = Some(0);
     t.true_goal = Some(0);
     t.observed_steps = 40;
     let n = goals.len();
