@@ -27,8 +27,8 @@ use clap::Parser;
 use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, Refusal, TaskOptions};
 use gdgr_core::Goal;
 use gdgr_msg::{
-    AckStatus, AdaptationDecision, AdaptationReply, DecisionKind as WireKind, DemoRequest, GrTask,
-    GrTaskOptions, OutcomeAck, ProcessKind, ProcessState, RefusalReason, StoreSummary, TaskOutcome,
+    AckStatus, AdaptationDecision, AdaptationReply, DemoRequest, GrTask, GrTaskOptions, OutcomeAck,
+    ProcessKind, ProcessState, RefusalReason, StoreSummary, TaskOutcome,
 };
 use gdgr_service::{Runtime, ServiceArgs, exit};
 use gdgr_store::{
@@ -85,21 +85,12 @@ pub fn refusal_code(r: Refusal) -> RefusalReason {
     }
 }
 
-fn wire_kind(k: DecisionKind) -> WireKind {
-    match k {
-        DecisionKind::CacheHit => WireKind::CacheHit,
-        DecisionKind::ZeroShot => WireKind::ZeroShot,
-        DecisionKind::FineTuned => WireKind::FineTuned,
-        DecisionKind::Refused => WireKind::Refused,
-    }
-}
-
 fn wire_decision(i: usize, g: &GoalOutcome) -> anyhow::Result<AdaptationDecision> {
     let refusal = g.refusal.map_or(RefusalReason::None, refusal_code);
     let kind = if g.refusal.is_some() {
-        WireKind::Refused
+        DecisionKind::Refused
     } else {
-        wire_kind(g.kind)
+        g.kind
     };
     Ok(AdaptationDecision::new(
         i as u32,
@@ -130,7 +121,7 @@ fn reply_of(a: &AdaptedTask) -> anyhow::Result<AdaptationReply> {
             };
             Ok(AdaptationDecision::new(
                 i as u32,
-                wire_kind(d.kind),
+                d.kind,
                 reason,
                 d.success_rate.clamp(0.0, 1.0),
                 d.episodes,
@@ -213,7 +204,7 @@ pub fn handle_adapt(
             .map(|i| {
                 AdaptationDecision::new(
                     i as u32,
-                    WireKind::Refused,
+                    DecisionKind::Refused,
                     RefusalReason::UnknownDomain,
                     0.0,
                     0,
@@ -629,7 +620,7 @@ fn internal_refusal(task: &GrTask) -> Option<AdaptationReply> {
         .map(|i| {
             AdaptationDecision::new(
                 i as u32,
-                WireKind::Refused,
+                DecisionKind::Refused,
                 RefusalReason::Internal,
                 0.0,
                 0,

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use clap::{ArgGroup, Args};
 use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
 use gdgr_core::stats::median;
-use gdgr_core::{Goal, Maze};
+use gdgr_core::{DecisionKind, Goal, Maze};
 use gdgr_store::{Store, StoreError};
 
 use crate::exit::input;
@@ -195,15 +195,12 @@ fn via_service(
         .iter()
         .zip(goals)
         .map(|(d, &goal)| {
-            let refused = d.kind() == Ok(gdgr_msg::DecisionKind::Refused);
+            // An unreadable kind is shown as a refusal (the reply was validated on receipt).
+            let kind = d.kind().unwrap_or(DecisionKind::Refused);
+            let refused = kind == DecisionKind::Refused;
             GoalOutcome {
                 goal,
-                kind: match d.kind() {
-                    Ok(gdgr_msg::DecisionKind::CacheHit) => gdgr_store::DecisionKind::CacheHit,
-                    Ok(gdgr_msg::DecisionKind::ZeroShot) => gdgr_store::DecisionKind::ZeroShot,
-                    Ok(gdgr_msg::DecisionKind::FineTuned) => gdgr_store::DecisionKind::FineTuned,
-                    _ => gdgr_store::DecisionKind::Refused,
-                },
+                kind,
                 refusal: refused.then_some(gdgr_adapt::Refusal::Internal),
                 success_rate: d.success_rate,
                 episodes: d.episodes,
@@ -290,7 +287,7 @@ pub fn bench(b: &AdaptBench) -> anyhow::Result<()> {
         let zs = res
             .goals
             .iter()
-            .filter(|g| g.kind == gdgr_store::DecisionKind::ZeroShot)
+            .filter(|g| g.kind == DecisionKind::ZeroShot)
             .count();
         let t = Instant::now();
         let res2 = a.adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
@@ -298,7 +295,7 @@ pub fn bench(b: &AdaptBench) -> anyhow::Result<()> {
         let ch = res2
             .goals
             .iter()
-            .filter(|g| g.kind == gdgr_store::DecisionKind::CacheHit)
+            .filter(|g| g.kind == DecisionKind::CacheHit)
             .count();
         eprintln!(
             "rep {r}: zero-shot {zs}/10 in {:.1} ms, cache hits {ch}/10 in {:.2} ms",

@@ -10,7 +10,7 @@ use anyhow::Context;
 use clap::Args;
 use gdgr_core::Maze;
 use gdgr_learn::Policy;
-use gdgr_recognizer::eval::{self, EvalConfig, LEVELS, Row};
+use gdgr_recognizer::eval::{self, EvalConfig, EvalRow, LEVELS};
 
 use crate::exit::input;
 use crate::train::SHIPPED_POLICY_DIR;
@@ -51,7 +51,7 @@ pub struct EvalArgs {
     pub out: PathBuf,
 }
 
-fn plot(rows: &[Row], mode: &str, path: &std::path::Path) -> anyhow::Result<()> {
+fn plot(rows: &[EvalRow], mode: &str, path: &std::path::Path) -> anyhow::Result<()> {
     let mut names = Vec::new();
     let mut points = Vec::new();
     let mut agents: Vec<String> = rows.iter().map(|r| r.agent.clone()).collect();

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use gdgr_core::{EnvConfig, Maze, dynamics_hash};
+use gdgr_core::{DecisionKind, EnvConfig, Maze, dynamics_hash};
 use gdgr_lifelong::config::AgentKindName;
 use gdgr_lifelong::system::{self, SupervisorHandle};
 use gdgr_lifelong::{
@@ -286,23 +286,23 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
     }
     report::write_all(&a.out, &maze, &results)?;
     let md = report::markdown(&results);
-    let decisions: Vec<&str> = results
+    let decisions: Vec<DecisionKind> = results
         .iter()
-        .flat_map(|r| r.decisions.iter().map(|d| d.kind.as_str()))
+        .flat_map(|r| r.decisions.iter().map(|d| d.kind))
         .collect();
-    let count = |k: &str| decisions.iter().filter(|d| **d == k).count();
+    let count = |k: DecisionKind| decisions.iter().filter(|d| **d == k).count();
     let ready: f64 = results.iter().map(|r| r.ready_secs).sum();
     eprintln!("\n{md}");
     eprintln!(
         "decisions: {} cache hits, {} zero-shot, {} fine-tuned, {} refused; total time to ready {:.2} s; wall {:.1} s",
-        count("CacheHit"),
-        count("ZeroShot"),
-        count("FineTuned"),
-        count("Refused"),
+        count(DecisionKind::CacheHit),
+        count(DecisionKind::ZeroShot),
+        count(DecisionKind::FineTuned),
+        count(DecisionKind::Refused),
         ready,
         started.elapsed().as_secs_f64()
     );
-    if !decisions.is_empty() && count("CacheHit") == decisions.len() {
+    if !decisions.is_empty() && count(DecisionKind::CacheHit) == decisions.len() {
         eprintln!(
             "this run reused the information state in {}: every goal was a cache hit (no training, no evaluation rollouts)",
             state.display()

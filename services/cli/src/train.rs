@@ -61,11 +61,11 @@ pub struct TrainArgs {
 #[derive(Subcommand, Debug)]
 pub enum PolicyCommand {
     /// Evaluate a policy: deterministic actions, random free starts to random free goals.
-    Eval(EvalArgs),
+    Eval(PolicyEvalArgs),
 }
 
 #[derive(Args, Debug)]
-pub struct EvalArgs {
+pub struct PolicyEvalArgs {
     #[arg(long, default_value = "four_rooms")]
     pub map: String,
     /// Policy folder (weights + policy.json); the shipped policy by default.
@@ -217,7 +217,7 @@ pub fn policy(cmd: PolicyCommand) -> anyhow::Result<()> {
     }
 }
 
-fn eval(a: &EvalArgs) -> anyhow::Result<()> {
+fn eval(a: &PolicyEvalArgs) -> anyhow::Result<()> {
     if a.episodes == 0 {
         return Err(input("--episodes must be at least 1"));
     }

@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use gdgr_learn::distributed::{EpisodeAssembler, Experience, TrainingArgs};
+use gdgr_learn::distributed::{EpisodeAssembler, RolloutStep, TrainingArgs};
 use gdgr_learn::trainer::list_checkpoints;
 use gdgr_learn::{EvalReport, Trainer, evaluate};
 use gdgr_msg::{ProcessKind, ProcessState, TransitionChunk};
@@ -162,8 +162,8 @@ fn open_trainer(a: &Args, run: &std::path::Path) -> Result<Trainer> {
         .with_context(|| format!("creating the run folder {}", run.display()))
 }
 
-fn experience(t: &gdgr_msg::Transition) -> Experience {
-    Experience {
+fn experience(t: &gdgr_msg::Transition) -> RolloutStep {
+    RolloutStep {
         episode_id: t.episode_id,
         step_in_episode: t.step_in_episode,
         obs: t.obs,
@@ -407,7 +407,7 @@ fn ingest(
     trainer: &mut Trainer,
     assembler: &mut EpisodeAssembler,
     chunk: &TransitionChunk,
-    steps: &mut Vec<Experience>,
+    steps: &mut Vec<RolloutStep>,
 ) -> Result<()> {
     steps.clear();
     steps.extend(chunk.as_slice().iter().map(experience));

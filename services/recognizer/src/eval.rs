@@ -117,7 +117,7 @@ struct Problem {
 /// One row of the results: an agent, a task set ("gr_libs", "random" or "all"), an
 /// observation mode and level.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Row {
+pub struct EvalRow {
     pub agent: String,
     pub tasks: String,
     pub mode: String,
@@ -130,7 +130,7 @@ pub struct Row {
     pub ceiling_fraction_needed: f64,
 }
 
-impl Row {
+impl EvalRow {
     pub fn gap(&self) -> f64 {
         self.ceiling.accuracy - self.ours.accuracy
     }
@@ -244,7 +244,7 @@ pub fn run(
     meta: &PolicyMeta,
     maze: &Maze,
     mut progress: impl FnMut(usize),
-) -> anyhow::Result<Vec<Row>> {
+) -> anyhow::Result<Vec<EvalRow>> {
     let ours_model = PolicyGoalModel::new(policy.clone(), meta, maze.clone());
     let ours_cfg = RecognizerConfig {
         keep_history: true,
@@ -324,7 +324,7 @@ pub fn run(
         }
     }
     let mut rows = Vec::new();
-    let row = |agent: Agent, tasks: &str, mode: &str, li: usize, a: &Acc| Row {
+    let row = |agent: Agent, tasks: &str, mode: &str, li: usize, a: &Acc| EvalRow {
         agent: agent.name(),
         tasks: tasks.into(),
         mode: mode.into(),
@@ -355,7 +355,7 @@ pub fn run(
 }
 
 /// The rows as CSV.
-pub fn csv(rows: &[Row]) -> String {
+pub fn csv(rows: &[EvalRow]) -> String {
     let mut s = String::from(
         "agent,tasks,mode,observability,n,accuracy,precision,recall,f1,mean_rank,fraction_needed,ceiling_accuracy,ceiling_precision,ceiling_recall,ceiling_f1,ceiling_mean_rank,ceiling_fraction_needed,gap\n",
     );
@@ -387,7 +387,7 @@ pub fn csv(rows: &[Row]) -> String {
 }
 
 /// The pooled rows ("all" task sets) as a markdown table.
-pub fn markdown(rows: &[Row]) -> String {
+pub fn markdown(rows: &[EvalRow]) -> String {
     let mut s = String::from(
         "| agent | mode | obs | n | accuracy | ceiling | gap | precision | recall | F1 | mean rank | fraction needed (ceiling) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );

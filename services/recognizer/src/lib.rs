@@ -16,4 +16,4 @@ pub mod task;
 
 pub use models::{GC_POLICY_ID, Models, ModelsError, TaskModel};
 pub use service::{ServeConfig, Service, Stats};
-pub use task::{LiveTask, Refusal, Skip};
+pub use task::{LiveTask, Skip, TaskRefusal};

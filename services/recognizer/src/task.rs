@@ -16,7 +16,7 @@ use crate::models::{Models, ModelsError, TaskModel};
 
 /// Why a task was refused.
 #[derive(Debug, thiserror::Error)]
-pub enum Refusal {
+pub enum TaskRefusal {
     #[error(
         "task {task}: domain {got:016x} is not the one the policies were trained for ({want:016x})"
     )]
@@ -72,10 +72,10 @@ pub struct LiveTask {
 
 impl LiveTask {
     /// Checks the task against the domain, its goals against the maze and loads its policies.
-    pub fn new(task: &RecognitionTask, models: &Models) -> Result<Self, Refusal> {
+    pub fn new(task: &RecognitionTask, models: &Models) -> Result<Self, TaskRefusal> {
         let id = task.task_id;
         if task.domain_hash != models.domain_hash() {
-            return Err(Refusal::Domain {
+            return Err(TaskRefusal::Domain {
                 task: id,
                 got: task.domain_hash,
                 want: models.domain_hash(),
@@ -88,7 +88,7 @@ impl LiveTask {
         };
         let model = models
             .task_model(task.policy_ids())
-            .map_err(|source| Refusal::Policy { task: id, source })?;
+            .map_err(|source| TaskRefusal::Policy { task: id, source })?;
         // RecognitionInferencePhase with what the information state learned of this agent: its
         // fitted model beside the policy, weighted by how well it explained the agent so far.
         // The export is a derived cache: a bad one is logged and the task runs without it.
@@ -101,7 +101,7 @@ impl LiveTask {
         let (_, weights) = state.models(models.maze(), &goals, &model, &mut observer);
         state.configure(&mut config, weights);
         let rec = Recognizer::for_maze(models.maze(), &goals, config)
-            .map_err(|source| Refusal::Goals { task: id, source })?;
+            .map_err(|source| TaskRefusal::Goals { task: id, source })?;
         let now = Instant::now();
         Ok(Self {
             task_id: id,

@@ -5,16 +5,16 @@
 use std::path::Path;
 
 use gdgr_learn::Policy;
-use gdgr_recognizer::eval::{self, EvalConfig, Row};
+use gdgr_recognizer::eval::{self, EvalConfig, EvalRow};
 
-fn rows() -> Vec<Row> {
+fn rows() -> Vec<EvalRow> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/four_rooms");
     let (policy, meta) = Policy::load(&dir).unwrap();
     let maze = gdgr_core::Maze::parse(&meta.map, &meta.maze_ascii).unwrap();
     eval::run(&EvalConfig::quick(1), &policy, &meta, &maze, |_| {}).unwrap()
 }
 
-fn find<'a>(rows: &'a [Row], agent: &str, tasks: &str, mode: &str, level: f64) -> &'a Row {
+fn find<'a>(rows: &'a [EvalRow], agent: &str, tasks: &str, mode: &str, level: f64) -> &'a EvalRow {
     rows.iter()
         .find(|r| {
             r.agent == agent && r.tasks == tasks && r.mode == mode && r.observability == level

@@ -10,7 +10,7 @@ use gdgr_recognize::{
     RecognizerConfig, expert_trace, gr_libs_tasks, recognize_trace_in_maze,
     trace::sorted_random_subset,
 };
-use gdgr_recognizer::{LiveTask, Models, Refusal};
+use gdgr_recognizer::{LiveTask, Models, TaskRefusal};
 use rand::SeedableRng;
 
 fn root() -> PathBuf {
@@ -121,7 +121,10 @@ fn refusals_name_the_problem() {
     let m = models(state);
     let g = [[-3.0f32, 3.0], [2.0, -2.0]];
     let t = RecognitionTask::new(1, m.domain_hash() ^ 1, &g, &[0, 0], None, 0, 0).unwrap();
-    assert!(matches!(LiveTask::new(&t, &m), Err(Refusal::Domain { .. })));
+    assert!(matches!(
+        LiveTask::new(&t, &m),
+        Err(TaskRefusal::Domain { .. })
+    ));
     let t = RecognitionTask::new(
         1,
         m.domain_hash(),
@@ -134,7 +137,7 @@ fn refusals_name_the_problem() {
     .unwrap();
     // (0, 0) is the centre cell of four_rooms: a wall
     let e = LiveTask::new(&t, &m).err().unwrap();
-    assert!(matches!(e, Refusal::Goals { .. }), "{e}");
+    assert!(matches!(e, TaskRefusal::Goals { .. }), "{e}");
     let t = RecognitionTask::new(1, m.domain_hash(), &g, &[0, 99], None, 0, 0).unwrap();
     let e = LiveTask::new(&t, &m).err().unwrap();
     assert!(e.to_string().contains("policy 99"), "{e}");

@@ -29,7 +29,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use gdgr_learn::distributed::{Experience, Rollout, RolloutConfig, TrainingArgs};
+use gdgr_learn::distributed::{Rollout, RolloutConfig, RolloutStep, TrainingArgs};
 use gdgr_learn::{InputScaling, LearnerConfig};
 use gdgr_msg::{
     CHUNK_CAPACITY, ProcessKind, ProcessState, Sender, Transition, TransitionChunk, WeightsReceiver,
@@ -110,7 +110,7 @@ fn settings(a: &Args) -> Result<(LearnerConfig, gdgr_core::Maze, gdgr_core::EnvC
     a.training.setup().map_err(input)
 }
 
-fn wire(worker: u32, e: &Experience) -> Result<Transition> {
+fn wire(worker: u32, e: &RolloutStep) -> Result<Transition> {
     Transition::new(
         e.episode_id,
         e.step_in_episode,
@@ -131,7 +131,7 @@ struct RolloutLoop {
     rollout: Rollout,
     chunks_tx: Sender<TransitionChunk>,
     weights_rx: WeightsReceiver,
-    steps: Vec<Experience>,
+    steps: Vec<RolloutStep>,
     seq: u64,
     sent: u64,
     send_failures: u64,

@@ -7,6 +7,7 @@
 #![forbid(unsafe_code)]
 
 pub mod consts;
+pub mod decision;
 pub mod env;
 pub mod error;
 pub mod goal;
@@ -14,6 +15,7 @@ pub mod hash;
 pub mod maze;
 pub mod stats;
 
+pub use decision::DecisionKind;
 pub use env::{EnvConfig, GoalMode, StartMode, dynamics_hash};
 pub use error::{CoreError, Result};
 pub use goal::{Goal, parse_cells, parse_goal_cells, parse_goals, parse_points};

@@ -146,7 +146,7 @@ pub struct EvalSpec<'a> {
 
 /// One row of results.
 #[derive(Debug, Clone, Serialize)]
-pub struct Row {
+pub struct ZooRow {
     pub map: String,
     pub style: String,
     pub held_out: bool,
@@ -165,7 +165,7 @@ pub struct Row {
     pub ended_near_goal: usize,
 }
 
-impl Row {
+impl ZooRow {
     /// Whether the row pools every level of its mode.
     pub fn is_pooled(&self) -> bool {
         self.level.is_nan()
@@ -400,7 +400,7 @@ fn subset_indices(n: usize, level: f64, rng: &mut ChaCha8Rng) -> Vec<usize> {
 pub fn run(
     spec: &EvalSpec<'_>,
     mut progress: impl FnMut(usize, usize),
-) -> anyhow::Result<Vec<Row>> {
+) -> anyhow::Result<Vec<ZooRow>> {
     let mut sets: Vec<(Maze, ZooSet)> = Vec::new();
     for (map, style) in &spec.sets {
         let set = gdgr_zoo::read_set(&spec.dir, map, style).with_context(|| {
@@ -558,7 +558,7 @@ pub fn run(
                     .map_err(|e| anyhow::anyhow!("{map}/{style} ceiling: {e}"))?,
             )
         };
-        rows.push(Row {
+        rows.push(ZooRow {
             held_out: is_held_out(&style),
             accuracy: frac(&a.ours),
             ceiling_accuracy: (!a.ceiling.is_empty()).then(|| frac(&a.ceiling)),
@@ -608,7 +608,7 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 }
 
 /// The rows of one format as a markdown table (held-out styles marked).
-pub fn markdown(rows: &[Row], format: Format) -> String {
+pub fn markdown(rows: &[ZooRow], format: Format) -> String {
     let mut s = format!(
         "Format: {}. `uniform` = ln n, the log-loss of the uniform prior; bold: log-loss above it, ECE above {ECE_GOAL}, or accuracy more than {GAP_GOAL} under the ceiling. `ECE floor`: the ECE a perfectly calibrated forecaster with the same confidences shows on this many cases (sampling noise; `calibration::ece_floor`).\n\n| map | style | mode | obs | n | accuracy | ceiling | confidence | log-loss | uniform | ceiling log-loss | Brier | ECE | ECE floor | ceiling ECE |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         format.name()
@@ -646,7 +646,7 @@ pub fn markdown(rows: &[Row], format: Format) -> String {
 }
 
 /// The rows as CSV (one line per row).
-pub fn csv(rows: &[Row]) -> String {
+pub fn csv(rows: &[ZooRow]) -> String {
     let mut s = String::from(
         "map,style,held_out,mode,format,observability,n,accuracy,log_loss,uniform_log_loss,brier,ece,ceiling_accuracy,ceiling_log_loss,ceiling_ece,ended_near_goal,ece_floor\n",
     );
@@ -677,7 +677,7 @@ pub fn csv(rows: &[Row]) -> String {
 }
 
 /// One reliability diagram per (map, style): ours at each level of each mode (state+action).
-pub fn reliability_svgs(rows: &[Row], out: &Path) -> anyhow::Result<Vec<PathBuf>> {
+pub fn reliability_svgs(rows: &[ZooRow], out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     let mut keys: Vec<(String, String)> = rows
         .iter()
@@ -687,7 +687,7 @@ pub fn reliability_svgs(rows: &[Row], out: &Path) -> anyhow::Result<Vec<PathBuf>
     keys.sort();
     keys.dedup();
     for (map, style) in keys {
-        let sel: Vec<&Row> = rows
+        let sel: Vec<&ZooRow> = rows
             .iter()
             .filter(|r| {
                 r.map == map

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::LearnerConfig;
 use crate::error::Result;
-use crate::her::{Batch, HerBuffer, Transition};
+use crate::her::{Batch, EnvTransition, HerBuffer};
 use crate::nets::InputScaling;
 use crate::sac::Sac;
 
@@ -58,7 +58,7 @@ pub fn bench_detailed(cfg: &LearnerConfig, n: u64) -> Result<BenchReport> {
             let mut r = |s: f32| rng.random_range(-s..s);
             buf.push(
                 0,
-                Transition {
+                EnvTransition {
                     obs: [r(4.0), r(4.0), r(5.0), r(5.0)],
                     action: [r(1.0), r(1.0)],
                     next_obs: [r(4.0), r(4.0), r(5.0), r(5.0)],

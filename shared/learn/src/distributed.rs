@@ -6,7 +6,7 @@
 //!   for each hidden layer then the head, the weight `[in, out]` row-major, then the bias `[out]`.
 //!   The layout id hashes that order's shapes and the input scaling; [`actor_from_flat`] refuses a
 //!   different id or length with an error naming both.
-//! * [`Experience`]: one environment step as it crosses a process boundary (the service crates
+//! * [`RolloutStep`]: one environment step as it crosses a process boundary (the service crates
 //!   convert it to and from `gdgr_msg::Transition`; this crate knows no IPC).
 //! * [`EpisodeAssembler`]: the learner's staging of episodes that arrive interleaved from many
 //!   workers and worlds, keyed by (worker id, episode id), so HER's `future` relabelling stays
@@ -25,7 +25,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use crate::error::{LearnError, Result};
-use crate::her::Transition;
+use crate::her::EnvTransition;
 use crate::nets::{Actor, Dense, InputScaling};
 use crate::policy::Policy;
 use crate::sac::{tensor2, to_vec};
@@ -154,7 +154,7 @@ impl Policy {
 
 /// One environment step as it crosses a process boundary.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Experience {
+pub struct RolloutStep {
     /// Unique per worker; a worker numbers its episodes from a base of its choice.
     pub episode_id: u64,
     /// 0 for the first step of an episode.
@@ -170,9 +170,9 @@ pub struct Experience {
     pub truncated: bool,
 }
 
-impl Experience {
-    fn transition(&self) -> Transition {
-        Transition {
+impl RolloutStep {
+    fn transition(&self) -> EnvTransition {
+        EnvTransition {
             obs: self.obs,
             action: self.action,
             next_obs: self.next_obs,
@@ -191,7 +191,7 @@ impl Experience {
 pub struct Episode {
     pub worker_id: u32,
     pub episode_id: u64,
-    pub transitions: Vec<Transition>,
+    pub transitions: Vec<EnvTransition>,
     /// The ball was within the success radius at the last step.
     pub success: bool,
 }
@@ -211,7 +211,7 @@ pub struct AssemblerStats {
 }
 
 struct Staged {
-    steps: Vec<Transition>,
+    steps: Vec<EnvTransition>,
     last_touch: u64,
 }
 
@@ -250,7 +250,7 @@ impl EpisodeAssembler {
     }
 
     /// Adds one chunk of a worker's steps; returns the episodes it completed.
-    pub fn add_chunk(&mut self, worker_id: u32, steps: &[Experience]) -> Vec<Episode> {
+    pub fn add_chunk(&mut self, worker_id: u32, steps: &[RolloutStep]) -> Vec<Episode> {
         self.calls += 1;
         let mut done = Vec::new();
         for e in steps {
@@ -332,7 +332,7 @@ pub struct Rollout {
     episode: Vec<u64>,
     step: Vec<u32>,
     next_episode: u64,
-    pending: Vec<Experience>,
+    pending: Vec<RolloutStep>,
     features: Vec<f32>,
     actions: Vec<[f32; ACT_DIM]>,
     env_steps: u64,
@@ -419,7 +419,7 @@ impl Rollout {
         Ok(())
     }
 
-    /// One step of every world; appends one [`Experience`] per world to the pending steps.
+    /// One step of every world; appends one [`RolloutStep`] per world to the pending steps.
     pub fn step(&mut self) -> Result<()> {
         let n = self.cfg.num_envs;
         let obs: Vec<_> = self.envs.observations().to_vec();
@@ -459,7 +459,7 @@ impl Rollout {
             .map_err(|e| LearnError::Sim(e.to_string()))?;
         for i in 0..n {
             let r = &results[i];
-            self.pending.push(Experience {
+            self.pending.push(RolloutStep {
                 episode_id: self.episode[i],
                 step_in_episode: self.step[i],
                 obs: obs[i].observation,
@@ -486,7 +486,7 @@ impl Rollout {
 
     /// Steps until `len` steps are pending, then moves exactly `len` of them into `out`
     /// (cleared first); the rest stay pending for the next chunk.
-    pub fn next_chunk(&mut self, len: usize, out: &mut Vec<Experience>) -> Result<()> {
+    pub fn next_chunk(&mut self, len: usize, out: &mut Vec<RolloutStep>) -> Result<()> {
         while self.pending.len() < len {
             self.step()?;
         }
@@ -565,8 +565,8 @@ mod tests {
     use super::*;
     use crate::config::LearnerConfig;
 
-    fn exp(ep: u64, step: u32, end: bool) -> Experience {
-        Experience {
+    fn exp(ep: u64, step: u32, end: bool) -> RolloutStep {
+        RolloutStep {
             episode_id: ep,
             step_in_episode: step,
             obs: [step as f32, 0.0, 0.0, 0.0],

@@ -19,7 +19,7 @@ use crate::nets::InputScaling;
 
 /// One env transition as collected.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Transition {
+pub struct EnvTransition {
     pub obs: [f32; OBS_DIM],
     pub action: [f32; ACT_DIM],
     pub next_obs: [f32; OBS_DIM],
@@ -88,7 +88,7 @@ pub struct HerBuffer {
     ep_len: Vec<u32>,
     /// Transitions committed so far (absolute index of the next one).
     written: u64,
-    staging: Vec<Vec<Transition>>,
+    staging: Vec<Vec<EnvTransition>>,
 }
 
 impl HerBuffer {
@@ -122,7 +122,7 @@ impl HerBuffer {
     }
 
     /// Appends a transition to env `env`'s running episode.
-    pub fn push(&mut self, env: usize, t: Transition) {
+    pub fn push(&mut self, env: usize, t: EnvTransition) {
         self.staging[env].push(t);
     }
 
@@ -169,9 +169,9 @@ impl HerBuffer {
     }
 
     /// The stored transition at absolute index `abs` (must be in the buffer).
-    pub fn get(&self, abs: u64) -> Transition {
+    pub fn get(&self, abs: u64) -> EnvTransition {
         let s = (abs % self.capacity as u64) as usize;
-        Transition {
+        EnvTransition {
             obs: self.obs[s],
             action: self.action[s],
             next_obs: self.next_obs[s],

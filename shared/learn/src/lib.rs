@@ -31,7 +31,7 @@ pub(crate) use gdgr_sim as sim;
 pub use bench::{BenchReport, bench_config, bench_detailed, bench_updates};
 pub use config::{HerStrategy, LearnerConfig};
 pub use distributed::{
-    Episode, EpisodeAssembler, Experience, FlatWeights, Rollout, RolloutConfig, actor_layout_id,
+    Episode, EpisodeAssembler, FlatWeights, Rollout, RolloutConfig, RolloutStep, actor_layout_id,
 };
 pub use error::{LearnError, Result};
 pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summarize};

@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::LearnerConfig;
 use crate::error::{LearnError, Result, io_err};
 use crate::eval::{EvalReport, evaluate};
-use crate::her::{Batch, HerBuffer, Transition};
+use crate::her::{Batch, EnvTransition, HerBuffer};
 use crate::nets::InputScaling;
 use crate::policy::{
     POLICY_FORMAT, Policy, PolicyMeta, load_module, read_json, save_module, write_atomic,
@@ -384,7 +384,7 @@ impl Trainer {
             next_obs.copy_from_slice(&r.obs.observation);
             self.buffer.push(
                 i,
-                Transition {
+                EnvTransition {
                     obs: obs[i].observation,
                     action: actions[i],
                     next_obs,
@@ -515,7 +515,7 @@ impl Trainer {
     /// counted like an inline episode (env steps, episodes, training success). Refused in a
     /// process that also collected inline (their running episodes would mix), and for an empty
     /// episode or one longer than the buffer.
-    pub fn ingest_episode(&mut self, episode: &[Transition], success: bool) -> Result<()> {
+    pub fn ingest_episode(&mut self, episode: &[EnvTransition], success: bool) -> Result<()> {
         if self.collected_inline {
             return Err(LearnError::Config(
                 "ingest_episode: this trainer also collects inline (run_updates); use one or the other"

@@ -6,7 +6,7 @@ use gdgr_core::{EnvConfig, Maze};
 use gdgr_learn::dist::{
     log_one_minus_tanh_sq, log_prob_from_noise, log_prob_of_action, noise_constant, sample_tensor,
 };
-use gdgr_learn::her::{Batch, HerBuffer, Transition};
+use gdgr_learn::her::{Batch, EnvTransition, HerBuffer};
 use gdgr_learn::nets::{Critic, InputScaling};
 use gdgr_learn::sac::polyak_update;
 use gdgr_learn::{LearnerConfig, Policy, Trainer};
@@ -133,7 +133,7 @@ fn fill_buffer(buf: &mut HerBuffer, rng: &mut ChaCha8Rng, episodes: usize) -> Ve
             ];
             buf.push(
                 0,
-                Transition {
+                EnvTransition {
                     obs: [p[0], p[1], 0.0, 0.0],
                     action: [0.1, -0.1],
                     next_obs: [next[0], next[1], 0.0, 0.0],
@@ -424,7 +424,7 @@ fn n_step_returns_sum_recomputed_rewards_within_the_episode() {
         let x = t as f32 * 0.1;
         buf.push(
             0,
-            Transition {
+            EnvTransition {
                 obs: [x, 0.0, 1.0, 0.0],
                 action: [1.0, 0.0],
                 next_obs: [x + 0.1, 0.0, 1.0, 0.0],

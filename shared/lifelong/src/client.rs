@@ -27,7 +27,7 @@ pub const ATTEMPT_STRIDE: u64 = 16;
 /// What the adaptation worker decided for one goal.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DecisionRow {
-    pub kind: String,
+    pub kind: gdgr_core::DecisionKind,
     pub refusal: Option<String>,
     pub success_rate: f32,
     pub episodes: u32,
@@ -135,7 +135,7 @@ fn decision_rows(reply: &AdaptationReply) -> anyhow::Result<Vec<DecisionRow>> {
         .map(|d| {
             let refusal = d.refusal()?;
             Ok(DecisionRow {
-                kind: format!("{:?}", d.kind()?),
+                kind: d.kind()?,
                 refusal: (refusal != gdgr_msg::RefusalReason::None).then(|| format!("{refusal:?}")),
                 success_rate: d.success_rate,
                 episodes: d.episodes,

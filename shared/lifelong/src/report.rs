@@ -7,6 +7,8 @@ use anyhow::Context;
 use gdgr_core::Maze;
 use gdgr_plot::{Marker, Path2, Series, line_chart_svg, task_svg};
 
+use gdgr_core::DecisionKind;
+
 use crate::client::{PREFIX_LEVELS, TaskResult};
 
 /// Tasks in the trailing mean of `accuracy_by_task.svg`.
@@ -16,12 +18,11 @@ pub const ACCURACY_WINDOW: usize = 10;
 pub fn decision_summary(r: &TaskResult) -> String {
     let mut counts: Vec<(String, usize)> = Vec::new();
     for d in &r.decisions {
-        let name = match d.kind.as_str() {
-            "CacheHit" => "cache",
-            "ZeroShot" => "zero-shot",
-            "FineTuned" => "fine-tuned",
-            "Refused" => "refused",
-            other => other,
+        let name = match d.kind {
+            DecisionKind::CacheHit => "cache",
+            DecisionKind::ZeroShot => "zero-shot",
+            DecisionKind::FineTuned => "fine-tuned",
+            DecisionKind::Refused => "refused",
         };
         match counts.iter_mut().find(|(k, _)| k == name) {
             Some((_, n)) => *n += 1,

@@ -44,19 +44,9 @@ macro_rules! code_enum {
     };
 }
 
-code_enum! {
-    /// How the adaptation worker produced the policy for one goal.
-    pub enum DecisionKind {
-        /// A cached goal-conditioned policy was already good enough for this goal.
-        CacheHit = 1,
-        /// The base goal-conditioned policy reached the success threshold without training.
-        ZeroShot = 2,
-        /// The worker fine-tuned a policy for this goal.
-        FineTuned = 3,
-        /// No policy: see the refusal reason.
-        Refused = 4,
-    }
-}
+/// How the adaptation worker produced the policy for one goal: the system's one decision type,
+/// carried as its [`DecisionKind::code`].
+pub use gdgr_core::DecisionKind;
 
 code_enum! {
     /// Why the adaptation worker refused a goal. `None` for every decision that is not a refusal.
@@ -171,7 +161,7 @@ mod tests {
 
     #[test]
     fn codes_round_trip_and_zero_is_invalid() {
-        for &k in DecisionKind::ALL {
+        for k in DecisionKind::ALL {
             assert_eq!(DecisionKind::try_from(k.code()), Ok(k));
         }
         for &k in RefusalReason::ALL {
@@ -187,12 +177,13 @@ mod tests {
             assert_eq!(AckStatus::try_from(k.code()), Ok(k));
         }
         assert_eq!(
-            DecisionKind::try_from(0),
+            RefusalReason::try_from(0),
             Err(UnknownCode {
-                kind: "DecisionKind",
+                kind: "RefusalReason",
                 code: 0
             })
         );
+        assert!(DecisionKind::try_from(0).is_err());
         assert!(ProcessState::try_from(200).is_err());
     }
 }

@@ -118,7 +118,7 @@ pub fn offline_distances(
 
 /// One gr_libs benchmark task: candidate goal cells and the start cell, gr_envs (x, y) cells.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct GrTask {
+pub struct GrLibsTask {
     pub map: String,
     /// "L1" .. "L5".
     pub name: String,
@@ -126,7 +126,7 @@ pub struct GrTask {
     pub goals: Vec<Cell>,
 }
 
-impl GrTask {
+impl GrLibsTask {
     /// The goals as world points (cell centres).
     pub fn goal_points(&self, maze: &Maze) -> Vec<Goal> {
         self.goals
@@ -149,7 +149,7 @@ pub const GR_LIBS_START: Cell = Cell::new(1, 1);
 /// Four rooms: L1 (4,4) (7,3) (3,7); L2 adds (8,2); L3 adds (2,8); L4 adds (3,4); L5 adds (4,3).
 /// Obstacles: L1 (5,5) (7,4) (4,7); L2 (5,5) (3,6) (7,4); L3 L2 + (4,7); L4 (3,6) (6,3) (7,4)
 /// (4,7) (8,8); L5 (5,5) (3,6) (6,3) (7,4) (4,7) (8,8). Start (1,1) on both.
-pub fn gr_libs_tasks(map: &str) -> Result<Vec<GrTask>> {
+pub fn gr_libs_tasks(map: &str) -> Result<Vec<GrLibsTask>> {
     let c = |x, y| Cell::new(x, y);
     let levels: Vec<Vec<Cell>> = match map {
         "four_rooms" => {
@@ -180,7 +180,7 @@ pub fn gr_libs_tasks(map: &str) -> Result<Vec<GrTask>> {
     Ok(levels
         .into_iter()
         .enumerate()
-        .map(|(i, goals)| GrTask {
+        .map(|(i, goals)| GrLibsTask {
             map: map.to_string(),
             name: format!("L{}", i + 1),
             start: GR_LIBS_START,

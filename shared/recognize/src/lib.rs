@@ -38,7 +38,7 @@ pub use eval::{
     recognize_trace_in_maze,
 };
 pub use expert_model::{ExpertModel, ExpertModelConfig};
-pub use grlibs::{GR_LIBS_OBSERVABILITY, GrTask, gr_libs_tasks};
+pub use grlibs::{GR_LIBS_OBSERVABILITY, GrLibsTask, gr_libs_tasks};
 pub use math::{tanh_gaussian_log_lik, tanh_gaussian_log_prob};
 pub use model::{GoalModel, ModelError, discounted_value_to_steps};
 pub use recognizer::{

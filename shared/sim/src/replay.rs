@@ -13,7 +13,7 @@ use crate::physics::Physics;
 
 /// One row: the state at step `t` of sequence `seq`, and the action applied from it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Row {
+pub struct RolloutRow {
     pub seq: u32,
     pub t: u32,
     pub x: f64,
@@ -24,7 +24,7 @@ pub struct Row {
     pub ay: f64,
 }
 
-impl Row {
+impl RolloutRow {
     pub fn position(&self) -> [f64; 2] {
         [self.x, self.y]
     }
@@ -34,7 +34,7 @@ impl Row {
 }
 
 /// Reads a trajectory file (header `seq,t,x,y,vx,vy,ax,ay`).
-pub fn read_csv(path: &Path) -> Result<Vec<Row>> {
+pub fn read_csv(path: &Path) -> Result<Vec<RolloutRow>> {
     let file = std::fs::File::open(path).map_err(|source| SimError::Io {
         path: path.to_path_buf(),
         source,
@@ -43,7 +43,7 @@ pub fn read_csv(path: &Path) -> Result<Vec<Row>> {
 }
 
 /// Reads trajectory rows from any reader; `name` labels errors.
-pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<Row>> {
+pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<RolloutRow>> {
     let mut rdr = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .from_reader(reader);
@@ -69,7 +69,7 @@ pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<Row>>
         });
     }
     let mut rows = Vec::new();
-    for rec in rdr.deserialize::<Row>() {
+    for rec in rdr.deserialize::<RolloutRow>() {
         rows.push(rec.map_err(|source| SimError::Csv {
             path: name.to_string(),
             source,
@@ -90,7 +90,7 @@ pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<Row>>
 pub const COLUMNS: [&str; 8] = ["seq", "t", "x", "y", "vx", "vy", "ax", "ay"];
 
 /// Writes rows with the header `seq,t,x,y,vx,vy,ax,ay`.
-pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
+pub fn write_csv(path: &Path, rows: &[RolloutRow]) -> Result<()> {
     let name = path.display().to_string();
     let mut w = csv::Writer::from_path(path).map_err(|source| SimError::Csv {
         path: name.clone(),
@@ -109,8 +109,8 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
 }
 
 /// Splits rows into sequences: consecutive rows of one `seq` with `t` = 0, 1, 2, ...
-pub fn sequences(rows: &[Row]) -> Result<Vec<&[Row]>> {
-    let bad = |r: &Row, reason: String| SimError::Replay {
+pub fn sequences(rows: &[RolloutRow]) -> Result<Vec<&[RolloutRow]>> {
+    let bad = |r: &RolloutRow, reason: String| SimError::Replay {
         path: String::new(),
         seq: r.seq,
         t: r.t,
@@ -156,9 +156,9 @@ pub fn sequences(rows: &[Row]) -> Result<Vec<&[Row]>> {
 /// called at every simulated state, `t = 0` included.
 pub fn replay_seq(
     physics: &mut Physics,
-    seq: &[Row],
+    seq: &[RolloutRow],
     mut on_step: impl FnMut(usize, &Physics),
-) -> Result<Vec<Row>> {
+) -> Result<Vec<RolloutRow>> {
     let Some(first) = seq.first() else {
         return Ok(Vec::new());
     };
@@ -170,7 +170,7 @@ pub fn replay_seq(
             s = physics.step(seq[t - 1].action())?;
         }
         on_step(t, physics);
-        out.push(Row {
+        out.push(RolloutRow {
             seq: r.seq,
             t: r.t,
             x: f64::from(s[0]),
@@ -185,12 +185,16 @@ pub fn replay_seq(
 }
 
 /// Replays every sequence of `rows` in `maze` with MuJoCo's contact model.
-pub fn replay(maze: &Maze, rows: &[Row]) -> Result<Vec<Row>> {
+pub fn replay(maze: &Maze, rows: &[RolloutRow]) -> Result<Vec<RolloutRow>> {
     replay_with(maze, rows, ContactModel::Mujoco)
 }
 
 /// Replays every sequence of `rows` with the given contact model.
-pub fn replay_with(maze: &Maze, rows: &[Row], model: ContactModel) -> Result<Vec<Row>> {
+pub fn replay_with(
+    maze: &Maze,
+    rows: &[RolloutRow],
+    model: ContactModel,
+) -> Result<Vec<RolloutRow>> {
     let mut physics = Physics::with_model(maze, model);
     let mut out = Vec::with_capacity(rows.len());
     for seq in sequences(rows)? {

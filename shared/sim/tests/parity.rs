@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use gdgr_core::Maze;
 use gdgr_core::consts::BALL_RADIUS;
 use gdgr_sim::params::CONTACT_MARGIN;
-use gdgr_sim::replay::{Row, read_csv, replay_seq, sequences};
+use gdgr_sim::replay::{RolloutRow, read_csv, replay_seq, sequences};
 use gdgr_sim::{ContactModel, Physics};
 
 /// Contact-free steps agree to this (metres): f32 rounding of a position of a few metres
@@ -50,7 +50,7 @@ impl Kind {
         }
     }
     /// From the actions: all saturated is bang-bang; few changes is piecewise-constant; else a walk.
-    fn classify(seq: &[Row]) -> Kind {
+    fn classify(seq: &[RolloutRow]) -> Kind {
         if seq
             .iter()
             .all(|r| r.ax.abs() >= 0.999 && r.ay.abs() >= 0.999)
@@ -81,7 +81,7 @@ struct SeqStats {
     free_steps: usize,
 }
 
-fn run(model: ContactModel, maze: &Maze, rows: &[Row]) -> Vec<SeqStats> {
+fn run(model: ContactModel, maze: &Maze, rows: &[RolloutRow]) -> Vec<SeqStats> {
     let mut physics = Physics::with_model(maze, model);
     let mut out = Vec::new();
     for seq in sequences(rows).expect("parity data is well formed") {

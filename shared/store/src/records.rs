@@ -308,29 +308,9 @@ impl Record for Experience {
     const WHAT: &'static str = "experience";
 }
 
-/// How a goal of a task was made ready (Algorithm 2, GoalsAdaptationPhase).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum DecisionKind {
-    /// A cached evaluation (or cached goal policy) made the goal free.
-    CacheHit,
-    /// The GC policy was evaluated and used without modification.
-    ZeroShot,
-    /// A goal policy was fine-tuned from the GC policy.
-    FineTuned,
-    /// The goal was refused (unreachable, budget exhausted, ...).
-    Refused,
-}
-
-impl std::fmt::Display for DecisionKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            DecisionKind::CacheHit => "cache_hit",
-            DecisionKind::ZeroShot => "zero_shot",
-            DecisionKind::FineTuned => "fine_tuned",
-            DecisionKind::Refused => "refused",
-        })
-    }
-}
+/// How a goal of a task was made ready: the system's one decision type (its variant order is
+/// part of this record's format).
+pub use gdgr_core::DecisionKind;
 
 /// The decision on one goal of a task, with its evidence.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
