@@ -10,8 +10,8 @@ use std::time::Duration;
 use anyhow::{Context, Result, ensure};
 use gdgr_msg::iceoryx2::prelude::LogLevel;
 use gdgr_msg::{
-    CHUNK_CAPACITY, Endpoints, IpcError, MAX_GOALS, Observation, PolicyWeightsHeader, ProcessState,
-    ServiceNames, create_node, set_iceoryx_log_level,
+    CHUNK_CAPACITY, Endpoints, FeedObservation, IpcError, MAX_GOALS, PolicyWeightsHeader,
+    ProcessState, ServiceNames, create_node, set_iceoryx_log_level,
 };
 use gdgr_tests::*;
 
@@ -81,16 +81,16 @@ fn echo_round_trips_every_message_and_skips_garbage() -> Result<()> {
     weights_rx.update_connections()?;
     heartbeat_rx.update_connections()?;
 
-    // --- Observation: with and without action, end of trace; a NaN is skipped, the echo goes on.
+    // --- FeedObservation: with and without action, end of trace; a NaN is skipped, the echo goes on.
     let obs = [
         observation(TASK, 0),
-        Observation::new(TASK, 5, [1.0, 2.0, 0.0, 0.0], None, 0)?,
-        Observation::new(
+        FeedObservation::new(TASK, 5, [1.0, 2.0, 0.0, 0.0], None, 0)?,
+        FeedObservation::new(
             TASK,
             9,
             [1.5, 2.5, 0.1, 0.1],
             Some([1.0, -1.0]),
-            Observation::END_OF_TRACE,
+            FeedObservation::END_OF_TRACE,
         )?,
     ];
     ensure!(
@@ -108,7 +108,7 @@ fn echo_round_trips_every_message_and_skips_garbage() -> Result<()> {
     feed_tx.send_unchecked(&bad)?;
     let line = echo.expect_line("rejected feed", T)?;
     assert!(
-        line.starts_with("rejected feed 1 Observation.state[2]: not finite"),
+        line.starts_with("rejected feed 1 FeedObservation.state[2]: not finite"),
         "{line}"
     );
     let mut bad = observation(TASK, 2);

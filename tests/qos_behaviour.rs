@@ -191,7 +191,7 @@ fn a_peer_with_another_layout_cannot_open_a_service() -> Result<()> {
     // Same type, but asking for more than the table allows (what a stale binary might do).
     let greedy = node
         .service_builder(&name)
-        .publish_subscribe::<gdgr_msg::Observation>()
+        .publish_subscribe::<gdgr_msg::FeedObservation>()
         .subscriber_max_buffer_size(qos::FEED.subscriber_buffer * 2)
         .open();
     assert!(

@@ -17,7 +17,7 @@ use gdgr_core::{Goal, Maze};
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_msg::iceoryx2::prelude::LogLevel;
 use gdgr_msg::{
-    AckStatus, Endpoints, Observation as Wire, OutcomeAck, Posterior, RecognitionTask,
+    AckStatus, Endpoints, FeedObservation as Wire, OutcomeAck, Posterior, RecognitionTask,
     RequestStatus, ServiceNames, TaskOutcome, create_node, set_iceoryx_log_level,
 };
 use gdgr_recognize::{

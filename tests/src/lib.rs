@@ -11,8 +11,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
 use gdgr_msg::{
-    AdaptationDecision, AdaptationReply, DecisionKind, GrTask, GrTaskOptions, Heartbeat,
-    Observation, OutcomeAck, OutcomeTimings, Posterior, ProcessKind, ProcessState, RefusalReason,
+    AdaptationDecision, AdaptationReply, DecisionKind, FeedObservation, GrTask, GrTaskOptions,
+    Heartbeat, OutcomeAck, OutcomeTimings, Posterior, ProcessKind, ProcessState, RefusalReason,
     TaskOutcome, Transition, TransitionChunk,
 };
 use gdgr_service::process::ChildProcess;
@@ -168,9 +168,9 @@ pub fn parse_counts(line: &str) -> Result<BTreeMap<String, u64>> {
 // ------------------------------------------------------------------------------------------------
 // fixtures: deterministic, valid messages of every type, all fields non-trivial
 
-pub fn observation(task_id: u64, step: u64) -> Observation {
+pub fn observation(task_id: u64, step: u64) -> FeedObservation {
     let s = step as f32;
-    Observation::new(
+    FeedObservation::new(
         task_id,
         step,
         [1.0 + 0.01 * s, 2.0 - 0.02 * s, 0.3, -0.4],

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use gdgr_adapt::{AdaptConfig, Adapter};
 use gdgr_adapter::{handle_adapt, handle_demo};
 use gdgr_core::{Goal, Maze};
-use gdgr_msg::{AckStatus, GrTask, GrTaskOptions, Observation as Wire, RecognitionTask};
+use gdgr_msg::{AckStatus, FeedObservation as Wire, GrTask, GrTaskOptions, RecognitionTask};
 use gdgr_recognize::{expert_trace, gr_libs_tasks};
 use gdgr_recognizer::{LiveTask, Models};
 use gdgr_store::Store;

@@ -14,7 +14,7 @@ use gdgr_core::stats::Summary;
 use gdgr_core::{Goal, Maze};
 use gdgr_msg::iceoryx2::prelude::LogLevel;
 use gdgr_msg::{
-    AckStatus, Endpoints, Observation as Wire, OutcomeAck, RecognitionTask, RequestStatus,
+    AckStatus, Endpoints, FeedObservation as Wire, OutcomeAck, RecognitionTask, RequestStatus,
     ServiceNames, create_node, set_iceoryx_log_level,
 };
 use gdgr_recognize::expert_trace;

@@ -11,8 +11,8 @@ use clap::Args;
 use gdgr_core::EnvConfig;
 use gdgr_msg::iceoryx2::prelude::{LogLevel, Node};
 use gdgr_msg::{
-    Endpoints, Ipc, Observation as Wire, Posterior, RecognitionTask, RequestStatus, ServiceNames,
-    create_node, set_iceoryx_log_level,
+    Endpoints, FeedObservation as Wire, Ipc, Posterior, RecognitionTask, RequestStatus,
+    ServiceNames, create_node, set_iceoryx_log_level,
 };
 use gdgr_recognize::read_observations_csv;
 use gdgr_service::DEFAULT_PREFIX;

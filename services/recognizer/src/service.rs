@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use gdgr_msg::iceoryx2::prelude::*;
 use gdgr_msg::iceoryx2::waitset::WaitSetRunResult;
 use gdgr_msg::{
-    AckStatus, Client, DemoRequest, Ipc, IpcError, Observation, OutcomeAck, Pending, Posterior,
+    AckStatus, Client, DemoRequest, FeedObservation, Ipc, IpcError, OutcomeAck, Pending, Posterior,
     ProcessState, Receiver, RecognitionTask, RequestStatus, Sender, Server, TaskAck, TaskOutcome,
 };
 use gdgr_service::{HEARTBEAT_PERIOD, Runtime};
@@ -64,7 +64,7 @@ pub struct Stats {
 
 struct Active {
     live: LiveTask,
-    feed: Rc<Receiver<Observation>>,
+    feed: Rc<Receiver<FeedObservation>>,
     posterior: Sender<Posterior>,
     wire_rejections_seen: u64,
 }
@@ -276,7 +276,7 @@ impl Service {
         let mut stop = false;
         while !stop {
             // The WaitSet borrows the listeners; it is rebuilt whenever the tasks change.
-            let feeds: Vec<Rc<Receiver<Observation>>> =
+            let feeds: Vec<Rc<Receiver<FeedObservation>>> =
                 self.tasks.values().map(|a| a.feed.clone()).collect();
             let waitset = WaitSetBuilder::new().create::<Ipc>()?;
             let _g_server = waitset.attach_notification(server.listener())?;

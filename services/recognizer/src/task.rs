@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use gdgr_core::Goal;
 use gdgr_msg::{
-    DemoRequest, DemoRow, MAX_DEMO_ROWS, Observation as WireObservation, OutcomeCounts,
+    DemoRequest, DemoRow, FeedObservation as WireObservation, MAX_DEMO_ROWS, OutcomeCounts,
     OutcomeTimings, Posterior, RecognitionTask, TaskOutcome, ValidationError,
 };
 use gdgr_recognize::model::GoalModel;

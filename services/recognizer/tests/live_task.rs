@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use gdgr_core::{Goal, Maze};
-use gdgr_msg::{Observation as Wire, RecognitionTask};
+use gdgr_msg::{FeedObservation as Wire, RecognitionTask};
 use gdgr_recognize::{
     RecognizerConfig, expert_trace, gr_libs_tasks, recognize_trace_in_maze,
     trace::sorted_random_subset,

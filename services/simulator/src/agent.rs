@@ -12,8 +12,8 @@ use gdgr_core::Maze;
 use gdgr_learn::Policy;
 use gdgr_learn::agent::{AgentSpec, observed_trace};
 use gdgr_msg::{
-    AgentKind, AgentRequest, Endpoints, Observation, Posterior, Receiver, RequestStatus, Sender,
-    Server, TaskAck,
+    AgentKind, AgentRequest, Endpoints, FeedObservation, Posterior, Receiver, RequestStatus,
+    Sender, Server, TaskAck,
 };
 use gdgr_recognize::trace::Trace;
 
@@ -29,12 +29,12 @@ pub const HANDSHAKE: Duration = Duration::from_secs(2);
 
 struct Streaming {
     task_id: u64,
-    sender: Sender<Observation>,
+    sender: Sender<FeedObservation>,
     /// The task's posteriors, until the first one arrives: the recognizer attaches to a new
     /// publisher at its first receive, and samples sent before that are lost (a burst at
     /// `rate_hz` 0 lost whole traces), so the rest waits for its first answer.
     posteriors: Option<Receiver<Posterior>>,
-    trace: Vec<Observation>,
+    trace: Vec<FeedObservation>,
     next: usize,
     rate_hz: f32,
     started: Instant,
@@ -160,11 +160,11 @@ impl AgentServer {
             }
             let action = trace.actions.get(t).copied().filter(|_| with_actions);
             let flags = if t + 1 == n {
-                Observation::END_OF_TRACE
+                FeedObservation::END_OF_TRACE
             } else {
                 0
             };
-            obs.push(Observation::new(
+            obs.push(FeedObservation::new(
                 req.task_id,
                 t as u64,
                 *state,

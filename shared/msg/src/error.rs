@@ -31,7 +31,7 @@ pub enum Problem {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{message}.{field}{}: {problem}", index_suffix(.index))]
 pub struct ValidationError {
-    /// The message type, e.g. `"Observation"`.
+    /// The message type, e.g. `"FeedObservation"`.
     pub message: &'static str,
     /// The field, e.g. `"state"` or `"transitions.reward"`.
     pub field: &'static str,

@@ -18,7 +18,7 @@
 //!
 //! | message | service | size (bytes) |
 //! |---|---|---|
-//! | [`Observation`] | `feed/<task>` | 48 |
+//! | [`FeedObservation`] | `feed/<task>` | 48 |
 //! | [`Transition`] / [`TransitionChunk`] | `transitions` | 72 / 18 456 |
 //! | [`PolicyWeightsHeader`] + `[f32]` | `weights` | 32 + 4 n |
 //! | [`GrTask`] -> [`AdaptationReply`] ([`AdaptationDecision`]) | `adapt` | 296 -> 1 296 (40) |
@@ -58,7 +58,7 @@ pub use demo::{AgentName, DemoRequest, DemoRow, MAX_DEMO_ROWS};
 pub use error::{IpcError, NameError, Problem, UnknownCode, ValidationError};
 pub use heartbeat::Heartbeat;
 pub use names::{ServiceKind, ServiceNames};
-pub use observation::Observation;
+pub use observation::FeedObservation;
 pub use outcome::{OutcomeAck, OutcomeCounts, OutcomeTimings, TaskOutcome};
 pub use ports::{
     Client, Endpoints, Ipc, Message, Pending, Received, Receiver, Rejections, Request, Sender,
@@ -91,7 +91,7 @@ mod layout_tests {
     #[test]
     fn layouts_are_fixed() {
         assert_eq!(
-            (size_of::<Observation>(), align_of::<Observation>()),
+            (size_of::<FeedObservation>(), align_of::<FeedObservation>()),
             (48, 8)
         );
         assert_eq!((size_of::<Transition>(), align_of::<Transition>()), (72, 8));
@@ -126,7 +126,10 @@ mod layout_tests {
     fn type_names_are_versioned() {
         use iceoryx2::prelude::ZeroCopySend;
         // The names iceoryx2 compares when a process opens a service.
-        assert_eq!(unsafe { Observation::type_name() }, "gdgr.Observation.v1");
+        assert_eq!(
+            unsafe { FeedObservation::type_name() },
+            "gdgr.FeedObservation.v1"
+        );
         assert_eq!(
             unsafe { TransitionChunk::type_name() },
             "gdgr.TransitionChunk.v1"

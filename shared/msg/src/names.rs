@@ -19,7 +19,7 @@ pub const MAX_PREFIX_LEN: usize = 64;
 /// The services of gdgr (one data service each, plus an event service of the same name).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ServiceKind {
-    /// Observations of one task: publish-subscribe [`crate::Observation`].
+    /// Observations of one task: publish-subscribe [`crate::FeedObservation`].
     Feed { task_id: u64 },
     /// Posteriors of one task: publish-subscribe [`crate::Posterior`].
     Posterior { task_id: u64 },

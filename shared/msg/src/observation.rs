@@ -1,4 +1,4 @@
-//! The live observation feed: one [`Observation`] per observed step of a trace.
+//! The live observation feed: one [`FeedObservation`] per observed step of a trace.
 
 use iceoryx2::prelude::*;
 
@@ -12,8 +12,8 @@ use crate::{ACT_DIM, OBS_DIM, Validate};
 /// `flags` 41, `reserved` 42..48.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.Observation.v1")]
-pub struct Observation {
+#[type_name("gdgr.FeedObservation.v1")]
+pub struct FeedObservation {
     pub task_id: u64,
     /// Step index in the trace; increasing, gaps allowed (partial observability).
     pub step: u64,
@@ -23,14 +23,14 @@ pub struct Observation {
     pub action: [f32; ACT_DIM],
     /// 1 if `action` was observed, 0 otherwise.
     pub has_action: u8,
-    /// Bit set of [`Observation::END_OF_TRACE`] and [`Observation::ABORTED`].
+    /// Bit set of [`FeedObservation::END_OF_TRACE`] and [`FeedObservation::ABORTED`].
     pub flags: u8,
     pub reserved: [u8; 6],
 }
 
-const CHECK: Check = Check("Observation");
+const CHECK: Check = Check("FeedObservation");
 
-impl Observation {
+impl FeedObservation {
     /// This is the last observation of the trace.
     pub const END_OF_TRACE: u8 = 1;
     /// The producer gave up on this trace (implies end of trace); the recognizer may discard it.
@@ -71,7 +71,7 @@ impl Observation {
     }
 }
 
-impl Validate for Observation {
+impl Validate for FeedObservation {
     fn validate(&self) -> Result<(), ValidationError> {
         CHECK.all_finite("state", &self.state)?;
         CHECK.flag("has_action", None, self.has_action)?;
@@ -91,31 +91,37 @@ mod tests {
 
     #[test]
     fn valid_observation() {
-        let o = Observation::new(7, 3, [1.0, 2.0, 0.1, -0.1], Some([0.5, -0.5]), 0).unwrap();
+        let o = FeedObservation::new(7, 3, [1.0, 2.0, 0.1, -0.1], Some([0.5, -0.5]), 0).unwrap();
         assert_eq!(o.action(), Some([0.5, -0.5]));
         assert!(!o.is_end_of_trace());
-        let last =
-            Observation::new(7, 9, [1.0, 2.0, 0.0, 0.0], None, Observation::END_OF_TRACE).unwrap();
+        let last = FeedObservation::new(
+            7,
+            9,
+            [1.0, 2.0, 0.0, 0.0],
+            None,
+            FeedObservation::END_OF_TRACE,
+        )
+        .unwrap();
         assert!(last.is_end_of_trace());
         assert_eq!(last.action(), None);
     }
 
     #[test]
     fn invalid_observation_names_the_field() {
-        let e = Observation::new(7, 3, [1.0, f32::NAN, 0.0, 0.0], None, 0).unwrap_err();
+        let e = FeedObservation::new(7, 3, [1.0, f32::NAN, 0.0, 0.0], None, 0).unwrap_err();
         assert_eq!(
             (e.message, e.field, e.index),
-            ("Observation", "state", Some(1))
+            ("FeedObservation", "state", Some(1))
         );
         assert_eq!(e.problem, Problem::NotFinite);
-        assert_eq!(e.to_string(), "Observation.state[1]: not finite");
+        assert_eq!(e.to_string(), "FeedObservation.state[1]: not finite");
 
-        let e = Observation::new(7, 3, [0.0; 4], Some([f32::INFINITY, 0.0]), 0).unwrap_err();
+        let e = FeedObservation::new(7, 3, [0.0; 4], Some([f32::INFINITY, 0.0]), 0).unwrap_err();
         assert_eq!(e.field, "action");
-        let e = Observation::new(7, 3, [0.0; 4], None, 0x80).unwrap_err();
+        let e = FeedObservation::new(7, 3, [0.0; 4], None, 0x80).unwrap_err();
         assert_eq!(e.field, "flags");
 
-        let mut o = Observation::new(7, 3, [0.0; 4], None, 0).unwrap();
+        let mut o = FeedObservation::new(7, 3, [0.0; 4], None, 0).unwrap();
         o.has_action = 2;
         assert_eq!(o.validate().unwrap_err().field, "has_action");
         o.has_action = 0;

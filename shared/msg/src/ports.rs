@@ -8,14 +8,14 @@
 //!
 //! ```no_run
 //! use core::time::Duration;
-//! use gdgr_msg::{Endpoints, Observation, ServiceNames, create_node};
+//! use gdgr_msg::{Endpoints, FeedObservation, ServiceNames, create_node};
 //! # fn main() -> Result<(), gdgr_msg::IpcError> {
 //! let node = create_node("recognizer")?;
 //! let names = ServiceNames::new("lab")?;
 //! let ep = Endpoints::new(&node, &names);
 //! let feed = ep.feed_receiver(7)?;
 //! while let Some(obs) = feed.recv_timeout(Duration::from_secs(1))? {
-//!     let obs: &Observation = obs.payload();
+//!     let obs: &FeedObservation = obs.payload();
 //!     if obs.is_end_of_trace() { break; }
 //! }
 //! # Ok(()) }
@@ -41,7 +41,7 @@ use crate::error::{IpcError, ValidationError, ice};
 use crate::names::{ServiceKind, ServiceNames};
 use crate::qos::{self, Delivery, EventQos, PubSubQos, RequestResponseQos, event};
 use crate::{
-    AdaptationReply, AgentRequest, DemoRequest, GrTask, Heartbeat, Observation, OutcomeAck,
+    AdaptationReply, AgentRequest, DemoRequest, FeedObservation, GrTask, Heartbeat, OutcomeAck,
     PolicyWeightsHeader, Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck,
     TaskOutcome, TransitionChunk, Validate,
 };
@@ -869,7 +869,7 @@ impl<'a> Endpoints<'a> {
         Ok(self.names.service_name(kind)?)
     }
 
-    pub fn feed_sender(&self, task_id: u64) -> Result<Sender<Observation>, IpcError> {
+    pub fn feed_sender(&self, task_id: u64) -> Result<Sender<FeedObservation>, IpcError> {
         Sender::open(
             self.node,
             &self.name(ServiceKind::Feed { task_id })?,
@@ -877,7 +877,7 @@ impl<'a> Endpoints<'a> {
         )
     }
 
-    pub fn feed_receiver(&self, task_id: u64) -> Result<Receiver<Observation>, IpcError> {
+    pub fn feed_receiver(&self, task_id: u64) -> Result<Receiver<FeedObservation>, IpcError> {
         Receiver::open(
             self.node,
             &self.name(ServiceKind::Feed { task_id })?,
