@@ -755,7 +755,7 @@ pub struct LearnSpec<'a> {
 
 /// Accuracy and log-loss on the test set after `demos` learned traces.
 #[derive(Debug, Clone, Serialize)]
-pub struct CurvePoint {
+pub struct LearningCurvePoint {
     pub learned_traces: usize,
     pub demonstrations: u64,
     pub level: f64,
@@ -807,7 +807,7 @@ pub fn recognize_with_observer(
 }
 
 /// Runs the learning experiment.
-pub fn learning_curve(spec: &LearnSpec<'_>) -> anyhow::Result<Vec<CurvePoint>> {
+pub fn learning_curve(spec: &LearnSpec<'_>) -> anyhow::Result<Vec<LearningCurvePoint>> {
     let set = gdgr_zoo::read_set(&spec.dir, &spec.map, &spec.style)?;
     let maze = Maze::load(&spec.map)?;
     let mut traces: Vec<&ZooTrace> = set.traces.iter().collect();
@@ -851,7 +851,7 @@ pub fn learning_curve(spec: &LearnSpec<'_>) -> anyhow::Result<Vec<CurvePoint>> {
                     });
                 }
                 let cal = calibration(&f).map_err(|e| anyhow::anyhow!("{e}"))?;
-                out.push(CurvePoint {
+                out.push(LearningCurvePoint {
                     learned_traces: i,
                     demonstrations: state.demos,
                     level,
