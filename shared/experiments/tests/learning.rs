@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use gdgr_core::{Goal, Maze};
-use gdgr_experiments::zoo_eval::{LearningCurvePoint, LearnSpec, learning_curve};
+use gdgr_experiments::zoo_eval::{LearnSpec, LearningCurvePoint, learning_curve};
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_recognize::RecognizerConfig;
 use gdgr_recognize::observer::{ObserverState, detour_responsibility};
@@ -56,7 +56,8 @@ fn learning_a_held_out_agent_raises_prefix_accuracy_on_its_later_traces() {
             .iter()
             .all(|p| p.demonstrations == 30 && p.observer_weight.is_some())
     );
-    let mean = |v: &[&LearningCurvePoint]| v.iter().map(|p| p.accuracy).sum::<f64>() / v.len() as f64;
+    let mean =
+        |v: &[&LearningCurvePoint]| v.iter().map(|p| p.accuracy).sum::<f64>() / v.len() as f64;
     // Measured (seed 1): 0.378 before, 0.500 after, per level 0.20 -> 0.37, 0.30 -> 0.40,
     // 0.50 -> 0.67.
     assert!(
