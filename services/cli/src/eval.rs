@@ -2,15 +2,15 @@
 //! out, `gdgr_experiments::zoo_eval`): accuracy beside the true-model ceiling, log-loss, Brier
 //! and ECE per level and mode, reliability diagrams, and the learning curve of the observer
 //! model on a held-out style. `--synthetic` runs the older suite on traces simulated on the fly
-//! (`gdgr_recognizer::eval`).
+//! (`gdgr_experiments::policy_eval`).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
 use gdgr_core::Maze;
+use gdgr_experiments::policy_eval::{self as eval, EvalConfig, EvalRow, LEVELS};
 use gdgr_learn::Policy;
-use gdgr_recognizer::eval::{self, EvalConfig, EvalRow, LEVELS};
 
 use crate::exit::input;
 use crate::train::SHIPPED_POLICY_DIR;

@@ -9,7 +9,6 @@
 
 #![forbid(unsafe_code)]
 
-pub mod eval;
 pub mod models;
 pub mod service;
 pub mod task;

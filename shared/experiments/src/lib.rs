@@ -5,9 +5,14 @@
 //!   log-loss, Brier score and expected calibration error per observability level and mode,
 //!   reliability diagrams; and the learning curve of the observer model along a task sequence.
 //!
+//! - [`policy_eval`]: the recognizer as deployed with the GC policy on traces made in our
+//!   simulator (the expert at three noise levels and the GC policy itself; gr_libs and random
+//!   tasks) beside each agent's true-model ceiling: `gdgr eval --synthetic`.
+//!
 //! **Invariant:** experiments only read files and call library crates; no IPC, no services, no
 //! store writes outside a temporary directory. Every figure they print is computed in the run.
 
 #![forbid(unsafe_code)]
 
+pub mod policy_eval;
 pub mod zoo_eval;

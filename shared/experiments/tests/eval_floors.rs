@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
+use gdgr_experiments::policy_eval::{self as eval, EvalConfig, EvalRow};
 use gdgr_learn::Policy;
-use gdgr_recognizer::eval::{self, EvalConfig, EvalRow};
 
 fn rows() -> Vec<EvalRow> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/four_rooms");
