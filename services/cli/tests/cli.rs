@@ -196,9 +196,8 @@ fn recognize_learns_an_observed_agent_into_the_store() {
             .collect();
         format!("--goals={}", s.join(";"))
     };
-    let run = |t: &gdgr_zoo::ZooTrace, file: &str, extra: &[&str]| {
-        let obs = t.observations(true, true);
-        gdgr_recognize::write_observations_csv(d.join(file), &obs).unwrap();
+    // `gdgr recognize` on `file` as it is, with `t`'s goals.
+    let recognize_file = |t: &gdgr_zoo::ZooTrace, file: &str, extra: &[&str]| {
         let g = goals_arg(t);
         let mut args = vec![
             "recognize",
@@ -213,6 +212,12 @@ fn recognize_learns_an_observed_agent_into_the_store() {
         ];
         args.extend_from_slice(extra);
         gdgr(d, &args)
+    };
+    // ... after writing `t`'s rows into it.
+    let run = |t: &gdgr_zoo::ZooTrace, file: &str, extra: &[&str]| {
+        let obs = t.observations(true, true);
+        gdgr_recognize::write_observations_csv(d.join(file), &obs).unwrap();
+        recognize_file(t, file, extra)
     };
     let learn = ["--state", "st", "--learn", "--agent", "mujoco"];
     let t0 = &set.traces[0];
@@ -317,23 +322,7 @@ fn recognize_learns_an_observed_agent_into_the_store() {
         ("one.csv", "1 usable observation"),
         ("off.csv", "3 of 5 rows skipped"),
     ] {
-        let g = goals_arg(t0);
-        let o = gdgr(
-            d,
-            &[
-                "recognize",
-                "--map",
-                "four_rooms",
-                g.as_str(),
-                "--observations",
-                file,
-                "--state",
-                "st",
-                "--learn",
-                "--agent",
-                "mujoco",
-            ],
-        );
+        let o = recognize_file(t0, file, &learn);
         assert_eq!(o.status.code(), Some(2), "{file}: {}", text(&o));
         assert!(text(&o).contains(want), "{want:?} in {}", text(&o));
         if file == "off.csv" {
