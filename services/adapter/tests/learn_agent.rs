@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 use gdgr_adapt::{AdaptConfig, Adapter};
 use gdgr_adapter::{handle_adapt, handle_demo};
 use gdgr_core::{Goal, Maze};
+use gdgr_live::{LiveTask, Models};
 use gdgr_msg::{AckStatus, FeedObservation as Wire, GrTask, GrTaskOptions, RecognitionTask};
 use gdgr_recognize::{expert_trace, gr_libs_tasks};
-use gdgr_recognizer::{LiveTask, Models};
 use gdgr_store::Store;
 
 fn root() -> PathBuf {

@@ -1,13 +1,12 @@
-//! `gdgr adapt`: GoalsAdaptationPhase for one task's goals, printed as a decision table; and
-//! `gdgr bench adapt`.
+//! `gdgr adapt`: GoalsAdaptationPhase for one task's goals, printed as a decision table.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use clap::{ArgGroup, Args};
 use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
-use gdgr_core::stats::median;
 use gdgr_core::{DecisionKind, Goal, Maze};
+use gdgr_service::request::{Ask, RequestError};
 use gdgr_store::{Store, StoreError};
 
 use crate::exit::input;
@@ -168,27 +167,28 @@ fn via_service(
     let id = gdgr_service::now_micros();
     let gs: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
     let task = GrTask::new(id, hash, &gs, GrTaskOptions::default()).map_err(input)?;
-    let rt = gdgr_service::Runtime::start_with(ProcessKind::Cli, &args.prefix, 0)?;
+    let mut rt = gdgr_service::Runtime::start_with(ProcessKind::Cli, &args.prefix, 0)?;
     let client = rt.endpoints().adapt_client()?;
     let t0 = Instant::now();
-    let pending = client.send(&task)?;
-    let deadline = t0 + Duration::from_secs(args.timeout);
-    let reply = loop {
-        match client.wait_response(&pending, Duration::from_secs(1)) {
-            Ok(Some(r)) => break r,
-            Ok(None) if Instant::now() < deadline => continue,
-            Ok(None) => anyhow::bail!(
-                "no reply from the adapter (prefix {:?}) within {} s",
-                args.prefix,
-                args.timeout
-            ),
-            Err(e) => anyhow::bail!(
-                "the store at {} is locked, but no adapter answers on prefix {:?} ({e}): stop \
-                 the process holding the store or pass the right --prefix",
-                path.display(),
-                args.prefix
-            ),
-        }
+    let ask = Ask {
+        what: "the adapter",
+        timeout: Duration::from_secs(args.timeout),
+        resend: false,
+    };
+    let reply = match rt.request(&client, &task, &ask) {
+        Ok(r) => r,
+        Err(RequestError::Timeout { .. }) => anyhow::bail!(
+            "no reply from the adapter (prefix {:?}) within {} s",
+            args.prefix,
+            args.timeout
+        ),
+        Err(RequestError::Interrupted { .. }) => anyhow::bail!("interrupted"),
+        Err(e) => anyhow::bail!(
+            "the store at {} is locked, but no adapter answers on prefix {:?} ({e}): stop \
+             the process holding the store or pass the right --prefix",
+            path.display(),
+            args.prefix
+        ),
     };
     let rows: Vec<GoalOutcome> = reply
         .decisions()
@@ -241,99 +241,5 @@ fn via_service(
             t0.elapsed().as_secs_f64()
         );
     }
-    Ok(())
-}
-
-#[derive(Args, Debug)]
-pub struct AdaptBench {
-    /// Repetitions; medians are reported.
-    #[arg(long, default_value_t = 5)]
-    pub reps: usize,
-    /// GC policy folder.
-    #[arg(long, default_value = gdgr_learn::SHIPPED_POLICY_DIR)]
-    pub policy: PathBuf,
-    /// Early checkpoint with a goal it handles poorly, for the fine-tune figure.
-    #[arg(long, default_value = "runs/four_rooms_fast/export_u45000")]
-    pub weak_policy: PathBuf,
-    /// The weak policy's poorly handled goal, "x,y".
-    #[arg(long, default_value = "1,-1")]
-    pub weak_goal: String,
-}
-
-pub fn bench(b: &AdaptBench) -> anyhow::Result<()> {
-    let reps = b.reps.max(1);
-    let cfg = AdaptConfig::default();
-    let tmp =
-        |n: &str| std::env::temp_dir().join(format!("gdgr-bench-adapt-{n}-{}", std::process::id()));
-    let (mut fresh, mut hits) = (Vec::new(), Vec::new());
-    for r in 0..reps {
-        let d = tmp(&format!("z{r}"));
-        let _ = std::fs::remove_dir_all(&d);
-        let store = Store::open(&d)?;
-        let mut a = Adapter::open(&store, &b.policy, cfg.clone())?;
-        // 10 distinct goals: free cells spread over the map
-        let cells = a.maze.free_cells();
-        let goals: Vec<Goal> = (0..10)
-            .map(|i| {
-                Goal(
-                    a.maze
-                        .cell_center(cells[(i * cells.len() / 10 + r) % cells.len()]),
-                )
-            })
-            .collect();
-        let t = Instant::now();
-        let res = a.adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
-        fresh.push(t.elapsed().as_secs_f64());
-        let zs = res
-            .goals
-            .iter()
-            .filter(|g| g.kind == DecisionKind::ZeroShot)
-            .count();
-        let t = Instant::now();
-        let res2 = a.adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
-        hits.push(t.elapsed().as_secs_f64());
-        let ch = res2
-            .goals
-            .iter()
-            .filter(|g| g.kind == DecisionKind::CacheHit)
-            .count();
-        eprintln!(
-            "rep {r}: zero-shot {zs}/10 in {:.1} ms, cache hits {ch}/10 in {:.2} ms",
-            fresh[r] * 1e3,
-            hits[r] * 1e3
-        );
-        drop(store);
-        let _ = std::fs::remove_dir_all(&d);
-    }
-    println!(
-        "10 goals, all fresh evaluations (K={} each, one batched run): median {:.1} ms over {reps} (target <= 200 ms)",
-        cfg.eval_episodes,
-        median(&fresh) * 1e3
-    );
-    println!(
-        "10 goals, all cache hits: median {:.3} ms over {reps}",
-        median(&hits) * 1e3
-    );
-    // one fine-tune
-    let goal = gdgr_core::parse_points(&b.weak_goal).map_err(input)?;
-    let d = tmp("ft");
-    let _ = std::fs::remove_dir_all(&d);
-    let store = Store::open(&d)?;
-    let mut a = Adapter::open(&store, &b.weak_policy, cfg.clone())?;
-    let t = Instant::now();
-    let res = a.adapt(&store, &goal, TaskOptions::default(), &mut |_, _| {})?;
-    let g = &res.goals[0];
-    println!(
-        "one goal {} of {}: {} in {:.2} s (budget {} updates), success {:.2} -> {:.2}",
-        g.goal,
-        b.weak_policy.display(),
-        g.kind,
-        t.elapsed().as_secs_f64(),
-        g.fine_tune_updates,
-        g.success_before.unwrap_or(g.success_rate),
-        g.success_rate
-    );
-    drop(store);
-    let _ = std::fs::remove_dir_all(&d);
     Ok(())
 }

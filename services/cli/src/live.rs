@@ -16,6 +16,7 @@ use gdgr_msg::{
 };
 use gdgr_recognize::read_observations_csv;
 use gdgr_service::DEFAULT_PREFIX;
+use gdgr_service::request::{Ask, RequestError, request};
 
 use crate::exit::input;
 use crate::goals::{Check, GoalArgs};
@@ -156,18 +157,21 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
             .with_agent(&a.agent)
             .map_err(|e| input(format!("--agent {:?}: {e}", a.agent)))?;
         let client = ep.recognize_client()?;
-        let pending = client.send(&t)?;
-        let nobody = || {
-            anyhow::anyhow!(
-                "no recognizer answered on gdgr/{}/recognize within {timeout:?}: is gdgr-recognizer running with --prefix {}?",
-                a.live.prefix,
-                a.live.prefix
-            )
+        let ask = Ask {
+            what: "the recognizer",
+            timeout,
+            resend: false,
         };
-        let ack = match client.wait_response(&pending, timeout) {
-            Ok(Some(ack)) => ack,
-            Ok(None) | Err(gdgr_msg::IpcError::NoResponse { .. }) => return Err(nobody()),
-            Err(e) => return Err(anyhow::anyhow!("recognize: {e}")),
+        let ack = match request(&client, &t, &ask, &mut || !stopped(&node)) {
+            Ok(ack) => ack,
+            Err(RequestError::Timeout { .. } | RequestError::Dropped { .. }) => {
+                anyhow::bail!(
+                    "no recognizer answered on gdgr/{}/recognize within {timeout:?}: is gdgr-recognizer running with --prefix {}?",
+                    a.live.prefix,
+                    a.live.prefix
+                )
+            }
+            Err(e) => return Err(e.into()),
         };
         match ack.status()? {
             RequestStatus::Accepted => eprintln!("task {task}: accepted by the recognizer"),

@@ -7,9 +7,6 @@
 
 mod adapt;
 mod bench;
-mod bench_recognize;
-mod bench_train;
-mod eval;
 mod figure3;
 mod goals;
 mod live;
@@ -77,7 +74,7 @@ enum Command {
     Feed(live::FeedArgs),
     /// Evaluate recognition on expert and GC-policy traces at observability 0.1..1.0 (prefix and
     /// random subset) beside each level's ceiling; CSV, markdown and SVG (runs/eval/).
-    Eval(eval::EvalArgs),
+    Eval(gdgr_experiments::report::EvalArgs),
     /// Show the live posterior of a task (`posterior/<task>`), redrawn per update; exits at the
     /// final posterior, or after the first with --once.
     Watch(live::WatchArgs),
@@ -115,7 +112,7 @@ fn main() -> ExitCode {
         Command::Figure3(args) => figure3::figure3(&args),
         Command::Recognize(args) => recognize::recognize(&args),
         Command::Feed(args) => live::feed(&args),
-        Command::Eval(args) => eval::eval(&args),
+        Command::Eval(args) => gdgr_experiments::report::run(&args),
         Command::Watch(args) => live::watch(&args),
         Command::Store(cmd) => store::dispatch(cmd),
         Command::Adapt(args) => adapt::adapt(&args),

@@ -7,8 +7,9 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
+use gdgr_live::Models;
 use gdgr_msg::ProcessKind;
-use gdgr_recognizer::{Models, ServeConfig, Service};
+use gdgr_recognizer::{ServeConfig, Service};
 use gdgr_service::{Runtime, ServiceArgs, exit, logging};
 
 /// The gdgr recognizer: RecognitionInferencePhase online, many tasks at once.

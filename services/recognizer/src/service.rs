@@ -19,8 +19,8 @@ use gdgr_msg::{
 };
 use gdgr_service::{HEARTBEAT_PERIOD, Runtime};
 
-use crate::models::Models;
-use crate::task::LiveTask;
+use gdgr_live::LiveTask;
+use gdgr_live::Models;
 
 /// First wait before re-sending an unacknowledged outcome; doubles up to [`OUTCOME_RETRY_MAX`].
 pub const OUTCOME_RETRY_MIN: Duration = Duration::from_millis(250);

@@ -13,6 +13,7 @@ pub mod error;
 pub mod goal;
 pub mod hash;
 pub mod maze;
+pub mod settle;
 pub mod stats;
 
 pub use decision::DecisionKind;
@@ -20,3 +21,4 @@ pub use env::{EnvConfig, GoalMode, StartMode, dynamics_hash};
 pub use error::{CoreError, Result};
 pub use goal::{Goal, parse_cells, parse_goal_cells, parse_goals, parse_points};
 pub use maze::{Cell, Maze, WallBox};
+pub use settle::Settling;

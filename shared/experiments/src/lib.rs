@@ -9,10 +9,23 @@
 //!   simulator (the expert at three noise levels and the GC policy itself; gr_libs and random
 //!   tasks) beside each agent's true-model ceiling: `gdgr eval --synthetic`.
 //!
-//! **Invariant:** experiments only read files and call library crates; no IPC, no services, no
-//! store writes outside a temporary directory. Every figure they print is computed in the run.
+//! - [`view`]: the typed keys of their rows (mode, level).
+//!
+//! - [`report`]: `gdgr eval`, the two evaluations above written out as CSV, markdown and SVG.
+//!
+//! - [`bench`]: every `gdgr bench` (simulator, adaptation, recognition latency, training speed),
+//!   each beside its peer or target in the same run.
+//!
+//! **Invariant:** experiments call library crates, never link a service crate, and write no
+//! store outside a temporary directory; the one bench that needs a live process
+//! (`bench::recognize`) starts the `gdgr-recognizer` binary found beside `gdgr` and plays the
+//! store owner for it. The CLI only parses arguments and calls in here. Every figure they print
+//! is computed in the run.
 
 #![forbid(unsafe_code)]
 
+pub mod bench;
 pub mod policy_eval;
+pub mod report;
+pub mod view;
 pub mod zoo_eval;

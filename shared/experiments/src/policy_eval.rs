@@ -24,8 +24,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-/// The observability levels of the evaluation.
-pub const LEVELS: [f64; 5] = [0.1, 0.3, 0.5, 0.7, 1.0];
+pub use crate::view::{LEVELS, Mode};
 /// Start positions are jittered by up to this much (metres) around the start cell's centre.
 pub const START_JITTER: f32 = 0.25;
 /// Episode limit of the observed agents.
@@ -44,10 +43,44 @@ pub enum Agent {
 
 impl Agent {
     pub fn name(&self) -> String {
+        self.to_string()
+    }
+}
+
+impl std::fmt::Display for Agent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Agent::Expert { noise } => format!("expert {noise}"),
-            Agent::GcPolicy => "gc-policy".into(),
+            Agent::Expert { noise } => f.pad(&format!("expert {noise}")),
+            Agent::GcPolicy => f.pad("gc-policy"),
         }
+    }
+}
+
+/// Which recognition problems a row covers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskSet {
+    /// gr_libs L1-L5 of four_rooms, every goal of every task.
+    GrLibs,
+    /// Random goal sets of 3-8 goals from random starts.
+    Random,
+    /// Both pooled.
+    All,
+}
+
+impl TaskSet {
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskSet::GrLibs => "gr_libs",
+            TaskSet::Random => "random",
+            TaskSet::All => "all",
+        }
+    }
+}
+
+impl std::fmt::Display for TaskSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
     }
 }
 
@@ -107,20 +140,19 @@ impl EvalConfig {
 
 /// One recognition problem: a trace toward `goals[truth]`.
 struct Problem {
-    tasks: &'static str,
+    tasks: TaskSet,
     goals: Vec<Goal>,
     cells: Vec<Cell>,
     truth: usize,
     trace: Trace,
 }
 
-/// One row of the results: an agent, a task set ("gr_libs", "random" or "all"), an
-/// observation mode and level.
+/// One row of the results: an agent, a task set, an observation mode and level.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalRow {
-    pub agent: String,
-    pub tasks: String,
-    pub mode: String,
+    pub agent: Agent,
+    pub tasks: TaskSet,
+    pub mode: Mode,
     pub observability: f64,
     pub ours: Metrics,
     pub ceiling: Metrics,
@@ -205,7 +237,7 @@ fn problems(
                 let seed = rng.random();
                 let trace = trace_of(agent, policy, maze, start, goals[truth].0, seed)?;
                 out.push(Problem {
-                    tasks: "gr_libs",
+                    tasks: TaskSet::GrLibs,
                     goals,
                     cells: task.goals.clone(),
                     truth,
@@ -227,7 +259,7 @@ fn problems(
         let seed = rng.random();
         let trace = trace_of(agent, policy, maze, start, goals[truth].0, seed)?;
         out.push(Problem {
-            tasks: "random",
+            tasks: TaskSet::Random,
             goals,
             cells,
             truth,
@@ -253,7 +285,7 @@ pub fn run(
     ours_cfg.validate(1)?;
     let ceil_cfg = ceiling_config();
     // (agent, tasks, mode, level) -> cases
-    let mut acc: std::collections::BTreeMap<(usize, &'static str, &'static str, usize), Acc> =
+    let mut acc: std::collections::BTreeMap<(usize, TaskSet, Mode, usize), Acc> =
         Default::default();
     let mut done = 0;
     for (ai, &agent) in cfg.agents.iter().enumerate() {
@@ -278,11 +310,10 @@ pub fn run(
             let all = p.trace.observations();
             let labels: Vec<usize> = p.cells.iter().map(|c| cell_label(maze, *c)).collect();
             for (li, &level) in LEVELS.iter().enumerate() {
-                for mode in ["prefix", "subset"] {
-                    let obs = if mode == "prefix" {
-                        prefix(&all, level)?
-                    } else {
-                        sorted_random_subset(&all, level, &mut rng)?
+                for mode in Mode::ALL {
+                    let obs = match mode {
+                        Mode::Prefix => prefix(&all, level)?,
+                        Mode::Subset => sorted_random_subset(&all, level, &mut rng)?,
                     };
                     // The view saw the episode end when it holds the trace's last state.
                     let ended = obs.last().map(|o| o.step) == all.last().map(|o| o.step);
@@ -324,10 +355,10 @@ pub fn run(
         }
     }
     let mut rows = Vec::new();
-    let row = |agent: Agent, tasks: &str, mode: &str, li: usize, a: &Acc| EvalRow {
-        agent: agent.name(),
-        tasks: tasks.into(),
-        mode: mode.into(),
+    let row = |agent: Agent, tasks: TaskSet, mode: Mode, li: usize, a: &Acc| EvalRow {
+        agent,
+        tasks,
+        mode,
         observability: LEVELS[li],
         ours: metrics(&a.ours),
         ceiling: metrics(&a.ceiling),
@@ -335,10 +366,10 @@ pub fn run(
         ceiling_fraction_needed: mean(&a.ceiling_frac),
     };
     for (ai, &agent) in cfg.agents.iter().enumerate() {
-        for mode in ["prefix", "subset"] {
+        for mode in Mode::ALL {
             for li in 0..LEVELS.len() {
                 let mut pooled = Acc::default();
-                for tasks in ["gr_libs", "random"] {
+                for tasks in [TaskSet::GrLibs, TaskSet::Random] {
                     if let Some(a) = acc.get(&(ai, tasks, mode, li)) {
                         rows.push(row(agent, tasks, mode, li, a));
                         pooled.ours.extend(&a.ours);
@@ -347,7 +378,7 @@ pub fn run(
                         pooled.ceiling_frac.extend(&a.ceiling_frac);
                     }
                 }
-                rows.push(row(agent, "all", mode, li, &pooled));
+                rows.push(row(agent, TaskSet::All, mode, li, &pooled));
             }
         }
     }
@@ -386,12 +417,12 @@ pub fn csv(rows: &[EvalRow]) -> String {
     s
 }
 
-/// The pooled rows ("all" task sets) as a markdown table.
+/// The pooled rows (both task sets) as a markdown table.
 pub fn markdown(rows: &[EvalRow]) -> String {
     let mut s = String::from(
         "| agent | mode | obs | n | accuracy | ceiling | gap | precision | recall | F1 | mean rank | fraction needed (ceiling) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    for r in rows.iter().filter(|r| r.tasks == "all") {
+    for r in rows.iter().filter(|r| r.tasks == TaskSet::All) {
         let o = &r.ours;
         s.push_str(&format!(
             "| {} | {} | {} | {} | {:.3} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} ({:.2}) |\n",

@@ -34,10 +34,8 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-/// Observability levels.
-pub const LEVELS: [f64; 5] = [0.1, 0.3, 0.5, 0.7, 1.0];
-/// The level index of a row pooling every level of its mode (its `level` is NaN, shown "all").
-const POOLED: usize = usize::MAX;
+pub use crate::view::{LEVELS, Level, Mode};
+
 /// Styles held out of all tuning: no setting of the recognizer was chosen on them.
 pub const HELD_OUT: [&str; 3] = ["mujoco-pd", "detour", "sac-seed7"];
 /// The goal: within this much accuracy of the ceiling.
@@ -53,22 +51,6 @@ const RULED_OUT: f64 = -30.0;
 
 pub fn is_held_out(style: &str) -> bool {
     HELD_OUT.contains(&style)
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Mode {
-    Prefix,
-    Subset,
-}
-
-impl Mode {
-    pub fn name(self) -> &'static str {
-        match self {
-            Mode::Prefix => "prefix",
-            Mode::Subset => "subset",
-        }
-    }
 }
 
 /// How the rows are given to the recognizer.
@@ -152,7 +134,7 @@ pub struct ZooRow {
     pub held_out: bool,
     pub mode: Mode,
     pub format: Format,
-    pub level: f64,
+    pub level: Level,
     pub n: usize,
     pub accuracy: f64,
     pub calibration: Calibration,
@@ -168,16 +150,7 @@ pub struct ZooRow {
 impl ZooRow {
     /// Whether the row pools every level of its mode.
     pub fn is_pooled(&self) -> bool {
-        self.level.is_nan()
-    }
-
-    /// The level as shown: "all" for a pooled row.
-    pub fn level_name(&self) -> String {
-        if self.is_pooled() {
-            "all".into()
-        } else {
-            self.level.to_string()
-        }
+        self.level.is_pooled()
     }
 
     pub fn gap(&self) -> Option<f64> {
@@ -421,7 +394,7 @@ pub fn run(
         })
         .sum();
     let mut done = 0;
-    let mut acc: BTreeMap<(String, String, Mode, Format, usize), Acc> = BTreeMap::new();
+    let mut acc: BTreeMap<(String, String, Mode, Format, Level), Acc> = BTreeMap::new();
     for (maze, set) in &sets {
         let map = set.manifest.map.clone();
         let style = set.manifest.style.clone();
@@ -480,7 +453,13 @@ pub fn run(
                         open[k - 1].clone()
                     };
                     let a = acc
-                        .entry((map.clone(), style.clone(), Mode::Prefix, format, li))
+                        .entry((
+                            map.clone(),
+                            style.clone(),
+                            Mode::Prefix,
+                            format,
+                            Level::At(li),
+                        ))
                         .or_default();
                     a.ours.push(Forecast {
                         posterior: p,
@@ -509,7 +488,13 @@ pub fn run(
                     let view: Vec<Observation> = idx.iter().map(|&i| all[i]).collect();
                     let p = posteriors(maze, &models, &goals, &view, ended, &spec.config)?;
                     let a = acc
-                        .entry((map.clone(), style.clone(), Mode::Subset, format, li))
+                        .entry((
+                            map.clone(),
+                            style.clone(),
+                            Mode::Subset,
+                            format,
+                            Level::At(li),
+                        ))
                         .or_default();
                     a.ours.push(Forecast {
                         posterior: p
@@ -537,10 +522,10 @@ pub fn run(
     }
     // Every level of a mode pooled (ECE over 10 bins needs a few hundred cases to be resolved:
     // with 60 a perfectly calibrated forecaster still shows about 0.1).
-    let mut pooled: BTreeMap<(String, String, Mode, Format, usize), Acc> = BTreeMap::new();
+    let mut pooled: BTreeMap<(String, String, Mode, Format, Level), Acc> = BTreeMap::new();
     for ((map, style, mode, format, _), a) in &acc {
         let p = pooled
-            .entry((map.clone(), style.clone(), *mode, *format, POOLED))
+            .entry((map.clone(), style.clone(), *mode, *format, Level::Pooled))
             .or_default();
         p.ours.extend(a.ours.iter().cloned());
         p.ceiling.extend(a.ceiling.iter().cloned());
@@ -548,7 +533,7 @@ pub fn run(
     }
     acc.extend(pooled);
     let mut rows = Vec::new();
-    for ((map, style, mode, format, li), a) in acc {
+    for ((map, style, mode, format, level), a) in acc {
         let cal = calibration(&a.ours).map_err(|e| anyhow::anyhow!("{map}/{style}: {e}"))?;
         let ceiling_cal = if a.ceiling.is_empty() {
             None
@@ -577,7 +562,7 @@ pub fn run(
             style,
             mode,
             format,
-            level: if li == POOLED { f64::NAN } else { LEVELS[li] },
+            level,
         });
     }
     Ok(rows)
@@ -622,7 +607,7 @@ pub fn markdown(rows: &[ZooRow], format: Format) -> String {
             r.style,
             if r.held_out { " (held out)" } else { "" },
             r.mode.name(),
-            r.level_name(),
+            r.level,
             r.n,
             bold(
                 r.gap().is_some_and(|g| g > GAP_GOAL),
@@ -659,7 +644,7 @@ pub fn csv(rows: &[ZooRow]) -> String {
             r.held_out,
             r.mode.name(),
             r.format.name(),
-            r.level_name(),
+            r.level,
             r.n,
             r.accuracy,
             c.log_loss,

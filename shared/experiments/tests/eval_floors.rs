@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use gdgr_experiments::policy_eval::{self as eval, EvalConfig, EvalRow};
+use gdgr_experiments::policy_eval::{self as eval, Agent, EvalConfig, EvalRow, Mode, TaskSet};
 use gdgr_learn::Policy;
 
 fn rows() -> Vec<EvalRow> {
@@ -14,7 +14,7 @@ fn rows() -> Vec<EvalRow> {
     eval::run(&EvalConfig::quick(1), &policy, &meta, &maze, |_| {}).unwrap()
 }
 
-fn find<'a>(rows: &'a [EvalRow], agent: &str, tasks: &str, mode: &str, level: f64) -> &'a EvalRow {
+fn find(rows: &[EvalRow], agent: Agent, tasks: TaskSet, mode: Mode, level: f64) -> &EvalRow {
     rows.iter()
         .find(|r| {
             r.agent == agent && r.tasks == tasks && r.mode == mode && r.observability == level
@@ -28,16 +28,58 @@ fn quick_evaluation_holds_its_floors() {
     assert_eq!(rows.len(), 4 * 2 * 5 * 3);
     // (agent, tasks, mode, level, floor)
     let floors = [
-        ("expert 0", "gr_libs", "prefix", 1.0, 0.9),
-        ("expert 0.1", "gr_libs", "prefix", 1.0, 0.9),
-        ("expert 0.3", "gr_libs", "prefix", 1.0, 0.9),
-        ("expert 0.1", "gr_libs", "subset", 0.5, 0.9),
-        ("expert 0", "all", "prefix", 1.0, 0.95),
-        ("expert 0.1", "all", "prefix", 1.0, 0.95),
-        ("expert 0.3", "all", "prefix", 1.0, 0.95),
-        ("gc-policy", "all", "prefix", 1.0, 0.95),
-        ("gc-policy", "all", "prefix", 0.3, 0.9),
-        ("gc-policy", "all", "subset", 0.5, 0.9),
+        (
+            Agent::Expert { noise: 0.0 },
+            TaskSet::GrLibs,
+            Mode::Prefix,
+            1.0,
+            0.9,
+        ),
+        (
+            Agent::Expert { noise: 0.1 },
+            TaskSet::GrLibs,
+            Mode::Prefix,
+            1.0,
+            0.9,
+        ),
+        (
+            Agent::Expert { noise: 0.3 },
+            TaskSet::GrLibs,
+            Mode::Prefix,
+            1.0,
+            0.9,
+        ),
+        (
+            Agent::Expert { noise: 0.1 },
+            TaskSet::GrLibs,
+            Mode::Subset,
+            0.5,
+            0.9,
+        ),
+        (
+            Agent::Expert { noise: 0.0 },
+            TaskSet::All,
+            Mode::Prefix,
+            1.0,
+            0.95,
+        ),
+        (
+            Agent::Expert { noise: 0.1 },
+            TaskSet::All,
+            Mode::Prefix,
+            1.0,
+            0.95,
+        ),
+        (
+            Agent::Expert { noise: 0.3 },
+            TaskSet::All,
+            Mode::Prefix,
+            1.0,
+            0.95,
+        ),
+        (Agent::GcPolicy, TaskSet::All, Mode::Prefix, 1.0, 0.95),
+        (Agent::GcPolicy, TaskSet::All, Mode::Prefix, 0.3, 0.9),
+        (Agent::GcPolicy, TaskSet::All, Mode::Subset, 0.5, 0.9),
     ];
     for (agent, tasks, mode, level, floor) in floors {
         let r = find(&rows, agent, tasks, mode, level);
@@ -49,7 +91,7 @@ fn quick_evaluation_holds_its_floors() {
     }
     for r in &rows {
         // the true model at full observation knows the goal; every metric is a probability
-        if r.observability == 1.0 && r.agent.starts_with("expert") {
+        if r.observability == 1.0 && matches!(r.agent, Agent::Expert { .. }) {
             assert!(r.ceiling.accuracy >= 0.95, "{r:?}");
         }
         for v in [r.ours.accuracy, r.ours.macro_f1, r.ceiling.accuracy] {

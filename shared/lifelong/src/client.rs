@@ -9,18 +9,18 @@
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use gdgr_core::Settling;
 use gdgr_msg::{
-    AdaptationReply, AgentKind, AgentRequest, Client, GrTask, GrTaskOptions, IpcError, Message,
-    ProcessState, RecognitionTask, RequestStatus, TaskAck,
+    AdaptationReply, AgentKind, AgentRequest, Client, GrTask, GrTaskOptions, Message, ProcessState,
+    RecognitionTask, RequestStatus, TaskAck,
 };
 use gdgr_service::Runtime;
+use gdgr_service::request::Ask;
 use serde::Serialize;
 
 use crate::config::{AgentConfig, AgentKindName, Timeouts};
 use crate::plan::PlannedTask;
 
-/// Pause between two tries of a request whose server is absent or restarting.
-const RETRY_PAUSE: Duration = Duration::from_millis(200);
 /// Task ids of one attempt of one task: `base + index * ATTEMPT_STRIDE + attempt`.
 pub const ATTEMPT_STRIDE: u64 = 16;
 
@@ -49,8 +49,8 @@ pub struct TaskResult {
     pub recognized: Option<usize>,
     pub confidence: Option<f32>,
     pub correct: bool,
-    /// Fraction of the received posteriors before the true goal stayed on top for good
-    /// (1.0 if it never settled there).
+    /// Fraction of the received posteriors needed for the true goal to stay on top for good,
+    /// counting the one that put it there ([`settled_fraction`]; 1.0 if it never settled there).
     pub settled_fraction: Option<f64>,
     /// Whether the true goal was on top after each [`PREFIX_LEVELS`] fraction of the trace (by
     /// step: the last posterior at or before that step); empty if the task failed.
@@ -83,7 +83,8 @@ impl Services {
     }
 }
 
-/// Sends `req` until a valid response arrives or `timeout` passes, beating meanwhile.
+/// Sends `req` until a valid response arrives or `timeout` passes, beating meanwhile and
+/// sending again when a restarting server dropped it.
 fn request<Req: Message, Resp: Message>(
     rt: &mut Runtime,
     client: &Client<Req, Resp>,
@@ -91,41 +92,12 @@ fn request<Req: Message, Resp: Message>(
     what: &str,
     timeout: Duration,
 ) -> anyhow::Result<Resp> {
-    let deadline = Instant::now() + timeout;
-    let mut last_err: Option<String> = None;
-    while Instant::now() < deadline {
-        anyhow::ensure!(!rt.stop_requested(), "interrupted while waiting for {what}");
-        let pending = match client.send(req) {
-            Ok(p) => p,
-            Err(e) => {
-                last_err = Some(e.to_string());
-                std::thread::sleep(RETRY_PAUSE);
-                continue;
-            }
-        };
-        loop {
-            rt.beat(ProcessState::Busy);
-            anyhow::ensure!(!rt.stop_requested(), "interrupted while waiting for {what}");
-            match client.wait_response(&pending, Duration::from_millis(100)) {
-                Ok(Some(resp)) => return Ok(resp),
-                Ok(None) if Instant::now() < deadline => continue,
-                Ok(None) => break,
-                Err(IpcError::NoResponse { .. }) => {
-                    last_err = Some(format!("{what}: the server dropped the request"));
-                    std::thread::sleep(RETRY_PAUSE);
-                    break;
-                }
-                Err(e) => return Err(e).with_context(|| format!("waiting for {what}")),
-            }
-        }
-    }
-    anyhow::bail!(
-        "no answer to {what} within {:.0} s{}",
-        timeout.as_secs_f64(),
-        last_err
-            .map(|e| format!(" (last: {e})"))
-            .unwrap_or_default()
-    )
+    let ask = Ask {
+        what,
+        timeout,
+        resend: true,
+    };
+    Ok(rt.request(client, req, &ask)?)
 }
 
 fn decision_rows(reply: &AdaptationReply) -> anyhow::Result<Vec<DecisionRow>> {
@@ -180,16 +152,14 @@ pub fn prefix_correct(history: &[(u64, Vec<f32>)], truth: usize) -> Vec<bool> {
         .collect()
 }
 
-/// Fraction of `history` before the argmax became `truth` for good; 1.0 if it never did.
+/// Fraction of the received posteriors needed for the argmax to settle on `truth` for good
+/// ([`gdgr_core::Settling`], the one definition); 1.0 if it never settled there.
 pub fn settled_fraction(history: &[(u64, Vec<f32>)], truth: usize) -> Option<f64> {
     if history.is_empty() {
         return None;
     }
-    let last_wrong = history.iter().rposition(|(_, p)| argmax(p) != truth);
-    Some(match last_wrong {
-        None => 0.0,
-        Some(i) => (i + 1) as f64 / history.len() as f64,
-    })
+    let settling = Settling::of(history.iter().map(|(_, p)| argmax(p)));
+    Some(settling.fraction(truth).unwrap_or(1.0))
 }
 
 /// Everything one task needs besides the task itself.
@@ -409,8 +379,8 @@ mod tests {
                 })
                 .collect()
         };
-        assert_eq!(settled_fraction(&h(&[0, 1, 1, 1]), 1), Some(0.25));
-        assert_eq!(settled_fraction(&h(&[1, 1]), 1), Some(0.0));
+        assert_eq!(settled_fraction(&h(&[0, 1, 1, 1]), 1), Some(0.5));
+        assert_eq!(settled_fraction(&h(&[1, 1]), 1), Some(0.5));
         assert_eq!(settled_fraction(&h(&[1, 0]), 1), Some(1.0));
         assert_eq!(settled_fraction(&[], 1), None);
     }

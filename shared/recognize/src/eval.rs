@@ -141,18 +141,13 @@ fn run(
     let b = r.belief().clone();
     let history = r.history().to_vec();
     let n = observations.len();
+    let settling = gdgr_core::Settling::of(history.iter().map(|h| h.argmax));
     let stable_from = truth.and_then(|t| {
-        if history.last().is_none_or(|h| h.argmax != t) {
-            return None;
-        }
-        let first = history
-            .iter()
-            .rposition(|h| h.argmax != t)
-            .map_or(0, |i| i + 1);
+        let k = settling.settled_after(t)?;
         Some(StableFrom {
-            observation: first,
-            step: history[first].step,
-            fraction: (first + 1) as f64 / n as f64,
+            observation: k - 1,
+            step: history[k - 1].step,
+            fraction: settling.fraction(t)?,
         })
     });
     Ok(RecognitionResult {

@@ -1,5 +1,6 @@
 //! What every gdgr process shares: the common command-line arguments ([`ServiceArgs`]), logging,
-//! exit codes, and the [`Runtime`] that owns the process's iceoryx2 node, publishes its
+//! exit codes, child processes ([`process`]), the request loop with a deadline ([`request`]), and
+//! the [`Runtime`] that owns the process's iceoryx2 node, publishes its
 //! [`Heartbeat`] and reports SIGINT/SIGTERM.
 //!
 //! A service binary is a loop over its inputs:
@@ -26,6 +27,7 @@
 pub mod exit;
 pub mod logging;
 pub mod process;
+pub mod request;
 
 use std::path::PathBuf;
 use std::sync::Once;
@@ -161,6 +163,20 @@ impl Runtime {
         }
         self.seq += 1;
         self.last_beat = Some(Instant::now());
+    }
+
+    /// [`request::request`] from this process: beats (Busy) while it waits and gives up when a
+    /// stop is requested.
+    pub fn request<Req: gdgr_msg::Message, Resp: gdgr_msg::Message>(
+        &mut self,
+        client: &gdgr_msg::Client<Req, Resp>,
+        req: &Req,
+        ask: &request::Ask<'_>,
+    ) -> Result<Resp, request::RequestError> {
+        request::request(client, req, ask, &mut || {
+            self.beat(ProcessState::Busy);
+            !self.stop_requested()
+        })
     }
 
     /// True once SIGINT or SIGTERM arrived, and from then on.

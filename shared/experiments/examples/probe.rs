@@ -1,5 +1,7 @@
-//! Diagnostic sweep: recognizer settings for the GC policy on expert traces toward random goal
-//! sets (3-8 goals, random starts), full observation and 0.5 prefix/subset. Prints accuracy.
+//! Diagnostic sweep of the `loglik` scorer: recognizer settings for the GC policy on expert
+//! traces toward random goal sets (3-8 goals, random starts), full observation and 0.5
+//! prefix/subset. Prints accuracy. Run from the repository root:
+//! `cargo run --release -p gdgr-experiments --example probe [EXPERT_NOISE]` (default 0.1).
 use gdgr_core::{Goal, Maze};
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_recognize::trace::{prefix, sorted_random_subset};
@@ -13,7 +15,8 @@ fn main() -> anyhow::Result<()> {
     let model = PolicyGoalModel::new(policy, &meta, maze.clone());
     let noise: f32 = std::env::args()
         .nth(1)
-        .map(|s| s.parse().unwrap())
+        .map(|s| s.parse())
+        .transpose()?
         .unwrap_or(0.1);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let d = RecognizerConfig::default;

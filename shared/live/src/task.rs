@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use gdgr_core::Goal;
+use gdgr_core::{Goal, Settling};
 use gdgr_msg::{
     DemoRequest, DemoRow, FeedObservation as WireObservation, MAX_DEMO_ROWS, OutcomeCounts,
     OutcomeTimings, Posterior, RecognitionTask, TaskOutcome, ValidationError,
@@ -63,8 +63,8 @@ pub struct LiveTask {
     trace: std::collections::VecDeque<DemoRow>,
     trace_total: u64,
     n_rejected: u64,
-    /// Observations needed before the argmax took its current value for good.
-    settled_after: u64,
+    /// The argmax after each observation taken: when it settled.
+    settling: Settling,
     arrived: Instant,
     last_activity: Instant,
     recognition: Duration,
@@ -116,7 +116,7 @@ impl LiveTask {
             trace: Default::default(),
             trace_total: 0,
             n_rejected: 0,
-            settled_after: 0,
+            settling: Settling::default(),
             arrived: now,
             last_activity: now,
             recognition: Duration::ZERO,
@@ -185,8 +185,6 @@ impl LiveTask {
         let action = if self.states_only { None } else { o.action() };
         let obs = Observation::new(o.step, o.state, action);
         let t = Instant::now();
-        let before = self.rec.argmax();
-        let n_before = self.rec.n_observations() as u64;
         match &self.observer {
             Some(m) => self
                 .rec
@@ -203,9 +201,7 @@ impl LiveTask {
             self.rec.end_of_trace();
         }
         self.recognition += t.elapsed();
-        if n_before == 0 || self.rec.argmax() != before {
-            self.settled_after = n_before + 1;
-        }
+        self.settling.push(self.rec.argmax());
         Ok(self.posterior(0)?)
     }
 
@@ -225,7 +221,7 @@ impl LiveTask {
             self.true_goal,
             OutcomeCounts {
                 n_observations: self.rec.n_observations() as u64,
-                settled_after: self.settled_after,
+                settled_after: self.settling.settled_after(self.rec.argmax()).unwrap_or(0) as u64,
                 n_rejected: self.n_rejected,
             },
             OutcomeTimings {

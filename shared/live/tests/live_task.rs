@@ -5,12 +5,12 @@
 use std::path::{Path, PathBuf};
 
 use gdgr_core::{Goal, Maze};
+use gdgr_live::{LiveTask, Models, TaskRefusal};
 use gdgr_msg::{FeedObservation as Wire, RecognitionTask};
 use gdgr_recognize::{
     RecognizerConfig, expert_trace, gr_libs_tasks, recognize_trace_in_maze,
     trace::sorted_random_subset,
 };
-use gdgr_recognizer::{LiveTask, Models, TaskRefusal};
 use rand::SeedableRng;
 
 fn root() -> PathBuf {

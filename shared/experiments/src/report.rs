@@ -1,19 +1,21 @@
-//! `gdgr eval`: the recognizer on the zoo's observed agents (styles we tuned on and styles held
-//! out, `gdgr_experiments::zoo_eval`): accuracy beside the true-model ceiling, log-loss, Brier
-//! and ECE per level and mode, reliability diagrams, and the learning curve of the observer
-//! model on a held-out style. `--synthetic` runs the older suite on traces simulated on the fly
-//! (`gdgr_experiments::policy_eval`).
+//! `gdgr eval`: the evaluation report. [`run`] evaluates the recognizer on the zoo's observed
+//! agents (styles we tuned on and styles held out, [`crate::zoo_eval`]): accuracy beside the
+//! true-model ceiling, log-loss, Brier and ECE per level and mode, reliability diagrams, and the
+//! learning curve of the observer model on every held-out style; with `--synthetic` the older
+//! suite on traces simulated on the fly ([`crate::policy_eval`]). It writes the report's files
+//! (CSV, markdown, SVG) into the output folder and prints the markdown.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
 use gdgr_core::Maze;
-use gdgr_experiments::policy_eval::{self as eval, EvalConfig, EvalRow, LEVELS};
-use gdgr_learn::Policy;
+use gdgr_learn::SHIPPED_POLICY_DIR;
+use gdgr_service::exit::input;
 
-use crate::exit::input;
-use crate::train::SHIPPED_POLICY_DIR;
+use crate::policy_eval::{self as eval, Agent, EvalConfig, EvalRow, LEVELS, TaskSet};
+use crate::view::Mode;
+use gdgr_learn::Policy;
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -51,16 +53,16 @@ pub struct EvalArgs {
     pub out: PathBuf,
 }
 
-fn plot(rows: &[EvalRow], mode: &str, path: &std::path::Path) -> anyhow::Result<()> {
+fn plot(rows: &[EvalRow], mode: Mode, path: &std::path::Path) -> anyhow::Result<()> {
     let mut names = Vec::new();
     let mut points = Vec::new();
-    let mut agents: Vec<String> = rows.iter().map(|r| r.agent.clone()).collect();
+    let mut agents: Vec<Agent> = rows.iter().map(|r| r.agent).collect();
     agents.dedup();
     for agent in &agents {
         for ceiling in [false, true] {
             let pts: Vec<(f64, f64)> = rows
                 .iter()
-                .filter(|r| r.tasks == "all" && r.mode == mode && &r.agent == agent)
+                .filter(|r| r.tasks == TaskSet::All && r.mode == mode && &r.agent == agent)
                 .map(|r| {
                     let m = if ceiling { &r.ceiling } else { &r.ours };
                     (r.observability, m.accuracy)
@@ -89,12 +91,13 @@ fn plot(rows: &[EvalRow], mode: &str, path: &std::path::Path) -> anyhow::Result<
     Ok(())
 }
 
-pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
+/// Runs the evaluation `a` asks for and writes its report.
+pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     if a.synthetic { synthetic(a) } else { zoo(a) }
 }
 
 fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
-    use gdgr_experiments::zoo_eval::{self, EvalSpec, Format, LearnSpec};
+    use crate::zoo_eval::{self, EvalSpec, Format, LearnSpec};
     let (policy, meta) = Policy::load(&a.policy)
         .map_err(|e| input(format!("loading the policy in {}: {e}", a.policy.display())))?;
     let maze = Maze::parse(&meta.map, &meta.maze_ascii).map_err(input)?;
@@ -336,7 +339,7 @@ fn synthetic(a: &EvalArgs) -> anyhow::Result<()> {
     let mdp = a.out.join("eval.md");
     std::fs::write(&mdp, format!("{head}{md}"))
         .with_context(|| format!("writing {}", mdp.display()))?;
-    for mode in ["prefix", "subset"] {
+    for mode in Mode::ALL {
         plot(&rows, mode, &a.out.join(format!("eval_{mode}.svg")))?;
     }
     print!("{head}{md}");

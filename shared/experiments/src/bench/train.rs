@@ -9,7 +9,7 @@ use clap::Args;
 use gdgr_core::stats::median;
 use gdgr_learn::{LearnerConfig, bench_detailed};
 
-use crate::exit::input;
+use gdgr_service::exit::input;
 
 /// The peer's timing script, relative to the repository root.
 const PEER_SCRIPT: &str = "shared/learn/bench/sb3_sac_her_speed.py";
@@ -81,7 +81,7 @@ fn run_peer(python: &PathBuf, threads: u32) -> anyhow::Result<(f64, f64)> {
     Ok((get("updates_per_sec")?, get("updates_per_cpu_sec")?))
 }
 
-pub fn bench(a: &TrainBench) -> anyhow::Result<()> {
+pub fn run(a: &TrainBench) -> anyhow::Result<()> {
     if a.reps == 0 || a.updates < 50 {
         return Err(input("--reps must be at least 1 and --updates at least 50"));
     }

@@ -12,20 +12,20 @@ use anyhow::{Context, bail};
 use clap::Args;
 use gdgr_core::stats::Summary;
 use gdgr_core::{Goal, Maze};
+use gdgr_live::{LiveTask, Models};
 use gdgr_msg::iceoryx2::prelude::LogLevel;
 use gdgr_msg::{
     AckStatus, Endpoints, FeedObservation as Wire, OutcomeAck, RecognitionTask, RequestStatus,
     ServiceNames, create_node, set_iceoryx_log_level,
 };
 use gdgr_recognize::expert_trace;
-use gdgr_recognizer::{LiveTask, Models};
 use gdgr_service::process::{self, ChildProcess};
 use rand::seq::{IndexedRandom, SliceRandom};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::exit::input;
-use crate::train::SHIPPED_POLICY_DIR;
+use gdgr_learn::SHIPPED_POLICY_DIR;
+use gdgr_service::exit::input;
 
 /// The target for the end-to-end p99, microseconds.
 pub const TARGET_P99_MICROS: f64 = 100.0;
@@ -95,7 +95,7 @@ fn feed(
     Ok(out)
 }
 
-pub fn bench(a: &RecognizeBench) -> anyhow::Result<()> {
+pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     if a.goals < 2 || a.goals > gdgr_msg::MAX_GOALS {
         return Err(input(format!(
             "--goals must be 2..={}, got {}",

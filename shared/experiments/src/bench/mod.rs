@@ -1,0 +1,17 @@
+//! `gdgr bench ...`: the speed figures, each printed as medians over repeated runs beside its
+//! peer or target in the same run. Nothing is asserted (the machines are noisy): each `run`
+//! prints what it measured.
+//!
+//! - [`sim`]: environment steps per second against MuJoCo PointMaze;
+//! - [`adapt`]: time to ready a task (fresh evaluations, cache hits, one fine-tune);
+//! - [`recognize`]: per-observation recognition latency, in process and end to end over iceoryx2
+//!   through a real `gdgr-recognizer` process;
+//! - [`train`]: SAC+HER updates per second against stable-baselines3, with FLOP efficiency.
+//!
+//! Each bench's options are a `clap::Args` struct here, flattened into `gdgr bench`'s
+//! subcommands by the CLI, so an option and its documented default live in one place.
+
+pub mod adapt;
+pub mod recognize;
+pub mod sim;
+pub mod train;
