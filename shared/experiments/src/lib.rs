@@ -9,7 +9,8 @@
 //!   simulator (the expert at three noise levels and the GC policy itself; gr_libs and random
 //!   tasks) beside each agent's true-model ceiling: `gdgr eval --synthetic`.
 //!
-//! - [`view`]: the typed keys of their rows (mode, level).
+//! - [`view`]: the typed keys of their rows (mode, level); [`table`]: the one table writer
+//!   (markdown and CSV) of their reports.
 //!
 //! - [`report`]: `gdgr eval`, the two evaluations above written out as CSV, markdown and SVG.
 //!
@@ -27,5 +28,6 @@
 pub mod bench;
 pub mod policy_eval;
 pub mod report;
+pub mod table;
 pub mod view;
 pub mod zoo_eval;

@@ -24,6 +24,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::table::Table;
+
 pub use crate::view::{LEVELS, Mode};
 /// Start positions are jittered by up to this much (metres) around the start cell's centre.
 pub const START_JITTER: f32 = 0.25;
@@ -387,64 +389,93 @@ pub fn run(
 
 /// The rows as CSV.
 pub fn csv(rows: &[EvalRow]) -> String {
-    let mut s = String::from(
-        "agent,tasks,mode,observability,n,accuracy,precision,recall,f1,mean_rank,fraction_needed,ceiling_accuracy,ceiling_precision,ceiling_recall,ceiling_f1,ceiling_mean_rank,ceiling_fraction_needed,gap\n",
-    );
+    let mut t = Table::new([
+        "agent",
+        "tasks",
+        "mode",
+        "observability",
+        "n",
+        "accuracy",
+        "precision",
+        "recall",
+        "f1",
+        "mean_rank",
+        "fraction_needed",
+        "ceiling_accuracy",
+        "ceiling_precision",
+        "ceiling_recall",
+        "ceiling_f1",
+        "ceiling_mean_rank",
+        "ceiling_fraction_needed",
+        "gap",
+    ]);
     for r in rows {
         let (o, c) = (&r.ours, &r.ceiling);
-        s.push_str(&format!(
-            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4}\n",
-            r.agent,
-            r.tasks,
-            r.mode,
-            r.observability,
-            o.n,
-            o.accuracy,
-            o.macro_precision,
-            o.macro_recall,
-            o.macro_f1,
-            o.mean_rank,
-            r.ours_fraction_needed,
-            c.accuracy,
-            c.macro_precision,
-            c.macro_recall,
-            c.macro_f1,
-            c.mean_rank,
-            r.ceiling_fraction_needed,
-            r.gap()
-        ));
+        t.push(vec![
+            r.agent.to_string(),
+            r.tasks.to_string(),
+            r.mode.to_string(),
+            r.observability.to_string(),
+            o.n.to_string(),
+            format!("{:.4}", o.accuracy),
+            format!("{:.4}", o.macro_precision),
+            format!("{:.4}", o.macro_recall),
+            format!("{:.4}", o.macro_f1),
+            format!("{:.3}", o.mean_rank),
+            format!("{:.3}", r.ours_fraction_needed),
+            format!("{:.4}", c.accuracy),
+            format!("{:.4}", c.macro_precision),
+            format!("{:.4}", c.macro_recall),
+            format!("{:.4}", c.macro_f1),
+            format!("{:.3}", c.mean_rank),
+            format!("{:.3}", r.ceiling_fraction_needed),
+            format!("{:.4}", r.gap()),
+        ]);
     }
-    s
+    t.csv()
 }
 
 /// The pooled rows (both task sets) as a markdown table.
 pub fn markdown(rows: &[EvalRow]) -> String {
-    let mut s = String::from(
-        "| agent | mode | obs | n | accuracy | ceiling | gap | precision | recall | F1 | mean rank | fraction needed (ceiling) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-    );
+    let mut t = Table::new([
+        "agent",
+        "mode",
+        "obs",
+        "n",
+        "accuracy",
+        "ceiling",
+        "gap",
+        "precision",
+        "recall",
+        "F1",
+        "mean rank",
+        "fraction needed (ceiling)",
+    ]);
     for r in rows.iter().filter(|r| r.tasks == TaskSet::All) {
         let o = &r.ours;
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {:.3} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} ({:.2}) |\n",
-            r.agent,
-            r.mode,
-            r.observability,
-            o.n,
-            o.accuracy,
-            r.ceiling.accuracy,
+        t.push(vec![
+            r.agent.to_string(),
+            r.mode.to_string(),
+            r.observability.to_string(),
+            o.n.to_string(),
+            format!("{:.3}", o.accuracy),
+            format!("{:.3}", r.ceiling.accuracy),
             if r.gap() > GAP_GOAL {
                 format!("**{:.3}**", r.gap())
             } else {
                 format!("{:.3}", r.gap())
             },
-            o.macro_precision,
-            o.macro_recall,
-            o.macro_f1,
-            o.mean_rank,
-            r.ours_fraction_needed,
-            r.ceiling_fraction_needed
-        ));
+            format!("{:.3}", o.macro_precision),
+            format!("{:.3}", o.macro_recall),
+            format!("{:.3}", o.macro_f1),
+            format!("{:.2}", o.mean_rank),
+            format!(
+                "{:.2} ({:.2})",
+                r.ours_fraction_needed, r.ceiling_fraction_needed
+            ),
+        ]);
     }
+    let mut s = t.markdown();
     s.push_str("\n`gap` = ceiling accuracy - ours; in bold where it exceeds the goal (0.05).\n");
     s
 }

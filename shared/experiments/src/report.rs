@@ -14,6 +14,7 @@ use gdgr_learn::SHIPPED_POLICY_DIR;
 use gdgr_service::exit::input;
 
 use crate::policy_eval::{self as eval, Agent, EvalConfig, EvalRow, LEVELS, TaskSet};
+use crate::table::Table;
 use crate::view::Mode;
 use gdgr_learn::Policy;
 
@@ -193,49 +194,69 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
         md.push_str(&zoo_eval::markdown(&rows, f));
         md.push('\n');
     }
-    let mut learn_csv = String::from(
-        "style,learned_traces,demonstrations,observability,n,accuracy,log_loss,ece,temperature,floor\n",
-    );
+    let mut learn_csv = Table::new([
+        "style",
+        "learned_traces",
+        "demonstrations",
+        "observability",
+        "n",
+        "accuracy",
+        "log_loss",
+        "ece",
+        "temperature",
+        "floor",
+    ]);
     for (style, c) in &curves {
         md.push_str(&format!(
-            "## Learning the observed agent ({} / {style}, held out)\n\nAccuracy and log-loss of the true goal at prefixes and on the full trace (obs 1) of {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it). Observer weight: the fitted model's prior weight in the action stream; detour prior: the agent's learned `subgoal_prior`; gates: whether the fitted observer model and the learned heading prior are used (each only while it has predicted this agent's goals better than without it); temperature, floor: the means of the agent's learned calibration map (a temperature below 1 flattens the posterior, above 1 sharpens it; a floor is the probability put on the goals uniformly; none before {} demonstrations).\n\n| learned traces | demonstrations | observer weight | detour prior | gates (observer, heading) | temperature | floor | obs | accuracy | log-loss | ECE |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+            "## Learning the observed agent ({} / {style}, held out)\n\nAccuracy and log-loss of the true goal at prefixes and on the full trace (obs 1) of {} further traces after learning from the first k traces of a shuffled sequence (`--learn` semantics: a trace that ended within 0.6 m of a candidate is a demonstration of it). Observer weight: the fitted model's prior weight in the action stream; detour prior: the agent's learned `subgoal_prior`; gates: whether the fitted observer model and the learned heading prior are used (each only while it has predicted this agent's goals better than without it); temperature, floor: the means of the agent's learned calibration map (a temperature below 1 flattens the posterior, above 1 sharpens it; a floor is the probability put on the goals uniformly; none before {} demonstrations).\n\n",
             meta.map,
             c.first().map_or(0, |p| p.n),
             gdgr_recognize::observer::TEMPER_MIN_DEMOS
         ));
+        let mut table = Table::new([
+            "learned traces",
+            "demonstrations",
+            "observer weight",
+            "detour prior",
+            "gates (observer, heading)",
+            "temperature",
+            "floor",
+            "obs",
+            "accuracy",
+            "log-loss",
+            "ECE",
+        ]);
+        let open = |b: bool| if b { "on" } else { "off" };
+        let or_dash = |v: Option<f64>, d: usize| v.map_or("-".into(), |w| format!("{w:.d$}"));
         for p in c {
-            let open = |b: bool| if b { "on" } else { "off" };
-            md.push_str(&format!(
-                "| {} | {} | {} | {} | {}, {} | {} | {} | {} | {:.3} | {:.3} | {:.3} |\n",
-                p.learned_traces,
-                p.demonstrations,
-                p.observer_weight.map_or("-".into(), |w| format!("{w:.2}")),
-                p.detour_prior.map_or("-".into(), |w| format!("{w:.2}")),
-                open(p.observer_open),
-                open(p.heading_open),
-                p.temperature.map_or("-".into(), |t| format!("{t:.2}")),
-                p.floor.map_or("-".into(), |t| format!("{t:.3}")),
-                p.level,
-                p.accuracy,
-                p.log_loss,
-                p.ece
-            ));
-        }
-        md.push('\n');
-        for p in c {
-            learn_csv.push_str(&format!(
-                "{style},{},{},{},{},{:.4},{:.4},{:.4},{},{}\n",
-                p.learned_traces,
-                p.demonstrations,
-                p.level,
-                p.n,
-                p.accuracy,
-                p.log_loss,
-                p.ece,
+            table.push(vec![
+                p.learned_traces.to_string(),
+                p.demonstrations.to_string(),
+                or_dash(p.observer_weight, 2),
+                or_dash(p.detour_prior, 2),
+                format!("{}, {}", open(p.observer_open), open(p.heading_open)),
+                or_dash(p.temperature, 2),
+                or_dash(p.floor, 3),
+                p.level.to_string(),
+                format!("{:.3}", p.accuracy),
+                format!("{:.3}", p.log_loss),
+                format!("{:.3}", p.ece),
+            ]);
+            learn_csv.push(vec![
+                style.to_string(),
+                p.learned_traces.to_string(),
+                p.demonstrations.to_string(),
+                p.level.to_string(),
+                p.n.to_string(),
+                format!("{:.4}", p.accuracy),
+                format!("{:.4}", p.log_loss),
+                format!("{:.4}", p.ece),
                 p.temperature.map_or(String::new(), |t| format!("{t:.4}")),
-                p.floor.map_or(String::new(), |t| format!("{t:.4}"))
-            ));
+                p.floor.map_or(String::new(), |t| format!("{t:.4}")),
+            ]);
         }
+        md.push_str(&table.markdown());
+        md.push('\n');
         let mut names = Vec::new();
         let mut pts = Vec::new();
         for level in [0.3, 0.5, 0.7, 1.0] {
@@ -267,7 +288,8 @@ fn zoo(a: &EvalArgs) -> anyhow::Result<()> {
     }
     if !curves.is_empty() {
         let path = a.out.join("learning.csv");
-        std::fs::write(&path, learn_csv).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(&path, learn_csv.csv())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     let mdp = a.out.join("zoo.md");
     std::fs::write(&mdp, &md).with_context(|| format!("writing {}", mdp.display()))?;

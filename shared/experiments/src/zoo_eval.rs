@@ -34,6 +34,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::table::Table;
 pub use crate::view::{LEVELS, Level, Mode};
 
 /// Styles held out of all tuning: no setting of the recognizer was chosen on them.
@@ -594,71 +595,101 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 
 /// The rows of one format as a markdown table (held-out styles marked).
 pub fn markdown(rows: &[ZooRow], format: Format) -> String {
-    let mut s = format!(
-        "Format: {}. `uniform` = ln n, the log-loss of the uniform prior; bold: log-loss above it, ECE above {ECE_GOAL}, or accuracy more than {GAP_GOAL} under the ceiling. `ECE floor`: the ECE a perfectly calibrated forecaster with the same confidences shows on this many cases (sampling noise; `calibration::ece_floor`).\n\n| map | style | mode | obs | n | accuracy | ceiling | confidence | log-loss | uniform | ceiling log-loss | Brier | ECE | ECE floor | ceiling ECE |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-        format.name()
-    );
+    let mut t = Table::new([
+        "map",
+        "style",
+        "mode",
+        "obs",
+        "n",
+        "accuracy",
+        "ceiling",
+        "confidence",
+        "log-loss",
+        "uniform",
+        "ceiling log-loss",
+        "Brier",
+        "ECE",
+        "ECE floor",
+        "ceiling ECE",
+    ]);
+    let bold = |cond: bool, t: String| if cond { format!("**{t}**") } else { t };
     for r in rows.iter().filter(|r| r.format == format) {
         let c = &r.calibration;
-        let bold = |cond: bool, t: String| if cond { format!("**{t}**") } else { t };
-        s.push_str(&format!(
-            "| {} | {}{} | {} | {} | {} | {} | {} | {:.3} | {} | {:.2} | {} | {:.3} | {} | {:.3} | {} |\n",
-            r.map,
-            r.style,
-            if r.held_out { " (held out)" } else { "" },
-            r.mode.name(),
-            r.level,
-            r.n,
+        t.push(vec![
+            r.map.clone(),
+            format!("{}{}", r.style, if r.held_out { " (held out)" } else { "" }),
+            r.mode.to_string(),
+            r.level.to_string(),
+            r.n.to_string(),
             bold(
                 r.gap().is_some_and(|g| g > GAP_GOAL),
-                format!("{:.3}", r.accuracy)
+                format!("{:.3}", r.accuracy),
             ),
             opt(r.ceiling_accuracy, 3),
-            r.mean_confidence,
+            format!("{:.3}", r.mean_confidence),
             bold(
                 c.log_loss > c.uniform_log_loss,
-                format!("{:.2}", c.log_loss)
+                format!("{:.2}", c.log_loss),
             ),
-            c.uniform_log_loss,
+            format!("{:.2}", c.uniform_log_loss),
             opt(r.ceiling_calibration.as_ref().map(|c| c.log_loss), 2),
-            c.brier,
+            format!("{:.3}", c.brier),
             bold(c.ece > ECE_GOAL, format!("{:.3}", c.ece)),
-            c.ece_floor,
+            format!("{:.3}", c.ece_floor),
             opt(r.ceiling_calibration.as_ref().map(|c| c.ece), 3),
-        ));
+        ]);
     }
-    s
+    format!(
+        "Format: {}. `uniform` = ln n, the log-loss of the uniform prior; bold: log-loss above it, ECE above {ECE_GOAL}, or accuracy more than {GAP_GOAL} under the ceiling. `ECE floor`: the ECE a perfectly calibrated forecaster with the same confidences shows on this many cases (sampling noise; `calibration::ece_floor`).\n\n{}",
+        format.name(),
+        t.markdown()
+    )
 }
 
 /// The rows as CSV (one line per row).
 pub fn csv(rows: &[ZooRow]) -> String {
-    let mut s = String::from(
-        "map,style,held_out,mode,format,observability,n,accuracy,log_loss,uniform_log_loss,brier,ece,ceiling_accuracy,ceiling_log_loss,ceiling_ece,ended_near_goal,ece_floor\n",
-    );
+    let mut t = Table::new([
+        "map",
+        "style",
+        "held_out",
+        "mode",
+        "format",
+        "observability",
+        "n",
+        "accuracy",
+        "log_loss",
+        "uniform_log_loss",
+        "brier",
+        "ece",
+        "ceiling_accuracy",
+        "ceiling_log_loss",
+        "ceiling_ece",
+        "ended_near_goal",
+        "ece_floor",
+    ]);
     for r in rows {
         let c = &r.calibration;
-        s.push_str(&format!(
-            "{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{:.4}\n",
-            r.map,
-            r.style,
-            r.held_out,
-            r.mode.name(),
-            r.format.name(),
-            r.level,
-            r.n,
-            r.accuracy,
-            c.log_loss,
-            c.uniform_log_loss,
-            c.brier,
-            c.ece,
+        t.push(vec![
+            r.map.clone(),
+            r.style.clone(),
+            r.held_out.to_string(),
+            r.mode.to_string(),
+            r.format.name().to_string(),
+            r.level.to_string(),
+            r.n.to_string(),
+            format!("{:.4}", r.accuracy),
+            format!("{:.4}", c.log_loss),
+            format!("{:.4}", c.uniform_log_loss),
+            format!("{:.4}", c.brier),
+            format!("{:.4}", c.ece),
             opt(r.ceiling_accuracy, 4),
             opt(r.ceiling_calibration.as_ref().map(|c| c.log_loss), 4),
             opt(r.ceiling_calibration.as_ref().map(|c| c.ece), 4),
-            r.ended_near_goal,
-            c.ece_floor
-        ));
+            r.ended_near_goal.to_string(),
+            format!("{:.4}", c.ece_floor),
+        ]);
     }
-    s
+    t.csv()
 }
 
 /// One reliability diagram per (map, style): ours at each level of each mode (state+action).
