@@ -206,8 +206,7 @@ fn simulator_survives_a_killed_learner() -> Result<()> {
         Duration::from_secs(120),
         || {
             progress_field(&run, "weights_version").unwrap_or(0.0) >= 200.0
-                && gdgr_learn::trainer::list_checkpoints(&run.join("checkpoints"))
-                    .is_ok_and(|c| !c.is_empty())
+                && gdgr_learn::run_dir::has_checkpoint(&run)
         },
     )?;
     learner.kill()?;

@@ -6,7 +6,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use gdgr_core::{EnvConfig, GoalMode, Maze};
-use gdgr_learn::{Event, LearnerConfig, Policy, Trainer, evaluate};
+use gdgr_learn::{InlineEnvs, LearnerConfig, Policy, Progress, Schedule, Trainer, evaluate};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::exit::input;
@@ -95,12 +95,6 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             .with_run_dir(&a.out)?
     };
     run_with_bar(&mut trainer, a.updates, a.until_success)?;
-    trainer.checkpoint()?;
-    let curve = trainer.curve().iter();
-    gdgr_plot::learning_curve_svg(
-        &a.out.join("curve.svg"),
-        curve.map(|c| (c.updates, c.success_rate)),
-    )?;
     summary_and_export(a, &trainer, "")
 }
 
@@ -162,11 +156,12 @@ fn train_with_services(a: &TrainArgs) -> anyhow::Result<()> {
 
 /// Whether `run_dir` holds a checkpoint to resume from.
 pub fn has_checkpoint(run_dir: &Path) -> bool {
-    gdgr_learn::trainer::list_checkpoints(&run_dir.join("checkpoints")).is_ok_and(|c| !c.is_empty())
+    gdgr_learn::run_dir::has_checkpoint(run_dir)
 }
 
-/// Trains up to `updates` (stopping early at an evaluation reaching `until_success` if it is
-/// above 0) with a progress bar showing updates/s and the latest evaluation.
+/// Trains inline up to `updates` (stopping early at an evaluation reaching `until_success` if it
+/// is above 0; the schedule is gdgr-learn's one loop, [`train`], which also writes the final
+/// checkpoint) with a progress bar showing updates/s and the latest evaluation.
 pub fn run_with_bar(trainer: &mut Trainer, updates: u64, until_success: f32) -> anyhow::Result<()> {
     let bar = ProgressBar::new(updates);
     bar.set_style(
@@ -176,37 +171,21 @@ pub fn run_with_bar(trainer: &mut Trainer, updates: u64, until_success: f32) -> 
     );
     bar.enable_steady_tick(Duration::from_millis(500));
     bar.set_position(trainer.updates());
-    let eval_every = trainer.cfg.eval_every.max(1);
-    let mut reached = false;
-    while trainer.updates() < updates && !reached {
-        let n = (updates - trainer.updates()).min(eval_every - trainer.updates() % eval_every);
-        trainer.run_updates(n, &mut |p| {
-            bar.set_position(p.updates);
-            let eval = p
-                .eval
-                .map(|e| format!(", eval success {:.2}", e.success_rate))
-                .unwrap_or_default();
-            bar.set_message(format!(
-                "{:.0} u/s, train success {:.2}{eval}",
-                p.updates_per_sec, p.train_success_rate
-            ));
-            if p.event == Event::Evaluated {
-                tracing::info!(
-                    updates = p.updates,
-                    success = p.eval.map(|e| e.success_rate),
-                    "evaluated"
-                );
-            }
-        })?;
-        reached = until_success > 0.0
-            && trainer
-                .latest_eval()
-                .is_some_and(|e| e.success_rate >= until_success)
-            && trainer
-                .curve()
-                .last()
-                .is_some_and(|c| c.updates == trainer.updates());
-    }
+    let schedule = Schedule::inline(
+        Some(updates),
+        (until_success > 0.0).then_some(until_success),
+    );
+    gdgr_learn::train(trainer, &mut InlineEnvs, &schedule, &mut |p: &Progress| {
+        bar.set_position(p.updates);
+        let eval = p
+            .eval
+            .map(|e| format!(", eval success {:.2}", e.success_rate))
+            .unwrap_or_default();
+        bar.set_message(format!(
+            "{:.0} u/s, train success {:.2}{eval}",
+            p.updates_per_sec, p.train_success_rate
+        ));
+    })?;
     bar.finish();
     Ok(())
 }

@@ -1,15 +1,17 @@
 //! `gdgr-learner`: the GC-RL learner service (InitInformationStatePhase across processes).
 //!
-//! One loop, never blocking longer than the heartbeat period:
-//! 1. drain `transitions`: every valid chunk's steps go through the episode assembler (keyed by
-//!    worker and episode id) and complete episodes into the HER replay buffer;
-//! 2. if the buffer is ready and the update budget allows it, run a slice of SAC updates
-//!    (the budget: at most `max_update_ratio` updates per `num_envs` transitions received since
-//!    `learning_starts`, so a learner whose simulators died waits instead of overfitting);
+//! The schedule is gdgr-learn's one training loop ([`gdgr_learn::train`]); this service is its
+//! [`Experience`] source and keeps the process's side of it:
+//! 1. collect: drain `transitions`; every valid chunk's steps go through the episode assembler
+//!    (keyed by worker and episode id) and complete episodes into the HER replay buffer;
+//! 2. the update budget: at most `max_update_ratio` updates per `num_envs` transitions received
+//!    since `learning_starts` (so a learner whose simulators died waits instead of overfitting),
+//!    in slices of [`SLICE_UPDATES`] so the heartbeat and the transitions stay drained;
 //! 3. every `weights_every` updates publish the actor on `weights` (version = update count);
-//! 4. every `eval_every` updates evaluate a copy of the policy on a thread (`curve.csv`,
-//!    `curve.svg`); every `checkpoint_every` updates checkpoint into the run folder;
-//! 5. write `progress.json` (for `gdgr train`'s progress bar) about once a second, beat.
+//! 4. (the loop) evaluate every `eval_every` updates, on a thread (`curve.csv`, `curve.svg`),
+//!    checkpoint every `checkpoint_every` updates into the run folder;
+//! 5. write `progress.json` (for `gdgr train`'s progress bar) about once a second, beat; with
+//!    nothing to do, wait for a chunk (bounded by the heartbeat period).
 //!
 //! The run folder is resumed from its newest checkpoint if it has one. Stops at `--updates`
 //! (or an evaluation reaching `--until-success`) or on SIGINT/SIGTERM, after a final checkpoint.
@@ -22,14 +24,13 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use gdgr_learn::distributed::{EpisodeAssembler, RolloutStep, TrainingArgs};
-use gdgr_learn::trainer::list_checkpoints;
-use gdgr_learn::{EvalReport, Trainer, evaluate};
+use gdgr_learn::run_dir::has_checkpoint;
+use gdgr_learn::{EvalReport, Evaluation, Experience, Finish, Schedule, Trainer, train};
 use gdgr_msg::{ProcessKind, ProcessState, TransitionChunk};
 use gdgr_service::exit::{input, report_as};
 use gdgr_service::{HEARTBEAT_PERIOD, Runtime, ServiceArgs, logging};
@@ -85,53 +86,8 @@ struct ProgressFile {
     chunks: u64,
     transitions_dropped: u64,
     eval: Option<EvalReport>,
-    eval_updates: Option<u64>,
-}
-
-/// What the service loop counts beside the trainer.
-#[derive(Debug, Default)]
-struct Tally {
-    /// Version (update count) of the weights last published.
-    weights_version: u64,
-    /// Transition chunks received.
-    chunks: u64,
     /// Updates of the evaluation the curve ends with.
     eval_updates: Option<u64>,
-    updates_per_sec: f64,
-}
-
-impl ProgressFile {
-    /// The progress of `trainer` and the loop's `tally` in `state`.
-    fn of(
-        state: &'static str,
-        trainer: &Trainer,
-        target_updates: u64,
-        tally: &Tally,
-        transitions_dropped: u64,
-    ) -> Self {
-        Self {
-            pid: std::process::id(),
-            state,
-            updates: trainer.updates(),
-            target_updates,
-            env_steps: trainer.env_steps,
-            episodes: trainer.episodes,
-            updates_per_sec: tally.updates_per_sec,
-            train_success_rate: trainer.train_success_rate(),
-            wall_secs: trainer.wall_secs(),
-            weights_version: tally.weights_version,
-            chunks: tally.chunks,
-            transitions_dropped,
-            eval: trainer.latest_eval(),
-            eval_updates: tally.eval_updates,
-        }
-    }
-}
-
-struct PendingEval {
-    updates: u64,
-    env_steps: u64,
-    handle: JoinHandle<gdgr_learn::Result<EvalReport>>,
 }
 
 /// The binary's entry point (also run by the multi-process tests' helper binaries).
@@ -145,8 +101,7 @@ pub fn main() -> ExitCode {
 }
 
 fn open_trainer(a: &Args, run: &std::path::Path) -> Result<Trainer> {
-    let has_checkpoint = list_checkpoints(&run.join("checkpoints")).is_ok_and(|c| !c.is_empty());
-    if has_checkpoint {
+    if has_checkpoint(run) {
         tracing::info!(run = %run.display(), "resuming from the newest checkpoint");
         return Trainer::resume(run).with_context(|| format!("resuming {}", run.display()));
     }
@@ -176,16 +131,6 @@ fn experience(t: &gdgr_msg::Transition) -> RolloutStep {
     }
 }
 
-/// The run folder's `curve.svg` from the trainer's learning curve.
-fn write_curve_svg(dir: &Path, trainer: &Trainer) -> Result<()> {
-    let curve = trainer.curve().iter();
-    gdgr_plot::learning_curve_svg(
-        &dir.join("curve.svg"),
-        curve.map(|c| (c.updates, c.success_rate)),
-    )?;
-    Ok(())
-}
-
 fn write_progress(dir: &Path, p: &ProgressFile) -> Result<()> {
     let path = dir.join("progress.json");
     let tmp = dir.join("progress.json.tmp");
@@ -195,8 +140,8 @@ fn write_progress(dir: &Path, p: &ProgressFile) -> Result<()> {
     Ok(())
 }
 
-/// Updates per loop slice: small enough to keep the heartbeat and the transitions drained.
-const SLICE_UPDATES: u64 = 25;
+/// Updates per round at most: few enough to keep the heartbeat and the transitions drained.
+pub const SLICE_UPDATES: u64 = 25;
 
 /// No run folder: nothing to train. Beat until SIGINT/SIGTERM.
 fn standby(rt: &mut Runtime) -> Result<()> {
@@ -211,6 +156,143 @@ fn standby(rt: &mut Runtime) -> Result<()> {
     Ok(())
 }
 
+/// The learner's experience: transition chunks of the simulator processes over IPC, and the
+/// process's side of each round (weights, progress.json, heartbeats).
+struct Chunks<'a> {
+    rt: &'a mut Runtime,
+    chunks_rx: gdgr_msg::Receiver<TransitionChunk>,
+    weights_tx: gdgr_msg::WeightsSender,
+    assembler: EpisodeAssembler,
+    steps: Vec<RolloutStep>,
+    run_dir: &'a Path,
+    /// Update count and env steps when this process started (the budget counts from there).
+    start: (u64, u64),
+    target_updates: u64,
+    /// The config's `weights_every`.
+    weights_every: u64,
+    /// Version (update count) of the weights last published.
+    weights_version: u64,
+    /// Transition chunks received.
+    chunks: u64,
+    updates_per_sec: f64,
+    /// (time, update count) the rate is measured from.
+    rate_from: (Instant, u64),
+    last_progress: Instant,
+}
+
+impl Chunks<'_> {
+    fn ingest(&mut self, trainer: &mut Trainer, chunk: &TransitionChunk) -> Result<()> {
+        self.steps.clear();
+        self.steps.extend(chunk.as_slice().iter().map(experience));
+        for ep in self.assembler.add_chunk(chunk.worker_id, &self.steps) {
+            trainer
+                .ingest_episode(&ep.transitions, ep.success)
+                .context("storing an episode")?;
+        }
+        self.chunks += 1;
+        Ok(())
+    }
+
+    fn publish(&mut self, trainer: &Trainer) -> Result<()> {
+        let w = trainer.policy().actor_weights();
+        self.weights_tx
+            .publish(trainer.updates(), w.layout_id, &w.values)
+            .context("publishing weights")?;
+        self.weights_version = trainer.updates();
+        tracing::debug!(version = trainer.updates(), "weights published");
+        Ok(())
+    }
+
+    fn progress(&self, state: &'static str, trainer: &Trainer) -> ProgressFile {
+        ProgressFile {
+            pid: std::process::id(),
+            state,
+            updates: trainer.updates(),
+            target_updates: self.target_updates,
+            env_steps: trainer.env_steps,
+            episodes: trainer.episodes,
+            updates_per_sec: self.updates_per_sec,
+            train_success_rate: trainer.train_success_rate(),
+            wall_secs: trainer.wall_secs(),
+            weights_version: self.weights_version,
+            chunks: self.chunks,
+            transitions_dropped: self.assembler.stats().dropped,
+            eval: trainer.latest_eval(),
+            eval_updates: trainer.curve().last().map(|c| c.updates),
+        }
+    }
+}
+
+impl Experience for Chunks<'_> {
+    type Error = anyhow::Error;
+
+    fn collect(&mut self, trainer: &mut Trainer) -> Result<bool> {
+        let mut got = false;
+        while let Some(sample) = self.chunks_rx.try_recv()? {
+            self.ingest(trainer, sample.payload())?;
+            got = true;
+        }
+        Ok(got)
+    }
+
+    fn updates_allowed(&mut self, trainer: &Trainer) -> u64 {
+        let cfg = &trainer.cfg;
+        let (u_start, env_start) = self.start;
+        let budget = u_start
+            + (trainer.env_steps.saturating_sub(env_start))
+                .saturating_sub(cfg.learning_starts)
+                .saturating_mul((cfg.max_update_ratio * 100.0).round() as u64)
+                / (100 * cfg.num_envs as u64);
+        SLICE_UPDATES.min(budget.saturating_sub(trainer.updates()))
+    }
+
+    fn sync_every(&self) -> u64 {
+        // weights_every is at least 1 (LearnerConfig::validate)
+        self.weights_every
+    }
+
+    fn after_updates(&mut self, trainer: &Trainer) -> Result<()> {
+        let u = trainer.updates();
+        if u.is_multiple_of(self.weights_every) && u != self.weights_version {
+            self.publish(trainer)?;
+        }
+        Ok(())
+    }
+
+    fn wait(&mut self, trainer: &mut Trainer) -> Result<()> {
+        match self.chunks_rx.recv_timeout(HEARTBEAT_PERIOD) {
+            Ok(Some(sample)) => self.ingest(trainer, sample.payload()),
+            Ok(None) => Ok(()),
+            // a wait interrupted by SIGINT/SIGTERM is a stop, not a failure
+            Err(_) if self.rt.stop_requested() => Ok(()),
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    fn end_round(&mut self, trainer: &Trainer, ran: u64) -> Result<()> {
+        if self.last_progress.elapsed() >= Duration::from_secs(1) {
+            let (t0, u0) = self.rate_from;
+            let dt = t0.elapsed().as_secs_f64();
+            if dt >= 2.0 {
+                self.rate_from = (Instant::now(), trainer.updates());
+                self.updates_per_sec = (trainer.updates() - u0) as f64 / dt;
+            }
+            write_progress(self.run_dir, &self.progress("running", trainer))?;
+            self.last_progress = Instant::now();
+        }
+        self.rt.beat(if ran > 0 {
+            ProcessState::Busy
+        } else {
+            ProcessState::Ready
+        });
+        Ok(())
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.rt.stop_requested()
+    }
+}
+
 fn run(a: &Args) -> Result<()> {
     if !(0.0..=1.0).contains(&a.until_success) {
         return Err(input(format!(
@@ -223,198 +305,58 @@ fn run(a: &Args) -> Result<()> {
         return standby(&mut rt);
     };
     let mut trainer = open_trainer(a, run_dir)?;
-    let cfg = trainer.cfg.clone();
     let endpoints = rt.endpoints();
     let chunks_rx = endpoints.transitions_receiver()?;
     let weights_tx = endpoints.weights_sender()?;
-
-    let mut assembler = EpisodeAssembler::new(cfg.buffer_size, 4096);
-    let mut steps = Vec::with_capacity(gdgr_msg::CHUNK_CAPACITY);
-    let u_start = trainer.updates();
-    let env_start = trainer.env_steps;
-    let mut tally = Tally {
-        eval_updates: trainer.curve().last().map(|c| c.updates),
-        ..Tally::default()
-    };
-    let mut pending_eval: Option<PendingEval> = None;
-    let mut last_progress = Instant::now() - Duration::from_secs(10);
-    let mut rate = (Instant::now(), trainer.updates());
-    let mut reached = false;
-
-    let publish = |trainer: &Trainer, published: &mut u64| -> Result<()> {
-        let w = trainer.policy().actor_weights();
-        weights_tx
-            .publish(trainer.updates(), w.layout_id, &w.values)
-            .context("publishing weights")?;
-        *published = trainer.updates();
-        tracing::debug!(version = trainer.updates(), "weights published");
-        Ok(())
+    let mut source = Chunks {
+        chunks_rx,
+        weights_tx,
+        assembler: EpisodeAssembler::new(trainer.cfg.buffer_size, 4096),
+        steps: Vec::with_capacity(gdgr_msg::CHUNK_CAPACITY),
+        run_dir,
+        start: (trainer.updates(), trainer.env_steps),
+        target_updates: a.updates,
+        weights_every: trainer.cfg.weights_every,
+        weights_version: 0,
+        chunks: 0,
+        updates_per_sec: 0.0,
+        rate_from: (Instant::now(), trainer.updates()),
+        last_progress: Instant::now() - Duration::from_secs(10),
+        rt: &mut rt,
     };
     if trainer.updates() > 0 {
-        publish(&trainer, &mut tally.weights_version)?;
+        source.publish(&trainer)?;
     }
     println!(
         "ready updates={} env_steps={}",
         trainer.updates(),
         trainer.env_steps
     );
-    rt.beat_now(ProcessState::Ready);
+    source.rt.beat_now(ProcessState::Ready);
 
-    let mut stopped = false;
-    loop {
-        if rt.stop_requested() {
-            stopped = true;
-            break;
-        }
-        let done_updates = a.updates > 0 && trainer.updates() >= a.updates;
-        if (done_updates || reached) && pending_eval.is_none() {
-            break;
-        }
-        let t_loop = Instant::now();
-        // 1. experience
-        let mut got = false;
-        while let Some(sample) = chunks_rx.try_recv()? {
-            ingest(&mut trainer, &mut assembler, sample.payload(), &mut steps)?;
-            tally.chunks += 1;
-            got = true;
-        }
-        // 2. updates within budget
-        let budget = u_start
-            + (trainer.env_steps.saturating_sub(env_start))
-                .saturating_sub(cfg.learning_starts)
-                .saturating_mul((cfg.max_update_ratio * 100.0).round() as u64)
-                / (100 * cfg.num_envs as u64);
-        let mut n = SLICE_UPDATES.min(budget.saturating_sub(trainer.updates()));
-        if a.updates > 0 {
-            n = n.min(a.updates.saturating_sub(trainer.updates()));
-        }
-        if reached {
-            n = 0;
-        }
-        // stop exactly on the publication, evaluation and checkpoint boundaries
-        let u = trainer.updates();
-        for every in [cfg.weights_every, cfg.eval_every, cfg.checkpoint_every] {
-            if every > 0 {
-                n = n.min(every - u % every);
-            }
-        }
-        let ran = if n > 0 {
-            trainer.train_updates(n, &mut |_| {})?
-        } else {
-            0
-        };
-        if ran == 0 && !got {
-            // idle: wait for experience (bounded by the heartbeat period)
-            let t = Instant::now();
-            let received = match chunks_rx.recv_timeout(HEARTBEAT_PERIOD) {
-                Ok(r) => r,
-                // a wait interrupted by SIGINT/SIGTERM is a stop, not a failure
-                Err(_) if rt.stop_requested() => {
-                    stopped = true;
-                    break;
-                }
-                Err(e) => return Err(e.into()),
-            };
-            if let Some(sample) = received {
-                ingest(&mut trainer, &mut assembler, sample.payload(), &mut steps)?;
-                tally.chunks += 1;
-            }
-            trainer.add_wall_secs(t.elapsed().as_secs_f64());
-        } else if ran == 0 {
-            trainer.add_wall_secs(t_loop.elapsed().as_secs_f64());
-        }
-        let u = trainer.updates();
-        // 3. weights
-        if ran > 0 && u % cfg.weights_every == 0 && u != tally.weights_version {
-            publish(&trainer, &mut tally.weights_version)?;
-        }
-        // 4. evaluation (on a thread) and checkpoints
-        if let Some(p) = pending_eval.take() {
-            if p.handle.is_finished() {
-                let r = p
-                    .handle
-                    .join()
-                    .map_err(|_| anyhow::anyhow!("the evaluation thread panicked"))?
-                    .context("evaluating")?;
-                trainer.record_eval_report(p.updates, p.env_steps, r)?;
-                write_curve_svg(run_dir, &trainer)?;
-                tally.eval_updates = Some(p.updates);
-                tracing::info!(updates = p.updates, success = r.success_rate, "evaluated");
-                if a.until_success > 0.0 && r.success_rate >= a.until_success {
-                    reached = true;
-                }
-            } else {
-                pending_eval = Some(p);
-            }
-        }
-        if ran > 0 && cfg.eval_every > 0 && u % cfg.eval_every == 0 && pending_eval.is_none() {
-            let policy = trainer.policy();
-            let (maze, env) = (trainer.maze.clone(), trainer.env_cfg.clone());
-            let (episodes, seed) = (cfg.eval_episodes, cfg.eval_seed);
-            pending_eval = Some(PendingEval {
-                updates: u,
-                env_steps: trainer.env_steps,
-                handle: std::thread::spawn(move || evaluate(&policy, &maze, &env, episodes, seed)),
-            });
-        }
-        if ran > 0 && cfg.checkpoint_every > 0 && u % cfg.checkpoint_every == 0 {
-            trainer.checkpoint().context("checkpointing")?;
-            tracing::info!(updates = u, "checkpoint written");
-        }
-        // 5. progress
-        if last_progress.elapsed() >= Duration::from_secs(1) {
-            let (t0, u0) = rate;
-            let dt = t0.elapsed().as_secs_f64();
-            if dt >= 2.0 {
-                rate = (Instant::now(), u);
-                tally.updates_per_sec = (u - u0) as f64 / dt;
-            }
-            let s = assembler.stats();
-            let p = ProgressFile::of("running", &trainer, a.updates, &tally, s.dropped);
-            write_progress(run_dir, &p)?;
-            last_progress = Instant::now();
-        }
-        rt.beat(if ran > 0 {
-            ProcessState::Busy
-        } else {
-            ProcessState::Ready
-        });
-    }
+    let schedule = Schedule {
+        until_updates: (a.updates > 0).then_some(a.updates),
+        until_success: (a.until_success > 0.0).then_some(a.until_success),
+        evaluation: Evaluation::OnThread,
+    };
+    let finish = train(&mut trainer, &mut source, &schedule, &mut |_| {})?;
 
-    rt.beat_now(ProcessState::Stopping);
-    trainer.checkpoint().context("final checkpoint")?;
-    write_curve_svg(run_dir, &trainer)?;
-    if trainer.updates() != tally.weights_version && trainer.updates() > 0 {
-        publish(&trainer, &mut tally.weights_version)?;
+    // the loop wrote the final checkpoint
+    source.rt.beat_now(ProcessState::Stopping);
+    if trainer.updates() != source.weights_version && trainer.updates() > 0 {
+        source.publish(&trainer)?;
     }
-    let s = assembler.stats();
+    let stopped = finish == Finish::Stopped;
     let state = if stopped { "stopped" } else { "done" };
-    let p = ProgressFile::of(state, &trainer, a.updates, &tally, s.dropped);
-    write_progress(run_dir, &p)?;
+    write_progress(run_dir, &source.progress(state, &trainer))?;
     println!(
         "done updates={} env_steps={} episodes={} chunks={} dropped={} stopped={}",
         trainer.updates(),
         trainer.env_steps,
         trainer.episodes,
-        tally.chunks,
-        s.dropped,
+        source.chunks,
+        source.assembler.stats().dropped,
         stopped as u8
     );
-    Ok(())
-}
-
-fn ingest(
-    trainer: &mut Trainer,
-    assembler: &mut EpisodeAssembler,
-    chunk: &TransitionChunk,
-    steps: &mut Vec<RolloutStep>,
-) -> Result<()> {
-    steps.clear();
-    steps.extend(chunk.as_slice().iter().map(experience));
-    for ep in assembler.add_chunk(chunk.worker_id, steps) {
-        trainer
-            .ingest_episode(&ep.transitions, ep.success)
-            .context("storing an episode")?;
-    }
     Ok(())
 }

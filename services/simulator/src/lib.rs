@@ -103,7 +103,7 @@ fn settings(a: &Args) -> Result<(LearnerConfig, gdgr_core::Maze, gdgr_core::EnvC
         while !path.is_file() && Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(100));
         }
-        let (cfg, maze, env, _) = gdgr_learn::trainer::read_run(dir)
+        let (cfg, maze, env, _) = gdgr_learn::run_dir::read_run(dir)
             .map_err(|e| input(format!("--run {}: {e}", dir.display())))?;
         return Ok((cfg, maze, env));
     }

@@ -5,6 +5,9 @@
 //!   log-loss, Brier score and expected calibration error per observability level and mode,
 //!   reliability diagrams; and the learning curve of the observer model along a task sequence.
 //!
+//! - [`figure3`]: the paper's Figure 3, the goal-conditioned learning curve against goal-directed
+//!   SAC+HER trained from scratch for one goal (`gdgr figure3`).
+//!
 //! - [`policy_eval`]: the recognizer as deployed with the GC policy on traces made in our
 //!   simulator (the expert at three noise levels and the GC policy itself; gr_libs and random
 //!   tasks) beside each agent's true-model ceiling: `gdgr eval --synthetic`.
@@ -14,5 +17,6 @@
 
 #![forbid(unsafe_code)]
 
+pub mod figure3;
 pub mod policy_eval;
 pub mod zoo_eval;

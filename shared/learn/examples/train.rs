@@ -14,7 +14,7 @@
 use std::time::Instant;
 
 use gdgr_core::{EnvConfig, GoalMode, Maze};
-use gdgr_learn::{Event, LearnerConfig, Trainer};
+use gdgr_learn::{Event, InlineEnvs, LearnerConfig, Schedule, Trainer, train};
 
 fn arg(args: &[String], name: &str) -> Option<String> {
     args.iter()
@@ -88,13 +88,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     eprintln!("config: {:?}", trainer.cfg);
     let t0 = Instant::now();
-    let mut reached = None;
-    let remaining = updates.saturating_sub(trainer.updates());
-    let chunk = trainer.cfg.eval_every.max(1);
-    let mut left = remaining;
-    while left > 0 && reached.is_none() {
-        let n = left.min(chunk - trainer.updates() % chunk);
-        trainer.run_updates(n, &mut |p| match p.event {
+    let schedule = Schedule::inline(Some(updates), (target > 0.0).then_some(target));
+    train(
+        &mut trainer,
+        &mut InlineEnvs,
+        &schedule,
+        &mut |p| match p.event {
             Event::Tick if p.updates % 1000 == 0 => eprintln!(
                 "u {:>7} env {:>8} ep {:>6} {:>6.1} u/s wall {:>7.1}s train_succ {:.2} alpha {:.4} ent {:.2} qloss {:.4} q {:.2}",
                 p.updates,
@@ -112,27 +111,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let e = p.eval.unwrap();
                 eprintln!(
                     "EVAL u {} env {} wall {:.1}s success {:.3} return {:.1} steps {:.1} to_goal {:?}",
-                    p.updates, p.env_steps, p.wall_secs, e.success_rate, e.mean_return, e.mean_steps, e.mean_steps_to_goal
+                    p.updates,
+                    p.env_steps,
+                    p.wall_secs,
+                    e.success_rate,
+                    e.mean_return,
+                    e.mean_steps,
+                    e.mean_steps_to_goal
                 );
             }
             Event::Checkpointed => eprintln!("checkpoint at {} updates", p.updates),
             _ => {}
-        })?;
-        left = updates.saturating_sub(trainer.updates());
-        if let Some(e) = trainer.latest_eval()
-            && target > 0.0
-            && e.success_rate >= target
-            && trainer
-                .curve()
-                .last()
-                .is_some_and(|c| c.updates == trainer.updates())
-        {
-            reached = Some(e);
-        }
-    }
-    if trainer.run_dir().is_some() {
-        trainer.checkpoint()?;
-    }
+        },
+    )?;
     eprintln!(
         "done: {} updates, wall {:.1}s (this process {:.1}s)",
         trainer.updates(),

@@ -5,12 +5,10 @@
 //! policy sampling stochastically from its tanh-squashed Gaussian ([`policy_trace`]).
 
 use gdgr_core::Maze;
-use gdgr_core::consts::ACT_DIM;
 use gdgr_recognize::RecognizeError;
 use gdgr_recognize::trace::{Trace, expert_trace, run_trace};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::{LearnError, Result};
 use crate::policy::Policy;
@@ -58,13 +56,7 @@ pub fn policy_trace(
 ) -> Result<Trace> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
     run_trace(maze, start, goal, seed, max_steps, |s| {
-        let out = policy.forward(&[s], &[goal])[0];
-        let mut a = [0.0f32; ACT_DIM];
-        for (k, ak) in a.iter_mut().enumerate() {
-            let eps: f32 = StandardNormal.sample(&mut rng);
-            *ak = (out.mean[k] + out.log_std[k].exp() * eps).tanh();
-        }
-        a
+        policy.forward(&[s], &[goal])[0].sample(&mut rng)
     })
     .map_err(|e| match e {
         RecognizeError::Config { what, reason } => LearnError::Config(format!("{what} {reason}")),

@@ -95,7 +95,7 @@ pub fn bench_detailed(cfg: &LearnerConfig, n: u64) -> Result<BenchReport> {
         updates_per_sec: gdgr_core::stats::median(&rates),
         updates_per_cpu_sec: total / cpu,
         ms_by_phase: sac.phase_secs.map(|s| 1e3 * s / total),
-        threads: crate::trainer::backend_threads(),
+        threads: crate::backend_threads(),
     })
 }
 

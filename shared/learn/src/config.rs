@@ -2,7 +2,9 @@
 //!
 //! `config/learner.toml` holds one table per preset (`[paper]`, `[fast]`), each listing every
 //! field with a comment; [`LearnerConfig::load`] reads one table and refuses unknown or missing
-//! fields. [`LearnerConfig::paper`] and [`LearnerConfig::fast`] are the same values in code.
+//! fields (a preset that leaves a field out is an error naming the preset and the field, never
+//! silently the paper value). [`LearnerConfig::paper`] and [`LearnerConfig::fast`] are the same
+//! values in code.
 
 use std::path::Path;
 
@@ -20,10 +22,12 @@ pub enum HerStrategy {
 
 /// All hyperparameters of goal-conditioned SAC + HER. See `config/learner.toml` for each field.
 ///
-/// Unknown fields are refused; a missing field takes its `paper` value (so configs saved by older
-/// versions keep loading).
+/// Unknown and missing fields are refused, with one exception for the configurations saved in
+/// run and policy folders: those written before multi-process training have no
+/// `weights_every` and `max_update_ratio`, which then take their `paper` values. Presets
+/// ([`LearnerConfig::from_toml_str`]) must list every field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields)]
 pub struct LearnerConfig {
     /// Replay buffer capacity, transitions.
     pub buffer_size: usize,
@@ -80,11 +84,24 @@ pub struct LearnerConfig {
     pub checkpoint_every: u64,
     /// Multi-process training: updates between two publications of the actor's weights to the
     /// simulators (K); the simulators act with weights at most this many updates old.
+    #[serde(default = "saved_before_multi_process::weights_every")]
     pub weights_every: u64,
     /// Multi-process training: at most this many updates per `num_envs` transitions received
     /// (past `learning_starts`); 1 is the inline ratio of one update per vector step. Bounds
     /// overfitting when the simulators are slow or gone: the learner then waits for experience.
+    #[serde(default = "saved_before_multi_process::max_update_ratio")]
     pub max_update_ratio: f64,
+}
+
+/// The `paper` values of the fields that configurations saved before multi-process training
+/// lack (see [`LearnerConfig`]).
+mod saved_before_multi_process {
+    pub fn weights_every() -> u64 {
+        super::LearnerConfig::paper().weights_every
+    }
+    pub fn max_update_ratio() -> f64 {
+        super::LearnerConfig::paper().max_update_ratio
+    }
 }
 
 impl Default for LearnerConfig {
@@ -180,7 +197,7 @@ impl LearnerConfig {
             .map_err(|e| LearnError::Config(format!("{}: {e}", path.display())))
     }
 
-    /// Parses the table `preset` of a TOML document.
+    /// Parses the table `preset` of a TOML document; it must give every field.
     pub fn from_toml_str(text: &str, preset: &str) -> Result<Self> {
         let doc: toml::Table =
             toml::from_str(text).map_err(|e| LearnError::Config(e.to_string()))?;
@@ -188,6 +205,23 @@ impl LearnerConfig {
             let known: Vec<&String> = doc.keys().collect();
             LearnError::Config(format!("no table [{preset}]; tables: {known:?}"))
         })?;
+        let given = table
+            .as_table()
+            .ok_or_else(|| LearnError::Config(format!("[{preset}] must be a table of fields")))?;
+        let every_field =
+            toml::Table::try_from(Self::paper()).map_err(|e| LearnError::Config(e.to_string()))?;
+        let missing: Vec<&str> = every_field
+            .keys()
+            .filter(|k| !given.contains_key(*k))
+            .map(String::as_str)
+            .collect();
+        if !missing.is_empty() {
+            return Err(LearnError::Config(format!(
+                "[{preset}]: missing field{} {} (a preset must give every field)",
+                if missing.len() == 1 { "" } else { "s" },
+                missing.join(", ")
+            )));
+        }
         let cfg: LearnerConfig = table
             .clone()
             .try_into()

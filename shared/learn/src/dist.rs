@@ -7,9 +7,19 @@
 //! and the tanh correction is evaluated in the overflow-free form
 //! log(1 - tanh(u)^2) = 2 (ln 2 - |u| - ln(1 + exp(-2 |u|))),
 //! exact for every finite u (no `1 - a^2 + 1e-6` fudge).
+//!
+//! Two halves: on tensors for the SAC update ([`split_head`], [`sample_tensor`]), and on the
+//! host for acting and scoring ([`ActorOut`]: one row of actor output, its sampled or
+//! deterministic action and its log-densities; [`uniform_action`] for SAC's warm-up).
 
 use burn::tensor::Tensor;
 use gdgr_core::consts::ACT_DIM;
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+use crate::nets::{Actor, InputScaling};
+use crate::sac::{tensor2, to_vec};
+use crate::sim::Obs;
 
 /// ln(2 pi) / 2.
 pub const HALF_LN_2PI: f32 = 0.918_938_5;
@@ -54,7 +64,91 @@ pub fn log_prob_of_action(mean: [f32; ACT_DIM], log_std: [f32; ACT_DIM], a: [f32
 
 /// The deterministic action tanh(mean).
 pub fn deterministic_action(mean: [f32; ACT_DIM]) -> [f32; ACT_DIM] {
-    [mean[0].tanh(), mean[1].tanh()]
+    mean.map(f32::tanh)
+}
+
+/// A uniform random action in [-1, 1]^2: what SAC acts with before `learning_starts`.
+pub fn uniform_action(rng: &mut impl Rng) -> [f32; ACT_DIM] {
+    std::array::from_fn(|_| rng.random_range(-1.0..=1.0))
+}
+
+/// The actions SAC explores with, one per world of `obs`: with an `actor`, a tanh-Gaussian sample
+/// of its output for the world's (observation, desired goal) ([`ActorOut::sample`], one forward
+/// pass for all worlds); without one (before `learning_starts`, or a rollout worker that has no
+/// weights yet), uniform random actions ([`uniform_action`]). `log_std_range` is the config's
+/// `[log_std_min, log_std_max]`.
+pub(crate) fn explore(
+    actor: Option<&Actor>,
+    scaling: &InputScaling,
+    log_std_range: [f32; 2],
+    obs: &[Obs],
+    rng: &mut impl Rng,
+    actions: &mut [[f32; ACT_DIM]],
+) {
+    let Some(actor) = actor else {
+        actions.iter_mut().for_each(|a| *a = uniform_action(rng));
+        return;
+    };
+    let (n, d) = (obs.len(), scaling.input_dim());
+    let mut x = vec![0.0; n * d];
+    for (o, row) in obs.iter().zip(x.chunks_exact_mut(d)) {
+        scaling.write(&o.observation, &o.desired_goal, row);
+    }
+    let device = actor.head.weight.device();
+    let out = to_vec(actor.forward(tensor2(&x, [n, d], &device)));
+    let [lo, hi] = log_std_range;
+    for (a, head) in actions.iter_mut().zip(ActorOut::rows(&out, lo, hi)) {
+        *a = head.sample(rng);
+    }
+}
+
+/// Actor output for one (observation, goal) on the host: the Gaussian over pre-tanh actions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActorOut {
+    pub mean: [f32; ACT_DIM],
+    /// Clamped to the config's [log_std_min, log_std_max].
+    pub log_std: [f32; ACT_DIM],
+}
+
+impl ActorOut {
+    /// One row of the actor's output, `[mean (ACT_DIM), raw log_std (ACT_DIM)]`, with the log
+    /// std clamped to [`log_std_min`, `log_std_max`] (as [`split_head`] does on tensors).
+    pub fn from_row(row: &[f32], log_std_min: f32, log_std_max: f32) -> Self {
+        assert_eq!(
+            row.len(),
+            2 * ACT_DIM,
+            "an actor output row is [mean, log_std]"
+        );
+        Self {
+            mean: std::array::from_fn(|j| row[j]),
+            log_std: std::array::from_fn(|j| row[ACT_DIM + j].clamp(log_std_min, log_std_max)),
+        }
+    }
+
+    /// Every row of a row-major actor output `[rows, 2 * ACT_DIM]`.
+    pub fn rows(out: &[f32], log_std_min: f32, log_std_max: f32) -> impl Iterator<Item = Self> {
+        out.chunks_exact(2 * ACT_DIM)
+            .map(move |r| Self::from_row(r, log_std_min, log_std_max))
+    }
+
+    /// A stochastic action tanh(mean + std * eps), eps ~ N(0, I) drawn from `rng` (one normal
+    /// per action dimension, in order): how SAC explores while training.
+    pub fn sample(&self, rng: &mut impl Rng) -> [f32; ACT_DIM] {
+        std::array::from_fn(|j| {
+            let eps: f32 = rng.sample(StandardNormal);
+            (self.mean[j] + self.log_std[j].exp() * eps).tanh()
+        })
+    }
+
+    /// The deterministic action tanh(mean): how the trained policy acts.
+    pub fn deterministic(&self) -> [f32; ACT_DIM] {
+        deterministic_action(self.mean)
+    }
+
+    /// log pi(`a`) (see [`log_prob_of_action`]).
+    pub fn log_prob(&self, a: [f32; ACT_DIM]) -> f32 {
+        log_prob_of_action(self.mean, self.log_std, a)
+    }
 }
 
 /// Splits the actor output `[B, 4]` into (mean `[B, 2]`, clamped log_std `[B, 2]`).

@@ -10,7 +10,8 @@
 //!   convert it to and from `gdgr_msg::Transition`; this crate knows no IPC).
 //! * [`EpisodeAssembler`]: the learner's staging of episodes that arrive interleaved from many
 //!   workers and worlds, keyed by (worker id, episode id), so HER's `future` relabelling stays
-//!   inside one episode. Complete episodes go to [`crate::Trainer::ingest_episode`].
+//!   inside one episode. Complete episodes go to [`crate::Trainer::ingest_episode`]; the learner
+//!   service trains on them with [`crate::train_loop::train`].
 //! * [`Rollout`]: a rollout worker: a [`BatchEnv`] and a copy of the actor; uniform random actions
 //!   until it has weights (SAC's `learning_starts`), then stochastic actions of the policy.
 
@@ -20,15 +21,15 @@ use burn::module::Param;
 use burn::tensor::{Device, TensorData};
 use gdgr_core::consts::{ACT_DIM, GOAL_DIM, OBS_DIM, REWARD_SUCCESS};
 use gdgr_core::{EnvConfig, Maze};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 
+use crate::dist::explore;
 use crate::error::{LearnError, Result};
 use crate::her::EnvTransition;
 use crate::nets::{Actor, Dense, InputScaling};
 use crate::policy::Policy;
-use crate::sac::{tensor2, to_vec};
+use crate::sac::to_vec;
 use crate::sim::BatchEnv;
 
 /// The actor's parameters in one flat vector, with the id of their layout.
@@ -333,7 +334,6 @@ pub struct Rollout {
     step: Vec<u32>,
     next_episode: u64,
     pending: Vec<RolloutStep>,
-    features: Vec<f32>,
     actions: Vec<[f32; ACT_DIM]>,
     env_steps: u64,
     episodes: u64,
@@ -372,7 +372,6 @@ impl Rollout {
             step: vec![0; n],
             next_episode: cfg.episode_base + n as u64,
             pending: Vec::new(),
-            features: vec![0.0; n * scaling.input_dim()],
             actions: vec![[0.0; ACT_DIM]; n],
             env_steps: 0,
             episodes: 0,
@@ -423,36 +422,14 @@ impl Rollout {
     pub fn step(&mut self) -> Result<()> {
         let n = self.cfg.num_envs;
         let obs: Vec<_> = self.envs.observations().to_vec();
-        match &self.actor {
-            None => {
-                for a in self.actions.iter_mut() {
-                    *a = [
-                        self.rng.random_range(-1.0..=1.0),
-                        self.rng.random_range(-1.0..=1.0),
-                    ];
-                }
-            }
-            Some(actor) => {
-                let d = self.scaling.input_dim();
-                for (i, o) in obs.iter().enumerate() {
-                    self.scaling.write(
-                        &o.observation,
-                        &o.desired_goal,
-                        &mut self.features[i * d..(i + 1) * d],
-                    );
-                }
-                let out = to_vec(actor.forward(tensor2(&self.features, [n, d], &self.device)));
-                for (i, a) in self.actions.iter_mut().enumerate() {
-                    for j in 0..ACT_DIM {
-                        let mean = out[i * 2 * ACT_DIM + j];
-                        let log_std = out[i * 2 * ACT_DIM + ACT_DIM + j]
-                            .clamp(self.cfg.log_std_min, self.cfg.log_std_max);
-                        let e: f32 = self.rng.sample(StandardNormal);
-                        a[j] = (mean + log_std.exp() * e).tanh();
-                    }
-                }
-            }
-        }
+        explore(
+            self.actor.as_ref(),
+            &self.scaling,
+            [self.cfg.log_std_min, self.cfg.log_std_max],
+            &obs,
+            &mut self.rng,
+            &mut self.actions,
+        );
         let results = self
             .envs
             .step(&self.actions)

@@ -19,7 +19,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::LearnerConfig;
 use crate::error::{LearnError, Result, io_err};
 use crate::policy::{Policy, PolicyMeta, load_module, write_atomic};
-use crate::trainer::{Progress, Trainer};
+use crate::train_loop::Progress;
+use crate::trainer::Trainer;
 
 /// The settings of one fine-tune (the adapter's `[adapt]` config supplies them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -101,7 +101,7 @@ impl GoalModel for PolicyGoalModel {
     ) -> Result<(), ModelError> {
         check_len("mean action", goals.len(), out.len())?;
         for (o, a) in out.iter_mut().zip(self.actor(obs, goals)) {
-            *o = crate::dist::deterministic_action(a.mean);
+            *o = a.deterministic();
         }
         Ok(())
     }

@@ -3,9 +3,11 @@
 //! This is gdgr's `InitInformationStatePhase`: one goal-conditioned policy per maze, trained once.
 //!
 //! Reading order: [`config`] (every hyperparameter), [`nets`] (actor, twin critics, input
-//! scaling), [`dist`] (tanh-Gaussian), [`her`] (replay + hindsight relabelling), [`sac`] (one
-//! update), [`trainer`] (collection loop, evaluation, checkpoints), [`eval`], [`policy`]
-//! (inference API for the recognizer), [`bench`].
+//! scaling), [`dist`] (tanh-Gaussian, on tensors and on the host), [`her`] (replay + hindsight
+//! relabelling), [`sac`] (one update), [`trainer`] (the learner's state and its steps),
+//! [`train_loop`] (the one training loop: collect, store, sample with HER, update, evaluate,
+//! checkpoint), [`run_dir`] (the run folder on disk), [`eval`], [`policy`] (inference API for the
+//! recognizer), [`distributed`] (training across processes), [`bench`].
 
 pub mod agent;
 pub mod bc;
@@ -21,8 +23,10 @@ pub mod her;
 pub mod host_actor;
 pub mod nets;
 pub mod policy;
+pub mod run_dir;
 pub mod sac;
 pub mod shipped;
+pub mod train_loop;
 pub mod trainer;
 
 /// The simulator the trainer and evaluation run on.
@@ -41,8 +45,25 @@ pub use finetune::{
 pub use goal_model::{GC_POLICY_MODEL, PolicyGoalModel};
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};
+pub use run_dir::CurvePoint;
 pub use shipped::{PolicySource, SHIPPED_POLICY_DIR, load_policy};
-pub use trainer::{CurvePoint, Event, Progress, Trainer};
+pub use train_loop::{
+    Evaluation, Event, Experience, Finish, InlineEnvs, Progress, Schedule, train,
+};
+pub use trainer::Trainer;
+
+/// Worker threads the flex backend uses (rayon's pool: `RAYON_NUM_THREADS` or all cores).
+pub fn backend_threads() -> usize {
+    std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
+}
 
 /// Keeps freed tensor buffers in the heap instead of returning them to the OS.
 ///

@@ -16,20 +16,12 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::LearnerConfig;
-use crate::dist::{deterministic_action, log_prob_of_action};
+pub use crate::dist::ActorOut;
 use crate::error::{LearnError, Result, io_err};
 use crate::eval::EvalReport;
 use crate::host_actor::HostActor;
 use crate::nets::{Actor, Critic, InputScaling, N_CRITICS};
 use crate::sac::{tensor2, to_vec};
-
-/// Actor output for one (observation, goal): the Gaussian over pre-tanh actions.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ActorOut {
-    pub mean: [f32; ACT_DIM],
-    /// Clamped to the config's [log_std_min, log_std_max].
-    pub log_std: [f32; ACT_DIM],
-}
 
 /// Metadata written next to the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -151,25 +143,16 @@ impl Policy {
 
     /// `[mean, raw log_std]` rows -> outputs with the log std clamped.
     fn actor_outs(&self, out: &[f32], n: usize) -> Vec<ActorOut> {
-        (0..n)
-            .map(|i| {
-                let r = &out[i * 2 * ACT_DIM..(i + 1) * 2 * ACT_DIM];
-                ActorOut {
-                    mean: [r[0], r[1]],
-                    log_std: [
-                        r[2].clamp(self.log_std_min, self.log_std_max),
-                        r[3].clamp(self.log_std_min, self.log_std_max),
-                    ],
-                }
-            })
-            .collect()
+        let outs: Vec<ActorOut> = ActorOut::rows(out, self.log_std_min, self.log_std_max).collect();
+        debug_assert_eq!(outs.len(), n, "one actor output row per goal");
+        outs
     }
 
     /// Deterministic actions tanh(mean) for each (obs, goal).
     pub fn act(&self, obs: &[[f32; OBS_DIM]], goals: &[[f32; GOAL_DIM]]) -> Vec<[f32; ACT_DIM]> {
         self.forward(obs, goals)
             .into_iter()
-            .map(|o| deterministic_action(o.mean))
+            .map(|o| o.deterministic())
             .collect()
     }
 
@@ -182,7 +165,7 @@ impl Policy {
     ) -> Vec<f32> {
         self.forward(&[*obs], goals)
             .into_iter()
-            .map(|o| log_prob_of_action(o.mean, o.log_std, *action))
+            .map(|o| o.log_prob(*action))
             .collect()
     }
 

@@ -282,6 +282,48 @@ fn config_file_tables_equal_the_presets_and_unknown_fields_are_refused() {
     );
 }
 
+#[test]
+fn a_preset_that_leaves_a_field_out_is_refused_naming_preset_and_field() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/learner.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    // the fast table without its gamma (the paper's 0.99 must not step in silently)
+    let fast = text.find("[fast]").unwrap();
+    let (head, tail) = text.split_at(fast);
+    let without = format!("{head}{}", tail.replacen("gamma = 0.995\n", "", 1));
+    assert_ne!(without, text, "the fast table lists gamma");
+    let e = LearnerConfig::from_toml_str(&without, "fast")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("[fast]") && e.contains("gamma"), "{e}");
+    // the other table still loads
+    assert_eq!(
+        LearnerConfig::from_toml_str(&without, "paper").unwrap(),
+        LearnerConfig::paper()
+    );
+    // a field added for multi-process training is required of a preset too
+    let without = text.replacen("weights_every = 200\n", "", 1);
+    let e = LearnerConfig::from_toml_str(&without, "paper")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("[paper]") && e.contains("weights_every"), "{e}");
+}
+
+#[test]
+fn configurations_saved_before_multi_process_training_still_load() {
+    // run.json and policy.json of older runs have no weights_every / max_update_ratio
+    let mut v = serde_json::to_value(LearnerConfig::fast()).unwrap();
+    let m = v.as_object_mut().unwrap();
+    m.remove("weights_every");
+    m.remove("max_update_ratio");
+    let old: LearnerConfig = serde_json::from_value(v.clone()).unwrap();
+    assert_eq!(old.weights_every, LearnerConfig::paper().weights_every);
+    assert_eq!(old.gamma, LearnerConfig::fast().gamma);
+    // any other missing field is refused
+    v.as_object_mut().unwrap().remove("gamma");
+    let e = serde_json::from_value::<LearnerConfig>(v).unwrap_err();
+    assert!(e.to_string().contains("gamma"), "{e}");
+}
+
 fn small_cfg() -> LearnerConfig {
     LearnerConfig {
         learning_starts: 300,
