@@ -159,9 +159,9 @@ pub fn has_checkpoint(run_dir: &Path) -> bool {
     gdgr_learn::run_dir::has_checkpoint(run_dir)
 }
 
-/// Trains inline up to `updates` (stopping early at an evaluation reaching `until_success` if it
-/// is above 0; the schedule is gdgr-learn's one loop, [`train`], which also writes the final
-/// checkpoint) with a progress bar showing updates/s and the latest evaluation.
+/// Trains inline up to `updates`, stopping early at an evaluation reaching `until_success` if
+/// it is above 0, with a progress bar showing updates/s and the latest evaluation. The schedule
+/// (and the final checkpoint) is gdgr-learn's one loop, [`gdgr_learn::train`].
 pub fn run_with_bar(trainer: &mut Trainer, updates: u64, until_success: f32) -> anyhow::Result<()> {
     let bar = ProgressBar::new(updates);
     bar.set_style(
