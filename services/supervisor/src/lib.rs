@@ -1,8 +1,8 @@
 //! The gdgr supervisor: starts every service process of one deployment, watches them and stops
 //! them in order.
 //!
-//! * [`config`]: the deployment file (`config/default.toml`);
-//! * [`policy`]: restart backoff and the restart limit;
+//! * the deployment file (`config/default.toml`) and the restart policy are
+//!   [`gdgr_service::deployment`] and [`gdgr_service::restart`] (`gdgr train` writes one too);
 //! * [`table`]: the children as a state machine, testable without processes;
 //! * [`lock`]: one supervisor per prefix and per store;
 //! * [`supervise`]: the tokio side that spawns, reaps, kills and publishes (the binary's body).
@@ -10,8 +10,6 @@
 //! **Architecture invariant:** knows processes, not the domain: it never opens the store or
 //! speaks any service other than `heartbeat` and `status`.
 
-pub mod config;
 pub mod lock;
-pub mod policy;
 pub mod supervise;
 pub mod table;

@@ -5,9 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use gdgr_service::deployment::{DEFAULT_CONFIG_PATH, Deployment, kind_name};
 use gdgr_service::exit;
 use gdgr_service::logging::{self, LogArgs, LogFormat};
-use gdgr_supervisor::config::{Config, DEFAULT_CONFIG_PATH, kind_name};
 use gdgr_supervisor::{lock, supervise};
 
 /// The gdgr supervisor: starts the simulators, the learner, the adapter (the store owner) and the
@@ -23,8 +23,13 @@ use gdgr_supervisor::{lock, supervise};
 /// (`gdgr status` shows it). One supervisor per prefix and per state directory: a second one is
 /// refused (exit code 1).
 ///
-/// Usually started by deploy/gdgr-up. Exit codes: 0 stopped cleanly, 1 failure (or already
-/// running), 2 bad input (configuration, arguments, missing binaries).
+/// A job deployment (a child with `finish = true`, as `gdgr train` writes one) also ends when
+/// that child exits with code 0 (exit 0), or when any child is down for good (restart limit, or
+/// exit code 2): the others are stopped in order and the supervisor exits 1 (2 if that child
+/// exited with bad input), naming the child.
+///
+/// Usually started by deploy/gdgr-up. Exit codes: 0 stopped cleanly (or the job finished), 1
+/// failure (or already running), 2 bad input (configuration, arguments, missing binaries).
 #[derive(Parser, Debug)]
 #[command(name = "gdgr-supervisor", version, max_term_width = 100)]
 struct Args {
@@ -62,11 +67,11 @@ fn main() -> ExitCode {
 
 fn run(args: Args) -> Result<()> {
     let mut config = match &args.config {
-        Some(path) => Config::load(path).map_err(exit::input)?,
+        Some(path) => Deployment::load(path).map_err(exit::input)?,
         None if std::path::Path::new(DEFAULT_CONFIG_PATH).is_file() => {
-            Config::load(DEFAULT_CONFIG_PATH.as_ref()).map_err(exit::input)?
+            Deployment::load(DEFAULT_CONFIG_PATH.as_ref()).map_err(exit::input)?
         }
-        None => Config::default(),
+        None => Deployment::default(),
     };
     if let Some(p) = args.prefix.filter(|p| !p.is_empty()) {
         config.prefix = p;

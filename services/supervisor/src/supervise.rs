@@ -1,6 +1,7 @@
 //! The supervisor proper: a current-thread tokio runtime that spawns the children, reaps them
 //! (`Child::wait`), kills the silent ones, restarts with the [`ChildTable`]'s backoff, publishes
-//! the status, and stops everything in order on SIGINT/SIGTERM.
+//! the status, and stops everything in order on SIGINT/SIGTERM, or when a job deployment ends
+//! (its finishing child exited 0, or a child is down for good: [`Ending`]).
 //!
 //! iceoryx2 lives on one blocking thread (its ports are not `Send`): it owns the supervisor's
 //! [`Runtime`] (its own heartbeat), receives the children's heartbeats and forwards them into a
@@ -21,8 +22,9 @@ use gdgr_service::{Runtime, now_micros};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
 
-use crate::config::{Config, START_ORDER, kind_name};
-use crate::table::{Action, ChildTable, DownReason, ExitInfo, ExitOutcome, Slot};
+use gdgr_service::deployment::{Deployment, START_ORDER, kind_name};
+
+use crate::table::{Action, ChildTable, DownReason, Ending, ExitInfo, ExitOutcome, Slot};
 
 /// Longest the IPC thread blocks on the heartbeat listener (bounds the status latency).
 const IPC_POLL: Duration = Duration::from_millis(100);
@@ -37,19 +39,23 @@ pub struct ChildPlan {
     pub binary: PathBuf,
     pub args: Vec<String>,
     pub log_file: PathBuf,
+    /// Its exit with code 0 ends the deployment.
+    pub finish: bool,
 }
 
 /// Resolves every child's binary in `bin_dir` (a `binary` with a `/` is a path of its own) and
 /// log file; fails (bad input) listing every missing binary.
-pub fn plan(config: &Config, bin_dir: &Path) -> Result<Vec<ChildPlan>> {
+pub fn plan(config: &Deployment, bin_dir: &Path) -> Result<Vec<ChildPlan>> {
     let mut plans = Vec::new();
     let mut missing = Vec::new();
     let log_dir = config.log_dir_path();
-    for (kind, instance, binary, args) in config.child_specs() {
-        let path = if binary.contains('/') {
-            PathBuf::from(&binary)
+    for spec in config.child_specs() {
+        let kind = spec.kind;
+        let instance = spec.instance;
+        let path = if spec.binary.contains('/') {
+            PathBuf::from(&spec.binary)
         } else {
-            bin_dir.join(&binary)
+            bin_dir.join(&spec.binary)
         };
         if !path.is_file() {
             missing.push(format!(
@@ -63,7 +69,8 @@ pub fn plan(config: &Config, bin_dir: &Path) -> Result<Vec<ChildPlan>> {
             instance,
             log_file: log_dir.join(format!("{}-{instance}.log", kind_name(kind))),
             binary: path,
-            args,
+            args: spec.args,
+            finish: spec.finish,
         });
     }
     missing.dedup();
@@ -97,8 +104,10 @@ enum ToIpc {
     Stop,
 }
 
-/// Runs the supervisor until SIGINT/SIGTERM; returns once every child is gone.
-pub fn run(config: Config, plans: Vec<ChildPlan>) -> Result<()> {
+/// Runs the supervisor until SIGINT/SIGTERM or the end of a job deployment; returns once every
+/// child is gone: `Ok` for a stop or a finished job, an error naming the child for a failed job
+/// (bad input when that child exited with code 2).
+pub fn run(config: Deployment, plans: Vec<ChildPlan>) -> Result<()> {
     let started_micros = now_micros();
     let (ev_tx, ev_rx) = mpsc::unbounded_channel();
     let (ipc_tx, ipc_rx) = std_mpsc::channel();
@@ -218,7 +227,7 @@ fn ipc_thread(
 struct Supervisor {
     table: ChildTable,
     plans: Vec<ChildPlan>,
-    config: Config,
+    config: Deployment,
     events_tx: mpsc::UnboundedSender<Event>,
     events: mpsc::UnboundedReceiver<Event>,
     ipc: std_mpsc::Sender<ToIpc>,
@@ -229,7 +238,7 @@ struct Supervisor {
 
 impl Supervisor {
     fn new(
-        config: &Config,
+        config: &Deployment,
         plans: Vec<ChildPlan>,
         events_tx: mpsc::UnboundedSender<Event>,
         events: mpsc::UnboundedReceiver<Event>,
@@ -237,8 +246,13 @@ impl Supervisor {
     ) -> Self {
         let ids: Vec<_> = plans.iter().map(|p| (p.kind, p.instance)).collect();
         let now = Instant::now();
+        let mut table =
+            ChildTable::new(&ids, config.restart.clone(), config.heartbeat_timeout, now);
+        for p in plans.iter().filter(|p| p.finish) {
+            table = table.finishing(p.kind);
+        }
         Self {
-            table: ChildTable::new(&ids, config.restart.clone(), config.heartbeat_timeout, now),
+            table,
             plans,
             config: config.clone(),
             events_tx,
@@ -290,6 +304,11 @@ impl Supervisor {
             if changed || now >= self.next_status {
                 self.publish();
             }
+            if self.table.ending().is_some() {
+                // a finishing child that cannot even be spawned
+                tracing::info!("the job deployment ended: stopping the other children");
+                break;
+            }
             let wake = self
                 .table
                 .next_deadline()
@@ -304,6 +323,10 @@ impl Supervisor {
                     if self.handle(ev) {
                         self.publish();
                     }
+                    if self.table.ending().is_some() {
+                        tracing::info!("the job deployment ended: stopping the other children");
+                        break;
+                    }
                 }
                 _ = sigterm.recv() => {
                     tracing::info!("SIGTERM: stopping");
@@ -317,7 +340,37 @@ impl Supervisor {
             }
         }
         self.drain().await;
-        Ok(())
+        self.outcome()
+    }
+
+    /// What `run` returns once every child is gone.
+    fn outcome(&self) -> Result<()> {
+        match self.table.ending() {
+            None => Ok(()),
+            Some(Ending::Finished { slot }) => {
+                tracing::info!(child = %self.table.name(*slot), "the job is done");
+                Ok(())
+            }
+            Some(Ending::Failed {
+                slot,
+                reason,
+                last_exit,
+            }) => {
+                let last =
+                    last_exit.map_or("it never started".to_string(), |e| format!("last {e}"));
+                let msg = format!(
+                    "{} {reason} ({last}), so the job cannot finish; the other children were \
+                     stopped (its log: {})",
+                    self.table.name(*slot),
+                    self.plans[*slot].log_file.display()
+                );
+                if *reason == DownReason::BadInput {
+                    Err(gdgr_service::exit::input(msg))
+                } else {
+                    Err(anyhow!(msg))
+                }
+            }
+        }
     }
 
     /// Applies one event; true if the status changed.
@@ -350,6 +403,12 @@ impl Supervisor {
                     ExitOutcome::Down(DownReason::Stopped) => {
                         tracing::info!(child = %name, pid, status = %info, "child exited")
                     }
+                    ExitOutcome::Down(DownReason::Finished) => tracing::info!(
+                        child = %name,
+                        pid,
+                        status = %info,
+                        "child finished: it ends the deployment"
+                    ),
                     ExitOutcome::Restart { delay, failures } => {
                         tracing::warn!(child = %name, pid, status = %info, "child exited unexpectedly");
                         tracing::warn!(

@@ -2,17 +2,23 @@
 //! reaps, and tells the table what happened; the table says what to do next and when.
 //!
 //! Per child: `Waiting` (to be started at a time) -> `Running` (a pid, beats) -> exit ->
-//! `Waiting` again after the restart policy's delay, or `Down` (given up, bad input, stopped).
-//! A running child silent for longer than the heartbeat timeout (or that never beat within it of
-//! its start) is to be killed; its exit then goes through the same restart policy.
+//! `Waiting` again after the restart policy's delay, or `Down` (given up, bad input, stopped,
+//! finished). A running child silent for longer than the heartbeat timeout (or that never beat
+//! within it of its start) is to be killed; its exit then goes through the same restart policy.
+//!
+//! A job deployment (`gdgr train`) has a finishing child (`finish = true`): its exit with code 0
+//! ends the deployment ([`Ending::Finished`]); any child down for good (restart limit, bad input)
+//! ends it too, as a failure ([`Ending::Failed`]), since the job can no longer finish. A service
+//! deployment (no finishing child) only ends on a stop signal and runs on without a child that is
+//! down for good.
 
 use std::fmt;
 use std::time::{Duration, Instant};
 
 use gdgr_msg::{ChildStatus, Health, ProcessKind, ProcessState};
 
-use crate::config::kind_name;
-use crate::policy::{Decision, FailureHistory, RestartPolicy};
+use gdgr_service::deployment::kind_name;
+use gdgr_service::restart::{Decision, FailureHistory, RestartPolicy};
 
 /// Index of a child in the table.
 pub type Slot = usize;
@@ -55,6 +61,40 @@ pub enum DownReason {
     BadInput,
     /// The supervisor is stopping.
     Stopped,
+    /// It exited with code 0 and it finishes the deployment.
+    Finished,
+}
+
+impl fmt::Display for DownReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DownReason::GaveUp { failures } => {
+                write!(f, "failed {failures} times within the restart window")
+            }
+            DownReason::BadInput => {
+                write!(
+                    f,
+                    "exited with code 2 (bad input: its arguments or configuration)"
+                )
+            }
+            DownReason::Stopped => write!(f, "stopped"),
+            DownReason::Finished => write!(f, "finished (exit code 0)"),
+        }
+    }
+}
+
+/// How a deployment ends other than by a stop signal.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Ending {
+    /// The finishing child of `slot` exited with code 0: the job is done.
+    Finished { slot: Slot },
+    /// In a job deployment, the child of `slot` is down for good: the job cannot finish.
+    /// `last_exit`: its last exit status (none if it never started).
+    Failed {
+        slot: Slot,
+        reason: DownReason,
+        last_exit: Option<ExitInfo>,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -84,7 +124,10 @@ struct Child {
     last_exit_code: i32,
     last_state: Option<ProcessState>,
     last_beat: Option<Instant>,
+    last_exit: Option<ExitInfo>,
     failures: FailureHistory,
+    /// Its exit with code 0 ends the deployment.
+    finish: bool,
 }
 
 /// What the caller must do now.
@@ -121,6 +164,7 @@ pub struct ChildTable {
     policy: RestartPolicy,
     heartbeat_timeout: Duration,
     stopping: bool,
+    ending: Option<Ending>,
 }
 
 impl ChildTable {
@@ -142,7 +186,9 @@ impl ChildTable {
                 last_exit_code: -1,
                 last_state: None,
                 last_beat: None,
+                last_exit: None,
                 failures: FailureHistory::default(),
+                finish: false,
             })
             .collect();
         Self {
@@ -150,7 +196,38 @@ impl ChildTable {
             policy,
             heartbeat_timeout,
             stopping: false,
+            ending: None,
         }
+    }
+
+    /// Makes the children of `kind` finishing ones (`finish = true`): the table is then a job's.
+    pub fn finishing(mut self, kind: ProcessKind) -> Self {
+        for c in self.children.iter_mut().filter(|c| c.kind == kind) {
+            c.finish = true;
+        }
+        self
+    }
+
+    /// Whether a child's clean exit ends the deployment.
+    pub fn is_job(&self) -> bool {
+        self.children.iter().any(|c| c.finish)
+    }
+
+    /// How the deployment ended, once it did (the caller then stops the others and exits).
+    pub fn ending(&self) -> Option<&Ending> {
+        self.ending.as_ref()
+    }
+
+    /// A child down for good: in a job deployment, the end (the first one is kept).
+    fn down_for_good(&mut self, slot: Slot, reason: DownReason) -> ExitOutcome {
+        if self.is_job() && self.ending.is_none() {
+            self.ending = Some(Ending::Failed {
+                slot,
+                reason: reason.clone(),
+                last_exit: self.children[slot].last_exit,
+            });
+        }
+        ExitOutcome::Down(reason)
     }
 
     pub fn len(&self) -> usize {
@@ -225,7 +302,7 @@ impl ChildTable {
             }
             Decision::GiveUp { failures } => {
                 c.run = Run::Down(DownReason::GaveUp { failures });
-                ExitOutcome::Down(DownReason::GaveUp { failures })
+                self.down_for_good(slot, DownReason::GaveUp { failures })
             }
         }
     }
@@ -253,13 +330,19 @@ impl ChildTable {
             _ => return ExitOutcome::Ignored,
         }
         c.last_exit_code = info.status_code();
+        c.last_exit = Some(info);
         if self.stopping {
             c.run = Run::Down(DownReason::Stopped);
             return ExitOutcome::Down(DownReason::Stopped);
         }
+        if c.finish && info == ExitInfo::Code(0) {
+            c.run = Run::Down(DownReason::Finished);
+            self.ending.get_or_insert(Ending::Finished { slot });
+            return ExitOutcome::Down(DownReason::Finished);
+        }
         if info == ExitInfo::Code(gdgr_service::exit::INPUT as i32) {
             c.run = Run::Down(DownReason::BadInput);
-            return ExitOutcome::Down(DownReason::BadInput);
+            return self.down_for_good(slot, DownReason::BadInput);
         }
         self.fail(slot, now)
     }
@@ -585,5 +668,156 @@ mod tests {
             ExitOutcome::Down(DownReason::Stopped)
         );
         assert!(t.running(None).is_empty());
+    }
+
+    /// A job's table: a finishing learner and a simulator, restart limit 3.
+    fn job(t0: Instant) -> ChildTable {
+        ChildTable::new(
+            &[(ProcessKind::Learner, 0), (ProcessKind::Simulator, 0)],
+            table(t0).policy,
+            HB,
+            t0,
+        )
+        .finishing(ProcessKind::Learner)
+    }
+
+    #[test]
+    fn a_finishing_child_exiting_0_ends_the_job_and_its_crash_is_restarted() {
+        let t0 = Instant::now();
+        let ms = |m| t0 + Duration::from_millis(m);
+        let mut t = job(t0);
+        assert!(t.is_job() && !table(t0).is_job());
+        t.due(t0);
+        t.spawned(0, 100, t0);
+        t.spawned(1, 101, t0);
+        // A crashed simulator is restarted; the job goes on.
+        assert!(matches!(
+            t.exited(1, 101, ExitInfo::Signal(9), ms(10)),
+            ExitOutcome::Restart { .. }
+        ));
+        // A simulator exiting 0 is not the end either: only the finishing child's exit is.
+        t.due(ms(200));
+        t.spawned(1, 102, ms(200));
+        assert!(matches!(
+            t.exited(1, 102, ExitInfo::Code(0), ms(210)),
+            ExitOutcome::Restart { .. }
+        ));
+        // The learner crashing is restarted too (it resumes from its checkpoint).
+        assert!(matches!(
+            t.exited(0, 100, ExitInfo::Code(1), ms(220)),
+            ExitOutcome::Restart { .. }
+        ));
+        assert_eq!(t.ending(), None);
+        t.due(ms(1000));
+        t.spawned(0, 103, ms(1000));
+        t.spawned(1, 104, ms(1000));
+        assert_eq!(
+            t.exited(0, 103, ExitInfo::Code(0), ms(1100)),
+            ExitOutcome::Down(DownReason::Finished)
+        );
+        assert_eq!(t.ending(), Some(&Ending::Finished { slot: 0 }));
+        assert_eq!(health(&t, 0, ms(1100)), Health::Down);
+        assert_eq!(t.status(ms(1100))[0].last_exit_code, 0);
+        // Then the caller stops the others: their exits are stops, the ending stays.
+        t.begin_stop();
+        assert_eq!(t.terminate(ProcessKind::Simulator), vec![(1, 104)]);
+        assert_eq!(
+            t.exited(1, 104, ExitInfo::Code(0), ms(1200)),
+            ExitOutcome::Down(DownReason::Stopped)
+        );
+        assert_eq!(t.ending(), Some(&Ending::Finished { slot: 0 }));
+    }
+
+    #[test]
+    fn a_job_fails_when_any_child_is_down_for_good_and_a_service_runs_on() {
+        let t0 = Instant::now();
+        let ms = |m| t0 + Duration::from_millis(m);
+        // The finishing learner exits with bad input: the job fails, naming it and why.
+        let mut t = job(t0);
+        t.due(t0);
+        t.spawned(0, 100, t0);
+        t.spawned(1, 101, t0);
+        assert_eq!(
+            t.exited(0, 100, ExitInfo::Code(2), ms(10)),
+            ExitOutcome::Down(DownReason::BadInput)
+        );
+        assert_eq!(
+            t.ending(),
+            Some(&Ending::Failed {
+                slot: 0,
+                reason: DownReason::BadInput,
+                last_exit: Some(ExitInfo::Code(2))
+            })
+        );
+        // A simulator failing past the restart limit (3) fails the job too.
+        let mut t = job(t0);
+        t.due(t0);
+        t.spawned(0, 100, t0);
+        let mut at = 0;
+        for pid in 200..203 {
+            t.due(ms(at));
+            t.spawned(1, pid, ms(at));
+            at += 10;
+            t.exited(1, pid, ExitInfo::Signal(9), ms(at));
+            at += 1000;
+        }
+        assert_eq!(
+            t.ending(),
+            Some(&Ending::Failed {
+                slot: 1,
+                reason: DownReason::GaveUp { failures: 3 },
+                last_exit: Some(ExitInfo::Signal(9))
+            })
+        );
+        assert_eq!(
+            DownReason::GaveUp { failures: 3 }.to_string(),
+            "failed 3 times within the restart window"
+        );
+        // A finishing child that never starts (its spawns fail) fails the job, without an exit.
+        let mut t = job(t0);
+        for i in 0..3 {
+            t.due(ms(i * 1000));
+            t.spawn_failed(0, ms(i * 1000));
+        }
+        assert!(matches!(
+            t.ending(),
+            Some(Ending::Failed {
+                slot: 0,
+                last_exit: None,
+                ..
+            })
+        ));
+        // In a service deployment nothing ends: an exit 0 is restarted, a bad input stays down.
+        let mut t = table(t0);
+        t.due(t0);
+        t.spawned(0, 100, t0);
+        t.spawned(1, 101, t0);
+        assert!(matches!(
+            t.exited(0, 100, ExitInfo::Code(0), ms(10)),
+            ExitOutcome::Restart { .. }
+        ));
+        assert_eq!(
+            t.exited(1, 101, ExitInfo::Code(2), ms(10)),
+            ExitOutcome::Down(DownReason::BadInput)
+        );
+        assert_eq!(t.ending(), None);
+    }
+
+    #[test]
+    fn a_stop_signal_before_the_finish_is_a_stop_not_an_ending() {
+        let t0 = Instant::now();
+        let mut t = job(t0);
+        t.due(t0);
+        t.spawned(0, 100, t0);
+        t.spawned(1, 101, t0);
+        t.begin_stop();
+        t.terminate(ProcessKind::Simulator);
+        t.terminate(ProcessKind::Learner);
+        // The learner exits 0 after its SIGTERM (it checkpointed): stopped, not finished.
+        assert_eq!(
+            t.exited(0, 100, ExitInfo::Code(0), t0),
+            ExitOutcome::Down(DownReason::Stopped)
+        );
+        assert_eq!(t.ending(), None);
     }
 }

@@ -1,6 +1,8 @@
 //! What every gdgr process shares: the common command-line arguments ([`ServiceArgs`]), logging,
 //! exit codes, and the [`Runtime`] that owns the process's iceoryx2 node, publishes its
-//! [`Heartbeat`] and reports SIGINT/SIGTERM.
+//! [`Heartbeat`] and reports SIGINT/SIGTERM. Also how processes are run: child processes
+//! ([`process`]) and the deployment file the supervisor runs ([`deployment`], with its
+//! [`restart`] policy).
 //!
 //! A service binary is a loop over its inputs:
 //!
@@ -23,9 +25,11 @@
 //! **Architecture invariant:** knows processes, not the domain: no simulation, learning,
 //! recognition or store logic lives here.
 
+pub mod deployment;
 pub mod exit;
 pub mod logging;
 pub mod process;
+pub mod restart;
 
 use std::path::PathBuf;
 use std::sync::Once;
@@ -179,9 +183,17 @@ impl Runtime {
 static STOP: AtomicBool = AtomicBool::new(false);
 static INSTALL: Once = Once::new();
 
-/// True once this process received SIGINT or SIGTERM (after a [`Runtime`] started).
+/// True once this process received SIGINT or SIGTERM (after a [`Runtime`] started, or
+/// [`catch_stop_signals`]).
 pub fn stop_signalled() -> bool {
     STOP.load(Ordering::SeqCst)
+}
+
+/// From now on SIGINT and SIGTERM no longer end this process but make [`stop_signalled`] true:
+/// for a process without a [`Runtime`] that must stop its children before it exits (`gdgr
+/// train` stopping its supervisor).
+pub fn catch_stop_signals() {
+    install_stop_handler();
 }
 
 fn install_stop_handler() {

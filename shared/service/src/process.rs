@@ -1,8 +1,8 @@
 //! Child processes of a gdgr process, one way: found beside the running binary (or in
 //! `$GDGR_BIN_DIR`), stopped by SIGTERM, a bounded wait, then SIGKILL, and always reaped.
 //!
-//! Used by `gdgr run` (the supervisor it starts), `gdgr train` (the learner and simulators),
-//! `gdgr bench recognize` and the system tests. The supervisor runs its children on tokio and
+//! Used by `gdgr run` and `gdgr train` (the supervisor they start), `gdgr bench recognize` and
+//! the system tests. The supervisor runs its children on tokio and
 //! signals them through [`send_signal`].
 
 use std::path::PathBuf;
@@ -152,6 +152,11 @@ impl ChildProcess {
             return Ok(());
         }
         send_signal(self.child.id(), sig)
+    }
+
+    /// Sends SIGTERM (asks it to stop) unless it has already exited; does not wait.
+    pub fn terminate(&mut self) -> std::io::Result<()> {
+        self.signal(libc::SIGTERM)
     }
 
     /// SIGTERM, wait at most `grace` for it to exit (a service drains and flushes), then

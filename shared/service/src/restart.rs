@@ -1,4 +1,5 @@
-//! When to restart a failed child: exponential backoff and a restart limit within a window.
+//! When the supervisor restarts a failed child (the deployment's `[restart]` table): exponential
+//! backoff and a restart limit within a window.
 //!
 //! Every failure (an unexpected exit, a failed spawn, a kill for silence) is remembered for
 //! `window`. With `n` remembered failures before this one, the restart waits

@@ -1,17 +1,20 @@
-//! The deployment configuration: `config/default.toml`, field by field documented there.
+//! The deployment file: what `gdgr-supervisor` runs (`config/default.toml`, field by field
+//! documented there). One schema for everyone who writes or reads one: the supervisor reads it,
+//! `gdgr train` builds its training deployment (learner + simulators) with it and writes it
+//! ([`Deployment::to_toml`]).
 //!
-//! [`Config::default`] is the embedded default and equals that file (a test checks it); a file
-//! may leave out any field, which then takes its default. Unknown fields and kinds are refused,
-//! and [`Config::validate`] names the offending field.
+//! [`Deployment::default`] is the embedded default and equals that file (a test checks it); a
+//! file may leave out any field, which then takes its default. Unknown fields and kinds are
+//! refused, and [`Deployment::validate`] names the offending field.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use gdgr_msg::{MAX_CHILDREN, ProcessKind};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
-use crate::policy::RestartPolicy;
+use crate::restart::RestartPolicy;
 
 /// The file the launch script passes when told nothing else.
 pub const DEFAULT_CONFIG_PATH: &str = "config/default.toml";
@@ -27,15 +30,16 @@ pub const START_ORDER: [ProcessKind; 4] = [
     ProcessKind::Recognizer,
 ];
 
+/// A bad deployment: `what` names the field (or file and field, or the place in the TOML).
 #[derive(Debug, thiserror::Error)]
 #[error("{what}: {why}")]
-pub struct ConfigError {
+pub struct DeploymentError {
     pub what: String,
     pub why: String,
 }
 
-fn bad(what: impl Into<String>, why: impl Into<String>) -> ConfigError {
-    ConfigError {
+fn bad(what: impl Into<String>, why: impl Into<String>) -> DeploymentError {
+    DeploymentError {
         what: what.into(),
         why: why.into(),
     }
@@ -50,11 +54,25 @@ pub struct ChildGroup {
     pub binary: String,
     pub count: u32,
     pub args: Vec<String>,
+    /// This child exiting with code 0 ends the deployment (a job such as `gdgr train`): the
+    /// supervisor then stops the others in order and exits 0. Only for a kind with count 1.
+    pub finish: bool,
 }
 
-/// The resolved configuration.
+/// One child process of the deployment, in start order ([`Deployment::child_specs`]).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Config {
+pub struct ChildSpec {
+    pub kind: ProcessKind,
+    pub instance: u32,
+    /// As in [`ChildGroup::binary`].
+    pub binary: String,
+    pub args: Vec<String>,
+    pub finish: bool,
+}
+
+/// The resolved deployment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Deployment {
     pub prefix: String,
     pub state_dir: PathBuf,
     /// Relative to `state_dir` unless absolute.
@@ -72,7 +90,7 @@ pub struct Config {
     pub children: Vec<ChildGroup>,
 }
 
-impl Default for Config {
+impl Default for Deployment {
     fn default() -> Self {
         let group = |kind, binary: &str, count| ChildGroup {
             kind,
@@ -80,15 +98,16 @@ impl Default for Config {
             binary: binary.into(),
             count,
             args: Vec::new(),
+            finish: false,
         };
         Self {
-            prefix: gdgr_service::DEFAULT_PREFIX.into(),
+            prefix: crate::DEFAULT_PREFIX.into(),
             state_dir: "gdgr-state".into(),
             log_dir: "logs".into(),
             log_file: "supervisor.log".into(),
             log_level: "info".into(),
             bin_dir: None,
-            heartbeat_timeout: gdgr_service::HEARTBEAT_TIMEOUT,
+            heartbeat_timeout: crate::HEARTBEAT_TIMEOUT,
             drain_timeout: Duration::from_secs(20),
             status_period: Duration::from_secs(1),
             restart: RestartPolicy {
@@ -108,10 +127,11 @@ impl Default for Config {
     }
 }
 
-// What a file may hold: every field optional, merged over the defaults.
-#[derive(Deserialize, Default)]
+// What a file may hold: every field optional, merged over the defaults. Also what
+// `Deployment::to_toml` writes (every field given).
+#[derive(Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
-struct RawConfig {
+struct RawDeployment {
     prefix: Option<String>,
     state_dir: Option<PathBuf>,
     log_dir: Option<PathBuf>,
@@ -125,7 +145,7 @@ struct RawConfig {
     children: Option<BTreeMap<String, RawChild>>,
 }
 
-#[derive(Deserialize, Default)]
+#[derive(Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawRestart {
     backoff_initial_ms: Option<u64>,
@@ -135,13 +155,14 @@ struct RawRestart {
     window_secs: Option<u64>,
 }
 
-#[derive(Deserialize, Default)]
+#[derive(Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawChild {
     enabled: Option<bool>,
     binary: Option<String>,
     count: Option<u32>,
     args: Option<Vec<String>>,
+    finish: Option<bool>,
 }
 
 /// The config name of a child kind (`[children.<name>]`, log file names).
@@ -162,9 +183,9 @@ fn child_kind(name: &str) -> Option<ProcessKind> {
     START_ORDER.into_iter().find(|k| kind_name(*k) == name)
 }
 
-impl Config {
+impl Deployment {
     /// Reads and validates a TOML file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+    pub fn load(path: &Path) -> Result<Self, DeploymentError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| bad(path.display().to_string(), format!("cannot read: {e}")))?;
         Self::from_toml_str(&text)
@@ -172,15 +193,15 @@ impl Config {
     }
 
     /// Parses and validates a TOML document (missing fields take their defaults).
-    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let raw: RawConfig = toml::from_str(text).map_err(|e| {
+    pub fn from_toml_str(text: &str) -> Result<Self, DeploymentError> {
+        let raw: RawDeployment = toml::from_str(text).map_err(|e| {
             let what = e
                 .span()
                 .map(|s| format!("at byte {}", s.start))
                 .unwrap_or_else(|| "toml".into());
             bad(what, e.message().to_string())
         })?;
-        let mut c = Config::default();
+        let mut c = Deployment::default();
         let ms = Duration::from_millis;
         if let Some(v) = raw.prefix {
             c.prefix = v;
@@ -250,13 +271,16 @@ impl Config {
             if let Some(v) = rc.args {
                 g.args = v;
             }
+            if let Some(v) = rc.finish {
+                g.finish = v;
+            }
         }
         c.validate()?;
         Ok(c)
     }
 
     /// Checks every field; the error names it.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), DeploymentError> {
         gdgr_msg::names::validate_prefix(&self.prefix).map_err(|e| bad("prefix", e.to_string()))?;
         if self.state_dir.as_os_str().is_empty() {
             return Err(bad("state_dir", "must not be empty"));
@@ -267,7 +291,7 @@ impl Config {
         if self.log_level.trim().is_empty() {
             return Err(bad("log_level", "must not be empty"));
         }
-        let hb = gdgr_service::HEARTBEAT_PERIOD;
+        let hb = crate::HEARTBEAT_PERIOD;
         if self.heartbeat_timeout < 2 * hb {
             return Err(bad(
                 "heartbeat_timeout_ms",
@@ -299,6 +323,21 @@ impl Config {
                 return Err(bad(
                     field("count"),
                     format!("{} is more than {max}", g.count),
+                ));
+            }
+            if g.finish && !g.enabled {
+                return Err(bad(
+                    field("finish"),
+                    "a disabled kind cannot finish the deployment (enable it or set finish = false)",
+                ));
+            }
+            if g.finish && g.count != 1 {
+                return Err(bad(
+                    field("finish"),
+                    format!(
+                        "only a kind with count = 1 can finish the deployment (count is {})",
+                        g.count
+                    ),
                 ));
             }
             for a in &g.args {
@@ -333,17 +372,77 @@ impl Config {
         self.log_dir_path().join(&self.log_file)
     }
 
-    /// Every child to run, in start order: (kind, instance, binary, args).
-    pub fn child_specs(&self) -> Vec<(ProcessKind, u32, String, Vec<String>)> {
+    /// The group of `kind` (every kind of [`START_ORDER`] has one).
+    pub fn group_mut(&mut self, kind: ProcessKind) -> &mut ChildGroup {
+        self.children
+            .iter_mut()
+            .find(|g| g.kind == kind)
+            .expect("every START_ORDER kind has a group")
+    }
+
+    /// Every child to run, in start order.
+    pub fn child_specs(&self) -> Vec<ChildSpec> {
         let mut out = Vec::new();
         for kind in START_ORDER {
             for g in self.children.iter().filter(|g| g.kind == kind && g.enabled) {
-                for i in 0..g.count {
-                    out.push((kind, i, g.binary.clone(), g.args.clone()));
+                for instance in 0..g.count {
+                    out.push(ChildSpec {
+                        kind,
+                        instance,
+                        binary: g.binary.clone(),
+                        args: g.args.clone(),
+                        finish: g.finish,
+                    });
                 }
             }
         }
         out
+    }
+
+    /// Whether some child's clean exit ends the deployment (a job rather than a service).
+    pub fn is_job(&self) -> bool {
+        self.children.iter().any(|g| g.enabled && g.finish)
+    }
+
+    /// The deployment as a TOML file the supervisor reads back as `self` (every field written;
+    /// durations in whole milliseconds, the restart window in whole seconds). Fails on a path
+    /// that is not UTF-8 (TOML strings are).
+    pub fn to_toml(&self) -> Result<String, DeploymentError> {
+        let ms = |d: Duration| Some(d.as_millis() as u64);
+        let raw = RawDeployment {
+            prefix: Some(self.prefix.clone()),
+            state_dir: Some(self.state_dir.clone()),
+            log_dir: Some(self.log_dir.clone()),
+            log_file: Some(self.log_file.clone()),
+            log_level: Some(self.log_level.clone()),
+            bin_dir: Some(self.bin_dir.clone().unwrap_or_default()),
+            heartbeat_timeout_ms: ms(self.heartbeat_timeout),
+            drain_timeout_ms: ms(self.drain_timeout),
+            status_period_ms: ms(self.status_period),
+            restart: Some(RawRestart {
+                backoff_initial_ms: ms(self.restart.initial),
+                backoff_max_ms: ms(self.restart.max),
+                backoff_multiplier: Some(self.restart.multiplier),
+                limit: Some(self.restart.limit),
+                window_secs: Some(self.restart.window.as_secs()),
+            }),
+            children: Some(
+                self.children
+                    .iter()
+                    .map(|g| {
+                        let raw = RawChild {
+                            enabled: Some(g.enabled),
+                            binary: Some(g.binary.clone()),
+                            count: Some(g.count),
+                            args: Some(g.args.clone()),
+                            finish: Some(g.finish),
+                        };
+                        (kind_name(g.kind).to_string(), raw)
+                    })
+                    .collect(),
+            ),
+        };
+        toml::to_string(&raw).map_err(|e| bad("deployment", format!("not writable as TOML: {e}")))
     }
 }
 
@@ -355,16 +454,27 @@ mod tests {
 
     #[test]
     fn the_file_equals_the_embedded_defaults() {
-        assert_eq!(Config::from_toml_str(FILE).unwrap(), Config::default());
-        assert_eq!(Config::from_toml_str("").unwrap(), Config::default());
-        Config::default().validate().unwrap();
+        assert_eq!(
+            Deployment::from_toml_str(FILE).unwrap(),
+            Deployment::default()
+        );
+        assert_eq!(
+            Deployment::from_toml_str("").unwrap(),
+            Deployment::default()
+        );
+        Deployment::default().validate().unwrap();
     }
 
     #[test]
     fn every_field_of_the_file_is_read() {
-        // Change each value of the file and check the parsed config changes: no field is ignored.
+        // Change each value of the file and check the parsed config changes, or is refused with
+        // that very field named (finish = true on a kind of count 2): no field is ignored.
         let mut seen = 0;
+        let mut table = String::new();
         for (i, line) in FILE.lines().enumerate() {
+            if let Some(t) = line.strip_prefix('[') {
+                table = format!("{}.", t.trim_end_matches(']'));
+            }
             let Some((key, value)) = line.split_once(" = ") else {
                 continue;
             };
@@ -382,22 +492,23 @@ mod tests {
             };
             let mut lines: Vec<String> = FILE.lines().map(String::from).collect();
             lines[i] = format!("{key} = {new}");
-            let changed = Config::from_toml_str(&lines.join("\n"))
-                .unwrap_or_else(|e| panic!("line {}: {line}: {e}", i + 1));
-            assert_ne!(
-                changed,
-                Config::default(),
-                "line {} is ignored: {line}",
-                i + 1
-            );
+            match Deployment::from_toml_str(&lines.join("\n")) {
+                Ok(changed) => assert_ne!(
+                    changed,
+                    Deployment::default(),
+                    "line {} is ignored: {line}",
+                    i + 1
+                ),
+                Err(e) => assert_eq!(e.what, format!("{table}{key}"), "line {}: {line}", i + 1),
+            }
             seen += 1;
         }
-        assert!(seen >= 25, "only {seen} fields found");
+        assert!(seen >= 29, "only {seen} fields found");
     }
 
     #[test]
     fn bad_values_name_the_field() {
-        let e = |t: &str| Config::from_toml_str(t).unwrap_err().what;
+        let e = |t: &str| Deployment::from_toml_str(t).unwrap_err().what;
         assert_eq!(e("prefix = \"a/b\""), "prefix");
         assert_eq!(e("heartbeat_timeout_ms = 100"), "heartbeat_timeout_ms");
         assert_eq!(
@@ -423,17 +534,29 @@ mod tests {
             "children.learner.binary"
         );
         assert_eq!(e("[children.robot]\ncount = 1"), "[children.robot]");
+        assert_eq!(
+            e("[children.simulator]\nfinish = true"),
+            "children.simulator.finish"
+        );
+        assert_eq!(
+            e("[children.learner]\nfinish = true\nenabled = false"),
+            "children.learner.finish"
+        );
         assert!(e("colour = 1").starts_with("at byte"));
         assert!(e("[children.learner]\ncolor = 1").starts_with("at byte"));
     }
 
     #[test]
     fn specs_follow_the_start_order_and_skip_disabled_kinds() {
-        let c = Config::from_toml_str(
+        let c = Deployment::from_toml_str(
             "[children.learner]\nenabled = false\n[children.simulator]\ncount = 3\nargs = [\"--worlds\", \"8\"]",
         )
         .unwrap();
-        let specs: Vec<_> = c.child_specs().into_iter().map(|s| (s.0, s.1)).collect();
+        let specs: Vec<_> = c
+            .child_specs()
+            .into_iter()
+            .map(|s| (s.kind, s.instance))
+            .collect();
         assert_eq!(
             specs,
             vec![
@@ -444,15 +567,45 @@ mod tests {
                 (ProcessKind::Recognizer, 0),
             ]
         );
-        assert_eq!(c.child_specs()[1].3, vec!["--worlds", "8"]);
+        assert_eq!(c.child_specs()[1].args, vec!["--worlds", "8"]);
+        assert!(!c.is_job());
         assert_eq!(
             c.log_file_path(),
             PathBuf::from("gdgr-state/logs/supervisor.log")
         );
-        let abs = Config::from_toml_str("log_dir = \"/var/log/gdgr\"").unwrap();
+        let abs = Deployment::from_toml_str("log_dir = \"/var/log/gdgr\"").unwrap();
         assert_eq!(
             abs.log_file_path(),
             PathBuf::from("/var/log/gdgr/supervisor.log")
         );
+    }
+
+    #[test]
+    fn a_written_deployment_reads_back_as_itself() {
+        let d = Deployment::default();
+        assert_eq!(Deployment::from_toml_str(&d.to_toml().unwrap()).unwrap(), d);
+        // A training deployment as `gdgr train` builds one: every kind of field changed.
+        let mut t = Deployment {
+            prefix: "train-1".into(),
+            state_dir: "/tmp/run \"x\"".into(),
+            bin_dir: Some("/opt/gdgr/bin".into()),
+            drain_timeout: Duration::from_secs(60),
+            ..Deployment::default()
+        };
+        t.restart.multiplier = 1.5;
+        t.group_mut(ProcessKind::Adapter).enabled = false;
+        t.group_mut(ProcessKind::Simulator).count = 3;
+        let learner = t.group_mut(ProcessKind::Learner);
+        learner.finish = true;
+        learner.args = vec![
+            "--run".into(),
+            "runs/a b".into(),
+            "--set".into(),
+            "x=[1, 2]".into(),
+        ];
+        t.validate().unwrap();
+        assert!(t.is_job());
+        let text = t.to_toml().unwrap();
+        assert_eq!(Deployment::from_toml_str(&text).unwrap(), t, "{text}");
     }
 }
