@@ -19,7 +19,7 @@ mod sim;
 mod status;
 mod store;
 mod train;
-mod train_procs;
+mod train_deployment;
 mod zoo;
 
 use std::process::ExitCode;
@@ -58,10 +58,18 @@ enum Command {
     #[command(subcommand)]
     Sim(sim::SimCommand),
     /// Train the goal-conditioned SAC+HER policy (InitInformationStatePhase), with checkpoints and
-    /// resume; a progress bar shows updates/s and the latest evaluation. By default starts the
-    /// learner (`gdgr-learner`) and `--simulators` rollout workers (`gdgr-simulator`) next to this
-    /// binary on a private instance prefix and stops them at the end; `--inline` trains in this
-    /// one process.
+    /// resume; a progress bar shows updates/s and the latest evaluation.
+    ///
+    /// By default the training runs as services: `gdgr-supervisor` (next to this binary, or in
+    /// $GDGR_BIN_DIR) runs one learner (`gdgr-learner`) and --simulators rollout workers
+    /// (`gdgr-simulator`) on a private instance prefix. It restarts a crashed one with backoff
+    /// (the learner resumes from its newest checkpoint) and ends when the learner reaches
+    /// --updates or --until-success; a process that keeps failing ends the training with an
+    /// error naming it. The deployment is written to <out>/deployment.toml; the supervisor's and
+    /// every process's log go to <out>/logs/ (supervisor.log, learner-0.log, simulator-<i>.log),
+    /// and their warnings and errors also show above the bar. Ctrl-C stops the simulators, then
+    /// the learner after a final checkpoint (run the same command to resume). --inline trains in
+    /// this one process instead.
     Train(train::TrainArgs),
     /// The paper's Figure 3: the goal-conditioned learning curve against goal-directed SAC+HER
     /// from scratch for the goal at cell (9,9), two seeds, as SVG.

@@ -46,11 +46,12 @@ pub struct TrainArgs {
     /// Export the final policy (weights + metadata) to this folder, after a 200-pair evaluation.
     #[arg(long)]
     pub export: Option<PathBuf>,
-    /// Train in this one process (the library's own collection loop) instead of starting the
-    /// learner and simulator services.
+    /// Train in this one process (the library's own collection loop) instead of running the
+    /// learner and simulator services under gdgr-supervisor.
     #[arg(long)]
     pub inline: bool,
-    /// Without --inline: rollout worker processes (`gdgr-simulator`) feeding the learner.
+    /// Without --inline: rollout worker processes (`gdgr-simulator`) feeding the learner (1 to
+    /// 15).
     #[arg(long, default_value_t = 1)]
     pub simulators: u32,
     /// Without --inline: env steps per second each simulator may produce at most (0: no limit).
@@ -143,8 +144,9 @@ fn summary_and_export(a: &TrainArgs, trainer: &Trainer, how: &str) -> anyhow::Re
     Ok(())
 }
 
-/// `gdgr train` without `--inline`: the learner and simulator processes, then the same summary
-/// and export as the inline run (from the learner's final checkpoint).
+/// `gdgr train` without `--inline`: the learner and simulator processes under
+/// `gdgr-supervisor` ([`crate::train_deployment`]), then the same summary and export as the
+/// inline run (from the learner's final checkpoint).
 fn train_with_services(a: &TrainArgs) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&a.until_success) {
         return Err(input("--until-success must be in [0, 1]"));
@@ -153,10 +155,14 @@ fn train_with_services(a: &TrainArgs) -> anyhow::Result<()> {
         // bad settings are bad input (exit 2), found here rather than in the learner process
         training_setup(a)?;
     }
-    crate::train_procs::train_processes(a)?;
+    crate::train_deployment::train_supervised(a)?;
     let trainer =
         Trainer::resume(&a.out).with_context(|| format!("reading {}", a.out.display()))?;
-    let how = format!("; learner + {} simulator process(es)", a.simulators);
+    let how = format!(
+        "; learner + {} simulator process(es) under gdgr-supervisor, logs in {}",
+        a.simulators,
+        a.out.join(crate::train_deployment::LOG_DIR).display()
+    );
     summary_and_export(a, &trainer, &how)
 }
 
