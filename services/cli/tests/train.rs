@@ -132,7 +132,7 @@ fn wait_exit(child: &mut Child, timeout: Duration) -> Option<i32> {
 fn alive(pid: u32) -> bool {
     // a zombie is dead too: only its parent (reaped by now) could still see it
     std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .is_ok_and(|s| !s.split_whitespace().nth(2).is_some_and(|st| st == "Z"))
+        .is_ok_and(|s| s.split_whitespace().nth(2).is_none_or(|st| st != "Z"))
 }
 
 #[test]
