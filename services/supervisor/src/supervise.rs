@@ -18,11 +18,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
 use gdgr_msg::{ChildStatus, Health, ProcessKind, ProcessState, SupervisorStatus};
+use gdgr_service::deployment::{Deployment, START_ORDER, kind_name};
 use gdgr_service::{Runtime, now_micros};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
-
-use gdgr_service::deployment::{Deployment, START_ORDER, kind_name};
 
 use crate::table::{Action, ChildTable, DownReason, Ending, ExitInfo, ExitOutcome, Slot};
 
@@ -305,7 +304,7 @@ impl Supervisor {
                 self.publish();
             }
             if self.table.ending().is_some() {
-                // a finishing child that cannot even be spawned
+                // a child whose spawns failed up to the restart limit
                 tracing::info!("the job deployment ended: stopping the other children");
                 break;
             }
