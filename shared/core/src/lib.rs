@@ -6,6 +6,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod codes;
 pub mod consts;
 pub mod decision;
 pub mod env;
@@ -15,7 +16,8 @@ pub mod hash;
 pub mod maze;
 pub mod stats;
 
-pub use decision::DecisionKind;
+pub use codes::UnknownCode;
+pub use decision::{DecisionKind, NO_REFUSAL_CODE, RefusalReason};
 pub use env::{EnvConfig, GoalMode, StartMode, dynamics_hash};
 pub use error::{CoreError, Result};
 pub use goal::{Goal, parse_cells, parse_goal_cells, parse_goals, parse_points};

@@ -142,7 +142,8 @@ pub struct AdaptationDecision {
     pub mean_steps: f32,
     /// A [`DecisionKind`] code.
     pub kind: u8,
-    /// A [`RefusalReason`] code; [`RefusalReason::None`] unless `kind` is `Refused`.
+    /// A [`RefusalReason`] code when `kind` is `Refused`, else
+    /// [`NO_REFUSAL_CODE`](crate::NO_REFUSAL_CODE).
     pub refusal: u8,
     pub reserved: [u8; 6],
     /// Which policy serves this goal: 0 is the GC policy itself (cache hit or zero-shot), any
@@ -156,7 +157,7 @@ impl AdaptationDecision {
     pub fn new(
         goal_index: u32,
         kind: DecisionKind,
-        refusal: RefusalReason,
+        refusal: Option<RefusalReason>,
         success_rate: f32,
         episodes: u32,
         mean_steps: f32,
@@ -169,7 +170,7 @@ impl AdaptationDecision {
             success_rate,
             mean_steps,
             kind: kind.code(),
-            refusal: refusal.code(),
+            refusal: RefusalReason::to_wire(refusal),
             reserved: [0; 6],
             policy_id: 0,
         };
@@ -188,8 +189,10 @@ impl AdaptationDecision {
         DECISION.code("kind", self.kind)
     }
 
-    pub fn refusal(&self) -> Result<RefusalReason, ValidationError> {
-        DECISION.code("refusal", self.refusal)
+    /// Why the goal was refused, `None` for a decision that is not a refusal (call on a
+    /// validated decision).
+    pub fn refusal(&self) -> Result<Option<RefusalReason>, ValidationError> {
+        DECISION.refusal(self.refusal)
     }
 
     fn validate_as(&self, check: Check, index: Option<usize>) -> Result<(), ValidationError> {
@@ -198,8 +201,8 @@ impl AdaptationDecision {
             ..e
         };
         let kind: DecisionKind = check.code("kind", self.kind).map_err(with_index)?;
-        let refusal: RefusalReason = check.code("refusal", self.refusal).map_err(with_index)?;
-        if (kind == DecisionKind::Refused) != (refusal != RefusalReason::None) {
+        let refusal = check.refusal(self.refusal).map_err(with_index)?;
+        if (kind == DecisionKind::Refused) != refusal.is_some() {
             return Err(with_index(check.err(
                 "refusal",
                 None,
@@ -291,16 +294,7 @@ mod tests {
     use super::*;
 
     fn decision(i: u32) -> AdaptationDecision {
-        AdaptationDecision::new(
-            i,
-            DecisionKind::ZeroShot,
-            RefusalReason::None,
-            0.9,
-            20,
-            150.5,
-            1234,
-        )
-        .unwrap()
+        AdaptationDecision::new(i, DecisionKind::ZeroShot, None, 0.9, 20, 150.5, 1234).unwrap()
     }
 
     #[test]
@@ -343,7 +337,7 @@ mod tests {
         let r = AdaptationDecision::new(
             3,
             DecisionKind::Refused,
-            RefusalReason::InWall,
+            Some(RefusalReason::InWall),
             0.0,
             0,
             0.0,
@@ -351,22 +345,15 @@ mod tests {
         )
         .unwrap();
         assert_eq!(r.kind(), Ok(DecisionKind::Refused));
-        assert_eq!(r.refusal(), Ok(RefusalReason::InWall));
-        let e = AdaptationDecision::new(
-            3,
-            DecisionKind::Refused,
-            RefusalReason::None,
-            0.0,
-            0,
-            0.0,
-            5,
-        )
-        .unwrap_err();
+        assert_eq!(r.refusal(), Ok(Some(RefusalReason::InWall)));
+        assert_eq!(decision(0).refusal(), Ok(None));
+        let e =
+            AdaptationDecision::new(3, DecisionKind::Refused, None, 0.0, 0, 0.0, 5).unwrap_err();
         assert_eq!(e.field, "refusal");
         let e = AdaptationDecision::new(
             3,
             DecisionKind::FineTuned,
-            RefusalReason::Internal,
+            Some(RefusalReason::Internal),
             0.5,
             1,
             1.0,
@@ -374,16 +361,8 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e.field, "refusal");
-        let e = AdaptationDecision::new(
-            3,
-            DecisionKind::CacheHit,
-            RefusalReason::None,
-            1.01,
-            1,
-            1.0,
-            5,
-        )
-        .unwrap_err();
+        let e =
+            AdaptationDecision::new(3, DecisionKind::CacheHit, None, 1.01, 1, 1.0, 5).unwrap_err();
         assert_eq!(e.field, "success_rate");
         let mut d = decision(0);
         d.kind = 0;

@@ -126,6 +126,22 @@ impl Check {
     }
 
     /// A code byte that must convert into the enum `T`.
+    /// A refusal code: [`NO_REFUSAL_CODE`](crate::NO_REFUSAL_CODE) is `None`.
+    pub(crate) fn refusal(
+        self,
+        value: u8,
+    ) -> Result<Option<crate::RefusalReason>, ValidationError> {
+        crate::RefusalReason::from_wire(value).map_err(|_| {
+            self.err(
+                "refusal",
+                None,
+                Problem::UnknownCode {
+                    value: value as u64,
+                },
+            )
+        })
+    }
+
     pub(crate) fn code<T: TryFrom<u8>>(
         self,
         field: &'static str,

@@ -3,73 +3,17 @@
 //! Messages store them as a raw `u8`, never as a Rust enum: a peer can write any byte into shared
 //! memory, and reading an out-of-range enum would be undefined behaviour. Convert with `TryFrom<u8>`
 //! (which `validate()` does for you); zero is never a valid code, so an all-zero sample is caught.
+//! Every one is defined with gdgr-core's [`code_enum!`](gdgr_core::code_enum); the decision
+//! vocabulary ([`DecisionKind`], [`RefusalReason`]) lives in gdgr-core itself.
 
-use crate::error::UnknownCode;
-
-macro_rules! code_enum {
-    ($(#[$meta:meta])* pub enum $name:ident { $($(#[$vmeta:meta])* $variant:ident = $value:literal,)+ }) => {
-        $(#[$meta])*
-        #[repr(u8)]
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-        pub enum $name {
-            $($(#[$vmeta])* $variant = $value,)+
-        }
-
-        impl $name {
-            /// Every value, in code order.
-            pub const ALL: &'static [$name] = &[$($name::$variant,)+];
-
-            /// The code byte stored in a message.
-            pub const fn code(self) -> u8 {
-                self as u8
-            }
-        }
-
-        impl TryFrom<u8> for $name {
-            type Error = UnknownCode;
-
-            fn try_from(code: u8) -> Result<Self, UnknownCode> {
-                match code {
-                    $($value => Ok($name::$variant),)+
-                    _ => Err(UnknownCode { kind: stringify!($name), code }),
-                }
-            }
-        }
-
-        impl From<$name> for u8 {
-            fn from(value: $name) -> u8 {
-                value as u8
-            }
-        }
-    };
-}
+use gdgr_core::code_enum;
 
 /// How the adaptation worker produced the policy for one goal: the system's one decision type,
 /// carried as its [`DecisionKind::code`].
 pub use gdgr_core::DecisionKind;
-
-code_enum! {
-    /// Why the adaptation worker refused a goal. `None` for every decision that is not a refusal.
-    pub enum RefusalReason {
-        None = 1,
-        /// The goal lies outside the maze.
-        OutOfBounds = 2,
-        /// The goal lies inside a wall.
-        InWall = 3,
-        /// The goal cannot be reached from any start.
-        Unreachable = 4,
-        /// Fine-tuning ran out of its budget below the success threshold.
-        BudgetExhausted = 5,
-        /// The task asked for no fine-tuning and zero-shot was not good enough.
-        FineTuneForbidden = 6,
-        /// The worker does not know this domain (domain hash mismatch).
-        UnknownDomain = 7,
-        /// The worker is shutting down.
-        ShuttingDown = 8,
-        /// Anything else; see the worker's log.
-        Internal = 9,
-    }
-}
+/// Why the adaptation worker refused a goal: the system's one refusal type, carried as its
+/// [`RefusalReason::code`], or [`NO_REFUSAL_CODE`] for a decision that is not a refusal.
+pub use gdgr_core::{NO_REFUSAL_CODE, RefusalReason};
 
 code_enum! {
     /// Which kind of process sent a heartbeat.
@@ -161,12 +105,13 @@ mod tests {
 
     #[test]
     fn codes_round_trip_and_zero_is_invalid() {
-        for k in DecisionKind::ALL {
+        for &k in DecisionKind::ALL {
             assert_eq!(DecisionKind::try_from(k.code()), Ok(k));
         }
         for &k in RefusalReason::ALL {
-            assert_eq!(RefusalReason::try_from(u8::from(k)), Ok(k));
+            assert_eq!(RefusalReason::from_wire(u8::from(k)), Ok(Some(k)));
         }
+        assert_eq!(RefusalReason::from_wire(NO_REFUSAL_CODE), Ok(None));
         for &k in ProcessKind::ALL {
             assert_eq!(ProcessKind::try_from(k.code()), Ok(k));
         }
@@ -177,8 +122,8 @@ mod tests {
             assert_eq!(AckStatus::try_from(k.code()), Ok(k));
         }
         assert_eq!(
-            RefusalReason::try_from(0),
-            Err(UnknownCode {
+            RefusalReason::from_wire(0),
+            Err(crate::UnknownCode {
                 kind: "RefusalReason",
                 code: 0
             })

@@ -56,12 +56,7 @@ impl fmt::Display for IndexSuffix {
 }
 
 /// A code byte that is not one of an enum's values (the error of the `TryFrom<u8>` impls).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("{kind}: unknown code {code}")]
-pub struct UnknownCode {
-    pub kind: &'static str,
-    pub code: u8,
-}
+pub use gdgr_core::UnknownCode;
 
 /// An instance prefix that cannot be part of a service name.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -51,8 +51,8 @@ mod weights;
 
 pub use adapt::{AdaptationDecision, AdaptationReply, GrTask, GrTaskOptions};
 pub use codes::{
-    AckStatus, AgentKind, DecisionKind, Health, ProcessKind, ProcessState, RefusalReason,
-    RequestStatus,
+    AckStatus, AgentKind, DecisionKind, Health, NO_REFUSAL_CODE, ProcessKind, ProcessState,
+    RefusalReason, RequestStatus,
 };
 pub use demo::{AgentName, DemoRequest, DemoRow, MAX_DEMO_ROWS};
 pub use error::{IpcError, NameError, Problem, UnknownCode, ValidationError};
