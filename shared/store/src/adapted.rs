@@ -49,8 +49,12 @@ pub struct AdaptedTask {
 
 impl Record for AdaptedTask {
     const TREE: &'static str = crate::store::ADAPTED_TASKS;
-    const FORMAT: u8 = 1;
+    const FORMAT: u8 = 2;
     const WHAT: &'static str = "adapted task";
+
+    fn decode_older(format: u8, body: &[u8]) -> Option<std::result::Result<Self, String>> {
+        (format == 1).then(|| decode_body::<crate::legacy::AdaptedTaskV1>(body).map(Self::from))
+    }
 }
 
 /// The policy id of a fine-tuned goal policy: its weights digest (content-addressed, so a

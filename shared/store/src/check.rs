@@ -46,6 +46,20 @@ pub struct CheckReport {
     pub warnings: Vec<String>,
     /// False when records were not decoded (schema version differs: migrate first).
     pub decoded: bool,
+    /// The refused decisions of the task records, by reason (reasons with none left out).
+    pub refusals: Vec<(RefusalReason, u64)>,
+    /// Records read through a reader of an older format of their kind (not damage).
+    pub older_formats: Vec<FormatCount>,
+}
+
+/// Records of one tree in one older record format (see [`crate::legacy`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FormatCount {
+    pub tree: String,
+    pub format: u8,
+    /// The format this build writes.
+    pub current: u8,
+    pub records: u64,
 }
 
 impl CheckReport {
@@ -109,6 +123,25 @@ impl fmt::Display for CheckReport {
                 writeln!(f, "  {p}")?;
             }
         }
+        if self.decoded {
+            let n: u64 = self.refusals.iter().map(|r| r.1).sum();
+            let each: Vec<String> = self
+                .refusals
+                .iter()
+                .map(|(r, n)| format!("{r} {n}"))
+                .collect();
+            match n {
+                0 => writeln!(f, "refused decisions: none")?,
+                n => writeln!(f, "refused decisions: {n} ({})", each.join(", "))?,
+            }
+        }
+        for o in &self.older_formats {
+            writeln!(
+                f,
+                "{}: {} records in format {} (read as format {}; rewritten in it when next written)",
+                o.tree, o.records, o.format, o.current
+            )?;
+        }
         for w in &self.warnings {
             writeln!(f, "warning: {w}")?;
         }
@@ -144,6 +177,7 @@ struct Ctx<'a> {
     path: &'a Path,
     undecodable: Vec<BadRecord>,
     problems: Vec<String>,
+    older_formats: BTreeMap<(&'static str, u8), (u8, u64)>,
 }
 
 impl Ctx<'_> {
@@ -168,7 +202,15 @@ impl Ctx<'_> {
         for kv in self.tree(T::TREE)?.iter() {
             let (k, v) = kv.map_err(StoreError::sled(self.path, "scanning"))?;
             match decode_raw::<T>(&k, &v) {
-                Ok(r) => out.push((k.to_vec(), r)),
+                Ok(r) => {
+                    if let Some(&f) = v.first().filter(|&&f| f != T::FORMAT) {
+                        self.older_formats
+                            .entry((T::TREE, f))
+                            .or_insert((T::FORMAT, 0))
+                            .1 += 1;
+                    }
+                    out.push((k.to_vec(), r))
+                }
                 Err(e) => self.bad(T::TREE, &k, e),
             }
         }
@@ -232,6 +274,8 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
         problems: Vec::new(),
         warnings: Vec::new(),
         decoded: false,
+        refusals: Vec::new(),
+        older_formats: Vec::new(),
     };
     match read_layout(db, path)? {
         Layout::Empty => {
@@ -255,6 +299,7 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
         path,
         undecodable: Vec::new(),
         problems: Vec::new(),
+        older_formats: BTreeMap::new(),
     };
     let mut warnings = Vec::new();
 
@@ -363,6 +408,21 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
 
     // tasks (ids first: other records refer to them)
     let tasks = cx.records::<TaskRecord>()?;
+    let mut refusals = BTreeMap::new();
+    for (k, t) in &tasks {
+        for (i, d) in t.decisions.iter().enumerate() {
+            if let Some(why) = d.mismatch() {
+                cx.bad(TASKS, k, format!("decision {i}: {why}"));
+            }
+            if let Some(r) = d.refusal {
+                *refusals.entry(r.code()).or_insert(0u64) += 1;
+            }
+        }
+    }
+    report.refusals = RefusalReason::ALL
+        .iter()
+        .filter_map(|&r| refusals.get(&r.code()).map(|&n| (r, n)))
+        .collect();
     let task_ids: BTreeSet<u64> = tasks
         .iter()
         .filter_map(|(k, _)| keys::parse_u64(k))
@@ -473,6 +533,11 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
                 format!("the record is wire task {}, not its key", a.wire_id),
             );
             continue;
+        }
+        for (i, d) in a.task.decisions.iter().enumerate() {
+            if let Some(why) = d.mismatch() {
+                cx.bad(ADAPTED_TASKS, &k, format!("decision {i}: {why}"));
+            }
         }
         if let crate::adapted::AdaptedState::Done { task } = a.state
             && !task_ids.contains(&task.0)
@@ -610,6 +675,16 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
         }
     }
 
+    report.older_formats = cx
+        .older_formats
+        .iter()
+        .map(|(&(tree, format), &(current, records))| FormatCount {
+            tree: tree.to_string(),
+            format,
+            current,
+            records,
+        })
+        .collect();
     report.undecodable = cx.undecodable;
     report.problems = cx.problems;
     report.warnings = warnings;

@@ -245,7 +245,7 @@ impl fmt::Display for InspectReport {
         if !self.last_tasks.is_empty() {
             writeln!(
                 f,
-                "{:>6} {:<20} {:>4} {:>5} {:<22} {:>6} {:>6} {:>8} {:>8}",
+                "{:>6} {:<20} {:>4} {:>5} {:<22} {:>6} {:>6} {:>8} {:>8}  refused",
                 "task",
                 "created",
                 "GC",
@@ -259,9 +259,15 @@ impl fmt::Display for InspectReport {
             for (id, t) in &self.last_tasks {
                 let count = |k: DecisionKind| t.decisions.iter().filter(|d| d.kind == k).count();
                 let opt = |o: Option<u32>| o.map_or("-".into(), |i| i.to_string());
+                let refused: Vec<String> = t
+                    .decisions
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, d)| d.refusal.map(|r| format!("g{i} {r}")))
+                    .collect();
                 writeln!(
                     f,
-                    "{:>6} {:<20} {:>4} {:>5} {:<22} {:>6} {:>6} {:>8.3} {:>8.3}",
+                    "{:>6} {:<20} {:>4} {:>5} {:<22} {:>6} {:>6} {:>8.3} {:>8.3}  {}",
                     id.0,
                     fmt_time(t.created_at_ms),
                     t.gc_version.map_or("-".into(), |v| format!("v{v}")),
@@ -276,7 +282,12 @@ impl fmt::Display for InspectReport {
                     opt(t.recognized),
                     opt(t.true_goal),
                     t.timings.ready_s,
-                    t.timings.inference_s
+                    t.timings.inference_s,
+                    if refused.is_empty() {
+                        "-".to_string()
+                    } else {
+                        refused.join(", ")
+                    }
                 )?;
             }
         }

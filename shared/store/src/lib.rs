@@ -52,7 +52,8 @@
 //! read. A damaged record is reported when it is read ([`StoreError::Corrupt`] names the tree and
 //! the key) and never skipped silently; the other records stay readable. [`Store::check`]
 //! decodes everything and lists every damaged record and broken reference. [`Store::migrate`]
-//! upgrades older schema versions through the step registry in [`migrate`].
+//! upgrades older schema versions through the step registry in [`migrate`]; a record kind whose
+//! layout changed within a schema version is read in its older formats too ([`legacy`]).
 //!
 //! This crate knows neither the learner nor the simulator: policies are opaque bytes plus metadata.
 
@@ -63,13 +64,14 @@ pub mod check;
 pub mod error;
 pub mod inspect;
 pub mod keys;
+pub mod legacy;
 pub mod migrate;
 pub mod observers;
 pub mod records;
 pub mod store;
 
 pub use adapted::{AdaptedState, AdaptedTask, export_dir, goal_policy_id};
-pub use check::{BadRecord, CheckReport, TreeCount};
+pub use check::{BadRecord, CheckReport, FormatCount, TreeCount};
 pub use error::{Result, StoreError};
 pub use inspect::{DomainSummary, InspectReport, ObserverSummary};
 pub use migrate::{MIGRATIONS, MigrateReport, MigrationStep, StepReport};
@@ -80,8 +82,8 @@ pub use observers::{
 pub use records::{
     DecisionKind, DomainId, DomainRecord, Experience, ExperienceSource, Found, GcPolicyMeta,
     GoalDecision, GoalEval, GoalPolicy, GoalPolicyMeta, GoalRef, MAX_POSTERIOR_SAMPLES, PolicyEval,
-    PosteriorSample, TaskId, TaskProducts, TaskRecord, TaskTimings, now_ms, summarise_posterior,
-    weights_digest,
+    PosteriorSample, RefusalReason, TaskId, TaskProducts, TaskRecord, TaskTimings, now_ms,
+    summarise_posterior, weights_digest,
 };
 pub use store::{
     ExperienceLimits, ExperienceStats, SCHEMA_VERSION, Store, StoreOptions, TREES, open_raw,

@@ -4,7 +4,13 @@
 //! the record kind's format number, so a single kind can change its layout (postcard is not
 //! self-describing: a new field is a new format) and a migration step knows what it reads. A value
 //! whose format byte is unknown, whose postcard does not decode, or that has trailing bytes is
-//! reported as damaged with its tree and key; it is never skipped silently.
+//! reported as damaged with its tree and key; it is never skipped silently. A kind whose layout
+//! changed keeps a reader of its older formats ([`Record::decode_older`], the layouts in
+//! [`legacy`](crate::legacy)): a store of the current schema may hold both, and reads the same.
+//!
+//! Formats: task records and adapted tasks are at format 2 (their decisions gained a typed
+//! refusal reason; format 1 kept it as a `"[Reason] "` prefix of the note); every other kind is
+//! at format 1.
 
 use std::path::Path;
 
@@ -51,6 +57,13 @@ pub trait Record: Serialize + DeserializeOwned {
     const TREE: &'static str;
     const FORMAT: u8;
     const WHAT: &'static str;
+
+    /// Reads `body` written in the older format `format` of this kind; `None` when this build
+    /// reads no such format (kinds that never changed keep this default).
+    fn decode_older(format: u8, body: &[u8]) -> Option<std::result::Result<Self, String>> {
+        let _ = (format, body);
+        None
+    }
 }
 
 pub(crate) fn encode<T: Record>(v: &T) -> Vec<u8> {
@@ -70,6 +83,9 @@ pub(crate) fn decode_raw<T: Record>(_key: &[u8], bytes: &[u8]) -> std::result::R
         return Err("empty value".into());
     };
     if format != T::FORMAT {
+        if let Some(older) = T::decode_older(format, body) {
+            return older;
+        }
         return Err(format!(
             "record format {format} is unknown for {} (this build reads format {}); \
              the value may be garbage or from an unmigrated store",
@@ -77,7 +93,18 @@ pub(crate) fn decode_raw<T: Record>(_key: &[u8], bytes: &[u8]) -> std::result::R
             T::FORMAT
         ));
     }
-    let (v, rest) = postcard::take_from_bytes::<T>(body).map_err(|e| format!("postcard: {e}"))?;
+    decode_body(body)
+}
+
+/// The postcard body of a record, all of it.
+pub(crate) fn decode_body<V: DeserializeOwned>(body: &[u8]) -> std::result::Result<V, String> {
+    let (v, rest) = postcard::take_from_bytes::<V>(body).map_err(|e| match e {
+        // postcard drops the message of a type's own check (an unknown code, a bad value)
+        postcard::Error::SerdeDeCustom => {
+            "postcard: a field holds a value its type does not define (an unknown code?)".into()
+        }
+        e => format!("postcard: {e}"),
+    })?;
     if !rest.is_empty() {
         return Err(format!("{} trailing bytes after the record", rest.len()));
     }
@@ -311,19 +338,36 @@ impl Record for Experience {
 /// How a goal of a task was made ready: the system's one decision type (its variant order is
 /// part of this record's format).
 pub use gdgr_core::DecisionKind;
+/// Why a goal was refused: the system's one refusal type (stored as its code).
+pub use gdgr_core::RefusalReason;
 
 /// The decision on one goal of a task, with its evidence.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GoalDecision {
     pub goal: Goal,
     pub kind: DecisionKind,
+    /// Why the goal was refused: set exactly when `kind` is [`DecisionKind::Refused`].
+    pub refusal: Option<RefusalReason>,
     pub success_rate: f32,
     pub episodes: u32,
     pub mean_steps: f32,
     /// Seconds spent on this goal's adaptation.
     pub elapsed_s: f32,
-    /// Free text (e.g. why refused).
+    /// Free text (e.g. the evidence, or what made the goal refused).
     pub note: String,
+}
+
+impl GoalDecision {
+    /// Why `kind` and `refusal` disagree, if they do.
+    pub fn mismatch(&self) -> Option<String> {
+        match (self.kind, self.refusal) {
+            (DecisionKind::Refused, None) => {
+                Some("a refused decision without a refusal reason".into())
+            }
+            (DecisionKind::Refused, Some(_)) | (_, None) => None,
+            (k, Some(r)) => Some(format!("a {k} decision with refusal reason {r}")),
+        }
+    }
 }
 
 /// The posterior over the task's goals after `step` observations.
@@ -409,8 +453,12 @@ pub struct TaskRecord {
 
 impl Record for TaskRecord {
     const TREE: &'static str = crate::store::TASKS;
-    const FORMAT: u8 = 1;
+    const FORMAT: u8 = 2;
     const WHAT: &'static str = "task";
+
+    fn decode_older(format: u8, body: &[u8]) -> Option<std::result::Result<Self, String>> {
+        (format == 1).then(|| decode_body::<crate::legacy::TaskRecordV1>(body).map(Self::from))
+    }
 }
 
 impl TaskRecord {
@@ -467,6 +515,14 @@ impl TaskRecord {
                 "{} posterior samples, at most {MAX_POSTERIOR_SAMPLES}: thin them with summarise_posterior",
                 self.posterior.len()
             ));
+        }
+        if let Some((i, why)) = self
+            .decisions
+            .iter()
+            .enumerate()
+            .find_map(|(i, d)| d.mismatch().map(|w| (i, w)))
+        {
+            return bad(format!("decision {i}: {why}"));
         }
         if let Some(s) = self.posterior.iter().find(|s| s.probs.len() != n) {
             return bad(format!(

@@ -8,6 +8,7 @@ fn decision(g: Goal) -> GoalDecision {
     GoalDecision {
         goal: g,
         kind: DecisionKind::ZeroShot,
+        refusal: None,
         success_rate: 1.0,
         episodes: 20,
         mean_steps: 100.0,

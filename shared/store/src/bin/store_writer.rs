@@ -69,6 +69,7 @@ fn write(dir: &str, count: u64, weight_bytes: usize, exp_max: u64) -> Result<()>
             .map(|g| GoalDecision {
                 goal: *g,
                 kind: DecisionKind::ZeroShot,
+                refusal: None,
                 success_rate: 0.8,
                 episodes: 10,
                 mean_steps: 100.0,

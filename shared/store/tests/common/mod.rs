@@ -103,6 +103,7 @@ pub fn task(d: DomainId, gc: u32, goals: &[Goal]) -> TaskRecord {
                 DecisionKind::FineTuned,
                 DecisionKind::Refused,
             ][i % 4],
+            refusal: (i % 4 == 3).then_some(RefusalReason::InWall),
             success_rate: 0.75,
             episodes: 12,
             mean_steps: 99.5,
