@@ -194,7 +194,7 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
             let bad = GrTask::new(next_task, hash ^ 1, &GOALS, GrTaskOptions::default())?;
             let r = call(&adapt, &bad, Duration::from_secs(2), T)?.context("no reply")?;
             for d in r.decisions() {
-                ensure!(d.refusal()? == RefusalReason::UnknownDomain, "{d:?}");
+                ensure!(d.refusal()? == Some(RefusalReason::UnknownDomain), "{d:?}");
             }
             let walls = GrTask::new(
                 next_task + 1,
@@ -204,8 +204,12 @@ fn killing_the_store_owner_never_loses_an_acknowledged_task() -> Result<()> {
             )?;
             let r = call(&adapt, &walls, Duration::from_secs(2), T)?.context("no reply")?;
             let d = r.decisions();
-            ensure!(d[0].refusal()? == RefusalReason::InWall, "{:?}", d[0]);
-            ensure!(d[1].refusal()? == RefusalReason::OutOfBounds, "{:?}", d[1]);
+            ensure!(d[0].refusal()? == Some(RefusalReason::InWall), "{:?}", d[0]);
+            ensure!(
+                d[1].refusal()? == Some(RefusalReason::OutOfBounds),
+                "{:?}",
+                d[1]
+            );
             ensure!(d[2].kind()? == DecisionKind::CacheHit, "{:?}", d[2]);
             let last = *acked.last().context("nothing acknowledged")?;
             let a = call(&out, &outcome(last), Duration::from_secs(2), T)?.context("no ack")?;

@@ -233,10 +233,14 @@ pub fn adaptation_reply(task: &GrTask) -> AdaptationReply {
     let decisions: Vec<AdaptationDecision> = (0..task.n_goals)
         .map(|i| {
             let (kind, refusal, rate) = match i % 4 {
-                0 => (DecisionKind::CacheHit, RefusalReason::None, 0.95),
-                1 => (DecisionKind::ZeroShot, RefusalReason::None, 0.85),
-                2 => (DecisionKind::FineTuned, RefusalReason::None, 0.8),
-                _ => (DecisionKind::Refused, RefusalReason::BudgetExhausted, 0.3),
+                0 => (DecisionKind::CacheHit, None, 0.95),
+                1 => (DecisionKind::ZeroShot, None, 0.85),
+                2 => (DecisionKind::FineTuned, None, 0.8),
+                _ => (
+                    DecisionKind::Refused,
+                    Some(RefusalReason::BudgetExhausted),
+                    0.3,
+                ),
             };
             AdaptationDecision::new(
                 i,

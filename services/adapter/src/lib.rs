@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
-use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, Refusal, TaskOptions};
+use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
 use gdgr_core::Goal;
 use gdgr_msg::{
     AckStatus, AdaptationDecision, AdaptationReply, DemoRequest, GrTask, GrTaskOptions, OutcomeAck,
@@ -75,27 +75,11 @@ pub fn load_config(flag: Option<&Path>) -> anyhow::Result<AdaptConfig> {
     AdaptConfig::load(p.as_deref()).map_err(exit::input)
 }
 
-/// The wire code of a refusal.
-pub fn refusal_code(r: Refusal) -> RefusalReason {
-    match r {
-        Refusal::OutOfBounds => RefusalReason::OutOfBounds,
-        Refusal::InWall => RefusalReason::InWall,
-        Refusal::FineTuneForbidden => RefusalReason::FineTuneForbidden,
-        Refusal::Internal => RefusalReason::Internal,
-    }
-}
-
 fn wire_decision(i: usize, g: &GoalOutcome) -> anyhow::Result<AdaptationDecision> {
-    let refusal = g.refusal.map_or(RefusalReason::None, refusal_code);
-    let kind = if g.refusal.is_some() {
-        DecisionKind::Refused
-    } else {
-        g.kind
-    };
     Ok(AdaptationDecision::new(
         i as u32,
-        kind,
-        refusal,
+        g.kind,
+        g.refusal,
         g.success_rate.clamp(0.0, 1.0),
         g.episodes,
         g.mean_steps.max(0.0),
@@ -113,16 +97,10 @@ fn reply_of(a: &AdaptedTask) -> anyhow::Result<AdaptationReply> {
         .zip(&a.policy_ids)
         .enumerate()
         .map(|(i, (d, &pid))| {
-            let refused = d.kind == DecisionKind::Refused;
-            let reason = if refused {
-                refusal_from_note(&d.note)
-            } else {
-                RefusalReason::None
-            };
             Ok(AdaptationDecision::new(
                 i as u32,
                 d.kind,
-                reason,
+                d.refusal,
                 d.success_rate.clamp(0.0, 1.0),
                 d.episodes,
                 d.mean_steps.max(0.0),
@@ -132,22 +110,6 @@ fn reply_of(a: &AdaptedTask) -> anyhow::Result<AdaptationReply> {
         })
         .collect::<anyhow::Result<_>>()?;
     Ok(AdaptationReply::new(a.wire_id, &ds)?)
-}
-
-/// Refusal notes start with the reason's tag (see [`note_with_reason`]).
-fn refusal_from_note(note: &str) -> RefusalReason {
-    RefusalReason::ALL
-        .iter()
-        .copied()
-        .find(|r| note.starts_with(&format!("[{r:?}]")))
-        .unwrap_or(RefusalReason::Internal)
-}
-
-fn note_with_reason(g: &GoalOutcome) -> String {
-    match g.refusal {
-        Some(r) => format!("[{:?}] {}", refusal_code(r), g.note),
-        None => g.note.clone(),
-    }
 }
 
 fn options(o: &GrTaskOptions, adapter: &Adapter) -> TaskOptions {
@@ -205,7 +167,7 @@ pub fn handle_adapt(
                 AdaptationDecision::new(
                     i as u32,
                     DecisionKind::Refused,
-                    RefusalReason::UnknownDomain,
+                    Some(RefusalReason::UnknownDomain),
                     0.0,
                     0,
                     0.0,
@@ -234,14 +196,7 @@ pub fn handle_adapt(
         }
     }
     let mut rec = TaskRecord::new(adapter.domain, Some(adapter.gc_version), goals.clone());
-    rec.decisions = res
-        .goals
-        .iter()
-        .map(|g| gdgr_store::GoalDecision {
-            note: note_with_reason(g),
-            ..g.decision()
-        })
-        .collect();
+    rec.decisions = res.goals.iter().map(GoalOutcome::decision).collect();
     rec.timings = TaskTimings {
         ready_s: t0.elapsed().as_secs_f32(),
         inference_s: 0.0,
@@ -621,7 +576,7 @@ fn internal_refusal(task: &GrTask) -> Option<AdaptationReply> {
             AdaptationDecision::new(
                 i as u32,
                 DecisionKind::Refused,
-                RefusalReason::Internal,
+                Some(RefusalReason::Internal),
                 0.0,
                 0,
                 0.0,

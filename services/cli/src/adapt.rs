@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use clap::{ArgGroup, Args};
 use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
 use gdgr_core::stats::median;
-use gdgr_core::{DecisionKind, Goal, Maze};
+use gdgr_core::{DecisionKind, Goal, Maze, RefusalReason};
 use gdgr_store::{Store, StoreError};
 
 use crate::exit::input;
@@ -119,7 +119,7 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
                 serde_json::json!({
                     "goal": g.goal.0,
                     "decision": if g.refusal.is_some() { "refused".to_string() } else { g.kind.to_string() },
-                    "refusal": g.refusal.map(|r| format!("{r:?}")),
+                    "refusal": g.refusal.map(|r| r.name()),
                     "success_rate": g.success_rate,
                     "episodes": g.episodes,
                     "mean_steps": g.mean_steps,
@@ -197,11 +197,16 @@ fn via_service(
         .map(|(d, &goal)| {
             // An unreadable kind is shown as a refusal (the reply was validated on receipt).
             let kind = d.kind().unwrap_or(DecisionKind::Refused);
-            let refused = kind == DecisionKind::Refused;
+            let refusal = (kind == DecisionKind::Refused).then(|| {
+                d.refusal()
+                    .ok()
+                    .flatten()
+                    .unwrap_or(RefusalReason::Internal)
+            });
             GoalOutcome {
                 goal,
                 kind,
-                refusal: refused.then_some(gdgr_adapt::Refusal::Internal),
+                refusal,
                 success_rate: d.success_rate,
                 episodes: d.episodes,
                 mean_steps: d.mean_steps,
@@ -209,13 +214,9 @@ fn via_service(
                 policy_id: d.policy_id,
                 success_before: None,
                 fine_tune_updates: 0,
-                note: if refused {
-                    format!(
-                        "refused: {:?}",
-                        d.refusal().unwrap_or(gdgr_msg::RefusalReason::Internal)
-                    )
-                } else {
-                    format!("policy {}", d.policy_id)
+                note: match refusal {
+                    Some(r) => format!("refused: {r}"),
+                    None => format!("policy {}", d.policy_id),
                 },
             }
         })

@@ -258,10 +258,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
                     d.success_rate,
                     d.episodes,
                     d.millis,
-                    d.refusal
-                        .as_deref()
-                        .map(|r| format!("  ({r})"))
-                        .unwrap_or_default()
+                    d.refusal.map(|r| format!("  ({r})")).unwrap_or_default()
                 );
             }
         }

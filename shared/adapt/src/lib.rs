@@ -5,7 +5,7 @@
 //! * [`Adapter::open`] (DomainAdaptationPhase): the domain of the GC policy folder is put in the
 //!   store and the policy imported as a GC version unless the store already holds those weights.
 //! * [`Adapter::adapt`] (GoalsAdaptationPhase), for each goal of a task:
-//!   1. a goal outside the map or inside a wall is refused ([`Refusal`]); the others proceed;
+//!   1. a goal outside the map or inside a wall is refused ([`RefusalReason`]); the others proceed;
 //!   2. a cached goal policy (same domain, same GC version, goal within `cache_tolerance_m`) or a
 //!      cached evaluation at or above the threshold is a **cache hit**: no rollouts;
 //!   3. otherwise the GC policy is evaluated on every such goal of the task from K sampled free
@@ -33,22 +33,11 @@ use gdgr_learn::{FineTuneSpec, Policy, PolicyMeta, Progress};
 use gdgr_sim::BatchEnv;
 use gdgr_store::{
     DecisionKind, DomainId, DomainRecord, Experience, ExperienceSource, GoalDecision, GoalEval,
-    GoalPolicy, GoalPolicyMeta, PolicyEval, Store, goal_policy_id, now_ms,
+    GoalPolicy, GoalPolicyMeta, PolicyEval, RefusalReason, Store, goal_policy_id, now_ms,
 };
 
 pub use config::AdaptConfig;
 pub use error::{AdaptError, Result};
-
-/// Why a goal was refused.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Refusal {
-    OutOfBounds,
-    InWall,
-    /// The task forbade fine-tuning and the GC policy is below the threshold.
-    FineTuneForbidden,
-    /// Something failed while adapting this goal (see the note and the log).
-    Internal,
-}
 
 /// Per-task overrides (all `None`: the config's values).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -65,7 +54,10 @@ pub struct TaskOptions {
 pub struct GoalOutcome {
     pub goal: Goal,
     pub kind: DecisionKind,
-    pub refusal: Option<Refusal>,
+    /// Why the goal was refused: set exactly when `kind` is [`DecisionKind::Refused`]. This
+    /// crate refuses with `OutOfBounds`, `InWall`, `FineTuneForbidden` and `Internal` (a store
+    /// or learner failure on this goal; see the note and the log).
+    pub refusal: Option<RefusalReason>,
     /// Measured success rate of the policy serving the goal (0 when refused unmeasured).
     pub success_rate: f32,
     pub episodes: u32,
@@ -86,6 +78,7 @@ impl GoalOutcome {
         GoalDecision {
             goal: self.goal,
             kind: self.kind,
+            refusal: self.refusal,
             success_rate: self.success_rate,
             episodes: self.episodes,
             mean_steps: self.mean_steps,
@@ -126,11 +119,11 @@ pub struct GoalRun {
 }
 
 /// Why `goal` cannot be a goal of `maze`, if it cannot.
-pub fn check_goal(maze: &Maze, goal: Goal) -> Option<(Refusal, String)> {
+pub fn check_goal(maze: &Maze, goal: Goal) -> Option<(RefusalReason, String)> {
     let p = goal.0;
     match maze.world_to_cell(p) {
         None => Some((
-            Refusal::OutOfBounds,
+            RefusalReason::OutOfBounds,
             format!(
                 "goal {goal} is outside the {}x{} map {} (x and y within +-{:.1} m)",
                 maze.width(),
@@ -140,7 +133,7 @@ pub fn check_goal(maze: &Maze, goal: Goal) -> Option<(Refusal, String)> {
             ),
         )),
         Some(c) if maze.is_wall(c) => Some((
-            Refusal::InWall,
+            RefusalReason::InWall,
             format!(
                 "goal {goal} is inside a wall (cell {c}) of map {}",
                 maze.name()
@@ -466,7 +459,7 @@ impl Adapter {
             let t0 = Instant::now();
             if opts.no_fine_tune {
                 out[i] = Some(GoalOutcome {
-                    refusal: Some(Refusal::FineTuneForbidden),
+                    refusal: Some(RefusalReason::FineTuneForbidden),
                     success_rate: before.success_rate,
                     episodes: before.episodes,
                     mean_steps: before.mean_steps,
@@ -494,7 +487,7 @@ impl Adapter {
                 Err(e) => {
                     tracing::error!(goal = %goal, error = %e, "fine-tuning failed");
                     out[i] = Some(GoalOutcome {
-                        refusal: Some(Refusal::Internal),
+                        refusal: Some(RefusalReason::Internal),
                         success_before: Some(before.success_rate),
                         elapsed_s: t0.elapsed().as_secs_f32(),
                         note: format!("fine-tuning failed: {e}"),

@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use gdgr_adapt::{AdaptConfig, Adapter, Refusal, TaskOptions, evaluate_goals};
-use gdgr_core::{Cell, Goal};
+use gdgr_adapt::{AdaptConfig, Adapter, TaskOptions, evaluate_goals};
+use gdgr_core::{Cell, Goal, RefusalReason};
 use gdgr_store::{DecisionKind, Store};
 
 fn root() -> PathBuf {
@@ -41,7 +41,7 @@ fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
         .unwrap();
     assert_eq!(
         r.goals[1].refusal,
-        Some(Refusal::InWall),
+        Some(RefusalReason::InWall),
         "{:?}",
         r.goals[1]
     );
@@ -50,7 +50,17 @@ fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
         "{}",
         r.goals[1].note
     );
-    assert_eq!(r.goals[2].refusal, Some(Refusal::OutOfBounds));
+    assert_eq!(r.goals[2].refusal, Some(RefusalReason::OutOfBounds));
+    for i in [1, 2] {
+        // the store's record keeps the typed reason, the note only the why
+        let d = r.goals[i].decision();
+        assert_eq!(
+            (d.kind, d.refusal),
+            (DecisionKind::Refused, r.goals[i].refusal)
+        );
+        assert_eq!(d.mismatch(), None);
+        assert!(!d.note.starts_with('['), "{}", d.note);
+    }
     assert!(r.goals[2].note.contains("outside"), "{}", r.goals[2].note);
     for i in [0, 3] {
         assert_eq!(r.goals[i].kind, DecisionKind::ZeroShot, "{:?}", r.goals[i]);
@@ -77,7 +87,7 @@ fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
         assert_eq!(again.goals[i].kind, DecisionKind::CacheHit);
         assert_eq!(again.goals[i].success_rate, r.goals[i].success_rate);
     }
-    assert_eq!(again.goals[1].refusal, Some(Refusal::InWall));
+    assert_eq!(again.goals[1].refusal, Some(RefusalReason::InWall));
     // a new GC-independent reopen of the store keeps the cache (survives the adapter)
     drop(a);
     drop(store);

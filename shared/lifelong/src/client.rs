@@ -28,7 +28,8 @@ pub const ATTEMPT_STRIDE: u64 = 16;
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DecisionRow {
     pub kind: gdgr_core::DecisionKind,
-    pub refusal: Option<String>,
+    /// Why the goal was refused (`None` unless `kind` is `Refused`); JSON spells its name.
+    pub refusal: Option<gdgr_core::RefusalReason>,
     pub success_rate: f32,
     pub episodes: u32,
     pub mean_steps: f32,
@@ -133,10 +134,9 @@ fn decision_rows(reply: &AdaptationReply) -> anyhow::Result<Vec<DecisionRow>> {
         .decisions()
         .iter()
         .map(|d| {
-            let refusal = d.refusal()?;
             Ok(DecisionRow {
                 kind: d.kind()?,
-                refusal: (refusal != gdgr_msg::RefusalReason::None).then(|| format!("{refusal:?}")),
+                refusal: d.refusal()?,
                 success_rate: d.success_rate,
                 episodes: d.episodes,
                 mean_steps: d.mean_steps,
@@ -396,6 +396,35 @@ fn attempt_task(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use gdgr_core::{DecisionKind, RefusalReason};
+    use gdgr_msg::AdaptationDecision;
+
+    #[test]
+    fn decision_rows_carry_the_typed_reason_and_json_spells_its_name() {
+        let ds = [
+            AdaptationDecision::new(0, DecisionKind::ZeroShot, None, 0.9, 20, 80.0, 1500).unwrap(),
+            AdaptationDecision::new(
+                1,
+                DecisionKind::Refused,
+                Some(RefusalReason::InWall),
+                0.0,
+                0,
+                0.0,
+                10,
+            )
+            .unwrap(),
+        ];
+        let rows = decision_rows(&AdaptationReply::new(3, &ds).unwrap()).unwrap();
+        assert_eq!(rows[0].refusal, None);
+        assert_eq!(rows[1].refusal, Some(RefusalReason::InWall));
+        assert_eq!(rows[0].millis, 1.5);
+        let json = serde_json::to_value(&rows[1]).unwrap();
+        assert_eq!(json["refusal"], "in_wall");
+        assert_eq!(
+            serde_json::to_value(&rows[0]).unwrap()["refusal"],
+            serde_json::Value::Null
+        );
+    }
 
     #[test]
     fn settled_fraction_finds_the_last_wrong_posterior() {

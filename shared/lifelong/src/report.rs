@@ -7,26 +7,23 @@ use anyhow::Context;
 use gdgr_core::Maze;
 use gdgr_plot::{Marker, Path2, Series, line_chart_svg, task_svg};
 
-use gdgr_core::DecisionKind;
-
 use crate::client::{PREFIX_LEVELS, TaskResult};
 
 /// Tasks in the trailing mean of `accuracy_by_task.svg`.
 pub const ACCURACY_WINDOW: usize = 10;
 
-/// "2 cache, 1 zero-shot" style summary of a task's decisions.
+/// "2 cache_hit, 1 refused (in_wall)" style summary of a task's decisions: each kind's name, a
+/// refusal with its reason.
 pub fn decision_summary(r: &TaskResult) -> String {
     let mut counts: Vec<(String, usize)> = Vec::new();
     for d in &r.decisions {
-        let name = match d.kind {
-            DecisionKind::CacheHit => "cache",
-            DecisionKind::ZeroShot => "zero-shot",
-            DecisionKind::FineTuned => "fine-tuned",
-            DecisionKind::Refused => "refused",
+        let name = match d.refusal {
+            Some(reason) => format!("{} ({reason})", d.kind),
+            None => d.kind.to_string(),
         };
-        match counts.iter_mut().find(|(k, _)| k == name) {
+        match counts.iter_mut().find(|(k, _)| *k == name) {
             Some((_, n)) => *n += 1,
-            None => counts.push((name.to_string(), 1)),
+            None => counts.push((name, 1)),
         }
     }
     counts
