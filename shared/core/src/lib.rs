@@ -14,6 +14,7 @@ pub mod goal;
 pub mod hash;
 pub mod maze;
 pub mod stats;
+pub mod trajectory;
 
 pub use decision::DecisionKind;
 pub use env::{EnvConfig, GoalMode, StartMode, dynamics_hash};
