@@ -1,214 +1,77 @@
-//! Observation files: CSV with a header.
+//! Observation files: trajectory files ([`gdgr_core::trajectory`]) read as observations.
 //!
 //! Columns, in any order: `x, y, vx, vy` (required), `t` (optional: the step index, a
 //! non-negative integer, increasing; empty cell = the step after the previous row), `ax, ay`
 //! (optional, both or neither; a row may leave both empty: no action observed at that step).
-//! Other columns are ignored (e.g. `seq`). Every error names the line and the column.
+//! Other columns are ignored but for a trace id (`trace` or `seq`), which must be an integer.
+//! Every error names the file, the line and the column.
 
 use std::path::Path;
 
-use crate::error::{RecognizeError, Result};
+use gdgr_core::trajectory::{
+    Columns, Field, Precision, TrajectoryReader, TrajectoryRow, TrajectoryWriter,
+};
+
+use crate::error::Result;
 use crate::recognizer::Observation;
-
-const REQUIRED: [&str; 4] = ["x", "y", "vx", "vy"];
-
-struct Columns {
-    t: Option<usize>,
-    state: [usize; 4],
-    action: Option<[usize; 2]>,
-}
-
-fn header_columns(path: &str, headers: &csv::StringRecord) -> Result<Columns> {
-    let err = |reason: String| RecognizeError::CsvHeader {
-        path: path.to_string(),
-        reason,
-    };
-    let names: Vec<&str> = headers.iter().map(str::trim).collect();
-    let find = |name: &str| -> Result<Option<usize>> {
-        let hits: Vec<usize> = names
-            .iter()
-            .enumerate()
-            .filter(|(_, n)| **n == name)
-            .map(|(i, _)| i)
-            .collect();
-        match hits.as_slice() {
-            [] => Ok(None),
-            [i] => Ok(Some(*i)),
-            _ => Err(err(format!(
-                "line 1: column {name:?} appears {} times (columns {})",
-                hits.len(),
-                hits.iter()
-                    .map(|i| (i + 1).to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ))),
-        }
-    };
-    let mut state = [0; 4];
-    let mut missing = Vec::new();
-    for (k, name) in REQUIRED.iter().enumerate() {
-        match find(name)? {
-            Some(i) => state[k] = i,
-            None => missing.push(*name),
-        }
-    }
-    if !missing.is_empty() {
-        return Err(err(format!(
-            "line 1: missing column{} {} (the header must name x, y, vx, vy; optional t, ax, ay); found {:?}",
-            if missing.len() > 1 { "s" } else { "" },
-            missing.join(", "),
-            names
-        )));
-    }
-    let action = match (find("ax")?, find("ay")?) {
-        (Some(a), Some(b)) => Some([a, b]),
-        (None, None) => None,
-        (Some(_), None) => {
-            return Err(err(
-                "line 1: column ax without column ay (give both or neither)".into(),
-            ));
-        }
-        (None, Some(_)) => {
-            return Err(err(
-                "line 1: column ay without column ax (give both or neither)".into(),
-            ));
-        }
-    };
-    Ok(Columns {
-        t: find("t")?,
-        state,
-        action,
-    })
-}
 
 /// Reads observations from a CSV file (see the module docs for the format).
 pub fn read_observations_csv(path: impl AsRef<Path>) -> Result<Vec<Observation>> {
-    let path = path.as_ref();
-    let file = std::fs::File::open(path).map_err(|source| RecognizeError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    read_observations(file, &path.display().to_string())
+    observations(TrajectoryReader::open(path.as_ref())?)
 }
 
 /// Reads observations from any reader; `name` labels errors.
 pub fn read_observations(reader: impl std::io::Read, name: &str) -> Result<Vec<Observation>> {
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .flexible(false)
-        .from_reader(reader);
-    let csv_err = |e: csv::Error| match e.position() {
-        Some(p) => RecognizeError::CsvLine {
-            path: name.to_string(),
-            line: p.line(),
-            reason: e.to_string(),
-        },
-        None => RecognizeError::Csv {
-            path: name.to_string(),
-            source: e,
-        },
-    };
-    let headers = rdr.headers().map_err(csv_err)?.clone();
-    if headers.is_empty() || headers.iter().all(|h| h.trim().is_empty()) {
-        return Err(RecognizeError::CsvHeader {
-            path: name.to_string(),
-            reason: "line 1: no header; the first line must name the columns (x,y,vx,vy and optional t,ax,ay)".into(),
-        });
-    }
-    let cols = header_columns(name, &headers)?;
-    let col_name = |i: usize| format!("{} ({})", headers.get(i).unwrap_or("?").trim(), i + 1);
+    observations(TrajectoryReader::new(reader, name)?)
+}
+
+/// The rows as observations; on top of the trajectory format, steps must increase.
+fn observations(reader: TrajectoryReader<impl std::io::Read>) -> Result<Vec<Observation>> {
+    let mut rows = reader.rows::<f32>()?;
+    let layout = rows.layout().clone();
     let mut out = Vec::new();
     let mut prev_step: Option<u64> = None;
-    for rec in rdr.records() {
-        let rec = rec.map_err(csv_err)?;
-        let line = rec.position().map_or(0, |p| p.line());
-        let field_err = |i: usize, reason: String| RecognizeError::CsvField {
-            path: name.to_string(),
-            line,
-            column: col_name(i),
-            reason,
-        };
-        let cell = |i: usize| rec.get(i).unwrap_or("").trim();
-        let num = |i: usize| -> Result<f32> {
-            let s = cell(i);
-            if s.is_empty() {
-                return Err(field_err(i, "empty cell, expected a number".into()));
-            }
-            let v: f32 = s
-                .parse()
-                .map_err(|_| field_err(i, format!("{s:?} is not a number")))?;
-            if !v.is_finite() {
-                return Err(field_err(i, format!("{s:?} is not a finite number")));
-            }
-            Ok(v)
-        };
-        let step = match cols.t {
-            None => None,
-            Some(i) => {
-                let s = cell(i);
-                if s.is_empty() {
-                    None
-                } else {
-                    Some(s.parse::<u64>().map_err(|_| {
-                        field_err(i, format!("{s:?} is not a step index (an integer >= 0)"))
-                    })?)
-                }
-            }
-        };
-        let state = [
-            num(cols.state[0])?,
-            num(cols.state[1])?,
-            num(cols.state[2])?,
-            num(cols.state[3])?,
-        ];
-        let action = match cols.action {
-            None => None,
-            Some([a, b]) => match (cell(a).is_empty(), cell(b).is_empty()) {
-                (true, true) => None,
-                (false, false) => Some([num(a)?, num(b)?]),
-                (true, false) => {
-                    return Err(field_err(
-                        a,
-                        "empty while ay is given (give both or neither)".into(),
-                    ));
-                }
-                (false, true) => {
-                    return Err(field_err(
-                        b,
-                        "empty while ax is given (give both or neither)".into(),
-                    ));
-                }
-            },
-        };
-        let effective = step.unwrap_or_else(|| prev_step.map_or(0, |p| p + 1));
-        if let (Some(p), Some(i)) = (prev_step, cols.t)
+    for row in &mut rows {
+        let (line, row) = row?;
+        let effective = row.t.unwrap_or_else(|| prev_step.map_or(0, |p| p + 1));
+        if let Some(p) = prev_step
+            && layout.columns().t
             && effective <= p
         {
-            return Err(field_err(
-                i,
-                format!("step {effective} does not come after step {p}: steps must increase"),
-            ));
+            return Err(layout
+                .field_error(
+                    line,
+                    Field::T,
+                    format!("step {effective} does not come after step {p}: steps must increase"),
+                )
+                .into());
         }
         prev_step = Some(effective);
         out.push(Observation {
-            step,
-            state,
-            action,
+            step: row.t,
+            state: row.state(),
+            action: row.action(),
         });
     }
     Ok(out)
+}
+
+/// The columns observations are written in: `t,x,y,vx,vy` and `ax,ay` when any observation has an
+/// action.
+fn columns(obs: &[Observation]) -> Columns {
+    Columns {
+        id: None,
+        t: true,
+        action: obs.iter().any(|o| o.action.is_some()),
+    }
 }
 
 /// Writes observations as CSV: `t,x,y,vx,vy` and `ax,ay` when any observation has an action
 /// (empty cells where it has none; an empty `t` for a step of `None`). Floats are written in
 /// their shortest exact form, so reading back gives the same values.
 pub fn write_observations_csv(path: impl AsRef<Path>, obs: &[Observation]) -> Result<()> {
-    let path = path.as_ref();
-    let file = std::fs::File::create(path).map_err(|source| RecognizeError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    write_observations(file, obs, &path.display().to_string())
+    let w = TrajectoryWriter::create(path.as_ref(), columns(obs), Precision::Shortest)?;
+    write_rows(w, obs)
 }
 
 /// Writes observations to any writer; `name` labels errors.
@@ -217,32 +80,16 @@ pub fn write_observations(
     obs: &[Observation],
     name: &str,
 ) -> Result<()> {
-    let with_action = obs.iter().any(|o| o.action.is_some());
-    let mut w = csv::Writer::from_writer(writer);
-    let cerr = |e: csv::Error| RecognizeError::Csv {
-        path: name.to_string(),
-        source: e,
-    };
-    let mut header = vec!["t", "x", "y", "vx", "vy"];
-    if with_action {
-        header.extend(["ax", "ay"]);
-    }
-    w.write_record(&header).map_err(cerr)?;
+    let w = TrajectoryWriter::new(writer, name, columns(obs), Precision::Shortest)?;
+    write_rows(w, obs)
+}
+
+fn write_rows(mut w: TrajectoryWriter<impl std::io::Write>, obs: &[Observation]) -> Result<()> {
     for o in obs {
-        let mut row = vec![o.step.map_or(String::new(), |s| s.to_string())];
-        row.extend(o.state.iter().map(|v| v.to_string()));
-        if with_action {
-            match o.action {
-                Some(a) => row.extend(a.iter().map(|v| v.to_string())),
-                None => row.extend([String::new(), String::new()]),
-            }
-        }
-        w.write_record(&row).map_err(cerr)?;
+        w.write(&TrajectoryRow::new(None, o.step, o.state, o.action))?;
     }
-    w.flush().map_err(|source| RecognizeError::Io {
-        path: name.into(),
-        source,
-    })
+    w.finish()?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -263,13 +110,28 @@ mod tests {
         assert_eq!(o[0].action, Some([0.5, -1.0]));
         assert_eq!(o[0].step, None);
         assert_eq!(o[1].action, None);
+        // Empty steps are "the one after the previous": 3, (4), 6 increase.
+        let o = read("t,x,y,vx,vy\n3,1,2,3,4\n,1,2,3,4\n6,1,2,3,4\n").unwrap();
+        assert_eq!(
+            o.iter().map(|o| o.step).collect::<Vec<_>>(),
+            [Some(3), None, Some(6)]
+        );
         let obs = vec![
             Observation::new(0, [0.1, -3.3, 1e-7, 4.0], Some([0.333_333_34, -1.0])),
             Observation::new(4, [0.2, -3.2, 0.0, 0.0], None),
+            Observation {
+                step: None,
+                state: [0.3, -3.1, 0.5, 0.0],
+                action: None,
+            },
         ];
         let mut buf = Vec::new();
         write_observations(&mut buf, &obs, "mem").unwrap();
+        assert!(buf.starts_with(b"t,x,y,vx,vy,ax,ay\n0,0.1,-3.3,0.0000001,4,0.33333334,-1\n"));
         assert_eq!(read_observations(buf.as_slice(), "mem").unwrap(), obs);
+        let mut buf = Vec::new();
+        write_observations(&mut buf, &obs[1..], "mem").unwrap();
+        assert!(buf.starts_with(b"t,x,y,vx,vy\n4,0.2,-3.2,0,0\n"));
     }
 
     #[test]
@@ -293,6 +155,10 @@ mod tests {
             (
                 "t,x,y,vx,vy\n5,1,2,3,4\n5,1,2,3,4\n",
                 "line 3, column t (1): step 5 does not come after step 5",
+            ),
+            (
+                "t,x,y,vx,vy\n5,1,2,3,4\n,1,2,3,4\n6,1,2,3,4\n",
+                "line 4, column t (1): step 6 does not come after step 6",
             ),
             (
                 "x,y,vx,vy,ax,ay\n1,2,3,4,,0.5\n",

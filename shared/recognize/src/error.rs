@@ -1,5 +1,3 @@
-use std::path::PathBuf;
-
 use crate::model::ModelError;
 
 /// Errors of recognition. Observation errors name the observation (0-based count of observations
@@ -61,28 +59,9 @@ pub enum RecognizeError {
     NoGoals,
     #[error("{what}: {reason}")]
     Config { what: &'static str, reason: String },
-    #[error("{path}: line {line}, column {column}: {reason}")]
-    CsvField {
-        path: String,
-        line: u64,
-        column: String,
-        reason: String,
-    },
-    #[error("{path}: line {line}: {reason}")]
-    CsvLine {
-        path: String,
-        line: u64,
-        reason: String,
-    },
-    #[error("{path}: {reason}")]
-    CsvHeader { path: String, reason: String },
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: {source}")]
-    Csv { path: String, source: csv::Error },
+    /// An observation file that is not a valid trajectory file (names the file, line, column).
+    #[error(transparent)]
+    Trajectory(#[from] gdgr_core::trajectory::TrajectoryError),
     #[error(transparent)]
     Sim(#[from] gdgr_sim::SimError),
     #[error(transparent)]

@@ -1,5 +1,3 @@
-use std::path::PathBuf;
-
 /// Errors of the simulator. Every variant names the world or the input that was wrong and its value.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
@@ -19,13 +17,9 @@ pub enum SimError {
     Invalid { what: &'static str, reason: String },
     #[error(transparent)]
     Core(#[from] gdgr_core::CoreError),
-    #[error("reading {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("csv {path}: {source}")]
-    Csv { path: String, source: csv::Error },
+    /// A rollout file that is not a valid trajectory file (names the file, line, column).
+    #[error(transparent)]
+    Trajectory(#[from] gdgr_core::trajectory::TrajectoryError),
     #[error("replay data {path}: seq {seq}, t {t}: {reason}")]
     Replay {
         path: String,

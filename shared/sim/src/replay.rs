@@ -1,18 +1,23 @@
-//! Trajectory files with the columns `seq,t,x,y,vx,vy,ax,ay` (the parity data's format), and
-//! replaying them: each `seq` starts at rest at its first row's `(x, y)`, row `t`'s action takes the
-//! ball from row `t` to row `t + 1`.
+//! Rollout files and their replay. A rollout file is a trajectory file
+//! ([`gdgr_core::trajectory`]) with the columns `seq,t,x,y,vx,vy,ax,ay` (the parity data's format;
+//! the id column may be called `trace` instead, so a zoo trace file replays too). Replaying it:
+//! each `seq` starts at rest at its first row's `(x, y)`, row `t`'s action takes the ball from row
+//! `t` to row `t + 1`.
 
 use std::path::Path;
 
 use gdgr_core::Maze;
-use serde::{Deserialize, Serialize};
+use gdgr_core::trajectory::{
+    Columns, Field, IdColumn, Precision, TrajectoryError, TrajectoryReader, TrajectoryRow,
+    TrajectoryWriter,
+};
 
 use crate::engine::ContactModel;
 use crate::error::{Result, SimError};
 use crate::physics::Physics;
 
 /// One row: the state at step `t` of sequence `seq`, and the action applied from it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RolloutRow {
     pub seq: u32,
     pub t: u32,
@@ -33,79 +38,104 @@ impl RolloutRow {
     }
 }
 
-/// Reads a trajectory file (header `seq,t,x,y,vx,vy,ax,ay`).
+/// The columns of a rollout file, in order.
+pub const COLUMNS: [&str; 8] = ["seq", "t", "x", "y", "vx", "vy", "ax", "ay"];
+
+/// The columns [`write_csv`] writes: [`COLUMNS`].
+const WRITTEN: Columns = Columns {
+    id: Some(IdColumn::Seq),
+    t: true,
+    action: true,
+};
+
+/// Reads a rollout file (header `seq,t,x,y,vx,vy,ax,ay`, in any order).
 pub fn read_csv(path: &Path) -> Result<Vec<RolloutRow>> {
-    let file = std::fs::File::open(path).map_err(|source| SimError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    read_csv_from(file, &path.display().to_string())
+    rollout_rows(TrajectoryReader::open(path)?)
 }
 
-/// Reads trajectory rows from any reader; `name` labels errors.
+/// Reads rollout rows from any reader; `name` labels errors.
 pub fn read_csv_from(reader: impl std::io::Read, name: &str) -> Result<Vec<RolloutRow>> {
-    let mut rdr = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_reader(reader);
-    let header = rdr.headers().map_err(|source| SimError::Csv {
-        path: name.to_string(),
-        source,
-    })?;
+    rollout_rows(TrajectoryReader::new(reader, name)?)
+}
+
+/// On top of the trajectory format: every column of [`COLUMNS`], no empty cell, at least one row.
+fn rollout_rows(reader: TrajectoryReader<impl std::io::Read>) -> Result<Vec<RolloutRow>> {
+    let names: Vec<&str> = reader.header().iter().map(|h| h.trim()).collect();
     let missing: Vec<&str> = COLUMNS
         .iter()
         .copied()
-        .filter(|c| !header.iter().any(|h| h == *c))
+        .filter(|c| !names.contains(c) && !(*c == "seq" && names.contains(&"trace")))
         .collect();
     if !missing.is_empty() {
-        return Err(SimError::Replay {
-            path: name.to_string(),
-            seq: 0,
-            t: 0,
+        return Err(TrajectoryError::Line {
+            path: reader.name().to_string(),
+            line: 1,
             reason: format!(
                 "the header lacks the column(s) {}: expected {}",
                 missing.join(", "),
                 COLUMNS.join(",")
             ),
+        }
+        .into());
+    }
+    let mut rows = reader.rows::<f64>()?;
+    let layout = rows.layout().clone();
+    let mut out = Vec::new();
+    for row in &mut rows {
+        let (line, r) = row?;
+        let index = |f: Field, v: Option<u64>, what: &str| -> Result<u32> {
+            let v = v.ok_or_else(|| {
+                layout.field_error(line, f, format!("empty cell, expected {what}"))
+            })?;
+            u32::try_from(v).map_err(|_| {
+                layout
+                    .field_error(
+                        line,
+                        f,
+                        format!("{what} {v} is out of range (at most {})", u32::MAX),
+                    )
+                    .into()
+            })
+        };
+        let seq = index(Field::Trace, r.trace, "a sequence id")?;
+        let t = index(Field::T, r.t, "a step index")?;
+        let [ax, ay] = r.action().ok_or_else(|| {
+            layout.field_error(
+                line,
+                Field::Ax,
+                "empty cells, expected the action applied (ax, ay)",
+            )
+        })?;
+        out.push(RolloutRow {
+            seq,
+            t,
+            x: r.x,
+            y: r.y,
+            vx: r.vx,
+            vy: r.vy,
+            ax,
+            ay,
         });
     }
-    let mut rows = Vec::new();
-    for rec in rdr.deserialize::<RolloutRow>() {
-        rows.push(rec.map_err(|source| SimError::Csv {
-            path: name.to_string(),
-            source,
-        })?);
+    if out.is_empty() {
+        return Err(layout.line_error(2, "no rows after the header").into());
     }
-    if rows.is_empty() {
-        return Err(SimError::Replay {
-            path: name.to_string(),
-            seq: 0,
-            t: 0,
-            reason: "no rows after the header".into(),
-        });
-    }
-    Ok(rows)
+    Ok(out)
 }
 
-/// The columns of a trajectory file, in order.
-pub const COLUMNS: [&str; 8] = ["seq", "t", "x", "y", "vx", "vy", "ax", "ay"];
-
-/// Writes rows with the header `seq,t,x,y,vx,vy,ax,ay`.
+/// Writes rows with the header `seq,t,x,y,vx,vy,ax,ay`, floats in their shortest exact form.
 pub fn write_csv(path: &Path, rows: &[RolloutRow]) -> Result<()> {
-    let name = path.display().to_string();
-    let mut w = csv::Writer::from_path(path).map_err(|source| SimError::Csv {
-        path: name.clone(),
-        source,
-    })?;
+    let mut w = TrajectoryWriter::create(path, WRITTEN, Precision::Shortest)?;
     for r in rows {
-        w.serialize(r).map_err(|source| SimError::Csv {
-            path: name.clone(),
-            source,
-        })?;
+        w.write(&TrajectoryRow::new(
+            Some(r.seq.into()),
+            Some(r.t.into()),
+            [r.x, r.y, r.vx, r.vy],
+            Some([r.ax, r.ay]),
+        ))?;
     }
-    w.flush().map_err(|source| SimError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    w.finish()?;
+    Ok(())
 }
 
 /// Splits rows into sequences: consecutive rows of one `seq` with `t` = 0, 1, 2, ...
@@ -257,6 +287,78 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("/no/such/file.csv")
+        );
+    }
+
+    #[test]
+    fn empty_cells_and_out_of_range_ids_are_named_by_line_and_column() {
+        let cases = [
+            (
+                "seq,t,x,y,vx,vy,ax,ay\n,0,1,2,0,0,1,0\n",
+                "line 2, column seq (1): empty cell",
+            ),
+            (
+                "t,seq,x,y,vx,vy,ax,ay\n,0,1,2,0,0,1,0\n",
+                "line 2, column t (1): empty cell",
+            ),
+            (
+                "seq,t,x,y,vx,vy,ax,ay\n0,0,1,2,0,0,1,0\n0,1,1,2,0,0,,\n",
+                "line 3, column ax (7): empty cells",
+            ),
+            (
+                "seq,t,x,y,vx,vy,ax,ay\n4294967296,0,1,2,0,0,1,0\n",
+                "column seq (1): a sequence id 4294967296 is out of range",
+            ),
+            (
+                "seq,t,x,y,vx,vy,ax,ay\n0,0,1,2,0,NaN,1,0\n",
+                "line 2, column vy (6): \"NaN\"",
+            ),
+        ];
+        for (text, needle) in cases {
+            let e = read_csv_from(text.as_bytes(), "r.csv")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.starts_with("r.csv: ") && e.contains(needle),
+                "{text:?}: {e}"
+            );
+        }
+    }
+
+    /// The committed parity data reads cell for cell; a zoo file (id column `trace`) reads as
+    /// rollouts too and replays.
+    #[test]
+    fn committed_rollouts_and_zoo_traces_read() {
+        let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data");
+        let path = data.join("sim/mujoco_rollouts.csv");
+        let rows = read_csv(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().skip(1).collect();
+        assert_eq!(rows.len(), lines.len());
+        for (r, l) in rows.iter().zip(&lines) {
+            let c: Vec<&str> = l.split(',').collect();
+            assert_eq!(
+                (r.seq.to_string(), r.t.to_string()),
+                (c[0].into(), c[1].into())
+            );
+            let v = [r.x, r.y, r.vx, r.vy, r.ax, r.ay];
+            for (k, cell) in c[2..].iter().enumerate() {
+                assert_eq!(v[k], cell.parse::<f64>().unwrap(), "{l}");
+            }
+        }
+        assert!(sequences(&rows).unwrap().len() > 1);
+        let zoo = read_csv(&data.join("zoo/four_rooms/pd-expert.csv")).unwrap();
+        let seqs = sequences(&zoo).unwrap();
+        assert!(seqs.len() > 1);
+        let m = Maze::builtin("four_rooms").unwrap();
+        let sim = replay(&m, seqs[0]).unwrap();
+        assert_eq!(sim.len(), seqs[0].len());
+        assert_eq!(
+            (sim[0].x, sim[0].y),
+            (
+                f64::from(seqs[0][0].x as f32),
+                f64::from(seqs[0][0].y as f32)
+            )
         );
     }
 
