@@ -22,6 +22,9 @@ pub enum ZooError {
     },
     #[error("{}: {reason}", path.display())]
     Manifest { path: PathBuf, reason: String },
+    /// A CSV that is not a valid trajectory file (names the file, line, column).
+    #[error(transparent)]
+    Trajectory(#[from] gdgr_core::trajectory::TrajectoryError),
     /// A bad argument or setting (generator spec, agent parameters).
     #[error("{what}: {reason}")]
     Invalid { what: &'static str, reason: String },

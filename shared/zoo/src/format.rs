@@ -9,14 +9,18 @@
 //!   command line), optional `simulator`, other top-level fields tolerated (and kept), and
 //!   `traces`: one [`ZooTraceMeta`] per trace, whose unknown fields are an error.
 //!
-//! [`read_set`] validates everything and never panics on bad input: every error names the file,
-//! the CSV line (1 = the header) where there is one, and what is wrong.
+//! The CSV is read and written by the one trajectory reader and writer
+//! ([`gdgr_core::trajectory`]), with this format's rules on top. [`read_set`] validates everything
+//! and never panics on bad input: every error names the file, the CSV line (1 = the header) and
+//! column where there is one, and what is wrong.
 
 use std::collections::{HashMap, HashSet};
 use std::fs;
-use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
+use gdgr_core::trajectory::{
+    Columns, Field, IdColumn, Precision, TrajectoryReader, TrajectoryRow, TrajectoryWriter,
+};
 use gdgr_core::{Cell, Goal, Maze};
 use gdgr_recognize::Observation;
 use gdgr_recognize::trace::Trace;
@@ -409,80 +413,43 @@ struct Block {
     actions: Vec<[f32; 2]>,
 }
 
+/// Reads the CSV through the trajectory reader, with the format's rules on top: the exact
+/// header, every cell given, actions in range, each trace's rows contiguous from `t = 0`.
 fn read_csv(path: &Path) -> Result<Vec<Block>> {
-    let file = fs::File::open(path).map_err(io_err(path))?;
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .from_reader(BufReader::new(file));
     let csv_err = |line: u64, reason: String| ZooError::Csv {
         path: path.to_path_buf(),
         line,
         reason,
     };
-    let from_csv = |e: csv::Error| {
-        let line = e.position().map_or(0, |p| p.line());
-        let msg = e.to_string();
-        match e.into_kind() {
-            csv::ErrorKind::Io(source) => ZooError::Io {
-                path: path.to_path_buf(),
-                source,
-            },
-            _ => csv_err(line, msg),
-        }
-    };
-    let mut records = rdr.records();
-    let header = match records.next() {
-        None => {
-            return Err(csv_err(
-                1,
-                format!("empty file: expected the header {}", CSV_HEADER.join(",")),
-            ));
-        }
-        Some(r) => r.map_err(from_csv)?,
-    };
-    check_header(&header).map_err(|reason| csv_err(1, reason))?;
+    let reader = TrajectoryReader::open(path)?;
+    if reader.header().is_empty() {
+        return Err(csv_err(
+            1,
+            format!("empty file: expected the header {}", CSV_HEADER.join(",")),
+        ));
+    }
+    check_header(reader.header()).map_err(|reason| csv_err(1, reason))?;
+    let mut rows = reader.rows::<f32>()?;
+    let layout = rows.layout().clone();
     let mut blocks: Vec<Block> = Vec::new();
     let mut seen: HashMap<u64, (u64, u64)> = HashMap::new();
-    for rec in records {
-        let rec = rec.map_err(from_csv)?;
-        let line = rec.position().map_or(0, |p| p.line());
-        if rec.len() != CSV_HEADER.len() {
-            return Err(csv_err(
+    for row in &mut rows {
+        let (line, row) = row?;
+        let given = |f: Field, v: Option<u64>, what: &str| {
+            v.ok_or_else(|| layout.field_error(line, f, format!("empty cell, expected {what}")))
+        };
+        let id = given(Field::Trace, row.trace, "a trace id")?;
+        let t = given(Field::T, row.t, "a step index")?;
+        let state = row.state();
+        let action = row.action().ok_or_else(|| {
+            layout.field_error(
                 line,
-                format!(
-                    "{} fields, expected {} ({})",
-                    rec.len(),
-                    CSV_HEADER.len(),
-                    CSV_HEADER.join(",")
-                ),
-            ));
-        }
-        let int = |k: usize| -> Result<u64> {
-            rec[k].trim().parse::<u64>().map_err(|_| {
-                csv_err(
-                    line,
-                    format!(
-                        "column {}: {:?} is not a non-negative integer",
-                        CSV_HEADER[k], &rec[k]
-                    ),
-                )
-            })
-        };
-        let float = |k: usize| -> Result<f32> {
-            rec[k].trim().parse::<f32>().map_err(|_| {
-                csv_err(
-                    line,
-                    format!("column {}: {:?} is not a number", CSV_HEADER[k], &rec[k]),
-                )
-            })
-        };
-        let id = int(0)?;
-        let t = int(1)?;
-        let state = [float(2)?, float(3)?, float(4)?, float(5)?];
-        let action = [float(6)?, float(7)?];
+                Field::Ax,
+                "empty cells, expected the action taken (ax, ay)",
+            )
+        })?;
         check_row(&state, &action)
-            .map_err(|(k, reason)| csv_err(line, format!("column {}: {reason}", CSV_HEADER[k])))?;
+            .map_err(|(k, reason)| layout.field_error(line, Field::ALL[k], reason))?;
         match blocks.last_mut() {
             Some(b) if b.id == id => {
                 let want = b.states.len() as u64;
@@ -529,8 +496,9 @@ fn read_csv(path: &Path) -> Result<Vec<Block>> {
     Ok(blocks)
 }
 
-fn check_header(header: &csv::StringRecord) -> std::result::Result<(), String> {
-    let found: Vec<&str> = header.iter().collect();
+/// The header exactly as written must be [`CSV_HEADER`].
+fn check_header(header: &[String]) -> std::result::Result<(), String> {
+    let found: Vec<&str> = header.iter().map(String::as_str).collect();
     if found == CSV_HEADER {
         return Ok(());
     }
@@ -649,16 +617,6 @@ pub fn read_set(dir: &Path, map: &str, style: &str) -> Result<ZooSet> {
     })
 }
 
-/// A float with [`DECIMALS`] decimals, never `-0.00000`.
-fn fmt_f(v: f32) -> String {
-    let s = format!("{v:.DECIMALS$}");
-    if s.starts_with('-') && s[1..].bytes().all(|b| b == b'0' || b == b'.') {
-        s[1..].to_string()
-    } else {
-        s
-    }
-}
-
 fn check_set(set: &ZooSet) -> std::result::Result<(), String> {
     let metas: Vec<&ZooTraceMeta> = set.traces.iter().map(|t| &t.meta).collect();
     check_manifest(
@@ -724,24 +682,26 @@ fn manifest_json(set: &ZooSet) -> serde_json::Result<String> {
     Ok(s)
 }
 
+/// The CSV text through the trajectory writer: [`CSV_HEADER`], floats with [`DECIMALS`] decimals.
 fn csv_bytes(set: &ZooSet, path: &Path) -> Result<Vec<u8>> {
-    let err = |e: csv::Error| ZooError::Manifest {
-        path: path.to_path_buf(),
-        reason: format!("writing CSV: {e}"),
+    let columns = Columns {
+        id: Some(IdColumn::Trace),
+        t: true,
+        action: true,
     };
-    let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(CSV_HEADER).map_err(err)?;
+    let name = path.display().to_string();
+    let mut w = TrajectoryWriter::new(Vec::new(), &name, columns, Precision::Decimals(DECIMALS))?;
     for t in &set.traces {
         for (k, (s, a)) in t.states.iter().zip(&t.actions).enumerate() {
-            let mut rec = vec![t.meta.id.to_string(), k.to_string()];
-            rec.extend(s.iter().chain(a).map(|v| fmt_f(*v)));
-            w.write_record(&rec).map_err(err)?;
+            w.write(&TrajectoryRow::new(
+                Some(t.meta.id),
+                Some(k as u64),
+                *s,
+                Some(*a),
+            ))?;
         }
     }
-    w.into_inner().map_err(|e| ZooError::Manifest {
-        path: path.to_path_buf(),
-        reason: format!("writing CSV: {e}"),
-    })
+    Ok(w.finish()?)
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -810,17 +770,4 @@ pub fn list_maps(dir: &Path) -> Result<Vec<String>> {
     }
     out.sort();
     Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn floats_have_five_decimals_and_no_negative_zero() {
-        assert_eq!(fmt_f(1.0), "1.00000");
-        assert_eq!(fmt_f(-0.000001), "0.00000");
-        assert_eq!(fmt_f(-0.25), "-0.25000");
-        assert_eq!(fmt_f(0.123456), "0.12346");
-    }
 }

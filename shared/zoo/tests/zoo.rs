@@ -628,6 +628,17 @@ fn committed_sets_are_valid() {
             for t in &set.traces {
                 assert_eq!(t.states.len(), t.meta.steps);
             }
+            // Written again, the CSV is the committed file byte for byte (ours and the Python
+            // recorder's alike: one format).
+            let tmp = temp_dir("rewrite");
+            write_set(tmp.path(), &set).unwrap();
+            let (committed, _) = gdgr_zoo::format::set_paths(&dir, &map, &style);
+            let (rewritten, _) = gdgr_zoo::format::set_paths(tmp.path(), &map, &style);
+            assert!(
+                std::fs::read(&committed).unwrap() == std::fs::read(&rewritten).unwrap(),
+                "{map}/{style}: the rewritten CSV differs from {}",
+                committed.display()
+            );
         }
     }
 }
