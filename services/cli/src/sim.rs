@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use gdgr_core::{EnvConfig, GoalMode, Maze, StartMode, consts::DEFAULT_MAX_EPISODE_STEPS};
+use gdgr_recognize::{Observation, write_observations_csv};
 use gdgr_sim::expert::{Expert, ExpertParams};
 use gdgr_sim::{PointMazeEnv, replay};
 
@@ -147,7 +148,11 @@ pub fn demo(a: &DemoArgs) -> anyhow::Result<()> {
         }],
     )?;
     if let Some(path) = &a.trace {
-        write_trace(path, &rows)?;
+        let obs: Vec<Observation> = (0u64..)
+            .zip(&rows)
+            .map(|(t, (s, act))| Observation::new(t, *s, Some(*act)))
+            .collect();
+        write_observations_csv(path, &obs)?;
     }
     let last = traj.last().copied().unwrap_or(start_actual);
     let dist = ((last[0] - goal[0]).powi(2) + (last[1] - goal[1]).powi(2)).sqrt();
@@ -194,20 +199,6 @@ pub fn demo(a: &DemoArgs) -> anyhow::Result<()> {
             "the expert did not reach the goal in {steps} steps"
         ))
     }
-}
-
-fn write_trace(path: &std::path::Path, rows: &[([f32; 4], [f32; 2])]) -> anyhow::Result<()> {
-    let mut w =
-        csv::Writer::from_path(path).with_context(|| format!("writing {}", path.display()))?;
-    w.write_record(["t", "x", "y", "vx", "vy", "ax", "ay"])?;
-    for (t, (s, a)) in rows.iter().enumerate() {
-        let mut rec = vec![t.to_string()];
-        rec.extend(s.iter().chain(a.iter()).map(|v| v.to_string()));
-        w.write_record(&rec)?;
-    }
-    w.flush()
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
 }
 
 fn replay_cmd(a: &ReplayArgs) -> anyhow::Result<()> {

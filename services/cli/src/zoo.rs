@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand, ValueEnum};
+use gdgr_core::trajectory::TrajectoryError;
 use gdgr_zoo::format::{NoiseSummary, set_paths};
 use gdgr_zoo::{GenerateSpec, Style, ZooError, ZooSet};
 
@@ -107,10 +108,12 @@ pub fn zoo_main(cmd: ZooCommand) -> anyhow::Result<()> {
 /// Bad arguments and bad files are the user's input (exit code 2); the rest is a failure.
 fn zoo_err(e: ZooError) -> anyhow::Error {
     match e {
+        ZooError::Trajectory(TrajectoryError::Io { .. }) => anyhow::Error::new(e),
         ZooError::Invalid { .. }
         | ZooError::Json { .. }
         | ZooError::Csv { .. }
-        | ZooError::Manifest { .. } => input(e),
+        | ZooError::Manifest { .. }
+        | ZooError::Trajectory(_) => input(e),
         e => anyhow::Error::new(e),
     }
 }
