@@ -64,7 +64,10 @@ fn rollout_rows(reader: TrajectoryReader<impl std::io::Read>) -> Result<Vec<Roll
     let missing: Vec<&str> = COLUMNS
         .iter()
         .copied()
-        .filter(|c| !names.contains(c) && !(*c == "seq" && names.contains(&"trace")))
+        .filter(|c| {
+            let given = names.contains(c) || (*c == "seq" && names.contains(&"trace"));
+            !given
+        })
         .collect();
     if !missing.is_empty() {
         return Err(TrajectoryError::Line {
