@@ -7,10 +7,10 @@
 //!   (`--policy DIR`, default `policies/four_rooms`) on first use, exports it as policy 0 and
 //!   every stored goal policy of its GC version, publishes a StoreSummary, beats Ready.
 //! * `adapt`: refuses a task of another domain hash (every goal `UnknownDomain`); otherwise runs
-//!   GoalsAdaptationPhase (`gdgr_adapt::Adapter::adapt`, on a worker thread while the main
+//!   GoalsAdaptationPhase (`gdgr_adapt::Adapter::goals_adaptation`, on a worker thread while the main
 //!   thread keeps beating), exports fine-tuned policies, records the task as pending (durable)
 //!   and replies. A repeated request for an adapted task gets the recorded decisions again.
-//! * `outcome`: `Store::complete_task` (one transaction, flushed) then `Stored`; a repeat is
+//! * `outcome`: `Store::update_information_state` (one transaction, flushed) then `Stored`; a repeat is
 //!   `Duplicate`; an unknown task id is `Rejected` (logged).
 //! * `demo`: the observed agent's trace ([`handle_demo`]): a hindsight demonstration learned
 //!   into the agent's observer model (one flushed transaction, idempotent per task), exported
@@ -187,7 +187,7 @@ pub fn handle_adapt(
     let goals: Vec<Goal> = task.goals().iter().map(|g| Goal(*g)).collect();
     let opts = options(&task.options, adapter);
     let t0 = Instant::now();
-    let res = adapter.adapt(store, &goals, opts, &mut |_, _| {})?;
+    let res = adapter.goals_adaptation(store, &goals, opts, &mut |_, _| {})?;
     // The exports are a derived cache: rebuild any that went missing.
     adapter.export(store, state, 0)?;
     for g in &res.goals {
@@ -429,7 +429,7 @@ pub fn handle_outcome(store: &Store, o: &TaskOutcome) -> AckStatus {
         o.n_rejected,
         o.wall_micros as f64 / 1e6
     );
-    match store.complete_task(o.task_id, rec, &a.goal_evals, &[], &a.experiences) {
+    match store.update_information_state(Some(o.task_id), rec, &a.goal_evals, &[], &a.experiences) {
         Ok(id) => {
             tracing::info!(task = o.task_id, record = %id, "stored a task outcome");
             AckStatus::Stored
@@ -447,7 +447,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let cfg = load_config(args.service.config.as_deref())?;
     let mut rt = Runtime::start(ProcessKind::Adapter, &args.service)?;
     let store = Store::open(&state).with_context(|| "opening the store as its owner")?;
-    let mut adapter = Adapter::open(&store, &args.policy, cfg)?;
+    let mut adapter = Adapter::domain_adaptation(&store, &args.policy, cfg)?;
     // The GC policy as a goal model: the gates of observed agents' learned parts are weighed
     // with it (`handle_demo`).
     let gc_model = gdgr_learn::PolicyGoalModel::new(

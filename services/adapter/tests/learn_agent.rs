@@ -32,7 +32,7 @@ fn live_traces_teach_the_store_the_observed_agent_once_each() {
     let state = dir.path();
     let store = Store::open(state).unwrap();
     let policy = root().join("policies/four_rooms");
-    let mut adapter = Adapter::open(&store, &policy, AdaptConfig::default()).unwrap();
+    let mut adapter = Adapter::domain_adaptation(&store, &policy, AdaptConfig::default()).unwrap();
     let maze = Maze::load("four_rooms").unwrap();
     let tasks = gr_libs_tasks("four_rooms").unwrap();
     let mut demos_seen = Vec::new();
@@ -188,7 +188,7 @@ fn traces_whose_goals_differ_from_their_adapted_task_are_rejected_and_write_noth
     let state = dir.path();
     let store = Store::open(state).unwrap();
     let policy = root().join("policies/four_rooms");
-    let mut adapter = Adapter::open(&store, &policy, AdaptConfig::default()).unwrap();
+    let mut adapter = Adapter::domain_adaptation(&store, &policy, AdaptConfig::default()).unwrap();
     let maze = Maze::load("four_rooms").unwrap();
     let task = &gr_libs_tasks("four_rooms").unwrap()[0];
     let g: Vec<[f32; 2]> = task.goal_points(&maze).iter().map(|g| g.0).collect();

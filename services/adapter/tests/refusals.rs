@@ -22,7 +22,7 @@ fn refusal_reasons_are_stored_as_fields_and_replied_from_them() {
         .unwrap();
     let state = dir.path();
     let store = Store::open(state).unwrap();
-    let mut adapter = Adapter::open(
+    let mut adapter = Adapter::domain_adaptation(
         &store,
         &root().join("policies/four_rooms"),
         AdaptConfig::default(),

@@ -87,7 +87,7 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
         }
         Err(e) => return Err(e.into()),
     };
-    let mut a = Adapter::open(&store, &args.policy, cfg)?;
+    let mut a = Adapter::domain_adaptation(&store, &args.policy, cfg)?;
     if a.maze.to_ascii() != maze.to_ascii() {
         return Err(input(format!(
             "the GC policy {} was trained on map {}, not {}",
@@ -104,7 +104,7 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
         .expect("valid template"),
     );
     let t0 = Instant::now();
-    let res = a.adapt(&store, &goals, TaskOptions::default(), &mut |i, p| {
+    let res = a.goals_adaptation(&store, &goals, TaskOptions::default(), &mut |i, p| {
         bar.set_length(p.target_updates);
         bar.set_position(p.updates);
         bar.set_message(i.to_string());

@@ -228,7 +228,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     let mut last_taken = false;
     let mut taken = Vec::with_capacity(obs.len());
     for o in obs.iter().copied() {
-        last_taken = match rec.observe_with(&models, o) {
+        last_taken = match rec.recognition_inference(&models, o) {
             Ok(_) => {
                 taken.push(o);
                 true

@@ -20,6 +20,13 @@ use crate::train::SHIPPED_POLICY_DIR;
 
 /// The supervisor's deployment file, if present (else its embedded defaults).
 const DEPLOY_CONFIG: &str = "config/default.toml";
+/// The first GC policy `gdgr run` trains when none exists anywhere: preset, seed, the success
+/// that ends it early, its update budget and run folder (exported to the shipped policy folder).
+const FIRST_POLICY_PRESET: &str = "fast";
+const FIRST_POLICY_SEED: u64 = 2;
+const FIRST_POLICY_SUCCESS: f32 = 0.9;
+const FIRST_POLICY_MAX_UPDATES: u64 = crate::train::DEFAULT_UPDATES;
+const FIRST_POLICY_RUN: &str = "runs/four_rooms";
 /// The services the job needs up before the first task.
 const NEEDED: [ProcessKind; 3] = [
     ProcessKind::Adapter,
@@ -134,29 +141,36 @@ fn ensure_policy(state: &std::path::Path, map: &str) -> anyhow::Result<()> {
         SHIPPED_POLICY_DIR,
         state.display()
     );
-    #[derive(clap::Parser)]
-    struct Wrap {
-        #[command(flatten)]
-        train: crate::train::TrainArgs,
-    }
-    let Wrap { train: args } = <Wrap as clap::Parser>::try_parse_from([
-        "gdgr-train",
-        "--inline",
-        "--map",
+    let (cfg, maze, env) = gdgr_learn::distributed::training_setup(
+        std::path::Path::new(crate::train::LEARNER_CONFIG),
+        FIRST_POLICY_PRESET,
+        &[],
         map,
-        "--preset",
-        "fast",
-        "--seed",
-        "2",
-        "--until-success",
-        "0.9",
-        "--out",
-        "runs/four_rooms",
-        "--export",
-        SHIPPED_POLICY_DIR,
-    ])
-    .context("building the training arguments")?;
-    crate::train::train(&args)
+        None,
+    )
+    .map_err(crate::exit::input)?;
+    let spec = gdgr_learn::InitSpec {
+        run_dir: FIRST_POLICY_RUN.into(),
+        new_run: Some(gdgr_learn::NewRun {
+            cfg,
+            maze,
+            env,
+            seed: FIRST_POLICY_SEED,
+            command: "gdgr run (no GC policy anywhere: InitInformationStatePhase)".into(),
+        }),
+        until_updates: FIRST_POLICY_MAX_UPDATES,
+        until_success: Some(FIRST_POLICY_SUCCESS),
+        export: Some(SHIPPED_POLICY_DIR.into()),
+    };
+    let outcome = crate::train::init_with_bar(&spec)?;
+    if let Some(e) = outcome.export_eval {
+        eprintln!(
+            "exported the GC policy to {SHIPPED_POLICY_DIR} (success {:.3} on {} pairs)",
+            e.success_rate,
+            gdgr_learn::EXPORT_EPISODES
+        );
+    }
+    Ok(())
 }
 
 pub fn run(a: &RunArgs) -> anyhow::Result<()> {

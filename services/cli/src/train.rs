@@ -6,12 +6,17 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use gdgr_core::{EnvConfig, GoalMode, Maze};
-use gdgr_learn::{InlineEnvs, LearnerConfig, Policy, Progress, Schedule, Trainer, evaluate};
+use gdgr_learn::{
+    EXPORT_EPISODES, InitOutcome, InitSpec, LearnerConfig, NewRun, Policy, Progress, Trainer,
+    evaluate, init_information_state,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::exit::input;
 
 pub use gdgr_learn::SHIPPED_POLICY_DIR;
+/// Gradient updates `gdgr train` reaches by default.
+pub const DEFAULT_UPDATES: u64 = 300_000;
 /// The learner's configuration file.
 pub const LEARNER_CONFIG: &str = "config/learner.toml";
 
@@ -27,7 +32,7 @@ pub struct TrainArgs {
     #[arg(long, default_value = LEARNER_CONFIG)]
     pub config: PathBuf,
     /// Total gradient updates to reach (a resumed run counts its earlier updates).
-    #[arg(long, default_value_t = 300_000)]
+    #[arg(long, default_value_t = DEFAULT_UPDATES)]
     pub updates: u64,
     /// Stop at the first evaluation with at least this success rate (0 = run all updates).
     #[arg(long, default_value_t = 0.0)]
@@ -85,18 +90,56 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
     if !a.inline {
         return train_with_services(a);
     }
-    let mut trainer = if has_checkpoint(&a.out) {
+    if !(0.0..=1.0).contains(&a.until_success) {
+        return Err(input("--until-success must be in [0, 1]"));
+    }
+    let new_run = if gdgr_learn::init::resumable(&a.out) {
         eprintln!("resuming {} from its newest checkpoint", a.out.display());
-        Trainer::resume(&a.out).with_context(|| format!("resuming {}", a.out.display()))?
+        None
     } else {
         let (cfg, maze, env) = training_setup(a)?;
-        let command = std::env::args().collect::<Vec<_>>().join(" ");
-        Trainer::new(cfg, maze, env, a.seed)?
-            .with_command(command)
-            .with_run_dir(&a.out)?
+        Some(NewRun {
+            cfg,
+            maze,
+            env,
+            seed: a.seed,
+            command: std::env::args().collect::<Vec<_>>().join(" "),
+        })
     };
-    run_with_bar(&mut trainer, a.updates, a.until_success)?;
-    summary_and_export(a, &trainer, "")
+    let spec = InitSpec {
+        run_dir: a.out.clone(),
+        new_run,
+        until_updates: a.updates,
+        until_success: (a.until_success > 0.0).then_some(a.until_success),
+        export: a.export.clone(),
+    };
+    let outcome = init_with_bar(&spec)?;
+    summary(a, &outcome, "")
+}
+
+/// [`init_information_state`] with a progress bar showing updates/s and the latest evaluation.
+pub fn init_with_bar(spec: &InitSpec) -> anyhow::Result<InitOutcome> {
+    let bar = ProgressBar::new(spec.until_updates);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} updates {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.enable_steady_tick(Duration::from_millis(500));
+    let outcome = init_information_state(spec, &mut |p: &Progress| {
+        bar.set_position(p.updates);
+        let eval = p
+            .eval
+            .map(|e| format!(", eval success {:.2}", e.success_rate))
+            .unwrap_or_default();
+        bar.set_message(format!(
+            "{:.0} u/s, train success {:.2}{eval}",
+            p.updates_per_sec, p.train_success_rate
+        ));
+    })
+    .with_context(|| format!("training in {}", spec.run_dir.display()))?;
+    bar.finish();
+    Ok(outcome)
 }
 
 /// The settings of a new run from the command line (bad ones are bad input).
@@ -111,9 +154,10 @@ fn training_setup(a: &TrainArgs) -> anyhow::Result<(LearnerConfig, Maze, EnvConf
     .map_err(input)
 }
 
-/// What a finished `gdgr train` prints (`how`: the processes, after "summed over resumes"), and
-/// the `--export` of the final policy after a 200-pair evaluation.
-fn summary_and_export(a: &TrainArgs, trainer: &Trainer, how: &str) -> anyhow::Result<()> {
+/// What a finished `gdgr train` prints (`how`: the processes, after "summed over resumes"),
+/// with the evaluation of the `--export`ed policy if any.
+fn summary(a: &TrainArgs, outcome: &InitOutcome, how: &str) -> anyhow::Result<()> {
+    let trainer = &outcome.trainer;
     println!(
         "trained {} updates in {:.1} s (summed over resumes{how}); run folder {}",
         trainer.updates(),
@@ -126,11 +170,9 @@ fn summary_and_export(a: &TrainArgs, trainer: &Trainer, how: &str) -> anyhow::Re
             e.success_rate, e.mean_return, e.mean_steps
         );
     }
-    if let Some(dir) = &a.export {
-        let e = trainer.evaluate_with(200, trainer.cfg.eval_seed)?;
-        trainer.export_policy(dir, Some(e))?;
+    if let (Some(dir), Some(e)) = (&a.export, outcome.export_eval) {
         println!(
-            "exported to {} (200-pair evaluation: success {:.3})",
+            "exported to {} ({EXPORT_EPISODES}-pair evaluation: success {:.3})",
             dir.display(),
             e.success_rate
         );
@@ -157,43 +199,21 @@ fn train_with_services(a: &TrainArgs) -> anyhow::Result<()> {
         a.simulators,
         a.out.join(crate::train_deployment::LOG_DIR).display()
     );
-    summary_and_export(a, &trainer, &how)
+    let export_eval = match &a.export {
+        Some(dir) => Some(gdgr_learn::init::export(&trainer, dir)?),
+        None => None,
+    };
+    let outcome = InitOutcome {
+        trainer,
+        resumed: false,
+        export_eval,
+    };
+    summary(a, &outcome, &how)
 }
 
 /// Whether `run_dir` holds a checkpoint to resume from.
 pub fn has_checkpoint(run_dir: &Path) -> bool {
     gdgr_learn::run_dir::has_checkpoint(run_dir)
-}
-
-/// Trains inline up to `updates`, stopping early at an evaluation reaching `until_success` if
-/// it is above 0, with a progress bar showing updates/s and the latest evaluation. The schedule
-/// (and the final checkpoint) is gdgr-learn's one loop, [`gdgr_learn::train`].
-pub fn run_with_bar(trainer: &mut Trainer, updates: u64, until_success: f32) -> anyhow::Result<()> {
-    let bar = ProgressBar::new(updates);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} updates {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.enable_steady_tick(Duration::from_millis(500));
-    bar.set_position(trainer.updates());
-    let schedule = Schedule::inline(
-        Some(updates),
-        (until_success > 0.0).then_some(until_success),
-    );
-    gdgr_learn::train(trainer, &mut InlineEnvs, &schedule, &mut |p: &Progress| {
-        bar.set_position(p.updates);
-        let eval = p
-            .eval
-            .map(|e| format!(", eval success {:.2}", e.success_rate))
-            .unwrap_or_default();
-        bar.set_message(format!(
-            "{:.0} u/s, train success {:.2}{eval}",
-            p.updates_per_sec, p.train_success_rate
-        ));
-    })?;
-    bar.finish();
-    Ok(())
 }
 
 pub fn policy(cmd: PolicyCommand) -> anyhow::Result<()> {

@@ -2,9 +2,9 @@
 //! the information-state store, in process, without IPC (the `gdgr-adapter` service and
 //! `gdgr adapt` are thin shells over it).
 //!
-//! * [`Adapter::open`] (DomainAdaptationPhase): the domain of the GC policy folder is put in the
+//! * [`Adapter::domain_adaptation`] (DomainAdaptationPhase): the domain of the GC policy folder is put in the
 //!   store and the policy imported as a GC version unless the store already holds those weights.
-//! * [`Adapter::adapt`] (GoalsAdaptationPhase), for each goal of a task:
+//! * [`Adapter::goals_adaptation`] (GoalsAdaptationPhase), for each goal of a task:
 //!   1. a goal outside the map or inside a wall is refused ([`RefusalReason`]); the others proceed;
 //!   2. a cached goal policy (same domain, same GC version, goal within `cache_tolerance_m`) or a
 //!      cached evaluation at or above the threshold is a **cache hit**: no rollouts;
@@ -267,7 +267,7 @@ impl std::fmt::Debug for Adapter {
 impl Adapter {
     /// DomainAdaptationPhase: loads the GC policy folder `policy_dir`, puts its domain in the
     /// store and imports it as a GC version unless the store holds those weights already.
-    pub fn open(store: &Store, policy_dir: &Path, cfg: AdaptConfig) -> Result<Self> {
+    pub fn domain_adaptation(store: &Store, policy_dir: &Path, cfg: AdaptConfig) -> Result<Self> {
         cfg.validate("adapter settings")?;
         let perr = |source| AdaptError::Policy {
             path: policy_dir.display().to_string(),
@@ -318,7 +318,7 @@ impl Adapter {
     /// GoalsAdaptationPhase for one task's goals (see the crate docs). Refused goals do not stop
     /// the others; a store or learner failure on one goal refuses that goal as `Internal`.
     /// `observer(goal_index, progress)` sees each fine-tune's progress.
-    pub fn adapt(
+    pub fn goals_adaptation(
         &mut self,
         store: &Store,
         goals: &[Goal],

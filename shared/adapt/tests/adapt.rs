@@ -28,7 +28,8 @@ fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
     let (_tmp, dir, store) = temp_store("cache");
     let cfg = AdaptConfig::default();
     let k = cfg.eval_episodes as u64;
-    let mut a = Adapter::open(&store, &root().join("policies/four_rooms"), cfg).unwrap();
+    let mut a =
+        Adapter::domain_adaptation(&store, &root().join("policies/four_rooms"), cfg).unwrap();
     let m = a.maze.clone();
     let goals = vec![
         Goal(m.cell_center(Cell::new(4, 4))),
@@ -37,7 +38,7 @@ fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
         Goal(m.cell_center(Cell::new(7, 3))),
     ];
     let r = a
-        .adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})
+        .goals_adaptation(&store, &goals, TaskOptions::default(), &mut |_, _| {})
         .unwrap();
     assert_eq!(
         r.goals[1].refusal,
@@ -76,7 +77,7 @@ fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
 
     let before = a.stats;
     let again = a
-        .adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})
+        .goals_adaptation(&store, &goals, TaskOptions::default(), &mut |_, _| {})
         .unwrap();
     assert_eq!(
         a.stats.eval_rollouts, before.eval_rollouts,
@@ -92,13 +93,13 @@ fn refusals_then_a_repeated_task_hits_the_cache_without_rollouts() {
     drop(a);
     drop(store);
     let store = Store::open(&dir).unwrap();
-    let mut a = Adapter::open(
+    let mut a = Adapter::domain_adaptation(
         &store,
         &root().join("policies/four_rooms"),
         AdaptConfig::default(),
     )
     .unwrap();
-    a.adapt(&store, &goals[..1], TaskOptions::default(), &mut |_, _| {})
+    a.goals_adaptation(&store, &goals[..1], TaskOptions::default(), &mut |_, _| {})
         .unwrap();
     assert_eq!(a.stats.eval_rollouts, 0);
 }
@@ -113,7 +114,7 @@ fn a_poorly_handled_goal_is_fine_tuned_and_its_success_rises() {
         ..AdaptConfig::default()
     };
     let policy = root().join("runs/four_rooms_fast/export_u45000");
-    let mut a = Adapter::open(&store, &policy, cfg.clone()).unwrap();
+    let mut a = Adapter::domain_adaptation(&store, &policy, cfg.clone()).unwrap();
     let cells = a.maze.free_cells();
     let goals: Vec<Goal> = cells.iter().map(|&c| Goal(a.maze.cell_center(c))).collect();
     let runs = evaluate_goals(&a.gc, &a.maze, &a.env, &goals, 10, 1000, 99).unwrap();
@@ -134,7 +135,7 @@ fn a_poorly_handled_goal_is_fine_tuned_and_its_success_rises() {
     );
 
     let r = a
-        .adapt(&store, &[goal], TaskOptions::default(), &mut |_, _| {})
+        .goals_adaptation(&store, &[goal], TaskOptions::default(), &mut |_, _| {})
         .unwrap();
     let g = &r.goals[0];
     eprintln!("{g:?}");
@@ -167,7 +168,7 @@ fn a_poorly_handled_goal_is_fine_tuned_and_its_success_rises() {
     );
     let rollouts = a.stats.eval_rollouts;
     let again = a
-        .adapt(&store, &[goal], TaskOptions::default(), &mut |_, _| {})
+        .goals_adaptation(&store, &[goal], TaskOptions::default(), &mut |_, _| {})
         .unwrap();
     assert_eq!(again.goals[0].kind, DecisionKind::CacheHit);
     assert_eq!(again.goals[0].policy_id, g.policy_id);

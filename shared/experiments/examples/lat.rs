@@ -1,5 +1,5 @@
 //! Development profile of the deployed recognizer's per-observation cost, by part: `cargo run
-//! --release -p gdgr-experiments --example lat` times `Recognizer::observe_with` (10 goals, the
+//! --release -p gdgr-experiments --example lat` times `Recognizer::recognition_inference` (10 goals, the
 //! shipped GC policy, 30 pd-expert traces) with each evidence stream switched off in turn.
 //! `LAT_ONLY=<variant>` times that variant alone (for a profiler, or alternated between
 //! processes), `LAT_REPS=k` runs the 30 traces k times. Each trace is a new task, so its first
@@ -187,7 +187,7 @@ fn main() -> anyhow::Result<()> {
             let mut r = Recognizer::for_maze(&maze, &goals, cfg.clone())?;
             for o in t.observations(true, true) {
                 let s = std::time::Instant::now();
-                r.observe_with(models, o)?;
+                r.recognition_inference(models, o)?;
                 ts.push(s.elapsed().as_secs_f64() * 1e6);
             }
         }

@@ -186,7 +186,7 @@ pub fn posteriors(
     };
     let mut r = Recognizer::for_maze(maze, goals, cfg)?;
     for o in obs {
-        r.observe_with(models, *o)?;
+        r.recognition_inference(models, *o)?;
     }
     if ended {
         r.end_of_trace();
@@ -814,7 +814,7 @@ pub fn recognize_with_observer(
     cfg.keep_history = false;
     let mut r = Recognizer::for_maze(maze, goals, cfg)?;
     for o in obs {
-        r.observe_with(&models, *o)?;
+        r.recognition_inference(&models, *o)?;
     }
     if ended {
         r.end_of_trace();

@@ -1,6 +1,8 @@
 //! gdgr-learn: goal-conditioned SAC + Hindsight Experience Replay on burn (flex CPU backend).
 //!
 //! This is gdgr's `InitInformationStatePhase`: one goal-conditioned policy per maze, trained once.
+//! Its entry point in one process is [`init_information_state`] ([`init`]); across processes the
+//! learner service drives the same [`train_loop`].
 //!
 //! Reading order: [`config`] (every hyperparameter), [`nets`] (actor, twin critics, input
 //! scaling), [`dist`] (tanh-Gaussian, on tensors and on the host), [`her`] (replay + hindsight
@@ -21,6 +23,7 @@ pub mod finetune;
 pub mod goal_model;
 pub mod her;
 pub mod host_actor;
+pub mod init;
 pub mod nets;
 pub mod policy;
 pub mod run_dir;
@@ -43,6 +46,7 @@ pub use finetune::{
     FineTuneReport, FineTuneSpec, fine_tune, pack_policy, pack_policy_dir, unpack_policy_to_dir,
 };
 pub use goal_model::{GC_POLICY_MODEL, PolicyGoalModel};
+pub use init::{EXPORT_EPISODES, InitOutcome, InitSpec, NewRun, init_information_state};
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};
 pub use run_dir::CurvePoint;

@@ -190,3 +190,53 @@ fn experience_collected_elsewhere_drives_the_same_loop_with_evaluations_on_a_thr
     assert!(curve.first() == Some(&20), "{curve:?}");
     assert!(curve.iter().all(|u| [20, 40].contains(u)), "{curve:?}");
 }
+
+/// InitInformationStatePhase's one entry point: a new run trains to its target, checkpoints and
+/// exports a policy that loads with its evaluation; the same call on the same folder resumes it
+/// (the settings of a new run are then not used) and goes on to the next target.
+#[test]
+fn init_information_state_trains_exports_and_resumes() {
+    use gdgr_learn::{EXPORT_EPISODES, InitSpec, NewRun, Policy, init_information_state};
+    let dir = tmp("gdgr_learn_init_");
+    let run = dir.path().join("run");
+    let export = dir.path().join("export");
+    let maze = Maze::builtin("empty").unwrap();
+    let mut spec = InitSpec {
+        run_dir: run.clone(),
+        new_run: Some(NewRun {
+            cfg: cfg(),
+            maze: maze.clone(),
+            env: EnvConfig::default(),
+            seed: 5,
+            command: "test".into(),
+        }),
+        until_updates: 40,
+        until_success: None,
+        export: Some(export.clone()),
+    };
+    let first = init_information_state(&spec, &mut |_| {}).unwrap();
+    assert!(!first.resumed);
+    assert_eq!(first.trainer.updates(), 40);
+    let e = first.export_eval.expect("exported");
+    assert_eq!(e.episodes, EXPORT_EPISODES);
+    let (_, meta) = Policy::load(&export).unwrap();
+    assert_eq!(meta.evaluation.map(|m| m.episodes), Some(EXPORT_EPISODES));
+    assert_eq!(meta.updates, 40);
+    assert_eq!(
+        checkpoints(&run).unwrap().len(),
+        2,
+        "the one at checkpoint_every (30) and the final one (40)"
+    );
+
+    spec.until_updates = 60;
+    spec.export = None;
+    spec.new_run.as_mut().unwrap().seed = 99;
+    let second = init_information_state(&spec, &mut |_| {}).unwrap();
+    assert!(second.resumed);
+    assert_eq!(second.trainer.updates(), 60);
+    assert!(second.export_eval.is_none());
+    assert_eq!(
+        second.trainer.seed, 5,
+        "a resumed run keeps its own settings"
+    );
+}

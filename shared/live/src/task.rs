@@ -188,7 +188,7 @@ impl LiveTask {
         match &self.observer {
             Some(m) => self
                 .rec
-                .observe_with(&[&self.model as &dyn GoalModel, m], obs)?,
+                .recognition_inference(&[&self.model as &dyn GoalModel, m], obs)?,
             None => self.rec.observe(&self.model, obs)?,
         };
         if self.trace.len() == MAX_DEMO_ROWS {

@@ -869,7 +869,7 @@ impl ObserverState {
             let mut total = 0.0;
             let mut temper_loss = [0.0; crate::calibration::CALIBRATION_MAPS];
             for (i, o) in obs.iter().enumerate() {
-                r.observe_with(&models, *o)?;
+                r.recognition_inference(&models, *o)?;
                 let hits = marks.iter().filter(|&&k| k == i + 1).count();
                 if hits > 0 {
                     let scores = &r.belief().scores;

@@ -536,7 +536,7 @@ impl Recognizer {
         self.n_informative
     }
     /// [`Scorer::Marginal`]: the posterior over the action models given to
-    /// [`Recognizer::observe_with`] (by name, "none" last): how well each explained the agent.
+    /// [`Recognizer::recognition_inference`] (by name, "none" last): how well each explained the agent.
     pub fn model_posterior(&self) -> Option<Vec<(String, f64)>> {
         self.marginal
             .as_ref()
@@ -647,16 +647,23 @@ impl Recognizer {
         Ok(step)
     }
 
-    /// Takes one observation into account. On any error nothing changes.
+    /// Takes one observation into account with one goal model: [`Recognizer::recognition_inference`]
+    /// with `[model]`. On any error nothing changes.
     pub fn observe(&mut self, model: &dyn GoalModel, obs: Observation) -> Result<&Belief> {
-        self.observe_with(&[model], obs)
+        self.recognition_inference(&[model], obs)
     }
 
-    /// [`Recognizer::observe`] with several action models: `models[0]` is the primary one (values,
+    /// RecognitionInferencePhase for one observation (Algorithm 1, line 9; gaps allowed: the next
+    /// observation may be any later step), the recognizer's one update. On any error nothing
+    /// changes. `models` are the action models: `models[0]` is the primary one (values,
     /// the gr_libs scores, the maze); [`Scorer::Marginal`] averages over all of them (e.g. the GC
     /// policy and a fitted model of the observed agent, [`crate::observer`]). Every call of one
     /// task must pass the same models in the same order.
-    pub fn observe_with(&mut self, models: &[&dyn GoalModel], obs: Observation) -> Result<&Belief> {
+    pub fn recognition_inference(
+        &mut self,
+        models: &[&dyn GoalModel],
+        obs: Observation,
+    ) -> Result<&Belief> {
         let Some(&model) = models.first() else {
             return Err(RecognizeError::Config {
                 what: "models",

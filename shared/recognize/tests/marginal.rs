@@ -226,7 +226,7 @@ fn actions_that_first_follow_the_way_to_somewhere_else_do_not_condemn_the_true_g
         cfg.marginal.action_subgoals = on;
         let mut r = Recognizer::for_maze(&m, &g, cfg).unwrap();
         for o in &obs {
-            r.observe_with(&[&model], *o).unwrap();
+            r.recognition_inference(&[&model], *o).unwrap();
         }
         r.posterior().to_vec()
     };
@@ -356,7 +356,7 @@ fn a_model_built_for_its_goals_only_is_asked_about_the_targets_once() {
         let model = FixedGoals::new(&m, points.clone(), scaled, false);
         let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
         for o in &obs {
-            r.observe_with(&[&model], *o).unwrap();
+            r.recognition_inference(&[&model], *o).unwrap();
         }
         let post = r.posterior();
         assert!(
@@ -371,7 +371,7 @@ fn a_model_built_for_its_goals_only_is_asked_about_the_targets_once() {
     let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
     let e = obs
         .iter()
-        .find_map(|o| r.observe_with(&[&model], *o).err())
+        .find_map(|o| r.recognition_inference(&[&model], *o).err())
         .expect("a NaN likelihood is refused")
         .to_string();
     assert!(e.contains("intermediate target"), "{e}");
@@ -464,7 +464,7 @@ fn a_goal_at_an_intermediate_target_is_asked_about_once() {
     );
     let mut r = Recognizer::for_maze(&m, &g, RecognizerConfig::for_observed_agents()).unwrap();
     for o in &obs {
-        r.observe_with(&[&model], *o).unwrap();
+        r.recognition_inference(&[&model], *o).unwrap();
     }
     assert!(r.posterior()[0] > 0.9, "{:?}", r.posterior());
     let queries = model.queries.borrow();

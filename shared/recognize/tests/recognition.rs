@@ -683,7 +683,7 @@ fn a_tanh_gaussian_model_plugs_in_through_the_trait() {
 /// Per-observation latency of `observe` with the expert model and 10 goals (no timed assertion).
 #[test]
 #[ignore = "a measurement: run with --ignored --nocapture"]
-fn latency_of_observe_with_ten_goals() {
+fn latency_of_recognition_inference_ten_goals() {
     let maze = Maze::builtin("four_rooms").unwrap();
     let goals =
         gdgr_core::parse_goal_cells("4x4,7x3,3x7,8x2,2x8,3x4,4x3,9x9,6x6,1x9", &maze).unwrap();

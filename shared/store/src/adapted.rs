@@ -8,7 +8,7 @@
 //! * after adaptation, [`Store::put_adapted`] writes the task's domain, goals and per-goal
 //!   decisions with their evidence as [`AdaptedState::Pending`], flushed before the reply goes out,
 //!   so a restarted owner still knows the task;
-//! * [`Store::complete_task`] is UpdateInformationStatePhase for such a task: the task record, its
+//! * [`Store::update_information_state`] with `Some(wire id)` is UpdateInformationStatePhase for such a task: the task record, its
 //!   goal evaluations, goal policies and experiences, and the switch of the adapted task to
 //!   [`AdaptedState::Done`], in one transaction, flushed;
 //! * a second outcome for the same wire id is [`StoreError::DuplicateTask`] (nothing written), an
@@ -91,7 +91,8 @@ impl Store {
         if a.state != AdaptedState::Pending {
             return Err(StoreError::Invalid {
                 what: "adapted task",
-                reason: "only a pending task can be put; complete_task marks it done".into(),
+                reason: "only a pending task can be put; update_information_state marks it done"
+                    .into(),
             });
         }
         let k = keys::u64_key(a.wire_id);
@@ -153,27 +154,6 @@ impl Store {
     /// Adapted tasks (pending and done).
     pub fn adapted_count(&self) -> u64 {
         self.t.adapted.len() as u64
-    }
-
-    /// UpdateInformationStatePhase for an adapted task: writes `outcome` (and its goal
-    /// evaluations, goal policies, experiences) and marks the adapted task done, in one
-    /// transaction, flushed. [`StoreError::DuplicateTask`] if its outcome is already stored,
-    /// [`StoreError::UnknownTask`] if the wire id was never adapted; nothing is written then.
-    pub fn complete_task(
-        &self,
-        wire_id: u64,
-        outcome: TaskRecord,
-        new_goal_evals: &[GoalEval],
-        new_goal_policies: &[GoalPolicy],
-        experiences: &[Experience],
-    ) -> Result<TaskId> {
-        self.write_task(
-            Some(wire_id),
-            outcome,
-            new_goal_evals,
-            new_goal_policies,
-            experiences,
-        )
     }
 
     /// The stored goal policy with this policy id ([`goal_policy_id`]), searching every domain

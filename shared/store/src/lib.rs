@@ -38,7 +38,7 @@
 //! state through messages to the owner (request-response over iceoryx2, built in gdgr-msg): `adapt`
 //! (a `GrTask`: the owner decides every goal from the cache, evaluates, fine-tunes, stores the
 //! evaluations and goal policies and the task as pending, then replies) and `outcome` (a
-//! `TaskOutcome`: the owner runs [`Store::complete_task`] and acknowledges only after it returned,
+//! `TaskOutcome`: the owner runs [`Store::update_information_state`] and acknowledges only after it returned,
 //! i.e. after the flush). The recognizer reads the policies it needs from the folders the owner
 //! exports at [`export_dir`] (`<state>/exports/<policy_id>/`, `0` = the GC policy in use), a
 //! derived cache the owner rebuilds from the store when missing; it never opens the store. Offline

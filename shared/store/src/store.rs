@@ -958,37 +958,27 @@ impl Store {
 
     // ----- tasks: UpdateInformationStatePhase -----
 
-    /// UpdateInformationStatePhase (Algorithm 1, line 11): writes one task's outcome and
-    /// everything it produced (goal evaluations, goal policies with weights, experiences) in one
-    /// sled transaction over all trees, then flushes. When this returns `Ok`, the task and all its
-    /// records are durable; when it fails (or the process dies before it returns), none of them is
-    /// in the store. The store fills `outcome.products` and each record's `source_task`.
+    /// UpdateInformationStatePhase (Algorithm 1, line 11), the store's one entry point for it:
+    /// writes one task's outcome and everything it produced (goal evaluations, goal policies
+    /// with weights, experiences) in one sled transaction over all trees, then flushes. When this
+    /// returns `Ok`, the task and all its records are durable; when it fails (or the process dies
+    /// before it returns), none of them is in the store. The store fills `outcome.products` and
+    /// each record's `source_task`.
+    ///
+    /// `adapted`: the wire id of the adapted task (GoalsAdaptationPhase through the adapter)
+    /// this outcome completes; it must be pending and is marked done in the same transaction
+    /// ([`StoreError::DuplicateTask`] if its outcome is already stored,
+    /// [`StoreError::UnknownTask`] if it was never adapted; nothing is written then). `None` for
+    /// a task that was not adapted through the store owner.
     pub fn update_information_state(
         &self,
+        adapted: Option<u64>,
         outcome: TaskRecord,
         new_goal_evals: &[GoalEval],
         new_goal_policies: &[GoalPolicy],
         experiences: &[Experience],
     ) -> Result<TaskId> {
-        self.write_task(
-            None,
-            outcome,
-            new_goal_evals,
-            new_goal_policies,
-            experiences,
-        )
-    }
-
-    /// The body of [`Store::update_information_state`]; with `wire`, the adapted task of that
-    /// wire id must be pending and is marked done in the same transaction.
-    pub(crate) fn write_task(
-        &self,
-        wire: Option<u64>,
-        outcome: TaskRecord,
-        new_goal_evals: &[GoalEval],
-        new_goal_policies: &[GoalPolicy],
-        experiences: &[Experience],
-    ) -> Result<TaskId> {
+        let wire = adapted;
         outcome.validate()?;
         let domain = outcome.domain;
         let mismatch = |what: &'static str, d: DomainId| StoreError::Invalid {

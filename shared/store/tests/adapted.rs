@@ -55,18 +55,20 @@ fn pending_then_done_once() {
     s.put_adapted(&a).unwrap();
     assert_eq!(s.pending_adapted().unwrap().len(), 1);
     assert!(matches!(
-        s.complete_task(78, rec.clone(), &[], &[], &[]),
+        s.update_information_state(Some(78), rec.clone(), &[], &[], &[]),
         Err(StoreError::UnknownTask { wire_id: 78 })
     ));
     assert_eq!(s.next_task_id().unwrap(), TaskId(1), "nothing written");
-    let id = s.complete_task(77, rec.clone(), &[], &[], &[]).unwrap();
+    let id = s
+        .update_information_state(Some(77), rec.clone(), &[], &[], &[])
+        .unwrap();
     assert_eq!(
         s.adapted(77).unwrap().unwrap().state,
         AdaptedState::Done { task: id }
     );
     assert!(s.pending_adapted().unwrap().is_empty());
     assert!(matches!(
-        s.complete_task(77, rec.clone(), &[], &[], &[]),
+        s.update_information_state(Some(77), rec.clone(), &[], &[], &[]),
         Err(StoreError::DuplicateTask { wire_id: 77, task }) if task == id
     ));
     assert!(matches!(

@@ -84,9 +84,9 @@ fn a_damaged_record_is_named_and_the_rest_stays_readable() {
             .unwrap();
         s.put_goal_eval(&GoalEval::new(d, v, Goal([-3.0, -3.0]), eval(0.6), 0.1))
             .unwrap();
-        s.update_information_state(task(d, v, &[goal]), &[], &[], &[])
+        s.update_information_state(None, task(d, v, &[goal]), &[], &[], &[])
             .unwrap();
-        s.update_information_state(task(d, v, &[goal]), &[], &[], &[])
+        s.update_information_state(None, task(d, v, &[goal]), &[], &[], &[])
             .unwrap();
         (d, v)
     };
@@ -182,6 +182,7 @@ fn broken_references_are_reported() {
         let (s, d, v) = store_with_gc(dir.path());
         let g = Goal([1.0, 1.0]);
         s.update_information_state(
+            None,
             task(d, v, &[g]),
             &[GoalEval::new(d, v, g, eval(0.5), 0.0)],
             &[],

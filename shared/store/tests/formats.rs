@@ -67,7 +67,7 @@ fn store_with_task(dir: &std::path::Path) -> TaskRecord {
     let mut t = task(d, v, &goals);
     t.decisions[3].note =
         "goal (3.000, 1.000) is inside a wall (cell (4,7)) of map four_rooms".into();
-    let id = s.update_information_state(t, &[], &[], &[]).unwrap();
+    let id = s.update_information_state(None, t, &[], &[], &[]).unwrap();
     assert_eq!(id, TaskId(1));
     s.task(id).unwrap().unwrap()
 }
@@ -194,7 +194,7 @@ fn a_format_1_adapted_task_reads_with_its_typed_reasons() {
     assert_eq!(got, a);
     assert_eq!(s.pending_adapted().unwrap(), vec![a.clone()]);
     // completing it writes the current format
-    s.complete_task(42, got.task.clone(), &[], &[], &[])
+    s.update_information_state(Some(42), got.task.clone(), &[], &[], &[])
         .unwrap();
     let done = s.adapted(42).unwrap().unwrap();
     assert!(matches!(done.state, AdaptedState::Done { .. }));
@@ -238,7 +238,7 @@ fn format_2_round_trips_the_typed_reason() {
         })
         .collect();
     let id = s
-        .update_information_state(all.clone(), &[], &[], &[])
+        .update_information_state(None, all.clone(), &[], &[], &[])
         .unwrap();
     drop(s);
     let db = open_raw(dir.path()).unwrap();
@@ -313,7 +313,7 @@ fn a_reason_that_disagrees_with_its_kind_is_refused_and_reported() {
     let mut bad = t.clone();
     bad.decisions[3].refusal = None;
     let e = s
-        .update_information_state(bad.clone(), &[], &[], &[])
+        .update_information_state(None, bad.clone(), &[], &[], &[])
         .unwrap_err();
     assert!(
         e.to_string()
@@ -322,7 +322,9 @@ fn a_reason_that_disagrees_with_its_kind_is_refused_and_reported() {
     );
     bad.decisions[3].refusal = Some(RefusalReason::InWall);
     bad.decisions[0].refusal = Some(RefusalReason::Internal);
-    let e = s.update_information_state(bad, &[], &[], &[]).unwrap_err();
+    let e = s
+        .update_information_state(None, bad, &[], &[], &[])
+        .unwrap_err();
     assert!(
         e.to_string()
             .contains("decision 0: a cache_hit decision with refusal reason internal"),

@@ -94,7 +94,7 @@ fn a_v0_store_migrates_to_v1() {
         2
     );
     assert_eq!(
-        s.update_information_state(task(domain.id, 1, &[Goal([1.0, 1.0])]), &[], &[], &[])
+        s.update_information_state(None, task(domain.id, 1, &[Goal([1.0, 1.0])]), &[], &[], &[])
             .unwrap(),
         TaskId(1)
     );

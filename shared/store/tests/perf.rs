@@ -40,7 +40,7 @@ fn perf_figures() {
         let exps: Vec<Experience> = (0..4).map(|i| experience(d, goals[i % 3], 200)).collect();
         let task = task(d, v, &goals);
         let t0 = Instant::now();
-        s.update_information_state(task, &evals, &[], &exps)
+        s.update_information_state(None, task, &evals, &[], &exps)
             .unwrap();
         t.push(t0.elapsed());
     }
@@ -54,7 +54,7 @@ fn perf_figures() {
         let goals = [rgoal()];
         let p = goal_policy(d, v, goals[0], vec![7u8; 2048]);
         let t0 = Instant::now();
-        s.update_information_state(task(d, v, &goals), &[], &[p], &[])
+        s.update_information_state(None, task(d, v, &goals), &[], &[p], &[])
             .unwrap();
         t.push(t0.elapsed());
     }
@@ -65,7 +65,7 @@ fn perf_figures() {
         let goals = [rgoal()];
         let p = goal_policy(d, v, goals[0], vec![7u8; 512 * 1024]);
         let t0 = Instant::now();
-        s.update_information_state(task(d, v, &goals), &[], &[p], &[])
+        s.update_information_state(None, task(d, v, &goals), &[], &[p], &[])
             .unwrap();
         t.push(t0.elapsed());
     }
@@ -95,7 +95,8 @@ fn perf_figures() {
             .iter()
             .map(|g| GoalEval::new(d, v2, *g, eval(0.5), 0.1))
             .collect();
-        s.update_information_state(task, &evals, &[], &[]).unwrap();
+        s.update_information_state(None, task, &evals, &[], &[])
+            .unwrap();
     }
     for (name, tol) in [
         ("find_goal_eval, 5000 goals, tol 0.05 m", 0.05f32),

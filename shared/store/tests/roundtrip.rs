@@ -311,7 +311,7 @@ fn update_information_state_writes_everything_of_a_task() {
     let exps = vec![experience(d, goals[1], 8), experience(d, goals[1], 0)];
     let t = task(d, v, &goals);
     let id = s
-        .update_information_state(t.clone(), &evals, &policies, &exps)
+        .update_information_state(None, t.clone(), &evals, &policies, &exps)
         .unwrap();
     assert_eq!(id, TaskId(1));
 
@@ -360,7 +360,7 @@ fn update_information_state_writes_everything_of_a_task() {
 
     // a task with nothing else
     let id2 = s
-        .update_information_state(task(d, v, &goals[..1]), &[], &[], &[])
+        .update_information_state(None, task(d, v, &goals[..1]), &[], &[], &[])
         .unwrap();
     assert_eq!(id2, TaskId(2));
     let last = s.last_tasks(5).unwrap();
@@ -382,7 +382,7 @@ fn a_refused_update_writes_nothing_and_uses_no_id() {
     let mut bad = task(d, v, &goals);
     bad.decisions.pop();
     assert!(matches!(
-        s.update_information_state(bad, &evals, &[], &[]),
+        s.update_information_state(None, bad, &evals, &[], &[]),
         Err(StoreError::Invalid { .. })
     ));
     // an unknown GC version, detected inside the transaction after earlier checks passed
@@ -392,6 +392,7 @@ fn a_refused_update_writes_nothing_and_uses_no_id() {
     ];
     let err = s
         .update_information_state(
+            None,
             task(d, v, &goals),
             &bad_eval,
             &[],
@@ -403,7 +404,7 @@ fn a_refused_update_writes_nothing_and_uses_no_id() {
     let mut other = evals.clone();
     other[0].domain = DomainId(1);
     assert!(matches!(
-        s.update_information_state(task(d, v, &goals), &other, &[], &[]),
+        s.update_information_state(None, task(d, v, &goals), &other, &[], &[]),
         Err(StoreError::Invalid { .. })
     ));
     let mut t = task(d, v, &goals);
@@ -415,7 +416,7 @@ fn a_refused_update_writes_nothing_and_uses_no_id() {
         MAX_POSTERIOR_SAMPLES + 1
     ];
     assert!(
-        s.update_information_state(t, &[], &[], &[])
+        s.update_information_state(None, t, &[], &[], &[])
             .unwrap_err()
             .to_string()
             .contains("summarise_posterior")
@@ -425,7 +426,7 @@ fn a_refused_update_writes_nothing_and_uses_no_id() {
     assert_eq!(s.experience_stats().unwrap().count, 0);
     assert_eq!(s.next_task_id().unwrap(), TaskId(1));
     assert_eq!(
-        s.update_information_state(task(d, v, &goals), &evals, &[], &[])
+        s.update_information_state(None, task(d, v, &goals), &evals, &[], &[])
             .unwrap(),
         TaskId(1)
     );
@@ -444,7 +445,7 @@ fn task_ids_are_monotonic_across_reopen() {
             .unwrap();
         for _ in 0..3 {
             ids.push(
-                s.update_information_state(task(d, v, &goals), &[], &[], &[])
+                s.update_information_state(None, task(d, v, &goals), &[], &[], &[])
                     .unwrap()
                     .0,
             );
@@ -485,7 +486,7 @@ fn experiences_are_bounded_oldest_dropped_first() {
         .map(|i| experience(d, Goal([i as f32, 0.0]), 4))
         .collect();
     let id = s
-        .update_information_state(task(d, v, &[Goal([1.0, 1.0])]), &[], &[], &batch)
+        .update_information_state(None, task(d, v, &[Goal([1.0, 1.0])]), &[], &[], &batch)
         .unwrap();
     let st = s.experience_stats().unwrap();
     assert_eq!((st.head, st.next, st.count), (7, 12, 5));
@@ -556,6 +557,7 @@ fn inspect_summarises_the_store() {
     let (s, d, v) = store_with_gc(dir.path());
     let goals = [Goal([1.0, 1.0]), Goal([2.0, 2.0])];
     s.update_information_state(
+        None,
         task(d, v, &goals),
         &[GoalEval::new(d, v, goals[0], eval(0.5), 0.1)],
         &[],

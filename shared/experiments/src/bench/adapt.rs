@@ -38,7 +38,7 @@ pub fn run(b: &AdaptBench) -> anyhow::Result<()> {
         let d = tmp(&format!("z{r}"));
         let _ = std::fs::remove_dir_all(&d);
         let store = Store::open(&d)?;
-        let mut a = Adapter::open(&store, &b.policy, cfg.clone())?;
+        let mut a = Adapter::domain_adaptation(&store, &b.policy, cfg.clone())?;
         // 10 distinct goals: free cells spread over the map
         let cells = a.maze.free_cells();
         let goals: Vec<Goal> = (0..10)
@@ -50,7 +50,7 @@ pub fn run(b: &AdaptBench) -> anyhow::Result<()> {
             })
             .collect();
         let t = Instant::now();
-        let res = a.adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
+        let res = a.goals_adaptation(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
         fresh.push(t.elapsed().as_secs_f64());
         let zs = res
             .goals
@@ -58,7 +58,7 @@ pub fn run(b: &AdaptBench) -> anyhow::Result<()> {
             .filter(|g| g.kind == DecisionKind::ZeroShot)
             .count();
         let t = Instant::now();
-        let res2 = a.adapt(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
+        let res2 = a.goals_adaptation(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
         hits.push(t.elapsed().as_secs_f64());
         let ch = res2
             .goals
@@ -87,9 +87,9 @@ pub fn run(b: &AdaptBench) -> anyhow::Result<()> {
     let d = tmp("ft");
     let _ = std::fs::remove_dir_all(&d);
     let store = Store::open(&d)?;
-    let mut a = Adapter::open(&store, &b.weak_policy, cfg.clone())?;
+    let mut a = Adapter::domain_adaptation(&store, &b.weak_policy, cfg.clone())?;
     let t = Instant::now();
-    let res = a.adapt(&store, &goal, TaskOptions::default(), &mut |_, _| {})?;
+    let res = a.goals_adaptation(&store, &goal, TaskOptions::default(), &mut |_, _| {})?;
     let g = &res.goals[0];
     println!(
         "one goal {} of {}: {} in {:.2} s (budget {} updates), success {:.2} -> {:.2}",

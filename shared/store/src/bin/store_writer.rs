@@ -135,7 +135,7 @@ fn write(dir: &str, count: u64, weight_bytes: usize, exp_max: u64) -> Result<()>
                 source_task: None,
             })
             .collect();
-        let got = store.update_information_state(task, &evals, &policies, &experiences)?;
+        let got = store.update_information_state(None, task, &evals, &policies, &experiences)?;
         assert_eq!(got.0, id, "single writer: the task gets next_task_id");
         if writeln!(out, "ack {}", got.0)
             .and_then(|_| out.flush())
