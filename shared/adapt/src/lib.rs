@@ -2,8 +2,9 @@
 //! the information-state store, in process, without IPC (the `gdgr-adapter` service and
 //! `gdgr adapt` are thin shells over it).
 //!
-//! * [`Adapter::domain_adaptation`] (DomainAdaptationPhase): the domain of the GC policy folder is put in the
-//!   store and the policy imported as a GC version unless the store already holds those weights.
+//! * [`Adapter::domain_adaptation`] (DomainAdaptationPhase): the domain of the GC policy folder is
+//!   put in the store and the policy imported as a GC version unless the store already holds
+//!   those weights.
 //! * [`Adapter::goals_adaptation`] (GoalsAdaptationPhase), for each goal of a task:
 //!   1. a goal outside the map or inside a wall is refused ([`RefusalReason`]); the others proceed;
 //!   2. a cached goal policy (same domain, same GC version, goal within `cache_tolerance_m`) or a

@@ -8,9 +8,9 @@
 //! * after adaptation, [`Store::put_adapted`] writes the task's domain, goals and per-goal
 //!   decisions with their evidence as [`AdaptedState::Pending`], flushed before the reply goes out,
 //!   so a restarted owner still knows the task;
-//! * [`Store::update_information_state`] with `Some(wire id)` is UpdateInformationStatePhase for such a task: the task record, its
-//!   goal evaluations, goal policies and experiences, and the switch of the adapted task to
-//!   [`AdaptedState::Done`], in one transaction, flushed;
+//! * [`Store::update_information_state`] with `Some(wire id)` is UpdateInformationStatePhase for
+//!   such a task: the task record, its goal evaluations, goal policies and experiences, and the
+//!   switch of the adapted task to [`AdaptedState::Done`], in one transaction, flushed;
 //! * a second outcome for the same wire id is [`StoreError::DuplicateTask`] (nothing written), an
 //!   outcome for an id never adapted is [`StoreError::UnknownTask`].
 
