@@ -1,6 +1,6 @@
 //! Measurements behind the recognizer's defaults and the accuracy tables.
 //!
-//! `cargo run --release -p gdgr-recognize --example measure -- [SECTION...] [--seeds N] [--map M]`
+//! `cargo run --release -p gdgr-experiments --example measure -- [SECTION...] [--seeds N] [--map M]`
 //! Sections: `traces`, `beta`, `value`, `combine`, `scorers`, `odd`, `table`, `mismatch` (all by
 //! default). Observed agents: the expert with noise 0.1 from the gr_libs start cell (1,1) plus
 //! U(-0.25, 0.25) start noise ("matched"), the same heading for a goal jittered by
