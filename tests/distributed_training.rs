@@ -26,19 +26,11 @@ const BEFORE_MAX: f32 = 0.25;
 
 /// gdgr-learn's learning-test settings (fast preset, 64x64 nets, 8 worlds, 200-step episodes).
 fn sets(extra: &[&str]) -> Vec<String> {
-    [
-        "actor_hidden=[64,64]",
-        "critic_hidden=[64,64]",
-        "learning_starts=2000",
-        "batch_size=128",
-        "num_envs=8",
-        "train_episode_steps=200",
-        "eval_episodes=100",
-    ]
-    .iter()
-    .chain(extra)
-    .map(|s| s.to_string())
-    .collect()
+    gdgr_learn::config::LEARNING_TEST_OVERRIDES
+        .iter()
+        .chain(extra)
+        .map(|s| s.to_string())
+        .collect()
 }
 
 fn config_file() -> PathBuf {

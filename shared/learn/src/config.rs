@@ -317,3 +317,16 @@ impl LearnerConfig {
         self.her_k as f64 / (self.her_k as f64 + 1.0)
     }
 }
+
+/// Overrides (`--set` syntax) that shrink the `fast` preset to what the multi-process learning
+/// tests (`tests/distributed_training.rs`, `services/cli/tests/train.rs`) train with in seconds:
+/// 64x64 nets, 8 worlds, 200-step episodes.
+pub const LEARNING_TEST_OVERRIDES: [&str; 7] = [
+    "actor_hidden=[64,64]",
+    "critic_hidden=[64,64]",
+    "learning_starts=2000",
+    "batch_size=128",
+    "num_envs=8",
+    "train_episode_steps=200",
+    "eval_episodes=100",
+];
