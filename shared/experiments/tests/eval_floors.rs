@@ -27,59 +27,19 @@ fn quick_evaluation_holds_its_floors() {
     let rows = rows();
     assert_eq!(rows.len(), 4 * 2 * 5 * 3);
     // (agent, tasks, mode, level, floor)
+    let ex = |noise| Agent::Expert { noise };
+    let (gr_libs, all, gc) = (TaskSet::GrLibs, TaskSet::All, Agent::GcPolicy);
     let floors = [
-        (
-            Agent::Expert { noise: 0.0 },
-            TaskSet::GrLibs,
-            Mode::Prefix,
-            1.0,
-            0.9,
-        ),
-        (
-            Agent::Expert { noise: 0.1 },
-            TaskSet::GrLibs,
-            Mode::Prefix,
-            1.0,
-            0.9,
-        ),
-        (
-            Agent::Expert { noise: 0.3 },
-            TaskSet::GrLibs,
-            Mode::Prefix,
-            1.0,
-            0.9,
-        ),
-        (
-            Agent::Expert { noise: 0.1 },
-            TaskSet::GrLibs,
-            Mode::Subset,
-            0.5,
-            0.9,
-        ),
-        (
-            Agent::Expert { noise: 0.0 },
-            TaskSet::All,
-            Mode::Prefix,
-            1.0,
-            0.95,
-        ),
-        (
-            Agent::Expert { noise: 0.1 },
-            TaskSet::All,
-            Mode::Prefix,
-            1.0,
-            0.95,
-        ),
-        (
-            Agent::Expert { noise: 0.3 },
-            TaskSet::All,
-            Mode::Prefix,
-            1.0,
-            0.95,
-        ),
-        (Agent::GcPolicy, TaskSet::All, Mode::Prefix, 1.0, 0.95),
-        (Agent::GcPolicy, TaskSet::All, Mode::Prefix, 0.3, 0.9),
-        (Agent::GcPolicy, TaskSet::All, Mode::Subset, 0.5, 0.9),
+        (ex(0.0), gr_libs, Mode::Prefix, 1.0, 0.9),
+        (ex(0.1), gr_libs, Mode::Prefix, 1.0, 0.9),
+        (ex(0.3), gr_libs, Mode::Prefix, 1.0, 0.9),
+        (ex(0.1), gr_libs, Mode::Subset, 0.5, 0.9),
+        (ex(0.0), all, Mode::Prefix, 1.0, 0.95),
+        (ex(0.1), all, Mode::Prefix, 1.0, 0.95),
+        (ex(0.3), all, Mode::Prefix, 1.0, 0.95),
+        (gc, all, Mode::Prefix, 1.0, 0.95),
+        (gc, all, Mode::Prefix, 0.3, 0.9),
+        (gc, all, Mode::Subset, 0.5, 0.9),
     ];
     for (agent, tasks, mode, level, floor) in floors {
         let r = find(&rows, agent, tasks, mode, level);
