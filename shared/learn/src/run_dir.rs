@@ -45,6 +45,28 @@ pub struct CurvePoint {
     pub mean_steps_to_goal: Option<f32>,
 }
 
+impl CurvePoint {
+    /// The point as the curve keeps it (in memory and in `curve.csv`): seconds to 0.1, the
+    /// success rate to 4 decimals, returns to 0.01 and steps to 0.1 (what an evaluation of a few
+    /// dozen episodes can tell apart; `f32`'s full digits were noise in the file).
+    pub fn rounded(&self) -> Self {
+        let round = |v: f64, digits: i32| {
+            let scale = 10f64.powi(digits);
+            (v * scale).round() / scale
+        };
+        Self {
+            wall_secs: round(self.wall_secs, 1),
+            success_rate: round(f64::from(self.success_rate), 4) as f32,
+            mean_return: round(f64::from(self.mean_return), 2) as f32,
+            mean_steps: round(f64::from(self.mean_steps), 1) as f32,
+            mean_steps_to_goal: self
+                .mean_steps_to_goal
+                .map(|v| round(f64::from(v), 1) as f32),
+            ..*self
+        }
+    }
+}
+
 /// What `run.json` holds: enough to rebuild the trainer.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct RunSpec {

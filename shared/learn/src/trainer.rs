@@ -323,15 +323,18 @@ impl Trainer {
     /// thread): the latest evaluation, a curve point, and the run folder's curve files.
     pub fn record_eval(&mut self, updates: u64, env_steps: u64, r: EvalReport) -> Result<()> {
         self.latest_eval = Some(r);
-        self.curve.push(CurvePoint {
-            updates,
-            env_steps,
-            wall_secs: self.wall_secs,
-            success_rate: r.success_rate,
-            mean_return: r.mean_return,
-            mean_steps: r.mean_steps,
-            mean_steps_to_goal: r.mean_steps_to_goal,
-        });
+        self.curve.push(
+            CurvePoint {
+                updates,
+                env_steps,
+                wall_secs: self.wall_secs,
+                success_rate: r.success_rate,
+                mean_return: r.mean_return,
+                mean_steps: r.mean_steps,
+                mean_steps_to_goal: r.mean_steps_to_goal,
+            }
+            .rounded(),
+        );
         if let Some(dir) = &self.run_dir {
             write_curve(dir, &self.curve)?;
         }
