@@ -442,6 +442,20 @@ pub fn handle_outcome(store: &Store, o: &TaskOutcome) -> AckStatus {
     }
 }
 
+/// The backup rotation (`backup_every_tasks`, `backup_keep`), after a stored outcome was
+/// acknowledged; a failed backup is logged, never fatal.
+fn backup_after_task(store: &Store, cfg: &AdaptConfig) {
+    let Ok(next) = store.next_task_id() else {
+        return;
+    };
+    let task = gdgr_store::TaskId(next.0.saturating_sub(1));
+    match store.rotate_backups(task, cfg.backup_every_tasks, cfg.backup_keep) {
+        Ok(Some(b)) => tracing::info!(backup = %b.dir.display(), bytes = b.bytes, "backed the store up"),
+        Ok(None) => {}
+        Err(e) => tracing::error!(error = %e, "backing the store up failed"),
+    }
+}
+
 fn run(args: &Args) -> anyhow::Result<()> {
     let state = gdgr_store::state_dir(args.service.state.as_deref());
     let cfg = load_config(args.service.config.as_deref())?;
@@ -543,6 +557,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
             let status = handle_outcome(&store, &o);
             if let Err(e) = outcome.respond(req, &OutcomeAck::new(o.task_id, status)) {
                 tracing::warn!(task = o.task_id, error = %e, "ack not delivered (client gone?)");
+            }
+            if status == AckStatus::Stored {
+                backup_after_task(&store, &adapter.cfg);
             }
             publish(&adapter);
             last_summary = Instant::now();

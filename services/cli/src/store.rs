@@ -1,7 +1,9 @@
-//! `gdgr store ...`: look into, check and migrate the information-state store.
+//! `gdgr store ...`: look into, check, migrate, back up, restore and repair the information-state
+//! store.
 
 use std::path::PathBuf;
 
+use anyhow::Context;
 use clap::{Args, Subcommand};
 use gdgr_store::Store;
 
@@ -10,12 +12,34 @@ pub enum StoreCommand {
     /// List what the store holds: domains, GC policy versions with their evaluation, cached goal
     /// evaluations, goal policies, the last tasks.
     Inspect(InspectArgs),
-    /// Decode every record of every tree; report undecodable records (tree and key) and broken
-    /// references. Writes nothing. Exit code 1 when the store is damaged.
+    /// Decode every record of every tree; report undecodable records (tree and key), broken
+    /// references and what sled's recovery dropped (compared with the store's ledger: which
+    /// tree, how many records, which tasks and policies). Works on a private copy: the store's
+    /// directory is never written. Exit code 1 when the store is damaged.
     Check(StateArg),
     /// Upgrade a store of an older schema version to this build's version, one transaction per
     /// step. Refuses stores from a newer gdgr.
     Migrate(StateArg),
+    /// Copy the store into DIR (a new or empty folder) and check the copy. Works while a
+    /// deployment owns the store: the copy is then taken live and retried until it checks good.
+    /// (The adapter also backs the store up by itself every `backup_every_tasks` tasks into
+    /// <state>/backups/.)
+    Backup(BackupArgs),
+    /// Replace the store with the backup in DIR, after checking the backup. Stop the deployment
+    /// first. The replaced files are moved to <state>/damaged-<time>/, never deleted; prints
+    /// what the backup lacks compared with them.
+    Restore(BackupArgs),
+    /// Restore the newest backup under <state>/backups/ that checks good and print what it lacks
+    /// compared with the damaged store (e.g. "tasks 41..47 are lost"). Stop the deployment first.
+    Repair(StateArg),
+}
+
+#[derive(Args, Debug)]
+pub struct BackupArgs {
+    /// The backup folder.
+    pub dir: PathBuf,
+    #[command(flatten)]
+    pub state: StateArg,
 }
 
 #[derive(Args, Debug)]
@@ -63,6 +87,35 @@ pub fn dispatch(cmd: StoreCommand) -> anyhow::Result<()> {
             let dir = gdgr_store::state_dir(a.state.as_deref());
             let report = Store::migrate(&dir)?;
             println!("{report}");
+            Ok(())
+        }
+        StoreCommand::Backup(a) => {
+            let dir = gdgr_store::state_dir(a.state.state.as_deref());
+            let r = gdgr_store::backup_dir(&dir, &a.dir)
+                .with_context(|| format!("backing up the store at {}", dir.display()))?;
+            println!("{r}");
+            Ok(())
+        }
+        StoreCommand::Restore(a) => {
+            let dir = gdgr_store::state_dir(a.state.state.as_deref());
+            let r = gdgr_store::restore(&a.dir, &dir).with_context(|| {
+                format!(
+                    "restoring the store at {} from {}",
+                    dir.display(),
+                    a.dir.display()
+                )
+            })?;
+            println!("{r}");
+            Ok(())
+        }
+        StoreCommand::Repair(a) => {
+            let dir = gdgr_store::state_dir(a.state.as_deref());
+            let (r, skipped) = gdgr_store::repair(&dir)
+                .with_context(|| format!("repairing the store at {}", dir.display()))?;
+            for s in skipped {
+                println!("skipped backup {s}");
+            }
+            println!("{r}");
             Ok(())
         }
     }

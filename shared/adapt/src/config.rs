@@ -22,6 +22,10 @@ pub struct AdaptConfig {
     pub fine_tune_num_envs: usize,
     pub fine_tune_buffer_size: usize,
     pub seed: u64,
+    /// The adapter backs the store up every this many stored tasks (0: never).
+    pub backup_every_tasks: u64,
+    /// Backups the adapter keeps under `<state>/backups/` (the oldest are removed).
+    pub backup_keep: usize,
 }
 
 impl Default for AdaptConfig {
@@ -36,6 +40,8 @@ impl Default for AdaptConfig {
             fine_tune_num_envs: 8,
             fine_tune_buffer_size: 100_000,
             seed: 7,
+            backup_every_tasks: 10,
+            backup_keep: 3,
         }
     }
 }

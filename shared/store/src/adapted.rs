@@ -98,9 +98,10 @@ impl Store {
         let k = keys::u64_key(a.wire_id);
         let v = encode(a);
         let path = self.path.clone();
-        self.t
-            .adapted
-            .transaction(|t| {
+        let _g = self.write_gate();
+        use sled::Transactional;
+        (&self.t.meta, &self.t.adapted)
+            .transaction(|(meta, t)| {
                 if let Some(old) = t.get(k)? {
                     let old: AdaptedTask = decode(&path, &k, &old)
                         .map_err(sled::transaction::ConflictableTransactionError::Abort)?;
@@ -113,11 +114,12 @@ impl Store {
                         ));
                     }
                 }
-                t.insert(&k, v.as_slice())?;
-                Ok(())
+                let mut l = crate::ledger::TxLedger::new();
+                l.inserted(crate::store::ADAPTED_TASKS, &t.insert(&k, v.as_slice())?);
+                l.apply(meta, &path)
             })
             .map_err(|e| StoreError::from_tx(&self.path, "writing an adapted task", e))?;
-        self.flush()
+        self.commit()
     }
 
     /// The adapted task of a wire id.

@@ -50,6 +50,11 @@ pub struct CheckReport {
     pub refusals: Vec<(RefusalReason, u64)>,
     /// Records read through a reader of an older format of their kind (not damage).
     pub older_formats: Vec<FormatCount>,
+    /// What sled's recovery dropped, found by the ledger (see [`crate::ledger`]): which tree, how
+    /// many records, which tasks and policies.
+    pub lost: Vec<String>,
+    /// Remarks of the ledger comparison that are not loss.
+    pub ledger_notes: Vec<String>,
 }
 
 /// Records of one tree in one older record format (see [`crate::legacy`]).
@@ -67,6 +72,7 @@ impl CheckReport {
     pub fn is_ok(&self) -> bool {
         self.undecodable.is_empty()
             && self.problems.is_empty()
+            && self.lost.is_empty()
             && self
                 .schema_version
                 .is_none_or(|v| v == self.expected_schema)
@@ -142,6 +148,24 @@ impl fmt::Display for CheckReport {
                 o.tree, o.records, o.format, o.current
             )?;
         }
+        if self.lost.is_empty() {
+            if self.decoded {
+                writeln!(f, "lost records (ledger): none")?;
+            }
+        } else {
+            writeln!(f, "lost records (ledger): sled's recovery dropped committed data")?;
+            for l in &self.lost {
+                writeln!(f, "  {l}")?;
+            }
+            writeln!(
+                f,
+                "  recover: `gdgr store repair --state {}` restores the newest good backup",
+                self.path.display()
+            )?;
+        }
+        for n in &self.ledger_notes {
+            writeln!(f, "note: {n}")?;
+        }
         for w in &self.warnings {
             writeln!(f, "warning: {w}")?;
         }
@@ -150,25 +174,41 @@ impl fmt::Display for CheckReport {
 }
 
 impl Store {
-    /// Opens the store at `dir` without writing anything, decodes every record of every tree and
-    /// reports counts, undecodable records and broken references. Works on stores of another
+    /// Checks the store at `dir` without writing to it: copies its files (under sled's lock, so
+    /// no owner starts meanwhile) to a private temporary folder, opens the copy, decodes every
+    /// record of every tree and reports counts, undecodable records, broken references and what
+    /// sled's recovery dropped (the ledger, see [`crate::ledger`]). Works on stores of another
     /// schema version (reports the version, skips decoding). Fails with `Locked` while another
     /// process owns the store: ask that process (see [`Store::verify`]).
     pub fn check(dir: impl AsRef<Path>) -> Result<CheckReport> {
         let path = dir.as_ref().to_path_buf();
         if !path.join("db").exists() && !path.join("conf").exists() {
+            if path.join(MARKER_FILE).exists() {
+                let mut r = CheckReport::empty(&path);
+                r.lost.push(crate::store::empty_but_initialised(&path));
+                return Ok(r);
+            }
             return Err(StoreError::Missing {
                 path,
                 reason: "no sled database (conf/db files) there".into(),
             });
         }
-        let db = open_sled(&path, 64 << 20)?;
-        check_db(&db, &path)
+        let copy = crate::backup::private_copy(&path)?;
+        let db = open_sled(copy.path(), 64 << 20).map_err(|e| match e {
+            StoreError::Open { reason, .. } => StoreError::Open {
+                path: path.clone(),
+                reason,
+            },
+            e => e,
+        })?;
+        let r = check_db(&db, copy.path(), &path);
+        drop(db);
+        r
     }
 
     /// [`Store::check`] on this open store (for the owner process, e.g. on a request).
     pub fn verify(&self) -> Result<CheckReport> {
-        check_db(&self.db, &self.path)
+        check_db(&self.db, &self.path, &self.path)
     }
 }
 
@@ -262,28 +302,57 @@ pub(crate) fn count_trees(db: &sled::Db, path: &Path) -> Result<(Vec<TreeCount>,
     Ok((counts, unknown))
 }
 
-pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
-    let (trees, unknown_trees) = count_trees(db, path)?;
-    let mut report = CheckReport {
-        path: path.to_path_buf(),
-        schema_version: None,
-        expected_schema: SCHEMA_VERSION,
-        trees,
-        unknown_trees,
-        undecodable: Vec::new(),
-        problems: Vec::new(),
-        warnings: Vec::new(),
-        decoded: false,
-        refusals: Vec::new(),
-        older_formats: Vec::new(),
+impl CheckReport {
+    fn empty(path: &Path) -> Self {
+        CheckReport {
+            path: path.to_path_buf(),
+            schema_version: None,
+            expected_schema: SCHEMA_VERSION,
+            trees: Vec::new(),
+            unknown_trees: Vec::new(),
+            undecodable: Vec::new(),
+            problems: Vec::new(),
+            warnings: Vec::new(),
+            decoded: false,
+            refusals: Vec::new(),
+            older_formats: Vec::new(),
+            lost: Vec::new(),
+            ledger_notes: Vec::new(),
+        }
+    }
+}
+
+/// Checks the open database `db`, whose files (marker, ledger file) are in `files`; messages
+/// name the store `path`.
+pub(crate) fn check_db(db: &sled::Db, files: &Path, path: &Path) -> Result<CheckReport> {
+    let mut report = CheckReport::empty(path);
+    let initialised =
+        files.join(MARKER_FILE).exists() || files.join(crate::ledger::LEDGER_FILE).exists();
+    let (trees, unknown_trees) = match count_trees(db, path) {
+        Ok(t) => t,
+        Err(StoreError::Sled { op, source, .. }) => {
+            report
+                .lost
+                .push(format!("sled cannot read the database while {op}: {source}"));
+            return Ok(report);
+        }
+        Err(e) => return Err(e),
     };
-    match read_layout(db, path)? {
+    report.trees = trees;
+    report.unknown_trees = unknown_trees;
+    let layout = match read_layout(db, path) {
+        Err(StoreError::NotAStore { reason, .. }) if initialised => {
+            report.lost.push(format!(
+                "sled recovered a meta tree without the store's metadata ({reason})"
+            ));
+            return Ok(report);
+        }
+        other => other?,
+    };
+    match layout {
         Layout::Empty => {
-            if path.join(MARKER_FILE).exists() {
-                report.problems.push(format!(
-                    "sled recovered no data although the store was initialised ({MARKER_FILE} exists): \
-                     its database files are damaged or were replaced"
-                ));
+            if initialised {
+                report.lost.push(crate::store::empty_but_initialised(files));
             }
             return Ok(report);
         }
@@ -689,5 +758,20 @@ pub(crate) fn check_db(db: &sled::Db, path: &Path) -> Result<CheckReport> {
     report.problems = cx.problems;
     report.warnings = warnings;
     report.decoded = true;
+    match crate::ledger::verify(db, path, files) {
+        Ok(lc) => {
+            report.lost = lc.lost;
+            report.ledger_notes = lc.notes;
+            if lc.needs_counters {
+                report.ledger_notes.push(
+                    "the store has no ledger counters yet (written by an older gdgr): the next \
+                     open of its owner counts its records once"
+                        .into(),
+                );
+            }
+        }
+        Err(StoreError::Damaged { lost, .. }) => report.lost = lost,
+        Err(e) => return Err(e),
+    }
     Ok(report)
 }

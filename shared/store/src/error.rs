@@ -29,10 +29,16 @@ pub enum StoreError {
     /// sled refused to open the directory (or panicked while recovering it).
     #[error(
         "cannot open the store at {}: {reason}. The store may be damaged; nothing was changed. \
-         Run `gdgr store check --state {}` for details, or move the directory aside to start afresh",
-        path.display(), path.display()
+         Run `gdgr store check --state {}` for details, `gdgr store repair --state {}` to restore \
+         the newest good backup, or move the directory aside to start afresh",
+        path.display(), path.display(), path.display()
     )]
     Open { path: PathBuf, reason: String },
+
+    /// sled's recovery dropped committed data (found by the ledger, see [`crate::ledger`]), or
+    /// sled cannot read what it holds.
+    #[error("{}", damaged_message(path, lost))]
+    Damaged { path: PathBuf, lost: Vec<String> },
 
     /// The directory holds a sled database that is not (or no longer readably) a gdgr store.
     #[error(
@@ -95,7 +101,7 @@ pub enum StoreError {
     },
 
     /// sled reported an I/O or internal error during an operation.
-    #[error("store {}: {op}: {source}", path.display())]
+    #[error("{}", sled_message(path, op, source))]
     Sled {
         path: PathBuf,
         op: &'static str,
@@ -121,6 +127,45 @@ fn schema_message(found: u32, expected: u32, path: &Path) -> String {
              with --state DIR (`gdgr store migrate` cannot downgrade; nothing was changed)",
             path.display()
         )
+    }
+}
+
+fn damaged_message(path: &Path, lost: &[String]) -> String {
+    let p = path.display();
+    let mut m = format!("the store at {p} is damaged: ");
+    match lost {
+        [one] => {
+            m.push_str(one);
+            m.push_str(". ");
+        }
+        _ => {
+            m.push_str("what sled recovered lacks what was committed:");
+            for l in lost {
+                m.push_str("\n  - ");
+                m.push_str(l);
+            }
+            m.push('\n');
+        }
+    }
+    m.push_str(&format!(
+        "gdgr refuses to use it (a write now would bury the loss). Recover with `gdgr store \
+         repair --state {p}` (restores the newest backup of {p}/backups that checks good and \
+         lists what it lacks), or `gdgr store restore BACKUP_DIR --state {p}`; \
+         `gdgr store check --state {p}` lists every record"
+    ));
+    m
+}
+
+fn sled_message(path: &Path, op: &str, source: &sled::Error) -> String {
+    let p = path.display();
+    match source {
+        sled::Error::Corruption { .. } => format!(
+            "the store at {p} is damaged: sled found corrupt data while {op} ({source}). \
+             Run `gdgr store check --state {p}` to see what is lost, then `gdgr store repair \
+             --state {p}` to restore the newest good backup"
+        ),
+        sled::Error::Io(e) => format!("store {p}: {op}: I/O error: {e}"),
+        _ => format!("store {p}: {op}: sled: {source}"),
     }
 }
 

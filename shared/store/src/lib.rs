@@ -60,10 +60,13 @@
 #![forbid(unsafe_code)]
 
 pub mod adapted;
+pub mod backup;
 pub mod check;
 pub mod error;
+pub mod fuzz;
 pub mod inspect;
 pub mod keys;
+pub mod ledger;
 pub mod legacy;
 pub mod migrate;
 pub mod observers;
@@ -71,6 +74,11 @@ pub mod records;
 pub mod store;
 
 pub use adapted::{AdaptedState, AdaptedTask, export_dir, goal_policy_id};
+pub use backup::{
+    BackupReport, RestoreReport, backup_dir, backups_dir, list_backups, repair, restore,
+};
+pub use fuzz::{fuzz_decode, fuzz_targets};
+pub use ledger::{LEDGER_FILE, LedgerFile};
 pub use check::{BadRecord, CheckReport, FormatCount, TreeCount};
 pub use error::{Result, StoreError};
 pub use inspect::{DomainSummary, InspectReport, ObserverSummary};

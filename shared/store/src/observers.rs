@@ -20,7 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, StoreError};
 use crate::records::{Record, decode, encode};
-use crate::store::Store;
+use crate::ledger::TxLedger;
+use crate::store::{DEMOS, OBSERVERS, Store};
 
 /// Demonstrations kept per observed agent (the oldest are dropped first).
 pub const MAX_DEMOS_PER_AGENT: u64 = 500;
@@ -206,13 +207,18 @@ impl Store {
         let dv = encode(&demo);
         let drop =
             (seq >= MAX_DEMOS_PER_AGENT).then(|| demo_key(&demo.agent, seq - MAX_DEMOS_PER_AGENT));
-        self.replace_observer(prev.as_ref(), record, "adding a demonstration", |demos| {
-            demos.insert(dk.as_slice(), dv.as_slice())?;
-            if let Some(k) = &drop {
-                demos.remove(k.as_slice())?;
-            }
-            Ok(())
-        })?;
+        self.replace_observer(
+            prev.as_ref(),
+            record,
+            "adding a demonstration",
+            |demos, l| {
+                l.inserted(DEMOS, &demos.insert(dk.as_slice(), dv.as_slice())?);
+                if let Some(k) = &drop {
+                    l.removed(DEMOS, &demos.remove(k.as_slice())?);
+                }
+                Ok(())
+            },
+        )?;
         Ok(seq)
     }
 
@@ -233,7 +239,7 @@ impl Store {
                 ),
             });
         }
-        self.replace_observer(prev.as_ref(), record, "updating an observer", |_| Ok(()))
+        self.replace_observer(prev.as_ref(), record, "updating an observer", |_, _| Ok(()))
     }
 
     /// Writes `record` over `prev` (checked unchanged inside the transaction) together with
@@ -245,6 +251,7 @@ impl Store {
         doing: &'static str,
         demos_write: impl Fn(
             &sled::transaction::TransactionalTree,
+            &mut TxLedger,
         ) -> std::result::Result<
             (),
             sled::transaction::ConflictableTransactionError<StoreError>,
@@ -254,8 +261,10 @@ impl Store {
         let ov = encode(record);
         let expected_prev = prev.map(encode);
         use sled::Transactional;
-        (&self.t.demos, &self.t.observers)
-            .transaction(|(demos, observers)| {
+        let path = &self.path;
+        let _g = self.write_gate();
+        (&self.t.meta, &self.t.demos, &self.t.observers)
+            .transaction(|(meta, demos, observers)| {
                 // Another writer in between (never, with one owner) would make the count wrong.
                 let now = observers.get(&ok)?;
                 if now.as_deref() != expected_prev.as_deref() {
@@ -266,12 +275,13 @@ impl Store {
                         },
                     ));
                 }
-                demos_write(demos)?;
-                observers.insert(ok.as_slice(), ov.as_slice())?;
-                Ok(())
+                let mut l = TxLedger::new();
+                demos_write(demos, &mut l)?;
+                l.inserted(OBSERVERS, &observers.insert(ok.as_slice(), ov.as_slice())?);
+                l.apply(meta, path)
             })
             .map_err(|e| StoreError::from_tx(&self.path, doing, e))?;
-        self.flush()
+        self.commit()
     }
 
     /// The observer record of `agent`, if any trace of it was learned from.

@@ -3,7 +3,7 @@
 use std::ops::Range;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Mutex, RwLock, RwLockReadGuard};
 
 use gdgr_core::Goal;
 use sled::Transactional;
@@ -11,6 +11,7 @@ use sled::transaction::{ConflictableTransactionError, TransactionalTree};
 
 use crate::error::{Result, StoreError, is_lock_error};
 use crate::keys::{self, GOAL_QUANTUM_M};
+use crate::ledger::{self, TxLedger};
 use crate::records::*;
 
 /// The schema version this build reads and writes.
@@ -155,6 +156,11 @@ pub struct Store {
     opts: StoreOptions,
     /// Serialises the writers that read before they allocate (GC versions, imports).
     alloc: Mutex<()>,
+    /// Held shared by every writer from its transaction to its commit, exclusively by a backup:
+    /// a backup copies a store with no write in flight.
+    gate: RwLock<()>,
+    /// Serialises the ledger file's rewrites (flush, read the counters, write the file).
+    ledger_lock: Mutex<()>,
 }
 
 impl std::fmt::Debug for Store {
@@ -186,6 +192,22 @@ fn write_marker(path: &Path) -> Result<()> {
     Ok(())
 }
 
+pub(crate) fn empty_but_initialised(path: &Path) -> String {
+    let what = match ledger::read_ledger_file(path) {
+        Ok(Some(l)) => format!(
+            " (the ledger file records {} commits, {} task(s), {} GC policy version(s))",
+            l.seq,
+            l.next_task_id.saturating_sub(1),
+            l.gc_policies.len()
+        ),
+        _ => String::new(),
+    };
+    format!(
+        "sled recovered no data although the store was initialised ({MARKER_FILE} exists){what}: \
+         its database files are damaged, missing or were replaced"
+    )
+}
+
 /// How long [`open_sled`] waits for a held lock before reporting [`StoreError::Locked`].
 pub const LOCK_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
 
@@ -213,7 +235,13 @@ pub(crate) fn open_sled(dir: &Path, cache_capacity: u64) -> Result<sled::Db> {
         }),
         Ok(Err(e)) => Err(StoreError::Open {
             path: dir.to_path_buf(),
-            reason: e.to_string(),
+            reason: match e {
+                sled::Error::Corruption { .. } => format!(
+                    "sled found its own files corrupt while recovering them (its config `conf` \
+                     or the data file `db`; sled says \"{e}\")"
+                ),
+                e => format!("sled: {e}"),
+            },
         }),
         Err(panic) => {
             let msg = panic
@@ -352,6 +380,7 @@ fn tx_append_experiences(
     limits: ExperienceLimits,
     items: &[Experience],
     source_task: Option<TaskId>,
+    l: &mut TxLedger,
 ) -> Tx<(u64, u32)> {
     let mut head = tx_u64(meta, path, meta_keys::EXP_HEAD)?.unwrap_or(0);
     let mut next = tx_u64(meta, path, meta_keys::EXP_NEXT)?.unwrap_or(0);
@@ -364,11 +393,13 @@ fn tx_append_experiences(
         }
         let v = encode(&e);
         bytes += v.len() as u64;
-        exp.insert(&keys::u64_key(next), v)?;
+        l.inserted(EXPERIENCES, &exp.insert(&keys::u64_key(next), v)?);
         next += 1;
     }
     while head < next && (next - head > limits.max_count || bytes > limits.max_bytes) {
-        if let Some(old) = exp.remove(&keys::u64_key(head))? {
+        let old = exp.remove(&keys::u64_key(head))?;
+        l.removed(EXPERIENCES, &old);
+        if let Some(old) = old {
             bytes = bytes.saturating_sub(old.len() as u64);
         }
         head += 1;
@@ -401,8 +432,11 @@ impl Store {
         Self::open_with(dir, StoreOptions::default())
     }
 
-    /// Creates or opens the store in `dir`. Checks the schema version; never rewrites or deletes
-    /// anything it cannot read.
+    /// Creates or opens the store in `dir`. Checks the schema version and the ledger (see
+    /// [`crate::ledger`]: every tree holds as many records as were committed, and sled did not
+    /// drop the last writes), refusing a store that lost records with
+    /// [`StoreError::Damaged`]; never rewrites or deletes anything it cannot read. (sled's own
+    /// recovery, which runs before any check can, may have rewritten the damaged tail.)
     pub fn open_with(dir: impl AsRef<Path>, opts: StoreOptions) -> Result<Store> {
         let path = dir.as_ref().to_path_buf();
         if opts.experience_limits.max_count == 0 || opts.experience_limits.max_bytes == 0 {
@@ -417,38 +451,59 @@ impl Store {
                 reason: "it is not a directory".into(),
             });
         }
+        let initialised =
+            path.join(MARKER_FILE).exists() || path.join(ledger::LEDGER_FILE).exists();
         let db = open_sled(&path, opts.cache_capacity.unwrap_or(64 << 20))?;
-        match read_layout(&db, &path)? {
+        let layout = match read_layout(&db, &path) {
+            // meta unreadable in a store that was initialised: damage, not a foreign database
+            Err(StoreError::NotAStore { reason, .. }) if initialised => {
+                return Err(StoreError::Damaged {
+                    path,
+                    lost: vec![format!(
+                        "sled recovered a meta tree without the store's metadata ({reason})"
+                    )],
+                });
+            }
+            other => other?,
+        };
+        match layout {
             Layout::Empty => {
-                if path.join(MARKER_FILE).exists() {
+                if initialised {
                     // The store was initialised (the marker is written after the first flush) but
                     // sled recovered nothing: its files are damaged. Do not write over them.
-                    return Err(StoreError::Open {
+                    return Err(StoreError::Damaged {
                         path: path.clone(),
-                        reason: format!(
-                            "sled recovered no data although the store was initialised ({MARKER_FILE} exists): \
-                             its database files are damaged or were replaced"
-                        ),
+                        lost: vec![empty_but_initialised(&path)],
                     });
                 }
                 let t = Trees::open(&db, &path)?;
-                let init = [
-                    (meta_keys::KIND, meta_keys::KIND_VALUE.to_vec()),
-                    (meta_keys::CREATED_AT, now_ms().to_be_bytes().to_vec()),
-                    (meta_keys::NEXT_TASK_ID, 1u64.to_be_bytes().to_vec()),
-                    (meta_keys::EXP_HEAD, 0u64.to_be_bytes().to_vec()),
-                    (meta_keys::EXP_NEXT, 0u64.to_be_bytes().to_vec()),
-                    (meta_keys::EXP_BYTES, 0u64.to_be_bytes().to_vec()),
-                    // last, so a store with a schema version is always complete
+                let mut init = vec![
+                    (meta_keys::KIND.to_vec(), meta_keys::KIND_VALUE.to_vec()),
                     (
-                        meta_keys::SCHEMA_VERSION,
-                        SCHEMA_VERSION.to_be_bytes().to_vec(),
+                        meta_keys::CREATED_AT.to_vec(),
+                        now_ms().to_be_bytes().to_vec(),
                     ),
+                    (
+                        meta_keys::NEXT_TASK_ID.to_vec(),
+                        1u64.to_be_bytes().to_vec(),
+                    ),
+                    (meta_keys::EXP_HEAD.to_vec(), 0u64.to_be_bytes().to_vec()),
+                    (meta_keys::EXP_NEXT.to_vec(), 0u64.to_be_bytes().to_vec()),
+                    (meta_keys::EXP_BYTES.to_vec(), 0u64.to_be_bytes().to_vec()),
+                    (ledger::SEQ_KEY.to_vec(), 0u64.to_be_bytes().to_vec()),
                 ];
+                for tree in ledger::counted_trees() {
+                    init.push((ledger::count_key(tree), 0u64.to_be_bytes().to_vec()));
+                }
+                // last, so a store with a schema version is always complete
+                init.push((
+                    meta_keys::SCHEMA_VERSION.to_vec(),
+                    SCHEMA_VERSION.to_be_bytes().to_vec(),
+                ));
                 t.meta
                     .transaction(|m| {
                         for (k, v) in &init {
-                            m.insert(*k, v.as_slice())?;
+                            m.insert(k.as_slice(), v.as_slice())?;
                         }
                         Ok::<_, ConflictableTransactionError<StoreError>>(())
                     })
@@ -456,27 +511,34 @@ impl Store {
                 db.flush().map_err(StoreError::sled(&path, "flushing"))?;
                 write_marker(&path)?;
                 tracing::info!(path = %path.display(), schema = SCHEMA_VERSION, "created a new gdgr store");
-                Ok(Store {
-                    db,
-                    path,
-                    t,
-                    opts,
-                    alloc: Mutex::new(()),
-                })
+                let s = Store::new(db, path, t, opts);
+                s.commit()?;
+                Ok(s)
             }
             Layout::Version(v) if v == SCHEMA_VERSION => {
                 let t = Trees::open(&db, &path)?;
+                let lc = ledger::verify(&db, &path, &path)?;
+                if !lc.lost.is_empty() {
+                    return Err(StoreError::Damaged { path, lost: lc.lost });
+                }
+                if lc.needs_counters {
+                    let n = ledger::migrate_counters(&db, &path)?;
+                    tracing::warn!(
+                        path = %path.display(),
+                        records = n,
+                        "the store had no ledger counters (written by an older gdgr): counted its \
+                         records once; from now on every open checks that none was lost"
+                    );
+                }
                 if !path.join(MARKER_FILE).exists() {
                     // e.g. a crash between the first flush and the marker, or a migrated store
                     write_marker(&path)?;
                 }
-                Ok(Store {
-                    db,
-                    path,
-                    t,
-                    opts,
-                    alloc: Mutex::new(()),
-                })
+                let s = Store::new(db, path, t, opts);
+                if lc.file_stale {
+                    s.commit()?;
+                }
+                Ok(s)
             }
             Layout::Version(found) => Err(StoreError::SchemaMismatch {
                 found,
@@ -484,6 +546,45 @@ impl Store {
                 path,
             }),
         }
+    }
+
+    fn new(db: sled::Db, path: PathBuf, t: Trees, opts: StoreOptions) -> Store {
+        Store {
+            db,
+            path,
+            t,
+            opts,
+            alloc: Mutex::new(()),
+            gate: RwLock::new(()),
+            ledger_lock: Mutex::new(()),
+        }
+    }
+
+    /// Held by a writer from its transaction to its commit.
+    pub(crate) fn write_gate(&self) -> RwLockReadGuard<'_, ()> {
+        self.gate.read().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Held by a backup: no write is in flight while it is held.
+    pub(crate) fn quiesce(&self) -> std::sync::RwLockWriteGuard<'_, ()> {
+        self.gate.write().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Makes every write so far durable (fsync), then rewrites the ledger file (see
+    /// [`crate::ledger`]). Every writer of this API calls it before it returns.
+    pub(crate) fn commit(&self) -> Result<()> {
+        let _l = self.ledger_lock.lock().unwrap_or_else(|p| p.into_inner());
+        self.db
+            .flush()
+            .map_err(StoreError::sled(&self.path, "flushing"))?;
+        let snap = ledger::snapshot(&self.db, &self.path)?;
+        ledger::write_ledger_file(&self.path, &snap)
+    }
+
+    /// The ledger as committed now (what a backup of the store holds).
+    pub fn ledger(&self) -> Result<ledger::LedgerFile> {
+        let _l = self.ledger_lock.lock().unwrap_or_else(|p| p.into_inner());
+        ledger::snapshot(&self.db, &self.path)
     }
 
     pub fn path(&self) -> &Path {
@@ -494,12 +595,10 @@ impl Store {
         &self.opts
     }
 
-    /// Makes every write so far durable (fsync). Every writer of this API already calls it.
+    /// Makes every write so far durable (fsync) and rewrites the ledger file. Every writer of
+    /// this API already calls it.
     pub fn flush(&self) -> Result<()> {
-        self.db
-            .flush()
-            .map(|_| ())
-            .map_err(StoreError::sled(&self.path, "flushing"))
+        self.commit()
     }
 
     fn get(&self, tree: &sled::Tree, op: &'static str, key: &[u8]) -> Result<Option<sled::IVec>> {
@@ -569,11 +668,17 @@ impl Store {
                 });
             }
         }
-        self.t
-            .domains
-            .insert(keys::domain_key(d.id), encode(d))
-            .map_err(StoreError::sled(&self.path, "writing a domain"))?;
-        self.flush()?;
+        let _g = self.write_gate();
+        let (k, v) = (keys::domain_key(d.id), encode(d));
+        let path = &self.path;
+        (&self.t.meta, &self.t.domains)
+            .transaction(|(meta, domains)| {
+                let mut l = TxLedger::new();
+                l.inserted(DOMAINS, &domains.insert(&k, v.as_slice())?);
+                l.apply(meta, path)
+            })
+            .map_err(|e| StoreError::from_tx(path, "writing a domain", e))?;
+        self.commit()?;
         Ok(d.id)
     }
 
@@ -600,6 +705,7 @@ impl Store {
         eval: Option<PolicyEval>,
     ) -> Result<u32> {
         let _g = self.alloc.lock().unwrap_or_else(|p| p.into_inner());
+        let _w = self.write_gate();
         self.put_gc_locked(domain, weights, training, eval)
     }
 
@@ -648,13 +754,15 @@ impl Store {
                     weights_digest: digest,
                 };
                 let k = keys::gc_key(domain, version);
-                gcm.insert(&k, encode(&m))?;
-                gcw.insert(&k, weights)?;
+                let mut l = TxLedger::new();
+                l.inserted(GC_POLICIES, &gcm.insert(&k, encode(&m))?);
+                l.inserted(GC_WEIGHTS, &gcw.insert(&k, weights)?);
                 meta.insert(ck, &(version + 1).to_be_bytes())?;
+                l.apply(meta, path)?;
                 Ok(version)
             })
             .map_err(|e| StoreError::from_tx(path, "writing a GC policy", e))?;
-        self.flush()?;
+        self.commit()?;
         Ok(version)
     }
 
@@ -677,6 +785,7 @@ impl Store {
                 return Ok((m.version, false));
             }
         }
+        let _w = self.write_gate();
         Ok((self.put_gc_locked(domain, weights, training, eval)?, true))
     }
 
@@ -685,20 +794,21 @@ impl Store {
         eval.validate("GC policy evaluation")?;
         let k = keys::gc_key(domain, version);
         let path = &self.path;
-        self.t
-            .gc_policies
-            .transaction(|t| {
+        let _g = self.write_gate();
+        (&self.t.meta, &self.t.gc_policies)
+            .transaction(|(meta, t)| {
                 let Some(v) = t.get(k)? else {
                     return abort(StoreError::UnknownGc { domain, version });
                 };
                 let mut m: GcPolicyMeta =
                     decode(path, &k, &v).map_err(ConflictableTransactionError::Abort)?;
                 m.eval = Some(eval);
-                t.insert(&k, encode(&m))?;
-                Ok(())
+                let mut l = TxLedger::new();
+                l.inserted(GC_POLICIES, &t.insert(&k, encode(&m))?);
+                l.apply(meta, path)
             })
             .map_err(|e| StoreError::from_tx(path, "updating a GC evaluation", e))?;
-        self.flush()
+        self.commit()
     }
 
     pub fn gc_policy(&self, domain: DomainId, version: u32) -> Result<Option<GcPolicyMeta>> {
@@ -785,11 +895,17 @@ impl Store {
         let q = keys::quantise(e.goal)?;
         self.require_domain(e.domain)?;
         self.require_gc(e.domain, e.gc_version)?;
-        self.t
-            .goal_evals
-            .insert(keys::goal_key(e.domain, e.gc_version, q), encode(e))
-            .map_err(StoreError::sled(&self.path, "writing a goal evaluation"))?;
-        self.flush()
+        let (k, v) = (keys::goal_key(e.domain, e.gc_version, q), encode(e));
+        let path = &self.path;
+        let _g = self.write_gate();
+        (&self.t.meta, &self.t.goal_evals)
+            .transaction(|(meta, evals)| {
+                let mut l = TxLedger::new();
+                l.inserted(GOAL_EVALS, &evals.insert(&k, v.as_slice())?);
+                l.apply(meta, path)
+            })
+            .map_err(|e| StoreError::from_tx(path, "writing a goal evaluation", e))?;
+        self.commit()
     }
 
     /// Nearest goal-keyed record of `tree` under (domain, version) within `tolerance_m` of `goal`.
@@ -896,14 +1012,17 @@ impl Store {
         self.require_gc(p.meta.domain, p.meta.parent_gc_version)?;
         let k = keys::goal_key(p.meta.domain, p.meta.parent_gc_version, q);
         let m = encode(&Self::goal_policy_meta(p, None));
-        (&self.t.goal_policies, &self.t.goal_policy_weights)
-            .transaction(|(gm, gw)| {
-                gm.insert(&k, m.as_slice())?;
-                gw.insert(&k, p.weights.as_slice())?;
-                Ok::<_, ConflictableTransactionError<StoreError>>(())
+        let path = &self.path;
+        let _g = self.write_gate();
+        (&self.t.meta, &self.t.goal_policies, &self.t.goal_policy_weights)
+            .transaction(|(meta, gm, gw)| {
+                let mut l = TxLedger::new();
+                l.inserted(GOAL_POLICIES, &gm.insert(&k, m.as_slice())?);
+                l.inserted(GOAL_POLICY_WEIGHTS, &gw.insert(&k, p.weights.as_slice())?);
+                l.apply(meta, path)
             })
-            .map_err(|e| StoreError::from_tx(&self.path, "writing a goal policy", e))?;
-        self.flush()
+            .map_err(|e| StoreError::from_tx(path, "writing a goal policy", e))?;
+        self.commit()
     }
 
     /// The goal policy fine-tuned from GC `parent_gc_version` nearest `goal` within `tolerance_m`
@@ -1029,6 +1148,7 @@ impl Store {
         let limits = self.opts.experience_limits;
         let path = &self.path;
         let t = &self.t;
+        let _g = self.write_gate();
         let id = (
             &t.meta,
             &t.domains,
@@ -1065,38 +1185,47 @@ impl Store {
                     }
                     let id = TaskId(tx_u64(meta, path, meta_keys::NEXT_TASK_ID)?.unwrap_or(1));
                     meta.insert(meta_keys::NEXT_TASK_ID, &(id.0 + 1).to_be_bytes())?;
+                    let mut l = TxLedger::new();
                     let mut products = TaskProducts::default();
                     for (e, (k, r)) in new_goal_evals.iter().zip(&eval_keys) {
                         let mut e = e.clone();
                         e.source_task = Some(id);
-                        evals.insert(k, encode(&e))?;
+                        l.inserted(GOAL_EVALS, &evals.insert(k, encode(&e))?);
                         products.goal_evals.push(*r);
                     }
                     for (p, (k, r, m)) in new_goal_policies.iter().zip(&policy_items) {
                         let mut m = m.clone();
                         m.source_task = Some(id);
-                        gpm.insert(k, encode(&m))?;
-                        gpw.insert(k, p.weights.as_slice())?;
+                        l.inserted(GOAL_POLICIES, &gpm.insert(k, encode(&m))?);
+                        l.inserted(GOAL_POLICY_WEIGHTS, &gpw.insert(k, p.weights.as_slice())?);
                         products.goal_policies.push(*r);
                     }
-                    let (first, n) =
-                        tx_append_experiences(meta, exps, path, limits, experiences, Some(id))?;
+                    let (first, n) = tx_append_experiences(
+                        meta,
+                        exps,
+                        path,
+                        limits,
+                        experiences,
+                        Some(id),
+                        &mut l,
+                    )?;
                     products.first_experience = first;
                     products.experiences = n;
                     let mut task = outcome.clone();
                     task.products = products;
-                    tasks.insert(&keys::task_key(id), encode(&task))?;
+                    l.inserted(TASKS, &tasks.insert(&keys::task_key(id), encode(&task))?);
                     if let Some((k, mut rec)) = adapted_rec.clone() {
                         rec.state = crate::adapted::AdaptedState::Done { task: id };
-                        adapted.insert(&k, encode(&rec))?;
+                        l.inserted(ADAPTED_TASKS, &adapted.insert(&k, encode(&rec))?);
                     }
+                    l.apply(meta, path)?;
                     Ok(id)
                 },
             )
             .map_err(|e| {
                 StoreError::from_tx(path, "writing a task (update_information_state)", e)
             })?;
-        self.flush()?;
+        self.commit()?;
         Ok(id)
     }
 
@@ -1168,12 +1297,16 @@ impl Store {
     pub fn append_experiences(&self, items: &[Experience]) -> Result<Range<u64>> {
         let limits = self.opts.experience_limits;
         let path = &self.path;
+        let _g = self.write_gate();
         let (first, n) = (&self.t.meta, &self.t.experiences)
             .transaction(|(meta, exps)| {
-                tx_append_experiences(meta, exps, path, limits, items, None)
+                let mut l = TxLedger::new();
+                let r = tx_append_experiences(meta, exps, path, limits, items, None, &mut l)?;
+                l.apply(meta, path)?;
+                Ok(r)
             })
             .map_err(|e| StoreError::from_tx(path, "appending experiences", e))?;
-        self.flush()?;
+        self.commit()?;
         Ok(first..first + u64::from(n))
     }
 

@@ -232,10 +232,11 @@ fn a_database_sled_cannot_read_is_refused_not_reinitialised() {
         }
     }
     let err = Store::open(dir.path()).unwrap_err();
-    assert!(matches!(err, StoreError::Open { .. }), "{err}");
+    assert!(matches!(err, StoreError::Damaged { .. }), "{err}");
     assert!(err.to_string().contains("damaged"), "{err}");
+    assert!(err.to_string().contains("gdgr store repair"), "{err}");
     let r = Store::check(dir.path()).unwrap();
-    assert!(!r.is_ok() && r.problems[0].contains("damaged"), "{r}");
+    assert!(!r.is_ok() && r.lost[0].contains("damaged"), "{r}");
     // still refused on a second try: nothing was written over it
     assert!(Store::open(dir.path()).is_err());
 }
