@@ -450,7 +450,9 @@ fn backup_after_task(store: &Store, cfg: &AdaptConfig) {
     };
     let task = gdgr_store::TaskId(next.0.saturating_sub(1));
     match store.rotate_backups(task, cfg.backup_every_tasks, cfg.backup_keep) {
-        Ok(Some(b)) => tracing::info!(backup = %b.dir.display(), bytes = b.bytes, "backed the store up"),
+        Ok(Some(b)) => {
+            tracing::info!(backup = %b.dir.display(), bytes = b.bytes, "backed the store up")
+        }
         Ok(None) => {}
         Err(e) => tracing::error!(error = %e, "backing the store up failed"),
     }

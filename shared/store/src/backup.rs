@@ -92,7 +92,8 @@ fn copy_tree(src: &Path, dst: &Path) -> Result<u64> {
         }
         Ok(n)
     } else {
-        std::fs::copy(src, dst).map_err(|e| io_err(src, &format!("copying to {}", dst.display()), e))
+        std::fs::copy(src, dst)
+            .map_err(|e| io_err(src, &format!("copying to {}", dst.display()), e))
     }
 }
 
@@ -214,7 +215,9 @@ pub fn backup_dir(state: &Path, dst: &Path) -> Result<BackupReport> {
                     Err(e) => {
                         tracing::info!(attempt, error = %e, "live copy did not check good; retrying");
                         last = Some(e);
-                        std::thread::sleep(std::time::Duration::from_millis(50 * u64::from(attempt)));
+                        std::thread::sleep(std::time::Duration::from_millis(
+                            50 * u64::from(attempt),
+                        ));
                     }
                 }
             }

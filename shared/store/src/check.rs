@@ -55,6 +55,8 @@ pub struct CheckReport {
     pub lost: Vec<String>,
     /// Remarks of the ledger comparison that are not loss.
     pub ledger_notes: Vec<String>,
+    /// sled's own files that fail their checks (a blob's CRC): where sled's recovery lost data.
+    pub sled_files: Vec<String>,
 }
 
 /// Records of one tree in one older record format (see [`crate::legacy`]).
@@ -153,7 +155,10 @@ impl fmt::Display for CheckReport {
                 writeln!(f, "lost records (ledger): none")?;
             }
         } else {
-            writeln!(f, "lost records (ledger): sled's recovery dropped committed data")?;
+            writeln!(
+                f,
+                "lost records (ledger): sled's recovery dropped committed data"
+            )?;
             for l in &self.lost {
                 writeln!(f, "  {l}")?;
             }
@@ -162,6 +167,9 @@ impl fmt::Display for CheckReport {
                 "  recover: `gdgr store repair --state {}` restores the newest good backup",
                 self.path.display()
             )?;
+        }
+        for n in &self.sled_files {
+            writeln!(f, "sled file: {n}")?;
         }
         for n in &self.ledger_notes {
             writeln!(f, "note: {n}")?;
@@ -194,20 +202,29 @@ impl Store {
             });
         }
         let copy = crate::backup::private_copy(&path)?;
-        let db = open_sled(copy.path(), 64 << 20).map_err(|e| match e {
-            StoreError::Open { reason, .. } => StoreError::Open {
-                path: path.clone(),
-                reason,
-            },
-            e => e,
-        })?;
-        let r = check_db(&db, copy.path(), &path);
+        // before sled's recovery, which deletes what it cannot use
+        let blob_notes = crate::ledger::blob_crc_failures(copy.path());
+        let db = match open_sled(copy.path(), 64 << 20) {
+            Ok(db) => db,
+            Err(StoreError::Open { reason, .. }) => {
+                let mut r = CheckReport::empty(&path);
+                r.lost
+                    .push(format!("sled cannot recover the database: {reason}"));
+                r.sled_files = blob_notes;
+                return Ok(r);
+            }
+            Err(e) => return Err(e),
+        };
+        let mut r = check_db(&db, copy.path(), &path)?;
         drop(db);
-        r
+        r.sled_files = blob_notes;
+        Ok(r)
     }
 
     /// [`Store::check`] on this open store (for the owner process, e.g. on a request).
+    /// Holds the writers off while it reads (the counters and the trees must agree).
     pub fn verify(&self) -> Result<CheckReport> {
+        let _q = self.quiesce();
         check_db(&self.db, &self.path, &self.path)
     }
 }
@@ -318,6 +335,7 @@ impl CheckReport {
             older_formats: Vec::new(),
             lost: Vec::new(),
             ledger_notes: Vec::new(),
+            sled_files: Vec::new(),
         }
     }
 }
@@ -331,9 +349,9 @@ pub(crate) fn check_db(db: &sled::Db, files: &Path, path: &Path) -> Result<Check
     let (trees, unknown_trees) = match count_trees(db, path) {
         Ok(t) => t,
         Err(StoreError::Sled { op, source, .. }) => {
-            report
-                .lost
-                .push(format!("sled cannot read the database while {op}: {source}"));
+            report.lost.push(format!(
+                "sled cannot read the database while {op}: {source}"
+            ));
             return Ok(report);
         }
         Err(e) => return Err(e),

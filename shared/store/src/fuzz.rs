@@ -30,7 +30,10 @@ pub fn fuzz_decode(tree: &str, bytes: &[u8]) -> Result<(), String> {
     match tree {
         META => match bytes.len() {
             4 | 8 => Ok(()),
-            n => Err(format!("{n} bytes: a meta value is a 4- or 8-byte counter")),
+            _ if bytes == meta_keys::KIND_VALUE => Ok(()),
+            n => Err(format!(
+                "{n} bytes: a meta value is a 4- or 8-byte counter or the store's kind"
+            )),
         },
         DOMAINS => {
             let d = rec::<DomainRecord>(bytes)?;

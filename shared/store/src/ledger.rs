@@ -142,43 +142,27 @@ pub struct DbLedger {
     pub next_task_id: u64,
 }
 
-fn meta_u64(meta: &sled::Tree, path: &Path, k: &[u8]) -> Result<Option<u64>> {
-    match meta
-        .get(k)
-        .map_err(StoreError::sled(path, "reading the ledger in meta"))?
-    {
-        None => Ok(None),
-        Some(v) => <[u8; 8]>::try_from(v.as_ref())
-            .map(|b| Some(u64::from_be_bytes(b)))
-            .map_err(|_| {
-                corrupt(
-                    path,
-                    META,
-                    k,
-                    "ledger counter",
-                    format!("{} bytes, expected 8", v.len()),
-                )
-            }),
-    }
-}
-
+/// The counters in meta, read in one transaction (consistent with every writer's transaction).
 pub(crate) fn read_db_ledger(db: &sled::Db, path: &Path) -> Result<DbLedger> {
     let meta = db
         .open_tree(META)
         .map_err(StoreError::sled(path, "opening the meta tree"))?;
-    let seq = meta_u64(&meta, path, SEQ_KEY)?;
-    let mut counts = BTreeMap::new();
-    for t in counted_trees() {
-        if let Some(n) = meta_u64(&meta, path, &count_key(t))? {
-            counts.insert(t.to_string(), n);
+    meta.transaction(|m| {
+        let seq = tx_counter(m, path, SEQ_KEY)?;
+        let mut counts = BTreeMap::new();
+        for t in counted_trees() {
+            if let Some(n) = tx_counter(m, path, &count_key(t))? {
+                counts.insert(t.to_string(), n);
+            }
         }
-    }
-    let next_task_id = meta_u64(&meta, path, meta_keys::NEXT_TASK_ID)?.unwrap_or(1);
-    Ok(DbLedger {
-        seq,
-        counts,
-        next_task_id,
+        let next_task_id = tx_counter(m, path, meta_keys::NEXT_TASK_ID)?.unwrap_or(1);
+        Ok(DbLedger {
+            seq,
+            counts,
+            next_task_id,
+        })
     })
+    .map_err(|e| StoreError::from_tx(path, "reading the ledger in meta", e))
 }
 
 /// What the trees hold, counted.
@@ -265,7 +249,8 @@ pub(crate) fn write_ledger_file(dir: &Path, l: &LedgerFile) -> Result<()> {
     Ok(())
 }
 
-/// The ledger file for the database as it is now (call after a flush).
+/// The ledger file for the database as it is now (then flush, then write it: the flush makes
+/// what it says durable).
 pub(crate) fn snapshot(db: &sled::Db, path: &Path) -> Result<LedgerFile> {
     let l = read_db_ledger(db, path)?;
     let gcs = db
@@ -423,8 +408,9 @@ fn lost_against(c: &mut LedgerCheck, f: &LedgerFile, actual: &Actual) {
     }
     for (d, v) in &f.gc_policies {
         if !actual.gc_policies.contains(&(d.clone(), *v)) {
-            c.lost
-                .push(format!("GC policy v{v} of domain {d} (and its weights) is lost"));
+            c.lost.push(format!(
+                "GC policy v{v} of domain {d} (and its weights) is lost"
+            ));
         }
     }
     for (t, &want) in &f.counts {
@@ -492,4 +478,40 @@ pub(crate) fn store_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     }
     out.sort();
     Ok(out)
+}
+
+/// sled's blob files under `dir/blobs` whose CRC does not match (sled's layout: CRC-32 of the
+/// rest, little-endian, then a kind byte and the data). sled drops such a blob, and every write
+/// logged after it, without an error (it logs "blob N failed crc check"): this says where.
+pub fn blob_crc_failures(dir: &Path) -> Vec<String> {
+    let Ok(rd) = std::fs::read_dir(dir.join("blobs")) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    let mut paths: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    paths.sort();
+    for p in paths {
+        let name = p
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        match std::fs::read(&p) {
+            Ok(b) if b.len() < 5 => out.push(format!(
+                "sled's blob file blobs/{name} is truncated ({} bytes): sled drops it and every \
+                 write logged after it",
+                b.len()
+            )),
+            Ok(b) => {
+                let want = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                if crc32fast::hash(&b[4..]) != want {
+                    out.push(format!(
+                        "sled's blob file blobs/{name} ({} bytes) fails its CRC: sled drops it \
+                         and every write logged after it",
+                        b.len()
+                    ));
+                }
+            }
+            Err(e) => out.push(format!("sled's blob file blobs/{name} cannot be read: {e}")),
+        }
+    }
+    out
 }

@@ -77,11 +77,11 @@ pub use adapted::{AdaptedState, AdaptedTask, export_dir, goal_policy_id};
 pub use backup::{
     BackupReport, RestoreReport, backup_dir, backups_dir, list_backups, repair, restore,
 };
-pub use fuzz::{fuzz_decode, fuzz_targets};
-pub use ledger::{LEDGER_FILE, LedgerFile};
 pub use check::{BadRecord, CheckReport, FormatCount, TreeCount};
 pub use error::{Result, StoreError};
+pub use fuzz::{fuzz_decode, fuzz_targets};
 pub use inspect::{DomainSummary, InspectReport, ObserverSummary};
+pub use ledger::{LEDGER_FILE, LedgerFile};
 pub use migrate::{MIGRATIONS, MigrateReport, MigrationStep, StepReport};
 pub use observers::{
     Demonstration, MAX_AGENT_NAME, MAX_DEMOS_PER_AGENT, ObserverRecord, RECENT_TASKS,

@@ -19,8 +19,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, StoreError};
-use crate::records::{Record, decode, encode};
 use crate::ledger::TxLedger;
+use crate::records::{Record, decode, encode};
 use crate::store::{DEMOS, OBSERVERS, Store};
 
 /// Demonstrations kept per observed agent (the oldest are dropped first).

@@ -237,8 +237,7 @@ pub(crate) fn open_sled(dir: &Path, cache_capacity: u64) -> Result<sled::Db> {
             path: dir.to_path_buf(),
             reason: match e {
                 sled::Error::Corruption { .. } => format!(
-                    "sled found its own files corrupt while recovering them (its config `conf` \
-                     or the data file `db`; sled says \"{e}\")"
+                    "sled found its files corrupt while recovering them (sled says \"{e}\")"
                 ),
                 e => format!("sled: {e}"),
             },
@@ -453,7 +452,16 @@ impl Store {
         }
         let initialised =
             path.join(MARKER_FILE).exists() || path.join(ledger::LEDGER_FILE).exists();
-        let db = open_sled(&path, opts.cache_capacity.unwrap_or(64 << 20))?;
+        // before sled's recovery, which deletes what it cannot use
+        let blob_notes = ledger::blob_crc_failures(&path);
+        let db =
+            open_sled(&path, opts.cache_capacity.unwrap_or(64 << 20)).map_err(|e| match e {
+                StoreError::Open { path, reason } if !blob_notes.is_empty() => StoreError::Open {
+                    path,
+                    reason: format!("{reason}; {}", blob_notes.join("; ")),
+                },
+                e => e,
+            })?;
         let layout = match read_layout(&db, &path) {
             // meta unreadable in a store that was initialised: damage, not a foreign database
             Err(StoreError::NotAStore { reason, .. }) if initialised => {
@@ -517,9 +525,17 @@ impl Store {
             }
             Layout::Version(v) if v == SCHEMA_VERSION => {
                 let t = Trees::open(&db, &path)?;
-                let lc = ledger::verify(&db, &path, &path)?;
+                let lc = ledger::verify(&db, &path, &path).map_err(|e| match e {
+                    StoreError::Damaged { path, mut lost } => {
+                        lost.extend(blob_notes.iter().cloned());
+                        StoreError::Damaged { path, lost }
+                    }
+                    e => e,
+                })?;
                 if !lc.lost.is_empty() {
-                    return Err(StoreError::Damaged { path, lost: lc.lost });
+                    let mut lost = lc.lost;
+                    lost.extend(blob_notes);
+                    return Err(StoreError::Damaged { path, lost });
                 }
                 if lc.needs_counters {
                     let n = ledger::migrate_counters(&db, &path)?;
@@ -574,10 +590,11 @@ impl Store {
     /// [`crate::ledger`]). Every writer of this API calls it before it returns.
     pub(crate) fn commit(&self) -> Result<()> {
         let _l = self.ledger_lock.lock().unwrap_or_else(|p| p.into_inner());
+        // read, then flush: the file never says more than what is durable
+        let snap = ledger::snapshot(&self.db, &self.path)?;
         self.db
             .flush()
             .map_err(StoreError::sled(&self.path, "flushing"))?;
-        let snap = ledger::snapshot(&self.db, &self.path)?;
         ledger::write_ledger_file(&self.path, &snap)
     }
 
@@ -1014,7 +1031,11 @@ impl Store {
         let m = encode(&Self::goal_policy_meta(p, None));
         let path = &self.path;
         let _g = self.write_gate();
-        (&self.t.meta, &self.t.goal_policies, &self.t.goal_policy_weights)
+        (
+            &self.t.meta,
+            &self.t.goal_policies,
+            &self.t.goal_policy_weights,
+        )
             .transaction(|(meta, gm, gw)| {
                 let mut l = TxLedger::new();
                 l.inserted(GOAL_POLICIES, &gm.insert(&k, m.as_slice())?);

@@ -67,15 +67,26 @@ fn build(dir: &Path) -> Dump {
             .collect()
     };
     let v1 = s
-        .put_gc_policy(d, &big(150_000, 1), &serde_json::json!({"u": 1}), Some(eval(0.9)))
+        .put_gc_policy(
+            d,
+            &big(150_000, 1),
+            &serde_json::json!({"u": 1}),
+            Some(eval(0.9)),
+        )
         .unwrap();
     let v2 = s
         .put_gc_policy(d, &big(240_000, 2), &serde_json::json!({"u": 2}), None)
         .unwrap();
     s.set_gc_eval(d, v2, eval(0.8)).unwrap();
     for (i, g) in [[1.0, 1.0], [-2.0, 3.0], [4.5, -1.25]].iter().enumerate() {
-        s.put_goal_eval(&GoalEval::new(d, v1, Goal(*g), eval(0.5 + i as f32 / 10.0), 0.1))
-            .unwrap();
+        s.put_goal_eval(&GoalEval::new(
+            d,
+            v1,
+            Goal(*g),
+            eval(0.5 + i as f32 / 10.0),
+            0.1,
+        ))
+        .unwrap();
     }
     s.put_goal_policy(&goal_policy(d, v2, Goal([2.0, 2.0]), big(200_000, 3)))
         .unwrap();
@@ -213,6 +224,15 @@ fn run_case(pristine: &Path, expected: &Dump, work: &Path, n: usize, d: &Damage,
         "{d}: `check` modified the store directory"
     );
     let check_ok = matches!(&check, Ok(r) if r.is_ok());
+    if let (Damage::Flip { file, .. }, Ok(r)) = (d, &check)
+        && file.starts_with("blobs/")
+    {
+        // check says where: the blob whose CRC fails
+        assert!(
+            r.sled_files.iter().any(|n| n.contains(file.as_str())),
+            "{d}: check does not name the blob: {r}"
+        );
+    }
 
     match Store::open(&dir) {
         Err(e) => {
@@ -264,8 +284,12 @@ fn every_corruption_is_detected_or_harmless() {
     // the healthy store: check leaves it as it was and says OK
     let before = fingerprint(&pristine);
     let r = Store::check(&pristine).unwrap();
-    assert!(r.is_ok(), "{r}");
-    assert_eq!(before, fingerprint(&pristine), "check modified a healthy store");
+    assert!(r.is_ok() && r.sled_files.is_empty(), "{r}");
+    assert_eq!(
+        before,
+        fingerprint(&pristine),
+        "check modified a healthy store"
+    );
 
     let db_len = std::fs::metadata(pristine.join("db")).unwrap().len();
     let mut blobs: Vec<(String, u64)> = std::fs::read_dir(pristine.join("blobs"))
@@ -319,7 +343,16 @@ fn every_corruption_is_detected_or_harmless() {
         }
         cases.push(Damage::Delete { file: b.clone() });
     }
-    for l in [0, 1, 512, db_len / 4, db_len / 2, db_len * 3 / 4, db_len - 100, db_len - 1] {
+    for l in [
+        0,
+        1,
+        512,
+        db_len / 4,
+        db_len / 2,
+        db_len * 3 / 4,
+        db_len - 100,
+        db_len - 1,
+    ] {
         cases.push(Damage::Truncate {
             file: "db".into(),
             len: l,

@@ -213,7 +213,11 @@ fn a_database_sled_cannot_read_is_refused_not_reinitialised() {
     let err = Store::open(dir.path()).unwrap_err();
     assert!(matches!(err, StoreError::Open { .. }), "{err}");
     assert!(err.to_string().contains("nothing was changed"), "{err}");
-    assert!(Store::check(dir.path()).is_err());
+    let r = Store::check(dir.path()).unwrap();
+    assert!(
+        !r.is_ok() && r.lost[0].contains("sled cannot recover"),
+        "{r}"
+    );
 
     // garbage in the data file: sled 0.34 opens it as an empty database; the marker tells
     let dir = TempDir::new("baddb");

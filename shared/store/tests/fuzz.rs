@@ -15,7 +15,8 @@ fn valid_values() -> Vec<(String, Vec<u8>)> {
     {
         let (s, d, v) = store_with_gc(dir.path());
         let g = Goal([1.0, 2.0]);
-        s.put_goal_policy(&goal_policy(d, v, g, vec![9; 64])).unwrap();
+        s.put_goal_policy(&goal_policy(d, v, g, vec![9; 64]))
+            .unwrap();
         s.put_adapted(&AdaptedTask {
             wire_id: 7,
             task: task(d, v, &[g]),

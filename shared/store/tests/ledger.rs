@@ -37,13 +37,21 @@ fn roll_back_sled_files(dir: &Path, older: &Path) {
     }
     for e in std::fs::read_dir(dir).unwrap() {
         let p = e.unwrap().path();
-        if p.file_name().unwrap().to_string_lossy().starts_with("snap.") {
+        if p.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("snap.")
+        {
             std::fs::remove_file(p).unwrap();
         }
     }
     for e in std::fs::read_dir(older).unwrap() {
         let p = e.unwrap().path();
-        if p.file_name().unwrap().to_string_lossy().starts_with("snap.") {
+        if p.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("snap.")
+        {
             std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
         }
     }
@@ -117,7 +125,9 @@ fn a_lost_gc_policy_is_named() {
     roll_back_sled_files(dir.path(), older.path());
     let msg = Store::open(dir.path()).unwrap_err().to_string();
     assert!(
-        msg.contains(&format!("GC policy v1 of domain {d} (and its weights) is lost")),
+        msg.contains(&format!(
+            "GC policy v1 of domain {d} (and its weights) is lost"
+        )),
         "{msg}"
     );
 }
@@ -217,8 +227,12 @@ fn the_ledger_counts_every_writer() {
         .unwrap();
     s.put_goal_policy(&goal_policy(d, v, Goal([2.0, 2.0]), vec![5; 10]))
         .unwrap();
-    s.append_experiences(&(0..8).map(|i| experience(d, Goal([0.0, 0.0]), i)).collect::<Vec<_>>())
-        .unwrap();
+    s.append_experiences(
+        &(0..8)
+            .map(|i| experience(d, Goal([0.0, 0.0]), i))
+            .collect::<Vec<_>>(),
+    )
+    .unwrap();
     add_tasks(&s, d, v, 1, 2);
     let l = s.ledger().unwrap();
     for (t, n) in [
@@ -250,7 +264,10 @@ fn backup_restore_and_repair() {
     let b = backup_dir(dir.path(), bdir.path()).unwrap();
     assert!(b.how.contains("owner stopped"), "{b}");
     assert_eq!(b.ledger.as_ref().unwrap().next_task_id, 3);
-    assert!(backup_dir(dir.path(), bdir.path()).is_err(), "a non-empty target is refused");
+    assert!(
+        backup_dir(dir.path(), bdir.path()).is_err(),
+        "a non-empty target is refused"
+    );
 
     // the owner's rotation: every 2 tasks, keep 2
     {
@@ -279,7 +296,10 @@ fn backup_restore_and_repair() {
     assert!(skipped.is_empty(), "{skipped:?}");
     assert!(r.from.ends_with("task-0000000006"), "{r}");
     let text = r.to_string();
-    assert!(text.contains("tasks 7 are lost") || text.contains("tasks 7..7"), "{text}");
+    assert!(
+        text.contains("tasks 7 are lost") || text.contains("tasks 7..7"),
+        "{text}"
+    );
     assert!(r.moved_aside.as_ref().unwrap().join("db").exists());
     println!("{text}");
     let s = Store::open(dir.path()).unwrap();

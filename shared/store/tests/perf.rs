@@ -152,4 +152,19 @@ fn perf_figures() {
         t0.elapsed(),
         text.lines().count()
     );
+    let b = TempDir::new("perf-backup");
+    let t0 = Instant::now();
+    let r = s.backup_to(b.path()).unwrap();
+    println!(
+        "backup_to by the owner (copy + check of the copy): {:.1?} ({:.1} MiB)",
+        t0.elapsed(),
+        r.bytes as f64 / 1048576.0
+    );
+    drop(s);
+    let t0 = Instant::now();
+    assert!(Store::check(dir.path()).unwrap().is_ok());
+    println!(
+        "Store::check (private copy + full decode + ledger): {:.1?}",
+        t0.elapsed()
+    );
 }
