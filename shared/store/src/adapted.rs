@@ -119,7 +119,7 @@ impl Store {
                 l.apply(meta, &path)
             })
             .map_err(|e| StoreError::from_tx(&self.path, "writing an adapted task", e))?;
-        self.commit()
+        self.commit_after(_g)
     }
 
     /// The adapted task of a wire id.

@@ -233,8 +233,11 @@ impl Store {
     pub fn backup_to(&self, dst: &Path) -> Result<BackupReport> {
         refuse_existing(dst)?;
         let bytes = {
+            // the lock order of Store::commit: the ledger, then the gate
+            let _l = self.ledger_guard();
             let _q = self.quiesce();
-            self.commit()?;
+            let snap = ledger::snapshot(&self.db, &self.path)?;
+            self.write_ledger(&snap)?;
             copy_store_files(&self.path, dst)?
         };
         checked(dst, bytes, "by the owner".into())

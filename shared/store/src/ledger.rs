@@ -142,27 +142,45 @@ pub struct DbLedger {
     pub next_task_id: u64,
 }
 
-/// The counters in meta, read in one transaction (consistent with every writer's transaction).
+fn meta_u64(meta: &sled::Tree, path: &Path, k: &[u8]) -> Result<Option<u64>> {
+    match meta
+        .get(k)
+        .map_err(StoreError::sled(path, "reading the ledger in meta"))?
+    {
+        None => Ok(None),
+        Some(v) => <[u8; 8]>::try_from(v.as_ref())
+            .map(|b| Some(u64::from_be_bytes(b)))
+            .map_err(|_| {
+                corrupt(
+                    path,
+                    META,
+                    k,
+                    "ledger counter",
+                    format!("{} bytes, expected 8", v.len()),
+                )
+            }),
+    }
+}
+
+/// The counters in meta. Consistent only with no write in flight: the owner holds its writers
+/// off (`Store::quiesce`) around it; a database nobody else opened has none.
 pub(crate) fn read_db_ledger(db: &sled::Db, path: &Path) -> Result<DbLedger> {
     let meta = db
         .open_tree(META)
         .map_err(StoreError::sled(path, "opening the meta tree"))?;
-    meta.transaction(|m| {
-        let seq = tx_counter(m, path, SEQ_KEY)?;
-        let mut counts = BTreeMap::new();
-        for t in counted_trees() {
-            if let Some(n) = tx_counter(m, path, &count_key(t))? {
-                counts.insert(t.to_string(), n);
-            }
+    let seq = meta_u64(&meta, path, SEQ_KEY)?;
+    let mut counts = BTreeMap::new();
+    for t in counted_trees() {
+        if let Some(n) = meta_u64(&meta, path, &count_key(t))? {
+            counts.insert(t.to_string(), n);
         }
-        let next_task_id = tx_counter(m, path, meta_keys::NEXT_TASK_ID)?.unwrap_or(1);
-        Ok(DbLedger {
-            seq,
-            counts,
-            next_task_id,
-        })
+    }
+    let next_task_id = meta_u64(&meta, path, meta_keys::NEXT_TASK_ID)?.unwrap_or(1);
+    Ok(DbLedger {
+        seq,
+        counts,
+        next_task_id,
     })
-    .map_err(|e| StoreError::from_tx(path, "reading the ledger in meta", e))
 }
 
 /// What the trees hold, counted.

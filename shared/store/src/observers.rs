@@ -281,7 +281,7 @@ impl Store {
                 l.apply(meta, path)
             })
             .map_err(|e| StoreError::from_tx(&self.path, doing, e))?;
-        self.commit()
+        self.commit_after(_g)
     }
 
     /// The observer record of `agent`, if any trace of it was learned from.

@@ -588,19 +588,43 @@ impl Store {
 
     /// Makes every write so far durable (fsync), then rewrites the ledger file (see
     /// [`crate::ledger`]). Every writer of this API calls it before it returns.
+    ///
+    /// Lock order: `ledger_lock`, then the gate; a writer releases its share of the gate first
+    /// ([`Store::commit_after`]).
     pub(crate) fn commit(&self) -> Result<()> {
         let _l = self.ledger_lock.lock().unwrap_or_else(|p| p.into_inner());
-        // read, then flush: the file never says more than what is durable
-        let snap = ledger::snapshot(&self.db, &self.path)?;
+        // read with no write in flight (the counters agree), then flush: the file never says
+        // more than what is durable
+        let snap = {
+            let _q = self.quiesce();
+            ledger::snapshot(&self.db, &self.path)?
+        };
+        self.write_ledger(&snap)
+    }
+
+    /// [`Store::commit`] for a writer holding its share of the gate, which it gives up first.
+    pub(crate) fn commit_after(&self, share: RwLockReadGuard<'_, ()>) -> Result<()> {
+        drop(share);
+        self.commit()
+    }
+
+    /// Flushes, then writes `snap` (read before the flush) as the ledger file.
+    pub(crate) fn write_ledger(&self, snap: &ledger::LedgerFile) -> Result<()> {
         self.db
             .flush()
             .map_err(StoreError::sled(&self.path, "flushing"))?;
-        ledger::write_ledger_file(&self.path, &snap)
+        ledger::write_ledger_file(&self.path, snap)
+    }
+
+    /// The ledger lock, for a backup (which then holds the gate itself).
+    pub(crate) fn ledger_guard(&self) -> std::sync::MutexGuard<'_, ()> {
+        self.ledger_lock.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     /// The ledger as committed now (what a backup of the store holds).
     pub fn ledger(&self) -> Result<ledger::LedgerFile> {
         let _l = self.ledger_lock.lock().unwrap_or_else(|p| p.into_inner());
+        let _q = self.quiesce();
         ledger::snapshot(&self.db, &self.path)
     }
 
@@ -695,7 +719,7 @@ impl Store {
                 l.apply(meta, path)
             })
             .map_err(|e| StoreError::from_tx(path, "writing a domain", e))?;
-        self.commit()?;
+        self.commit_after(_g)?;
         Ok(d.id)
     }
 
@@ -722,12 +746,13 @@ impl Store {
         eval: Option<PolicyEval>,
     ) -> Result<u32> {
         let _g = self.alloc.lock().unwrap_or_else(|p| p.into_inner());
-        let _w = self.write_gate();
-        self.put_gc_locked(domain, weights, training, eval)
+        let share = self.write_gate();
+        self.put_gc_locked(share, domain, weights, training, eval)
     }
 
     fn put_gc_locked(
         &self,
+        share: RwLockReadGuard<'_, ()>,
         domain: DomainId,
         weights: &[u8],
         training: &serde_json::Value,
@@ -779,7 +804,7 @@ impl Store {
                 Ok(version)
             })
             .map_err(|e| StoreError::from_tx(path, "writing a GC policy", e))?;
-        self.commit()?;
+        self.commit_after(share)?;
         Ok(version)
     }
 
@@ -802,8 +827,11 @@ impl Store {
                 return Ok((m.version, false));
             }
         }
-        let _w = self.write_gate();
-        Ok((self.put_gc_locked(domain, weights, training, eval)?, true))
+        let share = self.write_gate();
+        Ok((
+            self.put_gc_locked(share, domain, weights, training, eval)?,
+            true,
+        ))
     }
 
     /// Records (or replaces) the evaluation of a GC policy version.
@@ -825,7 +853,7 @@ impl Store {
                 l.apply(meta, path)
             })
             .map_err(|e| StoreError::from_tx(path, "updating a GC evaluation", e))?;
-        self.commit()
+        self.commit_after(_g)
     }
 
     pub fn gc_policy(&self, domain: DomainId, version: u32) -> Result<Option<GcPolicyMeta>> {
@@ -922,7 +950,7 @@ impl Store {
                 l.apply(meta, path)
             })
             .map_err(|e| StoreError::from_tx(path, "writing a goal evaluation", e))?;
-        self.commit()
+        self.commit_after(_g)
     }
 
     /// Nearest goal-keyed record of `tree` under (domain, version) within `tolerance_m` of `goal`.
@@ -1043,7 +1071,7 @@ impl Store {
                 l.apply(meta, path)
             })
             .map_err(|e| StoreError::from_tx(path, "writing a goal policy", e))?;
-        self.commit()
+        self.commit_after(_g)
     }
 
     /// The goal policy fine-tuned from GC `parent_gc_version` nearest `goal` within `tolerance_m`
@@ -1246,7 +1274,7 @@ impl Store {
             .map_err(|e| {
                 StoreError::from_tx(path, "writing a task (update_information_state)", e)
             })?;
-        self.commit()?;
+        self.commit_after(_g)?;
         Ok(id)
     }
 
@@ -1327,7 +1355,7 @@ impl Store {
                 Ok(r)
             })
             .map_err(|e| StoreError::from_tx(path, "appending experiences", e))?;
-        self.commit()?;
+        self.commit_after(_g)?;
         Ok(first..first + u64::from(n))
     }
 
