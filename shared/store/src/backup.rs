@@ -252,7 +252,7 @@ impl Store {
         every_tasks: u64,
         keep: usize,
     ) -> Result<Option<BackupReport>> {
-        if every_tasks == 0 || task.0 % every_tasks != 0 {
+        if every_tasks == 0 || !task.0.is_multiple_of(every_tasks) {
             return Ok(None);
         }
         let root = backups_dir(&self.path);

@@ -9,7 +9,7 @@
 //!
 //! | tree | key | value |
 //! | --- | --- | --- |
-//! | `meta` | names | `kind`, `schema_version` (u32), counters: `next_task_id`, `exp_head`, `exp_next`, `exp_bytes` (u64), `gc_next/<domain>` (u32) |
+//! | `meta` | names | `kind`, `schema_version` (u32), counters: `next_task_id`, `exp_head`, `exp_next`, `exp_bytes` (u64), `gc_next/<domain>` (u32); the ledger: `ledger_seq`, `count/<tree>` (u64, see [`ledger`]) |
 //! | `domains` | domain | [`DomainRecord`]: maze name + ASCII grid, `EnvConfig` as JSON, dynamics hash |
 //! | `gc_policies` | domain, version | [`GcPolicyMeta`]: training JSON, evaluation, weights length + digest |
 //! | `gc_weights` | domain, version | the weights (never read when listing metadata) |
@@ -46,12 +46,26 @@
 //! `Locked` while an owner runs; the owner can run [`Store::verify`] on request instead.
 //!
 //! # Damage and versions
-//! [`Store::open`] reads only the metadata: it refuses another schema version
-//! ([`StoreError::SchemaMismatch`], telling the user to run `gdgr store migrate --state DIR`),
-//! refuses a database that is not a gdgr store, and never rewrites or deletes what it cannot
-//! read. A damaged record is reported when it is read ([`StoreError::Corrupt`] names the tree and
-//! the key) and never skipped silently; the other records stay readable. [`Store::check`]
-//! decodes everything and lists every damaged record and broken reference. [`Store::migrate`]
+//! [`Store::open`] refuses another schema version ([`StoreError::SchemaMismatch`], telling the
+//! user to run `gdgr store migrate --state DIR`), refuses a database that is not a gdgr store, and
+//! never rewrites or deletes what it cannot read. sled recovers from a damaged log by silently
+//! dropping its tail; the [`ledger`] (record counts written in every write's transaction, and a
+//! copy of them in the file `GDGR_LEDGER` rewritten after every flush) finds that: every open
+//! counts the records of every tree and compares, and refuses a store that lost records with
+//! [`StoreError::Damaged`], which names the tree, how many records, which tasks and GC policies
+//! are lost and how to recover. A damaged record is reported when it is read
+//! ([`StoreError::Corrupt`] names the tree and the key) and never skipped silently; the other
+//! records stay readable. [`Store::check`] works on a private copy of the directory (never
+//! writing to it), decodes everything and lists every damaged record, broken reference and lost
+//! record, and names sled's blob files whose CRC fails.
+//!
+//! # Backups
+//! [`backup_dir`] (`gdgr store backup DIR`) copies a store and checks the copy, also while another
+//! process owns it (a live copy, checked and retried); the owner backs itself up every
+//! `backup_every_tasks` tasks into `<state>/backups/task-<id>/` ([`Store::rotate_backups`]);
+//! [`restore`] and [`repair`] (`gdgr store restore DIR`, `gdgr store repair`) put a checked backup
+//! in place, moving the replaced files to `<state>/damaged-<ms>/`, and say what the backup lacks.
+//! See [`backup`]. [`Store::migrate`]
 //! upgrades older schema versions through the step registry in [`migrate`]; a record kind whose
 //! layout changed within a schema version is read in its older formats too ([`legacy`]).
 //!
