@@ -409,7 +409,7 @@ pub fn repair(state: &Path) -> Result<(RestoreReport, Vec<String>)> {
             Err(e) => skipped.push(format!("{}: {e}", b.display())),
         }
     }
-    Err(StoreError::Missing {
+    Err(StoreError::NoGoodBackup {
         path: state.to_path_buf(),
         reason: if backups.is_empty() {
             format!(

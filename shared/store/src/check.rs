@@ -103,6 +103,7 @@ impl fmt::Display for CheckReport {
                     "written by a newer gdgr".into()
                 }
             )?,
+            None if !self.lost.is_empty() => writeln!(f, "unreadable")?,
             None => writeln!(f, "empty (no gdgr metadata)")?,
         }
         writeln!(f, "{:<22} {:>10} {:>14}", "tree", "records", "bytes")?;
@@ -112,7 +113,7 @@ impl fmt::Display for CheckReport {
         for t in &self.unknown_trees {
             writeln!(f, "unknown tree {t:?} (left alone)")?;
         }
-        if !self.decoded {
+        if !self.decoded && self.schema_version.is_some() {
             writeln!(f, "records not decoded: the schema version differs")?;
         }
         if self.undecodable.is_empty() {

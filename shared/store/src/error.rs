@@ -52,6 +52,10 @@ pub enum StoreError {
     #[error("there is no gdgr store at {}: {reason}", path.display())]
     Missing { path: PathBuf, reason: String },
 
+    /// `repair` found no backup that checks good.
+    #[error("cannot repair the store at {}: {reason}", path.display())]
+    NoGoodBackup { path: PathBuf, reason: String },
+
     /// A stored record cannot be decoded (or does not match its key / its weights digest).
     #[error(
         "store {}: record {tree}[{key}] ({what}) is damaged: {reason}. Nothing was changed; run \
