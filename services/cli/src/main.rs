@@ -8,6 +8,7 @@
 mod adapt;
 mod bench;
 mod figure3;
+mod fuzz;
 mod goals;
 mod live;
 mod recognize;
@@ -100,6 +101,15 @@ enum Command {
     /// the supervisor, and the store's summary from its owner (or from the store itself when no
     /// supervisor runs). Exit code 1 when no supervisor is running.
     Status(status::StatusArgs),
+    /// Fuzz every input parser and wire validator: trajectory CSV, goal strings, mazes, the task,
+    /// learner, adapter and deployment TOML, zoo sets, policy folders, every wire message (as
+    /// raw bytes through its receiver's validation). Each case is a seeded mutation of valid
+    /// inputs (bit flips, inserts, deletes, splices, truncations, numbers replaced by -0, NaN,
+    /// inf, 1e308, huge counts) or random bytes, run under catch_unwind. Prints cases/s and
+    /// panics per target; an input that panics (or hangs, see --hang-secs) is saved under --out.
+    /// Exit code 0: no panic; 1: a panic or a hang, naming the saved input. `--list` names the
+    /// targets.
+    Fuzz(fuzz::FuzzArgs),
     /// The development zoo of observed agents that are not our policy (pd-expert, waypoint,
     /// detour, other trained policies): generate sets into tests/data/zoo, list them.
     #[command(subcommand)]
@@ -127,6 +137,7 @@ fn main() -> ExitCode {
         Command::Bench(cmd) => bench::dispatch(cmd),
         Command::Status(args) => status::status(&args),
         Command::Zoo(cmd) => zoo::zoo_main(cmd),
+        Command::Fuzz(args) => fuzz::fuzz(&args),
     };
     exit::report(result)
 }

@@ -13,8 +13,12 @@ pub enum InputKind {
     Binary,
 }
 
-/// The largest input a mutation grows (the seeds themselves may be larger).
-pub const MAX_GROWN: usize = 1 << 16;
+/// The largest text input a mutation grows (the seeds themselves may be larger): long enough
+/// for thousands of rows or items, short enough to keep cases fast.
+pub const MAX_GROWN: usize = 1 << 14;
+/// A binary input grows at most this much past its largest seed (a wire message reads only its
+/// own size).
+pub const BINARY_SLACK: usize = 64;
 
 /// Numbers a text format should refuse or handle: signed zero, NaN and infinities in the
 /// spellings Rust and TOML accept, the float and integer limits and one past them, huge counts.
@@ -67,6 +71,8 @@ pub struct Mutator {
     kind: InputKind,
     seeds: Vec<Vec<u8>>,
     dict: Vec<Vec<u8>>,
+    /// The largest input a mutation grows.
+    limit: usize,
 }
 
 impl Mutator {
@@ -88,11 +94,16 @@ impl Mutator {
                 }
             }
         }
+        let limit = match kind {
+            InputKind::Text => MAX_GROWN,
+            InputKind::Binary => seeds.iter().map(Vec::len).max().unwrap_or(0) + BINARY_SLACK,
+        };
         Self {
             rng: StdRng::seed_from_u64(seed),
             kind,
             seeds,
             dict,
+            limit,
         }
     }
 
@@ -152,7 +163,7 @@ impl Mutator {
                 let at = self.pos(buf.len());
                 let n = self.rng.random_range(1..=8);
                 let bytes: Vec<u8> = (0..n).map(|_| self.rng.random()).collect();
-                insert(buf, at, &bytes);
+                insert(buf, at, &bytes, self.limit);
             }
             3 if !buf.is_empty() => {
                 let a = self.rng.random_range(0..buf.len());
@@ -161,17 +172,17 @@ impl Mutator {
             }
             4 if !buf.is_empty() => {
                 let a = self.rng.random_range(0..buf.len());
-                let n = self.rng.random_range(1..=(buf.len() - a).min(256));
+                let n = self.rng.random_range(1..=(buf.len() - a).min(64));
                 let chunk = buf[a..a + n].to_vec();
                 let at = self.pos(buf.len());
-                insert(buf, at, &chunk);
+                insert(buf, at, &chunk, self.limit);
             }
             5 => {
                 let other = &self.seeds[self.rng.random_range(0..self.seeds.len())];
                 let cut = self.rng.random_range(0..=buf.len());
                 let from = self.rng.random_range(0..=other.len());
                 buf.truncate(cut);
-                let room = MAX_GROWN.saturating_sub(buf.len());
+                let room = self.limit.saturating_sub(buf.len());
                 let end = other.len().min(from + room);
                 buf.extend_from_slice(&other[from..end]);
             }
@@ -186,13 +197,13 @@ impl Mutator {
             9 if !self.dict.is_empty() => {
                 let tok = self.dict[self.rng.random_range(0..self.dict.len())].clone();
                 let at = self.pos(buf.len());
-                insert(buf, at, &tok);
+                insert(buf, at, &tok, self.limit);
             }
-            10 => self.repeat_line(buf),
+            10 if self.rng.random_ratio(1, 4) => self.repeat_line(buf),
             11 => {
                 let edge = TEXT_EDGES[self.rng.random_range(0..TEXT_EDGES.len())];
                 let at = self.pos(buf.len());
-                insert(buf, at, edge.as_bytes());
+                insert(buf, at, edge.as_bytes(), self.limit);
             }
             _ => {
                 if self.kind == InputKind::Binary {
@@ -211,7 +222,7 @@ impl Mutator {
         let edge = TEXT_EDGES[self.rng.random_range(0..TEXT_EDGES.len())].as_bytes();
         if spans.is_empty() {
             let at = self.pos(buf.len());
-            insert(buf, at, edge);
+            insert(buf, at, edge, self.limit);
             return;
         }
         let (a, b) = spans[self.rng.random_range(0..spans.len())];
@@ -296,18 +307,18 @@ impl Mutator {
             return;
         }
         let times = self.rng.random_range(2..=200usize);
-        let room = MAX_GROWN.saturating_sub(buf.len()) / line.len();
+        let room = self.limit.saturating_sub(buf.len()) / line.len();
         let times = times.min(room);
         let mut rep = Vec::with_capacity(line.len() * times);
         for _ in 0..times {
             rep.extend_from_slice(&line);
         }
-        insert(buf, end, &rep);
+        insert(buf, end, &rep, self.limit);
     }
 }
 
-fn insert(buf: &mut Vec<u8>, at: usize, bytes: &[u8]) {
-    if buf.len() + bytes.len() > MAX_GROWN {
+fn insert(buf: &mut Vec<u8>, at: usize, bytes: &[u8], limit: usize) {
+    if buf.len() + bytes.len() > limit {
         return;
     }
     buf.splice(at..at, bytes.iter().copied());

@@ -9,6 +9,9 @@ use serde::{Deserialize, Serialize};
 pub const DEFAULT_TASKS_TOML: &str = include_str!("../../../config/tasks/four_rooms.toml");
 /// Where the shipped task sequence lives, relative to the repository root.
 pub const DEFAULT_TASKS_FILE: &str = "config/tasks/four_rooms.toml";
+/// Most random tasks a sequence may draw (`random.count`): more would plan for hours, and a
+/// count near `usize::MAX` never ends.
+pub const MAX_RANDOM_TASKS: usize = 100_000;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -168,6 +171,11 @@ impl TaskSequence {
         );
         anyhow::ensure!(a.observe_every >= 1, "agent.observe_every must be >= 1");
         anyhow::ensure!(
+            self.random.count <= MAX_RANDOM_TASKS,
+            "random.count must be at most {MAX_RANDOM_TASKS}, got {}",
+            self.random.count
+        );
+        anyhow::ensure!(
             gdgr_core::consts::is_agent_name(
                 &a.name_for_task((self.tasks.len() + self.random.count).saturating_sub(1))
             ),
@@ -254,5 +262,17 @@ mod tests {
         assert!(format!("{e:#}").contains("colour"), "{e:#}");
         let e = TaskSequence::parse("[random]\ncount = 0", "t").unwrap_err();
         assert!(format!("{e:#}").contains("no task"), "{e:#}");
+    }
+
+    #[test]
+    fn a_huge_random_count_is_refused_not_planned_forever() {
+        // Found by `gdgr fuzz --target tasks` (case 2725 of seed 20261217): the shipped file
+        // with `count = 18446744073709551615` passed the check and `plan` looped for ever.
+        let text = DEFAULT_TASKS_TOML.replace("count = 5", "count = 18446744073709551615");
+        assert_ne!(text, DEFAULT_TASKS_TOML);
+        let e = TaskSequence::parse(&text, "t").unwrap_err();
+        assert!(format!("{e:#}").contains("random.count"), "{e:#}");
+        let at_most = format!("[random]\ncount = {MAX_RANDOM_TASKS}");
+        assert!(TaskSequence::parse(&at_most, "t").is_ok());
     }
 }
