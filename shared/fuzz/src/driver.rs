@@ -85,8 +85,10 @@ pub enum FuzzError {
 static HOOK: Mutex<()> = Mutex::new(());
 
 /// Restores the previous panic hook on drop (also if the driver itself unwinds).
+type Hook = Box<dyn Fn(&panic::PanicHookInfo<'_>) + Sync + Send + 'static>;
+
 struct SilentHook {
-    previous: Option<Box<dyn Fn(&panic::PanicHookInfo<'_>) + Sync + Send + 'static>>,
+    previous: Option<Hook>,
 }
 
 impl SilentHook {
@@ -174,8 +176,8 @@ pub fn run_target(
             report.panics += 1;
             if report.findings.len() < MAX_SAVED {
                 let path = finding_path(&cfg.out, target.name, case);
-                let save = std::fs::create_dir_all(&cfg.out)
-                    .and_then(|()| std::fs::write(&path, &input));
+                let save =
+                    std::fs::create_dir_all(&cfg.out).and_then(|()| std::fs::write(&path, &input));
                 if let Err(source) = save {
                     drop(hook);
                     return Err(FuzzError::Save {
@@ -194,7 +196,7 @@ pub fn run_target(
             }
         }
         report.cases = case + 1;
-        if report.cases % 4096 == 0 {
+        if report.cases.is_multiple_of(4096) {
             progress(report.cases);
         }
     }
@@ -210,7 +212,13 @@ struct Watchdog {
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-type Rebuild = (&'static str, crate::mutate::InputKind, u64, Vec<Vec<u8>>, PathBuf);
+type Rebuild = (
+    &'static str,
+    crate::mutate::InputKind,
+    u64,
+    Vec<Vec<u8>>,
+    PathBuf,
+);
 
 impl Watchdog {
     fn start(limit: Duration, current: Arc<AtomicU64>, rebuild: Rebuild) -> Self {

@@ -297,7 +297,10 @@ impl Mutator {
             return;
         }
         let i = self.rng.random_range(0..buf.len());
-        let start = buf[..i].iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
+        let start = buf[..i]
+            .iter()
+            .rposition(|&b| b == b'\n')
+            .map_or(0, |p| p + 1);
         let end = buf[i..]
             .iter()
             .position(|&b| b == b'\n')
@@ -399,8 +402,9 @@ mod tests {
         assert!(distinct.len() > 150, "{} distinct of 200", distinct.len());
         assert!(a.iter().all(|c| c.len() <= MAX_GROWN));
         assert!(
-            a.iter().any(|c| TEXT_EDGES[5..].iter().any(|e| !e.is_empty()
-                && c.windows(e.len()).any(|w| w == e.as_bytes()))),
+            a.iter().any(|c| TEXT_EDGES[5..]
+                .iter()
+                .any(|e| !e.is_empty() && c.windows(e.len()).any(|w| w == e.as_bytes()))),
             "some case carries an edge value"
         );
     }

@@ -107,7 +107,8 @@ fn target_names_are_unique_and_found() {
     assert_eq!(names.len(), n, "duplicate target names");
     for name in names {
         assert!(gdgr_fuzz::find(name).is_some());
-        assert!(gdgr_fuzz::find(name).unwrap().seeds.clone()().is_ok_and(|s| !s.is_empty()));
+        let t = gdgr_fuzz::find(name).unwrap();
+        assert!((t.seeds)().is_ok_and(|s| !s.is_empty()), "{name}: no seeds");
     }
     assert!(gdgr_fuzz::find("no-such-target").is_none());
 }

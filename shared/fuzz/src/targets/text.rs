@@ -28,9 +28,9 @@ pub fn targets() -> Vec<Target> {
     vec![
         Target {
             name: "trajectory",
-            about: "trajectory CSV: gdgr_core::trajectory's reader (f64 and f32 rows), the \
-                    observation reader of `gdgr recognize`/`gdgr feed`, the rollout reader of \
-                    `gdgr sim replay`",
+            about: "trajectory CSV: gdgr_core::trajectory's reader (every row, past errors), \
+                    the observation reader of `gdgr recognize`/`gdgr feed` (f32), the rollout \
+                    reader of `gdgr sim replay` (f64)",
             kind: InputKind::Text,
             seeds: trajectory_seeds,
             harness: harness!(trajectory),
@@ -142,13 +142,6 @@ fn trajectory_seeds() -> Result<Vec<Vec<u8>>, String> {
 fn trajectory(input: &[u8]) {
     if let Ok(r) = TrajectoryReader::new(input, "fuzz.csv")
         && let Ok(rows) = r.rows::<f64>()
-    {
-        for row in rows {
-            let _ = black_box(row);
-        }
-    }
-    if let Ok(r) = TrajectoryReader::new(input, "fuzz.csv")
-        && let Ok(rows) = r.rows::<f32>()
     {
         for row in rows {
             let _ = black_box(row);

@@ -10,10 +10,10 @@ use std::hint::black_box;
 use gdgr_core::{DecisionKind, RefusalReason};
 use gdgr_msg::{
     AckStatus, AdaptationDecision, AdaptationReply, AgentKind, AgentRequest, ChildStatus,
-    DemoRequest, DemoRow, FeedObservation, GrTask, GrTaskOptions, Health, Heartbeat,
-    OutcomeAck, OutcomeCounts, OutcomeTimings, PolicyWeightsHeader, Posterior, ProcessKind,
-    ProcessState, RecognitionTask, RequestStatus, StoreSummary, SupervisorStatus, TaskAck,
-    TaskOutcome, Transition, TransitionChunk, Validate,
+    DemoRequest, DemoRow, FeedObservation, GrTask, GrTaskOptions, Health, Heartbeat, OutcomeAck,
+    OutcomeCounts, OutcomeTimings, PolicyWeightsHeader, Posterior, ProcessKind, ProcessState,
+    RecognitionTask, RequestStatus, StoreSummary, SupervisorStatus, TaskAck, TaskOutcome,
+    Transition, TransitionChunk, Validate,
 };
 
 use super::Target;
@@ -161,8 +161,15 @@ pub fn seed_posterior() -> Posterior {
 }
 
 pub fn seed_heartbeat() -> Heartbeat {
-    Heartbeat::new(ProcessKind::Recognizer, 0, 4242, 9, 1_000_000, ProcessState::Ready)
-        .expect("a valid heartbeat")
+    Heartbeat::new(
+        ProcessKind::Recognizer,
+        0,
+        4242,
+        9,
+        1_000_000,
+        ProcessState::Ready,
+    )
+    .expect("a valid heartbeat")
 }
 
 pub fn seed_outcome() -> TaskOutcome {
@@ -191,8 +198,17 @@ pub fn seed_recognition_task() -> RecognitionTask {
 }
 
 pub fn seed_agent_request() -> AgentRequest {
-    AgentRequest::new(7, AgentKind::Expert, [-3.5, 3.5], [2.0, 2.0], 0.1, 42, 1000, 500.0)
-        .expect("a valid agent request")
+    AgentRequest::new(
+        7,
+        AgentKind::Expert,
+        [-3.5, 3.5],
+        [2.0, 2.0],
+        0.1,
+        42,
+        1000,
+        500.0,
+    )
+    .expect("a valid agent request")
 }
 
 pub fn seed_gr_task() -> GrTask {
@@ -206,8 +222,16 @@ pub fn seed_gr_task() -> GrTask {
 }
 
 pub fn seed_decision(goal_index: u32) -> AdaptationDecision {
-    AdaptationDecision::new(goal_index, DecisionKind::ZeroShot, None, 0.9, 20, 80.0, 1234)
-        .expect("a valid decision")
+    AdaptationDecision::new(
+        goal_index,
+        DecisionKind::ZeroShot,
+        None,
+        0.9,
+        20,
+        80.0,
+        1234,
+    )
+    .expect("a valid decision")
 }
 
 pub fn seed_reply() -> AdaptationReply {
@@ -221,8 +245,7 @@ pub fn seed_reply() -> AdaptationReply {
         10,
     )
     .expect("a valid refusal");
-    AdaptationReply::new(7, &[seed_decision(0), seed_decision(1), refused])
-        .expect("a valid reply")
+    AdaptationReply::new(7, &[seed_decision(0), seed_decision(1), refused]).expect("a valid reply")
 }
 
 pub fn seed_demo() -> Box<DemoRequest> {
