@@ -54,7 +54,7 @@ pub fn targets() -> Vec<Target> {
             kind: InputKind::Text,
             seeds: zoo_seeds,
             harness: || {
-                let dir = tempfile::tempdir().expect("a temporary folder for the zoo target");
+                let dir = scratch_dir().expect("a temporary folder for the zoo target");
                 Box::new(move |input: &[u8]| zoo(dir.path(), input))
             },
         },
@@ -77,11 +77,25 @@ pub fn targets() -> Vec<Target> {
                     .collect())
             },
             harness: || {
-                let dir = tempfile::tempdir().expect("a temporary folder for the policy target");
+                let dir = scratch_dir().expect("a temporary folder for the policy target");
                 Box::new(move |input: &[u8]| policy(dir.path(), input))
             },
         },
     ]
+}
+
+/// A temporary folder for the files of each case: in memory (`/dev/shm`) where there is one,
+/// else in the system's temporary folder. Removed when the harness is dropped.
+fn scratch_dir() -> std::io::Result<tempfile::TempDir> {
+    let shm = Path::new("/dev/shm");
+    if shm.is_dir()
+        && let Ok(d) = tempfile::Builder::new()
+            .prefix("gdgr-fuzz-")
+            .tempdir_in(shm)
+    {
+        return Ok(d);
+    }
+    tempfile::Builder::new().prefix("gdgr-fuzz-").tempdir()
 }
 
 /// A small valid set: two traces of four_rooms, 3 and 4 steps.
