@@ -32,6 +32,10 @@ pub struct FuzzArgs {
     /// List the targets and what each feeds its input to, then exit.
     #[arg(long)]
     list: bool,
+    /// Run one saved input (e.g. a finding) through --target once instead: exit code 1 if it
+    /// still panics, 0 if not (to check a fix).
+    #[arg(long, value_name = "FILE")]
+    replay: Option<PathBuf>,
 }
 
 pub fn fuzz(args: &FuzzArgs) -> anyhow::Result<()> {
@@ -54,6 +58,30 @@ pub fn fuzz(args: &FuzzArgs) -> anyhow::Result<()> {
             ))
         })?]
     };
+    if let Some(file) = &args.replay {
+        let [t] = chosen.as_slice() else {
+            return Err(input("--replay needs one --target, not all"));
+        };
+        let bytes =
+            std::fs::read(file).map_err(|e| input(format!("--replay {}: {e}", file.display())))?;
+        return match gdgr_fuzz::driver::replay(t, &bytes) {
+            None => {
+                println!(
+                    "{}: {} ({} bytes): no panic",
+                    t.name,
+                    file.display(),
+                    bytes.len()
+                );
+                Ok(())
+            }
+            Some(message) => anyhow::bail!(
+                "{}: {} ({} bytes) panics: {message}",
+                t.name,
+                file.display(),
+                bytes.len()
+            ),
+        };
+    }
     if args.hang_secs == 0 {
         return Err(input("--hang-secs must be at least 1"));
     }

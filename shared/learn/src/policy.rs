@@ -238,6 +238,8 @@ impl Policy {
     pub fn load(dir: impl AsRef<Path>) -> Result<(Self, PolicyMeta)> {
         let dir = dir.as_ref();
         let meta: PolicyMeta = read_json(&dir.join("policy.json"))?;
+        check_fits(&meta.config.actor_hidden, &dir.join("actor.bpk"))?;
+        check_fits(&meta.config.critic_hidden, &dir.join("critic.bpk"))?;
         let template = Self::init(&meta.config, meta.scaling, 0);
         let actor = load_module(template.actor, &dir.join("actor.bpk"))?;
         let critic = load_module(template.critic, &dir.join("critic.bpk"))?;
@@ -250,6 +252,29 @@ impl Policy {
             meta,
         ))
     }
+}
+
+/// A weights file holds at least the weights and biases between its hidden layers (f32): checked
+/// before the networks are built, so that a damaged `policy.json` (a hidden width of 10^9, found
+/// by `gdgr fuzz --target policy`) is an error, not an allocation of many gigabytes that aborts
+/// the process. A missing file is left to [`load_module`] to report.
+fn check_fits(widths: &[usize], file: &Path) -> Result<()> {
+    let Ok(m) = std::fs::metadata(file) else {
+        return Ok(());
+    };
+    let biases: u128 = widths.iter().map(|&w| w as u128).sum();
+    let need = widths
+        .windows(2)
+        .fold(biases, |n, w| n + w[0] as u128 * w[1] as u128);
+    let have = m.len() as u128;
+    if need.saturating_mul(4) > have {
+        return Err(LearnError::Checkpoint(format!(
+            "{}: policy.json's hidden widths {widths:?} need at least {need} f32 weights, but the \
+             file has {have} bytes: policy.json does not describe this file (damaged?)",
+            file.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Saves a module as burnpack through a temporary file and a rename.
@@ -299,4 +324,43 @@ pub(crate) fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> 
     let text = std::fs::read_to_string(path).map_err(io_err(path))?;
     serde_json::from_str(&text)
         .map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped policy in a temporary folder, with `edit` applied to its policy.json.
+    fn shipped_with(edit: impl FnOnce(&mut serde_json::Value)) -> tempfile::TempDir {
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/four_rooms");
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["actor.bpk", "critic.bpk"] {
+            std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+        }
+        let mut json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(src.join("policy.json")).unwrap()).unwrap();
+        edit(&mut json);
+        std::fs::write(dir.path().join("policy.json"), json.to_string()).unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_huge_hidden_width_is_an_error_not_an_abort() {
+        // Found by `gdgr fuzz --target policy`: `"actor_hidden": [1000000000, 128]` in the
+        // shipped policy.json made Policy::load allocate 32 GB and abort the process.
+        let dir = shipped_with(|j| {
+            j["config"]["actor_hidden"] = serde_json::json!([1_000_000_000u64, 128])
+        });
+        let e = Policy::load(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("actor.bpk") && e.contains("hidden widths"),
+            "{e}"
+        );
+        let dir = shipped_with(|j| j["config"]["critic_hidden"] = serde_json::json!([u64::MAX]));
+        let e = Policy::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("critic.bpk"), "{e}");
+        // The shipped policy itself still loads.
+        let dir = shipped_with(|_| {});
+        Policy::load(dir.path()).unwrap();
+    }
 }
