@@ -1,6 +1,7 @@
 //! `gdgr fuzz`: runs the fuzz targets of gdgr-fuzz, one after another, with a progress bar, and
 //! prints cases/s and panics per target.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -105,7 +106,17 @@ pub fn fuzz(args: &FuzzArgs) -> anyhow::Result<()> {
             .expect("valid template"),
         );
         bar.set_message(t.name);
-        let report = gdgr_fuzz::run_target(t, &cfg, &mut |done| bar.set_position(done))?;
+        // Without a terminal (a log file), a line per tenth instead of the bar.
+        let tty = std::io::stderr().is_terminal();
+        let tenth = (cfg.cases / 10).max(1);
+        let mut next_line = tenth;
+        let report = gdgr_fuzz::run_target(t, &cfg, &mut |done| {
+            bar.set_position(done);
+            if !tty && done >= next_line && done < cfg.cases {
+                eprintln!("  {}: {done}/{} cases", t.name, cfg.cases);
+                next_line = (done / tenth + 1) * tenth;
+            }
+        })?;
         bar.finish_and_clear();
         println!(
             "{:<26} {:>12} {:>12.0} {:>8} {:>8.1}ms",
