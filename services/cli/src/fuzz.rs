@@ -11,6 +11,9 @@ use gdgr_fuzz::{Report, RunConfig, Target};
 
 use crate::exit::input;
 
+/// A case this slow has its input saved beside the findings (`<target>-slowest-case<N>.bin`).
+const SLOW_CASE: Duration = Duration::from_secs(1);
+
 #[derive(Args, Debug)]
 pub struct FuzzArgs {
     /// The target to run, or `all` (every target, one after another). `--list` names them.
@@ -126,6 +129,24 @@ pub fn fuzz(args: &FuzzArgs) -> anyhow::Result<()> {
             report.panics,
             report.slowest.as_secs_f64() * 1e3
         );
+        if report.slowest >= SLOW_CASE {
+            let path = cfg.out.join(format!(
+                "{}-slowest-case{}.bin",
+                t.name, report.slowest_case
+            ));
+            std::fs::create_dir_all(&cfg.out)
+                .and_then(|()| std::fs::write(&path, &report.slowest_input))
+                .map_err(|e| {
+                    anyhow::anyhow!("saving the slowest input to {}: {e}", path.display())
+                })?;
+            println!(
+                "  slow: case {} took {:.1} s ({} bytes; saved in {})",
+                report.slowest_case,
+                report.slowest.as_secs_f64(),
+                report.slowest_input.len(),
+                path.display()
+            );
+        }
         for f in &report.findings {
             println!(
                 "  PANIC {} case {}: {} (input saved in {})",

@@ -55,8 +55,9 @@ pub struct Report {
     pub findings: Vec<Finding>,
     /// The slowest case (a parser that takes seconds on a small input is a bug too).
     pub slowest: Duration,
-    /// Input bytes of the slowest case.
-    pub slowest_len: usize,
+    /// The slowest case's number and input (to look at a parser that is slow on some input).
+    pub slowest_case: u64,
+    pub slowest_input: Vec<u8>,
 }
 
 impl Report {
@@ -157,7 +158,8 @@ pub fn run_target(
         panics: 0,
         findings: Vec::new(),
         slowest: Duration::ZERO,
-        slowest_len: 0,
+        slowest_case: 0,
+        slowest_input: Vec::new(),
     };
     let mut input = Vec::new();
     let start = Instant::now();
@@ -170,7 +172,8 @@ pub fn run_target(
         current.store(u64::MAX, Ordering::Relaxed);
         if took > report.slowest {
             report.slowest = took;
-            report.slowest_len = input.len();
+            report.slowest_case = case;
+            report.slowest_input.clone_from(&input);
         }
         if let Err(payload) = result {
             report.panics += 1;
