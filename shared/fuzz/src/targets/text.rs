@@ -114,6 +114,23 @@ pub fn targets() -> Vec<Target> {
             }),
         },
         Target {
+            name: "names",
+            about: "names given on the command line or in config files: the instance prefix \
+                    (gdgr_msg::names::validate_prefix, ServiceNames and every service's \
+                    iceoryx2 name) and observed-agent names (is_agent_name, AgentName)",
+            kind: InputKind::Text,
+            seeds: || {
+                seeds_of(&[
+                    "run-7",
+                    "gdgr-test_1.a",
+                    "pd-expert",
+                    "robot-w-{task}",
+                    "a/b",
+                ])
+            },
+            harness: harness!(names),
+        },
+        Target {
             name: "deployment",
             about: "the deployment TOML (gdgr_service::deployment::Deployment::from_toml_str), \
                     then its children and its TOML written back (which must parse again)",
@@ -220,5 +237,34 @@ fn deployment(input: &[u8]) {
         && let Err(e) = Deployment::from_toml_str(&written)
     {
         panic!("a valid deployment written back does not parse: {e}\n{written}");
+    }
+}
+
+fn names(input: &[u8]) {
+    use gdgr_msg::{ServiceKind, ServiceNames};
+    let s = text(input);
+    let _ = black_box(gdgr_msg::names::validate_prefix(&s));
+    if let Ok(n) = ServiceNames::new(&s) {
+        for kind in [
+            ServiceKind::Feed { task_id: u64::MAX },
+            ServiceKind::Posterior { task_id: 0 },
+            ServiceKind::Weights,
+            ServiceKind::Transitions,
+            ServiceKind::Adapt,
+            ServiceKind::Outcome,
+            ServiceKind::Demo,
+            ServiceKind::Heartbeat,
+            ServiceKind::Recognize,
+            ServiceKind::Agent,
+            ServiceKind::Status,
+            ServiceKind::StoreSummary,
+        ] {
+            black_box(n.name(kind));
+            let _ = black_box(n.service_name(kind));
+        }
+    }
+    black_box(gdgr_core::consts::is_agent_name(&s));
+    if let Ok(a) = gdgr_msg::AgentName::new(&s) {
+        black_box(a.as_str());
     }
 }
