@@ -1,7 +1,7 @@
 //! `gdgr bench ...`: the speed figures; each bench lives in `gdgr_experiments::bench`.
 
 use clap::Subcommand;
-use gdgr_experiments::bench::{adapt, recognize, sim, train};
+use gdgr_experiments::bench::{adapt, load, recognize, sim, train};
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
@@ -13,6 +13,10 @@ pub enum BenchCommand {
     /// Per-observation recognition latency for 10 goals: in process and end to end over iceoryx2
     /// through a real gdgr-recognizer (feed published -> posterior received), p50 and p99.
     Recognize(recognize::RecognizeBench),
+    /// Many concurrent tasks, each with its own feed at a fixed rate (default 100 at 1 kHz for
+    /// 60 s), through live recognizer workers: feed -> posterior latency p50/p99/max, observations
+    /// lost (by the feeds' sequence numbers), recognizer CPU and memory; a table, CSV and JSON.
+    Load(load::LoadBench),
     /// SAC+HER updates per second at the paper's sizes, ours against stable-baselines3 in the
     /// same run (alternating), with FLOP efficiency.
     Train(train::TrainBench),
@@ -23,6 +27,7 @@ pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Sim(b) => sim::run(&b),
         BenchCommand::Adapt(b) => adapt::run(&b),
         BenchCommand::Recognize(b) => recognize::run(&b),
+        BenchCommand::Load(b) => load::run(&b),
         BenchCommand::Train(b) => train::run(&b),
     }
 }

@@ -36,18 +36,42 @@ struct Args {
     /// A task whose feed stays silent this long (seconds) ends with the observations it has.
     #[arg(long, default_value_t = 30.0)]
     idle_timeout: f64,
-    /// After an observation, poll the feeds this many microseconds (a busy core) before sleeping
-    /// again; each observation restarts the window. 0 always sleeps on the feeds' events. Polling
-    /// saves the wake-up of an idle core per observation (`gdgr bench recognize` measures both).
-    #[arg(long, default_value_t = 0, value_name = "MICROS")]
+    /// After an observation, poll the feeds this many microseconds (yielding the core between
+    /// polls) before sleeping again; each observation restarts the window, so a feed faster than
+    /// the window keeps a core busy while its task runs, and with no task active (or all feeds
+    /// silent longer than this) the recognizer sleeps on the feeds' events and spends no CPU.
+    /// Polling saves the wake-up of a sleeping thread per observation (tens of microseconds on a
+    /// VM; `gdgr bench recognize` measures it). 0: always sleep.
+    #[arg(long, default_value_t = DEFAULT_SPIN_MICROS, value_name = "MICROS")]
     spin_micros: u64,
+    /// Recognizer workers of the deployment; this one (`--instance`) serves the tasks whose id
+    /// modulo N is its instance, and leaves the others to the other workers. The supervisor
+    /// passes it when `children.recognizer.count` is more than 1.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    workers: u32,
 }
+
+/// The default of `--spin-micros` (see `config/default.toml`, `[children.recognizer]`).
+const DEFAULT_SPIN_MICROS: u64 = 2000;
 
 fn run(a: &Args) -> anyhow::Result<()> {
     if !(a.idle_timeout.is_finite() && a.idle_timeout > 0.0) {
         return Err(exit::input(format!(
             "--idle-timeout must be a positive number of seconds, got {}",
             a.idle_timeout
+        )));
+    }
+    let max = gdgr_msg::qos::MAX_RECOGNIZER_WORKERS as u32;
+    if a.workers == 0 || a.workers > max {
+        return Err(exit::input(format!(
+            "--workers must be 1..={max}, got {}",
+            a.workers
+        )));
+    }
+    if a.service.instance >= a.workers {
+        return Err(exit::input(format!(
+            "--instance {} is not a worker of --workers {} (instances are 0..{})",
+            a.service.instance, a.workers, a.workers
         )));
     }
     let state = gdgr_store::state_dir(a.service.state.as_deref());
@@ -58,20 +82,24 @@ fn run(a: &Args) -> anyhow::Result<()> {
         ServeConfig {
             idle_timeout: Duration::from_secs_f64(a.idle_timeout),
             spin: Duration::from_micros(a.spin_micros),
+            workers: a.workers,
+            worker: a.service.instance,
         },
     );
     service.run(&mut rt, || {
         println!("ready");
-        tracing::info!(prefix = %a.service.prefix, "recognizer ready");
+        tracing::info!(prefix = %a.service.prefix, worker = a.service.instance, workers = a.workers, spin_micros = a.spin_micros, "recognizer ready");
     })?;
     let s = &service.stats;
     println!(
-        "bye accepted={} duplicates={} rejected_tasks={} observations={} skipped={} finished={} abandoned={} outcomes_acked={} outcomes_queued={}",
+        "bye accepted={} duplicates={} rejected_tasks={} observations={} skipped={} lost={} other_workers={} finished={} abandoned={} outcomes_acked={} outcomes_queued={}",
         s.accepted,
         s.duplicates,
         s.rejected_tasks,
         s.observations,
         s.skipped_observations,
+        s.lost_observations,
+        s.other_workers,
         s.finished,
         s.abandoned,
         s.outcomes_acked,

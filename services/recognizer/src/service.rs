@@ -6,6 +6,16 @@
 //! One thread, one loop: it blocks on an iceoryx2 WaitSet over the `recognize` server, the
 //! `outcome` and `demo` clients and every task's feed, with a timeout of at most [`HEARTBEAT_PERIOD`], and
 //! beats after every wake-up. The WaitSet is rebuilt when the set of tasks changes.
+//!
+//! Adaptive waiting: after a wake-up that took an observation, the loop polls the feeds for
+//! [`ServeConfig::spin`] (each observation restarts the window, yielding the core between polls)
+//! before it blocks again, so a task's next observation is taken without the wake-up of a
+//! sleeping thread (tens of microseconds on a VM); with no task active, or a feed silent for
+//! longer than the window, it sleeps on the events and spends no CPU.
+//!
+//! Workers: a deployment may run several recognizers ([`ServeConfig::workers`]); every one serves
+//! `recognize` and sees every task start, and worker `i` takes the tasks with
+//! `gdgr_msg::qos::recognizer_worker(task_id, workers) == i`, dropping the others unanswered.
 
 use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::rc::Rc;
@@ -45,6 +55,26 @@ pub struct ServeConfig {
     /// saves the wake-up of an idle core per observation (tens of microseconds on a VM) at the
     /// cost of a busy core while a feed is faster than the window.
     pub spin: Duration,
+    /// Recognizer workers of the deployment (at least 1) and this one's number, `0..workers`.
+    pub workers: u32,
+    pub worker: u32,
+}
+
+impl ServeConfig {
+    /// One worker, blocking waits only: what tests that need no latency use.
+    pub fn new(idle_timeout: Duration, spin: Duration) -> Self {
+        Self {
+            idle_timeout,
+            spin,
+            workers: 1,
+            worker: 0,
+        }
+    }
+
+    /// Whether task `task_id` is this worker's.
+    pub fn serves(&self, task_id: u64) -> bool {
+        gdgr_msg::qos::recognizer_worker(task_id, self.workers) == self.worker
+    }
 }
 
 /// Counters of one run, printed at the end and readable by tests.
@@ -55,6 +85,11 @@ pub struct Stats {
     pub rejected_tasks: u64,
     pub observations: u64,
     pub skipped_observations: u64,
+    /// Observations lost on the way: gaps in the producers' sequence numbers
+    /// (`FeedObservation::seq`; unnumbered feeds count nothing).
+    pub lost_observations: u64,
+    /// Task starts left to another worker (their task id is not this worker's).
+    pub other_workers: u64,
     pub finished: u64,
     pub abandoned: u64,
     pub outcomes_acked: u64,
@@ -67,6 +102,9 @@ struct Active {
     feed: Rc<Receiver<FeedObservation>>,
     posterior: Sender<Posterior>,
     wire_rejections_seen: u64,
+    /// The last sequence number received on the feed, and the samples lost so far by its gaps.
+    last_seq: u32,
+    lost: u64,
 }
 
 /// A message for the store owner, sent until it is acknowledged: a task's outcome or its trace.
@@ -339,7 +377,8 @@ impl Service {
             if self.stats.observations != seen {
                 until = Instant::now() + self.config.spin;
             } else {
-                std::hint::spin_loop();
+                // a pure spin starves the feed's producer on a busy machine: give up the core
+                std::thread::yield_now();
             }
         }
         false
@@ -395,6 +434,13 @@ impl Service {
             };
             let task = *req.payload();
             let id = task.task_id;
+            if !self.config.serves(id) {
+                // another worker's: it answers (dropping it here notifies nobody)
+                self.stats.other_workers += 1;
+                tracing::debug!(task = id, worker = self.config.worker, workers = self.config.workers, "recognize: another worker's task");
+                drop(req);
+                continue;
+            }
             let status = if self.seen.contains(&id) {
                 self.stats.duplicates += 1;
                 tracing::info!(
@@ -446,6 +492,8 @@ impl Service {
                 feed,
                 posterior,
                 wire_rejections_seen: 0,
+                last_seq: 0,
+                lost: 0,
             },
         );
         Ok(())
@@ -467,6 +515,13 @@ impl Service {
                     }
                 };
                 self.stats.observations += 1;
+                let lost = o.lost_before(a.last_seq);
+                if lost > 0 {
+                    a.lost += lost;
+                    self.stats.lost_observations += lost;
+                    tracing::warn!(task = id, seq = o.seq, lost, "feed: observations lost before this one (sequence gap)");
+                }
+                a.last_seq = o.seq;
                 match a.live.observe(&o) {
                     Ok(p) => {
                         if let Err(e) = a.posterior.send(&p) {
@@ -527,6 +582,7 @@ impl Service {
                     confidence = o.confidence,
                     observations = o.n_observations,
                     rejected = o.n_rejected,
+                    lost = a.lost,
                     settled_after = o.settled_after,
                     abandoned,
                     "task finished"

@@ -94,6 +94,8 @@ mod layout_tests {
             (size_of::<FeedObservation>(), align_of::<FeedObservation>()),
             (48, 8)
         );
+        assert_eq!(std::mem::offset_of!(FeedObservation, flags), 41);
+        assert_eq!(std::mem::offset_of!(FeedObservation, seq), 44);
         assert_eq!((size_of::<Transition>(), align_of::<Transition>()), (72, 8));
         assert_eq!(size_of::<TransitionChunk>(), 24 + 72 * CHUNK_CAPACITY);
         assert_eq!(size_of::<TransitionChunk>(), 18_456);
@@ -128,7 +130,7 @@ mod layout_tests {
         // The names iceoryx2 compares when a process opens a service.
         assert_eq!(
             unsafe { FeedObservation::type_name() },
-            "gdgr.FeedObservation.v1"
+            "gdgr.FeedObservation.v2"
         );
         assert_eq!(
             unsafe { TransitionChunk::type_name() },

@@ -9,10 +9,10 @@ use crate::{ACT_DIM, OBS_DIM, Validate};
 /// One observed step of the trace of task `task_id`, on `gdgr/<prefix>/feed/<task id>`.
 ///
 /// Layout (48 bytes, align 8): `task_id` 0, `step` 8, `state` 16, `action` 32, `has_action` 40,
-/// `flags` 41, `reserved` 42..48.
+/// `flags` 41, `reserved` 42..44, `seq` 44..48 (v2; v1 had `reserved` 42..48).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.FeedObservation.v1")]
+#[type_name("gdgr.FeedObservation.v2")]
 pub struct FeedObservation {
     pub task_id: u64,
     /// Step index in the trace; increasing, gaps allowed (partial observability).
@@ -25,7 +25,12 @@ pub struct FeedObservation {
     pub has_action: u8,
     /// Bit set of [`FeedObservation::END_OF_TRACE`] and [`FeedObservation::ABORTED`].
     pub flags: u8,
-    pub reserved: [u8; 6],
+    pub reserved: [u8; 2],
+    /// The producer's sequence number of this sample on the feed: 1, 2, 3, ... with no gaps
+    /// (unlike `step`, which skips unobserved steps), so a receiver counts samples lost in
+    /// transit as the gaps ([`FeedObservation::lost_before`]). 0: the producer does not number
+    /// its samples (nothing can be counted).
+    pub seq: u32,
 }
 
 const CHECK: Check = Check("FeedObservation");
@@ -52,7 +57,8 @@ impl FeedObservation {
             action: action.unwrap_or_default(),
             has_action: action.is_some() as u8,
             flags,
-            reserved: [0; 6],
+            reserved: [0; 2],
+            seq: 0,
         };
         value.validate()?;
         Ok(value)
@@ -68,6 +74,22 @@ impl FeedObservation {
 
     pub fn is_aborted(&self) -> bool {
         self.flags & Self::ABORTED != 0
+    }
+
+    /// This observation numbered `seq` (see [`FeedObservation::seq`]).
+    pub fn with_seq(mut self, seq: u32) -> Self {
+        self.seq = seq;
+        self
+    }
+
+    /// Samples lost between the previous sample received (sequence number `last`, 0 for none)
+    /// and this one: the gap in the numbering. 0 when either is unnumbered, or when the
+    /// numbering went backwards (a new producer, which starts again at 1).
+    pub fn lost_before(&self, last: u32) -> u64 {
+        if self.seq == 0 || self.seq <= last {
+            return 0;
+        }
+        u64::from(self.seq - last - 1)
     }
 }
 
@@ -128,7 +150,28 @@ mod tests {
         o.action = [1.0, 0.0];
         assert_eq!(o.validate().unwrap_err().field, "action");
         o.action = [0.0; 2];
-        o.reserved[5] = 1;
+        o.reserved[1] = 1;
         assert_eq!(o.validate().unwrap_err().field, "reserved");
+        o.reserved[1] = 0;
+        // any sequence number is valid: it is counted, not checked
+        o.seq = u32::MAX;
+        assert!(o.validate().is_ok());
+    }
+
+    #[test]
+    fn sequence_gaps_count_lost_samples() {
+        let o = |seq| {
+            FeedObservation::new(7, 100, [0.0; 4], None, 0)
+                .unwrap()
+                .with_seq(seq)
+        };
+        assert_eq!(o(1).lost_before(0), 0);
+        assert_eq!(o(2).lost_before(1), 0);
+        assert_eq!(o(5).lost_before(2), 2);
+        assert_eq!(o(1).lost_before(0), 0);
+        // unnumbered producer, or a new producer starting again
+        assert_eq!(o(0).lost_before(9), 0);
+        assert_eq!(o(1).lost_before(9), 0);
+        assert_eq!(o(3).lost_before(0), 2);
     }
 }

@@ -16,7 +16,7 @@
 //! | `adapt`            | req-res | 2           | 8           | 12    | 4 req / 4 resp | - | reliable, 5 s |
 //! | `outcome`          | req-res | 2           | 8           | 12    | 16 req / 2 resp | - | reliable, 5 s |
 //! | `demo`             | req-res | 2           | 8           | 12    | 4 req / 2 resp | - | reliable, 5 s |
-//! | `recognize`        | req-res | 2           | 8           | 12    | 8 req / 2 resp | - | reliable, 5 s |
+//! | `recognize`        | req-res | 8           | 8           | 20    | 8 req / 2 resp | - | reliable, 5 s |
 //! | `agent`            | req-res | 2           | 8           | 12    | 4 req / 2 resp | - | reliable, 5 s |
 //! | `status`           | pub-sub | 2           | 8           | 12    | 2      | 1       | latest wins     |
 //! | `store-summary`    | pub-sub | 2           | 8           | 12    | 2      | 1       | latest wins     |
@@ -210,10 +210,26 @@ pub const DEMO: RequestResponseQos = RequestResponseQos {
     delivery: RELIABLE,
 };
 
+/// Most recognizer workers of one deployment: each is a server of `recognize`.
+pub const MAX_RECOGNIZER_WORKERS: usize = 8;
+
+/// The recognizer worker (of `workers`, numbered from 0) that serves task `task_id`: the task id
+/// modulo the number of workers. Every worker serves `recognize` and receives every request
+/// (iceoryx2 hands a request to every server); the others drop it unanswered, so a client
+/// never needs to know how many workers there are.
+pub const fn recognizer_worker(task_id: u64, workers: u32) -> u32 {
+    if workers <= 1 {
+        0
+    } else {
+        (task_id % workers as u64) as u32
+    }
+}
+
+/// Every recognizer worker is a server (see [`recognizer_worker`]).
 pub const RECOGNIZE: RequestResponseQos = RequestResponseQos {
-    max_servers: 2,
+    max_servers: MAX_RECOGNIZER_WORKERS,
     max_clients: 8,
-    max_nodes: 12,
+    max_nodes: 20,
     max_active_requests_per_client: 8,
     response_buffer: 2,
     delivery: RELIABLE,
@@ -271,5 +287,19 @@ mod tests {
         assert!(HEARTBEAT.delivery.safe_overflow());
         let e = EventQos::for_request_response(&ADAPT);
         assert_eq!(e.max_listeners, 10);
+        assert!(RECOGNIZE.max_nodes >= RECOGNIZE.max_servers + RECOGNIZE.max_clients);
+    }
+
+    #[test]
+    fn tasks_spread_over_recognizer_workers() {
+        assert_eq!(recognizer_worker(7, 0), 0);
+        assert_eq!(recognizer_worker(7, 1), 0);
+        assert_eq!(recognizer_worker(7, 2), 1);
+        assert_eq!(recognizer_worker(8, 2), 0);
+        let mut hits = [0u32; 3];
+        for t in 0..300 {
+            hits[recognizer_worker(t, 3) as usize] += 1;
+        }
+        assert_eq!(hits, [100; 3]);
     }
 }

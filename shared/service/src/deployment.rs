@@ -22,6 +22,10 @@ pub const DEFAULT_CONFIG_PATH: &str = "config/default.toml";
 /// The flags the supervisor passes to every child itself; a child's `args` may not repeat them.
 pub const MANAGED_FLAGS: [&str; 5] = ["--prefix", "--instance", "--state", "--log-file", "--log"];
 
+/// The flag that tells each recognizer worker how many there are: the supervisor passes
+/// `--workers <count>` to every recognizer when `children.recognizer.count` is more than 1.
+pub const WORKERS_FLAG: &str = "--workers";
+
 /// The kinds of child, in start order (stop order is the reverse).
 pub const START_ORDER: [ProcessKind; 4] = [
     ProcessKind::Adapter,
@@ -314,10 +318,11 @@ impl Deployment {
             if g.binary.trim().is_empty() {
                 return Err(bad(field("binary"), "must not be empty"));
             }
-            let max = if g.kind == ProcessKind::Simulator {
-                MAX_CHILDREN as u32
-            } else {
-                1
+            let max = match g.kind {
+                ProcessKind::Simulator => MAX_CHILDREN as u32,
+                // workers sharded by task id, each a server of `recognize`
+                ProcessKind::Recognizer => gdgr_msg::qos::MAX_RECOGNIZER_WORKERS as u32,
+                _ => 1,
             };
             if g.count > max {
                 return Err(bad(
@@ -342,7 +347,9 @@ impl Deployment {
             }
             for a in &g.args {
                 let flag = a.split('=').next().unwrap_or(a);
-                if MANAGED_FLAGS.contains(&flag) {
+                if MANAGED_FLAGS.contains(&flag)
+                    || (g.kind == ProcessKind::Recognizer && flag == WORKERS_FLAG)
+                {
                     return Err(bad(
                         field("args"),
                         format!("{a:?}: the supervisor passes {flag} itself"),
@@ -385,12 +392,16 @@ impl Deployment {
         let mut out = Vec::new();
         for kind in START_ORDER {
             for g in self.children.iter().filter(|g| g.kind == kind && g.enabled) {
+                let mut args = g.args.clone();
+                if kind == ProcessKind::Recognizer && g.count > 1 {
+                    args.extend([WORKERS_FLAG.to_string(), g.count.to_string()]);
+                }
                 for instance in 0..g.count {
                     out.push(ChildSpec {
                         kind,
                         instance,
                         binary: g.binary.clone(),
-                        args: g.args.clone(),
+                        args: args.clone(),
                         finish: g.finish,
                     });
                 }
@@ -568,6 +579,7 @@ mod tests {
             ]
         );
         assert_eq!(c.child_specs()[1].args, vec!["--worlds", "8"]);
+        assert!(c.child_specs()[4].args.is_empty(), "one recognizer: no --workers");
         assert!(!c.is_job());
         assert_eq!(
             c.log_file_path(),
@@ -577,6 +589,29 @@ mod tests {
         assert_eq!(
             abs.log_file_path(),
             PathBuf::from("/var/log/gdgr/supervisor.log")
+        );
+    }
+
+    #[test]
+    fn recognizer_workers_are_told_how_many_they_are() {
+        let c = Deployment::from_toml_str("[children.recognizer]\ncount = 3\nargs = [\"--spin-micros\", \"0\"]")
+            .unwrap();
+        let workers: Vec<_> = c
+            .child_specs()
+            .into_iter()
+            .filter(|s| s.kind == ProcessKind::Recognizer)
+            .map(|s| (s.instance, s.args))
+            .collect();
+        let args = |_| vec!["--spin-micros".to_string(), "0".into(), "--workers".into(), "3".into()];
+        assert_eq!(
+            workers,
+            (0..3).map(|i| (i, args(i))).collect::<Vec<_>>()
+        );
+        let e = |t: &str| Deployment::from_toml_str(t).unwrap_err().what;
+        assert_eq!(e("[children.recognizer]\ncount = 9"), "children.recognizer.count");
+        assert_eq!(
+            e("[children.recognizer]\ncount = 2\nargs = [\"--workers\", \"2\"]"),
+            "children.recognizer.args"
         );
     }
 

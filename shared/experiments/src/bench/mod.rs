@@ -5,13 +5,18 @@
 //! - [`sim`]: environment steps per second against MuJoCo PointMaze;
 //! - [`adapt`]: time to ready a task (fresh evaluations, cache hits, one fine-tune);
 //! - [`recognize`]: per-observation recognition latency, in process and end to end over iceoryx2
-//!   through a real `gdgr-recognizer` process;
+//!   through a real `gdgr-recognizer` process, and its CPU use while idle;
+//! - [`load`]: many concurrent tasks, each with its own feed at a fixed rate, through
+//!   recognizer workers: latency, loss, CPU and memory ([`process`] holds what both live
+//!   benches share);
 //! - [`train`]: SAC+HER updates per second against stable-baselines3, with FLOP efficiency.
 //!
 //! Each bench's options are a `clap::Args` struct here, flattened into `gdgr bench`'s
 //! subcommands by the CLI, so an option and its documented default live in one place.
 
 pub mod adapt;
+pub mod load;
+pub mod process;
 pub mod recognize;
 pub mod sim;
 pub mod train;

@@ -3,9 +3,7 @@
 //! (feed published -> posterior received, through a real `gdgr-recognizer` process started
 //! here). p50 and p99; nothing is asserted.
 
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -13,17 +11,13 @@ use clap::Args;
 use gdgr_core::stats::Summary;
 use gdgr_core::{Goal, Maze};
 use gdgr_live::{LiveTask, Models};
-use gdgr_msg::iceoryx2::prelude::LogLevel;
-use gdgr_msg::{
-    AckStatus, Endpoints, FeedObservation as Wire, OutcomeAck, RecognitionTask, RequestStatus,
-    ServiceNames, create_node, set_iceoryx_log_level,
-};
+use gdgr_msg::{Endpoints, FeedObservation as Wire, RecognitionTask, RequestStatus, ServiceNames};
 use gdgr_recognize::expert_trace;
-use gdgr_service::process::{self, ChildProcess};
 use rand::seq::{IndexedRandom, SliceRandom};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::process::{FakeOwner, ProcSample, Recognizer, bench_node, recognizer_binary};
 use gdgr_learn::SHIPPED_POLICY_DIR;
 use gdgr_service::exit::input;
 
@@ -49,11 +43,33 @@ pub struct RecognizeBench {
     /// Seed of the goals and traces.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Poll instead of sleeping for this many microseconds after each message, on both sides:
-    /// the recognizer's `--spin-micros` and this client's wait for the posterior. 0 (default):
-    /// both sleep on iceoryx2 events, and each hop pays the wake-up of an idle core.
+    /// The recognizer's `--spin-micros` (how long it polls the feeds after each observation
+    /// before it sleeps on their events; 0 always sleeps). Default: the recognizer's own default,
+    /// as a deployment runs it.
+    #[arg(long, value_name = "MICROS")]
+    pub spin_micros: Option<u64>,
+    /// How long this client polls for each posterior before it sleeps on the posterior's event.
+    /// 0 (default): it sleeps at once, as `gdgr run` and `gdgr watch` do, and pays a wake-up.
     #[arg(long, default_value_t = 0, value_name = "MICROS")]
-    pub spin_micros: u64,
+    pub client_spin_micros: u64,
+    /// Also measure the recognizer's CPU use with no task for this long, before the task and
+    /// after it (from /proc/<pid>/stat); 0 skips it.
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    pub idle_seconds: f64,
+}
+
+/// Prints the CPU a process used over `secs` seconds of waiting here.
+fn idle_cpu(what: &str, pid: u32, secs: f64) -> anyhow::Result<f64> {
+    let a = ProcSample::of(pid)?;
+    std::thread::sleep(Duration::from_secs_f64(secs));
+    let b = ProcSample::of(pid)?;
+    let cpu = b.cpu_since(&a);
+    println!(
+        "recognizer CPU, {what:<22} {:>6.2} % of a core over {secs} s ({:.2} s of CPU)",
+        cpu * 100.0,
+        b.cpu_secs - a.cpu_secs
+    );
+    Ok(cpu)
 }
 
 fn summary(name: &str, v: Vec<f64>) -> (f64, f64) {
@@ -66,7 +82,7 @@ fn summary(name: &str, v: Vec<f64>) -> (f64, f64) {
 }
 
 /// Expert traces toward the task's goals, concatenated with increasing steps.
-fn feed(
+pub(crate) fn feed(
     maze: &Maze,
     goals: &[Goal],
     n: usize,
@@ -133,10 +149,14 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
         a.goals,
         a.policy.display(),
         a.observations,
-        if a.spin_micros == 0 {
-            "both ends sleep on events".to_string()
+        match a.spin_micros {
+            None => "the recognizer's default waiting".to_string(),
+            Some(0) => "the recognizer sleeps on events".to_string(),
+            Some(s) => format!("the recognizer polls {s} us after each observation"),
+        } + &if a.client_spin_micros == 0 {
+            ", the client sleeps on events".to_string()
         } else {
-            format!("both ends poll {} us after each message", a.spin_micros)
+            format!(", the client polls {} us", a.client_spin_micros)
         }
     );
 
@@ -152,43 +172,22 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     summary("in process (LiveTask::observe)", lat.split_off(WARMUP));
 
     // end to end
-    let exe = match &a.recognizer {
-        Some(p) if p.is_file() => p.clone(),
-        Some(p) => {
-            return Err(input(format!("--recognizer {}: no such file", p.display())));
-        }
-        None => process::sibling_binary("gdgr-recognizer").map_err(input)?,
-    };
-    set_iceoryx_log_level(LogLevel::Error);
+    let exe = recognizer_binary(a.recognizer.as_deref())?;
     let prefix = format!("bench-{}", std::process::id());
-    // SIGTERM first when dropped so the recognizer releases its shared memory; SIGKILL if it
-    // hangs.
-    let mut reaper = ChildProcess::spawn(
-        "gdgr-recognizer",
-        Command::new(&exe)
-            .args(["--log", "error", "--prefix", &prefix])
-            .arg("--spin-micros")
-            .arg(a.spin_micros.to_string())
-            .arg("--policy")
-            .arg(&a.policy)
-            .arg("--state")
-            .arg(&state)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit()),
-    )?
-    .with_stop_grace(Duration::from_secs(5));
-    let stdout = reaper
-        .child_mut()
-        .stdout
-        .take()
-        .context("recognizer stdout")?;
-    let mut lines = BufReader::new(stdout).lines();
-    match lines.next() {
-        Some(Ok(l)) if l == "ready" => {}
-        other => bail!("the recognizer did not start (stdout: {other:?})"),
+    let recognizer = Recognizer::start(
+        &exe,
+        &prefix,
+        &state,
+        &a.policy,
+        (0, 1),
+        &a.spin_micros
+            .map(|s| vec!["--spin-micros".to_string(), s.to_string()])
+            .unwrap_or_default(),
+    )?;
+    if a.idle_seconds > 0.0 {
+        idle_cpu("idle before the task", recognizer.pid(), a.idle_seconds)?;
     }
-    let node = create_node(&format!("gdgr-bench-{}", std::process::id()))?;
+    let node = bench_node("recognize")?;
     let names = ServiceNames::new(&prefix)?;
     let ep = Endpoints::new(&node, &names);
     let task_id = 2;
@@ -227,7 +226,7 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
         o.task_id = task_id;
         let t = Instant::now();
         tx.send(&o)?;
-        let spin = Duration::from_micros(a.spin_micros);
+        let spin = Duration::from_micros(a.client_spin_micros);
         loop {
             let polled = if spin.is_zero() {
                 None
@@ -265,17 +264,12 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     );
     // play the store owner for the task's outcome and its trace, so the recognizer stops with
     // nothing queued (both acknowledged; the bench keeps no store)
-    let outcomes = ep.outcome_server()?;
-    if let Some(req) = outcomes.wait_request(Duration::from_secs(3))? {
-        let id = req.payload().task_id;
-        outcomes.respond(req, &OutcomeAck::new(id, AckStatus::Stored))?;
+    let mut owner = FakeOwner::open(&ep)?;
+    owner.serve_until(1, Duration::from_secs(3))?;
+    if a.idle_seconds > 0.0 {
+        idle_cpu("idle after the task", recognizer.pid(), a.idle_seconds)?;
     }
-    let demos = ep.demo_server()?;
-    if let Some(req) = demos.wait_request(Duration::from_secs(3))? {
-        let id = req.payload().task_id;
-        demos.respond(req, &OutcomeAck::new(id, AckStatus::Stored))?;
-    }
-    drop(reaper);
+    recognizer.stop()?;
     let _ = std::fs::remove_dir_all(&state);
     Ok(())
 }
