@@ -437,7 +437,12 @@ impl Service {
             if !self.config.serves(id) {
                 // another worker's: it answers (dropping it here notifies nobody)
                 self.stats.other_workers += 1;
-                tracing::debug!(task = id, worker = self.config.worker, workers = self.config.workers, "recognize: another worker's task");
+                tracing::debug!(
+                    task = id,
+                    worker = self.config.worker,
+                    workers = self.config.workers,
+                    "recognize: another worker's task"
+                );
                 drop(req);
                 continue;
             }
@@ -519,7 +524,12 @@ impl Service {
                 if lost > 0 {
                     a.lost += lost;
                     self.stats.lost_observations += lost;
-                    tracing::warn!(task = id, seq = o.seq, lost, "feed: observations lost before this one (sequence gap)");
+                    tracing::warn!(
+                        task = id,
+                        seq = o.seq,
+                        lost,
+                        "feed: observations lost before this one (sequence gap)"
+                    );
                 }
                 a.last_seq = o.seq;
                 match a.live.observe(&o) {

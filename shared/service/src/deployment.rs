@@ -579,7 +579,10 @@ mod tests {
             ]
         );
         assert_eq!(c.child_specs()[1].args, vec!["--worlds", "8"]);
-        assert!(c.child_specs()[4].args.is_empty(), "one recognizer: no --workers");
+        assert!(
+            c.child_specs()[4].args.is_empty(),
+            "one recognizer: no --workers"
+        );
         assert!(!c.is_job());
         assert_eq!(
             c.log_file_path(),
@@ -594,21 +597,30 @@ mod tests {
 
     #[test]
     fn recognizer_workers_are_told_how_many_they_are() {
-        let c = Deployment::from_toml_str("[children.recognizer]\ncount = 3\nargs = [\"--spin-micros\", \"0\"]")
-            .unwrap();
+        let c = Deployment::from_toml_str(
+            "[children.recognizer]\ncount = 3\nargs = [\"--spin-micros\", \"0\"]",
+        )
+        .unwrap();
         let workers: Vec<_> = c
             .child_specs()
             .into_iter()
             .filter(|s| s.kind == ProcessKind::Recognizer)
             .map(|s| (s.instance, s.args))
             .collect();
-        let args = |_| vec!["--spin-micros".to_string(), "0".into(), "--workers".into(), "3".into()];
-        assert_eq!(
-            workers,
-            (0..3).map(|i| (i, args(i))).collect::<Vec<_>>()
-        );
+        let args = |_| {
+            vec![
+                "--spin-micros".to_string(),
+                "0".into(),
+                "--workers".into(),
+                "3".into(),
+            ]
+        };
+        assert_eq!(workers, (0..3).map(|i| (i, args(i))).collect::<Vec<_>>());
         let e = |t: &str| Deployment::from_toml_str(t).unwrap_err().what;
-        assert_eq!(e("[children.recognizer]\ncount = 9"), "children.recognizer.count");
+        assert_eq!(
+            e("[children.recognizer]\ncount = 9"),
+            "children.recognizer.count"
+        );
         assert_eq!(
             e("[children.recognizer]\ncount = 2\nargs = [\"--workers\", \"2\"]"),
             "children.recognizer.args"

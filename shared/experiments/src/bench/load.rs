@@ -22,8 +22,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Args;
-use gdgr_core::stats::Summary;
 use gdgr_core::Goal;
+use gdgr_core::stats::Summary;
 use gdgr_live::Models;
 use gdgr_msg::{
     Endpoints, FeedObservation as Wire, Posterior, Receiver, RecognitionTask, RequestStatus,
@@ -239,8 +239,21 @@ pub fn run(a: &LoadBench) -> anyhow::Result<()> {
 
 fn table(rows: &[LoadRow]) -> Table {
     let mut t = Table::new([
-        "tasks", "Hz", "workers", "sent/s", "lag p99 us", "lost", "lost (seq)", "missed post.",
-        "p50 us", "p99 us", "max us", "rec. CPU", "rec. RSS MiB", "rec. peak MiB", "bench CPU",
+        "tasks",
+        "Hz",
+        "workers",
+        "sent/s",
+        "lag p99 us",
+        "lost",
+        "lost (seq)",
+        "missed post.",
+        "p50 us",
+        "p99 us",
+        "max us",
+        "rec. CPU",
+        "rec. RSS MiB",
+        "rec. peak MiB",
+        "bench CPU",
     ]);
     for r in rows {
         t.push(vec![
@@ -383,7 +396,11 @@ fn measure(
         for &id in chunk {
             let mut c = maze.free_cells();
             c.shuffle(&mut rng);
-            let g: Vec<[f32; 2]> = c.iter().take(a.goals).map(|c| maze.cell_center(*c)).collect();
+            let g: Vec<[f32; 2]> = c
+                .iter()
+                .take(a.goals)
+                .map(|c| maze.cell_center(*c))
+                .collect();
             let task =
                 RecognitionTask::new(id, models.domain_hash(), &g, &vec![0; g.len()], None, 0, 0)?;
             pending.push((id, client.send(&task)?));
@@ -393,7 +410,10 @@ fn measure(
                 .wait_response(&p, Duration::from_secs(30))?
                 .with_context(|| format!("the recognizer did not answer task {id}"))?;
             if ack.status()? != RequestStatus::Accepted {
-                bail!("the recognizer did not accept task {id}: {:?}", ack.status()?);
+                bail!(
+                    "the recognizer did not accept task {id}: {:?}",
+                    ack.status()?
+                );
             }
             owner.serve()?;
         }
@@ -459,7 +479,11 @@ fn measure(
             let mut o = pool[(f.offset + k as usize) % pool.len()];
             o.task_id = ids[i];
             o.step = k;
-            o.flags = if k + 1 == per_task { Wire::END_OF_TRACE } else { 0 };
+            o.flags = if k + 1 == per_task {
+                Wire::END_OF_TRACE
+            } else {
+                0
+            };
             let o = o.with_seq((k + 1) as u32);
             let sent = Instant::now().duration_since(t0).as_nanos() as u64;
             match f.tx.send(&o) {
@@ -513,7 +537,11 @@ fn measure(
         if now.duration_since(last_owner) > Duration::from_millis(20) {
             owner.serve()?;
             last_owner = now;
-            bar.set_position(now.duration_since(t0).as_secs().min(a.seconds.ceil() as u64));
+            bar.set_position(
+                now.duration_since(t0)
+                    .as_secs()
+                    .min(a.seconds.ceil() as u64),
+            );
         }
         if let Some(end) = sent_end
             && end.elapsed() > DRAIN

@@ -155,7 +155,10 @@ impl FakeOwner {
 
 /// A node of this bench process for its own ports.
 pub fn bench_node(what: &str) -> anyhow::Result<gdgr_msg::iceoryx2::prelude::Node<gdgr_msg::Ipc>> {
-    Ok(create_node(&format!("gdgr-bench-{what}-{}", std::process::id()))?)
+    Ok(create_node(&format!(
+        "gdgr-bench-{what}-{}",
+        std::process::id()
+    ))?)
 }
 
 /// CPU time (user + system) and memory of a process, from `/proc/<pid>/stat` and `status`.
@@ -176,7 +179,8 @@ impl ProcSample {
     pub fn of(pid: u32) -> anyhow::Result<Self> {
         let at = Instant::now();
         let stat_path = format!("/proc/{pid}/stat");
-        let stat = std::fs::read_to_string(&stat_path).with_context(|| format!("reading {stat_path}"))?;
+        let stat =
+            std::fs::read_to_string(&stat_path).with_context(|| format!("reading {stat_path}"))?;
         // the command name (field 2) may hold spaces: count fields after its closing ')'
         let rest = stat
             .rsplit_once(')')
@@ -193,8 +197,8 @@ impl ProcSample {
         };
         let cpu_secs = (tick(11)? + tick(12)?) / USER_HZ;
         let status_path = format!("/proc/{pid}/status");
-        let status =
-            std::fs::read_to_string(&status_path).with_context(|| format!("reading {status_path}"))?;
+        let status = std::fs::read_to_string(&status_path)
+            .with_context(|| format!("reading {status_path}"))?;
         let kib = |key: &str| -> anyhow::Result<u64> {
             status
                 .lines()

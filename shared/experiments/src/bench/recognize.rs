@@ -95,6 +95,9 @@ pub(crate) fn feed(
     while out.len() < n {
         let start = maze.cell_center(*free.choose(rng).context("no free cell")?);
         let goal = goals[rng.random_range(0..goals.len())].0;
+        if start == goal {
+            continue; // no trace from a goal to itself
+        }
         let t = expert_trace(maze, start, goal, 0.1, rng.random(), 1000)?;
         for o in t.observations() {
             if out.len() == n {
