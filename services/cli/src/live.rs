@@ -228,7 +228,8 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
             );
         }
         sender
-            .send(o)
+            // numbered 1, 2, ... so the recognizer counts what is lost on the way
+            .send(&o.with_seq(i as u32 + 1))
             .with_context(|| format!("sending observation {i} on feed/{task}"))?;
         bar.inc(1);
         if i == 0 && wire.len() > 1 {

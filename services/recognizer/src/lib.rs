@@ -10,5 +10,6 @@
 #![forbid(unsafe_code)]
 
 pub mod service;
+pub mod waiting;
 
 pub use service::{ServeConfig, Service, Stats};

@@ -7,11 +7,12 @@
 //! `outcome` and `demo` clients and every task's feed, with a timeout of at most [`HEARTBEAT_PERIOD`], and
 //! beats after every wake-up. The WaitSet is rebuilt when the set of tasks changes.
 //!
-//! Adaptive waiting: after a wake-up that took an observation, the loop polls the feeds for
-//! [`ServeConfig::spin`] (each observation restarts the window, yielding the core between polls)
-//! before it blocks again, so a task's next observation is taken without the wake-up of a
-//! sleeping thread (tens of microseconds on a VM); with no task active, or a feed silent for
-//! longer than the window, it sleeps on the events and spends no CPU.
+//! Adaptive waiting ([`crate::waiting`]): after a wake-up that took an observation, the loop
+//! polls the feeds for [`ServeConfig::spin`] (each observation restarts the window, yielding the
+//! core between polls) before it blocks again, so a task's next observation is taken without the
+//! wake-up of a sleeping thread (tens of microseconds on a VM), but only while observations
+//! arrive faster than the window on average; with no task active, feeds slower than the window,
+//! or feeds silent for longer than it, it sleeps on the events and spends no CPU.
 //!
 //! Workers: a deployment may run several recognizers ([`ServeConfig::workers`]); every one serves
 //! `recognize` and sees every task start, and worker `i` takes the tasks with
@@ -29,6 +30,7 @@ use gdgr_msg::{
 };
 use gdgr_service::{HEARTBEAT_PERIOD, Runtime};
 
+use crate::waiting::Arrivals;
 use gdgr_live::LiveTask;
 use gdgr_live::Models;
 
@@ -288,6 +290,7 @@ pub struct Service {
     lingering: VecDeque<(Instant, Sender<Posterior>)>,
     outbox: Outbox<TaskOutcome>,
     demos: Outbox<DemoRequest>,
+    arrivals: Arrivals,
     pub stats: Stats,
 }
 
@@ -295,12 +298,13 @@ impl Service {
     pub fn new(models: Models, config: ServeConfig) -> Self {
         Self {
             models,
-            config,
+            config: config.clone(),
             tasks: BTreeMap::new(),
             seen: HashSet::new(),
             lingering: VecDeque::new(),
             outbox: Outbox(VecDeque::new()),
             demos: Outbox(VecDeque::new()),
+            arrivals: Arrivals::new(config.spin),
             stats: Stats::default(),
         }
     }
@@ -346,6 +350,9 @@ impl Service {
                     ProcessState::Busy
                 });
                 let took = self.stats.observations != seen;
+                if took {
+                    self.arrivals.took(Instant::now());
+                }
                 if changed || (took && self.spin_for_observations(rt, &server, &outcomes)) {
                     break;
                 }
@@ -364,18 +371,23 @@ impl Service {
         server: &Server<RecognitionTask, TaskAck>,
         outcomes: &OwnerClients,
     ) -> bool {
-        if self.config.spin.is_zero() || self.tasks.is_empty() {
+        if self.tasks.is_empty() || !self.arrivals.worth_polling() {
             return false;
         }
         let mut until = Instant::now() + self.config.spin;
         while Instant::now() < until && !rt.stop_requested() {
             let seen = self.stats.observations;
-            if self.step(rt, server, outcomes) {
+            if self.step_with(rt, server, outcomes, false) {
                 return true;
             }
             rt.beat(ProcessState::Busy);
             if self.stats.observations != seen {
-                until = Instant::now() + self.config.spin;
+                let now = Instant::now();
+                self.arrivals.took(now);
+                if !self.arrivals.worth_polling() {
+                    return false;
+                }
+                until = now + self.config.spin;
             } else {
                 // a pure spin starves the feed's producer on a busy machine: give up the core
                 std::thread::yield_now();
@@ -401,10 +413,22 @@ impl Service {
         server: &Server<RecognitionTask, TaskAck>,
         outcomes: &OwnerClients,
     ) -> bool {
+        self.step_with(rt, server, outcomes, true)
+    }
+
+    /// [`Service::step`]; `drain_all` false (while polling) consumes the wake-ups of the feeds
+    /// that had samples only, which saves a system call per idle feed and pass.
+    fn step_with(
+        &mut self,
+        rt: &Runtime,
+        server: &Server<RecognitionTask, TaskAck>,
+        outcomes: &OwnerClients,
+        drain_all: bool,
+    ) -> bool {
         let _ = server.drain_events();
         outcomes.drain_events();
         let mut changed = self.serve_requests(rt, server);
-        changed |= self.follow_feeds();
+        changed |= self.follow_feeds(drain_all);
         self.deliver(outcomes);
         let now = Instant::now();
         while self
@@ -505,11 +529,16 @@ impl Service {
     }
 
     /// Takes every queued observation of every task; ends tasks at end of trace or when idle.
-    fn follow_feeds(&mut self) -> bool {
+    /// Every feed's pending wake-ups are consumed first (`drain_all`), or only those of the feeds
+    /// that had samples (a wake-up left pending wakes the next wait, which drains it).
+    fn follow_feeds(&mut self, drain_all: bool) -> bool {
         let mut ended: Vec<(u64, bool)> = Vec::new();
         for (&id, a) in self.tasks.iter_mut() {
-            let _ = a.feed.drain_events();
+            if drain_all {
+                let _ = a.feed.drain_events();
+            }
             let mut end = None;
+            let mut took = false;
             loop {
                 let o = match a.feed.try_recv() {
                     Ok(Some(s)) => *s.payload(),
@@ -519,6 +548,10 @@ impl Service {
                         break;
                     }
                 };
+                if !took && !drain_all {
+                    let _ = a.feed.drain_events();
+                }
+                took = true;
                 self.stats.observations += 1;
                 let lost = o.lost_before(a.last_seq);
                 if lost > 0 {

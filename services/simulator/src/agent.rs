@@ -164,13 +164,11 @@ impl AgentServer {
             } else {
                 0
             };
-            obs.push(FeedObservation::new(
-                req.task_id,
-                t as u64,
-                *state,
-                action,
-                flags,
-            )?);
+            // numbered 1, 2, ... so the recognizer counts what is lost on the way
+            let seq = obs.len() as u32 + 1;
+            obs.push(
+                FeedObservation::new(req.task_id, t as u64, *state, action, flags)?.with_seq(seq),
+            );
         }
         let sender = endpoints.feed_sender(req.task_id)?;
         let deadline = Instant::now() + SUBSCRIBER_WAIT;
