@@ -6,9 +6,11 @@
 //! a deployment runs them) are started here on a private prefix; this process plays the store
 //! owner (every outcome and trace acknowledged) and is the observed agents and the watcher.
 //!
-//! One thread does it all, open loop: observation `k` of task `i` is due at
-//! `t0 + (k * tasks + i) / (tasks * rate)` (the tasks' feeds are staggered evenly), sent when due
-//! (numbered `seq = k + 1` on its feed), and between sends every posterior receiver is polled.
+//! Two threads. The sender, open loop: after a handshake (step 0 of every feed and its first
+//! posterior back), observation `k >= 1` of task `i` is due at
+//! `start + ((k - 1) * tasks + i) / (tasks * rate)` (the tasks' feeds are staggered evenly), sent
+//! when due (numbered `seq = k + 1` on its feed). The watcher polls every posterior receiver
+//! (yielding when none is queued) and times each posterior against its observation's send.
 //! How late the sends were is reported (`send lag`): a bench that cannot keep its schedule (or a
 //! recognizer that pushes back, the feed being reliable) shows there. Loss is counted three ways:
 //! by the recognizer (gaps in the feed's sequence numbers, its `bye` counters), as the difference
@@ -18,6 +20,7 @@
 //! written as CSV and JSON.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -46,8 +49,6 @@ const POOL: usize = 20_000;
 /// Send times kept per task to match posteriors (a posterior this many observations late is
 /// not timed, but counted as `untimed`).
 const RING: usize = 1 << 14;
-/// Sends between two polls of the posteriors when the schedule is behind.
-const BURST: usize = 64;
 /// How long the end of the run waits for final posteriors and outcomes.
 const DRAIN: Duration = Duration::from_secs(30);
 
@@ -103,7 +104,7 @@ pub struct LoadRow {
     pub goals: usize,
     pub workers: u32,
     pub spin_micros: Option<u64>,
-    /// Observations sent, and per second over the sending time.
+    /// Observations sent (with the handshake's), and per second over the timed run.
     pub sent: u64,
     pub sent_per_sec: f64,
     /// Sends that failed (the reliable feed's backpressure timed out): lost at the source.
@@ -321,18 +322,108 @@ fn print_row(r: &LoadRow) {
     );
 }
 
-/// One task's ports and counters on the bench side.
-struct Feed {
-    tx: Sender<Wire>,
-    rx: Receiver<Posterior>,
-    /// Pool offset of its observations.
-    offset: usize,
-    /// Send time (ns since t0) and step of the last RING observations.
-    sent_ns: Vec<u64>,
-    sent_step: Vec<u64>,
-    last_seen: Option<u64>,
+/// Send times shared by the sending thread and the watcher: per task, the send time (ns since
+/// t0, 0 = not sent) of the last [`RING`] steps, and which step each slot holds.
+struct SendTimes {
+    ns: Vec<AtomicU64>,
+    step: Vec<AtomicU64>,
+}
+
+impl SendTimes {
+    fn new(tasks: usize) -> Self {
+        let n = tasks * RING;
+        Self {
+            ns: (0..n).map(|_| AtomicU64::new(0)).collect(),
+            step: (0..n).map(|_| AtomicU64::new(u64::MAX)).collect(),
+        }
+    }
+
+    fn record(&self, task: usize, step: u64, ns: u64) {
+        let i = task * RING + step as usize % RING;
+        self.ns[i].store(ns, Ordering::Relaxed);
+        self.step[i].store(step, Ordering::Release);
+    }
+
+    fn get(&self, task: usize, step: u64) -> Option<u64> {
+        let i = task * RING + step as usize % RING;
+        (self.step[i].load(Ordering::Acquire) == step).then(|| self.ns[i].load(Ordering::Relaxed))
+    }
+}
+
+/// What the watcher saw.
+#[derive(Default)]
+struct Watched {
+    lat: Vec<f64>,
     missed: u64,
-    final_seen: bool,
+    untimed: u64,
+    finals: usize,
+}
+
+/// The watcher thread: polls every task's posterior (yielding when none is queued), times each
+/// against its send, counts the steps it never saw. `handshaken` counts the tasks whose first
+/// posterior arrived; it returns when every final posterior arrived or `stop` is set.
+#[allow(clippy::too_many_arguments)]
+fn watch(
+    prefix: &str,
+    ids: &[u64],
+    times: &SendTimes,
+    t0: Instant,
+    warm_step: u64,
+    opened: &AtomicUsize,
+    handshaken: &AtomicUsize,
+    stop: &AtomicBool,
+) -> anyhow::Result<Watched> {
+    let node = bench_node("load-watch")?;
+    let names = ServiceNames::new(prefix)?;
+    let ep = Endpoints::new(&node, &names);
+    let rx: Vec<Receiver<Posterior>> = ids
+        .iter()
+        .map(|&id| ep.posterior_receiver(id))
+        .collect::<Result<_, _>>()?;
+    for r in &rx {
+        r.update_connections()?;
+    }
+    opened.store(rx.len(), Ordering::Release);
+    let mut last: Vec<Option<u64>> = vec![None; ids.len()];
+    let mut finals = vec![false; ids.len()];
+    let mut w = Watched::default();
+    while w.finals < ids.len() && !stop.load(Ordering::Acquire) {
+        let mut got = 0;
+        for (i, r) in rx.iter().enumerate() {
+            while let Some(p) = r.try_recv()? {
+                got += 1;
+                let at = t0.elapsed().as_nanos() as u64;
+                let p = *p.payload();
+                if p.is_final() {
+                    if !finals[i] {
+                        finals[i] = true;
+                        w.finals += 1;
+                    }
+                    continue;
+                }
+                let expected = last[i].map_or(0, |s| s + 1);
+                if p.step < expected {
+                    continue;
+                }
+                if last[i].is_none() {
+                    handshaken.fetch_add(1, Ordering::AcqRel);
+                }
+                w.missed += p.step - expected;
+                last[i] = Some(p.step);
+                match times.get(i, p.step) {
+                    None => w.untimed += 1,
+                    Some(sent) if p.step >= warm_step => {
+                        w.lat.push(at.saturating_sub(sent) as f64 / 1e3)
+                    }
+                    Some(_) => {}
+                }
+            }
+        }
+        if got == 0 {
+            std::thread::yield_now();
+        }
+    }
+    Ok(w)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -389,8 +480,8 @@ fn measure(
     // start every task: a few requests in flight at a time (the service's per-client limit)
     let bar = indicatif::ProgressBar::new(tasks as u64).with_message("starting tasks");
     let in_flight = gdgr_msg::qos::RECOGNIZE.max_active_requests_per_client;
-    let mut feeds = Vec::with_capacity(tasks);
     let ids: Vec<u64> = (1..=tasks as u64).collect();
+    let mut feeds: Vec<Sender<Wire>> = Vec::with_capacity(tasks);
     for chunk in ids.chunks(in_flight) {
         let mut pending = Vec::new();
         for &id in chunk {
@@ -418,156 +509,125 @@ fn measure(
             owner.serve()?;
         }
         for &id in chunk {
-            let tx = ep.feed_sender(id)?;
-            let rx = ep.posterior_receiver(id)?;
-            rx.update_connections()?;
-            feeds.push(Feed {
-                tx,
-                rx,
-                offset: (id as usize * 7919) % pool.len(),
-                sent_ns: vec![0; RING],
-                sent_step: vec![u64::MAX; RING],
-                last_seen: None,
-                missed: 0,
-                final_seen: false,
-            });
+            feeds.push(ep.feed_sender(id)?);
         }
         bar.inc(chunk.len() as u64);
     }
     bar.finish_and_clear();
     let t = Instant::now();
     for (f, id) in feeds.iter().zip(&ids) {
-        while f.tx.receivers() == 0 {
+        while f.receivers() == 0 {
             if t.elapsed() > Duration::from_secs(30) {
                 bail!("the recognizer never subscribed to the feed of task {id}");
             }
             std::thread::sleep(Duration::from_millis(2));
         }
+        f.update_connections()?;
     }
 
-    // the run
-    let per_task = (a.seconds * rate).ceil().max(1.0) as u64;
-    let total = per_task * tasks as u64;
+    let per_task = (a.seconds * rate).ceil().max(2.0) as u64;
     let global_rate = rate * tasks as f64;
-    let warm_index = (a.warmup * global_rate) as u64;
-    let mut lat = Vec::with_capacity((total - warm_index.min(total)) as usize);
-    let mut lag = Vec::with_capacity(total as usize);
-    let (mut send_failures, mut untimed) = (0u64, 0u64);
-    let pids: Vec<u32> = workers.iter().map(|w| w.pid()).collect();
-    let cpu0 = pids
-        .iter()
-        .map(|&p| ProcSample::of(p))
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let me0 = ProcSample::of(std::process::id())?;
-    let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64).with_message("seconds");
+    let warm_step = (a.warmup * rate).ceil() as u64;
+    let times = SendTimes::new(tasks);
+    let (opened, handshaken, stop) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicBool::new(false));
     let t0 = Instant::now();
-    let mut g = 0u64;
-    let mut last_owner = t0;
-    let mut sent_end = None;
-    let mut cpu1 = None;
-    while g < total || feeds.iter().any(|f| !f.final_seen) {
-        let now = Instant::now();
-        let now_ns = now.duration_since(t0).as_nanos() as u64;
-        let mut burst = 0;
-        while g < total && burst < BURST {
-            let due_ns = (g as f64 / global_rate * 1e9) as u64;
-            if due_ns > now_ns {
-                break;
-            }
-            let (i, k) = ((g % tasks as u64) as usize, g / tasks as u64);
-            let f = &mut feeds[i];
-            let mut o = pool[(f.offset + k as usize) % pool.len()];
-            o.task_id = ids[i];
-            o.step = k;
-            o.flags = if k + 1 == per_task {
-                Wire::END_OF_TRACE
-            } else {
-                0
-            };
-            let o = o.with_seq((k + 1) as u32);
-            let sent = Instant::now().duration_since(t0).as_nanos() as u64;
-            match f.tx.send(&o) {
-                Ok(_) => {
-                    f.sent_ns[k as usize % RING] = sent;
-                    f.sent_step[k as usize % RING] = k;
+    let pids: Vec<u32> = workers.iter().map(|w| w.pid()).collect();
+    let sample_all = || {
+        pids.iter()
+            .map(|&p| ProcSample::of(p))
+            .collect::<anyhow::Result<Vec<_>>>()
+    };
+    let obs = |i: usize, k: u64| {
+        let mut o = pool[(ids[i] as usize * 7919 + k as usize) % pool.len()];
+        o.task_id = ids[i];
+        o.step = k;
+        o.flags = if k + 1 == per_task { Wire::END_OF_TRACE } else { 0 };
+        o.with_seq((k + 1) as u32)
+    };
+    let run = std::thread::scope(|scope| -> anyhow::Result<_> {
+        let watcher = scope.spawn(|| {
+            let r = watch(&prefix, &ids, &times, t0, warm_step, &opened, &handshaken, &stop);
+            stop.store(true, Ordering::Release);
+            r
+        });
+        let result = (|| -> anyhow::Result<_> {
+            let wait = |what: &str, n: &AtomicUsize| -> anyhow::Result<()> {
+                let t = Instant::now();
+                while n.load(Ordering::Acquire) < tasks {
+                    if t.elapsed() > Duration::from_secs(60) || stop.load(Ordering::Acquire) {
+                        bail!("{what}: {} of {tasks} tasks within 60 s", n.load(Ordering::Acquire));
+                    }
+                    std::thread::sleep(Duration::from_millis(2));
                 }
-                Err(e) => {
+                Ok(())
+            };
+            wait("the watcher did not open the posteriors", &opened)?;
+            // handshake: step 0 of every feed, and its posterior back, before the timed run (the
+            // recognizer attaches to a new publisher at its first receive, as `gdgr feed` waits)
+            for (i, f) in feeds.iter().enumerate() {
+                times.record(i, 0, t0.elapsed().as_nanos() as u64);
+                f.send(&obs(i, 0))?;
+            }
+            wait("no first posterior", &handshaken)?;
+            owner.serve()?;
+
+            // the run: observation k >= 1 of task i due at (k - 1) / rate + i / (tasks * rate)
+            let cpu0 = sample_all()?;
+            let me0 = ProcSample::of(std::process::id())?;
+            let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64).with_message("seconds");
+            let total = (per_task - 1) * tasks as u64;
+            let mut lag = Vec::with_capacity(total as usize);
+            let mut send_failures = 0u64;
+            let start = Instant::now();
+            let mut last_owner = start;
+            for g in 0..total {
+                let due = start + Duration::from_secs_f64(g as f64 / global_rate);
+                let mut now = Instant::now();
+                if now < due {
+                    // sleeping (timer slack: tens of microseconds) bunches the sends a little;
+                    // polling here would take the core the recognizer needs
+                    std::thread::sleep(due - now);
+                    now = Instant::now();
+                }
+                let (i, k) = ((g % tasks as u64) as usize, 1 + g / tasks as u64);
+                times.record(i, k, t0.elapsed().as_nanos() as u64);
+                if let Err(e) = feeds[i].send(&obs(i, k)) {
                     send_failures += 1;
                     if send_failures == 1 {
                         tracing::warn!(task = ids[i], step = k, error = %e, "feed send failed");
                     }
                 }
-            }
-            lag.push(sent.saturating_sub(due_ns) as f64 / 1e3);
-            g += 1;
-            burst += 1;
-        }
-        if g == total && sent_end.is_none() {
-            sent_end = Some(Instant::now());
-            cpu1 = Some(
-                pids.iter()
-                    .map(|&p| ProcSample::of(p))
-                    .collect::<anyhow::Result<Vec<_>>>()?,
-            );
-        }
-        let mut got = 0;
-        for f in feeds.iter_mut() {
-            while let Some(p) = f.rx.try_recv()? {
-                got += 1;
-                let p = *p.payload();
-                let at = Instant::now().duration_since(t0).as_nanos() as u64;
-                if p.is_final() {
-                    f.final_seen = true;
-                    continue;
-                }
-                let expected = f.last_seen.map_or(0, |s| s + 1);
-                if p.step < expected {
-                    continue;
-                }
-                f.missed += p.step - expected;
-                f.last_seen = Some(p.step);
-                let slot = p.step as usize % RING;
-                if f.sent_step[slot] != p.step {
-                    untimed += 1;
-                } else if p.step * tasks as u64 >= warm_index {
-                    lat.push(at.saturating_sub(f.sent_ns[slot]) as f64 / 1e3);
+                lag.push(now.duration_since(due).as_secs_f64() * 1e6);
+                if now.duration_since(last_owner) > Duration::from_millis(50) {
+                    owner.serve()?;
+                    last_owner = now;
+                    bar.set_position(start.elapsed().as_secs().min(a.seconds.ceil() as u64));
                 }
             }
+            let secs = start.elapsed().as_secs_f64();
+            let cpu1 = sample_all()?;
+            let me1 = ProcSample::of(std::process::id())?;
+            bar.finish_and_clear();
+            owner.serve_until(tasks, DRAIN)?;
+            Ok((total + tasks as u64, secs, lag, send_failures, cpu0, cpu1, me0, me1))
+        })();
+        if result.is_err() {
+            stop.store(true, Ordering::Release);
+        } else {
+            // the final posteriors had time while the outcomes were served; give them a little more
+            let t = Instant::now();
+            while !stop.load(Ordering::Acquire) && t.elapsed() < Duration::from_secs(5) {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            stop.store(true, Ordering::Release);
         }
-        if now.duration_since(last_owner) > Duration::from_millis(20) {
-            owner.serve()?;
-            last_owner = now;
-            bar.set_position(
-                now.duration_since(t0)
-                    .as_secs()
-                    .min(a.seconds.ceil() as u64),
-            );
-        }
-        if let Some(end) = sent_end
-            && end.elapsed() > DRAIN
-        {
-            tracing::warn!("some final posteriors never arrived");
-            break;
-        }
-        if got == 0 && burst == 0 {
-            std::thread::yield_now();
-        }
-    }
-    bar.finish_and_clear();
-    let sent_end = sent_end.unwrap_or_else(Instant::now);
-    let me1 = ProcSample::of(std::process::id())?;
-    let cpu1 = match cpu1 {
-        Some(c) => c,
-        None => pids
-            .iter()
-            .map(|&p| ProcSample::of(p))
-            .collect::<anyhow::Result<Vec<_>>>()?,
-    };
-    owner.serve_until(tasks, DRAIN)?;
-    let mem = pids
-        .iter()
-        .map(|&p| ProcSample::of(p))
-        .collect::<anyhow::Result<Vec<_>>>()?;
+        let watched = watcher
+            .join()
+            .map_err(|_| anyhow::anyhow!("the watcher thread panicked"))??;
+        Ok((result?, watched))
+    })?;
+    let ((total, secs, lag, send_failures, cpu0, cpu1, me0, me1), watched) = run;
+    let mem = sample_all()?;
     let mut recognized = 0;
     let mut lost_by_seq = 0;
     for w in workers {
@@ -577,9 +637,8 @@ fn measure(
         lost_by_seq += bye_counter(&bye, "lost").unwrap_or(0);
     }
     let sent = total - send_failures;
-    let s = Summary::of(&lat);
+    let s = Summary::of(&watched.lat);
     let l = Summary::of(&lag);
-    let secs = sent_end.duration_since(t0).as_secs_f64();
     let mib = |v: u64| v as f64 / 1024.0;
     Ok(LoadRow {
         tasks,
@@ -589,23 +648,20 @@ fn measure(
         workers: a.workers,
         spin_micros: a.spin_micros,
         sent,
-        sent_per_sec: sent as f64 / secs,
+        sent_per_sec: (sent - tasks as u64) as f64 / secs,
         send_failures,
         send_lag_p99_us: l.p99,
         send_lag_max_us: l.max,
         recognized,
         lost_by_seq,
         lost: sent as i64 - recognized as i64,
-        finished: owner
-            .received
-            .len()
-            .min(feeds.iter().filter(|f| f.final_seen).count()),
+        finished: owner.received.len().min(watched.finals),
         timed: s.n,
         p50_us: s.p50,
         p99_us: s.p99,
         max_us: s.max,
-        posteriors_missed: feeds.iter().map(|f| f.missed).sum(),
-        untimed,
+        posteriors_missed: watched.missed,
+        untimed: watched.untimed,
         recognizer_cpu_cores: cpu1.iter().zip(&cpu0).map(|(b, a)| b.cpu_since(a)).sum(),
         recognizer_rss_mib: mib(mem.iter().map(|m| m.rss_kib).sum()),
         recognizer_hwm_mib: mib(mem.iter().map(|m| m.hwm_kib).sum()),
