@@ -225,6 +225,9 @@ pub const fn recognizer_worker(task_id: u64, workers: u32) -> u32 {
     }
 }
 
+// every worker and every client may be a node of its own
+const _: () = assert!(RECOGNIZE.max_nodes >= RECOGNIZE.max_servers + RECOGNIZE.max_clients);
+
 /// Every recognizer worker is a server (see [`recognizer_worker`]).
 pub const RECOGNIZE: RequestResponseQos = RequestResponseQos {
     max_servers: MAX_RECOGNIZER_WORKERS,
@@ -287,7 +290,6 @@ mod tests {
         assert!(HEARTBEAT.delivery.safe_overflow());
         let e = EventQos::for_request_response(&ADAPT);
         assert_eq!(e.max_listeners, 10);
-        assert!(RECOGNIZE.max_nodes >= RECOGNIZE.max_servers + RECOGNIZE.max_clients);
     }
 
     #[test]

@@ -104,9 +104,12 @@ pub struct LoadRow {
     pub goals: usize,
     pub workers: u32,
     pub spin_micros: Option<u64>,
-    /// Observations sent (with the handshake's), and per second over the timed run.
+    /// Observations sent (with the handshake's), and per second over the timed run (below
+    /// `tasks * rate` when the recognizers pushed back: saturated).
     pub sent: u64,
     pub sent_per_sec: f64,
+    /// The feeds could not keep their rate: fewer than 98% of `tasks * rate` per second sent.
+    pub saturated: bool,
     /// Sends that failed (the reliable feed's backpressure timed out): lost at the source.
     pub send_failures: u64,
     /// How late the sends were against the schedule, p99 and max, microseconds.
@@ -244,6 +247,7 @@ fn table(rows: &[LoadRow]) -> Table {
         "Hz",
         "workers",
         "sent/s",
+        "saturated",
         "lag p99 us",
         "lost",
         "lost (seq)",
@@ -262,6 +266,7 @@ fn table(rows: &[LoadRow]) -> Table {
             format!("{}", r.rate_hz),
             r.workers.to_string(),
             format!("{:.0}", r.sent_per_sec),
+            if r.saturated { "yes" } else { "no" }.to_string(),
             format!("{:.0}", r.send_lag_p99_us),
             (r.lost + r.send_failures as i64).to_string(),
             r.lost_by_seq.to_string(),
@@ -529,7 +534,11 @@ fn measure(
     let global_rate = rate * tasks as f64;
     let warm_step = (a.warmup * rate).ceil() as u64;
     let times = SendTimes::new(tasks);
-    let (opened, handshaken, stop) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicBool::new(false));
+    let (opened, handshaken, stop) = (
+        AtomicUsize::new(0),
+        AtomicUsize::new(0),
+        AtomicBool::new(false),
+    );
     let t0 = Instant::now();
     let pids: Vec<u32> = workers.iter().map(|w| w.pid()).collect();
     let sample_all = || {
@@ -537,16 +546,25 @@ fn measure(
             .map(|&p| ProcSample::of(p))
             .collect::<anyhow::Result<Vec<_>>>()
     };
-    let obs = |i: usize, k: u64| {
+    let obs = |i: usize, k: u64, end: bool| {
         let mut o = pool[(ids[i] as usize * 7919 + k as usize) % pool.len()];
         o.task_id = ids[i];
         o.step = k;
-        o.flags = if k + 1 == per_task { Wire::END_OF_TRACE } else { 0 };
+        o.flags = if end { Wire::END_OF_TRACE } else { 0 };
         o.with_seq((k + 1) as u32)
     };
     let run = std::thread::scope(|scope| -> anyhow::Result<_> {
         let watcher = scope.spawn(|| {
-            let r = watch(&prefix, &ids, &times, t0, warm_step, &opened, &handshaken, &stop);
+            let r = watch(
+                &prefix,
+                &ids,
+                &times,
+                t0,
+                warm_step,
+                &opened,
+                &handshaken,
+                &stop,
+            );
             stop.store(true, Ordering::Release);
             r
         });
@@ -555,7 +573,10 @@ fn measure(
                 let t = Instant::now();
                 while n.load(Ordering::Acquire) < tasks {
                     if t.elapsed() > Duration::from_secs(60) || stop.load(Ordering::Acquire) {
-                        bail!("{what}: {} of {tasks} tasks within 60 s", n.load(Ordering::Acquire));
+                        bail!(
+                            "{what}: {} of {tasks} tasks within 60 s",
+                            n.load(Ordering::Acquire)
+                        );
                     }
                     std::thread::sleep(Duration::from_millis(2));
                 }
@@ -566,7 +587,7 @@ fn measure(
             // recognizer attaches to a new publisher at its first receive, as `gdgr feed` waits)
             for (i, f) in feeds.iter().enumerate() {
                 times.record(i, 0, t0.elapsed().as_nanos() as u64);
-                f.send(&obs(i, 0))?;
+                f.send(&obs(i, 0, false))?;
             }
             wait("no first posterior", &handshaken)?;
             owner.serve()?;
@@ -575,12 +596,20 @@ fn measure(
             let cpu0 = sample_all()?;
             let me0 = ProcSample::of(std::process::id())?;
             let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64).with_message("seconds");
+            // the schedule ends at --seconds even when behind (the reliable feed pushes back on
+            // a saturated recognizer): then every feed ends at the step it reached
             let total = (per_task - 1) * tasks as u64;
             let mut lag = Vec::with_capacity(total as usize);
             let mut send_failures = 0u64;
+            let mut next = vec![1u64; tasks];
+            let mut sent = tasks as u64;
             let start = Instant::now();
+            let length = Duration::from_secs_f64(a.seconds);
             let mut last_owner = start;
             for g in 0..total {
+                if start.elapsed() > length {
+                    break;
+                }
                 let due = start + Duration::from_secs_f64(g as f64 / global_rate);
                 let mut now = Instant::now();
                 if now < due {
@@ -590,8 +619,10 @@ fn measure(
                     now = Instant::now();
                 }
                 let (i, k) = ((g % tasks as u64) as usize, 1 + g / tasks as u64);
+                next[i] = k + 1;
+                sent += 1;
                 times.record(i, k, t0.elapsed().as_nanos() as u64);
-                if let Err(e) = feeds[i].send(&obs(i, k)) {
+                if let Err(e) = feeds[i].send(&obs(i, k, k + 1 == per_task)) {
                     send_failures += 1;
                     if send_failures == 1 {
                         tracing::warn!(task = ids[i], step = k, error = %e, "feed send failed");
@@ -605,11 +636,20 @@ fn measure(
                 }
             }
             let secs = start.elapsed().as_secs_f64();
+            for (i, f) in feeds.iter().enumerate() {
+                if next[i] < per_task {
+                    times.record(i, next[i], t0.elapsed().as_nanos() as u64);
+                    sent += 1;
+                    if f.send(&obs(i, next[i], true)).is_err() {
+                        send_failures += 1;
+                    }
+                }
+            }
             let cpu1 = sample_all()?;
             let me1 = ProcSample::of(std::process::id())?;
             bar.finish_and_clear();
             owner.serve_until(tasks, DRAIN)?;
-            Ok((total + tasks as u64, secs, lag, send_failures, cpu0, cpu1, me0, me1))
+            Ok((sent, secs, lag, send_failures, cpu0, cpu1, me0, me1))
         })();
         if result.is_err() {
             stop.store(true, Ordering::Release);
@@ -649,6 +689,7 @@ fn measure(
         spin_micros: a.spin_micros,
         sent,
         sent_per_sec: (sent - tasks as u64) as f64 / secs,
+        saturated: ((sent - tasks as u64) as f64 / secs) < 0.98 * rate * tasks as f64,
         send_failures,
         send_lag_p99_us: l.p99,
         send_lag_max_us: l.max,
