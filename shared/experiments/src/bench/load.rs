@@ -49,6 +49,8 @@ const POOL: usize = 20_000;
 /// Send times kept per task to match posteriors (a posterior this many observations late is
 /// not timed, but counted as `untimed`).
 const RING: usize = 1 << 14;
+/// The recognizers' `--idle-timeout` here, seconds.
+const IDLE_TIMEOUT_SECS: u64 = 600;
 /// How long the end of the run waits for final posteriors and outcomes.
 const DRAIN: Duration = Duration::from_secs(30);
 
@@ -461,10 +463,12 @@ fn measure(
     let pool = super::recognize::feed(&maze, &pool_goals, POOL, 0, &mut rng)?;
 
     let prefix = format!("bench-load-{}-{k}", std::process::id());
-    let extra: Vec<String> = a
-        .spin_micros
-        .map(|s| vec!["--spin-micros".to_string(), s.to_string()])
-        .unwrap_or_default();
+    // starting a thousand tasks takes longer than the recognizer's default idle timeout (a task
+    // whose feed stays silent that long ends)
+    let mut extra = vec!["--idle-timeout".to_string(), IDLE_TIMEOUT_SECS.to_string()];
+    if let Some(s) = a.spin_micros {
+        extra.extend(["--spin-micros".to_string(), s.to_string()]);
+    }
     let mut workers = Vec::new();
     for i in 0..a.workers {
         workers.push(Recognizer::start(
