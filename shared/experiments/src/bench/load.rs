@@ -49,6 +49,34 @@ const POOL: usize = 20_000;
 /// Send times kept per task to match posteriors (a posterior this many observations late is
 /// not timed, but counted as `untimed`).
 const RING: usize = 1 << 14;
+/// File descriptors iceoryx2 keeps open per task, on each side (measured: a feed and a
+/// posterior port with their event services, about 20), and a process's own.
+const FDS_PER_TASK: u64 = 20;
+const FDS_BASE: u64 = 200;
+
+/// The soft limit on open files of this process (inherited by the recognizers), from
+/// `/proc/self/limits`; `None` when unlimited or unreadable.
+fn open_files_limit() -> Option<u64> {
+    let limits = std::fs::read_to_string("/proc/self/limits").ok()?;
+    let line = limits.lines().find(|l| l.starts_with("Max open files"))?;
+    line.split_whitespace().nth(3)?.parse().ok()
+}
+
+/// Refuses a load this process or a worker cannot open the ports for.
+fn check_open_files(tasks: usize, workers: u32, limit: Option<u64>) -> anyhow::Result<()> {
+    let Some(limit) = limit else {
+        return Ok(());
+    };
+    let bench = tasks as u64 * FDS_PER_TASK + FDS_BASE;
+    let worker = (tasks as u64).div_ceil(u64::from(workers)) * FDS_PER_TASK + FDS_BASE;
+    if bench > limit || worker > limit {
+        return Err(input(format!(
+            "{tasks} tasks need about {bench} open files in this bench and {worker} in each of              {workers} recognizer worker(s) (iceoryx2 keeps about {FDS_PER_TASK} per task open),              but the limit is {limit} (`ulimit -n`): raise it, or run fewer tasks"
+        )));
+    }
+    Ok(())
+}
+
 /// The recognizers' `--idle-timeout` here, seconds.
 const IDLE_TIMEOUT_SECS: u64 = 600;
 /// How long the end of the run waits for final posteriors and outcomes.
@@ -183,6 +211,7 @@ pub fn run(a: &LoadBench) -> anyhow::Result<()> {
     };
     for &(t, r) in &loads {
         check_load(t, r)?;
+        check_open_files(t, a.workers.max(1), open_files_limit())?;
     }
     if a.goals < 2 || a.goals > gdgr_msg::MAX_GOALS {
         return Err(input(format!(
@@ -731,5 +760,12 @@ mod tests {
         assert!(check_load(10, f64::NAN).is_err());
         assert!(check_load(10, -1.0).is_err());
         assert!(check_load(10, 100.0).is_ok());
+        assert!(check_open_files(100, 1, Some(20_000)).is_ok());
+        assert!(check_open_files(100, 1, None).is_ok());
+        let e = check_open_files(1000, 2, Some(20_000))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("1000 tasks need about 20200 open files"), "{e}");
+        assert!(open_files_limit().is_none_or(|l| l > 0));
     }
 }
