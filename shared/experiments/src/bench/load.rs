@@ -71,7 +71,7 @@ fn check_open_files(tasks: usize, workers: u32, limit: Option<u64>) -> anyhow::R
     let worker = (tasks as u64).div_ceil(u64::from(workers)) * FDS_PER_TASK + FDS_BASE;
     if bench > limit || worker > limit {
         return Err(input(format!(
-            "{tasks} tasks need about {bench} open files in this bench and {worker} in each of              {workers} recognizer worker(s) (iceoryx2 keeps about {FDS_PER_TASK} per task open),              but the limit is {limit} (`ulimit -n`): raise it, or run fewer tasks"
+            "{tasks} tasks need about {bench} open files in this bench and {worker} in each of {workers} recognizer worker(s) (iceoryx2 keeps about {FDS_PER_TASK} per task open), but the limit is {limit} (`ulimit -n`): raise it, or run fewer tasks"
         )));
     }
     Ok(())
