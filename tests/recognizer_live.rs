@@ -400,9 +400,11 @@ fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()>
     Ok(())
 }
 
+/// The other tests run the default adaptive waiting (polling while a feed is fast); this one
+/// only ever sleeps on the events.
 #[test]
-fn a_polling_recognizer_gives_the_same_answer() -> Result<()> {
-    let h = Harness::start("spin", &["--spin-micros", "2000"])?;
+fn a_sleeping_recognizer_gives_the_same_answer() -> Result<()> {
+    let h = Harness::start("sleep", &["--spin-micros", "0"])?;
     let maze = Maze::load("four_rooms")?;
     let domain = gdgr_core::dynamics_hash(&maze, &gdgr_core::EnvConfig::default());
     let gr = &gr_libs_tasks("four_rooms")?[0];
@@ -420,7 +422,11 @@ fn a_polling_recognizer_gives_the_same_answer() -> Result<()> {
         let obs = trace.observations();
         let live = h.run(id, &to_wire(id, &obs, true), true)?.unwrap();
         let off = offline(&maze, &goals, &obs, truth)?;
-        assert_same(&live, &off, &format!("polling, goal {truth}"))?;
+        assert_same(
+            &live,
+            &off,
+            &format!("sleeping (--spin-micros 0), goal {truth}"),
+        )?;
         ensure!(
             off.correct == Some(true),
             "goal {truth}: offline answer is wrong"
