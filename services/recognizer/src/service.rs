@@ -6,6 +6,17 @@
 //! One thread, one loop: it blocks on an iceoryx2 WaitSet over the `recognize` server, the
 //! `outcome` and `demo` clients and every task's feed, with a timeout of at most [`HEARTBEAT_PERIOD`], and
 //! beats after every wake-up. The WaitSet is rebuilt when the set of tasks changes.
+//!
+//! Adaptive waiting ([`crate::waiting`]): after a wake-up that took an observation, the loop
+//! polls the feeds for [`ServeConfig::spin`] (each observation restarts the window, yielding the
+//! core between polls) before it blocks again, so a task's next observation is taken without the
+//! wake-up of a sleeping thread (tens of microseconds on a VM), but only while observations
+//! arrive faster than the window on average; with no task active, feeds slower than the window,
+//! or feeds silent for longer than it, it sleeps on the events and spends no CPU.
+//!
+//! Workers: a deployment may run several recognizers ([`ServeConfig::workers`]); every one serves
+//! `recognize` and sees every task start, and worker `i` takes the tasks with
+//! `gdgr_msg::qos::recognizer_worker(task_id, workers) == i`, dropping the others unanswered.
 
 use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::rc::Rc;
@@ -19,6 +30,7 @@ use gdgr_msg::{
 };
 use gdgr_service::{HEARTBEAT_PERIOD, Runtime};
 
+use crate::waiting::Arrivals;
 use gdgr_live::LiveTask;
 use gdgr_live::Models;
 
@@ -45,6 +57,26 @@ pub struct ServeConfig {
     /// saves the wake-up of an idle core per observation (tens of microseconds on a VM) at the
     /// cost of a busy core while a feed is faster than the window.
     pub spin: Duration,
+    /// Recognizer workers of the deployment (at least 1) and this one's number, `0..workers`.
+    pub workers: u32,
+    pub worker: u32,
+}
+
+impl ServeConfig {
+    /// One worker, blocking waits only: what tests that need no latency use.
+    pub fn new(idle_timeout: Duration, spin: Duration) -> Self {
+        Self {
+            idle_timeout,
+            spin,
+            workers: 1,
+            worker: 0,
+        }
+    }
+
+    /// Whether task `task_id` is this worker's.
+    pub fn serves(&self, task_id: u64) -> bool {
+        gdgr_msg::qos::recognizer_worker(task_id, self.workers) == self.worker
+    }
 }
 
 /// Counters of one run, printed at the end and readable by tests.
@@ -55,6 +87,11 @@ pub struct Stats {
     pub rejected_tasks: u64,
     pub observations: u64,
     pub skipped_observations: u64,
+    /// Observations lost on the way: gaps in the producers' sequence numbers
+    /// (`FeedObservation::seq`; unnumbered feeds count nothing).
+    pub lost_observations: u64,
+    /// Task starts left to another worker (their task id is not this worker's).
+    pub other_workers: u64,
     pub finished: u64,
     pub abandoned: u64,
     pub outcomes_acked: u64,
@@ -67,6 +104,9 @@ struct Active {
     feed: Rc<Receiver<FeedObservation>>,
     posterior: Sender<Posterior>,
     wire_rejections_seen: u64,
+    /// The last sequence number received on the feed, and the samples lost so far by its gaps.
+    last_seq: u32,
+    lost: u64,
 }
 
 /// A message for the store owner, sent until it is acknowledged: a task's outcome or its trace.
@@ -250,6 +290,7 @@ pub struct Service {
     lingering: VecDeque<(Instant, Sender<Posterior>)>,
     outbox: Outbox<TaskOutcome>,
     demos: Outbox<DemoRequest>,
+    arrivals: Arrivals,
     pub stats: Stats,
 }
 
@@ -257,12 +298,13 @@ impl Service {
     pub fn new(models: Models, config: ServeConfig) -> Self {
         Self {
             models,
-            config,
+            config: config.clone(),
             tasks: BTreeMap::new(),
             seen: HashSet::new(),
             lingering: VecDeque::new(),
             outbox: Outbox(VecDeque::new()),
             demos: Outbox(VecDeque::new()),
+            arrivals: Arrivals::new(config.spin),
             stats: Stats::default(),
         }
     }
@@ -308,6 +350,9 @@ impl Service {
                     ProcessState::Busy
                 });
                 let took = self.stats.observations != seen;
+                if took {
+                    self.arrivals.took(Instant::now());
+                }
                 if changed || (took && self.spin_for_observations(rt, &server, &outcomes)) {
                     break;
                 }
@@ -326,20 +371,26 @@ impl Service {
         server: &Server<RecognitionTask, TaskAck>,
         outcomes: &OwnerClients,
     ) -> bool {
-        if self.config.spin.is_zero() || self.tasks.is_empty() {
+        if self.tasks.is_empty() || !self.arrivals.worth_polling() {
             return false;
         }
         let mut until = Instant::now() + self.config.spin;
         while Instant::now() < until && !rt.stop_requested() {
             let seen = self.stats.observations;
-            if self.step(rt, server, outcomes) {
+            if self.step_with(rt, server, outcomes, false) {
                 return true;
             }
             rt.beat(ProcessState::Busy);
             if self.stats.observations != seen {
-                until = Instant::now() + self.config.spin;
+                let now = Instant::now();
+                self.arrivals.took(now);
+                if !self.arrivals.worth_polling() {
+                    return false;
+                }
+                until = now + self.config.spin;
             } else {
-                std::hint::spin_loop();
+                // a pure spin starves the feed's producer on a busy machine: give up the core
+                std::thread::yield_now();
             }
         }
         false
@@ -362,10 +413,22 @@ impl Service {
         server: &Server<RecognitionTask, TaskAck>,
         outcomes: &OwnerClients,
     ) -> bool {
+        self.step_with(rt, server, outcomes, true)
+    }
+
+    /// [`Service::step`]; `drain_all` false (while polling) consumes the wake-ups of the feeds
+    /// that had samples only, which saves a system call per idle feed and pass.
+    fn step_with(
+        &mut self,
+        rt: &Runtime,
+        server: &Server<RecognitionTask, TaskAck>,
+        outcomes: &OwnerClients,
+        drain_all: bool,
+    ) -> bool {
         let _ = server.drain_events();
         outcomes.drain_events();
         let mut changed = self.serve_requests(rt, server);
-        changed |= self.follow_feeds();
+        changed |= self.follow_feeds(drain_all);
         self.deliver(outcomes);
         let now = Instant::now();
         while self
@@ -395,6 +458,18 @@ impl Service {
             };
             let task = *req.payload();
             let id = task.task_id;
+            if !self.config.serves(id) {
+                // another worker's: it answers (dropping it here notifies nobody)
+                self.stats.other_workers += 1;
+                tracing::debug!(
+                    task = id,
+                    worker = self.config.worker,
+                    workers = self.config.workers,
+                    "recognize: another worker's task"
+                );
+                drop(req);
+                continue;
+            }
             let status = if self.seen.contains(&id) {
                 self.stats.duplicates += 1;
                 tracing::info!(
@@ -446,17 +521,24 @@ impl Service {
                 feed,
                 posterior,
                 wire_rejections_seen: 0,
+                last_seq: 0,
+                lost: 0,
             },
         );
         Ok(())
     }
 
     /// Takes every queued observation of every task; ends tasks at end of trace or when idle.
-    fn follow_feeds(&mut self) -> bool {
+    /// Every feed's pending wake-ups are consumed first (`drain_all`), or only those of the feeds
+    /// that had samples (a wake-up left pending wakes the next wait, which drains it).
+    fn follow_feeds(&mut self, drain_all: bool) -> bool {
         let mut ended: Vec<(u64, bool)> = Vec::new();
         for (&id, a) in self.tasks.iter_mut() {
-            let _ = a.feed.drain_events();
+            if drain_all {
+                let _ = a.feed.drain_events();
+            }
             let mut end = None;
+            let mut took = false;
             loop {
                 let o = match a.feed.try_recv() {
                     Ok(Some(s)) => *s.payload(),
@@ -466,7 +548,23 @@ impl Service {
                         break;
                     }
                 };
+                if !took && !drain_all {
+                    let _ = a.feed.drain_events();
+                }
+                took = true;
                 self.stats.observations += 1;
+                let lost = o.lost_before(a.last_seq);
+                if lost > 0 {
+                    a.lost += lost;
+                    self.stats.lost_observations += lost;
+                    tracing::warn!(
+                        task = id,
+                        seq = o.seq,
+                        lost,
+                        "feed: observations lost before this one (sequence gap)"
+                    );
+                }
+                a.last_seq = o.seq;
                 match a.live.observe(&o) {
                     Ok(p) => {
                         if let Err(e) = a.posterior.send(&p) {
@@ -527,6 +625,7 @@ impl Service {
                     confidence = o.confidence,
                     observations = o.n_observations,
                     rejected = o.n_rejected,
+                    lost = a.lost,
                     settled_after = o.settled_after,
                     abandoned,
                     "task finished"
