@@ -165,6 +165,18 @@ struct RawChild {
     finish: Option<bool>,
 }
 
+/// The 1-based line and column (in characters) of byte offset `at` of `text`.
+pub fn line_column(text: &str, at: usize) -> (usize, usize) {
+    let mut at = at.min(text.len());
+    while !text.is_char_boundary(at) {
+        at -= 1;
+    }
+    let before = &text[..at];
+    let line = before.matches('\n').count() + 1;
+    let start = before.rfind('\n').map_or(0, |i| i + 1);
+    (line, before[start..].chars().count() + 1)
+}
+
 /// The config name of a child kind (`[children.<name>]`, log file names).
 pub fn kind_name(kind: ProcessKind) -> &'static str {
     match kind {
@@ -197,9 +209,12 @@ impl Deployment {
         let raw: RawDeployment = toml::from_str(text).map_err(|e| {
             let what = e
                 .span()
-                .map(|s| format!("at byte {}", s.start))
+                .map(|s| {
+                    let (line, column) = line_column(text, s.start);
+                    format!("line {line}, column {column}")
+                })
                 .unwrap_or_else(|| "toml".into());
-            bad(what, e.message().to_string())
+            bad(what, e.message().trim_end().to_string())
         })?;
         let mut c = Deployment::default();
         let ms = Duration::from_millis;
@@ -301,8 +316,17 @@ impl Deployment {
                 ),
             ));
         }
-        if self.status_period < Duration::from_millis(50) {
-            return Err(bad("status_period_ms", "must be at least 50"));
+        // At most 2 s: a command attached to the deployment takes a status silent for
+        // `watch::STATUS_SILENT` (5 s) as a dead supervisor.
+        if !(Duration::from_millis(50)..=Duration::from_millis(2000)).contains(&self.status_period)
+        {
+            return Err(bad(
+                "status_period_ms",
+                format!(
+                    "{} is not between 50 and 2000",
+                    self.status_period.as_millis()
+                ),
+            ));
         }
         self.restart
             .validate()
@@ -542,8 +566,29 @@ mod tests {
             e("[children.learner]\nfinish = true\nenabled = false"),
             "children.learner.finish"
         );
-        assert!(e("colour = 1").starts_with("at byte"));
-        assert!(e("[children.learner]\ncolor = 1").starts_with("at byte"));
+        assert_eq!(e("colour = 1"), "line 1, column 1");
+        assert_eq!(e("[children.learner]\ncolor = 1"), "line 2, column 1");
+    }
+
+    #[test]
+    fn syntax_and_type_errors_give_file_line_and_column() {
+        let dir = std::env::temp_dir().join(format!("gdgr-deploy-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("bad.toml");
+        std::fs::write(&f, "prefix = \"x\"\nlog_level = info\n").unwrap();
+        let e = Deployment::load(&f).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("{}: line 2, column 13: ", f.display())),
+            "{e}"
+        );
+        std::fs::write(&f, "[restart]\n  limit = \"five\"\n").unwrap();
+        let e = Deployment::load(&f).unwrap_err().to_string();
+        assert!(e.contains("line 2, column 11: invalid type"), "{e}");
+        assert!(!e.contains("byte"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(line_column("ab\ncdé\nx", 7), (2, 4));
+        assert_eq!(line_column("é", 1), (1, 1));
+        assert_eq!(line_column("", 9), (1, 1));
     }
 
     #[test]

@@ -19,6 +19,18 @@ pub fn input(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::Error::new(InputError(e.to_string()))
 }
 
+/// The exit code of an error: [`INPUT`] when its cause is bad input (an [`InputError`], or a
+/// deployment that went down because a process exited with code 2), else [`FAILURE`].
+pub fn code_of(e: &anyhow::Error) -> u8 {
+    use crate::watch::{DeploymentDown, Halt};
+    let input = e.chain().any(|c| {
+        c.downcast_ref::<InputError>().is_some()
+            || c.downcast_ref::<DeploymentDown>().is_some_and(|d| d.input)
+            || matches!(c.downcast_ref::<Halt>(), Some(Halt::Down(d)) if d.input)
+    });
+    if input { INPUT } else { FAILURE }
+}
+
 /// Prints the error chain and maps it to an exit code.
 pub fn report(result: anyhow::Result<()>) -> ExitCode {
     report_as("gdgr", result)
@@ -33,12 +45,12 @@ pub fn report_as(program: &str, result: anyhow::Result<()>) -> ExitCode {
             for cause in e.chain().skip(1) {
                 eprintln!("  caused by: {cause}");
             }
-            let code = if e.chain().any(|c| c.downcast_ref::<InputError>().is_some()) {
-                INPUT
-            } else {
-                FAILURE
-            };
-            ExitCode::from(code)
+            if crate::logging::has_log_file() {
+                // The log file (what `gdgr run` quotes when the supervisor gives up on this
+                // process) ends with the reason too, not only stderr.
+                tracing::error!(error = %format!("{e:#}"), "{program} exits with an error");
+            }
+            ExitCode::from(code_of(&e))
         }
     }
 }

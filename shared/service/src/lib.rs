@@ -31,6 +31,8 @@ pub mod logging;
 pub mod process;
 pub mod request;
 pub mod restart;
+pub mod rundir;
+pub mod watch;
 
 use std::path::PathBuf;
 use std::sync::Once;
@@ -82,17 +84,26 @@ pub struct Runtime {
     pid: u32,
     seq: u64,
     last_beat: Option<Instant>,
+    watch: Option<watch::Watch>,
 }
 
 impl Runtime {
     /// Creates the node `gdgr-<kind>-<instance>-<pid>`, opens the heartbeat and beats
     /// [`ProcessState::Starting`].
+    /// The state dir, when given, is made private (0700).
     pub fn start(kind: ProcessKind, args: &ServiceArgs) -> Result<Self, IpcError> {
+        if let Some(s) = &args.state
+            && let Err(e) = rundir::private_dir(s)
+        {
+            tracing::warn!(state = %s.display(), error = %e, "cannot make the state dir private");
+        }
         Self::start_with(kind, &args.prefix, args.instance)
     }
 
     /// [`Runtime::start`] without clap arguments (tests, the CLI).
+    /// Sets the private umask ([`rundir::private_umask`]).
     pub fn start_with(kind: ProcessKind, prefix: &str, instance: u32) -> Result<Self, IpcError> {
+        rundir::private_umask();
         set_iceoryx_log_level(LogLevel::Error);
         let names = ServiceNames::new(prefix)?;
         let pid = std::process::id();
@@ -110,6 +121,7 @@ impl Runtime {
             pid,
             seq: 0,
             last_beat: None,
+            watch: None,
         };
         // iceoryx2 installs its SIGINT/SIGTERM handler on first use (it wakes `node.wait`); ours
         // goes on top, chaining to it, and makes the request sticky (iceoryx2 forgets a signal
@@ -168,18 +180,70 @@ impl Runtime {
         self.last_beat = Some(Instant::now());
     }
 
-    /// [`request::request`] from this process: beats (Busy) while it waits and gives up when a
-    /// stop is requested.
+    /// Watches the deployment on this runtime's prefix from now on ([`watch`]): instance 0 of
+    /// each kind in `needed` must stay up. `own`: the supervisor this process started.
+    pub fn watch(
+        &mut self,
+        needed: &[ProcessKind],
+        own: Option<watch::OwnSupervisor>,
+    ) -> Result<(), IpcError> {
+        let mut w = watch::Watch::new(&self.node, &self.names, needed)?;
+        if let Some(o) = own {
+            w = w.with_supervisor(o);
+        }
+        self.watch = Some(w);
+        Ok(())
+    }
+
+    /// The watch attached by [`Runtime::watch`].
+    pub fn watcher(&mut self) -> Option<&mut watch::Watch> {
+        self.watch.as_mut()
+    }
+
+    /// Why the watched deployment can no longer serve this process, once it cannot.
+    pub fn deployment_down(&self) -> Option<&watch::DeploymentDown> {
+        self.watch.as_ref().and_then(|w| w.down())
+    }
+
+    /// Between two waits of a loop: beats `state`, and says whether to go on (no stop signal,
+    /// the watched deployment still up).
+    pub fn keep_going(&mut self, state: ProcessState) -> Result<(), watch::Halt> {
+        self.beat(state);
+        if self.stop_requested() {
+            return Err(watch::Halt::Interrupted);
+        }
+        match self.watch.as_mut().map(|w| w.check()) {
+            Some(Err(d)) => Err(watch::Halt::Down(d)),
+            _ => Ok(()),
+        }
+    }
+
+    /// [`request::request`] from this process: beats (Busy) while it waits, gives up when a
+    /// stop is requested, and when the watched deployment goes down ([`RequestError::Down`]).
+    ///
+    /// [`RequestError::Down`]: request::RequestError::Down
     pub fn request<Req: gdgr_msg::Message, Resp: gdgr_msg::Message>(
         &mut self,
         client: &gdgr_msg::Client<Req, Resp>,
         req: &Req,
         ask: &request::Ask<'_>,
     ) -> Result<Resp, request::RequestError> {
-        request::request(client, req, ask, &mut || {
-            self.beat(ProcessState::Busy);
-            !self.stop_requested()
-        })
+        let mut halted = None;
+        let r = request::request(client, req, ask, &mut || {
+            match self.keep_going(ProcessState::Busy) {
+                Ok(()) => true,
+                Err(h) => {
+                    halted = Some(h);
+                    false
+                }
+            }
+        });
+        match (r, halted) {
+            (Err(request::RequestError::Interrupted { what }), Some(watch::Halt::Down(d))) => {
+                Err(request::RequestError::Down { what, source: d })
+            }
+            (r, _) => r,
+        }
     }
 
     /// True once SIGINT or SIGTERM arrived, and from then on.

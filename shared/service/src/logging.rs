@@ -27,8 +27,18 @@ pub enum LogFormat {
     Json,
 }
 
-/// Installs the global subscriber. Errors are bad input (exit code 2).
+static LOG_FILE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether [`init`] installed a log file (a service's `--log-file`).
+pub fn has_log_file() -> bool {
+    LOG_FILE.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Installs the global subscriber. Errors are bad input (exit code 2). Sets the private umask
+/// first ([`crate::rundir::private_umask`]): the log file and whatever the process writes after
+/// are its user's only.
 pub fn init(args: &LogArgs) -> anyhow::Result<()> {
+    crate::rundir::private_umask();
     let filter = EnvFilter::try_new(&args.log)
         .map_err(|e| crate::exit::input(format!("--log {:?}: {e}", args.log)))?;
     let builder = tracing_subscriber::fmt().with_env_filter(filter);
@@ -51,6 +61,7 @@ pub fn init(args: &LogArgs) -> anyhow::Result<()> {
                 .append(true)
                 .open(path)
                 .map_err(|e| crate::exit::input(format!("--log-file {}: {e}", path.display())))?;
+            LOG_FILE.store(true, std::sync::atomic::Ordering::Relaxed);
             let writer = std::io::stderr.and(Mutex::new(file));
             let builder = builder.with_writer(writer).with_ansi(false);
             match args.log_format {

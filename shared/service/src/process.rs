@@ -75,6 +75,69 @@ pub fn send_signal(pid: u32, sig: i32) -> std::io::Result<()> {
     }
 }
 
+/// Whether process `pid` exists (`kill(pid, 0)`; a process of another user counts as alive).
+pub fn alive(pid: u32) -> bool {
+    match send_signal(pid, 0) {
+        Ok(()) => true,
+        Err(e) => e.raw_os_error() == Some(libc::EPERM),
+    }
+}
+
+/// The last lines a child wrote on a pipe (its stderr), kept by a reader thread: what the child
+/// said before it exited, for the error message of whoever watches it.
+#[derive(Debug, Clone, Default)]
+pub struct OutputTail {
+    lines: std::sync::Arc<std::sync::Mutex<std::collections::VecDeque<String>>>,
+}
+
+impl OutputTail {
+    /// How many lines are kept.
+    pub const KEEP: usize = 200;
+
+    /// Reads `pipe` line by line on a thread until it closes, keeping the last [`Self::KEEP`].
+    pub fn follow(pipe: impl std::io::Read + Send + 'static) -> Self {
+        use std::io::BufRead;
+        let tail = Self::default();
+        let lines = tail.lines.clone();
+        let spawned = std::thread::Builder::new()
+            .name("stderr-tail".into())
+            .spawn(move || {
+                for line in std::io::BufReader::new(pipe).lines() {
+                    let Ok(line) = line else { break };
+                    let mut l = lines.lock().unwrap_or_else(|p| p.into_inner());
+                    if l.len() == Self::KEEP {
+                        l.pop_front();
+                    }
+                    l.push_back(line);
+                }
+            });
+        if let Err(e) = spawned {
+            tracing::warn!(error = %e, "cannot follow a child's output");
+        }
+        tail
+    }
+
+    /// Every kept line, oldest first.
+    pub fn lines(&self) -> Vec<String> {
+        self.lines
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .cloned()
+            .collect()
+    }
+
+    /// What a gdgr binary said when it failed: its `<program>: error: ...` line and the
+    /// `caused by` lines after it (see [`crate::exit::report_as`]); else its last 5 lines.
+    pub fn error_lines(&self) -> Vec<String> {
+        let lines = self.lines();
+        match lines.iter().rposition(|l| l.contains(": error: ")) {
+            Some(i) => lines[i..].to_vec(),
+            None => lines[lines.len().saturating_sub(5)..].to_vec(),
+        }
+    }
+}
+
 /// How [`ChildProcess::stop`] ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stopped {

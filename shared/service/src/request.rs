@@ -39,6 +39,13 @@ pub enum RequestError {
     },
     #[error("interrupted while waiting for {what}")]
     Interrupted { what: String },
+    /// The watched deployment went down while waiting ([`crate::watch`]).
+    #[error("stopped waiting for {what}")]
+    Down {
+        what: String,
+        #[source]
+        source: crate::watch::DeploymentDown,
+    },
     /// The server dropped the request (without `resend`).
     #[error("{what}: the server dropped the request")]
     Dropped { what: String },
