@@ -207,9 +207,18 @@ fn simulator_survives_a_killed_learner() -> Result<()> {
     // the simulator lives on without a learner: after the queued lines, new ones keep coming
     std::thread::sleep(Duration::from_secs(3));
     let queued = sim.pending_lines();
-    let line = sim
-        .expect_line("stats", Duration::from_secs(10))
-        .context("simulator stopped reporting after the learner was killed")?;
+    // An idle simulator prints a stats line only when its counts move (or once a minute): the
+    // last one printed, else the next.
+    let line = match queued.iter().rev().find(|l| l.starts_with("stats")) {
+        Some(l) => l.clone(),
+        None => sim
+            .expect_line("stats", Duration::from_secs(10))
+            .context("simulator stopped reporting after the learner was killed")?,
+    };
+    ensure!(
+        gdgr_service::process::alive(sim.id()),
+        "the simulator died with its learner"
+    );
     let before = parse_counts(&line)?;
     ensure!(
         before["policy_version"] >= 100,

@@ -168,6 +168,8 @@ fn via_service(
     let gs: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
     let task = GrTask::new(id, hash, &gs, GrTaskOptions::default()).map_err(input)?;
     let mut rt = gdgr_service::Runtime::start_with(ProcessKind::Cli, &args.prefix, 0)?;
+    // A supervised adapter that goes down ends the wait at once, with the cause.
+    rt.watch(&[ProcessKind::Adapter], None)?;
     let client = rt.endpoints().adapt_client()?;
     let t0 = Instant::now();
     let ask = Ask {
@@ -183,6 +185,7 @@ fn via_service(
             args.timeout
         ),
         Err(RequestError::Interrupted { .. }) => anyhow::bail!("interrupted"),
+        Err(e @ RequestError::Down { .. }) => return Err(e.into()),
         Err(e) => anyhow::bail!(
             "the store at {} is locked, but no adapter answers on prefix {:?} ({e}): stop \
              the process holding the store or pass the right --prefix",

@@ -17,6 +17,7 @@ use gdgr_msg::{
 use gdgr_recognize::read_observations_csv;
 use gdgr_service::DEFAULT_PREFIX;
 use gdgr_service::request::{Ask, RequestError, request};
+use gdgr_service::watch::Watch;
 
 use crate::exit::input;
 use crate::goals::{Check, GoalArgs};
@@ -141,6 +142,8 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
     let (node, names) = node("feed", &a.live.prefix)?;
     let ep = Endpoints::new(&node, &names);
     let task = a.live.task;
+    // A supervised recognizer that goes down ends the feed at once, with the cause.
+    let mut watch = Watch::new(&node, &names, &[gdgr_msg::ProcessKind::Recognizer])?;
 
     if a.task.given() {
         let maze = a.task.maze()?;
@@ -162,7 +165,14 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
             timeout,
             resend: false,
         };
-        let ack = match request(&client, &t, &ask, &mut || !stopped(&node)) {
+        let mut down = None;
+        let asked = request(&client, &t, &ask, &mut || {
+            !stopped(&node) && watch.check().map_err(|d| down = Some(d)).is_ok()
+        });
+        if let Some(d) = down {
+            return Err(d.into());
+        }
+        let ack = match asked {
             Ok(ack) => ack,
             Err(RequestError::Timeout { .. } | RequestError::Dropped { .. }) => {
                 anyhow::bail!(
@@ -201,6 +211,7 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
         if stopped(&node) {
             anyhow::bail!("interrupted");
         }
+        watch.check()?;
         std::thread::sleep(POLL);
     }
     sender.update_connections()?;
@@ -227,6 +238,10 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
                 "interrupted after {i} observations (the recognizer ends the task after its idle timeout)"
             );
         }
+        if let Err(d) = watch.check() {
+            bar.abandon();
+            return Err(anyhow::Error::new(d).context(format!("after {i} observations")));
+        }
         sender
             .send(o)
             .with_context(|| format!("sending observation {i} on feed/{task}"))?;
@@ -241,6 +256,7 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
     let wall = start.elapsed();
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
+        watch.check()?;
         match posteriors.recv_timeout(Duration::from_millis(100))? {
             Some(p) if p.payload().is_final() => {
                 final_post = Some(*p.payload());
@@ -306,6 +322,7 @@ pub fn watch(a: &WatchArgs) -> anyhow::Result<()> {
     let timeout = timeout_of(&a.live)?;
     let (node, names) = node("watch", &a.live.prefix)?;
     let rx = Endpoints::new(&node, &names).posterior_receiver(a.live.task)?;
+    let mut watch = Watch::new(&node, &names, &[gdgr_msg::ProcessKind::Recognizer])?;
     let tty = std::io::stdout().is_terminal() && !a.json;
     let mut last = Instant::now();
     let mut seen = 0u64;
@@ -314,6 +331,7 @@ pub fn watch(a: &WatchArgs) -> anyhow::Result<()> {
         if stopped(&node) {
             return Ok(());
         }
+        watch.check()?;
         let Some(sample) = rx.recv_timeout(Duration::from_millis(100))? else {
             if last.elapsed() > timeout {
                 anyhow::bail!(

@@ -222,21 +222,33 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
                     .is_file()
                     .then(|| DEPLOY_CONFIG.into())
             });
-            std::fs::create_dir_all(&state)
+            gdgr_service::rundir::private_dir(&state)
                 .with_context(|| format!("creating the state folder {}", state.display()))?;
             let handle = system::spawn_supervisor(config.as_deref(), &prefix, &state)?;
             eprintln!(
-                "started the services on prefix {prefix} (supervisor pid {}, logs in {})",
-                handle.pid(),
-                state.join("logs").display()
+                "starting the services on prefix {prefix} (supervisor pid {})",
+                handle.pid()
             );
             (prefix, Some(handle))
         }
     };
     let mut rt = Runtime::start_with(ProcessKind::Cli, &prefix, 0)?;
+    // From here on, a supervisor that exits, a service it gave up on, or a deployment that
+    // died ends the job within seconds with the cause (gdgr_service::watch).
+    rt.watch(&NEEDED, supervisor.as_ref().map(SupervisorHandle::own))?;
     let up = Instant::now();
     system::wait_ready(&mut rt, &NEEDED, Duration::from_secs(180))?;
-    eprintln!("services up in {:.1} s", up.elapsed().as_secs_f64());
+    let logs = rt
+        .watcher()
+        .and_then(|w| w.info())
+        .map(|i| i.log_dir.clone())
+        .filter(|d| d.is_dir());
+    eprintln!(
+        "services up in {:.1} s{}",
+        up.elapsed().as_secs_f64(),
+        logs.map(|d| format!(" (logs in {})", d.display()))
+            .unwrap_or_default()
+    );
     let services = Services::open(&rt)?;
 
     let base = gdgr_service::now_micros() / 1_000_000 * 10_000;
@@ -289,6 +301,14 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
             (None, None) => eprintln!("   no answer"),
         }
         results.push(r);
+        if let Some(down) = rt.deployment_down() {
+            return Err(anyhow::Error::new(down.clone()).context(format!(
+                "task {} ({}/{}) cannot finish: the deployment is down",
+                t.name,
+                t.index + 1,
+                tasks.len()
+            )));
+        }
         rt.beat(ProcessState::Ready);
         if rt.stop_requested() {
             eprintln!("interrupted: stopping after task {}", t.index + 1);

@@ -96,11 +96,23 @@ trait Item {
     fn poll(&mut self, rt: &mut Runtime) -> Result<()>;
 }
 
-fn settings(a: &Args) -> Result<(LearnerConfig, gdgr_core::Maze, gdgr_core::EnvConfig)> {
+/// The training settings; with `--run`, waits for the learner's run.json while beating (the
+/// supervisor would take a silent wait for a hang).
+fn settings(
+    a: &Args,
+    rt: &mut Runtime,
+) -> Result<(LearnerConfig, gdgr_core::Maze, gdgr_core::EnvConfig)> {
     if let Some(dir) = &a.run {
         let path = dir.join("run.json");
         let deadline = Instant::now() + Duration::from_secs(60);
         while !path.is_file() && Instant::now() < deadline {
+            rt.beat(ProcessState::Starting);
+            if rt.stop_requested() {
+                return Err(anyhow::anyhow!(
+                    "stopped while waiting for {}",
+                    path.display()
+                ));
+            }
             std::thread::sleep(Duration::from_millis(100));
         }
         let (cfg, maze, env, _) = gdgr_learn::run_dir::read_run(dir)
@@ -139,7 +151,15 @@ struct RolloutLoop {
     max_steps_per_sec: u64,
     paced_from: (Instant, u64),
     last_stats: Instant,
+    /// The counts of the last stats line and when it was printed.
+    last_counts: [u64; 4],
+    last_printed: Instant,
 }
+
+/// How often the rollout loop looks at its counts (and forgets dead peers' ports).
+const STATS_EVERY: Duration = Duration::from_secs(2);
+/// How often an idle worker (nothing sent, nothing simulated) still prints its stats line.
+const IDLE_STATS_EVERY: Duration = Duration::from_secs(60);
 
 impl RolloutLoop {
     fn take_weights(&mut self) -> Result<()> {
@@ -167,6 +187,15 @@ impl RolloutLoop {
         }
     }
 
+    fn counts(&self) -> [u64; 4] {
+        [
+            self.sent,
+            self.send_failures,
+            self.refused_weights,
+            self.rollout.env_steps(),
+        ]
+    }
+
     fn print_stats(&self) {
         let (episodes, successes) = self.rollout.episodes();
         println!(
@@ -185,8 +214,14 @@ impl RolloutLoop {
 
 impl Item for RolloutLoop {
     fn poll(&mut self, rt: &mut Runtime) -> Result<()> {
-        if self.last_stats.elapsed() >= Duration::from_secs(2) {
-            self.print_stats();
+        if self.last_stats.elapsed() >= STATS_EVERY {
+            // Quiet when idle: a line when the counts moved, else one per IDLE_STATS_EVERY.
+            let counts = self.counts();
+            if counts != self.last_counts || self.last_printed.elapsed() >= IDLE_STATS_EVERY {
+                self.print_stats();
+                self.last_counts = counts;
+                self.last_printed = Instant::now();
+            }
             self.last_stats = Instant::now();
             // forget the ports of processes that died (a killed learner's subscriber)
             rt.node().try_cleanup_dead_nodes();
@@ -242,13 +277,14 @@ impl Item for RolloutLoop {
 }
 
 fn run(a: &Args) -> Result<()> {
-    let (cfg, maze, env) = settings(a)?;
+    // The runtime (and its heartbeat) first: the wait for run.json below beats.
+    let mut rt = Runtime::start(ProcessKind::Simulator, &a.service)?;
+    let (cfg, maze, env) = settings(a, &mut rt)?;
     let worker = a.service.instance;
     let worlds = a.worlds.unwrap_or(cfg.num_envs);
     if worlds == 0 {
         return Err(input("--worlds must be at least 1"));
     }
-    let mut rt = Runtime::start(ProcessKind::Simulator, &a.service)?;
     let scaling = InputScaling::for_maze(&maze, cfg.relative_goal_input);
     let train_env = gdgr_core::EnvConfig {
         max_episode_steps: cfg.train_episode_steps,
@@ -313,6 +349,8 @@ fn run(a: &Args) -> Result<()> {
         max_steps_per_sec: a.max_steps_per_sec,
         paced_from: (Instant::now(), 0),
         last_stats: Instant::now(),
+        last_counts: [u64::MAX; 4],
+        last_printed: Instant::now(),
     })];
     rt.beat_now(ProcessState::Ready);
     while !rt.stop_requested() {

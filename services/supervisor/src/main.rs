@@ -21,7 +21,9 @@ use gdgr_supervisor::{lock, supervise};
 /// restart (with pid and exit status) to stderr and to <state_dir>/<log_dir>/<log_file>, and
 /// publishes its view of the children on gdgr/<prefix>/status every second and on every change
 /// (`gdgr status` shows it). One supervisor per prefix and per state directory: a second one is
-/// refused (exit code 1).
+/// refused (exit code 1). Lock files: <state_dir>/supervisor.lock and
+/// supervisor-<prefix>.lock in the per-user runtime folder ($GDGR_RUN_DIR, else
+/// $XDG_RUNTIME_DIR/gdgr, else <temp dir>/gdgr-<uid>), removed when the supervisor ends by itself.
 ///
 /// A job deployment (a child with `finish = true`, as `gdgr train` writes one) also ends when
 /// that child exits with code 0 (exit 0), or when any child is down for good (restart limit, or
@@ -108,19 +110,37 @@ fn run(args: Args) -> Result<()> {
         }
         return Ok(());
     }
+    // The locks first: a second supervisor on a prefix or state dir says so and writes nothing
+    // into the first one's log.
+    gdgr_service::rundir::private_umask();
+    gdgr_service::rundir::private_dir(&config.state_dir)
+        .with_context(|| format!("creating the state dir {}", config.state_dir.display()))?;
+    let prefix_lock_path = gdgr_service::rundir::prefix_lock_path(&config.prefix)
+        .context("the per-user runtime folder (for the prefix lock)")?;
+    let info = gdgr_service::rundir::DeploymentInfo {
+        pid: std::process::id(),
+        state_dir: gdgr_service::rundir::absolute(&config.state_dir),
+        log_dir: gdgr_service::rundir::absolute(&config.log_dir_path()),
+        log_file: gdgr_service::rundir::absolute(&config.log_file_path()),
+    };
+    if let Some(dir) = prefix_lock_path.parent() {
+        lock::sweep_stale(dir);
+    }
+    let _prefix_lock = lock::acquire(
+        &prefix_lock_path,
+        &format!("prefix {:?}", config.prefix),
+        &info.to_text(),
+    )?;
+    let _store_lock = lock::acquire(
+        &config.state_dir.join("supervisor.lock"),
+        &format!("state dir {}", config.state_dir.display()),
+        &format!("{}\n", std::process::id()),
+    )?;
     logging::init(&LogArgs {
         log: args.log.unwrap_or_else(|| config.log_level.clone()),
         log_format: args.log_format,
         log_file: Some(config.log_file_path()),
     })?;
-    let _prefix_lock = lock::acquire(
-        &lock::prefix_lock_path(&config.prefix),
-        &format!("prefix {:?}", config.prefix),
-    )?;
-    let _store_lock = lock::acquire(
-        &config.state_dir.join("supervisor.lock"),
-        &format!("state dir {}", config.state_dir.display()),
-    )?;
     let pid_file = match args.pid_file {
         Some(f) => {
             if let Some(d) = f.parent().filter(|d| !d.as_os_str().is_empty()) {

@@ -171,7 +171,8 @@ pub struct TaskContext<'a> {
     pub task_id_base: u64,
 }
 
-/// Runs one task, retrying up to `timeouts.attempts` times.
+/// Runs one task, retrying up to `timeouts.attempts` times; not retried once the deployment the
+/// runtime watches is down ([`Runtime::deployment_down`] then says why).
 pub fn run_task(
     rt: &mut Runtime,
     services: &Services,
@@ -210,7 +211,8 @@ pub fn run_task(
                 tracing::warn!(task = %task.name, task_id, attempt, error = %msg, "task attempt failed");
                 on_event(&format!("attempt {} failed: {msg}", attempt + 1));
                 result.error = Some(msg);
-                if rt.stop_requested() {
+                // No retry can help once the deployment is down or a stop was asked for.
+                if rt.stop_requested() || rt.deployment_down().is_some() {
                     break;
                 }
             }
@@ -322,8 +324,7 @@ fn attempt_task(
     // RecognitionInferencePhase, watched live.
     let deadline = Instant::now() + Duration::from_secs_f64(cx.timeouts.trace_secs);
     loop {
-        rt.beat(ProcessState::Busy);
-        anyhow::ensure!(!rt.stop_requested(), "interrupted");
+        rt.keep_going(ProcessState::Busy)?;
         while let Some(o) = feed.try_recv()? {
             let s = o.payload().state;
             result.trajectory.push([s[0], s[1]]);

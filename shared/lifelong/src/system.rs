@@ -6,8 +6,13 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use gdgr_msg::{Health, ProcessKind, SupervisorStatus};
+use std::sync::{Arc, Mutex};
+
 use gdgr_service::Runtime;
-use gdgr_service::process::{ChildProcess, DEFAULT_STOP_GRACE, Stopped, sibling_binary};
+use gdgr_service::process::{
+    ChildProcess, DEFAULT_STOP_GRACE, OutputTail, Stopped, sibling_binary,
+};
+use gdgr_service::watch::{Halt, OwnSupervisor};
 
 /// How long the job listens for a supervisor's status before deciding none runs.
 pub const STATUS_PROBE: Duration = Duration::from_millis(1500);
@@ -40,7 +45,8 @@ pub fn all_up(status: &SupervisorStatus, needed: &[ProcessKind]) -> bool {
     })
 }
 
-/// Waits until the supervisor reports every kind in `needed` Up.
+/// Waits until the supervisor reports every kind in `needed` Up; fails at once, with the cause,
+/// when the runtime's watch ([`Runtime::watch`]) sees the deployment go down.
 pub fn wait_ready(
     rt: &mut Runtime,
     needed: &[ProcessKind],
@@ -50,12 +56,21 @@ pub fn wait_ready(
     let deadline = Instant::now() + timeout;
     let mut last: Option<SupervisorStatus> = None;
     while Instant::now() < deadline {
-        rt.beat(gdgr_msg::ProcessState::Starting);
-        anyhow::ensure!(
-            !rt.stop_requested(),
-            "interrupted while the services started"
-        );
-        if let Some(s) = rx.recv_timeout(Duration::from_millis(100))? {
+        match rt.keep_going(gdgr_msg::ProcessState::Starting) {
+            Ok(()) => {}
+            Err(Halt::Interrupted) => anyhow::bail!("interrupted while the services started"),
+            Err(Halt::Down(d)) => {
+                return Err(anyhow::Error::new(d).context("the services did not start"));
+            }
+        }
+        let got = match rx.recv_timeout(Duration::from_millis(100)) {
+            // iceoryx2's wait fails on the stop signal itself
+            Err(_) if rt.stop_requested() => {
+                anyhow::bail!("interrupted while the services started")
+            }
+            r => r?,
+        };
+        if let Some(s) = got {
             let s = *s.payload();
             if all_up(&s, needed) {
                 return Ok(s);
@@ -78,18 +93,29 @@ pub fn wait_ready(
 
 /// A supervisor this job started; stopped with SIGTERM (and waited for) on drop.
 pub struct SupervisorHandle {
-    child: ChildProcess,
+    child: Arc<Mutex<ChildProcess>>,
+    stderr: OutputTail,
+    pid: u32,
 }
 
 impl SupervisorHandle {
     pub fn pid(&self) -> u32 {
-        self.child.pid()
+        self.pid
+    }
+
+    /// What a [`gdgr_service::watch::Watch`] needs to notice its exit and quote its stderr.
+    pub fn own(&self) -> OwnSupervisor {
+        OwnSupervisor {
+            child: self.child.clone(),
+            stderr: self.stderr.clone(),
+        }
     }
 
     /// SIGTERM, then wait up to `grace` for a clean exit (children drained, store flushed),
     /// then SIGKILL. Returns the exit status if it exited by itself.
     pub fn stop(&mut self, grace: Duration) -> anyhow::Result<Option<std::process::ExitStatus>> {
-        Ok(match self.child.stop(grace)? {
+        let mut child = self.child.lock().unwrap_or_else(|p| p.into_inner());
+        Ok(match child.stop(grace)? {
             Stopped::Exited(s) => Some(s),
             Stopped::Killed(_) => None,
         })
@@ -97,7 +123,8 @@ impl SupervisorHandle {
 }
 
 /// Starts `gdgr-supervisor` with `config` (else its embedded defaults) on `prefix` and `state`;
-/// it logs under `<state>/logs/`. Stopped with [`DEFAULT_STOP_GRACE`] when dropped.
+/// it logs under `<state>/logs/`, its stderr is kept ([`OutputTail`]) for the error message of a
+/// supervisor that exits. Stopped with [`DEFAULT_STOP_GRACE`] when dropped.
 pub fn spawn_supervisor(
     config: Option<&Path>,
     prefix: &str,
@@ -118,8 +145,16 @@ pub fn spawn_supervisor(
         )
         .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::null());
-    let child =
+        .stderr(Stdio::piped());
+    let mut child =
         ChildProcess::spawn("gdgr-supervisor", &mut cmd)?.with_stop_grace(DEFAULT_STOP_GRACE);
-    Ok(SupervisorHandle { child })
+    let stderr = match child.child_mut().stderr.take() {
+        Some(pipe) => OutputTail::follow(pipe),
+        None => OutputTail::default(),
+    };
+    Ok(SupervisorHandle {
+        pid: child.pid(),
+        child: Arc::new(Mutex::new(child)),
+        stderr,
+    })
 }

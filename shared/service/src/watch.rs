@@ -75,7 +75,7 @@ pub enum Halt {
     Down(DeploymentDown),
 }
 
-/// The last error lines of a log file (the lines with ERROR, else its last lines).
+/// The last `n` ERROR lines of a log file (none if it has none).
 pub fn log_error_lines(path: &Path, n: usize) -> Vec<String> {
     use std::io::{Read, Seek, SeekFrom};
     let Ok(mut f) = std::fs::File::open(path) else {
@@ -88,14 +88,11 @@ pub fn log_error_lines(path: &Path, n: usize) -> Vec<String> {
         return Vec::new();
     }
     let text = String::from_utf8_lossy(&buf);
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    let errors: Vec<&str> = lines
-        .iter()
-        .copied()
+    let errors: Vec<&str> = text
+        .lines()
         .filter(|l| l.contains(" ERROR ") || l.contains("\"level\":\"ERROR\""))
         .collect();
-    let pick = if errors.is_empty() { &lines } else { &errors };
-    pick[pick.len().saturating_sub(n)..]
+    errors[errors.len().saturating_sub(n)..]
         .iter()
         .map(|s| s.to_string())
         .collect()
@@ -187,7 +184,7 @@ impl Watch {
         match self.look(now) {
             Ok(()) => Ok(()),
             Err(d) => {
-                tracing::error!(prefix = %self.prefix, error = %d, "the deployment is down");
+                tracing::debug!(prefix = %self.prefix, error = %d, "the deployment is down");
                 self.down = Some(d.clone());
                 Err(d)
             }
@@ -337,7 +334,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_log_quotes_its_last_error_lines_else_its_last_lines() {
+    fn a_log_quotes_its_last_error_lines() {
         let d = std::env::temp_dir().join(format!("gdgr-watch-test-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         let p = d.join("a.log");
@@ -351,8 +348,8 @@ mod tests {
             vec!["2026 ERROR a: second".to_string()]
         );
         assert_eq!(log_error_lines(&p, 5).len(), 2);
-        std::fs::write(&p, "x\ny\nz\n").unwrap();
-        assert_eq!(log_error_lines(&p, 2), vec!["y".to_string(), "z".into()]);
+        std::fs::write(&p, "x INFO y\nz\n").unwrap();
+        assert!(log_error_lines(&p, 2).is_empty());
         assert!(log_error_lines(&d.join("none"), 2).is_empty());
         std::fs::remove_dir_all(&d).unwrap();
     }
