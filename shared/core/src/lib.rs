@@ -16,6 +16,7 @@ pub mod hash;
 pub mod maze;
 pub mod settle;
 pub mod stats;
+pub mod toml_file;
 pub mod trajectory;
 
 pub use codes::UnknownCode;
