@@ -28,9 +28,10 @@ pub struct TrainArgs {
     /// Hyperparameter preset from the config file: `paper` (the paper's values) or `fast`.
     #[arg(long, default_value = "fast")]
     pub preset: String,
-    /// Learner configuration (one table per preset).
-    #[arg(long, default_value = LEARNER_CONFIG)]
-    pub config: PathBuf,
+    /// Learner configuration (one table per preset; default config/learner.toml if present, else
+    /// the same presets built into the binary). A file given here must exist.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
     /// Total gradient updates to reach (a resumed run counts its earlier updates).
     #[arg(long, default_value_t = DEFAULT_UPDATES)]
     pub updates: u64,
@@ -86,7 +87,27 @@ pub struct PolicyEvalArgs {
     pub json: bool,
 }
 
+impl TrainArgs {
+    /// The learner configuration file: `--config`, else [`LEARNER_CONFIG`] (the built-in presets
+    /// when that does not exist).
+    pub fn config_file(&self) -> PathBuf {
+        self.config
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(LEARNER_CONFIG))
+    }
+
+    /// Refuses a `--config` that cannot be read (the OS error says why): it is never replaced by
+    /// the built-in presets.
+    fn check_config(&self) -> anyhow::Result<()> {
+        if let Some(p) = &self.config {
+            gdgr_core::toml_file::read(p).map_err(|e| input(format!("--config: {e}")))?;
+        }
+        Ok(())
+    }
+}
+
 pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
+    a.check_config()?;
     if !a.inline {
         return train_with_services(a);
     }
@@ -145,7 +166,7 @@ pub fn init_with_bar(spec: &InitSpec) -> anyhow::Result<InitOutcome> {
 /// The settings of a new run from the command line (bad ones are bad input).
 fn training_setup(a: &TrainArgs) -> anyhow::Result<(LearnerConfig, Maze, EnvConfig)> {
     gdgr_learn::distributed::training_setup(
-        &a.config,
+        &a.config_file(),
         &a.preset,
         &a.sets,
         &a.map,

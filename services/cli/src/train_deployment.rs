@@ -79,8 +79,8 @@ pub fn training_deployment(
             a.simulators
         )));
     }
-    let config = std::path::absolute(&a.config)
-        .with_context(|| format!("--config {}", a.config.display()))?;
+    let config = std::path::absolute(a.config_file())
+        .with_context(|| format!("--config {}", a.config_file().display()))?;
     let run_arg = run.display().to_string();
     let mut learner: Vec<String> = vec![
         "--run".into(),

@@ -218,6 +218,49 @@ pub fn invalid(text: &str, origin: &str, path: &[&str], reason: impl Into<String
     error_at(text, origin, key_span(text, path), reason)
 }
 
+/// A setting outside its allowed range: names the key, the value and what is allowed
+/// (`gamma = 2: must be in (0, 1)`). Each settings type's check returns it; [`BadValue::in_text`]
+/// places it in the file the settings came from.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{key} = {value}: must be {allowed}")]
+pub struct BadValue {
+    /// The key, dotted below its table (`agent.noise`, `timeouts.attempts`).
+    pub key: String,
+    pub value: String,
+    pub allowed: String,
+}
+
+impl BadValue {
+    pub fn new(key: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+
+    /// The error in `text` (from `origin`), at the key: `table` is the path of the table the key
+    /// is relative to (`[]` for the top level, `["paper"]` for a learner preset).
+    pub fn in_text(&self, text: &str, origin: &str, table: &[&str]) -> TomlError {
+        let path: Vec<&str> = table.iter().copied().chain(self.key.split('.')).collect();
+        invalid(text, origin, &path, self.to_string())
+    }
+}
+
+/// `Ok` when `ok`, else the [`BadValue`] (a shorthand for range checks).
+pub fn ensure(
+    ok: bool,
+    key: &str,
+    value: impl fmt::Display,
+    allowed: &str,
+) -> Result<(), BadValue> {
+    if ok {
+        Ok(())
+    } else {
+        Err(BadValue::new(key, value, allowed))
+    }
+}
+
 /// serde's "unknown field `gama`, expected one of `a`, `b`, ..." with a "did you mean `gamma`?"
 /// in place of the list when one known key is close to the unknown one (the list otherwise).
 fn did_you_mean(reason: &str) -> String {

@@ -10,7 +10,14 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use gdgr_core::toml_file::{self, BadValue, TomlError, ensure};
+
 use crate::error::{LearnError, Result};
+
+/// A file's error as the learner's configuration error (its text names file, line and column).
+fn config_error(e: TomlError) -> LearnError {
+    LearnError::Config(e.to_string())
+}
 
 /// Hindsight goal-selection strategy. Only `future` (the paper's) is implemented.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -188,26 +195,35 @@ impl LearnerConfig {
         }
     }
 
-    /// Reads the table `preset` of a TOML file such as `config/learner.toml`.
+    /// Reads the table `preset` of a TOML file such as `config/learner.toml`. A missing or
+    /// unreadable file is an error naming it and the OS error; every error in it names the file,
+    /// line and column.
     pub fn load(path: impl AsRef<Path>, preset: &str) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| LearnError::Config(format!("cannot read {}: {e}", path.display())))?;
-        Self::from_toml_str(&text, preset)
-            .map_err(|e| LearnError::Config(format!("{}: {e}", path.display())))
+        let text = toml_file::read(path).map_err(config_error)?;
+        Self::parse(&text, &path.display().to_string(), preset)
     }
 
     /// Parses the table `preset` of a TOML document; it must give every field.
     pub fn from_toml_str(text: &str, preset: &str) -> Result<Self> {
-        let doc: toml::Table =
-            toml::from_str(text).map_err(|e| LearnError::Config(e.to_string()))?;
+        Self::parse(text, "(learner config)", preset)
+    }
+
+    /// [`LearnerConfig::from_toml_str`] with `origin` (the file) named in errors.
+    pub fn parse(text: &str, origin: &str, preset: &str) -> Result<Self> {
+        let doc: toml::Table = toml_file::parse(text, origin).map_err(config_error)?;
         let table = doc.get(preset).ok_or_else(|| {
             let known: Vec<&String> = doc.keys().collect();
-            LearnError::Config(format!("no table [{preset}]; tables: {known:?}"))
+            LearnError::Config(format!("{origin}: no table [{preset}]; tables: {known:?}"))
         })?;
-        let given = table
-            .as_table()
-            .ok_or_else(|| LearnError::Config(format!("[{preset}] must be a table of fields")))?;
+        let given = table.as_table().ok_or_else(|| {
+            config_error(toml_file::invalid(
+                text,
+                origin,
+                &[preset],
+                format!("[{preset}] must be a table of fields"),
+            ))
+        })?;
         let every_field =
             toml::Table::try_from(Self::paper()).map_err(|e| LearnError::Config(e.to_string()))?;
         let missing: Vec<&str> = every_field
@@ -216,17 +232,22 @@ impl LearnerConfig {
             .map(String::as_str)
             .collect();
         if !missing.is_empty() {
-            return Err(LearnError::Config(format!(
-                "[{preset}]: missing field{} {} (a preset must give every field)",
-                if missing.len() == 1 { "" } else { "s" },
-                missing.join(", ")
+            return Err(config_error(toml_file::invalid(
+                text,
+                origin,
+                &[preset],
+                format!(
+                    "[{preset}]: missing field{} {} (a preset must give every field)",
+                    if missing.len() == 1 { "" } else { "s" },
+                    missing.join(", ")
+                ),
             )));
         }
-        let cfg: LearnerConfig = table
-            .clone()
-            .try_into()
-            .map_err(|e: toml::de::Error| LearnError::Config(format!("[{preset}]: {e}")))?;
-        cfg.validate()?;
+        let cfg: LearnerConfig = toml_file::parse_table(text, origin, preset)
+            .map_err(config_error)?
+            .expect("the table is there");
+        cfg.check()
+            .map_err(|e| config_error(e.in_text(text, origin, &[preset])))?;
         Ok(cfg)
     }
 
@@ -246,69 +267,106 @@ impl LearnerConfig {
                     "override {o:?}: no field {k:?}"
                 )));
             }
-            let parsed: toml::Table = toml::from_str(&format!("v = {}", v.trim()))
-                .map_err(|e| LearnError::Config(format!("override {o:?}: {e}")))?;
+            let parsed: toml::Table =
+                toml_file::parse(&format!("v = {}", v.trim()), &format!("override {o:?}"))
+                    .map_err(config_error)?;
             table.insert(k.to_string(), parsed["v"].clone());
         }
         let cfg: LearnerConfig = table
             .try_into()
             .map_err(|e: toml::de::Error| LearnError::Config(format!("overrides: {e}")))?;
-        cfg.validate()?;
+        cfg.check()
+            .map_err(|e| LearnError::Config(format!("--set: {e}")))?;
         Ok(cfg)
     }
 
-    /// Checks ranges; names the offending field.
+    /// Checks ranges; names the offending field, its value and the allowed range.
     pub fn validate(&self) -> Result<()> {
-        let bad = |what: &str, why: &str| Err(LearnError::Config(format!("{what}: {why}")));
-        if self.batch_size == 0 {
-            return bad("batch_size", "must be at least 1");
+        self.check().map_err(|e| LearnError::Config(e.to_string()))
+    }
+
+    /// [`LearnerConfig::validate`] as the [`BadValue`] (to place it in a file).
+    pub fn check(&self) -> std::result::Result<(), BadValue> {
+        let positive_count = |key: &str, v: u64| ensure(v >= 1, key, v, "at least 1");
+        positive_count("batch_size", self.batch_size as u64)?;
+        ensure(
+            self.buffer_size >= self.batch_size,
+            "buffer_size",
+            self.buffer_size,
+            &format!("at least batch_size ({})", self.batch_size),
+        )?;
+        ensure(
+            self.learning_rate > 0.0 && self.learning_rate.is_finite(),
+            "learning_rate",
+            self.learning_rate,
+            "a finite number > 0",
+        )?;
+        ensure(
+            self.tau > 0.0 && self.tau <= 1.0,
+            "tau",
+            self.tau,
+            "in (0, 1]",
+        )?;
+        ensure(
+            self.gamma > 0.0 && self.gamma < 1.0,
+            "gamma",
+            self.gamma,
+            "in (0, 1)",
+        )?;
+        positive_count("train_freq", self.train_freq as u64)?;
+        positive_count("gradient_steps", self.gradient_steps as u64)?;
+        for (key, widths) in [
+            ("actor_hidden", &self.actor_hidden),
+            ("critic_hidden", &self.critic_hidden),
+        ] {
+            ensure(
+                !widths.is_empty() && !widths.contains(&0),
+                key,
+                format!("{widths:?}"),
+                "at least one hidden layer, every width at least 1",
+            )?;
         }
-        if self.buffer_size < self.batch_size {
-            return bad("buffer_size", "must be at least batch_size");
-        }
-        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return bad("learning_rate", "must be positive");
-        }
-        if !(0.0..=1.0).contains(&self.tau) {
-            return bad("tau", "must be in [0, 1]");
-        }
-        if !(0.0..1.0).contains(&self.gamma) {
-            return bad("gamma", "must be in [0, 1)");
-        }
-        if self.train_freq == 0 {
-            return bad("train_freq", "must be at least 1");
-        }
-        if self.actor_hidden.is_empty() || self.critic_hidden.is_empty() {
-            return bad(
-                "actor_hidden/critic_hidden",
-                "need at least one hidden layer",
-            );
-        }
-        if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
-            return bad("actor_hidden/critic_hidden", "widths must be positive");
-        }
-        if self.n_step == 0 {
-            return bad("n_step", "must be at least 1");
-        }
-        if self.num_envs == 0 {
-            return bad("num_envs", "must be at least 1");
-        }
-        if self.train_episode_steps == 0 {
-            return bad("train_episode_steps", "must be at least 1");
-        }
-        // NaN fails too.
-        if self.init_alpha.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-            return bad("init_alpha", "must be positive");
-        }
-        if !self.max_update_ratio.is_finite() || self.max_update_ratio <= 0.0 {
-            return bad("max_update_ratio", "must be positive");
-        }
-        if self.weights_every == 0 {
-            return bad("weights_every", "must be at least 1");
-        }
-        if self.log_std_min.partial_cmp(&self.log_std_max) != Some(std::cmp::Ordering::Less) {
-            return bad("log_std_min", "must be below log_std_max");
-        }
+        positive_count("n_step", self.n_step as u64)?;
+        positive_count("num_envs", self.num_envs as u64)?;
+        positive_count("train_episode_steps", self.train_episode_steps as u64)?;
+        ensure(
+            self.target_entropy.is_finite(),
+            "target_entropy",
+            self.target_entropy,
+            "finite",
+        )?;
+        ensure(
+            self.init_alpha > 0.0 && self.init_alpha.is_finite(),
+            "init_alpha",
+            self.init_alpha,
+            "a finite number > 0",
+        )?;
+        ensure(
+            self.max_update_ratio.is_finite() && self.max_update_ratio > 0.0,
+            "max_update_ratio",
+            self.max_update_ratio,
+            "a finite number > 0",
+        )?;
+        positive_count("weights_every", self.weights_every)?;
+        positive_count("eval_episodes", self.eval_episodes as u64)?;
+        ensure(
+            self.log_std_min.is_finite(),
+            "log_std_min",
+            self.log_std_min,
+            "finite",
+        )?;
+        ensure(
+            self.log_std_max.is_finite(),
+            "log_std_max",
+            self.log_std_max,
+            "finite",
+        )?;
+        ensure(
+            self.log_std_min < self.log_std_max,
+            "log_std_min",
+            self.log_std_min,
+            &format!("below log_std_max ({})", self.log_std_max),
+        )?;
         Ok(())
     }
 

@@ -197,9 +197,9 @@ impl Deployment {
         let raw: RawDeployment = toml::from_str(text).map_err(|e| {
             let what = e
                 .span()
-                .map(|s| format!("at byte {}", s.start))
+                .map(|s| gdgr_core::toml_file::line_column(text, s.start).to_string())
                 .unwrap_or_else(|| "toml".into());
-            bad(what, e.message().to_string())
+            bad(what, gdgr_core::toml_file::from_toml_error(text, "", &e).reason())
         })?;
         let mut c = Deployment::default();
         let ms = Duration::from_millis;
@@ -288,9 +288,7 @@ impl Deployment {
         if self.log_file.as_os_str().is_empty() {
             return Err(bad("log_file", "must not be empty"));
         }
-        if self.log_level.trim().is_empty() {
-            return Err(bad("log_level", "must not be empty"));
-        }
+        crate::logging::check_filter(&self.log_level).map_err(|e| bad("log_level", e))?;
         let hb = crate::HEARTBEAT_PERIOD;
         if self.heartbeat_timeout < 2 * hb {
             return Err(bad(
@@ -542,8 +540,9 @@ mod tests {
             e("[children.learner]\nfinish = true\nenabled = false"),
             "children.learner.finish"
         );
-        assert!(e("colour = 1").starts_with("at byte"));
-        assert!(e("[children.learner]\ncolor = 1").starts_with("at byte"));
+        assert_eq!(e("colour = 1"), "line 1, column 1");
+        assert_eq!(e("[children.learner]\ncolor = 1"), "line 2, column 1");
+        assert_eq!(e("log_level = \"verbose!!\""), "log_level");
     }
 
     #[test]

@@ -8,15 +8,39 @@ pub const OK: u8 = 0;
 pub const FAILURE: u8 = 1;
 /// The input was wrong: an argument, a file, a value. Nothing was changed.
 pub const INPUT: u8 = 2;
+/// `gdgr adapt`: the adaptation ran, but at least one goal was refused (in a wall, outside the
+/// map, unreachable, or the policy failed it); the table says which and why.
+pub const REFUSED: u8 = 3;
+/// stdout was closed by its reader (`gdgr ... | head -1`): the output was cut short, nothing
+/// else went wrong. 141 = 128 + SIGPIPE, the status a shell shows for any program the closed
+/// pipe stopped, so that `set -o pipefail` scripts can tell.
+pub const BROKEN_PIPE: u8 = 141;
 
 /// Marks an error as the user's input being wrong (exit code 2).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct InputError(pub String);
 
-/// Wraps any displayable error as bad input.
+/// Wraps any displayable error as bad input. The whole cause chain of an `anyhow::Error` is kept
+/// in the message (`{:#}`: "task sequence F: line 3, column 9: ..."), never just its outer context.
 pub fn input(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::Error::new(InputError(e.to_string()))
+    anyhow::Error::new(InputError(format!("{e:#}")))
+}
+
+/// An error that makes the command exit with `code` (e.g. [`REFUSED`]) after printing it.
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct CodedError {
+    pub code: u8,
+    pub message: String,
+}
+
+/// An error with its own exit code.
+pub fn with_code(code: u8, message: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(CodedError {
+        code,
+        message: message.into(),
+    })
 }
 
 /// Prints the error chain and maps it to an exit code.
@@ -33,12 +57,33 @@ pub fn report_as(program: &str, result: anyhow::Result<()>) -> ExitCode {
             for cause in e.chain().skip(1) {
                 eprintln!("  caused by: {cause}");
             }
-            let code = if e.chain().any(|c| c.downcast_ref::<InputError>().is_some()) {
+            let code = if let Some(c) = e.chain().find_map(|c| c.downcast_ref::<CodedError>()) {
+                c.code
+            } else if e.chain().any(|c| c.downcast_ref::<InputError>().is_some()) {
                 INPUT
             } else {
                 FAILURE
             };
             ExitCode::from(code)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use anyhow::Context;
+
+    use super::*;
+
+    #[test]
+    fn bad_input_keeps_the_whole_cause_chain() {
+        let inner: anyhow::Result<()> = Err(anyhow::anyhow!("line 3, column 9: expected `\"`"));
+        let e = input(inner.context("task sequence F").unwrap_err());
+        assert_eq!(
+            e.to_string(),
+            "task sequence F: line 3, column 9: expected `\"`"
+        );
+        assert!(e.downcast_ref::<InputError>().is_some());
+        assert_eq!(input("plain").to_string(), "plain");
     }
 }

@@ -27,8 +27,54 @@ pub enum LogFormat {
     Json,
 }
 
+/// The levels a log filter may name.
+pub const LEVELS: [&str; 6] = ["off", "error", "warn", "info", "debug", "trace"];
+
+/// Checks a log filter (`--log`, GDGR_LOG, a deployment's `log_level`): comma-separated
+/// directives, each a level (`info`) or `target=level` (`gdgr_sim=debug`); span directives
+/// (`target[span]=level`) are left to tracing's own parser. tracing would take a bare word such
+/// as `verbose` for a target name and log nothing of it; here it is refused, naming the word.
+pub fn check_filter(filter: &str) -> Result<(), String> {
+    let is_level = |s: &str| LEVELS.iter().any(|l| l.eq_ignore_ascii_case(s.trim()));
+    let help = || {
+        format!(
+            "use a level ({}) or target=level, e.g. \"info,gdgr_sim=debug\"",
+            LEVELS.join(", ")
+        )
+    };
+    if filter.trim().is_empty() {
+        return Err(format!("empty log filter: {}", help()));
+    }
+    for d in filter.split(',').map(str::trim).filter(|d| !d.is_empty()) {
+        if d.contains('[') {
+            continue;
+        }
+        match d.split_once('=') {
+            None if is_level(d) => {}
+            None => return Err(format!("{d:?} is not a log level: {}", help())),
+            Some((target, level)) => {
+                let target_ok = !target.trim().is_empty()
+                    && target
+                        .trim()
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | ':' | '-' | '.'));
+                if !target_ok {
+                    return Err(format!("{d:?}: {target:?} is not a target name: {}", help()));
+                }
+                if !is_level(level) {
+                    return Err(format!("{d:?}: {level:?} is not a log level: {}", help()));
+                }
+            }
+        }
+    }
+    EnvFilter::try_new(filter)
+        .map(drop)
+        .map_err(|e| format!("{filter:?}: {e}"))
+}
+
 /// Installs the global subscriber. Errors are bad input (exit code 2).
 pub fn init(args: &LogArgs) -> anyhow::Result<()> {
+    check_filter(&args.log).map_err(|e| crate::exit::input(format!("--log: {e}")))?;
     let filter = EnvFilter::try_new(&args.log)
         .map_err(|e| crate::exit::input(format!("--log {:?}: {e}", args.log)))?;
     let builder = tracing_subscriber::fmt().with_env_filter(filter);
@@ -60,4 +106,34 @@ pub fn init(args: &LogArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_filter;
+
+    #[test]
+    fn log_filters_are_levels_or_target_levels() {
+        for ok in [
+            "info",
+            "WARN",
+            "info,gdgr_store=debug",
+            "gdgr_sim::contact=trace",
+            "off",
+            "info,",
+            "warn,my_crate[span]=debug",
+        ] {
+            check_filter(ok).unwrap_or_else(|e| panic!("{ok}: {e}"));
+        }
+        for (bad, needle) in [
+            ("verbose!!", "\"verbose!!\" is not a log level"),
+            ("verbose", "is not a log level"),
+            ("info,gdgr_sim=loud", "\"loud\" is not a log level"),
+            ("a b=info", "is not a target name"),
+            ("", "empty"),
+        ] {
+            let e = check_filter(bad).unwrap_err();
+            assert!(e.contains(needle), "{bad}: {e}");
+        }
+    }
 }
