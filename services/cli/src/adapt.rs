@@ -9,7 +9,7 @@ use gdgr_core::{DecisionKind, Goal, Maze, RefusalReason};
 use gdgr_service::request::{Ask, RequestError};
 use gdgr_store::{Store, StoreError};
 
-use crate::exit::input;
+use crate::exit::{self, input};
 use crate::goals::{Check, GoalArgs};
 
 #[derive(Args, Debug)]
@@ -44,6 +44,28 @@ fn load_cfg(p: Option<&std::path::Path>) -> anyhow::Result<AdaptConfig> {
         d.exists().then_some(d)
     });
     AdaptConfig::load(p.as_deref()).map_err(input)
+}
+
+/// Exit code [`exit::REFUSED`] when any goal was refused (after the table was printed).
+fn refused_exit(goals: &[GoalOutcome]) -> anyhow::Result<()> {
+    let refused: Vec<String> = goals
+        .iter()
+        .enumerate()
+        .filter_map(|(i, g)| g.refusal.map(|r| format!("#{i} {} ({r})", g.goal)))
+        .collect();
+    if refused.is_empty() {
+        return Ok(());
+    }
+    Err(exit::with_code(
+        exit::REFUSED,
+        format!(
+            "{} of {} goals refused: {}; the others are adapted (exit code {})",
+            refused.len(),
+            goals.len(),
+            refused.join(", "),
+            exit::REFUSED
+        ),
+    ))
 }
 
 fn print_table(goals: &[GoalOutcome]) {
@@ -145,7 +167,7 @@ pub fn adapt(args: &AdaptArgs) -> anyhow::Result<()> {
             dir.display()
         );
     }
-    Ok(())
+    refused_exit(&res.goals)
 }
 
 /// Sends the task to the running adapter (the store's owner) and prints its reply.
@@ -242,5 +264,5 @@ fn via_service(
             t0.elapsed().as_secs_f64()
         );
     }
-    Ok(())
+    refused_exit(&rows)
 }

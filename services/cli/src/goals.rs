@@ -22,9 +22,11 @@ pub struct GoalArgs {
 /// How far [`GoalArgs::resolve`] checks the goals.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Check {
-    /// Every goal in a free cell of the maze, and at least 2 of them (a recognition task).
+    /// Every goal in a free cell of the maze, and the rule of a recognition task
+    /// ([`gdgr_core::check_task_goals`]: 2 to 32 goals, each once).
     Recognition,
-    /// The syntax only: the adapter refuses goals in walls or outside the map itself, per goal.
+    /// The syntax and each goal once: the adapter refuses goals in walls or outside the map
+    /// itself, per goal; one goal is a task it adapts.
     Syntax,
 }
 
@@ -59,12 +61,13 @@ impl GoalArgs {
             "--goal-cells"
         };
         let g = g.map_err(|e| input(format!("{flag}: {e}")))?;
-        if recognition && g.len() < 2 {
-            return Err(input(format!(
-                "recognition needs at least 2 candidate goals, got {}",
-                g.len()
-            )));
-        }
+        let list = self.goals.as_deref().or(self.goal_cells.as_deref());
+        let rule = if recognition {
+            gdgr_core::check_task_goals(&g)
+        } else {
+            gdgr_core::check_distinct(&g)
+        };
+        rule.map_err(|e| input(format!("{flag} {:?}: {e}", list.unwrap_or_default())))?;
         Ok(g)
     }
 }
@@ -97,6 +100,44 @@ mod tests {
         let g = parse(&["test", "--goal-cells", "-1x2,3x4"]).unwrap();
         assert_eq!(g.goal_cells.as_deref(), Some("-1x2,3x4"));
         assert!(g.goals.is_none() && g.given());
+    }
+
+    #[test]
+    fn duplicates_are_refused_by_name_and_recognition_needs_two_goals() {
+        let m = Maze::builtin("four_rooms").unwrap();
+        let resolve = |args: &[&str], check| {
+            let mut a = vec!["test"];
+            a.extend_from_slice(args);
+            parse(&a).unwrap().resolve(&m, check)
+        };
+        for check in [Check::Recognition, Check::Syntax] {
+            let e = resolve(&["--goal-cells", "4x4,7x3,4x4"], check).unwrap_err();
+            assert_eq!(
+                e.to_string(),
+                "--goal-cells \"4x4,7x3,4x4\": goal 3 (-1.00,1.00) repeats goal 1: a task lists \
+                 each candidate goal once (a copy splits the posterior)"
+            );
+            let e = resolve(&["--goals", "1,1;2,2;1,1.0"], check).unwrap_err();
+            assert!(
+                e.to_string().contains("goal 3 (1.00,1.00) repeats goal 1"),
+                "{e}"
+            );
+        }
+        let e = resolve(&["--goal-cells", "4x4"], Check::Recognition).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("1 candidate goal: a recognition task needs 2"),
+            "{e}"
+        );
+        assert_eq!(
+            resolve(&["--goal-cells", "4x4"], Check::Syntax)
+                .unwrap()
+                .len(),
+            1
+        );
+        // a hyphen value parses, and the validation says why it is refused
+        let e = resolve(&["--goal-cells", "-1x1,4x4"], Check::Recognition).unwrap_err();
+        assert!(e.to_string().contains("outside the 11x11 maze"), "{e}");
     }
 
     #[test]

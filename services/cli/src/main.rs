@@ -1,7 +1,8 @@
 //! `gdgr`: the command line of the General Dynamic Goal Recognition system.
 //!
-//! Thin: every subcommand parses its arguments, calls the library crates and prints. Exit codes:
-//! 0 success, 1 a failure while working, 2 bad input (arguments, files, values).
+//! Thin: every subcommand parses its arguments, calls the library crates and prints. Exit codes
+//! (`gdgr_service::exit`): 0 success, 1 a failure while working, 2 bad input (arguments, files,
+//! values), 3 `gdgr adapt` refused a goal, 141 stdout closed by its reader.
 
 #![forbid(unsafe_code)]
 
@@ -31,7 +32,9 @@ use clap::{Parser, Subcommand};
 /// goals changes from task to task (Elhadad & Mirsky, "General Dynamic Goal Recognition").
 /// The simulator reproduces Gymnasium-Robotics PointMaze (MuJoCo) on rapier2d.
 ///
-/// Exit codes: 0 success, 1 failure while working, 2 bad input.
+/// Exit codes: 0 success, 1 failure while working, 2 bad input (arguments, files, values; the
+/// message names the file, line and column), 3 `gdgr adapt` refused at least one goal, 141
+/// stdout was closed by its reader (`gdgr ... | head -1`: the output was cut short, quietly).
 #[derive(Parser, Debug)]
 #[command(name = "gdgr", version, propagate_version = true, max_term_width = 100)]
 struct Cli {
@@ -91,7 +94,9 @@ enum Command {
     Store(store::StoreCommand),
     /// GoalsAdaptationPhase for one task's goals on the store, in process: per goal a cache hit,
     /// zero-shot (GC policy measured at or above the threshold) or fine-tune, printed as a table
-    /// (goal, decision, success, episodes, time). Goals in walls or outside the map are refused.
+    /// (goal, decision, success, episodes, time). Goals in walls or outside the map are refused;
+    /// a goal listed twice is bad input. Exit code 3 when any goal was refused (the table says
+    /// which and why), 0 when every goal is adapted.
     Adapt(adapt::AdaptArgs),
     /// Benchmarks (figures printed; nothing is asserted).
     #[command(subcommand)]
@@ -112,7 +117,43 @@ fn main() -> ExitCode {
         eprintln!("gdgr: {e:#}");
         return ExitCode::from(exit::INPUT);
     }
-    let result = match cli.command {
+    quiet_broken_pipe();
+    // A closed stdout makes `println!` panic; that panic unwinds to here (destructors run: child
+    // processes stopped, the store flushed) and ends the command quietly with BROKEN_PIPE.
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dispatch(cli))) {
+        Ok(result) => exit::report(result),
+        Err(payload) if is_broken_pipe(payload.as_ref()) => ExitCode::from(exit::BROKEN_PIPE),
+        Err(payload) => std::panic::resume_unwind(payload),
+    }
+}
+
+/// Whether a panic is `println!`'s on a stdout whose reader went away (EPIPE).
+fn is_broken_pipe(payload: &(dyn std::any::Any + Send)) -> bool {
+    let msg = payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or("");
+    is_broken_pipe_message(msg)
+}
+
+fn is_broken_pipe_message(msg: &str) -> bool {
+    msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe")
+}
+
+/// Keeps the panic message (and backtrace) of a broken stdout off stderr; any other panic is
+/// reported as before.
+fn quiet_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !info.payload_as_str().is_some_and(is_broken_pipe_message) {
+            default(info);
+        }
+    }));
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
         Command::Run(args) => run::run(&args),
         Command::Sim(cmd) => sim::dispatch(cmd),
         Command::Train(args) => train::train(&args),
@@ -127,6 +168,5 @@ fn main() -> ExitCode {
         Command::Bench(cmd) => bench::dispatch(cmd),
         Command::Status(args) => status::status(&args),
         Command::Zoo(cmd) => zoo::zoo_main(cmd),
-    };
-    exit::report(result)
+    }
 }

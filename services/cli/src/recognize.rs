@@ -6,7 +6,8 @@
 use std::path::PathBuf;
 
 use clap::{ArgGroup, Args, ValueEnum};
-use gdgr_core::{EnvConfig, Goal, GoalMode, Maze};
+use gdgr_core::trajectory::Implausible;
+use gdgr_core::{EnvConfig, Goal, GoalMode, Maze, toml_file};
 use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_recognize::model::MazeOnly;
 use gdgr_recognize::observer::ObserverState;
@@ -28,8 +29,10 @@ pub struct RecognizeArgs {
     /// CSV with a header: `t` (optional step index; gaps allowed), `x,y,vx,vy` (state), `ax,ay`
     /// (action, optional), world metres in the Gymnasium-Robotics PointMaze frame. The last row
     /// ends the episode (as `gdgr feed` marks it): a goal within reach of it is where the agent
-    /// arrived. Rows outside the map or refused by the model are skipped with a warning; a file
-    /// with fewer than 2 usable rows, or with more rows skipped than used, is refused (exit 2).
+    /// arrived. Rows outside the map, inside a wall, faster than the ball can move or refused by
+    /// the model are skipped with a warning and counted; a file with fewer than 2 usable rows, or
+    /// with more than `max_skipped_fraction` (config, default 0.5) of its rows skipped, is
+    /// refused (exit 2).
     #[arg(long)]
     pub observations: PathBuf,
     /// Which goal-conditioned model scores the candidates' actions (`auto`: the GC policy when it
@@ -61,9 +64,14 @@ pub struct RecognizeArgs {
     /// folder without it, the copy compiled into this binary).
     #[arg(long, default_value = SHIPPED_POLICY_DIR)]
     pub policy: PathBuf,
-    /// Action noise the expert model assumes, for `--model expert`.
-    #[arg(long, default_value_t = 0.1)]
+    /// Action noise the expert model assumes, for `--model expert` (a standard deviation in
+    /// action units, >= 0).
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
     pub expert_noise: f32,
+    /// `[recognize]` settings file (default config/recognize.toml if present, else the same
+    /// defaults built in): `max_skipped_fraction`.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
     /// Print one JSON object: goal_index (0-based, in the order given), posterior, ranking, ...
     #[arg(long)]
     pub json: bool,
@@ -156,33 +164,124 @@ pub fn build_model(
 /// heading, and the answer would be the prior dressed as a recognition.
 pub const MIN_USABLE_ROWS: usize = 2;
 
-/// Refuses a trace with fewer than [`MIN_USABLE_ROWS`] usable rows, or with more rows skipped
-/// (out of the map, inside a wall, refused by the model) than used: an answer from what is left
-/// would describe another trace. Names the first skipped row's reason. Nothing is learned from a
-/// refused trace (the check runs before `--learn`).
+/// The documented settings file, embedded: its values are the defaults.
+pub const DEFAULT_CONFIG_TOML: &str = include_str!("../../../config/recognize.toml");
+/// Where `gdgr recognize` looks for its settings when `--config` is not given.
+pub const CONFIG_FILE: &str = "config/recognize.toml";
+
+/// The `[recognize]` settings (`config/recognize.toml`, every field documented there).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecognizeSettings {
+    /// Most of a file's rows that may be skipped before the answer is refused, in [0, 1].
+    pub max_skipped_fraction: f64,
+}
+
+impl Default for RecognizeSettings {
+    fn default() -> Self {
+        Self {
+            max_skipped_fraction: 0.5,
+        }
+    }
+}
+
+impl RecognizeSettings {
+    /// The `[recognize]` table of a TOML text (absent: the defaults); errors name `origin`, the
+    /// line and column, the key, the value and the allowed range.
+    pub fn from_toml(text: &str, origin: &str) -> anyhow::Result<Self> {
+        let s: Self = toml_file::parse_table(text, origin, "recognize")
+            .map_err(input)?
+            .unwrap_or_default();
+        toml_file::ensure(
+            (0.0..=1.0).contains(&s.max_skipped_fraction),
+            "max_skipped_fraction",
+            s.max_skipped_fraction,
+            "in [0, 1]",
+        )
+        .map_err(|e| input(e.in_text(text, origin, &["recognize"])))?;
+        Ok(s)
+    }
+
+    /// `--config FILE` (which must be readable), else [`CONFIG_FILE`] if present, else the
+    /// embedded defaults.
+    pub fn load(flag: Option<&std::path::Path>) -> anyhow::Result<Self> {
+        let path = flag.map(std::path::Path::to_path_buf).or_else(|| {
+            let d = PathBuf::from(CONFIG_FILE);
+            d.exists().then_some(d)
+        });
+        match path {
+            None => Self::from_toml(DEFAULT_CONFIG_TOML, "embedded config/recognize.toml"),
+            Some(p) => {
+                let text = toml_file::read(&p).map_err(|e| input(format!("--config: {e}")))?;
+                Self::from_toml(&text, &p.display().to_string())
+            }
+        }
+    }
+}
+
+/// The rows of a file that were not scored, by reason.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Skipped {
+    /// The position inside a wall cell.
+    pub in_wall: usize,
+    /// A velocity component beyond `gdgr_core::consts::MAX_PLAUSIBLE_VELOCITY`.
+    pub too_fast: usize,
+    /// Refused by the recognizer (outside the map, not finite, an action out of range) or the
+    /// model.
+    pub refused: usize,
+}
+
+impl Skipped {
+    pub fn total(&self) -> usize {
+        self.in_wall + self.too_fast + self.refused
+    }
+}
+
+impl std::fmt::Display for Skipped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} skipped: {} inside a wall, {} too fast, {} refused by the recognizer",
+            self.total(),
+            self.in_wall,
+            self.too_fast,
+            self.refused
+        )
+    }
+}
+
+/// Refuses a trace with fewer than [`MIN_USABLE_ROWS`] usable rows, or with more than
+/// `max_skipped_fraction` of its rows skipped (out of the map, inside a wall, too fast, refused
+/// by the model): an answer from what is left would describe another trace. Names the first
+/// skipped row's reason. Nothing is learned from a refused trace (the check runs before
+/// `--learn`).
 fn check_usable(
     file: &std::path::Path,
     used: usize,
-    skipped: usize,
+    skipped: Skipped,
     first_skip: Option<String>,
+    settings: &RecognizeSettings,
 ) -> anyhow::Result<()> {
     let why = first_skip
         .map(|e| format!("; first skipped: {e}"))
         .unwrap_or_default();
     if used < MIN_USABLE_ROWS {
         return Err(input(format!(
-            "{}: {used} usable observation{} ({skipped} skipped{why}); recognition needs at least \
+            "{}: {used} usable observation{} ({skipped}{why}); recognition needs at least \
              {MIN_USABLE_ROWS} rows",
             file.display(),
             if used == 1 { "" } else { "s" },
         )));
     }
-    if skipped > used {
+    let rows = skipped.total() + used;
+    let fraction = skipped.total() as f64 / rows as f64;
+    if fraction > settings.max_skipped_fraction {
         return Err(input(format!(
-            "{}: {skipped} of {} rows skipped, only {used} usable{why}; fix the file or the \
-             --map it was recorded on",
+            "{}: {} of {rows} rows skipped ({skipped}{why}), more than max_skipped_fraction = {} \
+             of the file; fix the file or the --map it was recorded on",
             file.display(),
-            skipped + used,
+            skipped.total(),
+            settings.max_skipped_fraction,
         )));
     }
     Ok(())
@@ -191,6 +290,13 @@ fn check_usable(
 pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     let maze = a.task.maze()?;
     let goals = a.task.resolve(&maze, Check::Recognition)?;
+    if !(a.expert_noise.is_finite() && a.expert_noise >= 0.0) {
+        return Err(input(format!(
+            "--expert-noise {}: must be a finite standard deviation >= 0",
+            a.expert_noise
+        )));
+    }
+    let settings = RecognizeSettings::load(a.config.as_deref())?;
     let obs = read_observations_csv(&a.observations).map_err(input)?;
     let model = build_model(a.model, &maze, &goals, &a.policy, a.expert_noise)?;
     let mut config = match (a.scorer, a.model) {
@@ -223,20 +329,30 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
     observer_state.configure(&mut config, weights.clone());
     let mut rec = Recognizer::for_maze(&maze, &goals, config).map_err(input)?;
     let t = std::time::Instant::now();
-    let mut skipped = 0usize;
+    let mut skipped = Skipped::default();
     let mut first_skip = None;
     let mut last_taken = false;
     let mut taken = Vec::with_capacity(obs.len());
-    for o in obs.iter().copied() {
+    for (row, o) in obs.iter().copied().enumerate() {
+        if let Some(why) = gdgr_core::trajectory::implausible_state(&maze, o.state) {
+            tracing::warn!(row = row + 1, reason = %why, "observation skipped");
+            match why {
+                Implausible::InWall { .. } => skipped.in_wall += 1,
+                Implausible::TooFast { .. } => skipped.too_fast += 1,
+            }
+            first_skip.get_or_insert(format!("row {}: {why}", row + 1));
+            last_taken = false;
+            continue;
+        }
         last_taken = match rec.recognition_inference(&models, o) {
             Ok(_) => {
                 taken.push(o);
                 true
             }
             Err(e) => {
-                tracing::warn!(error = %e, "observation skipped");
-                skipped += 1;
-                first_skip.get_or_insert(e.to_string());
+                tracing::warn!(row = row + 1, error = %e, "observation skipped");
+                skipped.refused += 1;
+                first_skip.get_or_insert(format!("row {}: {e}", row + 1));
                 false
             }
         };
@@ -246,7 +362,13 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
         rec.end_of_trace();
     }
     let micros = t.elapsed().as_secs_f64() * 1e6 / obs.len().max(1) as f64;
-    check_usable(&a.observations, rec.n_observations(), skipped, first_skip)?;
+    check_usable(
+        &a.observations,
+        rec.n_observations(),
+        skipped,
+        first_skip,
+        &settings,
+    )?;
     let model_posterior = rec.model_posterior();
     let learned = match (&store, a.learn) {
         (Some(s), true) => Some(
@@ -276,7 +398,8 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
             "ranking": rec.ranking(),
             "entropy": rec.entropy(),
             "observations": rec.n_observations(),
-            "skipped": skipped,
+            "skipped": skipped.total(),
+            "skipped_by_reason": skipped,
             "model": model.name(),
             "scorer": rec.config().scorer.name(),
             "agent": a.agent,
@@ -301,7 +424,7 @@ pub fn recognize(a: &RecognizeArgs) -> anyhow::Result<()> {
         println!("{v}");
     } else {
         println!(
-            "{} observations ({skipped} skipped), model {}, scorer {}, {micros:.0} us per observation",
+            "{} observations ({skipped}), model {}, scorer {}, {micros:.0} us per observation",
             rec.n_observations(),
             model.name(),
             rec.config().scorer.name()

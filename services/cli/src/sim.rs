@@ -27,13 +27,13 @@ pub struct DemoArgs {
     #[arg(long, default_value = "four_rooms")]
     pub map: String,
     /// Start cell as COLxROW (gr_envs (x, y) convention).
-    #[arg(long, default_value = "1x1")]
+    #[arg(long, default_value = "1x1", allow_hyphen_values = true)]
     pub start_cell: String,
     /// Goal cell as COLxROW.
-    #[arg(long, default_value = "9x9")]
+    #[arg(long, default_value = "9x9", allow_hyphen_values = true)]
     pub goal_cell: String,
-    /// Standard deviation of the expert's Gaussian action noise.
-    #[arg(long, default_value_t = 0.0)]
+    /// Standard deviation of the expert's Gaussian action noise (>= 0).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub noise: f32,
     /// Seed of the reset noise and the action noise.
     #[arg(long, default_value_t = 0)]
@@ -87,6 +87,12 @@ fn one_cell(maze: &Maze, spec: &str, what: &str) -> anyhow::Result<[f32; 2]> {
 }
 
 pub fn demo(a: &DemoArgs) -> anyhow::Result<()> {
+    if !(a.noise.is_finite() && a.noise >= 0.0) {
+        return Err(input(format!(
+            "--noise {}: must be a finite standard deviation >= 0",
+            a.noise
+        )));
+    }
     let maze = load_maze(&a.map)?;
     let start = one_cell(&maze, &a.start_cell, "start-cell")?;
     let goal = one_cell(&maze, &a.goal_cell, "goal-cell")?;

@@ -72,7 +72,7 @@ pub struct ZooGenerateArgs {
     pub name: Option<String>,
     /// Comma-separated action-noise standard deviations, one block of traces each
     /// (default 0,0.1,0.3; a policy takes none: its own sampling, noise 0).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub noise: Option<String>,
     /// Output root: files go to <OUT>/<MAP>/<STYLE>.{csv,json}.
     #[arg(long, default_value = "tests/data/zoo")]

@@ -4,6 +4,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use gdgr_core::toml_file::{self, BadValue, TomlError, ensure};
+
 use crate::error::{AdaptError, Result};
 
 /// The documented settings file, embedded: its values are the defaults.
@@ -40,64 +42,77 @@ impl Default for AdaptConfig {
     }
 }
 
-/// A config file: its `[adapt]` table; other tables (other processes' settings, as in a shared
-/// `config/default.toml`) are ignored.
-#[derive(Deserialize)]
-struct File {
-    #[serde(default)]
-    adapt: AdaptConfig,
+/// A file's error as the adapter's configuration error (file, line, column and reason).
+fn config_error(e: TomlError) -> AdaptError {
+    let (origin, reason) = match &e {
+        TomlError::Read { path, error } => (path.display().to_string(), error.to_string()),
+        TomlError::Content {
+            origin,
+            place,
+            reason,
+        } => (
+            origin.clone(),
+            match place {
+                Some(p) => format!("{p}: {reason}"),
+                None => reason.clone(),
+            },
+        ),
+    };
+    AdaptError::Config { origin, reason }
 }
 
 impl AdaptConfig {
-    /// The `[adapt]` table of a TOML text (missing: the defaults; unknown fields in it refused).
+    /// The `[adapt]` table of a TOML text (missing: the defaults; unknown fields in it refused);
+    /// other tables (other processes' settings, as in a shared `config/default.toml`) are
+    /// ignored. Errors name `origin`, the line and the column.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let f: File = toml::from_str(text).map_err(|e| AdaptError::Config {
-            origin: origin.to_string(),
-            reason: e.to_string(),
-        })?;
-        f.adapt.validate(origin)?;
-        Ok(f.adapt)
+        let cfg: AdaptConfig = toml_file::parse_table(text, origin, "adapt")
+            .map_err(config_error)?
+            .unwrap_or_default();
+        cfg.check()
+            .map_err(|e| config_error(e.in_text(text, origin, &["adapt"])))?;
+        Ok(cfg)
     }
 
-    /// Reads `path`'s `[adapt]` table, or the embedded defaults when `path` is `None`.
+    /// Reads `path`'s `[adapt]` table, or the embedded defaults when `path` is `None`. A path
+    /// that cannot be read is an error with the OS error.
     pub fn load(path: Option<&Path>) -> Result<Self> {
         match path {
             None => Self::from_toml(DEFAULT_TOML, "embedded config/adapt.toml"),
             Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|e| AdaptError::Config {
-                    origin: p.display().to_string(),
-                    reason: e.to_string(),
-                })?;
+                let text = toml_file::read(p).map_err(config_error)?;
                 Self::from_toml(&text, &p.display().to_string())
             }
         }
     }
 
     pub fn validate(&self, origin: &str) -> Result<()> {
-        let bad = |reason: String| {
-            Err(AdaptError::Config {
-                origin: origin.to_string(),
-                reason,
-            })
-        };
-        if !(self.success_threshold > 0.0 && self.success_threshold <= 1.0) {
-            return bad(format!(
-                "success_threshold {} must be in (0, 1]",
-                self.success_threshold
-            ));
-        }
-        if self.eval_episodes == 0 || self.eval_max_steps == 0 {
-            return bad("eval_episodes and eval_max_steps must be at least 1".into());
-        }
-        if !(self.cache_tolerance_m.is_finite() && self.cache_tolerance_m >= 0.0) {
-            return bad(format!(
-                "cache_tolerance_m {} must be a finite >= 0",
-                self.cache_tolerance_m
-            ));
-        }
-        if self.fine_tune_updates == 0 || self.fine_tune_num_envs == 0 {
-            return bad("fine_tune_updates and fine_tune_num_envs must be at least 1".into());
-        }
+        self.check().map_err(|e| AdaptError::Config {
+            origin: origin.to_string(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// Every range: the [`BadValue`] names the key, the value and what is allowed.
+    pub fn check(&self) -> std::result::Result<(), BadValue> {
+        ensure(
+            self.success_threshold > 0.0 && self.success_threshold <= 1.0,
+            "success_threshold",
+            self.success_threshold,
+            "in (0, 1]",
+        )?;
+        let count = |key: &str, v: u64| ensure(v >= 1, key, v, "at least 1");
+        count("eval_episodes", self.eval_episodes as u64)?;
+        count("eval_max_steps", self.eval_max_steps as u64)?;
+        ensure(
+            self.cache_tolerance_m.is_finite() && self.cache_tolerance_m >= 0.0,
+            "cache_tolerance_m",
+            self.cache_tolerance_m,
+            "a finite number >= 0",
+        )?;
+        count("fine_tune_updates", self.fine_tune_updates)?;
+        count("fine_tune_num_envs", self.fine_tune_num_envs as u64)?;
+        count("fine_tune_buffer_size", self.fine_tune_buffer_size as u64)?;
         Ok(())
     }
 }
@@ -113,5 +128,36 @@ mod tests {
         let other = AdaptConfig::from_toml("[learner]\nx = 1\n[adapt]\nseed = 3\n", "t").unwrap();
         assert_eq!(other.seed, 3);
         assert!(AdaptConfig::from_toml("[adapt]\nsuccess_threshold = 1.5\n", "t").is_err());
+    }
+
+    #[test]
+    fn file_errors_name_the_line_column_key_and_range() {
+        let e = |t: &str| AdaptConfig::from_toml(t, "a.toml").unwrap_err().to_string();
+        assert_eq!(
+            e("[adapt]\nseed = 1\nsuccess_threshold = 1.5\n"),
+            "adapt config a.toml: line 3, column 1: success_threshold = 1.5: must be in (0, 1]"
+        );
+        assert_eq!(
+            e("[adapt]\neval_episodes = 0\n"),
+            "adapt config a.toml: line 2, column 1: eval_episodes = 0: must be at least 1"
+        );
+        assert_eq!(
+            e("[adapt]\nsucess_threshold = 0.5\n"),
+            "adapt config a.toml: line 2, column 1: unknown key `sucess_threshold`: did you mean \
+             `success_threshold`?"
+        );
+        assert!(
+            e("[adapt]\nseed = \"x\"\n").starts_with("adapt config a.toml: line 2, column 8: "),
+            "{}",
+            e("[adapt]\nseed = \"x\"\n")
+        );
+        assert!(e("[adapt]\ncache_tolerance_m = nan\n").contains("cache_tolerance_m = NaN"));
+        let missing = AdaptConfig::load(Some(Path::new("/nonexistent/adapt.toml")))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            missing.contains("/nonexistent/adapt.toml") && missing.contains("os error 2"),
+            "{missing}"
+        );
     }
 }

@@ -38,6 +38,21 @@ pub const OBS_DIM: usize = 4;
 pub const GOAL_DIM: usize = 2;
 /// Action width: [ax, ay].
 pub const ACT_DIM: usize = 2;
+/// Fewest candidate goals of a recognition task: with one there is nothing to recognize (its
+/// posterior is 1 whatever the agent does). The one rule for `gdgr recognize`, `gdgr feed`, task
+/// sequence files and a live task's start ([`crate::goal::check_task_goals`]); adaptation
+/// (`gdgr adapt`) is per goal and takes one.
+pub const MIN_TASK_GOALS: usize = 2;
+/// Most candidate goals of one task (the wire's capacity, `gdgr_msg::MAX_GOALS`).
+pub const MAX_TASK_GOALS: usize = 32;
+/// Two goals closer than this (metres) are the same goal: a task that lists one twice splits its
+/// posterior between the copies, so it is refused ([`crate::goal::first_duplicate`]).
+pub const SAME_GOAL_DISTANCE: f32 = 1e-3;
+/// Rows of an observation file whose velocity has a component beyond this (m/s) are not a
+/// Point Maze ball: the simulator clips each component to [`VELOCITY_LIMIT`] before every step
+/// and one step adds at most ACTION_GEAR / BALL_MASS * DT = 0.24 m/s, so twice the clip is out of
+/// reach of any trace it can make. Such rows are skipped with a warning and counted.
+pub const MAX_PLAUSIBLE_VELOCITY: f32 = 2.0 * VELOCITY_LIMIT;
 /// The observed agent a recognition is about when none is named (`gdgr recognize --agent`, a
 /// live task's agent field).
 pub const DEFAULT_AGENT: &str = "default";

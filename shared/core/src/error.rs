@@ -38,6 +38,20 @@ pub enum CoreError {
         item: String,
         reason: String,
     },
+    #[error(
+        "goal {second} {goal} repeats goal {first}: a task lists each candidate goal once (a copy splits the posterior)"
+    )]
+    DuplicateGoal {
+        /// 1-based positions in the list.
+        first: usize,
+        second: usize,
+        goal: crate::goal::Goal,
+    },
+    #[error(
+        "{n} candidate goal{}: a recognition task needs {min} to {max} (with one there is nothing to recognize)",
+        if *.n == 1 { "" } else { "s" }
+    )]
+    GoalCount { n: usize, min: usize, max: usize },
     #[error("{what} must be finite, got {value}")]
     NotFinite { what: &'static str, value: f32 },
     #[error("{what}: {reason}")]

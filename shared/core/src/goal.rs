@@ -129,6 +129,49 @@ pub fn parse_goal_cells(input: &str, maze: &Maze) -> Result<Vec<Goal>> {
     Ok(out)
 }
 
+/// The first repeated goal as 0-based (first, second) positions: two goals within
+/// [`SAME_GOAL_DISTANCE`](crate::consts::SAME_GOAL_DISTANCE) of each other.
+pub fn first_duplicate(points: &[[f32; 2]]) -> Option<(usize, usize)> {
+    let same = |a: &[f32; 2], b: &[f32; 2]| {
+        (a[0] - b[0]).hypot(a[1] - b[1]) < crate::consts::SAME_GOAL_DISTANCE
+    };
+    (1..points.len()).find_map(|j| {
+        (0..j)
+            .find(|&i| same(&points[i], &points[j]))
+            .map(|i| (i, j))
+    })
+}
+
+/// Refuses a list that names a goal twice, naming both positions (1-based) and the goal.
+pub fn check_distinct(goals: &[Goal]) -> Result<()> {
+    let points: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    match first_duplicate(&points) {
+        None => Ok(()),
+        Some((i, j)) => Err(CoreError::DuplicateGoal {
+            first: i + 1,
+            second: j + 1,
+            goal: goals[j],
+        }),
+    }
+}
+
+/// The one rule for the candidate goals of a recognition task: [`MIN_TASK_GOALS`] to
+/// [`MAX_TASK_GOALS`] of them, each once.
+///
+/// [`MIN_TASK_GOALS`]: crate::consts::MIN_TASK_GOALS
+/// [`MAX_TASK_GOALS`]: crate::consts::MAX_TASK_GOALS
+pub fn check_task_goals(goals: &[Goal]) -> Result<()> {
+    use crate::consts::{MAX_TASK_GOALS, MIN_TASK_GOALS};
+    if !(MIN_TASK_GOALS..=MAX_TASK_GOALS).contains(&goals.len()) {
+        return Err(CoreError::GoalCount {
+            n: goals.len(),
+            min: MIN_TASK_GOALS,
+            max: MAX_TASK_GOALS,
+        });
+    }
+    check_distinct(goals)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,6 +212,30 @@ mod tests {
             let e = parse_goal_cells(bad, &m).unwrap_err().to_string();
             assert!(e.contains(needle), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn a_task_lists_two_or_more_goals_each_once() {
+        let m = Maze::builtin("four_rooms").unwrap();
+        let g = parse_goal_cells("4x4,7x3,9x9", &m).unwrap();
+        check_task_goals(&g).unwrap();
+        let e = check_task_goals(&g[..1]).unwrap_err().to_string();
+        assert!(
+            e.contains("1 candidate goal:") && e.contains("needs 2 to 32"),
+            "{e}"
+        );
+        assert!(check_task_goals(&[]).is_err());
+        let dup = parse_goal_cells("4x4,7x3,4x4", &m).unwrap();
+        let e = check_task_goals(&dup).unwrap_err().to_string();
+        assert!(e.starts_with("goal 3 (-1.00,1.00) repeats goal 1"), "{e}");
+        let near = parse_points("1,1;2,2;1.0001,1").unwrap();
+        assert_eq!(
+            first_duplicate(&near.iter().map(|g| g.0).collect::<Vec<_>>()),
+            Some((0, 2))
+        );
+        check_distinct(&parse_points("1,1;1.01,1").unwrap()).unwrap();
+        // adaptation takes one goal; a repeat is refused there too
+        check_distinct(&g[..1]).unwrap();
     }
 
     #[test]

@@ -23,6 +23,9 @@ pub use codes::UnknownCode;
 pub use decision::{DecisionKind, NO_REFUSAL_CODE, RefusalReason};
 pub use env::{EnvConfig, GoalMode, StartMode, dynamics_hash};
 pub use error::{CoreError, Result};
-pub use goal::{Goal, parse_cells, parse_goal_cells, parse_goals, parse_points};
+pub use goal::{
+    Goal, check_distinct, check_task_goals, first_duplicate, parse_cells, parse_goal_cells,
+    parse_goals, parse_points,
+};
 pub use maze::{Cell, Maze, WallBox};
 pub use settle::Settling;

@@ -45,14 +45,14 @@ pub fn line_column(text: &str, byte: usize) -> Place {
 #[derive(Debug, thiserror::Error)]
 pub enum TomlError {
     /// The file could not be read (missing, a folder, no permission): the OS error says which.
-    #[error("reading {}: {error}", path.display())]
+    #[error("reading {}: {error}", .path.display())]
     Read {
         path: PathBuf,
         error: std::io::Error,
     },
     /// Bad content: syntax, a wrong type, an unknown or missing key, a value out of range.
     /// `origin` is the file (or what the text came from, e.g. `--set`).
-    #[error("{origin}: {}{reason}", PlacePrefix(*place))]
+    #[error("{origin}: {}{reason}", PlacePrefix(*.place))]
     Content {
         origin: String,
         place: Option<Place>,
@@ -197,11 +197,15 @@ pub fn key_span(text: &str, path: &[&str]) -> Option<Range<usize>> {
     let mut table = Some(doc.get_ref());
     for seg in path {
         if let Some(t) = table {
-            let (k, v) = t.iter().find(|(k, _)| k.get_ref() == seg)?;
+            let Some((k, v)) = t.iter().find(|(k, _)| &**k.get_ref() == *seg) else {
+                break;
+            };
             found = Some(k.span());
             value = Some(v.get_ref());
         } else if let (Some(toml::de::DeValue::Array(a)), Ok(i)) = (value, seg.parse::<usize>()) {
-            let v = a.iter().nth(i)?;
+            let Some(v) = a.get(i) else {
+                break;
+            };
             found = Some(v.span());
             value = Some(v.get_ref());
         } else {
@@ -231,7 +235,11 @@ pub struct BadValue {
 }
 
 impl BadValue {
-    pub fn new(key: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) -> Self {
+    pub fn new(
+        key: impl Into<String>,
+        value: impl fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
         Self {
             key: key.into(),
             value: value.to_string(),
@@ -349,7 +357,11 @@ mod tests {
             "{s}"
         );
         let e = parse::<S>("count = 1\ngamma = [\n", "f.toml").unwrap_err();
-        assert!(e.to_string().starts_with("f.toml: line 2, column 10: unclosed array"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("f.toml: line 2, column 10: unclosed array"),
+            "{e}"
+        );
         let e = load::<S>(Path::new("/nonexistent/x.toml")).unwrap_err();
         let s = e.to_string();
         assert!(
@@ -380,7 +392,10 @@ mod tests {
         let at = |p: &[&str]| key_span(t, p).map(|s| line_column(t, s.start));
         assert_eq!(at(&["seed"]), Some(Place { line: 1, column: 1 }));
         assert_eq!(at(&["agent", "noise"]), Some(Place { line: 3, column: 1 }));
-        assert_eq!(at(&["task", "1", "goals"]), Some(Place { line: 8, column: 1 }));
+        assert_eq!(
+            at(&["task", "1", "goals"]),
+            Some(Place { line: 8, column: 1 })
+        );
         assert_eq!(at(&["nothing"]), None);
         let e = invalid(t, "t.toml", &["agent", "noise"], "noise = -1: must be >= 0");
         assert_eq!(

@@ -998,3 +998,63 @@ mod tests {
         }
     }
 }
+
+/// Why a logged state cannot be a Point Maze ball: its centre inside a wall cell, or a velocity
+/// component beyond [`MAX_PLAUSIBLE_VELOCITY`](crate::consts::MAX_PLAUSIBLE_VELOCITY). Readers
+/// of observation files skip such rows with a warning and count them by this reason (a state
+/// outside the map is the recognizer's own refusal).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Implausible {
+    InWall { cell: crate::Cell },
+    TooFast { vx: f32, vy: f32 },
+}
+
+impl fmt::Display for Implausible {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::InWall { cell } => write!(f, "the position is inside the wall cell {cell}"),
+            Self::TooFast { vx, vy } => write!(
+                f,
+                "velocity ({vx}, {vy}) m/s: beyond {} m/s per axis, out of reach of the ball",
+                crate::consts::MAX_PLAUSIBLE_VELOCITY
+            ),
+        }
+    }
+}
+
+/// The reason `state` (`[x, y, vx, vy]`) cannot be a ball in `maze`, if any.
+pub fn implausible_state(maze: &crate::Maze, state: [f32; 4]) -> Option<Implausible> {
+    let [x, y, vx, vy] = state;
+    if let Some(cell) = maze.world_to_cell([x, y])
+        && maze.is_wall(cell)
+    {
+        return Some(Implausible::InWall { cell });
+    }
+    let limit = crate::consts::MAX_PLAUSIBLE_VELOCITY;
+    // NaN is not plausible either
+    if !(vx.abs() <= limit && vy.abs() <= limit) {
+        return Some(Implausible::TooFast { vx, vy });
+    }
+    None
+}
+
+#[cfg(test)]
+mod plausibility_tests {
+    use super::*;
+
+    #[test]
+    fn in_wall_and_absurd_speeds_are_named() {
+        let m = crate::Maze::builtin("four_rooms").unwrap();
+        assert_eq!(implausible_state(&m, [1.0, 1.0, 4.9, -5.2]), None);
+        // (0, 4) is the wall between the two upper rooms
+        assert!(matches!(
+            implausible_state(&m, [0.0, 4.0, 0.0, 0.0]),
+            Some(Implausible::InWall { .. })
+        ));
+        let fast = implausible_state(&m, [1.0, 1.0, 1e30, 0.0]).unwrap();
+        assert!(fast.to_string().contains("beyond 10 m/s"), "{fast}");
+        assert!(implausible_state(&m, [1.0, 1.0, 0.0, f32::NAN]).is_some());
+        // outside the map: the recognizer's refusal, not this one
+        assert_eq!(implausible_state(&m, [40.0, 1.0, 0.0, 0.0]), None);
+    }
+}

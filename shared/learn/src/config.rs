@@ -224,6 +224,9 @@ impl LearnerConfig {
                 format!("[{preset}] must be a table of fields"),
             ))
         })?;
+        // an unknown key or a wrong type is named at its place (with a "did you mean" for a key);
+        // missing fields are named all at once, below
+        let typed = toml_file::parse_table::<LearnerConfig>(text, origin, preset);
         let every_field =
             toml::Table::try_from(Self::paper()).map_err(|e| LearnError::Config(e.to_string()))?;
         let missing: Vec<&str> = every_field
@@ -231,21 +234,24 @@ impl LearnerConfig {
             .filter(|k| !given.contains_key(*k))
             .map(String::as_str)
             .collect();
-        if !missing.is_empty() {
-            return Err(config_error(toml_file::invalid(
-                text,
-                origin,
-                &[preset],
-                format!(
-                    "[{preset}]: missing field{} {} (a preset must give every field)",
-                    if missing.len() == 1 { "" } else { "s" },
-                    missing.join(", ")
-                ),
-            )));
-        }
-        let cfg: LearnerConfig = toml_file::parse_table(text, origin, preset)
-            .map_err(config_error)?
-            .expect("the table is there");
+        let cfg = match typed {
+            Err(e) if missing.is_empty() || !e.reason().starts_with("missing field") => {
+                return Err(config_error(e));
+            }
+            Ok(Some(cfg)) if missing.is_empty() => cfg,
+            _ => {
+                return Err(config_error(toml_file::invalid(
+                    text,
+                    origin,
+                    &[preset],
+                    format!(
+                        "[{preset}]: missing field{} {} (a preset must give every field)",
+                        if missing.len() == 1 { "" } else { "s" },
+                        missing.join(", ")
+                    ),
+                )));
+            }
+        };
         cfg.check()
             .map_err(|e| config_error(e.in_text(text, origin, &[preset])))?;
         Ok(cfg)

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use anyhow::Context;
+use gdgr_core::toml_file::{self, BadValue, ensure};
 use serde::{Deserialize, Serialize};
 
 /// The shipped task sequence, identical to `config/tasks/four_rooms.toml` (a test checks).
@@ -25,6 +25,17 @@ pub struct TaskSequence {
     pub random: RandomTasks,
     #[serde(default)]
     pub timeouts: Timeouts,
+    /// The file the sequence was read from, to place errors found later (a listed task's cells
+    /// are checked against the maze when the plan is made).
+    #[serde(skip)]
+    pub source: Option<Source>,
+}
+
+/// Where a task sequence came from: its name (a path) and its text.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Source {
+    pub origin: String,
+    pub text: String,
 }
 
 fn default_map() -> String {
@@ -127,19 +138,21 @@ impl Default for Timeouts {
 }
 
 impl TaskSequence {
-    /// Parses a task-sequence TOML; `origin` names it in errors.
+    /// Parses a task-sequence TOML; `origin` names it in errors, with the line and column.
     pub fn parse(text: &str, origin: &str) -> anyhow::Result<Self> {
-        let seq: TaskSequence =
-            toml::from_str(text).with_context(|| format!("task sequence {origin}"))?;
-        seq.check()
-            .with_context(|| format!("task sequence {origin}"))?;
+        let mut seq: TaskSequence = toml_file::parse(text, origin)?;
+        seq.check_values()
+            .map_err(|e| e.in_text(text, origin, &[]))?;
+        seq.source = Some(Source {
+            origin: origin.to_string(),
+            text: text.to_string(),
+        });
         Ok(seq)
     }
 
-    /// Reads a file.
+    /// Reads a file (a missing one: the OS error).
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("reading task sequence {}", path.display()))?;
+        let text = toml_file::read(path)?;
         Self::parse(&text, &path.display().to_string())
     }
 
@@ -148,51 +161,92 @@ impl TaskSequence {
         Self::parse(DEFAULT_TASKS_TOML, "(embedded)").expect("the embedded task sequence parses")
     }
 
+    /// An error about the key at `path` (e.g. `["task", "1", "goals"]`): at its line and column
+    /// when the sequence came from a text, else naming the file or nothing.
+    pub fn error_at(&self, path: &[&str], reason: impl Into<String>) -> anyhow::Error {
+        match &self.source {
+            Some(s) => toml_file::invalid(&s.text, &s.origin, path, reason).into(),
+            None => anyhow::anyhow!(reason.into()),
+        }
+    }
+
     /// Checks every field (what `parse` runs; again after a command-line override).
     pub fn check(&self) -> anyhow::Result<()> {
+        Ok(self.check_values()?)
+    }
+
+    /// [`TaskSequence::check`] as the [`BadValue`] (key, value, allowed range).
+    pub fn check_values(&self) -> Result<(), BadValue> {
         let a = &self.agent;
-        anyhow::ensure!(
+        ensure(
             a.noise.is_finite() && (0.0..=10.0).contains(&a.noise),
-            "agent.noise must be in [0, 10], got {}",
-            a.noise
-        );
-        anyhow::ensure!(
+            "agent.noise",
+            a.noise,
+            "in [0, 10]",
+        )?;
+        ensure(
             a.rate_hz.is_finite() && a.rate_hz >= 0.0,
-            "agent.rate_hz must be >= 0, got {}",
-            a.rate_hz
-        );
-        anyhow::ensure!(
+            "agent.rate_hz",
+            a.rate_hz,
+            "a finite number >= 0 (0: as fast as the recognizer takes them)",
+        )?;
+        ensure(
             (1..=100_000).contains(&a.max_steps),
-            "agent.max_steps must be in 1..=100000, got {}",
-            a.max_steps
-        );
-        anyhow::ensure!(a.observe_every >= 1, "agent.observe_every must be >= 1");
-        anyhow::ensure!(
+            "agent.max_steps",
+            a.max_steps,
+            "in 1..=100000",
+        )?;
+        ensure(
+            a.observe_every >= 1,
+            "agent.observe_every",
+            a.observe_every,
+            "at least 1",
+        )?;
+        ensure(
             gdgr_core::consts::is_agent_name(
-                &a.name_for_task((self.tasks.len() + self.random.count).saturating_sub(1))
+                &a.name_for_task((self.tasks.len() + self.random.count).saturating_sub(1)),
             ),
-            "agent.name {:?}: use 1 to {} letters, digits, '-', '_' or '.' (and at most one \
-             \"{{task}}\", the task's number)",
-            a.name,
-            gdgr_core::consts::MAX_AGENT_NAME
-        );
+            "agent.name",
+            format!("{:?}", a.name),
+            &format!(
+                "1 to {} letters, digits, '-', '_' or '.' (and at most one \"{{task}}\", the \
+                 task's number)",
+                gdgr_core::consts::MAX_AGENT_NAME
+            ),
+        )?;
         let r = &self.random;
-        anyhow::ensure!(
-            2 <= r.min_goals && r.min_goals <= r.max_goals && r.max_goals <= gdgr_msg::MAX_GOALS,
-            "random: need 2 <= min_goals <= max_goals <= {}, got {}..{}",
-            gdgr_msg::MAX_GOALS,
+        let (min, max) = (gdgr_core::consts::MIN_TASK_GOALS, gdgr_msg::MAX_GOALS);
+        ensure(
+            (min..=max).contains(&r.min_goals),
+            "random.min_goals",
             r.min_goals,
-            r.max_goals
-        );
+            &format!("in {min}..={max} (a recognition task needs at least {min} goals)"),
+        )?;
+        ensure(
+            (r.min_goals..=max).contains(&r.max_goals),
+            "random.max_goals",
+            r.max_goals,
+            &format!("in min_goals..={max} ({}..={max})", r.min_goals),
+        )?;
         let t = &self.timeouts;
-        anyhow::ensure!(
-            t.adapt_secs > 0.0 && t.trace_secs > 0.0 && t.attempts >= 1,
-            "timeouts: adapt_secs and trace_secs must be > 0 and attempts >= 1"
-        );
-        anyhow::ensure!(
+        for (key, v) in [
+            ("timeouts.adapt_secs", t.adapt_secs),
+            ("timeouts.trace_secs", t.trace_secs),
+        ] {
+            ensure(v.is_finite() && v > 0.0, key, v, "a finite number > 0")?;
+        }
+        ensure(
+            t.attempts >= 1,
+            "timeouts.attempts",
+            t.attempts,
+            "at least 1",
+        )?;
+        ensure(
             !self.tasks.is_empty() || r.count > 0,
-            "the sequence has no task: list [[task]] tables or set random.count"
-        );
+            "random.count",
+            r.count,
+            "at least 1 when no [[task]] is listed (the sequence has no task)",
+        )?;
         Ok(())
     }
 }
@@ -254,5 +308,44 @@ mod tests {
         assert!(format!("{e:#}").contains("colour"), "{e:#}");
         let e = TaskSequence::parse("[random]\ncount = 0", "t").unwrap_err();
         assert!(format!("{e:#}").contains("no task"), "{e:#}");
+    }
+
+    #[test]
+    fn file_errors_name_line_column_key_value_and_range() {
+        let e = |t: &str| format!("{:#}", TaskSequence::parse(t, "seq.toml").unwrap_err());
+        assert_eq!(
+            e("seed = 1\n[agent]\nnoise = -1\n"),
+            "seq.toml: line 3, column 1: agent.noise = -1: must be in [0, 10]"
+        );
+        assert_eq!(
+            e("[timeouts]\nattempts = 0\n"),
+            "seq.toml: line 2, column 1: timeouts.attempts = 0: must be at least 1"
+        );
+        assert_eq!(
+            e("[random]\nmin_goals = 1\n"),
+            "seq.toml: line 2, column 1: random.min_goals = 1: must be in 2..=32 (a recognition \
+             task needs at least 2 goals)"
+        );
+        assert_eq!(
+            e("[agent]\nrate_hz = nan\n"),
+            "seq.toml: line 2, column 1: agent.rate_hz = NaN: must be a finite number >= 0 (0: as \
+             fast as the recognizer takes them)"
+        );
+        // syntax: the place and the reason, never just "task sequence F"
+        let s = e("[[task]]\nname = \"F\"\ngoals = \"4x4,4x4\n");
+        assert!(s.starts_with("seq.toml: line 3, column "), "{s}");
+        assert!(s.contains("string"), "{s}");
+        assert_eq!(
+            e("[agent]\nnoize = 1\n"),
+            "seq.toml: line 2, column 1: unknown key `noize`: did you mean `noise`?"
+        );
+        let missing = format!(
+            "{:#}",
+            TaskSequence::load(Path::new("/nonexistent/tasks.toml")).unwrap_err()
+        );
+        assert!(
+            missing.contains("/nonexistent/tasks.toml") && missing.contains("os error 2"),
+            "{missing}"
+        );
     }
 }

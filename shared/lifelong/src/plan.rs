@@ -1,7 +1,6 @@
 //! The concrete tasks of a sequence: listed tasks with their cells resolved, then the random ones.
 
-use anyhow::Context;
-use gdgr_core::{Cell, Maze, parse_goal_cells};
+use gdgr_core::{Cell, Maze, check_task_goals, parse_goal_cells};
 use rand::Rng;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -31,31 +30,28 @@ fn cell_name(c: Cell) -> String {
 pub fn plan(seq: &TaskSequence, maze: &Maze) -> anyhow::Result<Vec<PlannedTask>> {
     let mut out = Vec::new();
     for (i, t) in seq.tasks.iter().enumerate() {
-        let what = || format!("task {} ({:?})", i + 1, t.name);
-        let start =
-            parse_goal_cells(&t.start, maze).with_context(|| format!("{}: start", what()))?;
-        anyhow::ensure!(
-            start.len() == 1,
-            "{}: start must be one cell, got {:?}",
-            what(),
-            t.start
-        );
-        let goals =
-            parse_goal_cells(&t.goals, maze).with_context(|| format!("{}: goals", what()))?;
-        anyhow::ensure!(
-            (1..=gdgr_msg::MAX_GOALS).contains(&goals.len()),
-            "{}: 1 to {} goals, got {}",
-            what(),
-            gdgr_msg::MAX_GOALS,
-            goals.len()
-        );
-        anyhow::ensure!(
-            t.true_goal < goals.len(),
-            "{}: true_goal {} is not an index into its {} goals",
-            what(),
-            t.true_goal,
-            goals.len()
-        );
+        let what = format!("task {} ({:?})", i + 1, t.name);
+        let index = i.to_string();
+        let at = |key: &str, reason: String| {
+            seq.error_at(&["task", &index, key], format!("{what}: {key}: {reason}"))
+        };
+        let start = parse_goal_cells(&t.start, maze).map_err(|e| at("start", e.to_string()))?;
+        if start.len() != 1 {
+            return Err(at("start", format!("must be one cell, got {:?}", t.start)));
+        }
+        let goals = parse_goal_cells(&t.goals, maze).map_err(|e| at("goals", e.to_string()))?;
+        check_task_goals(&goals).map_err(|e| at("goals", e.to_string()))?;
+        if t.true_goal >= goals.len() {
+            return Err(at(
+                "true_goal",
+                format!(
+                    "{} is not an index into its {} goals (0 to {})",
+                    t.true_goal,
+                    goals.len(),
+                    goals.len() - 1
+                ),
+            ));
+        }
         out.push(PlannedTask {
             index: i,
             name: t.name.clone(),
@@ -128,6 +124,38 @@ mod tests {
         let mut seq = TaskSequence::embedded();
         seq.tasks[0].true_goal = 3;
         let e = format!("{:#}", plan(&seq, &maze).unwrap_err());
-        assert!(e.contains("true_goal 3"), "{e}");
+        assert!(e.contains("true_goal: 3 is not an index"), "{e}");
+    }
+
+    /// A tasks file's goal errors name the file, the line and column of the task's key, the
+    /// task, and why: a goal listed twice, one goal only (a recognition task needs 2).
+    #[test]
+    fn duplicate_and_single_goals_are_refused_at_their_place() {
+        let file = |goals: &str| {
+            format!(
+                "map = \"four_rooms\"\n[random]\ncount = 0\n[[task]]\nname = \"A\"\nstart = \
+                 \"1x1\"\ngoals = \"4x4,7x3\"\ntrue_goal = 0\n[[task]]\nname = \"B\"\nstart = \
+                 \"1x1\"\ngoals = \"{goals}\"\ntrue_goal = 0\n"
+            )
+        };
+        let maze = Maze::builtin("four_rooms").unwrap();
+        let e = |goals: &str| {
+            let seq = TaskSequence::parse(&file(goals), "t.toml").unwrap();
+            format!("{:#}", plan(&seq, &maze).unwrap_err())
+        };
+        assert_eq!(
+            e("4x4,7x3,4x4"),
+            "t.toml: line 12, column 1: task 2 (\"B\"): goals: goal 3 (-1.00,1.00) repeats goal \
+             1: a task lists each candidate goal once (a copy splits the posterior)"
+        );
+        let one = e("4x4");
+        assert!(
+            one.starts_with("t.toml: line 12, column 1: task 2 (\"B\"): goals: 1 candidate goal:"),
+            "{one}"
+        );
+        let wall = e("4x4,5x1");
+        assert!(wall.contains("line 12") && wall.contains("wall"), "{wall}");
+        let seq = TaskSequence::parse(&file("4x4,9x9"), "t.toml").unwrap();
+        assert_eq!(plan(&seq, &maze).unwrap().len(), 2);
     }
 }

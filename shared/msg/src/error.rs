@@ -20,6 +20,9 @@ pub enum Problem {
     /// Two fields that must agree do not.
     #[error("expected {expected}, found {found}")]
     Mismatch { expected: u64, found: u64 },
+    /// An entry that repeats an earlier one where each must be distinct (a task's goals).
+    #[error("repeats entry {first}")]
+    Duplicate { first: usize },
     /// Reserved bytes or entries past the count must be zero (keeps equality and future use sane).
     #[error("must be zero")]
     NotZero,

@@ -13,6 +13,7 @@ use crate::codes::{AgentKind, RequestStatus};
 use crate::demo::AgentName;
 use crate::error::{Problem, ValidationError};
 use crate::{GOAL_DIM, MAX_GOALS, Validate};
+use gdgr_core::consts::MIN_TASK_GOALS;
 
 /// A recognition task for the recognizer.
 ///
@@ -60,7 +61,12 @@ impl RecognitionTask {
         adaptation_micros: u64,
         flags: u32,
     ) -> Result<Self, ValidationError> {
-        TASK.count("n_goals", goals.len() as u64, 1, MAX_GOALS as u64)?;
+        TASK.count(
+            "n_goals",
+            goals.len() as u64,
+            MIN_TASK_GOALS as u64,
+            MAX_GOALS as u64,
+        )?;
         TASK.count(
             "policy_ids",
             policy_ids.len() as u64,
@@ -109,13 +115,23 @@ impl RecognitionTask {
 }
 
 impl Validate for RecognitionTask {
+    /// Besides the layout: the one rule for a recognition task's goals
+    /// ([`gdgr_core::check_task_goals`]): at least [`MIN_TASK_GOALS`], each once.
     fn validate(&self) -> Result<(), ValidationError> {
-        TASK.count("n_goals", self.n_goals as u64, 1, MAX_GOALS as u64)?;
+        TASK.count(
+            "n_goals",
+            self.n_goals as u64,
+            MIN_TASK_GOALS as u64,
+            MAX_GOALS as u64,
+        )?;
         let n = self.n_goals as usize;
         for (i, g) in self.goals[..n].iter().enumerate() {
             if !g.iter().all(|v| v.is_finite()) {
                 return Err(TASK.err("goals", Some(i), Problem::NotFinite));
             }
+        }
+        if let Some((first, second)) = gdgr_core::first_duplicate(&self.goals[..n]) {
+            return Err(TASK.err("goals", Some(second), Problem::Duplicate { first }));
         }
         TASK.zero_tail("goals", &self.goals[n..], n)?;
         TASK.zero_tail("policy_ids", &self.policy_ids[n..], n)?;
@@ -297,8 +313,8 @@ mod tests {
             field(RecognitionTask::new(
                 7,
                 9,
-                &[[f32::NAN, 0.0]],
-                &[0],
+                &[[f32::NAN, 0.0], [1.0, 1.0]],
+                &[0, 0],
                 None,
                 0,
                 0
@@ -307,6 +323,26 @@ mod tests {
         );
         let mut bad = t;
         bad.goals[5] = [1.0, 1.0];
+        assert_eq!(bad.validate().unwrap_err().field, "goals");
+    }
+
+    /// A live task's start refuses a goal listed twice (naming both entries) and a single goal.
+    #[test]
+    fn recognition_task_goals_are_two_or_more_and_distinct() {
+        let dup = [[1.0, 2.0], [-1.0, 0.5], [1.0, 2.0]];
+        let e = RecognitionTask::new(7, 9, &dup, &[0, 0, 0], None, 0, 0).unwrap_err();
+        assert_eq!(
+            (e.field, e.index, e.problem.clone()),
+            ("goals", Some(2), Problem::Duplicate { first: 0 })
+        );
+        assert_eq!(e.to_string(), "RecognitionTask.goals[2]: repeats entry 0");
+        let e = RecognitionTask::new(7, 9, &dup[..1], &[0], None, 0, 0).unwrap_err();
+        assert_eq!(e.field, "n_goals");
+        let t = RecognitionTask::new(7, 9, &dup[..2], &[0, 0], None, 0, 0).unwrap();
+        let mut bad = t;
+        bad.n_goals = 3;
+        bad.goals[2] = bad.goals[1];
+        bad.policy_ids[2] = 0;
         assert_eq!(bad.validate().unwrap_err().field, "goals");
     }
 

@@ -199,7 +199,10 @@ impl Deployment {
                 .span()
                 .map(|s| gdgr_core::toml_file::line_column(text, s.start).to_string())
                 .unwrap_or_else(|| "toml".into());
-            bad(what, gdgr_core::toml_file::from_toml_error(text, "", &e).reason())
+            bad(
+                what,
+                gdgr_core::toml_file::from_toml_error(text, "", &e).reason(),
+            )
         })?;
         let mut c = Deployment::default();
         let ms = Duration::from_millis;

@@ -59,7 +59,10 @@ pub fn check_filter(filter: &str) -> Result<(), String> {
                         .chars()
                         .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | ':' | '-' | '.'));
                 if !target_ok {
-                    return Err(format!("{d:?}: {target:?} is not a target name: {}", help()));
+                    return Err(format!(
+                        "{d:?}: {target:?} is not a target name: {}",
+                        help()
+                    ));
                 }
                 if !is_level(level) {
                     return Err(format!("{d:?}: {level:?} is not a log level: {}", help()));
