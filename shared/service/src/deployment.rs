@@ -169,18 +169,6 @@ struct RawChild {
     finish: Option<bool>,
 }
 
-/// The 1-based line and column (in characters) of byte offset `at` of `text`.
-pub fn line_column(text: &str, at: usize) -> (usize, usize) {
-    let mut at = at.min(text.len());
-    while !text.is_char_boundary(at) {
-        at -= 1;
-    }
-    let before = &text[..at];
-    let line = before.matches('\n').count() + 1;
-    let start = before.rfind('\n').map_or(0, |i| i + 1);
-    (line, before[start..].chars().count() + 1)
-}
-
 /// The config name of a child kind (`[children.<name>]`, log file names).
 pub fn kind_name(kind: ProcessKind) -> &'static str {
     match kind {
@@ -213,12 +201,12 @@ impl Deployment {
         let raw: RawDeployment = toml::from_str(text).map_err(|e| {
             let what = e
                 .span()
-                .map(|s| {
-                    let (line, column) = line_column(text, s.start);
-                    format!("line {line}, column {column}")
-                })
+                .map(|s| gdgr_core::toml_file::line_column(text, s.start).to_string())
                 .unwrap_or_else(|| "toml".into());
-            bad(what, e.message().trim_end().to_string())
+            bad(
+                what,
+                gdgr_core::toml_file::from_toml_error(text, "", &e).reason(),
+            )
         })?;
         let mut c = Deployment::default();
         let ms = Duration::from_millis;
@@ -307,9 +295,7 @@ impl Deployment {
         if self.log_file.as_os_str().is_empty() {
             return Err(bad("log_file", "must not be empty"));
         }
-        if self.log_level.trim().is_empty() {
-            return Err(bad("log_level", "must not be empty"));
-        }
+        crate::logging::check_filter(&self.log_level).map_err(|e| bad("log_level", e))?;
         let hb = crate::HEARTBEAT_PERIOD;
         if self.heartbeat_timeout < 2 * hb {
             return Err(bad(
@@ -579,6 +565,7 @@ mod tests {
         );
         assert_eq!(e("colour = 1"), "line 1, column 1");
         assert_eq!(e("[children.learner]\ncolor = 1"), "line 2, column 1");
+        assert_eq!(e("log_level = \"verbose!!\""), "log_level");
     }
 
     #[test]
@@ -597,9 +584,6 @@ mod tests {
         assert!(e.contains("line 2, column 11: invalid type"), "{e}");
         assert!(!e.contains("byte"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
-        assert_eq!(line_column("ab\ncdé\nx", 7), (2, 4));
-        assert_eq!(line_column("é", 1), (1, 1));
-        assert_eq!(line_column("", 9), (1, 1));
     }
 
     #[test]
