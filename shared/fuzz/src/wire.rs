@@ -168,7 +168,8 @@ wire_struct!(FeedObservation {
     action,
     has_action,
     flags,
-    reserved
+    reserved,
+    seq
 });
 wire_struct!(TaskOutcome {
     task_id,
