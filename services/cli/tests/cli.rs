@@ -342,7 +342,7 @@ fn recognize_learns_an_observed_agent_into_the_store() {
     );
     assert_eq!(dup.status.code(), Some(2), "{}", text(&dup));
     assert!(
-        text(&dup).contains("same point as goal 0"),
+        text(&dup).contains("goal 2 (-1.00,1.00) repeats goal 1"),
         "{}",
         text(&dup)
     );

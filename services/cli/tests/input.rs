@@ -4,9 +4,8 @@
 //! stdout ends a command quietly (exit 141); implausible observation rows are counted and too
 //! many of them refuse the answer; `gdgr adapt` exits 3 when a goal is refused.
 
-use std::io::Read;
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 
 const POLICY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../policies/four_rooms");
 
@@ -276,10 +275,17 @@ fn values_starting_with_a_hyphen_are_values_then_validated() {
     );
     let err = fails(
         d,
-        &strs(&recognize(
+        &[
+            "recognize",
+            "--model",
+            "expert",
+            "--expert-noise",
+            "-1",
+            "--goal-cells",
+            "4x4,7x3",
+            "--observations",
             &t,
-            &["--model", "expert", "--expert-noise", "-1"],
-        )),
+        ],
         2,
     );
     assert!(err.contains("--expert-noise -1: must be"), "{err}");
@@ -373,24 +379,19 @@ fn a_closed_stdout_ends_the_command_quietly_with_141() {
     let dir = tmp("pipe");
     let d = dir.path();
     let t = trace(d, "t.csv", 20, &[]);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gdgr"))
-        .args(recognize(&t, &[]))
+    // `| true`: the reader is gone before anything is printed; bash reports gdgr's own status
+    let script = format!(
+        "\"$GDGR\" {} 2>err.txt | true; echo ${{PIPESTATUS[0]}}",
+        recognize(&t, &[]).join(" ")
+    );
+    let o = Command::new("bash")
+        .args(["-c", &script])
+        .env("GDGR", env!("CARGO_BIN_EXE_gdgr"))
         .current_dir(d)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
+        .output()
         .unwrap();
-    // the reader goes away before anything is printed (`| head -0`)
-    drop(child.stdout.take());
-    let mut err = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    let status = child.wait().unwrap();
-    assert_eq!(status.code(), Some(141), "{err}");
+    let err = std::fs::read_to_string(d.join("err.txt")).unwrap();
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "141", "{err}");
     assert!(
         !err.contains("panicked") && !err.contains("Broken pipe"),
         "{err}"
