@@ -59,10 +59,15 @@ fn refused_exit(goals: &[GoalOutcome]) -> anyhow::Result<()> {
     Err(exit::with_code(
         exit::REFUSED,
         format!(
-            "{} of {} goals refused: {}; the others are adapted (exit code {})",
+            "{} of {} goals refused: {}; {} (exit code {})",
             refused.len(),
             goals.len(),
             refused.join(", "),
+            if refused.len() == goals.len() {
+                "none adapted"
+            } else {
+                "the others are adapted"
+            },
             exit::REFUSED
         ),
     ))
