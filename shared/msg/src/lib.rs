@@ -75,8 +75,8 @@ pub use iceoryx2;
 
 /// Widths of state, goal and action: defined once, in the domain crate.
 pub use gdgr_core::consts::{ACT_DIM, GOAL_DIM, OBS_DIM};
-/// Most candidate goals of one recognition task.
-pub const MAX_GOALS: usize = 32;
+/// Most candidate goals of one recognition task (the domain's rule, defined once).
+pub const MAX_GOALS: usize = gdgr_core::consts::MAX_TASK_GOALS;
 
 /// Checks a message a peer sent (or one about to be sent).
 pub trait Validate {
