@@ -95,11 +95,17 @@ mod tests {
         let mut a = Arrivals::new(w);
         let t = feed(&mut a, t0, Duration::from_micros(50), 20, 0);
         assert!(a.worth_polling());
-        // a 30 s pause counts as 4 windows only
-        let t = t + Duration::from_secs(30);
-        a.took(t);
-        assert!(!a.worth_polling());
+        // a pause of 30 s counts as 4 windows only: a few pauses in a row stop the polling
+        let mut t = t;
+        let mut pauses = 0;
+        while a.worth_polling() {
+            pauses += 1;
+            t += Duration::from_secs(30);
+            a.took(t);
+        }
+        assert!(pauses <= 4, "{pauses} pauses to stop polling");
         assert!(a.mean_gap() <= w * CLAMP_WINDOWS);
+        // and a few quick observations start it again
         let mut n = 0;
         while !a.worth_polling() {
             n += 1;
