@@ -274,6 +274,14 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
             t.goal_cells[t.true_goal]
         );
         let r = run_task(&mut rt, &services, t, &cx, &mut |ev| eprintln!("   {ev}"));
+        if let Some(down) = rt.deployment_down() {
+            return Err(anyhow::Error::new(down.clone()).context(format!(
+                "task {} ({}/{}) cannot finish: the deployment is down",
+                t.name,
+                t.index + 1,
+                tasks.len()
+            )));
+        }
         if !r.decisions.is_empty() {
             eprintln!("   goal  cell   decision    success  episodes  time (ms)");
             for (i, d) in r.decisions.iter().enumerate() {
@@ -301,14 +309,6 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
             (None, None) => eprintln!("   no answer"),
         }
         results.push(r);
-        if let Some(down) = rt.deployment_down() {
-            return Err(anyhow::Error::new(down.clone()).context(format!(
-                "task {} ({}/{}) cannot finish: the deployment is down",
-                t.name,
-                t.index + 1,
-                tasks.len()
-            )));
-        }
         rt.beat(ProcessState::Ready);
         if rt.stop_requested() {
             eprintln!("interrupted: stopping after task {}", t.index + 1);

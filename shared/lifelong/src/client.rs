@@ -206,13 +206,17 @@ pub fn run_task(
                 result.error = None;
                 break;
             }
+            Err(e) if rt.deployment_down().is_some() => {
+                // The caller reports the deployment's failure; no retry can help.
+                result.error = Some(format!("{e:#}"));
+                break;
+            }
             Err(e) => {
                 let msg = format!("{e:#}");
                 tracing::warn!(task = %task.name, task_id, attempt, error = %msg, "task attempt failed");
                 on_event(&format!("attempt {} failed: {msg}", attempt + 1));
                 result.error = Some(msg);
-                // No retry can help once the deployment is down or a stop was asked for.
-                if rt.stop_requested() || rt.deployment_down().is_some() {
+                if rt.stop_requested() {
                     break;
                 }
             }

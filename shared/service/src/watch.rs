@@ -92,10 +92,21 @@ pub fn log_error_lines(path: &Path, n: usize) -> Vec<String> {
         .lines()
         .filter(|l| l.contains(" ERROR ") || l.contains("\"level\":\"ERROR\""))
         .collect();
-    errors[errors.len().saturating_sub(n)..]
-        .iter()
-        .map(|s| s.to_string())
-        .collect()
+    // A restarted child says the same thing each time: quote each message once (its text
+    // without the leading timestamp), the newest last.
+    let mut out: Vec<String> = Vec::new();
+    for l in errors.iter().rev() {
+        let l = l.trim();
+        let body = |s: &str| s.split_once(' ').map_or(s, |(_, b)| b).to_string();
+        if !out.iter().any(|o| body(o) == body(l)) {
+            out.push(l.to_string());
+        }
+        if out.len() == n {
+            break;
+        }
+    }
+    out.reverse();
+    out
 }
 
 fn existing(p: Option<PathBuf>) -> Option<PathBuf> {
@@ -293,8 +304,8 @@ impl Watch {
                 ),
                 code => (
                     format!(
-                        "the supervisor gave up on {name} after {} restarts (last {})",
-                        c.restarts,
+                        "the supervisor gave up on {name} after it failed {} times (last {})",
+                        c.restarts + 1,
                         match code {
                             -2 => "killed by a signal".to_string(),
                             -1 => "it never started".to_string(),
@@ -340,12 +351,13 @@ mod tests {
         let p = d.join("a.log");
         std::fs::write(
             &p,
-            "2026 INFO a: one\n2026 ERROR a: first\n2026 INFO a: two\n2026 ERROR a: second\n",
+            "2026 INFO a: one\n2026 ERROR a: first\n2026 INFO a: two\n2026 ERROR a: second\n\
+             2027 ERROR a: second\n",
         )
         .unwrap();
         assert_eq!(
             log_error_lines(&p, 1),
-            vec!["2026 ERROR a: second".to_string()]
+            vec!["2027 ERROR a: second".to_string()]
         );
         assert_eq!(log_error_lines(&p, 5).len(), 2);
         std::fs::write(&p, "x INFO y\nz\n").unwrap();
