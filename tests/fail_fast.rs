@@ -181,7 +181,11 @@ fn a_supervisor_that_cannot_start_ends_gdgr_run_with_its_own_error() -> Result<(
     assert_failed(
         &run("syntax.toml", "syntax")?,
         2,
-        &["supervisor", "syntax.toml: line 1, column", "exited (exit code 2)"],
+        &[
+            "supervisor",
+            "syntax.toml: line 1, column",
+            "exited (exit code 2)",
+        ],
     );
     assert_failed(
         &run("type.toml", "type")?,
@@ -203,7 +207,12 @@ fn a_supervisor_that_cannot_start_ends_gdgr_run_with_its_own_error() -> Result<(
     let holder = pid_of(&pid_file)?;
     let other = unique_prefix("second");
     let r = env.run(
-        &["--prefix", &other, "--state", state.to_str().context("path")?],
+        &[
+            "--prefix",
+            &other,
+            "--state",
+            state.to_str().context("path")?,
+        ],
         "second",
     );
     let stopped = env.down(&pid_file);

@@ -98,7 +98,8 @@ enum Command {
     Bench(bench::BenchCommand),
     /// The deployment's processes (kind, pid, health, state, restarts, last beat, uptime) from
     /// the supervisor, and the store's summary from its owner (or from the store itself when no
-    /// supervisor runs). Exit code 1 when no supervisor is running.
+    /// supervisor runs). Exit code 1 when no supervisor is running, or when a child is
+    /// down for good (naming its log).
     Status(status::StatusArgs),
     /// The development zoo of observed agents that are not our policy (pd-expert, waypoint,
     /// detour, other trained policies): generate sets into tests/data/zoo, list them.

@@ -10,6 +10,7 @@ use gdgr_msg::{
     ChildStatus, Endpoints, ServiceNames, StoreSummary, SupervisorStatus, create_node,
     set_iceoryx_log_level,
 };
+use gdgr_service::rundir::DeploymentInfo;
 use gdgr_store::{Store, StoreError};
 use serde::Serialize;
 
@@ -43,6 +44,8 @@ struct ChildView {
     /// None if it never beat.
     last_beat_age_ms: Option<u64>,
     uptime_ms: u64,
+    /// Its log file, when the supervisor said where its logs are and the file exists.
+    log: Option<String>,
 }
 
 #[derive(Serialize)]
@@ -84,8 +87,13 @@ fn name<T: std::fmt::Debug>(v: T) -> String {
     format!("{v:?}").to_lowercase()
 }
 
-fn child_view(c: &ChildStatus) -> ChildView {
+fn child_view(c: &ChildStatus, info: Option<&DeploymentInfo>) -> ChildView {
     ChildView {
+        log: info
+            .zip(c.kind().ok())
+            .map(|(i, k)| i.child_log(k, c.instance))
+            .filter(|p| p.is_file())
+            .map(|p| p.display().to_string()),
         kind: c.kind().map_or_else(|_| format!("kind {}", c.kind), name),
         instance: c.instance,
         pid: c.pid,
@@ -207,11 +215,15 @@ pub fn status(args: &StatusArgs) -> Result<()> {
             std::thread::sleep(Duration::from_millis(50));
         }
     }
-    let supervisor = sup.map(|s| SupervisorView {
-        pid: s.pid,
-        uptime_ms: age_ms(s.started_micros),
-        status_age_ms: age_ms(s.timestamp_micros),
-        children: s.children().iter().map(child_view).collect(),
+    let info = DeploymentInfo::read(&args.prefix);
+    let supervisor = sup.map(|s| {
+        let info = info.as_ref().filter(|i| i.pid == s.pid);
+        SupervisorView {
+            pid: s.pid,
+            uptime_ms: age_ms(s.started_micros),
+            status_age_ms: age_ms(s.timestamp_micros),
+            children: s.children().iter().map(|c| child_view(c, info)).collect(),
+        }
     });
     let (store, store_note) = match (&summary, &supervisor) {
         (Some(s), _) => (Some(owner_view(s)), None),
@@ -237,6 +249,41 @@ pub fn status(args: &StatusArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&view)?);
     } else {
         print_table(&view);
+    }
+    if let Some(s) = &view.supervisor {
+        let down: Vec<String> = s
+            .children
+            .iter()
+            .filter(|c| c.health == "down")
+            .map(|c| {
+                let log = c.log.as_deref().map(std::path::Path::new);
+                let said = log
+                    .map(|l| gdgr_service::watch::log_error_lines(l, 1))
+                    .unwrap_or_default();
+                format!(
+                    "{}-{} (last exit code {}{}{})",
+                    c.kind,
+                    c.instance,
+                    c.last_exit_code,
+                    c.log
+                        .as_deref()
+                        .map(|l| format!("; its log: {l}"))
+                        .unwrap_or_default(),
+                    said.first()
+                        .map(|l| format!("; last error: {}", l.trim()))
+                        .unwrap_or_default()
+                )
+            })
+            .collect();
+        if !down.is_empty() {
+            bail!(
+                "{} of {} children on prefix {:?} are down for good: {}",
+                down.len(),
+                s.children.len(),
+                args.prefix,
+                down.join("; ")
+            );
+        }
     }
     if view.supervisor.is_none() {
         bail!(

@@ -130,7 +130,9 @@ pub fn sweep_stale(dir: &Path) -> usize {
         let Ok(file) = OpenOptions::new().read(true).write(true).open(&path) else {
             continue;
         };
-        if file.try_lock().is_ok() && names_file(&path, &file) && std::fs::remove_file(&path).is_ok()
+        if file.try_lock().is_ok()
+            && names_file(&path, &file)
+            && std::fs::remove_file(&path).is_ok()
         {
             removed += 1;
         }
@@ -146,7 +148,12 @@ mod tests {
     fn a_second_holder_is_refused_with_the_first_ones_pid() {
         let dir = std::env::temp_dir().join(format!("gdgr-lock-test-{}", std::process::id()));
         let path = dir.join("sub/x.lock");
-        let first = acquire(&path, "prefix \"x\"", &format!("{}\nmore\n", std::process::id())).unwrap();
+        let first = acquire(
+            &path,
+            "prefix \"x\"",
+            &format!("{}\nmore\n", std::process::id()),
+        )
+        .unwrap();
         // flock locks belong to the open file description: a second open in this process conflicts
         // just like another process would.
         match acquire(&path, "prefix \"x\"", "1\n") {

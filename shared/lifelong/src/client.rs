@@ -335,7 +335,11 @@ fn attempt_task(
         }
         // Every queued posterior, not one per pass: the service keeps only the newest 8 and
         // the prefix accuracies read the history by step.
-        let mut next = posterior.recv_timeout(Duration::from_millis(50))?;
+        let mut next = match posterior.recv_timeout(Duration::from_millis(50)) {
+            // iceoryx2's wait fails on the stop signal itself: a stop, not a failed task
+            Err(_) if rt.stop_requested() => anyhow::bail!("interrupted"),
+            r => r?,
+        };
         while let Some(p) = next {
             let p = *p.payload();
             result.history.push((p.step, p.probabilities().to_vec()));

@@ -229,15 +229,18 @@ impl Runtime {
         ask: &request::Ask<'_>,
     ) -> Result<Resp, request::RequestError> {
         let mut halted = None;
-        let r = request::request(client, req, ask, &mut || {
-            match self.keep_going(ProcessState::Busy) {
+        let r = request::request(
+            client,
+            req,
+            ask,
+            &mut || match self.keep_going(ProcessState::Busy) {
                 Ok(()) => true,
                 Err(h) => {
                     halted = Some(h);
                     false
                 }
-            }
-        });
+            },
+        );
         match (r, halted) {
             (Err(request::RequestError::Interrupted { what }), Some(watch::Halt::Down(d))) => {
                 Err(request::RequestError::Down { what, source: d })

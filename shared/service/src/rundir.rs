@@ -61,7 +61,11 @@ pub fn private_dir(dir: &Path) -> std::io::Result<()> {
 
 /// The per-user runtime folder (see the module docs), created 0700.
 pub fn runtime_dir() -> std::io::Result<PathBuf> {
-    let env = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
+    let env = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
     let dir = env(RUN_DIR_ENV)
         .or_else(|| env("XDG_RUNTIME_DIR").map(|d| d.join("gdgr")))
         .unwrap_or_else(|| std::env::temp_dir().join(format!("gdgr-{}", uid())));
@@ -173,7 +177,12 @@ mod tests {
         assert_eq!(mode(&d), 0o700);
         let f = t.join("file");
         std::fs::write(&f, "x").unwrap();
-        assert!(private_dir(&f).unwrap_err().to_string().contains("not a folder"));
+        assert!(
+            private_dir(&f)
+                .unwrap_err()
+                .to_string()
+                .contains("not a folder")
+        );
         std::fs::remove_dir_all(&t).unwrap();
     }
 
