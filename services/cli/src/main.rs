@@ -104,7 +104,8 @@ enum Command {
     Bench(bench::BenchCommand),
     /// The deployment's processes (kind, pid, health, state, restarts, last beat, uptime) from
     /// the supervisor, and the store's summary from its owner (or from the store itself when no
-    /// supervisor runs). Exit code 1 when no supervisor is running.
+    /// supervisor runs). Exit code 1 when no supervisor is running, or when a child is
+    /// down for good (naming its log).
     Status(status::StatusArgs),
     /// Fuzz every input parser and wire validator: trajectory CSV, goal strings, mazes, the task,
     /// learner, adapter and deployment TOML, zoo sets, policy folders, every wire message (as

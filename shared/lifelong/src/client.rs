@@ -206,13 +206,17 @@ pub fn run_task(
                 result.error = None;
                 break;
             }
+            Err(e) if rt.deployment_down().is_some() => {
+                // The caller reports the deployment's failure; no retry can help.
+                result.error = Some(format!("{e:#}"));
+                break;
+            }
             Err(e) => {
                 let msg = format!("{e:#}");
                 tracing::warn!(task = %task.name, task_id, attempt, error = %msg, "task attempt failed");
                 on_event(&format!("attempt {} failed: {msg}", attempt + 1));
                 result.error = Some(msg);
-                // No retry can help once the deployment is down or a stop was asked for.
-                if rt.stop_requested() || rt.deployment_down().is_some() {
+                if rt.stop_requested() {
                     break;
                 }
             }
@@ -331,7 +335,11 @@ fn attempt_task(
         }
         // Every queued posterior, not one per pass: the service keeps only the newest 8 and
         // the prefix accuracies read the history by step.
-        let mut next = posterior.recv_timeout(Duration::from_millis(50))?;
+        let mut next = match posterior.recv_timeout(Duration::from_millis(50)) {
+            // iceoryx2's wait fails on the stop signal itself: a stop, not a failed task
+            Err(_) if rt.stop_requested() => anyhow::bail!("interrupted"),
+            r => r?,
+        };
         while let Some(p) = next {
             let p = *p.payload();
             result.history.push((p.step, p.probabilities().to_vec()));
