@@ -251,11 +251,13 @@ fn a_store_the_adapter_cannot_open_ends_gdgr_run_with_the_adapters_error() -> Re
         "store",
     )?;
     let log = state.join("logs/adapter-0.log");
+    // A damaged store is the adapter's bad input (exit 2): the supervisor does not restart it,
+    // so the command ends at once, whatever the restart limit.
     assert_failed(
         &r,
-        1,
+        2,
         &[
-            "the supervisor gave up on adapter-0",
+            "adapter-0 exited with code 2",
             &format!("its log: {}", log.display()),
             "opening the store",
         ],

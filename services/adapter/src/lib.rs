@@ -22,7 +22,6 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use clap::Parser;
 use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
 use gdgr_core::Goal;
@@ -462,7 +461,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let state = gdgr_store::state_dir(args.service.state.as_deref());
     let cfg = load_config(args.service.config.as_deref())?;
     let mut rt = Runtime::start(ProcessKind::Adapter, &args.service)?;
-    let store = Store::open(&state).with_context(|| "opening the store as its owner")?;
+    // A damaged store will not heal by a restart: exit 2 (the supervisor gives up at once and
+    // the command that waits on the deployment quotes this error); a store locked by another
+    // process may be released, so that stays a failure the supervisor retries.
+    let store = Store::open(&state).map_err(|e| {
+        let permanent = e.needs_repair();
+        let e = anyhow::Error::new(e).context("opening the store as its owner");
+        if permanent { exit::input(e) } else { e }
+    })?;
     let mut adapter = Adapter::domain_adaptation(&store, &args.policy, cfg)?;
     // The GC policy as a goal model: the gates of observed agents' learned parts are weighed
     // with it (`handle_demo`).

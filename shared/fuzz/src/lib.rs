@@ -15,7 +15,8 @@
 //! sets (CSV and JSON manifest), policy folders (`policy.json`, `actor.bpk`, `critic.bpk`), and
 //! every wire message of gdgr-msg as raw bytes through the validation its receiver runs.
 //!
-//! Not here: the store's records, which gdgr-store fuzzes itself.
+//! The store's records: `store-records`, through `gdgr_store::fuzz_decode` (gdgr-store's own
+//! tests also mutate valid records).
 
 #![forbid(unsafe_code)]
 

@@ -297,8 +297,8 @@ impl Watch {
                 ),
                 2 => (
                     format!(
-                        "{name} exited with code 2 (bad input: its arguments or configuration), \
-                         so the supervisor does not restart it"
+                        "{name} exited with code 2 (bad input: its arguments, its configuration \
+                         or its store), so the supervisor does not restart it"
                     ),
                     true,
                 ),

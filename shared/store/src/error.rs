@@ -182,6 +182,24 @@ pub(crate) fn is_lock_error(e: &sled::Error) -> bool {
 }
 
 impl StoreError {
+    /// Whether reopening cannot help: the store is damaged, unreadable, not a gdgr store, or of
+    /// another schema (a person must repair, restore, migrate or move it), unlike a store that
+    /// another process holds for now.
+    pub fn needs_repair(&self) -> bool {
+        matches!(
+            self,
+            StoreError::Damaged { .. }
+                | StoreError::Open { .. }
+                | StoreError::Corrupt { .. }
+                | StoreError::NotAStore { .. }
+                | StoreError::SchemaMismatch { .. }
+                | StoreError::Sled {
+                    source: sled::Error::Corruption { .. },
+                    ..
+                }
+        )
+    }
+
     pub(crate) fn sled<'a>(
         path: &'a Path,
         op: &'static str,

@@ -2,6 +2,7 @@
 //! does, and returns normally whatever the input (errors are fine, panics are bugs).
 
 pub mod files;
+pub mod store;
 pub mod text;
 pub mod wire;
 
@@ -35,6 +36,7 @@ macro_rules! harness {
 pub fn targets() -> Vec<Target> {
     let mut t = text::targets();
     t.extend(files::targets());
+    t.extend(store::targets());
     t.extend(wire::targets());
     t
 }
