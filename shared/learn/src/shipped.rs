@@ -15,8 +15,9 @@ use crate::policy::{Policy, PolicyMeta};
 /// policy folder of every command and service.
 pub const SHIPPED_POLICY_DIR: &str = "policies/four_rooms";
 
-/// The shipped policy's files, as they were at build time.
-const FILES: [(&str, &[u8]); 3] = [
+/// The shipped policy's files, as they were at build time (also the seeds of `gdgr fuzz`'s
+/// policy target).
+pub const FILES: [(&str, &[u8]); 3] = [
     (
         "policy.json",
         include_bytes!(concat!(

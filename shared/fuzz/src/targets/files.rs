@@ -21,29 +21,7 @@ const ZOO_MAP: &str = "four_rooms";
 const ZOO_STYLE: &str = "fuzz";
 
 /// The shipped policy's files; the first byte of a policy input picks the one it replaces.
-const POLICY_FILES: [(&str, &[u8]); 3] = [
-    (
-        "policy.json",
-        include_bytes!(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../policies/four_rooms/policy.json"
-        )),
-    ),
-    (
-        "actor.bpk",
-        include_bytes!(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../policies/four_rooms/actor.bpk"
-        )),
-    ),
-    (
-        "critic.bpk",
-        include_bytes!(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../policies/four_rooms/critic.bpk"
-        )),
-    ),
-];
+const POLICY_FILES: [(&str, &[u8]); 3] = gdgr_learn::shipped::FILES;
 
 pub fn targets() -> Vec<Target> {
     vec![
