@@ -148,19 +148,6 @@ fn fingerprint(dir: &Path) -> BTreeMap<PathBuf, (u64, u64)> {
     out
 }
 
-fn copy_dir(src: &Path, dst: &Path) {
-    std::fs::create_dir_all(dst).unwrap();
-    for e in std::fs::read_dir(src).unwrap() {
-        let e = e.unwrap().path();
-        let to = dst.join(e.file_name().unwrap());
-        if e.is_dir() {
-            copy_dir(&e, &to);
-        } else {
-            std::fs::copy(&e, &to).unwrap();
-        }
-    }
-}
-
 #[derive(Default, Debug)]
 struct Tally {
     cases: usize,

@@ -2,9 +2,6 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-
 use common::*;
 use gdgr_core::Goal;
 use gdgr_store::*;
@@ -309,18 +306,7 @@ fn a_second_open_in_the_same_process_is_locked() {
 fn another_process_holding_the_store_gives_locked() {
     let dir = TempDir::new("lock-proc");
     drop(Store::open(dir.path()).unwrap());
-    let mut child = Command::new(env!("CARGO_BIN_EXE_store_writer"))
-        .arg("hold")
-        .arg(dir.path())
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert_eq!(line.trim(), "ready");
+    let mut child = hold_in_another_process(dir.path());
 
     let err = Store::open(dir.path()).unwrap_err();
     assert!(matches!(err, StoreError::Locked { .. }), "{err}");

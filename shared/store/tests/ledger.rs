@@ -3,9 +3,7 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Command, Stdio};
 
 use common::*;
 use gdgr_core::Goal;
@@ -53,19 +51,6 @@ fn roll_back_sled_files(dir: &Path, older: &Path) {
             .starts_with("snap.")
         {
             std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
-        }
-    }
-}
-
-fn copy_dir(src: &Path, dst: &Path) {
-    std::fs::create_dir_all(dst).unwrap();
-    for e in std::fs::read_dir(src).unwrap() {
-        let e = e.unwrap().path();
-        let to = dst.join(e.file_name().unwrap());
-        if e.is_dir() {
-            copy_dir(&e, &to);
-        } else {
-            std::fs::copy(&e, &to).unwrap();
         }
     }
 }
@@ -322,18 +307,7 @@ fn a_backup_while_another_process_owns_the_store_is_taken_live() {
         let (s, d, v) = store_with_gc(dir.path());
         add_tasks(&s, d, v, 1, 3);
     }
-    let mut child = Command::new(env!("CARGO_BIN_EXE_store_writer"))
-        .arg("hold")
-        .arg(dir.path())
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert_eq!(line.trim(), "ready");
+    let mut child = hold_in_another_process(dir.path());
     assert!(matches!(
         Store::check(dir.path()),
         Err(StoreError::Locked { .. })

@@ -1,7 +1,9 @@
 //! Helpers shared by the store's integration tests.
 #![allow(dead_code)]
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 
 use gdgr_core::{EnvConfig, Goal, Maze};
 use gdgr_store::*;
@@ -127,4 +129,36 @@ pub fn task(d: DomainId, gc: u32, goals: &[Goal]) -> TaskRecord {
     };
     t.label = "test".into();
     t
+}
+
+/// Copies a directory tree (a store, to damage or compare a copy).
+pub fn copy_dir(src: &Path, dst: &Path) {
+    std::fs::create_dir_all(dst).unwrap();
+    for e in std::fs::read_dir(src).unwrap() {
+        let e = e.unwrap().path();
+        let to = dst.join(e.file_name().unwrap());
+        if e.is_dir() {
+            copy_dir(&e, &to);
+        } else {
+            std::fs::copy(&e, &to).unwrap();
+        }
+    }
+}
+
+/// A `store_writer hold` process that owns the store at `dir` until its stdin closes (drop
+/// `child.stdin`), started and ready.
+pub fn hold_in_another_process(dir: &Path) -> Child {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_store_writer"))
+        .arg("hold")
+        .arg(dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert_eq!(line.trim(), "ready");
+    child
 }
