@@ -390,6 +390,34 @@ impl<T: Message> Receiver<T> {
         })
     }
 
+    /// The answer to something this process just sent (a posterior after its observation):
+    /// polls for at most `spin` (no wake-up to pay when it comes that soon), then drains the
+    /// events that arrived meanwhile and sleeps on them until `timeout` (from the call). Spends a
+    /// core only while an answer is due; [`crate::qos::ANSWER_SPIN`] is the default window.
+    pub fn recv_answer(
+        &self,
+        spin: Duration,
+        timeout: Duration,
+    ) -> Result<Option<Received<T>>, IpcError> {
+        let start = Instant::now();
+        let spin = spin.min(timeout);
+        loop {
+            if let Some(r) = self.try_recv()? {
+                return Ok(Some(r));
+            }
+            if start.elapsed() >= spin {
+                break;
+            }
+            // on a busy machine the answer's producer may wait for this very core
+            std::thread::yield_now();
+        }
+        if !spin.is_zero() {
+            // the notifications of what was polled: not waited for
+            drain(&self.listener, &self.service)?;
+        }
+        self.recv_timeout(timeout.saturating_sub(start.elapsed()))
+    }
+
     /// Drains the queue and returns the newest valid sample (for latest-wins services). Holds two
     /// samples at a time while draining, so hold no other sample of this receiver meanwhile.
     pub fn latest(&self) -> Result<Option<Received<T>>, IpcError> {

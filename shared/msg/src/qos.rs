@@ -56,6 +56,12 @@ impl Delivery {
 
 /// The timeout of reliable services.
 pub const RELIABLE_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// How long a client polls for the answer to what it just sent before it sleeps on the answer's
+/// event ([`crate::Receiver::recv_answer`]): a posterior comes about 30-70 us after its
+/// observation on an idle machine, and sleeping instead costs the client's wake-up (about 45 us
+/// on the 2-core VM). Bounded, and spent only while an answer is due.
+pub const ANSWER_SPIN: Duration = Duration::from_micros(300);
 const RELIABLE: Delivery = Delivery::Reliable {
     timeout: RELIABLE_TIMEOUT,
 };

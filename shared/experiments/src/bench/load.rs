@@ -10,7 +10,7 @@
 //! posterior back), observation `k >= 1` of task `i` is due at
 //! `start + ((k - 1) * tasks + i) / (tasks * rate)` (the tasks' feeds are staggered evenly), sent
 //! when due (numbered `seq = k + 1` on its feed). The watcher polls every posterior receiver
-//! (yielding when none is queued) and times each posterior against its observation's send.
+//! (sleeping `WATCH_NAP` when none is queued) and times each posterior against its observation's send.
 //! How late the sends were is reported (`send lag`): a bench that cannot keep its schedule (or a
 //! recognizer that pushes back, the feed being reliable) shows there. Loss is counted three ways:
 //! by the recognizer (gaps in the feed's sequence numbers, its `bye` counters), as the difference
@@ -50,8 +50,10 @@ const POOL: usize = 20_000;
 /// not timed, but counted as `untimed`).
 const RING: usize = 1 << 14;
 /// File descriptors iceoryx2 keeps open per task, on each side (measured: a feed and a
-/// posterior port with their event services, about 20), and a process's own.
+/// posterior port with their event services, about 20 in all, half of them the feed's), and a
+/// process's own.
 const FDS_PER_TASK: u64 = 20;
+const FDS_PER_FEED: u64 = 10;
 const FDS_BASE: u64 = 200;
 
 /// The soft limit on open files of this process (inherited by the recognizers), from
@@ -62,20 +64,32 @@ fn open_files_limit() -> Option<u64> {
     line.split_whitespace().nth(3)?.parse().ok()
 }
 
-/// Refuses a load this process or a worker cannot open the ports for.
-fn check_open_files(tasks: usize, workers: u32, limit: Option<u64>) -> anyhow::Result<()> {
+/// Refuses a load this process or a worker cannot open the ports for (this process opens
+/// every feed and the posteriors of the `watched` tasks).
+fn check_open_files(
+    tasks: usize,
+    watched: usize,
+    workers: u32,
+    limit: Option<u64>,
+) -> anyhow::Result<()> {
     let Some(limit) = limit else {
         return Ok(());
     };
-    let bench = tasks as u64 * FDS_PER_TASK + FDS_BASE;
+    let bench = tasks as u64 * FDS_PER_FEED
+        + watched as u64 * (FDS_PER_TASK - FDS_PER_FEED)
+        + FDS_BASE;
     let worker = (tasks as u64).div_ceil(u64::from(workers)) * FDS_PER_TASK + FDS_BASE;
     if bench > limit || worker > limit {
         return Err(input(format!(
-            "{tasks} tasks need about {bench} open files in this bench and {worker} in each of {workers} recognizer worker(s) (iceoryx2 keeps about {FDS_PER_TASK} per task open), but the limit is {limit} (`ulimit -n`): raise it, or run fewer tasks"
+            "{tasks} tasks ({watched} watched) need about {bench} open files in this bench and {worker} in each of {workers} recognizer worker(s) (iceoryx2 keeps about {FDS_PER_TASK} per task open), but the limit is {limit} (`ulimit -n`): raise it, watch fewer tasks (--watched), add workers, or run fewer tasks"
         )));
     }
     Ok(())
 }
+
+/// How long the watcher sleeps after a sweep of every posterior found nothing new (the timer's
+/// slack, about 50 us, comes on top): an upper bound on what the watcher adds to a latency.
+const WATCH_NAP: Duration = Duration::from_micros(50);
 
 /// The recognizers' `--idle-timeout` here, seconds.
 const IDLE_TIMEOUT_SECS: u64 = 600;
@@ -100,6 +114,12 @@ pub struct LoadBench {
     /// Candidate goals of every task.
     #[arg(long, default_value_t = 10)]
     pub goals: usize,
+    /// Tasks whose posteriors are timed, spread evenly over the tasks (all of them when there are
+    /// fewer). Every task is fed the same and its losses counted (sequence numbers, outcomes);
+    /// a watched task costs this process another 10 open files (1,000 tasks all watched pass
+    /// the usual limit of 20,000).
+    #[arg(long, default_value_t = 200)]
+    pub watched: usize,
     /// Recognizer workers, sharded by task id as a deployment runs them
     /// (`children.recognizer.count`).
     #[arg(long, default_value_t = 1)]
@@ -133,6 +153,8 @@ pub struct LoadRow {
     pub seconds: f64,
     pub goals: usize,
     pub workers: u32,
+    /// Tasks whose posteriors were timed.
+    pub watched: usize,
     pub spin_micros: Option<u64>,
     /// Observations sent (with the handshake's), and per second over the timed run (below
     /// `tasks * rate` when the recognizers pushed back: saturated).
@@ -151,7 +173,7 @@ pub struct LoadRow {
     /// recognizers' count), and as sent minus taken.
     pub lost_by_seq: u64,
     pub lost: i64,
-    /// Tasks whose final posterior and outcome arrived.
+    /// Tasks whose outcome arrived (every task; the watched ones' final posteriors too).
     pub finished: usize,
     /// Timed posteriors and their latency, microseconds.
     pub timed: usize,
@@ -211,7 +233,7 @@ pub fn run(a: &LoadBench) -> anyhow::Result<()> {
     };
     for &(t, r) in &loads {
         check_load(t, r)?;
-        check_open_files(t, a.workers.max(1), open_files_limit())?;
+        check_open_files(t, t.min(a.watched), a.workers.max(1), open_files_limit())?;
     }
     if a.goals < 2 || a.goals > gdgr_msg::MAX_GOALS {
         return Err(input(format!(
@@ -277,6 +299,7 @@ fn table(rows: &[LoadRow]) -> Table {
         "tasks",
         "Hz",
         "workers",
+        "watched",
         "sent/s",
         "saturated",
         "lag p99 us",
@@ -296,6 +319,7 @@ fn table(rows: &[LoadRow]) -> Table {
             r.tasks.to_string(),
             format!("{}", r.rate_hz),
             r.workers.to_string(),
+            r.watched.to_string(),
             format!("{:.0}", r.sent_per_sec),
             if r.saturated { "yes" } else { "no" }.to_string(),
             format!("{:.0}", r.send_lag_p99_us),
@@ -395,13 +419,14 @@ struct Watched {
     finals: usize,
 }
 
-/// The watcher thread: polls every task's posterior (yielding when none is queued), times each
+/// The watcher thread: polls every task's posterior (sleeping `WATCH_NAP` after a sweep that found none), times each
 /// against its send, counts the steps it never saw. `handshaken` counts the tasks whose first
 /// posterior arrived; it returns when every final posterior arrived or `stop` is set.
 #[allow(clippy::too_many_arguments)]
 fn watch(
     prefix: &str,
     ids: &[u64],
+    sel: &[usize],
     times: &SendTimes,
     t0: Instant,
     warm_step: u64,
@@ -412,18 +437,18 @@ fn watch(
     let node = bench_node("load-watch")?;
     let names = ServiceNames::new(prefix)?;
     let ep = Endpoints::new(&node, &names);
-    let rx: Vec<Receiver<Posterior>> = ids
+    let rx: Vec<Receiver<Posterior>> = sel
         .iter()
-        .map(|&id| ep.posterior_receiver(id))
+        .map(|&i| ep.posterior_receiver(ids[i]))
         .collect::<Result<_, _>>()?;
     for r in &rx {
         r.update_connections()?;
     }
     opened.store(rx.len(), Ordering::Release);
-    let mut last: Vec<Option<u64>> = vec![None; ids.len()];
-    let mut finals = vec![false; ids.len()];
+    let mut last: Vec<Option<u64>> = vec![None; sel.len()];
+    let mut finals = vec![false; sel.len()];
     let mut w = Watched::default();
-    while w.finals < ids.len() && !stop.load(Ordering::Acquire) {
+    while w.finals < sel.len() && !stop.load(Ordering::Acquire) {
         let mut got = 0;
         for (i, r) in rx.iter().enumerate() {
             while let Some(p) = r.try_recv()? {
@@ -446,7 +471,7 @@ fn watch(
                 }
                 w.missed += p.step - expected;
                 last[i] = Some(p.step);
-                match times.get(i, p.step) {
+                match times.get(sel[i], p.step) {
                     None => w.untimed += 1,
                     Some(sent) if p.step >= warm_step => {
                         w.lat.push(at.saturating_sub(sent) as f64 / 1e3)
@@ -456,10 +481,20 @@ fn watch(
             }
         }
         if got == 0 {
-            std::thread::yield_now();
+            // sleeping, not spinning: the cores are the recognizers' (a sweep finds a posterior
+            // at most this plus the timer slack late, which the figures include)
+            std::thread::sleep(WATCH_NAP);
         }
     }
     Ok(w)
+}
+
+/// The indexes of the `n` tasks (of `tasks`) whose posteriors are timed: all, or an even spread.
+fn watched_tasks(tasks: usize, n: usize) -> Vec<usize> {
+    if n >= tasks {
+        return (0..tasks).collect();
+    }
+    (0..n).map(|j| j * tasks / n).collect()
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -519,6 +554,7 @@ fn measure(
     let bar = indicatif::ProgressBar::new(tasks as u64).with_message("starting tasks");
     let in_flight = gdgr_msg::qos::RECOGNIZE.max_active_requests_per_client;
     let ids: Vec<u64> = (1..=tasks as u64).collect();
+    let sel = watched_tasks(tasks, a.watched);
     let mut feeds: Vec<Sender<Wire>> = Vec::with_capacity(tasks);
     for chunk in ids.chunks(in_flight) {
         let mut pending = Vec::new();
@@ -591,6 +627,7 @@ fn measure(
             let r = watch(
                 &prefix,
                 &ids,
+                &sel,
                 &times,
                 t0,
                 warm_step,
@@ -604,11 +641,12 @@ fn measure(
         let result = (|| -> anyhow::Result<_> {
             let wait = |what: &str, n: &AtomicUsize| -> anyhow::Result<()> {
                 let t = Instant::now();
-                while n.load(Ordering::Acquire) < tasks {
+                while n.load(Ordering::Acquire) < sel.len() {
                     if t.elapsed() > Duration::from_secs(60) || stop.load(Ordering::Acquire) {
                         bail!(
-                            "{what}: {} of {tasks} tasks within 60 s",
-                            n.load(Ordering::Acquire)
+                            "{what}: {} of {} watched tasks within 60 s",
+                            n.load(Ordering::Acquire),
+                            sel.len()
                         );
                     }
                     std::thread::sleep(Duration::from_millis(2));
@@ -719,6 +757,7 @@ fn measure(
         seconds: a.seconds,
         goals: a.goals,
         workers: a.workers,
+        watched: sel.len(),
         spin_micros: a.spin_micros,
         sent,
         sent_per_sec: (sent - tasks as u64) as f64 / secs,
@@ -729,7 +768,7 @@ fn measure(
         recognized,
         lost_by_seq,
         lost: sent as i64 - recognized as i64,
-        finished: owner.received.len().min(watched.finals),
+        finished: owner.received.len(),
         timed: s.n,
         p50_us: s.p50,
         p99_us: s.p99,
@@ -760,12 +799,19 @@ mod tests {
         assert!(check_load(10, f64::NAN).is_err());
         assert!(check_load(10, -1.0).is_err());
         assert!(check_load(10, 100.0).is_ok());
-        assert!(check_open_files(100, 1, Some(20_000)).is_ok());
-        assert!(check_open_files(100, 1, None).is_ok());
-        let e = check_open_files(1000, 2, Some(20_000))
+        assert!(check_open_files(100, 100, 1, Some(20_000)).is_ok());
+        assert!(check_open_files(100, 100, 1, None).is_ok());
+        assert!(check_open_files(1000, 200, 2, Some(20_000)).is_ok());
+        let e = check_open_files(1000, 1000, 2, Some(20_000))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("1000 tasks need about 20200 open files"), "{e}");
+        assert!(
+            e.contains("1000 tasks (1000 watched) need about 20200 open files"),
+            "{e}"
+        );
+        assert_eq!(watched_tasks(3, 200), vec![0, 1, 2]);
+        let w = watched_tasks(1000, 200);
+        assert_eq!((w.len(), w[0], w[1], w[199]), (200, 0, 5, 995));
         assert!(open_files_limit().is_none_or(|l| l > 0));
     }
 }

@@ -48,9 +48,10 @@ pub struct RecognizeBench {
     /// as a deployment runs it.
     #[arg(long, value_name = "MICROS")]
     pub spin_micros: Option<u64>,
-    /// How long this client polls for each posterior before it sleeps on the posterior's event.
-    /// 0 (default): it sleeps at once, as `gdgr run` and `gdgr watch` do, and pays a wake-up.
-    #[arg(long, default_value_t = 0, value_name = "MICROS")]
+    /// How long this client polls for each posterior before it sleeps on the posterior's event
+    /// (`Receiver::recv_answer`). Default: `gdgr_msg::qos::ANSWER_SPIN` (300 us), a client's
+    /// default wait for an answer; 0 sleeps at once and pays a wake-up per posterior.
+    #[arg(long, default_value_t = gdgr_msg::qos::ANSWER_SPIN.as_micros() as u64, value_name = "MICROS")]
     pub client_spin_micros: u64,
     /// Also measure the recognizer's CPU use with no task for this long, before the task and
     /// after it (from /proc/<pid>/stat); 0 skips it.
@@ -159,7 +160,7 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
         } + &if a.client_spin_micros == 0 {
             ", the client sleeps on events".to_string()
         } else {
-            format!(", the client polls {} us", a.client_spin_micros)
+            format!(", the client polls {} us, then sleeps", a.client_spin_micros)
         }
     );
 
@@ -231,23 +232,9 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
         tx.send(&o)?;
         let spin = Duration::from_micros(a.client_spin_micros);
         loop {
-            let polled = if spin.is_zero() {
-                None
-            } else {
-                let mut got = None;
-                while got.is_none() && t.elapsed() < spin {
-                    got = rx.try_recv()?;
-                }
-                // the recognizer's notifications are not waited for: drop them
-                rx.drain_events()?;
-                got
-            };
-            let p = match polled {
-                Some(p) => p,
-                None => rx
-                    .recv_timeout(Duration::from_secs(5))?
-                    .with_context(|| format!("no posterior for step {} within 5 s", o.step))?,
-            };
+            let p = rx
+                .recv_answer(spin, Duration::from_secs(5))?
+                .with_context(|| format!("no posterior for step {} within 5 s", o.step))?;
             if p.payload().step == o.step {
                 break;
             }
