@@ -18,12 +18,12 @@
 //! `recognize` and sees every task start, and worker `i` takes the tasks with
 //! `gdgr_msg::qos::recognizer_worker(task_id, workers) == i`, dropping the others unanswered.
 
-use std::collections::{BTreeMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use gdgr_msg::iceoryx2::prelude::*;
-use gdgr_msg::iceoryx2::waitset::WaitSetRunResult;
+use gdgr_msg::iceoryx2::waitset::{WaitSetAttachmentId, WaitSetRunResult};
 use gdgr_msg::{
     AckStatus, Client, DemoRequest, FeedObservation, Ipc, IpcError, OutcomeAck, Pending, Posterior,
     ProcessState, Receiver, RecognitionTask, RequestStatus, Sender, Server, TaskAck, TaskOutcome,
@@ -46,6 +46,23 @@ pub const OUTCOMES_IN_FLIGHT: usize = 8;
 pub const POSTERIOR_LINGER: Duration = Duration::from_secs(30);
 /// How long the recognizer keeps trying to deliver queued outcomes when asked to stop.
 pub const SHUTDOWN_FLUSH: Duration = Duration::from_secs(3);
+/// Polling ([`ServeConfig::spin`]) only while at most this many tasks run: a pass polls every
+/// feed, and with many feeds one is nearly always ready when the loop waits, so the wait returns
+/// at once and names the feeds that have samples (measured: 100 feeds polled per pass cost the
+/// loop more than the wake-ups it saved).
+pub const SPIN_MAX_TASKS: usize = 8;
+/// Every feed is looked at (idle timeouts, late watchers of finished tasks) at least this often;
+/// between these sweeps a wake-up serves only the feeds whose events woke it.
+pub const SWEEP_PERIOD: Duration = Duration::from_millis(100);
+
+/// Which feeds a pass serves.
+#[derive(Debug, Clone, Copy)]
+enum Feeds<'a> {
+    /// Every feed; the events of those with samples are consumed (a sweep, a polling pass).
+    All,
+    /// The feeds whose events woke the loop: their events are consumed first.
+    Woken(&'a [u64]),
+}
 
 /// Settings of the loop.
 #[derive(Debug, Clone)]
@@ -107,6 +124,82 @@ struct Active {
     /// The last sequence number received on the feed, and the samples lost so far by its gaps.
     last_seq: u32,
     lost: u64,
+}
+
+/// Takes every queued observation of one task's feed, publishing a posterior after each;
+/// returns `Some(aborted)` when the task ends (end of trace, or silent longer than
+/// `idle_timeout` when one is given). `woken`: its events woke the loop (consumed first);
+/// otherwise they are consumed once a sample is found.
+fn follow_feed(
+    id: u64,
+    a: &mut Active,
+    stats: &mut Stats,
+    woken: bool,
+    idle_timeout: Option<Duration>,
+) -> Option<bool> {
+    if woken {
+        let _ = a.feed.drain_events();
+    }
+    let mut end = None;
+    let mut took = false;
+    loop {
+        let o = match a.feed.try_recv() {
+            Ok(Some(s)) => *s.payload(),
+            Ok(None) => break,
+            Err(e) => {
+                tracing::warn!(task = id, error = %e, "feed: receive failed");
+                break;
+            }
+        };
+        if !took && !woken {
+            let _ = a.feed.drain_events();
+        }
+        took = true;
+        stats.observations += 1;
+        let lost = o.lost_before(a.last_seq);
+        if lost > 0 {
+            a.lost += lost;
+            stats.lost_observations += lost;
+            tracing::warn!(
+                task = id,
+                seq = o.seq,
+                lost,
+                "feed: observations lost before this one (sequence gap)"
+            );
+        }
+        a.last_seq = o.seq;
+        match a.live.observe(&o) {
+            Ok(p) => {
+                if let Err(e) = a.posterior.send(&p) {
+                    tracing::warn!(task = id, error = %e, "posterior not published");
+                }
+            }
+            Err(e) => {
+                stats.skipped_observations += 1;
+                tracing::warn!(task = id, step = o.step, skipped = a.live.n_rejected(), error = %e, "observation skipped");
+            }
+        }
+        if o.is_end_of_trace() {
+            end = Some(o.is_aborted());
+            break;
+        }
+    }
+    let wire = a.feed.rejections().count;
+    if wire > a.wire_rejections_seen {
+        let n = wire - a.wire_rejections_seen;
+        stats.skipped_observations += n;
+        a.live.count_rejected(n);
+        a.wire_rejections_seen = wire;
+    }
+    match (end, idle_timeout) {
+        (Some(aborted), _) => Some(aborted),
+        (None, Some(t)) if a.live.idle() > t => {
+            tracing::warn!(task = id, observations = a.live.n_observations(), idle = ?a.live.idle(), "feed silent: task ends with what it has");
+            stats.abandoned += 1;
+            Some(true)
+        }
+        _ => None,
+    }
 }
 
 /// A message for the store owner, sent until it is acknowledged: a task's outcome or its trace.
@@ -316,22 +409,39 @@ impl Service {
         rt.beat_now(ProcessState::Ready);
         on_ready();
         let mut stop = false;
+        let mut woken: Vec<u64> = Vec::new();
+        let mut last_sweep = Instant::now();
         while !stop {
             // The WaitSet borrows the listeners; it is rebuilt whenever the tasks change.
-            let feeds: Vec<Rc<Receiver<FeedObservation>>> =
-                self.tasks.values().map(|a| a.feed.clone()).collect();
+            let feeds: Vec<(u64, Rc<Receiver<FeedObservation>>)> = self
+                .tasks
+                .iter()
+                .map(|(&id, a)| (id, a.feed.clone()))
+                .collect();
             let waitset = WaitSetBuilder::new().create::<Ipc>()?;
             let _g_server = waitset.attach_notification(server.listener())?;
             let _g_outcome = waitset.attach_notification(outcomes.outcomes.listener())?;
             let _g_demo = waitset.attach_notification(outcomes.demos.listener())?;
-            let _g_feeds = feeds
+            let g_feeds = feeds
                 .iter()
-                .map(|f| waitset.attach_notification(f.listener()))
+                .map(|(_, f)| waitset.attach_notification(f.listener()))
                 .collect::<Result<Vec<_>, _>>()?;
+            // which task's feed each attachment is
+            let task_of: HashMap<WaitSetAttachmentId<Ipc>, u64> = g_feeds
+                .iter()
+                .zip(&feeds)
+                .map(|(g, (id, _))| (WaitSetAttachmentId::from_guard(g), *id))
+                .collect();
             loop {
                 let timeout = self.wait_timeout();
+                woken.clear();
                 let r = waitset.wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
+                    |a| {
+                        if let Some(&id) = task_of.get(&a) {
+                            woken.push(id);
+                        }
+                        CallbackProgression::Continue
+                    },
                     timeout,
                 )?;
                 if matches!(
@@ -343,7 +453,21 @@ impl Service {
                     break;
                 }
                 let seen = self.stats.observations;
-                let changed = self.step(rt, &server, &outcomes);
+                let sweep = last_sweep.elapsed() >= SWEEP_PERIOD;
+                if sweep {
+                    last_sweep = Instant::now();
+                }
+                let changed = self.step_with(
+                    rt,
+                    &server,
+                    &outcomes,
+                    if sweep {
+                        Feeds::All
+                    } else {
+                        Feeds::Woken(&woken)
+                    },
+                    sweep,
+                );
                 rt.beat(if self.tasks.is_empty() {
                     ProcessState::Ready
                 } else {
@@ -371,13 +495,16 @@ impl Service {
         server: &Server<RecognitionTask, TaskAck>,
         outcomes: &OwnerClients,
     ) -> bool {
-        if self.tasks.is_empty() || !self.arrivals.worth_polling() {
+        if self.tasks.is_empty()
+            || self.tasks.len() > SPIN_MAX_TASKS
+            || !self.arrivals.worth_polling()
+        {
             return false;
         }
         let mut until = Instant::now() + self.config.spin;
         while Instant::now() < until && !rt.stop_requested() {
             let seen = self.stats.observations;
-            if self.step_with(rt, server, outcomes, false) {
+            if self.step_with(rt, server, outcomes, Feeds::All, false) {
                 return true;
             }
             rt.beat(ProcessState::Busy);
@@ -406,41 +533,45 @@ impl Service {
         next_retry.min(HEARTBEAT_PERIOD)
     }
 
-    /// Handles everything that is ready; returns whether the set of tasks changed.
+    /// Handles everything that is ready, every feed included; returns whether the set of tasks
+    /// changed.
     pub fn step(
         &mut self,
         rt: &Runtime,
         server: &Server<RecognitionTask, TaskAck>,
         outcomes: &OwnerClients,
     ) -> bool {
-        self.step_with(rt, server, outcomes, true)
+        self.step_with(rt, server, outcomes, Feeds::All, true)
     }
 
-    /// [`Service::step`]; `drain_all` false (while polling) consumes the wake-ups of the feeds
-    /// that had samples only, which saves a system call per idle feed and pass.
+    /// One pass: the task starts, the `feeds` given, the owner's answers; `sweep` also ends
+    /// idle tasks and connects late watchers of finished ones (every feed must be in `feeds`).
     fn step_with(
         &mut self,
         rt: &Runtime,
         server: &Server<RecognitionTask, TaskAck>,
         outcomes: &OwnerClients,
-        drain_all: bool,
+        feeds: Feeds,
+        sweep: bool,
     ) -> bool {
         let _ = server.drain_events();
         outcomes.drain_events();
         let mut changed = self.serve_requests(rt, server);
-        changed |= self.follow_feeds(drain_all);
+        changed |= self.follow_feeds(feeds, sweep);
         self.deliver(outcomes);
-        let now = Instant::now();
-        while self
-            .lingering
-            .front()
-            .is_some_and(|(t, _)| now.duration_since(*t) > POSTERIOR_LINGER)
-        {
-            self.lingering.pop_front();
-        }
-        for (_, s) in &self.lingering {
-            // hands the final posterior (history 1) to watchers that arrived after the end
-            let _ = s.update_connections();
+        if sweep {
+            let now = Instant::now();
+            while self
+                .lingering
+                .front()
+                .is_some_and(|(t, _)| now.duration_since(*t) > POSTERIOR_LINGER)
+            {
+                self.lingering.pop_front();
+            }
+            for (_, s) in &self.lingering {
+                // hands the final posterior (history 1) to watchers that arrived after the end
+                let _ = s.update_connections();
+            }
         }
         changed
     }
@@ -531,71 +662,26 @@ impl Service {
     /// Takes every queued observation of every task; ends tasks at end of trace or when idle.
     /// Every feed's pending wake-ups are consumed first (`drain_all`), or only those of the feeds
     /// that had samples (a wake-up left pending wakes the next wait, which drains it).
-    fn follow_feeds(&mut self, drain_all: bool) -> bool {
+    fn follow_feeds(&mut self, feeds: Feeds, sweep: bool) -> bool {
         let mut ended: Vec<(u64, bool)> = Vec::new();
-        for (&id, a) in self.tasks.iter_mut() {
-            if drain_all {
-                let _ = a.feed.drain_events();
-            }
-            let mut end = None;
-            let mut took = false;
-            loop {
-                let o = match a.feed.try_recv() {
-                    Ok(Some(s)) => *s.payload(),
-                    Ok(None) => break,
-                    Err(e) => {
-                        tracing::warn!(task = id, error = %e, "feed: receive failed");
-                        break;
-                    }
-                };
-                if !took && !drain_all {
-                    let _ = a.feed.drain_events();
-                }
-                took = true;
-                self.stats.observations += 1;
-                let lost = o.lost_before(a.last_seq);
-                if lost > 0 {
-                    a.lost += lost;
-                    self.stats.lost_observations += lost;
-                    tracing::warn!(
-                        task = id,
-                        seq = o.seq,
-                        lost,
-                        "feed: observations lost before this one (sequence gap)"
-                    );
-                }
-                a.last_seq = o.seq;
-                match a.live.observe(&o) {
-                    Ok(p) => {
-                        if let Err(e) = a.posterior.send(&p) {
-                            tracing::warn!(task = id, error = %e, "posterior not published");
-                        }
-                    }
-                    Err(e) => {
-                        self.stats.skipped_observations += 1;
-                        tracing::warn!(task = id, step = o.step, skipped = a.live.n_rejected(), error = %e, "observation skipped");
+        let idle_timeout = sweep.then_some(self.config.idle_timeout);
+        match feeds {
+            Feeds::All => {
+                for (&id, a) in self.tasks.iter_mut() {
+                    if let Some(end) = follow_feed(id, a, &mut self.stats, false, idle_timeout) {
+                        ended.push((id, end));
                     }
                 }
-                if o.is_end_of_trace() {
-                    end = Some(o.is_aborted());
-                    break;
-                }
             }
-            let wire = a.feed.rejections().count;
-            if wire > a.wire_rejections_seen {
-                let n = wire - a.wire_rejections_seen;
-                self.stats.skipped_observations += n;
-                a.live.count_rejected(n);
-                a.wire_rejections_seen = wire;
-            }
-            match end {
-                Some(aborted) => ended.push((id, aborted)),
-                None if a.live.idle() > self.config.idle_timeout => {
-                    tracing::warn!(task = id, observations = a.live.n_observations(), idle = ?a.live.idle(), "feed silent: task ends with what it has");
-                    self.stats.abandoned += 1;
-                    ended.push((id, true));
+            Feeds::Woken(ids) => {
+                for &id in ids {
+                    // a task that ended in this pass is gone
+                    if let Some(a) = self.tasks.get_mut(&id)
+                        && let Some(end) = follow_feed(id, a, &mut self.stats, true, idle_timeout)
+                    {
+                        ended.push((id, end));
+                    }
                 }
-                None => {}
             }
         }
         for (id, abandoned) in &ended {

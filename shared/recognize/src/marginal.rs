@@ -486,7 +486,8 @@ impl ActionBank {
 /// The online state of the marginal scorer for one task.
 #[derive(Debug, Clone)]
 pub struct MarginalState {
-    cfg: MarginalConfig,
+    /// Read-only after construction, shared by the per-observation copies (as are the fields).
+    cfg: Arc<MarginalConfig>,
     n: usize,
     // The maze's fields are read-only after construction and shared by the clones the
     // recognizer makes to commit an observation atomically.
@@ -522,7 +523,7 @@ pub struct MarginalState {
     anchor: Option<([f32; 2], Vec<Vec<f32>>)>,
     chords: usize,
     actions: Option<ActionBank>,
-    action_names: Vec<String>,
+    action_names: Arc<[String]>,
     scored_actions: usize,
     /// Where the last action was scored.
     last_action_at: Option<[f32; 2]>,
@@ -614,7 +615,7 @@ impl MarginalState {
             sub,
             sub_total,
             vm: Arc::new(vm),
-            cfg,
+            cfg: Arc::new(cfg),
             n,
             geo: geo.map(Arc::new),
             fields: Arc::new(fields),
@@ -622,7 +623,7 @@ impl MarginalState {
             anchor: None,
             chords: 0,
             actions: None,
-            action_names: Vec::new(),
+            action_names: Arc::new([]),
             scored_actions: 0,
             last_action_at: None,
             observations: 0,

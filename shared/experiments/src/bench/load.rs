@@ -75,9 +75,8 @@ fn check_open_files(
     let Some(limit) = limit else {
         return Ok(());
     };
-    let bench = tasks as u64 * FDS_PER_FEED
-        + watched as u64 * (FDS_PER_TASK - FDS_PER_FEED)
-        + FDS_BASE;
+    let bench =
+        tasks as u64 * FDS_PER_FEED + watched as u64 * (FDS_PER_TASK - FDS_PER_FEED) + FDS_BASE;
     let worker = (tasks as u64).div_ceil(u64::from(workers)) * FDS_PER_TASK + FDS_BASE;
     if bench > limit || worker > limit {
         return Err(input(format!(

@@ -160,7 +160,10 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
         } + &if a.client_spin_micros == 0 {
             ", the client sleeps on events".to_string()
         } else {
-            format!(", the client polls {} us, then sleeps", a.client_spin_micros)
+            format!(
+                ", the client polls {} us, then sleeps",
+                a.client_spin_micros
+            )
         }
     );
 
