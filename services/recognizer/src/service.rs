@@ -501,7 +501,8 @@ impl Service {
         {
             return false;
         }
-        let mut until = Instant::now() + self.config.spin;
+        let mut last = Instant::now();
+        let mut until = last + self.config.spin;
         while Instant::now() < until && !rt.stop_requested() {
             let seen = self.stats.observations;
             if self.step_with(rt, server, outcomes, Feeds::All, false) {
@@ -515,9 +516,9 @@ impl Service {
                     return false;
                 }
                 until = now + self.config.spin;
+                last = now;
             } else {
-                // a pure spin starves the feed's producer on a busy machine: give up the core
-                std::thread::yield_now();
+                gdgr_msg::qos::pause_while_polling(last.elapsed());
             }
         }
         false

@@ -405,11 +405,11 @@ impl<T: Message> Receiver<T> {
             if let Some(r) = self.try_recv()? {
                 return Ok(Some(r));
             }
-            if start.elapsed() >= spin {
+            let waited = start.elapsed();
+            if waited >= spin {
                 break;
             }
-            // on a busy machine the answer's producer may wait for this very core
-            std::thread::yield_now();
+            crate::qos::pause_while_polling(waited);
         }
         if !spin.is_zero() {
             // the notifications of what was polled: not waited for

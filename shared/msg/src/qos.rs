@@ -62,6 +62,21 @@ pub const RELIABLE_TIMEOUT: Duration = Duration::from_secs(5);
 /// observation on an idle machine, and sleeping instead costs the client's wake-up (about 45 us
 /// on the 2-core VM). Bounded, and spent only while an answer is due.
 pub const ANSWER_SPIN: Duration = Duration::from_micros(300);
+
+/// A poll loop spins without a system call for this long after its last catch, then yields
+/// the core between polls: an answer usually comes within it, and past it the producer may be
+/// waiting for this very core (a busy machine).
+pub const PURE_SPIN: Duration = Duration::from_micros(50);
+
+/// The pause between two polls of a loop that has polled for `waited` since its last catch:
+/// a spin-loop hint within [`PURE_SPIN`], the scheduler's yield after.
+pub fn pause_while_polling(waited: Duration) {
+    if waited < PURE_SPIN {
+        std::hint::spin_loop();
+    } else {
+        std::thread::yield_now();
+    }
+}
 const RELIABLE: Delivery = Delivery::Reliable {
     timeout: RELIABLE_TIMEOUT,
 };
