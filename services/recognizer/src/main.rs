@@ -36,13 +36,14 @@ struct Args {
     /// A task whose feed stays silent this long (seconds) ends with the observations it has.
     #[arg(long, default_value_t = 30.0)]
     idle_timeout: f64,
-    /// Adaptive waiting: after an observation, poll the feeds this many microseconds (yielding
-    /// the core between polls) before sleeping on their events again, each observation
-    /// restarting the window, as long as observations arrive faster than this on average (the
-    /// mean gap of the last few). A feed faster than the window keeps a core busy while its task
-    /// runs and pays no wake-up per observation (tens of microseconds on a VM; `gdgr bench
-    /// recognize` measures it); slower feeds, silent feeds and no task at all are slept on (no
-    /// CPU). 0: always sleep.
+    /// Adaptive waiting: after an observation, poll the feeds this many microseconds (a spin
+    /// hint for the first 50, then yielding the core between polls) before sleeping on their
+    /// events again, each observation restarting the window, as long as observations arrive
+    /// faster than this on average (the mean gap of the last few) and at most 8 tasks run. A
+    /// feed faster than the window keeps a core busy while its task runs and pays no wake-up per
+    /// observation (tens of microseconds on a VM; `gdgr bench recognize` measures it); slower
+    /// feeds, silent feeds, many tasks and no task at all are slept on (no CPU). 0: always
+    /// sleep.
     #[arg(long, default_value_t = DEFAULT_SPIN_MICROS, value_name = "MICROS")]
     spin_micros: u64,
     /// Recognizer workers of the deployment; this one (`--instance`) serves the tasks whose id
