@@ -132,6 +132,10 @@ fn latest_wins_services_overwrite_and_never_block() -> Result<()> {
             .step,
         20
     );
+    // an answer already there is taken while polling
+    posterior_tx.send(&posterior(1, 21, 4))?;
+    let p = posterior_rx.recv_answer(qos::ANSWER_SPIN, T)?;
+    assert_eq!(p.context("no answer")?.payload().step, 21);
     Ok(())
 }
 
@@ -160,6 +164,24 @@ fn every_wait_is_bounded() -> Result<()> {
         waited >= Duration::from_millis(200) && waited < Duration::from_secs(2),
         "{waited:?}"
     );
+
+    // an answer's wait: polls, then sleeps, and ends at its timeout whichever is longer
+    let t0 = Instant::now();
+    assert!(
+        rx.recv_answer(qos::ANSWER_SPIN, Duration::from_millis(100))?
+            .is_none()
+    );
+    let waited = t0.elapsed();
+    assert!(
+        waited >= Duration::from_millis(100) && waited < Duration::from_secs(2),
+        "{waited:?}"
+    );
+    let t0 = Instant::now();
+    assert!(
+        rx.recv_answer(Duration::from_secs(60), Duration::from_millis(100))?
+            .is_none()
+    );
+    assert!(t0.elapsed() < Duration::from_secs(2), "the spin outlived the timeout");
 
     let server = ep.outcome_server()?;
     assert!(server.wait_request(Duration::from_millis(50))?.is_none());
