@@ -181,7 +181,10 @@ fn every_wait_is_bounded() -> Result<()> {
         rx.recv_answer(Duration::from_secs(60), Duration::from_millis(100))?
             .is_none()
     );
-    assert!(t0.elapsed() < Duration::from_secs(2), "the spin outlived the timeout");
+    assert!(
+        t0.elapsed() < Duration::from_secs(2),
+        "the spin outlived the timeout"
+    );
 
     let server = ep.outcome_server()?;
     assert!(server.wait_request(Duration::from_millis(50))?.is_none());

@@ -434,3 +434,68 @@ fn a_sleeping_recognizer_gives_the_same_answer() -> Result<()> {
     }
     Ok(())
 }
+
+/// More tasks than the recognizer polls for (`SPIN_MAX_TASKS`): it sleeps on the feeds' events
+/// and serves only the woken feeds; observations sent to all of them in turn, each task's final
+/// posterior is still the offline one.
+#[test]
+fn many_concurrent_tasks_are_served_from_their_events() -> Result<()> {
+    const TASKS: u64 = 12;
+    let h = Harness::start("many", &[])?;
+    let maze = Maze::load("four_rooms")?;
+    let domain = gdgr_core::dynamics_hash(&maze, &gdgr_core::EnvConfig::default());
+    let gr = &gr_libs_tasks("four_rooms")?[0];
+    let goals = gr.goal_points(&maze);
+    let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    let ep = h.ep();
+    let mut feeds = Vec::new();
+    for k in 0..TASKS {
+        let id = 500 + k;
+        let truth = k as usize % g.len();
+        let trace = expert_trace(&maze, gr.start_point(&maze), g[truth], 0.1, 11 + k, 1000)?;
+        ensure!(trace.success, "expert trace to goal {truth} failed");
+        let t = RecognitionTask::new(id, domain, &g, &vec![0; g.len()], None, 0, 0)?;
+        ensure!(
+            h.submit(&t)? == RequestStatus::Accepted,
+            "task {id} not accepted"
+        );
+        let obs = trace.observations();
+        let tx = ep.feed_sender(id)?;
+        let rx = ep.posterior_receiver(id)?;
+        let t0 = Instant::now();
+        while tx.receivers() == 0 {
+            ensure!(t0.elapsed() < T, "recognizer never subscribed to feed/{id}");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        feeds.push((id, truth, to_wire(id, &obs, true), obs, tx, rx));
+    }
+    // round robin, a step of every task at a time; the first of each answered before the rest
+    let longest = feeds.iter().map(|f| f.2.len()).max().unwrap_or(0);
+    for step in 0..longest {
+        for (_, _, wire, _, tx, rx) in &feeds {
+            if let Some(o) = wire.get(step) {
+                tx.send(o)?;
+                if step == 0 {
+                    let _ = rx.recv_timeout(Duration::from_secs(2))?;
+                }
+            }
+        }
+    }
+    for (id, truth, _, obs, _, rx) in &feeds {
+        let deadline = Instant::now() + T;
+        let live = loop {
+            ensure!(
+                Instant::now() < deadline,
+                "no FINAL posterior for task {id}"
+            );
+            if let Some(p) = rx.recv_timeout(Duration::from_millis(100))?
+                && p.payload().is_final()
+            {
+                break *p.payload();
+            }
+        };
+        let off = offline(&maze, &goals, obs, *truth)?;
+        assert_same(&live, &off, &format!("task {id} of {TASKS} at once"))?;
+    }
+    Ok(())
+}
