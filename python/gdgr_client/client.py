@@ -32,6 +32,8 @@ from . import errors
 from . import wire
 from .wire import FeedObservation, Posterior as WirePosterior, RecognitionTask, TaskAck
 
+#: The instance prefix of ``config/default.toml`` (``gdgr_service::DEFAULT_PREFIX``).
+DEFAULT_PREFIX = "main"
 #: How long :func:`connect` and :meth:`Client.start_task` wait for the recognizer by default.
 DEFAULT_TIMEOUT = 5.0
 #: How long the first observation waits for the recognizer's first posterior before the rest
@@ -247,6 +249,12 @@ class Client:
             .signal_handling_mode(iox.SignalHandlingMode.Disabled)
             .create(iox.ServiceType.Ipc)
         )
+        # a killed client leaves its node behind, holding a client slot of `recognize` (8) and
+        # node slots of the services it had open: free the dead ones' before taking ours
+        try:
+            self._node.try_cleanup_dead_nodes()
+        except Exception:
+            pass
         name = _service_name(prefix, "recognize")
         q = RECOGNIZE_QOS
         try:
@@ -263,7 +271,7 @@ class Client:
                 .open()
             )
         except iox.RequestResponseOpenError as e:
-            raise errors.NotRunningError(prefix, 0.0, f"open gdgr/{prefix}/recognize: {e!r}") from e
+            raise errors.NotRunningError(prefix, None, f"open gdgr/{prefix}/recognize: {e!r}") from e
         self._recognize = service
         self._client = (
             service.client_builder()
@@ -661,10 +669,14 @@ def _abort_at_exit() -> None:
             pass
 
 
-def connect(prefix: str = "default", timeout: float = DEFAULT_TIMEOUT) -> Client:
-    """Connects to the running deployment of instance ``prefix`` (``deploy/gdgr-up -p PREFIX``).
+def connect(prefix: Optional[str] = None, timeout: float = DEFAULT_TIMEOUT) -> Client:
+    """Connects to the running deployment of instance ``prefix`` (``deploy/gdgr-up -p PREFIX``;
+    default: the ``GDGR_PREFIX`` environment variable, else ``main``, the prefix of
+    ``config/default.toml``, as for the ``gdgr`` commands).
 
     ``timeout`` is how long requests wait for the recognizer. Raises
     :class:`~gdgr_client.errors.NotRunningError` when no deployment serves ``recognize`` under
     this prefix, and ``ValueError`` for a malformed prefix."""
+    if prefix is None:
+        prefix = os.environ.get("GDGR_PREFIX") or DEFAULT_PREFIX
     return Client(prefix, timeout)

@@ -15,11 +15,12 @@ class NotRunningError(GdgrError):
     Either no deployment runs with that prefix (start one: ``deploy/gdgr-up --detach -p PREFIX``)
     or its recognizer is down (``gdgr status --prefix PREFIX``)."""
 
-    def __init__(self, prefix: str, timeout: float, detail: str = "") -> None:
+    def __init__(self, prefix: str, timeout: Optional[float], detail: str = "") -> None:
         self.prefix = prefix
         self.timeout = timeout
+        when = "" if timeout is None else f" within {timeout:g} s"
         msg = (
-            f"no recognizer answered on gdgr/{prefix}/recognize within {timeout:g} s: "
+            f"no recognizer answered on gdgr/{prefix}/recognize{when}: "
             f"is a deployment running with prefix {prefix!r}? "
             f"(deploy/gdgr-up --detach -p {prefix}; gdgr status --prefix {prefix})"
         )
