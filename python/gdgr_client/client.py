@@ -239,7 +239,8 @@ class Client:
         _check_prefix(prefix)
         self.prefix = prefix
         self.timeout = float(timeout)
-        self._tasks: "weakref.WeakSet[Task]" = weakref.WeakSet()
+        # unfinished tasks, held until they end (close() and exit abort them)
+        self._tasks: "set[Task]" = set()
         self._lock = threading.Lock()
         iox.set_log_level_from_env_or(iox.LogLevel.Error)
         self._node = (
@@ -306,7 +307,7 @@ class Client:
 
     def recognizer_servers(self) -> int:
         """How many recognizer workers serve ``recognize`` now (0: none is running)."""
-        return int(self._recognize.dynamic_config().number_of_servers())
+        return int(self._recognize.dynamic_config.number_of_servers)
 
     def start_task(
         self,
@@ -377,7 +378,7 @@ class Client:
             self._notifier.notify_with_custom_event_id(iox.EventId.new(wire.EVENT_REQUEST_SENT))
             deadline = time.monotonic() + timeout
             while True:
-                connected = pending.is_connected()
+                connected = pending.is_connected
                 response = pending.receive()
                 if response is not None:
                     ack = TaskAck.from_buffer_copy(
@@ -538,14 +539,14 @@ class Task:
         self._last_step = st
         self._last_obs = o
         if last:
-            self.ended = True
+            self._ended()
         if first and not last:
             # the recognizer attaches to this publisher at its first receive: wait for its first
             # answer before the rest come, so a burst cannot overflow a not yet attached queue
-            try:
-                self.wait_posterior(HANDSHAKE)
-            except errors.PosteriorTimeout:
-                pass
+            # (the posterior stays unread: the user's wait_posterior still returns it)
+            deadline = time.monotonic() + HANDSHAKE
+            while not self._drain() and time.monotonic() < deadline:
+                _wait(self._post_listener, deadline - time.monotonic())
 
     def _send(self, o: FeedObservation) -> None:
         self._seq += 1
@@ -570,7 +571,7 @@ class Task:
             self.observe(state, action, step, last=True)
             return
         self._marker(FeedObservation.END_OF_TRACE)
-        self.ended = True
+        self._ended()
 
     def abort(self) -> None:
         """Ends the task as aborted: the recognizer stops it and discards its trace (it learns
@@ -580,8 +581,12 @@ class Task:
         try:
             self._marker(FeedObservation.END_OF_TRACE | FeedObservation.ABORTED)
         finally:
-            self.ended = True
             self.aborted = True
+            self._ended()
+
+    def _ended(self) -> None:
+        self.ended = True
+        self.client._tasks.discard(self)
 
     def _marker(self, flags: int) -> None:
         o = FeedObservation()

@@ -6,7 +6,6 @@ the two sides agree through it."""
 from __future__ import annotations
 
 import ctypes
-import re
 from pathlib import Path
 from typing import Dict, List, Tuple
 
