@@ -63,6 +63,7 @@ def prefix() -> Iterator[str]:
         [str(up), "--detach", "-c", str(REPO / "python/tests/deploy.toml"), "-p", p, "-s", state],
         check=True,
         env=env,
+        cwd=REPO,  # the services find the shipped policy under policies/, relative to the repo
     )
     try:
         _wait_for_recognizer(p, 60.0)

@@ -139,9 +139,9 @@ def test_refusals_checked_before_sending(client: gdgr_client.Client) -> None:
 
 
 def test_goal_in_a_wall_is_refused_by_the_recognizer(client: gdgr_client.Client) -> None:
-    # (0, 5): cell 5x0, the outer wall of four_rooms; only the recognizer knows the map
+    # (0, 0): the centre cell of four_rooms, a wall; only the recognizer knows the map
     with pytest.raises(errors.GoalInWall, match="not in a free cell") as e:
-        client.start_task([GOALS[0], (0.0, 5.0)])
+        client.start_task([GOALS[0], (0.0, 0.0)])
     assert e.value.task_id is not None
 
 

@@ -191,8 +191,18 @@ pub fn feed(a: &FeedArgs) -> anyhow::Result<()> {
                 )));
             }
             RequestStatus::Rejected => {
+                let why = match ack.reason()? {
+                    Some(gdgr_msg::TaskRejection::Domain) => {
+                        "its policies were trained for another domain (--map)"
+                    }
+                    Some(gdgr_msg::TaskRejection::GoalNotFree) => {
+                        "a goal is not in a free cell of the map"
+                    }
+                    Some(gdgr_msg::TaskRejection::Policy) => "a policy id is not exported",
+                    Some(gdgr_msg::TaskRejection::Goals) | None => "its log says why",
+                };
                 return Err(input(format!(
-                    "task {task}: the recognizer rejected it (its log says why: domain, goals or policies)"
+                    "task {task}: the recognizer rejected it: {why}"
                 )));
             }
         }

@@ -31,8 +31,8 @@ use gdgr_msg::{
 use gdgr_service::{HEARTBEAT_PERIOD, Runtime};
 
 use crate::waiting::Arrivals;
-use gdgr_live::LiveTask;
 use gdgr_live::Models;
+use gdgr_live::{LiveTask, TaskRefusal};
 
 /// First wait before re-sending an unacknowledged outcome; doubles up to [`OUTCOME_RETRY_MAX`].
 pub const OUTCOME_RETRY_MIN: Duration = Duration::from_millis(250);
@@ -470,27 +470,35 @@ impl Service {
                 drop(req);
                 continue;
             }
-            let status = if self.seen.contains(&id) {
+            let ack = if self.seen.contains(&id) {
                 self.stats.duplicates += 1;
                 tracing::info!(
                     task = id,
                     "recognize: duplicate task id (running or finished); nothing new started"
                 );
-                RequestStatus::Duplicate
+                TaskAck::new(id, RequestStatus::Duplicate, 0)
             } else {
                 match self.accept(rt, &task) {
                     Ok(()) => {
                         changed = true;
-                        RequestStatus::Accepted
+                        TaskAck::new(id, RequestStatus::Accepted, 0)
                     }
                     Err(e) => {
                         self.stats.rejected_tasks += 1;
-                        tracing::warn!(task = id, error = %e, "recognize: task rejected");
-                        RequestStatus::Rejected
+                        tracing::warn!(
+                            task = id,
+                            error = format!("{e:#}"),
+                            "recognize: task rejected"
+                        );
+                        // a refusal says why; a failure to open the task's services gives no reason
+                        match e.downcast_ref::<TaskRefusal>() {
+                            Some(r) => TaskAck::rejected(id, r.rejection()),
+                            None => TaskAck::new(id, RequestStatus::Rejected, 0),
+                        }
                     }
                 }
             };
-            if let Err(e) = server.respond(req, &TaskAck::new(id, status, 0)) {
+            if let Err(e) = server.respond(req, &ack) {
                 tracing::warn!(task = id, error = %e, "recognize: could not answer (client gone?)");
             }
         }

@@ -247,6 +247,7 @@ wire_struct!(TaskAck {
     task_id,
     n_steps,
     status,
+    reason,
     reserved
 });
 wire_struct!(AgentRequest {

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use gdgr_core::{Goal, Settling};
 use gdgr_msg::{
     DemoRequest, DemoRow, FeedObservation as WireObservation, MAX_DEMO_ROWS, OutcomeCounts,
-    OutcomeTimings, Posterior, RecognitionTask, TaskOutcome, ValidationError,
+    OutcomeTimings, Posterior, RecognitionTask, TaskOutcome, TaskRejection, ValidationError,
 };
 use gdgr_recognize::model::GoalModel;
 use gdgr_recognize::observer::{OBSERVER_MODEL, ObserverModel};
@@ -33,6 +33,21 @@ pub enum TaskRefusal {
         #[source]
         source: ModelsError,
     },
+}
+
+impl TaskRefusal {
+    /// The reason code the recognizer answers with (`TaskAck::reason`).
+    pub fn rejection(&self) -> TaskRejection {
+        match self {
+            TaskRefusal::Domain { .. } => TaskRejection::Domain,
+            TaskRefusal::Goals {
+                source: RecognizeError::BadGoal { .. },
+                ..
+            } => TaskRejection::GoalNotFree,
+            TaskRefusal::Goals { .. } => TaskRejection::Goals,
+            TaskRefusal::Policy { .. } => TaskRejection::Policy,
+        }
+    }
 }
 
 /// Why an observation was skipped.
@@ -181,6 +196,14 @@ impl LiveTask {
                 want: self.task_id,
                 got: o.task_id,
             });
+        }
+        if o.is_end_of_trace() && self.rec.last_step() == Some(o.step) {
+            // An end marker (docs/WIRE.md): the trace ends after the observation already taken
+            // at this step, which is not counted again.
+            if !o.is_aborted() {
+                self.rec.end_of_trace();
+            }
+            return Ok(self.posterior(0)?);
         }
         let action = if self.states_only { None } else { o.action() };
         let obs = Observation::new(o.step, o.state, action);

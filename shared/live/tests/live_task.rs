@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use gdgr_core::{Goal, Maze};
 use gdgr_live::{LiveTask, Models, TaskRefusal};
-use gdgr_msg::{FeedObservation as Wire, RecognitionTask};
+use gdgr_msg::{FeedObservation as Wire, RecognitionTask, TaskRejection};
 use gdgr_recognize::{
     RecognizerConfig, expert_trace, gr_libs_tasks, recognize_trace_in_maze,
     trace::sorted_random_subset,
@@ -125,6 +125,8 @@ fn refusals_name_the_problem() {
         LiveTask::new(&t, &m),
         Err(TaskRefusal::Domain { .. })
     ));
+    let e = LiveTask::new(&t, &m).err().unwrap();
+    assert_eq!(e.rejection(), TaskRejection::Domain);
     let t = RecognitionTask::new(
         1,
         m.domain_hash(),
@@ -138,9 +140,45 @@ fn refusals_name_the_problem() {
     // (0, 0) is the centre cell of four_rooms: a wall
     let e = LiveTask::new(&t, &m).err().unwrap();
     assert!(matches!(e, TaskRefusal::Goals { .. }), "{e}");
+    assert_eq!(e.rejection(), TaskRejection::GoalNotFree);
     let t = RecognitionTask::new(1, m.domain_hash(), &g, &[0, 99], None, 0, 0).unwrap();
     let e = LiveTask::new(&t, &m).err().unwrap();
     assert!(e.to_string().contains("policy 99"), "{e}");
+    assert_eq!(e.rejection(), TaskRejection::Policy);
+}
+
+/// An END_OF_TRACE sample repeating the last step (an end marker, docs/WIRE.md) ends the trace
+/// as if the last observation had carried the flag, and is not counted again.
+#[test]
+fn an_end_marker_ends_the_trace_like_a_flagged_last_observation() {
+    let state_dir = tmp("marker");
+    let m = models(state_dir.path());
+    let maze = Maze::load("four_rooms").unwrap();
+    let task = &gr_libs_tasks("four_rooms").unwrap()[2];
+    let goals: Vec<Goal> = task.goal_points(&maze);
+    let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    let trace = expert_trace(&maze, task.start_point(&maze), g[1], 0.1, 5, 1000).unwrap();
+    let t = RecognitionTask::new(1, m.domain_hash(), &g, &vec![0; g.len()], None, 0, 0).unwrap();
+    let flagged = wire(1, &trace.observations());
+    let mut a = LiveTask::new(&t, &m).unwrap();
+    let mut want = None;
+    for o in &flagged {
+        want = Some(a.observe(o).unwrap());
+    }
+    let mut b = LiveTask::new(&t, &m).unwrap();
+    let mut unflagged = flagged.clone();
+    let last = unflagged.last_mut().unwrap();
+    last.flags = 0;
+    let mut marker = *last;
+    for o in &unflagged {
+        b.observe(o).unwrap();
+    }
+    marker.flags = Wire::END_OF_TRACE;
+    marker.state = [0.0; 4]; // the marker's state is not used
+    let got = b.observe(&marker).unwrap();
+    assert_eq!(got, want.unwrap());
+    assert_eq!(b.n_observations(), flagged.len());
+    assert_eq!(b.n_rejected(), 0);
 }
 
 #[test]

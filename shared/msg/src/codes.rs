@@ -69,6 +69,20 @@ code_enum! {
 }
 
 code_enum! {
+    /// Why the recognizer rejected a [`crate::RecognitionTask`] ([`crate::TaskAck::reason`]).
+    pub enum TaskRejection {
+        /// The task's domain hash is not the one the recognizer's policies were trained for.
+        Domain = 1,
+        /// A goal is not in a free cell of the map (in a wall or outside the map).
+        GoalNotFree = 2,
+        /// The goals were refused for another reason (the recognizer logs it).
+        Goals = 3,
+        /// A policy id is not exported in the store (or its export does not load).
+        Policy = 4,
+    }
+}
+
+code_enum! {
     /// Which agent the simulator runs for a live feed.
     pub enum AgentKind {
         /// The expert controller (BFS path + PD law) with Gaussian action noise.

@@ -52,7 +52,7 @@ mod weights;
 pub use adapt::{AdaptationDecision, AdaptationReply, GrTask, GrTaskOptions};
 pub use codes::{
     AckStatus, AgentKind, DecisionKind, Health, NO_REFUSAL_CODE, ProcessKind, ProcessState,
-    RefusalReason, RequestStatus,
+    RefusalReason, RequestStatus, TaskRejection,
 };
 pub use demo::{AgentName, DemoRequest, DemoRow, MAX_DEMO_ROWS};
 pub use error::{IpcError, NameError, Problem, UnknownCode, ValidationError};

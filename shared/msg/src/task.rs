@@ -9,7 +9,7 @@
 use iceoryx2::prelude::*;
 
 use crate::check::Check;
-use crate::codes::{AgentKind, RequestStatus};
+use crate::codes::{AgentKind, RequestStatus, TaskRejection};
 use crate::demo::AgentName;
 use crate::error::{Problem, ValidationError};
 use crate::{GOAL_DIM, MAX_GOALS, Validate};
@@ -154,10 +154,11 @@ impl Validate for RecognitionTask {
 
 /// The answer to a [`RecognitionTask`] or an [`AgentRequest`].
 ///
-/// Layout (24 bytes, align 8): `task_id` 0, `n_steps` 8, `status` 16, `reserved` 17..24.
+/// Layout (24 bytes, align 8): `task_id` 0, `n_steps` 8, `status` 16, `reason` 17,
+/// `reserved` 18..24 (v2; v1 had `reserved` 17..24).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.TaskAck.v1")]
+#[type_name("gdgr.TaskAck.v2")]
 pub struct TaskAck {
     pub task_id: u64,
     /// For an agent: the steps the trace will have (the episode is simulated before streaming);
@@ -165,7 +166,10 @@ pub struct TaskAck {
     pub n_steps: u64,
     /// A [`RequestStatus`] code.
     pub status: u8,
-    pub reserved: [u8; 7],
+    /// With [`RequestStatus::Rejected`]: a [`TaskRejection`] code, or 0 when the server gives
+    /// no reason; 0 otherwise.
+    pub reason: u8,
+    pub reserved: [u8; 6],
 }
 
 const ACK: Check = Check("TaskAck");
@@ -176,18 +180,44 @@ impl TaskAck {
             task_id,
             n_steps,
             status: status.code(),
-            reserved: [0; 7],
+            reason: 0,
+            reserved: [0; 6],
+        }
+    }
+
+    /// A rejection saying why.
+    pub fn rejected(task_id: u64, reason: TaskRejection) -> Self {
+        Self {
+            reason: reason.code(),
+            ..Self::new(task_id, RequestStatus::Rejected, 0)
         }
     }
 
     pub fn status(&self) -> Result<RequestStatus, ValidationError> {
         ACK.code("status", self.status)
     }
+
+    /// Why the task was rejected, if the server said.
+    pub fn reason(&self) -> Result<Option<TaskRejection>, ValidationError> {
+        if self.reason == 0 {
+            return Ok(None);
+        }
+        ACK.code("reason", self.reason).map(Some)
+    }
 }
 
 impl Validate for TaskAck {
     fn validate(&self) -> Result<(), ValidationError> {
-        self.status()?;
+        let status = self.status()?;
+        if self.reason()?.is_some() && status != RequestStatus::Rejected {
+            return Err(ACK.err(
+                "reason",
+                None,
+                Problem::UnknownCode {
+                    value: self.reason as u64,
+                },
+            ));
+        }
         ACK.zero_bytes("reserved", &self.reserved)
     }
 }
@@ -377,5 +407,15 @@ mod tests {
         let mut bad = ack;
         bad.status = 0;
         assert_eq!(bad.validate().unwrap_err().field, "status");
+        let no = TaskAck::rejected(1, TaskRejection::GoalNotFree);
+        no.validate().unwrap();
+        assert_eq!(no.reason(), Ok(Some(TaskRejection::GoalNotFree)));
+        assert_eq!(no.status(), Ok(RequestStatus::Rejected));
+        let mut bad = ack;
+        bad.reason = TaskRejection::Domain.code();
+        assert_eq!(bad.validate().unwrap_err().field, "reason");
+        let mut bad = no;
+        bad.reason = 9;
+        assert_eq!(bad.validate().unwrap_err().field, "reason");
     }
 }
