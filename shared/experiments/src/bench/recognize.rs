@@ -1,7 +1,8 @@
 //! `gdgr bench recognize`: per-observation latency for a task of N goals, in process (one
 //! `LiveTask::observe`, what the recognizer does per sample) and end to end over iceoryx2
 //! (feed published -> posterior received, through a real `gdgr-recognizer` process started
-//! here). p50 and p99; nothing is asserted.
+//! here, or the recognizer of a running deployment with `--prefix`). p50 and p99; nothing is
+//! asserted.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -56,6 +57,21 @@ pub struct RecognizeBench {
     /// after it (from /proc/<pid>/stat); 0 skips it.
     #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
     pub idle_seconds: f64,
+    /// Measure end to end against the recognizer of the running deployment with this instance
+    /// prefix instead of starting one (e.g. beside `python/bench.py` on the same recognizer).
+    /// Its task gets a fresh id and ends as aborted, so the deployment learns no demonstration
+    /// from it; `--recognizer`, `--spin-micros` and `--idle-seconds` do not apply.
+    #[arg(long, value_name = "PREFIX")]
+    pub prefix: Option<String>,
+}
+
+/// A task id for a task on someone else's deployment: unlikely to be taken (the recognizer
+/// answers Duplicate for an id it has seen), from the clock and this process.
+fn attached_task_id() -> u64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    (nanos ^ (u64::from(std::process::id()) << 40)) | (1 << 63)
 }
 
 /// Prints the CPU a process used over `secs` seconds of waiting here.
@@ -175,25 +191,46 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     summary("in process (LiveTask::observe)", lat.split_off(WARMUP));
 
     // end to end
-    let exe = recognizer_binary(a.recognizer.as_deref())?;
-    let prefix = format!("bench-{}", std::process::id());
-    let recognizer = Recognizer::start(
-        &exe,
-        &prefix,
-        &state,
-        &a.policy,
-        (0, 1),
-        &a.spin_micros
-            .map(|s| vec!["--spin-micros".to_string(), s.to_string()])
-            .unwrap_or_default(),
-    )?;
-    if a.idle_seconds > 0.0 {
-        idle_cpu("idle before the task", recognizer.pid(), a.idle_seconds)?;
+    let exe = match a.prefix {
+        Some(_) => None,
+        None => Some(recognizer_binary(a.recognizer.as_deref())?),
+    };
+    let prefix = a
+        .prefix
+        .clone()
+        .unwrap_or_else(|| format!("bench-{}", std::process::id()));
+    let recognizer = match &exe {
+        Some(exe) => Some(Recognizer::start(
+            exe,
+            &prefix,
+            &state,
+            &a.policy,
+            (0, 1),
+            &a.spin_micros
+                .map(|s| vec!["--spin-micros".to_string(), s.to_string()])
+                .unwrap_or_default(),
+        )?),
+        None => {
+            println!("attached to the running deployment {prefix:?} (its recognizer, its waiting)");
+            None
+        }
+    };
+    let idle_seconds = if recognizer.is_some() {
+        a.idle_seconds
+    } else {
+        0.0
+    };
+    if let (Some(r), true) = (&recognizer, idle_seconds > 0.0) {
+        idle_cpu("idle before the task", r.pid(), idle_seconds)?;
     }
     let node = bench_node("recognize")?;
     let names = ServiceNames::new(&prefix)?;
     let ep = Endpoints::new(&node, &names);
-    let task_id = 2;
+    let task_id = if recognizer.is_some() {
+        2
+    } else {
+        attached_task_id()
+    };
     let task = RecognitionTask::new(
         task_id,
         models.domain_hash(),
@@ -206,7 +243,7 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     let client = ep.recognize_client()?;
     let ack = client
         .wait_response(&client.send(&task)?, Duration::from_secs(10))?
-        .context("the recognizer did not answer the task")?;
+        .with_context(|| format!("the recognizer on prefix {prefix:?} did not answer the task"))?;
     if ack.status()? != RequestStatus::Accepted {
         bail!(
             "the recognizer did not accept the task: {:?}",
@@ -224,9 +261,13 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     }
     let bar = indicatif::ProgressBar::new(n as u64);
     let mut lat = Vec::with_capacity(n);
+    let attached = recognizer.is_none();
     for o in &wire {
         let mut o = *o;
         o.task_id = task_id;
+        if attached && o.is_end_of_trace() {
+            o.flags = Wire::ABORTED;
+        }
         let t = Instant::now();
         tx.send(&o)?;
         let spin = Duration::from_micros(a.client_spin_micros);
@@ -265,12 +306,17 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
             "NOT met"
         }
     );
+    let Some(recognizer) = recognizer else {
+        // the deployment's store owner takes the outcome
+        let _ = std::fs::remove_dir_all(&state);
+        return Ok(());
+    };
     // play the store owner for the task's outcome and its trace, so the recognizer stops with
     // nothing queued (both acknowledged; the bench keeps no store)
     let mut owner = FakeOwner::open(&ep)?;
     owner.serve_until(1, Duration::from_secs(3))?;
-    if a.idle_seconds > 0.0 {
-        idle_cpu("idle after the task", recognizer.pid(), a.idle_seconds)?;
+    if idle_seconds > 0.0 {
+        idle_cpu("idle after the task", recognizer.pid(), idle_seconds)?;
     }
     recognizer.stop()?;
     let _ = std::fs::remove_dir_all(&state);
