@@ -18,7 +18,11 @@ deployment learns nothing from them.
     python python/bench.py                  # starts a private deployment, stops it at the end
     python python/bench.py --prefix main    # against a running deployment
 
-Run it with the machine as idle as you can (and everything else niced). Writes
+Run it with the machine as idle as you can (and everything else niced): on two busy cores the
+recognizer's default adaptive waiting (it polls the feeds for 2 ms after each observation)
+competes with the client for a core, which costs the Python client (more CPU per round trip)
+much more than the Rust one; a deployment whose recognizer runs with ``--spin-micros 0`` shows
+the clients' own cost. Writes
 ``--csv`` (default out/python_bench.csv): one row per run and client, then the
 medians. Exit code 0 when measured (whether or not the target is met), 1 on a failure, 2 on a bad
 argument.
@@ -229,8 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"round trip (observation published -> posterior received), {a.goals} goals, one in flight,"
           f" {a.observations} timed observations per run, median of {a.runs} runs, prefix {prefix}")
-    print(f"| client | p50 (us) | p99 (us) | runs' p99 (us) |")
-    print(f"|---|---:|---:|---|")
+    print("| client | p50 (us) | p99 (us) | runs' p99 (us) |")
+    print("|---|---:|---:|---|")
     for c, name in (("python", "Python (gdgr_client)"), ("rust", "Rust (gdgr bench recognize --prefix)")):
         runs = ", ".join(f"{r['p99']:.0f}" for r in rows if r["client"] == c)
         print(f"| {name} | {med[c]['p50']:.1f} | {med[c]['p99']:.1f} | {runs} |")
