@@ -296,7 +296,7 @@ fn pubsub_row(q: &PubSubQos) -> Vec<String> {
     } else {
         "no"
     };
-    [
+    vec![
         q.max_publishers.to_string(),
         q.max_subscribers.to_string(),
         q.max_nodes.to_string(),
@@ -305,7 +305,6 @@ fn pubsub_row(q: &PubSubQos) -> Vec<String> {
         q.max_borrowed.to_string(),
         safe.to_string(),
     ]
-    .to_vec()
 }
 
 fn request_response_row(q: &RequestResponseQos) -> Vec<String> {
@@ -314,7 +313,7 @@ fn request_response_row(q: &RequestResponseQos) -> Vec<String> {
     } else {
         "no"
     };
-    [
+    vec![
         q.max_servers.to_string(),
         q.max_clients.to_string(),
         q.max_nodes.to_string(),
@@ -323,7 +322,6 @@ fn request_response_row(q: &RequestResponseQos) -> Vec<String> {
         "-".to_string(),
         safe.to_string(),
     ]
-    .to_vec()
 }
 
 fn event_row(q: &EventQos) -> Vec<String> {
@@ -371,8 +369,7 @@ fn qos_tables_match_gdgr_msg_qos() {
     ]
     .into_iter()
     .collect();
-    let (prose, rows) = table_after(WIRE_MD, "The event service beside each");
-    let _ = prose;
+    let (_, rows) = table_after(WIRE_MD, "The event service beside each");
     let doc: BTreeMap<&str, Vec<String>> = rows
         .iter()
         .map(|r| (r[0].as_str(), r[1..].to_vec()))
