@@ -11,8 +11,9 @@ Python p99 within 2x of Rust's).
 
 The observations: expert traces (``gdgr sim demo --noise 0.1 --trace``, the expert controller of
 ``gdgr bench recognize``'s feed) from random free cells to the task's goals, concatenated with a
-gap between traces, as the Rust bench builds its feed. Both clients sleep on the posterior's
-event (no polling), as ``gdgr run`` and ``gdgr watch`` do. Tasks end as aborted, so the
+gap between traces, as the Rust bench builds its feed. Both clients wait as they do by default:
+they poll for the posterior for 300 us (Python ``gdgr_client.ANSWER_SPIN``, Rust
+``gdgr_msg::qos::ANSWER_SPIN``), then sleep on its event. Tasks end as aborted, so the
 deployment learns nothing from them.
 
     python python/bench.py                  # starts a private deployment, stops it at the end

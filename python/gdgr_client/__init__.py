@@ -14,6 +14,7 @@ from ``gdgr/<prefix>/posterior/<task>``, all over iceoryx2 shared memory (``docs
 """
 
 from .client import (
+    ANSWER_SPIN,
     DEFAULT_TIMEOUT,
     Client,
     Posterior,
@@ -46,6 +47,7 @@ from .errors import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "ANSWER_SPIN",
     "DEFAULT_TIMEOUT",
     "Client",
     "Posterior",

@@ -36,6 +36,12 @@ from .wire import FeedObservation, Posterior as WirePosterior, RecognitionTask, 
 DEFAULT_PREFIX = "main"
 #: How long :func:`connect` and :meth:`Client.start_task` wait for the recognizer by default.
 DEFAULT_TIMEOUT = 5.0
+#: How long :meth:`Client.wait_posterior` polls before it sleeps on the posterior's event, seconds
+#: (the Rust side's ``gdgr_msg::qos::ANSWER_SPIN``).
+ANSWER_SPIN = 300e-6
+#: Within this (seconds) of the wait's start the poll loop does not yield the core
+#: (``gdgr_msg::qos::PURE_SPIN``).
+PURE_SPIN = 50e-6
 #: How long the first observation waits for the recognizer's first posterior before the rest
 #: stream on (the recognizer attaches to a new publisher at its first receive; until then only a
 #: buffer's worth of samples would queue). Same as ``gdgr feed``'s handshake.
@@ -153,7 +159,7 @@ class Posterior:
         return cls(
             task_id=int(p.task_id),
             step=int(p.step),
-            probabilities=tuple(float(p.probabilities[i]) for i in range(n)),
+            probabilities=tuple(p.probabilities[:n]),
             argmax=int(p.argmax),
             entropy=float(p.entropy),
             final=bool(p.flags & WirePosterior.FINAL),
@@ -460,6 +466,7 @@ class Task:
             .notifier_builder()
             .create()
         )
+        self._sent_event = iox.EventId.new(wire.EVENT_SAMPLE_SENT)
         post = _service_name(prefix, f"posterior/{task_id}")
         p = POSTERIOR_QOS
         self._post = _pubsub_service(node, post, WirePosterior, p)
@@ -553,7 +560,7 @@ class Task:
         o.seq = self._seq & 0xFFFFFFFF or 1
         try:
             self._publisher.send_copy(o)
-            self._feed_notifier.notify_with_custom_event_id(iox.EventId.new(wire.EVENT_SAMPLE_SENT))
+            self._feed_notifier.notify_with_custom_event_id(self._sent_event)
         except Exception as e:  # iceoryx2 raises its own exception types
             raise errors.FeedError(f"task {self.task_id}: sending on feed/{self.task_id} failed: {e!r}") from e
 
@@ -604,13 +611,16 @@ class Task:
             sample = self._subscriber.receive()
             if sample is None:
                 return got
-            raw = WirePosterior.from_buffer_copy(ctypes.string_at(sample.payload_ptr, ctypes.sizeof(WirePosterior)))
-            sample.delete()
-            if raw.task_id != self.task_id:
-                continue
+            # read in place, released once the fields are copied out (Posterior.from_wire)
+            raw = WirePosterior.from_address(sample.payload_ptr)
             try:
-                p = Posterior.from_wire(raw)
+                p = None if raw.task_id != self.task_id else Posterior.from_wire(raw)
             except ValueError:
+                p = None
+            finally:
+                del raw
+                sample.delete()
+            if p is None:
                 continue
             self._latest = p
             self._fresh = True
@@ -625,16 +635,29 @@ class Task:
         self._fresh = False
         return self._latest
 
-    def wait_posterior(self, timeout: float = DEFAULT_TIMEOUT) -> Posterior:
+    def wait_posterior(self, timeout: float = DEFAULT_TIMEOUT, spin: float = ANSWER_SPIN) -> Posterior:
         """Blocks until a posterior newer than the last one returned arrives (at most ``timeout``
-        seconds) and returns the newest. Raises :class:`~gdgr_client.errors.PosteriorTimeout`."""
-        deadline = time.monotonic() + float(timeout)
+        seconds) and returns the newest. Raises :class:`~gdgr_client.errors.PosteriorTimeout`.
+
+        As the Rust client's ``Receiver::recv_answer``: it first polls for ``spin`` seconds (the
+        posterior of an observation just sent usually comes sooner, and sleeping costs a thread
+        wake-up), yielding the core after :data:`PURE_SPIN`, then sleeps on the posterior's
+        event. ``spin=0`` sleeps at once."""
+        start = time.monotonic()
+        deadline = start + float(timeout)
+        spin = min(max(float(spin), 0.0), float(timeout))
         while True:
             self._drain()
             if self._fresh and self._latest is not None:
                 self._fresh = False
                 return self._latest
-            left = deadline - time.monotonic()
+            now = time.monotonic()
+            waited = now - start
+            if waited < spin:
+                if waited >= PURE_SPIN:
+                    os.sched_yield()
+                continue
+            left = deadline - now
             if left <= 0:
                 raise errors.PosteriorTimeout(
                     f"task {self.task_id}: no new posterior on posterior/{self.task_id} within {timeout:g} s "
