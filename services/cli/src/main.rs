@@ -34,7 +34,8 @@ use clap::{Parser, Subcommand};
 /// The simulator reproduces Gymnasium-Robotics PointMaze (MuJoCo) on rapier2d.
 ///
 /// Exit codes: 0 success, 1 failure while working, 2 bad input (arguments, files, values; the
-/// message names the file, line and column), 3 `gdgr adapt` refused at least one goal, 141
+/// message names the file, line and column), 3 `gdgr adapt` refused at least one goal, 4 `gdgr
+/// train` stopped before finishing (Ctrl-C, or a signal to its learner; resumable), 141
 /// stdout was closed by its reader (`gdgr ... | head -1`: the output was cut short, quietly).
 #[derive(Parser, Debug)]
 #[command(name = "gdgr", version, propagate_version = true, max_term_width = 100)]

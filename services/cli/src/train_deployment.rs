@@ -24,7 +24,7 @@ use gdgr_service::process::{ChildProcess, bin_dir, sibling_binary};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Deserialize;
 
-use crate::exit::input;
+use crate::exit::{input, with_code};
 use crate::train::TrainArgs;
 
 /// The deployment file in the run folder.
@@ -79,8 +79,6 @@ pub fn training_deployment(
             a.simulators
         )));
     }
-    let config = std::path::absolute(a.config_file())
-        .with_context(|| format!("--config {}", a.config_file().display()))?;
     let run_arg = run.display().to_string();
     let mut learner: Vec<String> = vec![
         "--run".into(),
@@ -89,8 +87,6 @@ pub fn training_deployment(
         a.map.clone(),
         "--preset".into(),
         a.preset.clone(),
-        "--learner-config".into(),
-        config.display().to_string(),
         "--seed".into(),
         a.seed.to_string(),
         "--updates".into(),
@@ -100,6 +96,13 @@ pub fn training_deployment(
         "--command-line".into(),
         std::env::args().collect::<Vec<_>>().join(" "),
     ];
+    // The file given, or the default one where it exists; else none, and the learner uses the
+    // built-in presets as this command would (it refuses a --learner-config it cannot read).
+    if a.config.is_some() || a.config_file().is_file() {
+        let config = std::path::absolute(a.config_file())
+            .with_context(|| format!("--config {}", a.config_file().display()))?;
+        learner.extend(["--learner-config".into(), config.display().to_string()]);
+    }
     for s in &a.sets {
         learner.extend(["--set".into(), s.clone()]);
     }
@@ -147,7 +150,9 @@ fn worth_showing(line: &str) -> bool {
 }
 
 /// Runs the training deployment to its end; `Ok` once the learner reached its target (or
-/// `--until-success`).
+/// `--until-success`). Stopped before that (Ctrl-C or SIGTERM of this command, or a signal from
+/// outside to the learner): an error with exit code [`gdgr_service::exit::STOPPED`] (the run is
+/// checkpointed and resumable).
 pub fn train_supervised(a: &TrainArgs) -> Result<()> {
     let supervisor = sibling_binary("gdgr-supervisor")?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
@@ -256,20 +261,50 @@ pub fn train_supervised(a: &TrainArgs) -> Result<()> {
     let progress = read_progress(&run);
     let updates = progress.as_ref().map_or(0, |p| p.updates);
     let logs = deployment.log_dir_path();
+    let target = if a.updates > 0 {
+        format!(" of {}", a.updates)
+    } else {
+        String::new()
+    };
+    const STOPPED: i32 = gdgr_service::exit::STOPPED as i32;
+    let stopped = gdgr_service::exit::STOPPED;
     match status.code() {
-        Some(0) if stop_deadline.is_some() => {
+        // our own stop (Ctrl-C/SIGTERM of gdgr train): the learner exits 4 or, stopped by the
+        // supervisor first, is recorded as stopped by it (exit 0)
+        Some(0 | STOPPED) if stop_deadline.is_some() => {
             bar.abandon();
-            Err(anyhow!(
-                "interrupted: the learner stopped cleanly at {updates} updates (checkpointed in \
-                 {}); run the same command to resume",
-                run.display()
+            Err(with_code(
+                stopped,
+                format!(
+                    "interrupted: the learner stopped cleanly at {updates}{target} updates, \
+                     before finishing (checkpointed in {}); run the same command to resume",
+                    run.display()
+                ),
             ))
         }
+        // someone else stopped the learner (exit code 4): the job ended unfinished
+        Some(STOPPED) => {
+            bar.abandon();
+            Err(with_code(
+                stopped,
+                format!(
+                    "stopped before finishing: the learner was stopped by a signal from outside \
+                     at {updates}{target} updates (checkpointed in {}); run the same command to \
+                     resume; logs in {}",
+                    run.display(),
+                    logs.display()
+                ),
+            ))
+        }
+        // a learner of an older build exits 0 when stopped; its progress file says so
         Some(0) if progress.as_ref().is_some_and(|p| p.state == "stopped") => {
             bar.abandon();
-            Err(anyhow!(
-                "the learner was stopped (SIGTERM from outside) at {updates} updates, before its \
-                 target; run the same command to resume"
+            Err(with_code(
+                stopped,
+                format!(
+                    "stopped before finishing: the learner was stopped (SIGTERM from outside) at \
+                     {updates}{target} updates; run the same command to resume"
+                ),
             ))
         }
         Some(0) => {

@@ -234,7 +234,7 @@ fn sigterm_stops_the_training_cleanly_after_a_checkpoint() {
     send_signal(gdgr, libc::SIGTERM).unwrap();
     let code = wait_exit(&mut train, Duration::from_secs(60));
     let err = read(&dir.join("stderr"));
-    assert_eq!(code, Some(1), "{err}");
+    assert_eq!(code, Some(4), "stopped before finishing: {err}");
     assert!(
         err.contains("interrupted: the learner stopped cleanly"),
         "{err}"
@@ -246,6 +246,59 @@ fn sigterm_stops_the_training_cleanly_after_a_checkpoint() {
     assert_eq!(Trainer::resume(&run).unwrap().updates(), stopped_at);
     let log = read(&run.join("logs/supervisor.log"));
     assert!(log.contains("every child stopped"), "{log}");
+    for child in ["learner-0", "simulator-0", "simulator-1"] {
+        for p in started_pids(&run, child) {
+            assert!(!alive(p), "{child} pid {p} still running");
+        }
+    }
+}
+
+#[test]
+fn a_learner_stopped_from_outside_is_stopped_before_finishing_exit_4() {
+    // Someone else (not gdgr train) SIGTERMs the learner: it checkpoints and exits 4, the
+    // supervisor ends the job unfinished instead of reading it as done (or restarting it), and
+    // gdgr train says so with exit code 4.
+    let _turn = TRAINING.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::Builder::new()
+        .prefix("gdgr-cli-train-outside-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path();
+    let run = dir.join("run");
+    let sets = sets(&["eval_every=0", "learning_starts=1000"]);
+    let mut train = spawn_train(dir, &run, 1_000_000, &sets);
+    wait_until(dir, &run, "100 updates", Duration::from_secs(90), || {
+        progress_updates(&run) >= 100
+    });
+    let learner = started_pids(&run, "learner-0");
+    assert_eq!(learner.len(), 1, "{learner:?}");
+    send_signal(learner[0], libc::SIGTERM).unwrap();
+    let code = wait_exit(&mut train, Duration::from_secs(60));
+    let err = read(&dir.join("stderr"));
+    assert_eq!(code, Some(4), "{err}");
+    assert!(
+        err.contains("stopped before finishing: the learner was stopped by a signal from outside"),
+        "{err}"
+    );
+    let stopped_at = progress_updates(&run);
+    assert!(stopped_at >= 100, "{stopped_at}");
+    assert!(
+        err.contains(&format!("at {stopped_at} of 1000000 updates")),
+        "{err}"
+    );
+    assert_eq!(Trainer::resume(&run).unwrap().updates(), stopped_at);
+    let log = read(&run.join("logs/supervisor.log"));
+    assert!(
+        log.contains("child stopped by a signal from outside before it finished"),
+        "{log}"
+    );
+    // not restarted: one learner process in all
+    assert_eq!(started_pids(&run, "learner-0"), learner, "{log}");
+    let learner_log = read(&run.join("logs/learner-0.log"));
+    assert!(
+        learner_log.contains("stopped by a signal before the target"),
+        "{learner_log}"
+    );
     for child in ["learner-0", "simulator-0", "simulator-1"] {
         for p in started_pids(&run, child) {
             assert!(!alive(p), "{child} pid {p} still running");

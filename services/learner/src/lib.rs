@@ -15,6 +15,8 @@
 //!
 //! The run folder is resumed from its newest checkpoint if it has one. Stops at `--updates`
 //! (or an evaluation reaching `--until-success`) or on SIGINT/SIGTERM, after a final checkpoint.
+//! The exit code says which: 0 the target was reached, [`gdgr_service::exit::STOPPED`] a signal
+//! came first (a run without a target ends only by a signal: 0).
 //! Simulators may come and go: chunks simply stop or start arriving.
 //!
 //! Stdout (for tests and the CLI): `ready updates=U env_steps=E` once the ports are open,
@@ -40,7 +42,10 @@ use serde::Serialize;
 ///
 /// Consumes `gdgr/<prefix>/transitions`, publishes `gdgr/<prefix>/weights` every
 /// `weights_every` updates (config/learner.toml), checkpoints and evaluates into the run folder
-/// and resumes from it. Exit codes: 0 done or stopped by a signal, 1 failure, 2 bad input.
+/// and resumes from it. Exit codes: 0 done (its --updates or --until-success reached; without
+/// either, stopped by a signal; standby stopped), 1 failure, 2 bad input, 4 stopped by
+/// SIGINT/SIGTERM before its --updates or --until-success (after a final checkpoint: the same
+/// command resumes it).
 #[derive(Parser, Debug)]
 #[command(name = "gdgr-learner", version, max_term_width = 100)]
 struct Args {
@@ -97,7 +102,33 @@ pub fn main() -> ExitCode {
         eprintln!("gdgr-learner: {e:#}");
         return ExitCode::from(gdgr_service::exit::INPUT);
     }
-    report_as("gdgr-learner", run(&args))
+    match run(&args) {
+        Ok(Ended::Stopped {
+            updates,
+            target_updates,
+        }) => {
+            tracing::info!(
+                updates,
+                target_updates,
+                code = gdgr_service::exit::STOPPED,
+                "stopped by a signal before the target (final checkpoint written): exit code 4"
+            );
+            ExitCode::from(gdgr_service::exit::STOPPED)
+        }
+        Ok(Ended::Done) => ExitCode::from(gdgr_service::exit::OK),
+        Err(e) => report_as("gdgr-learner", Err(e)),
+    }
+}
+
+/// How a run that did not fail ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ended {
+    /// Its target reached, or stopped without one (standby, or `--updates 0` without
+    /// `--until-success`): exit code 0.
+    Done,
+    /// Stopped by SIGINT/SIGTERM before its `--updates` or `--until-success`: exit code
+    /// [`gdgr_service::exit::STOPPED`]. `target_updates` 0: only `--until-success`.
+    Stopped { updates: u64, target_updates: u64 },
 }
 
 fn open_trainer(a: &Args, run: &std::path::Path) -> Result<Trainer> {
@@ -144,7 +175,7 @@ fn write_progress(dir: &Path, p: &ProgressFile) -> Result<()> {
 pub const SLICE_UPDATES: u64 = 25;
 
 /// No run folder: nothing to train. Beat until SIGINT/SIGTERM.
-fn standby(rt: &mut Runtime) -> Result<()> {
+fn standby(rt: &mut Runtime) -> Result<Ended> {
     tracing::info!("standby: no --run folder, nothing to train; waiting for a stop");
     println!("standby");
     rt.beat_now(ProcessState::Ready);
@@ -153,7 +184,7 @@ fn standby(rt: &mut Runtime) -> Result<()> {
         rt.beat(ProcessState::Ready);
     }
     rt.beat_now(ProcessState::Stopping);
-    Ok(())
+    Ok(Ended::Done)
 }
 
 /// The learner's experience: transition chunks of the simulator processes over IPC, and the
@@ -293,12 +324,18 @@ impl Experience for Chunks<'_> {
     }
 }
 
-fn run(a: &Args) -> Result<()> {
+fn run(a: &Args) -> Result<Ended> {
     if !(0.0..=1.0).contains(&a.until_success) {
         return Err(input(format!(
             "--until-success {}: must be in [0, 1]",
             a.until_success
         )));
+    }
+    if a.run.is_some() {
+        // A --learner-config given must be readable, also when resuming (where run.json's
+        // settings are used): a missing file is a mistake, never replaced by the built-in
+        // presets. Checked before anything starts.
+        a.training.check_config_file().map_err(input)?;
     }
     let mut rt = Runtime::start(ProcessKind::Learner, &a.service)?;
     let Some(run_dir) = a.run.as_deref() else {
@@ -358,5 +395,13 @@ fn run(a: &Args) -> Result<()> {
         source.assembler.stats().dropped,
         stopped as u8
     );
-    Ok(())
+    let has_target = schedule.until_updates.is_some() || schedule.until_success.is_some();
+    Ok(if stopped && has_target {
+        Ended::Stopped {
+            updates: trainer.updates(),
+            target_updates: a.updates,
+        }
+    } else {
+        Ended::Done
+    })
 }

@@ -28,10 +28,13 @@ use gdgr_supervisor::{lock, supervise};
 /// A job deployment (a child with `finish = true`, as `gdgr train` writes one) also ends when
 /// that child exits with code 0 (exit 0), or when any child is down for good (restart limit, or
 /// exit code 2): the others are stopped in order and the supervisor exits 1 (2 if that child
-/// exited with bad input), naming the child.
+/// exited with bad input), naming the child. When a signal from outside stops the finishing
+/// child before it finished its work (it exits with code 4), the job ends unfinished: the others
+/// are stopped and the supervisor exits 4.
 ///
 /// Usually started by deploy/gdgr-up. Exit codes: 0 stopped cleanly (or the job finished), 1
-/// failure (or already running), 2 bad input (configuration, arguments, missing binaries).
+/// failure (or already running), 2 bad input (configuration, arguments, missing binaries), 4 the
+/// job's finishing child was stopped from outside before it finished.
 #[derive(Parser, Debug)]
 #[command(name = "gdgr-supervisor", version, max_term_width = 100)]
 struct Args {

@@ -350,6 +350,16 @@ impl Supervisor {
                 tracing::info!(child = %self.table.name(*slot), "the job is done");
                 Ok(())
             }
+            Some(Ending::StoppedEarly { slot }) => Err(gdgr_service::exit::with_code(
+                gdgr_service::exit::STOPPED,
+                format!(
+                    "{} {}: the job ended unfinished (resumable); the other children were \
+                     stopped (its log: {})",
+                    self.table.name(*slot),
+                    DownReason::StoppedEarly,
+                    self.plans[*slot].log_file.display()
+                ),
+            )),
             Some(Ending::Failed {
                 slot,
                 reason,
@@ -407,6 +417,13 @@ impl Supervisor {
                         pid,
                         status = %info,
                         "child finished: it ends the deployment"
+                    ),
+                    ExitOutcome::Down(DownReason::StoppedEarly) => tracing::warn!(
+                        child = %name,
+                        pid,
+                        status = %info,
+                        "child stopped by a signal from outside before it finished: it ends the \
+                         deployment unfinished"
                     ),
                     ExitOutcome::Restart { delay, failures } => {
                         tracing::warn!(child = %name, pid, status = %info, "child exited unexpectedly");

@@ -63,6 +63,9 @@ pub enum DownReason {
     Stopped,
     /// It exited with code 0 and it finishes the deployment.
     Finished,
+    /// It finishes the deployment and exited with code [`gdgr_service::exit::STOPPED`]: a
+    /// signal from outside (not the supervisor's stop) stopped it before it finished its work.
+    StoppedEarly,
 }
 
 impl fmt::Display for DownReason {
@@ -79,6 +82,11 @@ impl fmt::Display for DownReason {
             }
             DownReason::Stopped => write!(f, "stopped"),
             DownReason::Finished => write!(f, "finished (exit code 0)"),
+            DownReason::StoppedEarly => write!(
+                f,
+                "was stopped by a signal before it finished (exit code {})",
+                gdgr_service::exit::STOPPED
+            ),
         }
     }
 }
@@ -88,6 +96,9 @@ impl fmt::Display for DownReason {
 pub enum Ending {
     /// The finishing child of `slot` exited with code 0: the job is done.
     Finished { slot: Slot },
+    /// The finishing child of `slot` was stopped from outside before it finished (exit code
+    /// [`gdgr_service::exit::STOPPED`]): the job ends unfinished (resumable).
+    StoppedEarly { slot: Slot },
     /// In a job deployment, the child of `slot` is down for good: the job cannot finish.
     /// `last_exit`: its last exit status (none if it never started).
     Failed {
@@ -339,6 +350,11 @@ impl ChildTable {
             c.run = Run::Down(DownReason::Finished);
             self.ending.get_or_insert(Ending::Finished { slot });
             return ExitOutcome::Down(DownReason::Finished);
+        }
+        if c.finish && info == ExitInfo::Code(gdgr_service::exit::STOPPED as i32) {
+            c.run = Run::Down(DownReason::StoppedEarly);
+            self.ending.get_or_insert(Ending::StoppedEarly { slot });
+            return ExitOutcome::Down(DownReason::StoppedEarly);
         }
         if info == ExitInfo::Code(gdgr_service::exit::INPUT as i32) {
             c.run = Run::Down(DownReason::BadInput);
@@ -816,6 +832,45 @@ mod tests {
         // The learner exits 0 after its SIGTERM (it checkpointed): stopped, not finished.
         assert_eq!(
             t.exited(0, 100, ExitInfo::Code(0), t0),
+            ExitOutcome::Down(DownReason::Stopped)
+        );
+        assert_eq!(t.ending(), None);
+    }
+
+    #[test]
+    fn a_finishing_child_stopped_from_outside_ends_the_job_unfinished() {
+        use gdgr_service::exit::STOPPED;
+        let t0 = Instant::now();
+        let mut t = job(t0);
+        t.due(t0);
+        t.spawned(0, 100, t0);
+        t.spawned(1, 101, t0);
+        // Someone else SIGTERMs the learner: it checkpoints and exits 4, before its target.
+        // Not finished, not a crash to restart: the job ends, unfinished.
+        assert_eq!(
+            t.exited(0, 100, ExitInfo::Code(STOPPED as i32), t0),
+            ExitOutcome::Down(DownReason::StoppedEarly)
+        );
+        assert_eq!(t.ending(), Some(&Ending::StoppedEarly { slot: 0 }));
+        // the learner is not started again
+        assert!(
+            !t.due(t0 + Duration::from_secs(100))
+                .iter()
+                .any(|a| matches!(a, Action::Spawn { slot: 0, .. }))
+        );
+        // A non-finishing child exiting 4 is restarted like any other exit of a service.
+        assert!(matches!(
+            t.exited(1, 101, ExitInfo::Code(STOPPED as i32), t0),
+            ExitOutcome::Restart { .. }
+        ));
+        assert_eq!(t.ending(), Some(&Ending::StoppedEarly { slot: 0 }));
+        // Exit 4 during the supervisor's own stop is that stop.
+        let mut t = job(t0);
+        t.due(t0);
+        t.spawned(0, 100, t0);
+        t.begin_stop();
+        assert_eq!(
+            t.exited(0, 100, ExitInfo::Code(STOPPED as i32), t0),
             ExitOutcome::Down(DownReason::Stopped)
         );
         assert_eq!(t.ending(), None);

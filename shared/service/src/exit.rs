@@ -11,6 +11,11 @@ pub const INPUT: u8 = 2;
 /// `gdgr adapt`: the adaptation ran, but at least one goal was refused (in a wall, outside the
 /// map, unreachable, or the policy failed it); the table says which and why.
 pub const REFUSED: u8 = 3;
+/// A job was stopped by a signal (SIGINT/SIGTERM) before it finished its work: `gdgr-learner`
+/// before its `--updates` or `--until-success` (a learner without a target ends only by a
+/// signal: 0), the supervisor of a job deployment whose finishing child exited so, and `gdgr
+/// train` then. Its state is saved (the learner's final checkpoint): the same command resumes it.
+pub const STOPPED: u8 = 4;
 /// stdout was closed by its reader (`gdgr ... | head -1`): the output was cut short, nothing
 /// else went wrong. 141 = 128 + SIGPIPE, the status a shell shows for any program the closed
 /// pipe stopped, so that `set -o pipefail` scripts can tell.
