@@ -18,7 +18,7 @@ pub use gdgr_learn::SHIPPED_POLICY_DIR;
 /// Gradient updates `gdgr train` reaches by default.
 pub const DEFAULT_UPDATES: u64 = 300_000;
 /// The learner's configuration file.
-pub const LEARNER_CONFIG: &str = "config/learner.toml";
+pub const LEARNER_CONFIG: &str = gdgr_learn::config::DEFAULT_CONFIG_FILE;
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {

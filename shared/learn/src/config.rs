@@ -15,6 +15,10 @@ use gdgr_core::toml_file::{self, BadValue, TomlError, ensure};
 use crate::error::{LearnError, Result};
 
 /// A file's error as the learner's configuration error (its text names file, line and column).
+/// The learner configuration file the commands and services read when none is given, relative
+/// to the working directory (the built-in presets when it does not exist).
+pub const DEFAULT_CONFIG_FILE: &str = "config/learner.toml";
+
 fn config_error(e: TomlError) -> LearnError {
     LearnError::Config(e.to_string())
 }

@@ -483,9 +483,10 @@ pub struct TrainingArgs {
     /// Hyperparameter preset (a new run): a table of --learner-config.
     #[arg(long, default_value = "fast")]
     pub preset: String,
-    /// Learner configuration file (a new run; the built-in presets if it does not exist).
-    #[arg(long, default_value = "config/learner.toml", value_name = "FILE")]
-    pub learner_config: std::path::PathBuf,
+    /// Learner configuration file (a new run). A file given here must be readable (else exit
+    /// code 2); without it, config/learner.toml if that exists, else the built-in presets.
+    #[arg(long, value_name = "FILE")]
+    pub learner_config: Option<std::path::PathBuf>,
     /// Override a config field, TOML syntax (repeatable; a new run).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
@@ -495,10 +496,29 @@ pub struct TrainingArgs {
 }
 
 impl TrainingArgs {
-    /// [`training_setup`] of these values.
+    /// The learner configuration file: `--learner-config`, else
+    /// [`crate::config::DEFAULT_CONFIG_FILE`] (the built-in presets when that does not exist).
+    pub fn config_file(&self) -> &std::path::Path {
+        self.learner_config
+            .as_deref()
+            .unwrap_or(std::path::Path::new(crate::config::DEFAULT_CONFIG_FILE))
+    }
+
+    /// Refuses a `--learner-config` that cannot be read (the error names it and the OS error):
+    /// a file given is never replaced by the built-in presets.
+    pub fn check_config_file(&self) -> Result<()> {
+        if let Some(p) = &self.learner_config {
+            gdgr_core::toml_file::read(p)
+                .map_err(|e| LearnError::Config(format!("--learner-config: {e}")))?;
+        }
+        Ok(())
+    }
+
+    /// [`training_setup`] of these values (after [`TrainingArgs::check_config_file`]).
     pub fn setup(&self) -> Result<(crate::LearnerConfig, Maze, EnvConfig)> {
+        self.check_config_file()?;
         training_setup(
-            &self.learner_config,
+            self.config_file(),
             &self.preset,
             &self.sets,
             &self.map,
