@@ -95,6 +95,14 @@ impl Validate for GrTask {
                 return Err(TASK.err("goals", Some(i), crate::error::Problem::NotFinite));
             }
         }
+        // the one rule for a task's goals (gdgr_core::check_task_goals): each once
+        if let Some((first, second)) = gdgr_core::first_duplicate(&self.goals[..n]) {
+            return Err(TASK.err(
+                "goals",
+                Some(second),
+                crate::error::Problem::Duplicate { first },
+            ));
+        }
         TASK.zero_tail("goals", &self.goals[n..], n)?;
         let o = &self.options;
         if o.success_threshold != 0.0 {
@@ -329,6 +337,42 @@ mod tests {
         assert_eq!(t.validate().unwrap_err().index, Some(1));
         t.n_goals = 33;
         assert_eq!(t.validate().unwrap_err().field, "n_goals");
+    }
+
+    /// The one rule of a task's goals (gdgr_core::first_duplicate: within SAME_GOAL_DISTANCE)
+    /// on the wire: a goal listed twice is refused naming both entries; one goal is a task.
+    #[test]
+    fn adaptation_task_goals_are_distinct() {
+        let dup = [[1.0, 2.0], [-1.0, 0.5], [1.0, 2.0]];
+        let e = GrTask::new(7, 9, &dup, GrTaskOptions::default()).unwrap_err();
+        assert_eq!(
+            (e.field, e.index, e.problem.clone()),
+            (
+                "goals",
+                Some(2),
+                crate::error::Problem::Duplicate { first: 0 }
+            )
+        );
+        assert_eq!(e.to_string(), "GrTask.goals[2]: repeats entry 0");
+        // nearer than SAME_GOAL_DISTANCE is the same goal, as everywhere else
+        let near = [
+            [1.0, 2.0],
+            [1.0 + gdgr_core::consts::SAME_GOAL_DISTANCE / 2.0, 2.0],
+        ];
+        let e = GrTask::new(7, 9, &near, GrTaskOptions::default()).unwrap_err();
+        assert_eq!(
+            (e.index, e.problem),
+            (Some(1), crate::error::Problem::Duplicate { first: 0 })
+        );
+        GrTask::new(7, 9, &dup[..1], GrTaskOptions::default()).unwrap();
+        // raw bytes as the receiver sees them: validate() refuses the copy too
+        let mut t = GrTask::new(7, 9, &dup[..2], GrTaskOptions::default()).unwrap();
+        t.n_goals = 3;
+        t.goals[2] = t.goals[1];
+        assert_eq!(
+            t.validate().unwrap_err().problem,
+            crate::error::Problem::Duplicate { first: 1 }
+        );
     }
 
     #[test]
