@@ -619,12 +619,15 @@ impl Service {
         }
         match a.live.outcome() {
             Ok(o) => {
+                let (in_wall, too_fast) = a.live.n_implausible();
                 tracing::info!(
                     task = id,
                     recognized = o.recognized_goal,
                     confidence = o.confidence,
                     observations = o.n_observations,
                     rejected = o.n_rejected,
+                    implausible_in_wall = in_wall,
+                    implausible_too_fast = too_fast,
                     lost = a.lost,
                     settled_after = o.settled_after,
                     abandoned,

@@ -3,7 +3,8 @@
 
 use std::time::{Duration, Instant};
 
-use gdgr_core::{Goal, Settling};
+use gdgr_core::trajectory::{Implausible, implausible_state};
+use gdgr_core::{Goal, Maze, Settling};
 use gdgr_msg::{
     DemoRequest, DemoRow, FeedObservation as WireObservation, MAX_DEMO_ROWS, OutcomeCounts,
     OutcomeTimings, Posterior, RecognitionTask, TaskOutcome, ValidationError,
@@ -63,6 +64,12 @@ pub struct LiveTask {
     trace: std::collections::VecDeque<DemoRow>,
     trace_total: u64,
     n_rejected: u64,
+    /// The task's maze, for [`implausible_state`] (the check of `gdgr recognize`'s reader).
+    maze: Maze,
+    /// Observations skipped as no ball could be there (inside a wall, absurd speed); also
+    /// counted in `n_rejected`. The first one is warned about, once per task.
+    n_in_wall: u64,
+    n_too_fast: u64,
     /// The argmax after each observation taken: when it settled.
     settling: Settling,
     arrived: Instant,
@@ -116,6 +123,9 @@ impl LiveTask {
             trace: Default::default(),
             trace_total: 0,
             n_rejected: 0,
+            maze: models.maze().clone(),
+            n_in_wall: 0,
+            n_too_fast: 0,
             settling: Settling::default(),
             arrived: now,
             last_activity: now,
@@ -137,6 +147,14 @@ impl LiveTask {
 
     pub fn n_rejected(&self) -> u64 {
         self.n_rejected
+    }
+
+    /// Observations skipped as implausible (`gdgr_core::trajectory::implausible_state`): inside
+    /// a wall of the task's maze, and with a speed beyond
+    /// [`MAX_PLAUSIBLE_VELOCITY`](gdgr_core::consts::MAX_PLAUSIBLE_VELOCITY). Both are also in
+    /// [`LiveTask::n_rejected`] (the outcome's `n_rejected`).
+    pub fn n_implausible(&self) -> (u64, u64) {
+        (self.n_in_wall, self.n_too_fast)
     }
 
     pub fn model(&self) -> &TaskModel {
@@ -165,7 +183,10 @@ impl LiveTask {
     }
 
     /// One update; returns the posterior to publish. A skipped observation is counted and
-    /// changes nothing else.
+    /// changes nothing else. An implausible one (inside a wall, absurd speed: the rows `gdgr
+    /// recognize` skips) is skipped too, counted (in [`LiveTask::n_implausible`] and
+    /// `n_rejected`) and warned about once per task; the posterior returned is then the
+    /// unchanged one.
     pub fn observe(&mut self, o: &WireObservation) -> Result<Posterior, Skip> {
         self.last_activity = Instant::now();
         let r = self.observe_inner(o);
@@ -181,6 +202,14 @@ impl LiveTask {
                 want: self.task_id,
                 got: o.task_id,
             });
+        }
+        if let Some(why) = implausible_state(&self.maze, o.state) {
+            self.implausible(o, why);
+            if o.is_end_of_trace() && !o.is_aborted() {
+                // the trace ended at the last plausible observation
+                self.rec.end_of_trace();
+            }
+            return Ok(self.posterior(0)?);
         }
         let action = if self.states_only { None } else { o.action() };
         let obs = Observation::new(o.step, o.state, action);
@@ -203,6 +232,26 @@ impl LiveTask {
         self.recognition += t.elapsed();
         self.settling.push(self.rec.argmax());
         Ok(self.posterior(0)?)
+    }
+
+    /// Counts an implausible observation (and as rejected); the first of the task is warned about.
+    fn implausible(&mut self, o: &WireObservation, why: Implausible) {
+        if self.n_in_wall + self.n_too_fast == 0 {
+            tracing::warn!(
+                task = self.task_id,
+                step = o.step,
+                state = ?o.state,
+                reason = %why,
+                "observation skipped: no ball can be there (the task's later ones are counted, \
+                 not logged: see implausible_in_wall and implausible_too_fast in its `task finished` \
+                 line)"
+            );
+        }
+        match why {
+            Implausible::InWall { .. } => self.n_in_wall += 1,
+            Implausible::TooFast { .. } => self.n_too_fast += 1,
+        }
+        self.n_rejected += 1;
     }
 
     /// The current posterior as a wire message with `flags`.

@@ -183,3 +183,60 @@ fn goals_over_several_policies_score_as_one() {
         }
     }
 }
+
+#[test]
+fn implausible_observations_are_skipped_and_counted_as_gdgr_recognize_does() {
+    // Observations no ball can be at (inside a wall, a speed of 1e30) are skipped with the
+    // check of gdgr recognize's reader (gdgr_core::trajectory::implausible_state), counted per
+    // reason and as rejected in the outcome; the posterior is unchanged by them, and the answer
+    // is the one without them.
+    let state_dir = tmp("implausible");
+    let m = models(state_dir.path());
+    let maze = Maze::load("four_rooms").unwrap();
+    let task = &gr_libs_tasks("four_rooms").unwrap()[2];
+    let goals: Vec<Goal> = task.goal_points(&maze);
+    let trace = expert_trace(&maze, task.start_point(&maze), goals[0].0, 0.1, 5, 1000).unwrap();
+    let obs = trace.observations();
+    let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    let t = RecognitionTask::new(5, m.domain_hash(), &g, &vec![0; g.len()], None, 0, 0).unwrap();
+    let plain = {
+        let mut live = LiveTask::new(&t, &m).unwrap();
+        let mut last = None;
+        for o in wire(5, &obs) {
+            last = Some(live.observe(&o).unwrap());
+        }
+        assert_eq!(live.n_implausible(), (0, 0));
+        last.unwrap()
+    };
+    let mut feed = wire(5, &obs);
+    let mid = feed.len() / 2;
+    // (0, 4) is inside the wall between the two upper rooms of four_rooms
+    let mut in_wall = feed[mid];
+    in_wall.state[0] = 0.0;
+    in_wall.state[1] = 4.0;
+    let mut fast = feed[mid];
+    fast.state[2] = 1e30;
+    let mut nan_speed = feed[mid];
+    nan_speed.state[3] = f32::NAN;
+    assert!(gdgr_core::trajectory::implausible_state(&maze, in_wall.state).is_some());
+    for (i, o) in [in_wall, fast, nan_speed, in_wall].into_iter().enumerate() {
+        feed.insert(mid + i, o);
+    }
+    let mut live = LiveTask::new(&t, &m).unwrap();
+    let mut last = None;
+    for (i, o) in feed.iter().enumerate() {
+        let p = live.observe(o).unwrap();
+        if (mid..mid + 4).contains(&i) {
+            assert_eq!(Some(p), last, "observation {i}: the posterior is unchanged");
+        }
+        last = Some(p);
+    }
+    assert_eq!(live.n_implausible(), (2, 2));
+    assert_eq!(live.n_rejected(), 4);
+    assert_eq!(live.n_observations(), obs.len());
+    let p = last.unwrap();
+    assert_eq!(p.probabilities(), plain.probabilities());
+    let out = live.outcome().unwrap();
+    assert_eq!(out.n_rejected, 4);
+    assert_eq!(out.n_observations, obs.len() as u64);
+}
