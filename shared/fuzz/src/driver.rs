@@ -209,6 +209,9 @@ pub fn run_target(
     Ok(report)
 }
 
+/// A watchdog tick this much late means the process was paused (SIGSTOP) rather than busy.
+const PAUSED: Duration = Duration::from_secs(1);
+
 /// Watches the case counter; stopped on drop.
 struct Watchdog {
     stop: Arc<std::sync::atomic::AtomicBool>,
@@ -231,9 +234,14 @@ impl Watchdog {
             let tick = Duration::from_millis(50).min(limit);
             let mut seen = (u64::MAX, Instant::now());
             while !stopped.load(Ordering::Relaxed) {
+                let slept = Instant::now();
                 std::thread::sleep(tick);
                 let case = current.load(Ordering::Relaxed);
-                if case != seen.0 {
+                if slept.elapsed() > tick + PAUSED {
+                    // The whole process was stopped (SIGSTOP, a suspended machine): that time
+                    // is no case's; the case running now starts its clock again.
+                    seen = (case, Instant::now());
+                } else if case != seen.0 {
                     seen = (case, Instant::now());
                 } else if case != u64::MAX && seen.1.elapsed() > limit {
                     hang(case, seen.1.elapsed(), rebuild);

@@ -112,3 +112,23 @@ fn target_names_are_unique_and_found() {
     }
     assert!(gdgr_fuzz::find("no-such-target").is_none());
 }
+
+/// Inputs that made a target panic, saved by `gdgr fuzz` (`tests/findings/<target>-case<N>.bin`,
+/// seed 1): each must now run through its target without a panic.
+#[test]
+fn saved_findings_no_longer_panic() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/findings");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let target = name.split("-case").next().unwrap();
+        let t = gdgr_fuzz::find(target).unwrap_or_else(|| panic!("{name}: no target {target}"));
+        let input = std::fs::read(&path).unwrap();
+        assert_eq!(replay(&t, &input), None, "{name} still panics");
+        n += 1;
+    }
+    // policy-case640957/855473: policy.json's log_std_min 20/220 above log_std_max 2 panicked in
+    // f32::clamp at the first action (10M cases of `gdgr fuzz --target policy`, 17 panics)
+    assert!(n >= 2, "{n} findings in {}", dir.display());
+}

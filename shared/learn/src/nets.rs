@@ -104,6 +104,17 @@ impl Dense {
         }
     }
 
+    /// All-zero weights: a template for a load to overwrite (no random stream drawn).
+    pub fn zeros(d_in: usize, d_out: usize, device: &Device) -> Self {
+        Self {
+            weight: Param::from_data(
+                TensorData::new(vec![0.0f32; d_in * d_out], [d_in, d_out]),
+                device,
+            ),
+            bias: Param::from_data(TensorData::new(vec![0.0f32; d_out], [d_out]), device),
+        }
+    }
+
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         linear(x, self.weight.val(), Some(self.bias.val()))
     }
@@ -134,6 +145,18 @@ impl EnsembleDense {
         }
     }
 
+    /// All-zero weights: a template for a load to overwrite (no random stream drawn).
+    pub fn zeros(members: usize, d_in: usize, d_out: usize, device: &Device) -> Self {
+        let w = vec![0.0f32; members * d_in * d_out];
+        Self {
+            weight: Param::from_data(TensorData::new(w, [members, d_in, d_out]), device),
+            bias: Param::from_data(
+                TensorData::new(vec![0.0f32; members * d_out], [members, 1, d_out]),
+                device,
+            ),
+        }
+    }
+
     /// `x` is `[E, B, in]` or `[1, B, in]` (shared by all members); returns `[E, B, out]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         x.matmul(self.weight.val()) + self.bias.val()
@@ -150,15 +173,25 @@ pub struct Actor {
 
 impl Actor {
     pub fn new(d_in: usize, hidden: &[usize], rng: &mut impl Rng, device: &Device) -> Self {
+        Self::build(d_in, hidden, |i, o| Dense::new(i, o, rng, device))
+    }
+
+    /// All-zero weights: a template for a load to overwrite.
+    pub fn zeros(d_in: usize, hidden: &[usize], device: &Device) -> Self {
+        Self::build(d_in, hidden, |i, o| Dense::zeros(i, o, device))
+    }
+
+    /// The hidden layers then the head, each from `layer(in, out)` (in that order).
+    fn build(d_in: usize, hidden: &[usize], mut layer: impl FnMut(usize, usize) -> Dense) -> Self {
         let mut layers = Vec::new();
         let mut d = d_in;
         for &h in hidden {
-            layers.push(Dense::new(d, h, rng, device));
+            layers.push(layer(d, h));
             d = h;
         }
         Self {
             hidden: layers,
-            head: Dense::new(d, 2 * ACT_DIM, rng, device),
+            head: layer(d, 2 * ACT_DIM),
         }
     }
 
@@ -182,15 +215,33 @@ pub struct Critic {
 impl Critic {
     /// `d_in` is the policy input width; the action is appended to it.
     pub fn new(d_in: usize, hidden: &[usize], rng: &mut impl Rng, device: &Device) -> Self {
+        Self::build(d_in, hidden, |i, o| {
+            EnsembleDense::new(N_CRITICS, i, o, rng, device)
+        })
+    }
+
+    /// All-zero weights: a template for a load to overwrite.
+    pub fn zeros(d_in: usize, hidden: &[usize], device: &Device) -> Self {
+        Self::build(d_in, hidden, |i, o| {
+            EnsembleDense::zeros(N_CRITICS, i, o, device)
+        })
+    }
+
+    /// The hidden layers then the head, each from `layer(in, out)` (in that order).
+    fn build(
+        d_in: usize,
+        hidden: &[usize],
+        mut layer: impl FnMut(usize, usize) -> EnsembleDense,
+    ) -> Self {
         let mut layers = Vec::new();
         let mut d = d_in + ACT_DIM;
         for &h in hidden {
-            layers.push(EnsembleDense::new(N_CRITICS, d, h, rng, device));
+            layers.push(layer(d, h));
             d = h;
         }
         Self {
             hidden: layers,
-            head: EnsembleDense::new(N_CRITICS, d, 1, rng, device),
+            head: layer(d, 1),
         }
     }
 

@@ -85,14 +85,36 @@ pub struct Policy {
 }
 
 impl Policy {
-    /// Fresh random networks (for tests and as a load template).
+    /// Fresh random networks (for tests).
     pub fn init(cfg: &LearnerConfig, scaling: InputScaling, seed: u64) -> Self {
         let device = Device::flex();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let d = scaling.input_dim();
+        let actor = Actor::new(d, &cfg.actor_hidden, &mut rng, &device);
+        let critic = Critic::new(d, &cfg.critic_hidden, &mut rng, &device);
+        Self::with_nets(cfg, scaling, actor, critic, device)
+    }
+
+    /// Networks of `cfg`'s shapes with all-zero weights: the template a load overwrites
+    /// (every weight must be in the file), without drawing random ones first.
+    fn template(cfg: &LearnerConfig, scaling: InputScaling) -> Self {
+        let device = Device::flex();
+        let d = scaling.input_dim();
+        let actor = Actor::zeros(d, &cfg.actor_hidden, &device);
+        let critic = Critic::zeros(d, &cfg.critic_hidden, &device);
+        Self::with_nets(cfg, scaling, actor, critic, device)
+    }
+
+    fn with_nets(
+        cfg: &LearnerConfig,
+        scaling: InputScaling,
+        actor: Actor,
+        critic: Critic,
+        device: Device,
+    ) -> Self {
         Self {
-            actor: Actor::new(d, &cfg.actor_hidden, &mut rng, &device),
-            critic: Critic::new(d, &cfg.critic_hidden, &mut rng, &device),
+            actor,
+            critic,
             scaling,
             log_std_min: cfg.log_std_min,
             log_std_max: cfg.log_std_max,
@@ -234,15 +256,43 @@ impl Policy {
         write_json_atomic(&dir.join("policy.json"), meta)
     }
 
-    /// Loads a policy saved by [`Policy::save`] (or exported by the trainer).
+    /// Loads a policy saved by [`Policy::save`] (or exported by the trainer): reads its three
+    /// files and decodes them with [`Policy::from_bytes`].
     pub fn load(dir: impl AsRef<Path>) -> Result<(Self, PolicyMeta)> {
         let dir = dir.as_ref();
-        let meta: PolicyMeta = read_json(&dir.join("policy.json"))?;
-        check_fits(&meta.config.actor_hidden, &dir.join("actor.bpk"))?;
-        check_fits(&meta.config.critic_hidden, &dir.join("critic.bpk"))?;
-        let template = Self::init(&meta.config, meta.scaling, 0);
-        let actor = load_module(template.actor, &dir.join("actor.bpk"))?;
-        let critic = load_module(template.critic, &dir.join("critic.bpk"))?;
+        let read = |name: &str| {
+            let path = dir.join(name);
+            std::fs::read(&path).map_err(io_err(&path))
+        };
+        let json = read("policy.json")?;
+        let actor = read("actor.bpk")?;
+        let critic = read("critic.bpk")?;
+        Self::from_bytes(dir, &json, actor, critic)
+    }
+
+    /// Decodes a policy from the bytes of its `policy.json`, `actor.bpk` and `critic.bpk`: the
+    /// one decoding path of [`Policy::load`] (and of `gdgr fuzz --target policy`, which feeds it
+    /// damaged files from memory). `dir` only names the files in the errors.
+    pub fn from_bytes(
+        dir: &Path,
+        json: &[u8],
+        actor: Vec<u8>,
+        critic: Vec<u8>,
+    ) -> Result<(Self, PolicyMeta)> {
+        let json_path = dir.join("policy.json");
+        let meta: PolicyMeta = serde_json::from_slice(json)
+            .map_err(|e| LearnError::Checkpoint(format!("{}: {e}", json_path.display())))?;
+        // The settings a config file must pass (found by `gdgr fuzz --target policy`:
+        // log_std_min 20 above log_std_max 2 made the first forward pass panic in clamp).
+        meta.config.check().map_err(|e| {
+            LearnError::Checkpoint(format!("{}: its config: {e}", json_path.display()))
+        })?;
+        let (actor_path, critic_path) = (dir.join("actor.bpk"), dir.join("critic.bpk"));
+        check_fits(&meta.config.actor_hidden, &actor_path, actor.len())?;
+        check_fits(&meta.config.critic_hidden, &critic_path, critic.len())?;
+        let template = Self::template(&meta.config, meta.scaling);
+        let actor = load_module_bytes(template.actor, actor, &actor_path)?;
+        let critic = load_module_bytes(template.critic, critic, &critic_path)?;
         Ok((
             Self {
                 actor,
@@ -257,16 +307,13 @@ impl Policy {
 /// A weights file holds at least the weights and biases between its hidden layers (f32): checked
 /// before the networks are built, so that a damaged `policy.json` (a hidden width of 10^9, found
 /// by `gdgr fuzz --target policy`) is an error, not an allocation of many gigabytes that aborts
-/// the process. A missing file is left to [`load_module`] to report.
-fn check_fits(widths: &[usize], file: &Path) -> Result<()> {
-    let Ok(m) = std::fs::metadata(file) else {
-        return Ok(());
-    };
+/// the process. `have`: the file's size in bytes.
+fn check_fits(widths: &[usize], file: &Path, have: usize) -> Result<()> {
     let biases: u128 = widths.iter().map(|&w| w as u128).sum();
     let need = widths
         .windows(2)
         .fold(biases, |n, w| n + w[0] as u128 * w[1] as u128);
-    let have = m.len() as u128;
+    let have = have as u128;
     if need.saturating_mul(4) > have {
         return Err(LearnError::Checkpoint(format!(
             "{}: policy.json's hidden widths {widths:?} need at least {need} f32 weights, but the \
@@ -302,6 +349,16 @@ pub(crate) fn load_module<M: Module>(template: M, path: &Path) -> Result<M> {
     template
         .try_load_file(path)
         .map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
+}
+
+/// Loads burnpack weights from memory into `template` (its structure must match); `path` names
+/// the file they were read from in the error.
+fn load_module_bytes<M: Module>(template: M, bytes: Vec<u8>, path: &Path) -> Result<M> {
+    let err =
+        |e: burn::store::RecordError| LearnError::Checkpoint(format!("{}: {e}", path.display()));
+    let record = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+        .map_err(err)?;
+    template.try_load_record(record).map_err(err)
 }
 
 /// Writes JSON through a temporary file and a rename.
@@ -342,6 +399,63 @@ mod tests {
         edit(&mut json);
         std::fs::write(dir.path().join("policy.json"), json.to_string()).unwrap();
         dir
+    }
+
+    #[test]
+    fn from_bytes_is_what_load_reads_and_refuses_weights_of_another_network() {
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/four_rooms");
+        let read = |n: &str| std::fs::read(src.join(n)).unwrap();
+        let (a, ma) = Policy::load(&src).unwrap();
+        let json = read("policy.json");
+        let (b, mb) =
+            Policy::from_bytes(&src, &json, read("actor.bpk"), read("critic.bpk")).unwrap();
+        assert_eq!(ma, mb);
+        let obs = [[-2.0f32, 1.5, 0.3, -0.2]];
+        let goals = [[1.5f32, -2.5], [3.0, 3.0]];
+        assert_eq!(a.act(&obs, &goals), b.act(&obs, &goals));
+        assert_eq!(a.value(&obs, &goals), b.value(&obs, &goals));
+        assert!(
+            a.value(&obs, &goals).iter().all(|v| *v != 0.0),
+            "loaded, not the zero template"
+        );
+        // The actor's weights where the critic's belong: refused naming the file (the zero
+        // template never survives a load: every weight must be in the file).
+        let e = Policy::from_bytes(&src, &json, read("actor.bpk"), read("actor.bpk"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("critic.bpk"), "{e}");
+        let mut short = read("critic.bpk");
+        short.truncate(short.len() / 2);
+        let e = Policy::from_bytes(&src, &json, read("actor.bpk"), short)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("critic.bpk"), "{e}");
+        let e = Policy::from_bytes(&src, b"{", read("actor.bpk"), read("critic.bpk"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("policy.json"), "{e}");
+        // A missing file is named with the OS error.
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("policy.json"), &json).unwrap();
+        let e = Policy::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("actor.bpk") && e.contains("No such file"), "{e}");
+    }
+
+    #[test]
+    fn a_config_a_config_file_could_not_have_is_an_error_not_a_panic() {
+        // Found by `gdgr fuzz --target policy` (10M cases, 17 panics, e.g. case 640957):
+        // "log_std_min": 20 with log_std_max 2 loaded, then panicked in f32::clamp on the first
+        // action. The policy's config passes the checks of a config file.
+        let dir = shipped_with(|j| j["config"]["log_std_min"] = serde_json::json!(20.0));
+        let e = Policy::load(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("policy.json")
+                && e.contains("log_std_min")
+                && e.contains("below log_std_max"),
+            "{e}"
+        );
+        let dir = shipped_with(|j| j["config"]["gamma"] = serde_json::json!(2.0));
+        assert!(Policy::load(dir.path()).is_err());
     }
 
     #[test]

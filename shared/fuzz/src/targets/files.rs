@@ -1,5 +1,6 @@
-//! Formats of several files, written into a temporary folder per case and loaded from there the
-//! way their readers do: the zoo's `gdgr-zoo/1` sets and policy folders.
+//! Formats of several files: the zoo's `gdgr-zoo/1` sets (written into a temporary folder per
+//! case and read from there as `gdgr_zoo::read_set` does) and policy folders (decoded from
+//! memory by `Policy::from_bytes`, the decoding `Policy::load` runs on the files it reads).
 
 use std::hint::black_box;
 use std::path::Path;
@@ -10,6 +11,7 @@ use gdgr_learn::{Policy, PolicyGoalModel};
 use gdgr_zoo::format::{FORMAT, ZooManifest, ZooSet, ZooTrace, ZooTraceMeta, read_set, write_set};
 
 use super::Target;
+use crate::harness;
 use crate::mutate::InputKind;
 
 /// Between the manifest (before) and the CSV (after) in a zoo input. An input without it is all
@@ -38,12 +40,19 @@ pub fn targets() -> Vec<Target> {
         },
         Target {
             name: "policy",
-            about: "a policy folder (gdgr_learn::Policy::load, then the maze check, the \
-                    recognizer's goal model and one forward pass): the shipped four_rooms \
-                    policy with one of policy.json, actor.bpk, critic.bpk replaced by the input \
-                    (its first byte picks which)",
+            about: "a policy folder's three files decoded from memory (gdgr_learn::Policy::\
+                    from_bytes, the decoding of Policy::load), then the maze check, the \
+                    recognizer's goal model and one forward pass: the shipped four_rooms policy \
+                    with one of policy.json, actor.bpk, critic.bpk replaced by the input (its \
+                    first byte picks which)",
             kind: InputKind::Binary,
             seeds: || {
+                let names = POLICY_FILES.map(|(n, _)| n);
+                if names != ["policy.json", "actor.bpk", "critic.bpk"] {
+                    return Err(format!(
+                        "the shipped files are {names:?}, not in the order the target decodes them"
+                    ));
+                }
                 Ok(POLICY_FILES
                     .iter()
                     .enumerate()
@@ -54,10 +63,7 @@ pub fn targets() -> Vec<Target> {
                     })
                     .collect())
             },
-            harness: || {
-                let dir = scratch_dir().expect("a temporary folder for the policy target");
-                Box::new(move |input: &[u8]| policy(dir.path(), input))
-            },
+            harness: harness!(policy),
         },
     ]
 }
@@ -157,16 +163,20 @@ fn zoo(dir: &Path, input: &[u8]) {
     }
 }
 
-fn policy(dir: &Path, input: &[u8]) {
+/// The folder the policy target's files are named after in errors (they are never written).
+const POLICY_DIR: &str = "fuzz-policy";
+
+fn policy(input: &[u8]) {
     let (which, bytes) = match input.split_first() {
         Some((w, rest)) => (*w as usize % POLICY_FILES.len(), rest),
         None => (0, &[][..]),
     };
-    for (i, (name, original)) in POLICY_FILES.iter().enumerate() {
-        let content = if i == which { bytes } else { original };
-        std::fs::write(dir.join(name), content).expect("writing the policy target's files");
-    }
-    let Ok((policy, meta)) = Policy::load(dir) else {
+    let [json, actor, critic] =
+        std::array::from_fn(|i| if i == which { bytes } else { POLICY_FILES[i].1 });
+    // Policy::load reads the three files and decodes them with Policy::from_bytes: the same
+    // decoding, without writing 220 kB per case.
+    let decoded = Policy::from_bytes(Path::new(POLICY_DIR), json, actor.to_vec(), critic.to_vec());
+    let Ok((policy, meta)) = decoded else {
         return;
     };
     black_box(policy.act(&[[0.5, -0.5, 0.1, 0.0]], &[[1.0, 1.0]]));
