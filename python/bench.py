@@ -47,24 +47,12 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run from a checkout without install
 
 import gdgr_client  # noqa: E402
+from gdgr_client.maps import free_cells  # noqa: E402
 
 #: Observations not timed at the start of each measurement (as the Rust bench's WARMUP).
 WARMUP = 50
 #: The issue's target: Python p99 at most this many times Rust's.
 TARGET_RATIO = 2.0
-MAP_ROWS = (
-    "###########",
-    "#....#....#",
-    "#.........#",
-    "#....#....#",
-    "#....#....#",
-    "##.#####.##",
-    "#....#....#",
-    "#....#....#",
-    "#.........#",
-    "#....#....#",
-    "###########",
-)
 
 
 def quantile(sorted_values: list[float], q: float) -> float:
@@ -95,7 +83,7 @@ def expert_feed(gdgr: Path, goals_cells: list[tuple[int, int]], n: int, seed: in
     import random
 
     rng = random.Random(seed)
-    free = [(x, y) for y, r in enumerate(MAP_ROWS) for x, c in enumerate(r) if c == "."]
+    free = free_cells()
     out: list[tuple[int, list[float], list[float] | None]] = []
     step = 0
     k = 0
@@ -207,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
             start_deployment(prefix, tmp / "state", gdgr.parent)
         import random
 
-        free = [(x, y) for y, r in enumerate(MAP_ROWS) for x, c in enumerate(r) if c == "."]
+        free = free_cells()
         for run in range(1, a.runs + 1):
             rng = random.Random(a.seed * 1000 + run)
             cells = rng.sample(free, a.goals)

@@ -46,6 +46,8 @@ from typing import Any, Callable
 import gymnasium as gym
 import numpy as np
 
+from .maps import FOUR_ROOMS_ASCII, Cell, free_cells, rows
+
 __all__ = [
     "FOUR_ROOMS_ASCII",
     "GdgrRecognition",
@@ -58,52 +60,12 @@ __all__ = [
     "reset_options",
 ]
 
-#: gdgr's ``four_rooms`` map (``policies/four_rooms/policy.json``, ``maze_ascii``): ``#`` wall,
-#: ``.`` free; row 0 is the top (largest y).
-FOUR_ROOMS_ASCII: tuple[str, ...] = (
-    "###########",
-    "#....#....#",
-    "#.........#",
-    "#....#....#",
-    "#....#....#",
-    "##.#####.##",
-    "#....#....#",
-    "#....#....#",
-    "#.........#",
-    "#....#....#",
-    "###########",
-)
-
-Cell = tuple[int, int]
 Point = tuple[float, float]
-
-
-def _rows(ascii_map: str | Sequence[str]) -> list[str]:
-    rows = ascii_map.split() if isinstance(ascii_map, str) else [r.strip() for r in ascii_map]
-    rows = [r for r in rows if r]
-    if not rows:
-        raise ValueError("maze map: no rows")
-    for i, r in enumerate(rows):
-        if len(r) != len(rows[0]):
-            raise ValueError(
-                f"maze map: row {i} has {len(r)} columns, row 0 has {len(rows[0])}"
-            )
-        bad = set(r) - {"#", "."}
-        if bad:
-            raise ValueError(
-                f"maze map: row {i}, column {r.index(min(bad))}: {min(bad)!r} is neither '#' nor '.'"
-            )
-    return rows
 
 
 def maze_map_from_ascii(ascii_map: str | Sequence[str] = FOUR_ROOMS_ASCII) -> list[list[int]]:
     """gymnasium-robotics' ``maze_map`` (1 wall, 0 free, row 0 at the top) of an ASCII map."""
-    return [[1 if c == "#" else 0 for c in r] for r in _rows(ascii_map)]
-
-
-def free_cells(ascii_map: str | Sequence[str] = FOUR_ROOMS_ASCII) -> list[Cell]:
-    """Every free cell ``(column, row)``, row by row (``gdgr_core::Maze::free_cells``)."""
-    return [(x, y) for y, r in enumerate(_rows(ascii_map)) for x, c in enumerate(r) if c == "."]
+    return [[1 if c == "#" else 0 for c in r] for r in rows(ascii_map)]
 
 
 def cell_center(
@@ -424,7 +386,7 @@ class WaypointAgent:
         lookahead: float = 0.5,
         gain: float = 0.6,
     ) -> None:
-        self.rows = _rows(ascii_map)
+        self.rows = rows(ascii_map)
         self.h, self.w = len(self.rows), len(self.rows[0])
         self.s = scaling
         self.goal = np.asarray(goal, dtype=np.float64)[:2]
