@@ -20,11 +20,12 @@ import ctypes
 import math
 import os
 import secrets
+import struct
 import threading
 import time
 import weakref
 from dataclasses import dataclass
-from typing import Iterable, List, Optional, Sequence, Tuple
+from typing import Iterable, List, NamedTuple, Optional, Sequence, Tuple
 
 import iceoryx2 as iox
 
@@ -48,6 +49,8 @@ PURE_SPIN = 50e-6
 HANDSHAKE = 2.0
 
 Point = Sequence[float]
+_NO_ACTION = (0.0,) * wire.ACT_DIM
+_NO_STATE = (0.0,) * wire.OBS_DIM
 
 
 # ---------------------------------------------------------------------------------------------
@@ -130,14 +133,27 @@ def _wait(listener: "iox.Listener", seconds: float) -> None:
 # values handed to the user
 
 
-@dataclass(frozen=True)
-class Posterior:
+#: ``wire.Posterior`` as one ``struct`` layout (little-endian, as every platform gdgr runs on):
+#: task_id, step, n_goals, argmax, entropy, flags, then the probabilities. Decoding a sample with
+#: one unpack costs a fraction of reading the ctypes fields one by one (a round trip's budget is
+#: tens of microseconds).
+_POSTERIOR = struct.Struct(f"<QQIIfI{wire.MAX_GOALS}f")
+#: ``wire.FeedObservation``: task_id, step, state, action, has_action, flags, reserved, seq.
+_FEED = struct.Struct(f"<QQ{wire.OBS_DIM}f{wire.ACT_DIM}fBB2xI")
+assert _POSTERIOR.size == ctypes.sizeof(WirePosterior) and _FEED.size == ctypes.sizeof(FeedObservation)
+_POSTERIOR_BYTES = ctypes.c_char * _POSTERIOR.size
+_FEED_BYTES = ctypes.c_char * _FEED.size
+#: The largest finite 32-bit float: the wire carries f32, a larger double would become infinite.
+_F32_MAX = 3.4028234663852886e38
+
+
+class Posterior(NamedTuple):
     """The recognizer's belief over the task's goals after observation ``step``.
 
     ``probabilities[i]`` is the probability of goal ``i`` (in the order given to
     :meth:`Client.start_task`); ``argmax`` the most probable goal (the first one on ties);
     ``entropy`` in nats; ``final`` is true for the belief after the end of the trace (the task's
-    outcome)."""
+    outcome). Immutable (a named tuple)."""
 
     task_id: int
     step: int
@@ -153,36 +169,42 @@ class Posterior:
 
     @classmethod
     def from_wire(cls, p: WirePosterior) -> "Posterior":
-        n = int(p.n_goals)
+        """The posterior of a wire sample (raises ``ValueError`` for a malformed one)."""
+        return cls.from_bytes(ctypes.string_at(ctypes.addressof(p), _POSTERIOR.size))
+
+    @classmethod
+    def from_bytes(cls, raw) -> "Posterior":
+        """The posterior of the ``wire.Posterior`` bytes in ``raw`` (any buffer of 160 bytes)."""
+        v = _POSTERIOR.unpack_from(raw)
+        n = v[2]
         if not 1 <= n <= wire.MAX_GOALS:
             raise ValueError(f"Posterior.n_goals: {n} is not in 1..={wire.MAX_GOALS}")
-        return cls(
-            task_id=int(p.task_id),
-            step=int(p.step),
-            probabilities=tuple(p.probabilities[:n]),
-            argmax=int(p.argmax),
-            entropy=float(p.entropy),
-            final=bool(p.flags & WirePosterior.FINAL),
-        )
+        return tuple.__new__(cls, (v[0], v[1], v[6 : 6 + n], v[3], v[4], bool(v[5] & WirePosterior.FINAL)))
 
 
-def _point(value: object, width: int, what: str, task_id: Optional[int] = None) -> List[float]:
+def _point(value: object, width: int, what: str, task_id: Optional[int] = None) -> Tuple[float, ...]:
     try:
-        seq = [float(v) for v in value]  # type: ignore[attr-defined]
+        seq = tuple(map(float, value))  # type: ignore[call-overload]
     except TypeError:
         raise errors.BadDimensions(
             f"{what} = {value!r}: expected {width} numbers, got a {type(value).__name__}", task_id
         ) from None
+    except ValueError as e:
+        raise errors.BadDimensions(f"{what} = {value!r}: expected {width} numbers ({e})", task_id) from None
     if len(seq) != width:
         raise errors.BadDimensions(f"{what} = {value!r}: expected {width} values, got {len(seq)}", task_id)
-    for i, v in enumerate(seq):
-        if not math.isfinite(v):
-            raise errors.NotFinite(f"{what}[{i}] = {v}: not a finite number", task_id)
+    # one pass over the values in C on the common path (a round trip costs tens of microseconds)
+    if not (all(map(math.isfinite, seq)) and max(map(abs, seq)) <= _F32_MAX):
+        for i, v in enumerate(seq):
+            if not math.isfinite(v):
+                raise errors.NotFinite(f"{what}[{i}] = {v}: not a finite number", task_id)
+            if abs(v) > _F32_MAX:
+                raise errors.NotFinite(f"{what}[{i}] = {v}: beyond the 32-bit floats the wire carries", task_id)
     return seq
 
 
-def check_goals(goals: Iterable[Point]) -> List[List[float]]:
-    """The goals as ``[x, y]`` lists, checked as the recognizer checks a task's goals.
+def check_goals(goals: Iterable[Point]) -> List[Tuple[float, ...]]:
+    """The goals as ``(x, y)`` tuples, checked as the recognizer checks a task's goals.
 
     Raises :class:`~gdgr_client.errors.BadDimensions`, :class:`~gdgr_client.errors.NotFinite`,
     :class:`~gdgr_client.errors.TooFewGoals`, :class:`~gdgr_client.errors.TooManyGoals` or
@@ -409,7 +431,7 @@ class Client:
                 _wait(self._listener, min(left, 0.05))
 
 
-def _refusal(ack: TaskAck, tid: int, goals: List[List[float]], map: str) -> errors.TaskRefused:
+def _refusal(ack: TaskAck, tid: int, goals: List[Tuple[float, ...]], map: str) -> errors.TaskRefused:
     r = ack.reason
     if r == wire.REASON_DOMAIN:
         return errors.WrongDomain(
@@ -439,7 +461,7 @@ class Task:
     called. A process that dies without either leaves the task to the recognizer's idle timeout
     (30 s by default), after which it ends with what it had."""
 
-    def __init__(self, client: Client, task_id: int, goals: List[List[float]], states_only: bool):
+    def __init__(self, client: Client, task_id: int, goals: List[Tuple[float, ...]], states_only: bool):
         self.client = client
         self.task_id = task_id
         self.goals: Tuple[Tuple[float, float], ...] = tuple((g[0], g[1]) for g in goals)
@@ -447,7 +469,8 @@ class Task:
         self.ended = False
         self.aborted = False
         self._last_step: Optional[int] = None
-        self._last_obs: Optional[FeedObservation] = None
+        # the last observation sent (step, state, action, has_action): an end marker repeats it
+        self._last_obs: Optional[tuple] = None
         self._seq = 0
         self._latest: Optional[Posterior] = None
         self._final: Optional[Posterior] = None
@@ -461,6 +484,13 @@ class Task:
             .backpressure_strategy(iox.BackpressureStrategy.RetryUntilDelivered)
             .create()
         )
+        # iceoryx2's Python `send_copy` wraps the native loan, copy and send in several layers of
+        # checks (about 7 us of a 12 us round trip on the 2-core VM): with the native loan the
+        # observation is packed straight into the loaned sample. The layout checks `send_copy`
+        # makes per call hold by construction (`_FEED` is asserted against `FeedObservation`,
+        # the service was opened with that type). Falls back to `send_copy` on an iceoryx2
+        # without the native method.
+        self._loan = getattr(self._publisher, "__loan_uninit", None)
         self._feed_notifier = (
             _event_service(node, feed, q.max_publishers, q.max_subscribers, q.max_nodes)
             .notifier_builder()
@@ -517,12 +547,9 @@ class Task:
             raise errors.UnknownTask(f"task {self.task_id}: observe after the trace ended")
         s = _point(state, wire.OBS_DIM, "state", self.task_id)
         a = None if action is None else _point(action, wire.ACT_DIM, "action", self.task_id)
-        if a is not None:
-            for i, v in enumerate(a):
-                if not -1.0 <= v <= 1.0:
-                    raise errors.BadObservation(
-                        f"task {self.task_id}: action[{i}] = {v} is outside [-1, 1]"
-                    )
+        if a is not None and not (-1.0 <= min(a) and max(a) <= 1.0):
+            i, v = next((i, v) for i, v in enumerate(a) if not -1.0 <= v <= 1.0)
+            raise errors.BadObservation(f"task {self.task_id}: action[{i}] = {v} is outside [-1, 1]")
         if step is None:
             st = 0 if self._last_step is None else self._last_step + 1
         else:
@@ -532,19 +559,14 @@ class Task:
                     f"task {self.task_id}: step {st} does not come after step {self._last_step}: "
                     "step indices must increase"
                 )
-        o = FeedObservation()
-        o.task_id = self.task_id
-        o.step = st
-        for i, v in enumerate(s):
-            o.state[i] = v
-        if a is not None and not self.states_only:
-            o.action[0], o.action[1] = a
-            o.has_action = 1
-        o.flags = FeedObservation.END_OF_TRACE if last else 0
+        if a is None or self.states_only:
+            obs = (st, s, _NO_ACTION, 0)
+        else:
+            obs = (st, s, a, 1)
         first = self._seq == 0
-        self._send(o)
+        self._send(obs, FeedObservation.END_OF_TRACE if last else 0)
         self._last_step = st
-        self._last_obs = o
+        self._last_obs = obs
         if last:
             self._ended()
         if first and not last:
@@ -555,11 +577,19 @@ class Task:
             while not self._drain() and time.monotonic() < deadline:
                 _wait(self._post_listener, deadline - time.monotonic())
 
-    def _send(self, o: FeedObservation) -> None:
+    def _send(self, obs: tuple, flags: int) -> None:
+        """Publishes ``obs`` = (step, state, action, has_action) with ``flags`` and wakes the
+        recognizer."""
         self._seq += 1
-        o.seq = self._seq & 0xFFFFFFFF or 1
+        step, st, a, has = obs
+        fields = (self.task_id, step, *st, *a, has, flags, self._seq & 0xFFFFFFFF or 1)
         try:
-            self._publisher.send_copy(o)
+            if self._loan is not None:
+                sample = self._loan()
+                _FEED.pack_into(_FEED_BYTES.from_address(sample.payload_ptr), 0, *fields)
+                getattr(sample, "__assume_init")().send()
+            else:
+                self._publisher.send_copy(FeedObservation.from_buffer_copy(_FEED.pack(*fields)))
             self._feed_notifier.notify_with_custom_event_id(self._sent_event)
         except Exception as e:  # iceoryx2 raises its own exception types
             raise errors.FeedError(f"task {self.task_id}: sending on feed/{self.task_id} failed: {e!r}") from e
@@ -596,12 +626,7 @@ class Task:
         self.client._tasks.discard(self)
 
     def _marker(self, flags: int) -> None:
-        o = FeedObservation()
-        if self._last_obs is not None:
-            ctypes.pointer(o)[0] = self._last_obs
-        o.task_id = self.task_id
-        o.flags = flags
-        self._send(o)
+        self._send(self._last_obs or (0, _NO_STATE, _NO_ACTION, 0), flags)
 
     # -- posterior ------------------------------------------------------------------------------
 
@@ -611,16 +636,14 @@ class Task:
             sample = self._subscriber.receive()
             if sample is None:
                 return got
-            # read in place, released once the fields are copied out (Posterior.from_wire)
-            raw = WirePosterior.from_address(sample.payload_ptr)
+            # decoded in place with one unpack, released once the fields are copied out
             try:
-                p = None if raw.task_id != self.task_id else Posterior.from_wire(raw)
+                p = Posterior.from_bytes(_POSTERIOR_BYTES.from_address(sample.payload_ptr))
             except ValueError:
                 p = None
             finally:
-                del raw
                 sample.delete()
-            if p is None:
+            if p is None or p.task_id != self.task_id:
                 continue
             self._latest = p
             self._fresh = True

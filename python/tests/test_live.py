@@ -161,6 +161,12 @@ def test_observation_refusals(client: gdgr_client.Client) -> None:
             task.observe([-1.0, 1.0, 0.0, 0.0], [0.5])
         with pytest.raises(errors.NotFinite, match=r"state\[2\]"):
             task.observe([-1.0, 1.0, float("inf"), 0.0])
+        with pytest.raises(errors.NotFinite, match=r"state\[1\] = 1e\+39: beyond the 32-bit floats"):
+            task.observe([-1.0, 1e39, 0.0, 0.0])
+        with pytest.raises(errors.BadDimensions, match=r"state.*expected 4 numbers \(could not convert"):
+            task.observe([-1.0, "north", 0.0, 0.0])
+        with pytest.raises(errors.BadObservation, match=r"action\[1\] = -1.5 is outside \[-1, 1\]"):
+            task.observe([-1.0, 1.0, 0.0, 0.0], [0.5, -1.5])
         with pytest.raises(errors.BadObservation, match=r"outside \[-1, 1\]"):
             task.observe([-1.0, 1.0, 0.0, 0.0], [2.0, 0.0])
         task.observe([-1.0, 1.0, 0.0, 0.0], step=5)

@@ -121,3 +121,31 @@ def test_a_wrong_layout_would_be_caught() -> None:
     assert Shifted.reason.offset != wire.TaskAck.reason.offset
     _, rows = table_after("### TaskAck")
     assert int(rows[3][2]) == wire.TaskAck.reason.offset != Shifted.reason.offset
+
+
+def test_posterior_decoding_reads_every_field() -> None:
+    # the client decodes samples with one struct unpack: it must agree with the ctypes layout
+    p = wire.Posterior()
+    p.task_id, p.step, p.n_goals, p.argmax, p.entropy = 2**63 + 5, 77, 3, 2, 0.75
+    p.flags = wire.Posterior.FINAL
+    for i, v in enumerate((0.125, 0.25, 0.625, 0.5)):  # the fourth is past n_goals
+        p.probabilities[i] = v
+    got = client.Posterior.from_wire(p)
+    assert got == (2**63 + 5, 77, (0.125, 0.25, 0.625), 2, 0.75, True)
+    assert (got.goal, got.final, got.step) == (2, True, 77)
+    p.flags = 0
+    assert not client.Posterior.from_wire(p).final
+    p.n_goals = 0
+    with pytest.raises(ValueError, match="n_goals: 0"):
+        client.Posterior.from_wire(p)
+
+
+def test_feed_packing_matches_the_structure() -> None:
+    # observations are packed with one struct call into the loaned sample: same bytes as ctypes
+    o = wire.FeedObservation()
+    o.task_id, o.step, o.has_action, o.flags, o.seq = 9, 12, 1, wire.FeedObservation.END_OF_TRACE, 4
+    for i, v in enumerate((1.5, -2.5, 0.25, 0.0)):
+        o.state[i] = v
+    o.action[0], o.action[1] = 0.5, -1.0
+    packed = client._FEED.pack(9, 12, 1.5, -2.5, 0.25, 0.0, 0.5, -1.0, 1, wire.FeedObservation.END_OF_TRACE, 4)
+    assert packed == bytes(o)
