@@ -336,6 +336,20 @@ fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()>
     );
     expected.push((300, 20, 0));
 
+    // a trace its producer gives up (ABORTED): the task ends at once, reports its outcome, and
+    // hands no trace to the store owner (docs/WIRE.md: nothing is learned from it)
+    let t = RecognitionTask::new(301, domain, &gg, &vec![0; gg.len()], Some(0), 0, 0)?;
+    ensure!(h.submit(&t)? == RequestStatus::Accepted);
+    let mut given_up = to_wire(301, &trace.observations()[..15], true);
+    let last = given_up.len() - 1;
+    given_up[last].flags |= Wire::ABORTED;
+    ensure!(
+        h.run(301, &given_up, true)?.is_some(),
+        "an aborted task published no final posterior"
+    );
+    expected.push((301, 15, 0));
+    let aborted = [301u64];
+
     // the store owner arrives late: every outcome is still delivered, once, with the right counts
     std::thread::sleep(Duration::from_millis(500));
     let server = h.ep().outcome_server()?;
@@ -343,7 +357,13 @@ fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()>
     let mut got: Vec<TaskOutcome> = Vec::new();
     let mut traces: Vec<(u64, usize, String)> = Vec::new();
     let t0 = Instant::now();
-    while (got.len() < expected.len() || traces.len() < expected.len()) && t0.elapsed() < T {
+    let traces_due = expected.len() - aborted.len();
+    let mut all_since: Option<Instant> = None;
+    // after the last trace due, half a second more: one for an aborted task would come with them
+    while all_since.is_none_or(|t| t.elapsed() < Duration::from_millis(500)) && t0.elapsed() < T {
+        if all_since.is_none() && got.len() >= expected.len() && traces.len() >= traces_due {
+            all_since = Some(Instant::now());
+        }
         if let Some(req) = server.wait_request(Duration::from_millis(100))? {
             let o = *req.payload();
             server.respond(req, &OutcomeAck::new(o.task_id, AckStatus::Stored))?;
@@ -363,8 +383,14 @@ fn live_posteriors_equal_offline_and_outcomes_wait_for_the_store() -> Result<()>
             }
         }
     }
-    // every task's trace reached the store owner too, one row per accepted observation
-    for (id, n, _) in &expected {
+    for id in &aborted {
+        ensure!(
+            !traces.iter().any(|t| t.0 == *id),
+            "task {id} was aborted by its feed, yet its trace was handed to the store owner"
+        );
+    }
+    // every other task's trace reached the store owner too, one row per accepted observation
+    for (id, n, _) in expected.iter().filter(|e| !aborted.contains(&e.0)) {
         let t = traces
             .iter()
             .find(|t| t.0 == *id)

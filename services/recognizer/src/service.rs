@@ -126,8 +126,21 @@ struct Active {
     lost: u64,
 }
 
+/// How a task ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum End {
+    /// Its feed ended the trace (`END_OF_TRACE`).
+    Trace,
+    /// Its feed gave the trace up (`ABORTED`): nothing is learned from it (docs/WIRE.md).
+    Aborted,
+    /// Its feed fell silent for longer than the idle timeout: it ends with what it has.
+    Idle,
+    /// The recognizer stopped while it ran: it ends with what it has.
+    Stopped,
+}
+
 /// Takes every queued observation of one task's feed, publishing a posterior after each;
-/// returns `Some(aborted)` when the task ends (end of trace, or silent longer than
+/// returns how the task ended when it does (end of trace, or silent longer than
 /// `idle_timeout` when one is given). `woken`: its events woke the loop (consumed first);
 /// otherwise they are consumed once a sample is found.
 fn follow_feed(
@@ -136,7 +149,7 @@ fn follow_feed(
     stats: &mut Stats,
     woken: bool,
     idle_timeout: Option<Duration>,
-) -> Option<bool> {
+) -> Option<End> {
     if woken {
         let _ = a.feed.drain_events();
     }
@@ -180,7 +193,11 @@ fn follow_feed(
             }
         }
         if o.is_end_of_trace() {
-            end = Some(o.is_aborted());
+            end = Some(if o.is_aborted() {
+                End::Aborted
+            } else {
+                End::Trace
+            });
             break;
         }
     }
@@ -192,11 +209,11 @@ fn follow_feed(
         a.wire_rejections_seen = wire;
     }
     match (end, idle_timeout) {
-        (Some(aborted), _) => Some(aborted),
+        (Some(end), _) => Some(end),
         (None, Some(t)) if a.live.idle() > t => {
             tracing::warn!(task = id, observations = a.live.n_observations(), idle = ?a.live.idle(), "feed silent: task ends with what it has");
             stats.abandoned += 1;
-            Some(true)
+            Some(End::Idle)
         }
         _ => None,
     }
@@ -672,7 +689,7 @@ impl Service {
     /// Every feed's pending wake-ups are consumed first (`drain_all`), or only those of the feeds
     /// that had samples (a wake-up left pending wakes the next wait, which drains it).
     fn follow_feeds(&mut self, feeds: Feeds, sweep: bool) -> bool {
-        let mut ended: Vec<(u64, bool)> = Vec::new();
+        let mut ended: Vec<(u64, End)> = Vec::new();
         let idle_timeout = sweep.then_some(self.config.idle_timeout);
         match feeds {
             Feeds::All => {
@@ -693,13 +710,13 @@ impl Service {
                 }
             }
         }
-        for (id, abandoned) in &ended {
-            self.finish(*id, *abandoned);
+        for (id, end) in &ended {
+            self.finish(*id, *end);
         }
         !ended.is_empty()
     }
 
-    fn finish(&mut self, id: u64, abandoned: bool) {
+    fn finish(&mut self, id: u64, end: End) {
         let Some(a) = self.tasks.remove(&id) else {
             return;
         };
@@ -725,7 +742,7 @@ impl Service {
                     implausible_too_fast = too_fast,
                     lost = a.lost,
                     settled_after = o.settled_after,
-                    abandoned,
+                    ended = ?end,
                     "task finished"
                 );
                 self.outbox.0.push_back(Queued::new(Box::new(o)));
@@ -733,6 +750,8 @@ impl Service {
             Err(e) => tracing::error!(task = id, error = %e, "outcome invalid; not sent"),
         }
         match a.live.demonstration() {
+            // a trace its producer gave up teaches the store nothing (docs/WIRE.md)
+            _ if end == End::Aborted => {}
             Some(Ok(d)) => self.demos.0.push_back(Queued::new(d)),
             Some(Err(e)) => {
                 tracing::error!(task = id, error = %e, "demonstration invalid; not sent")
@@ -750,7 +769,7 @@ impl Service {
     fn flush_on_stop(&mut self, rt: &mut Runtime, owner: &OwnerClients) {
         let ids: Vec<u64> = self.tasks.keys().copied().collect();
         for id in ids {
-            self.finish(id, true);
+            self.finish(id, End::Stopped);
         }
         let deadline = Instant::now() + SHUTDOWN_FLUSH;
         while !(self.outbox.0.is_empty() && self.demos.0.is_empty()) && Instant::now() < deadline {

@@ -4,7 +4,8 @@
 //!
 //! The recognizer workers (`gdgr-recognizer` beside `gdgr`, `--workers N`, sharded by task id as
 //! a deployment runs them) are started here on a private prefix; this process plays the store
-//! owner (every outcome and trace acknowledged) and is the observed agents and the watcher.
+//! owner (every outcome acknowledged; each task ends as aborted, so no trace is handed over) and is
+//! the observed agents and the watcher.
 //!
 //! Two threads. The sender, open loop: after a handshake (step 0 of every feed and its first
 //! posterior back), observation `k >= 1` of task `i` is due at
@@ -618,7 +619,14 @@ fn measure(
         let mut o = pool[(ids[i] as usize * 7919 + k as usize) % pool.len()];
         o.task_id = ids[i];
         o.step = k;
-        o.flags = if end { Wire::END_OF_TRACE } else { 0 };
+        // the last one ends the task as aborted: the recognizer then hands no demonstration
+        // to the owner (the bench measures recognition; 100 traces of 60,000 rows queued for
+        // the owner at once were not all acknowledged before the workers stopped)
+        o.flags = if end {
+            Wire::END_OF_TRACE | Wire::ABORTED
+        } else {
+            0
+        };
         o.with_seq((k + 1) as u32)
     };
     let run = std::thread::scope(|scope| -> anyhow::Result<_> {
@@ -718,7 +726,7 @@ fn measure(
             let cpu1 = sample_all()?;
             let me1 = ProcSample::of(std::process::id())?;
             bar.finish_and_clear();
-            owner.serve_until(tasks, DRAIN)?;
+            owner.serve_until(tasks, 0, DRAIN)?;
             Ok((sent, secs, lag, send_failures, cpu0, cpu1, me0, me1))
         })();
         if result.is_err() {

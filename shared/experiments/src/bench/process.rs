@@ -139,10 +139,15 @@ impl FakeOwner {
         Ok(n)
     }
 
-    /// Serves until `outcomes` outcomes and as many traces arrived, or `timeout` passed.
-    pub fn serve_until(&mut self, outcomes: usize, timeout: Duration) -> anyhow::Result<()> {
+    /// Serves until `outcomes` outcomes and `demos` traces arrived, or `timeout` passed.
+    pub fn serve_until(
+        &mut self,
+        outcomes: usize,
+        demos: usize,
+        timeout: Duration,
+    ) -> anyhow::Result<()> {
         let deadline = Instant::now() + timeout;
-        while (self.received.len() < outcomes || (self.demos_received as usize) < outcomes)
+        while (self.received.len() < outcomes || (self.demos_received as usize) < demos)
             && Instant::now() < deadline
         {
             if self.serve()? == 0 {

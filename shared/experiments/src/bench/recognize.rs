@@ -304,7 +304,7 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     // play the store owner for the task's outcome and its trace, so the recognizer stops with
     // nothing queued (both acknowledged; the bench keeps no store)
     let mut owner = FakeOwner::open(&ep)?;
-    owner.serve_until(1, Duration::from_secs(3))?;
+    owner.serve_until(1, 1, Duration::from_secs(3))?;
     if idle_seconds > 0.0 {
         idle_cpu("idle after the task", recognizer.pid(), idle_seconds)?;
     }
