@@ -4,8 +4,9 @@
 Round trip: one observation published on ``feed/<task>`` to its posterior received from
 ``posterior/<task>``, one observation in flight at a time, for a task of ``--goals`` (10) goals.
 Each run measures the Python client (this process, ``gdgr_client``) and then the Rust client
-(``gdgr bench recognize --prefix P``, the same measurement in Rust: its "end to end" line)
-against the recognizer of one deployment; ``--runs`` (3) runs alternate the two and the table
+(``gdgr bench recognize --prefix P --goal-cells C --feed F``, the same measurement in Rust on
+the same task and the very same observations: its "end to end" line) against the recognizer of
+one deployment; ``--runs`` (3) runs alternate the two and the table
 quotes the median of the runs' p50 and p99, and the ratio Python / Rust (the issue's target:
 Python p99 within 2x of Rust's).
 
@@ -137,9 +138,19 @@ END_TO_END = re.compile(
 )
 
 
-def rust_run(gdgr: Path, prefix: str, goals: int, observations: int, seed: int) -> dict[str, float]:
-    cmd = [str(gdgr), "bench", "recognize", "--prefix", prefix, "--goals", str(goals),
-           "--observations", str(observations), "--seed", str(seed)]
+def write_feed(feed, path: Path) -> None:
+    """The observations as ``gdgr recognize --observations`` reads them (for the Rust client)."""
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "x", "y", "vx", "vy", "ax", "ay"])
+        for step, state, action in feed:
+            w.writerow([step, *(repr(v) for v in state), *([repr(v) for v in action] if action else ["", ""])])
+
+
+def rust_run(gdgr: Path, prefix: str, cells: list[tuple[int, int]], feed_csv: Path) -> dict[str, float]:
+    """The Rust client on the same task (goals) and the same observations."""
+    cmd = [str(gdgr), "bench", "recognize", "--prefix", prefix,
+           "--goal-cells", ",".join(f"{x}x{y}" for x, y in cells), "--feed", str(feed_csv)]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed (exit {r.returncode}):\n{r.stdout}{r.stderr}")
@@ -203,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
             py = summary(python_run(prefix, cells, feed))
             rows.append({"run": run, "client": "python", **py})
             print(f"run {run}: python  n {py['n']}  p50 {py['p50']:8.1f} us  p99 {py['p99']:8.1f} us  max {py['max']:8.1f} us", flush=True)
-            rs = rust_run(gdgr, prefix, a.goals, a.observations, a.seed * 1000 + run)
+            feed_csv = tmp / f"feed-{run}.csv"
+            write_feed(feed, feed_csv)
+            rs = rust_run(gdgr, prefix, cells, feed_csv)
             rows.append({"run": run, "client": "rust", **rs})
             print(f"run {run}: rust    n {rs['n']}  p50 {rs['p50']:8.1f} us  p99 {rs['p99']:8.1f} us  max {rs['max']:8.1f} us", flush=True)
     except (gdgr_client.GdgrError, RuntimeError, subprocess.CalledProcessError) as e:

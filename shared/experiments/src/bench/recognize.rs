@@ -64,6 +64,16 @@ pub struct RecognizeBench {
     /// from it; `--recognizer`, `--spin-micros` and `--idle-seconds` do not apply.
     #[arg(long, value_name = "PREFIX")]
     pub prefix: Option<String>,
+    /// The task's goals as cells, `XxY,...` (e.g. "1x1,8x8"), instead of `--goals` random free
+    /// cells: with `--feed`, the very task another client measures (`python/bench.py` passes its
+    /// own, so both clients time the same observations).
+    #[arg(long, value_name = "CELLS", allow_hyphen_values = true)]
+    pub goal_cells: Option<String>,
+    /// Replay these observations instead of generated expert traces: a CSV as `gdgr recognize
+    /// --observations` reads (`t,x,y,vx,vy[,ax,ay]`). The first 50 warm up, every other one is
+    /// timed (`--observations` does not apply).
+    #[arg(long, value_name = "FILE")]
+    pub feed: Option<PathBuf>,
 }
 
 /// A task id for a task on someone else's deployment: unlikely to be taken (the recognizer
@@ -131,6 +141,34 @@ pub(crate) fn feed(
     Ok(out)
 }
 
+/// The observations of a CSV file (`gdgr recognize --observations`'s format) as the feed of
+/// `task`, the last one ending the trace; at least `WARMUP + 10` of them.
+fn replayed(path: &std::path::Path, task: u64) -> anyhow::Result<Vec<Wire>> {
+    let obs = gdgr_recognize::read_observations_csv(path).map_err(input)?;
+    if obs.len() < WARMUP + 10 {
+        return Err(input(format!(
+            "--feed {}: {} observations, at least {} needed ({WARMUP} warm up)",
+            path.display(),
+            obs.len(),
+            WARMUP + 10
+        )));
+    }
+    let mut step = 0u64;
+    let mut out = Vec::with_capacity(obs.len());
+    for o in &obs {
+        step = o.step.unwrap_or(step);
+        out.push(
+            Wire::new(task, step, o.state, o.action, 0)
+                .map_err(|e| input(format!("--feed {}: step {step}: {e}", path.display())))?,
+        );
+        step += 1;
+    }
+    if let Some(last) = out.last_mut() {
+        last.flags = Wire::END_OF_TRACE;
+    }
+    Ok(out)
+}
+
 pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     if a.goals < 2 || a.goals > gdgr_msg::MAX_GOALS {
         return Err(input(format!(
@@ -149,26 +187,44 @@ pub fn run(a: &RecognizeBench) -> anyhow::Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
     let mut cells = maze.free_cells();
     cells.shuffle(&mut rng);
-    let goals: Vec<Goal> = cells
-        .iter()
-        .take(a.goals)
-        .map(|c| Goal(maze.cell_center(*c)))
-        .collect();
-    if goals.len() < a.goals {
+    let goals: Vec<Goal> = match &a.goal_cells {
+        Some(spec) => gdgr_core::parse_goal_cells(spec, &maze)
+            .map_err(|e| input(format!("--goal-cells: {e}")))?,
+        None => cells
+            .iter()
+            .take(a.goals)
+            .map(|c| Goal(maze.cell_center(*c)))
+            .collect(),
+    };
+    if a.goal_cells.is_none() && goals.len() < a.goals {
         return Err(input(format!(
             "{} has only {} free cells",
             maze.name(),
             goals.len()
         )));
     }
+    if !(2..=gdgr_msg::MAX_GOALS).contains(&goals.len()) {
+        return Err(input(format!(
+            "--goal-cells: {} goals given, a task takes 2..={}",
+            goals.len(),
+            gdgr_msg::MAX_GOALS
+        )));
+    }
     let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
-    let n = a.observations + WARMUP;
-    let wire = feed(&maze, &goals, n, 1, &mut rng)?;
+    let wire = match &a.feed {
+        Some(path) => replayed(path, 1)?,
+        None => feed(&maze, &goals, a.observations + WARMUP, 1, &mut rng)?,
+    };
+    let n = wire.len();
     println!(
-        "recognition latency, {} goals, GC policy {}, {} timed observations (+{WARMUP} warm-up), {}",
-        a.goals,
+        "recognition latency, {} goals, GC policy {}, {} timed observations (+{WARMUP} warm-up{}), {}",
+        g.len(),
         a.policy.display(),
-        a.observations,
+        n - WARMUP,
+        a.feed.as_ref().map_or(String::new(), |f| format!(
+            ", replayed from {}",
+            f.display()
+        )),
         match a.spin_micros {
             None => "the recognizer's default waiting".to_string(),
             Some(0) => "the recognizer sleeps on events".to_string(),
