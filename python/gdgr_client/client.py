@@ -42,7 +42,7 @@ DEFAULT_TIMEOUT = 5.0
 ANSWER_SPIN = 300e-6
 #: Within this (seconds) of the wait's start the poll loop does not yield the core
 #: (``gdgr_msg::qos::PURE_SPIN``).
-PURE_SPIN = 50e-6
+PURE_SPIN = 10e-6
 #: How long the first observation waits for the recognizer's first posterior before the rest
 #: stream on (the recognizer attaches to a new publisher at its first receive; until then only a
 #: buffer's worth of samples would queue). Same as ``gdgr feed``'s handshake.

@@ -65,8 +65,11 @@ pub const ANSWER_SPIN: Duration = Duration::from_micros(300);
 
 /// A poll loop spins without a system call for this long after its last catch, then yields
 /// the core between polls: an answer usually comes within it, and past it the producer may be
-/// waiting for this very core (a busy machine).
-pub const PURE_SPIN: Duration = Duration::from_micros(50);
+/// waiting for this very core (a busy machine, or the scheduler put both ends on one core).
+/// 10 us, not 50: on the 2-vCPU VM the Python client's round-trip p99 fell from 199-229 to
+/// 147-159 us and the Rust client's stayed at 77-90 us (`python/bench.py`, 5 runs each, 2026-12-17):
+/// a client spinning 50 us kept a recognizer that woke on its core off the CPU that long.
+pub const PURE_SPIN: Duration = Duration::from_micros(10);
 
 /// The pause between two polls of a loop that has polled for `waited` since its last catch:
 /// a spin-loop hint within [`PURE_SPIN`], the scheduler's yield after.
