@@ -354,11 +354,32 @@ pub(crate) fn load_module<M: Module>(template: M, path: &Path) -> Result<M> {
 /// Loads burnpack weights from memory into `template` (its structure must match); `path` names
 /// the file they were read from in the error.
 fn load_module_bytes<M: Module>(template: M, bytes: Vec<u8>, path: &Path) -> Result<M> {
+    check_f32_tensors(&bytes, path)?;
     let err =
         |e: burn::store::RecordError| LearnError::Checkpoint(format!("{}: {e}", path.display()));
     let record = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
         .map_err(err)?;
     template.try_load_record(record).map_err(err)
+}
+
+/// Every tensor of a weights file is f32, as the networks' are. burn loads a record's tensors in
+/// the file's own dtype and panics on a non-float one (found by `gdgr fuzz --target policy`: an
+/// I32 tensor with the right name and shape, "Expected float dtype, got I32").
+fn check_f32_tensors(bytes: &[u8], path: &Path) -> Result<()> {
+    let err = |e: burn_pack::Error| LearnError::Checkpoint(format!("{}: {e}", path.display()));
+    let reader = burn_pack::Reader::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes.to_vec()))
+        .map_err(err)?;
+    for t in reader.into_tensors().map_err(err)? {
+        let (name, dtype, ..) = t.into_parts().map_err(err)?;
+        if dtype != burn::tensor::DType::F32 {
+            return Err(LearnError::Checkpoint(format!(
+                "{}: tensor {name} holds {dtype:?} values, the networks f32: not the weights \
+                 of a gdgr policy (damaged?)",
+                path.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Writes JSON through a temporary file and a rename.
@@ -439,6 +460,43 @@ mod tests {
         std::fs::write(dir.path().join("policy.json"), &json).unwrap();
         let e = Policy::load(dir.path()).unwrap_err().to_string();
         assert!(e.contains("actor.bpk") && e.contains("No such file"), "{e}");
+    }
+
+    #[test]
+    fn a_weights_file_of_integer_tensors_is_an_error_not_a_panic() {
+        // Found by `gdgr fuzz --target policy` (case 8416546 of seed 1): a tensor of the right
+        // name and shape typed I32 made burn panic while loading ("Expected float dtype").
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/four_rooms");
+        let read = |n: &str| std::fs::read(src.join(n)).unwrap();
+        let reader =
+            burn_pack::Reader::from_bytes(burn::tensor::Bytes::from_bytes_vec(read("actor.bpk")))
+                .unwrap();
+        let tensors: Vec<burn_pack::Tensor> = reader
+            .into_tensors()
+            .unwrap()
+            .into_iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let (name, dtype, shape, id, bytes) = t.into_parts().unwrap();
+                let dtype = if i == 0 {
+                    burn::tensor::DType::I32
+                } else {
+                    dtype
+                };
+                burn_pack::Tensor::new(name, dtype, shape, id, bytes)
+            })
+            .collect();
+        let retyped = burn_pack::Writer::new(tensors)
+            .into_bytes()
+            .unwrap()
+            .to_vec();
+        let e = Policy::from_bytes(&src, &read("policy.json"), retyped, read("critic.bpk"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("actor.bpk") && e.contains("holds I32 values"),
+            "{e}"
+        );
     }
 
     #[test]
