@@ -346,9 +346,8 @@ pub(crate) fn load_module<M: Module>(template: M, path: &Path) -> Result<M> {
             path.display()
         )));
     }
-    template
-        .try_load_file(path)
-        .map_err(|e| LearnError::Checkpoint(format!("{}: {e}", path.display())))
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    load_module_bytes(template, bytes, path)
 }
 
 /// Loads burnpack weights from memory into `template` (its structure must match); `path` names
