@@ -47,6 +47,11 @@ PURE_SPIN = 10e-6
 #: stream on (the recognizer attaches to a new publisher at its first receive; until then only a
 #: buffer's worth of samples would queue). Same as ``gdgr feed``'s handshake.
 HANDSHAKE = 2.0
+#: How long an observation no receiver has room for is retried before :meth:`Task.observe`
+#: raises, seconds (``gdgr_msg::qos::RELIABLE_TIMEOUT``).
+FEED_SEND_TIMEOUT = 5.0
+#: The pause between two such retries, seconds.
+FEED_RETRY_PAUSE = 200e-6
 
 Point = Sequence[float]
 _NO_ACTION = (0.0,) * wire.ACT_DIM
@@ -479,11 +484,21 @@ class Task:
         feed = _service_name(prefix, f"feed/{task_id}")
         q = FEED_QOS
         self._feed = _pubsub_service(node, feed, FeedObservation, q)
+        # Discard, then retry here for at most `send_timeout`: the Python binding has no bounded
+        # retry (the Rust side's backpressure handler), and RetryUntilDelivered would block this
+        # thread for good behind a stopped recognizer whose queue is full.
         self._publisher = (
             self._feed.publisher_builder()
-            .backpressure_strategy(iox.BackpressureStrategy.RetryUntilDelivered)
+            .backpressure_strategy(iox.BackpressureStrategy.DiscardData)
             .create()
         )
+        self._feed_config = self._feed.dynamic_config
+        #: How long :meth:`observe` retries an observation no receiver had room for before it
+        #: raises :class:`~gdgr_client.errors.FeedError` (``gdgr_msg::qos::RELIABLE_TIMEOUT``).
+        self.send_timeout = FEED_SEND_TIMEOUT
+        #: Observations that reached no receiver because none was subscribed, or only some of
+        #: them (the recognizer counts its own losses by ``seq``).
+        self.undelivered = 0
         # iceoryx2's Python `send_copy` wraps the native loan, copy and send in several layers of
         # checks (about 7 us of a 12 us round trip on the 2-core VM): with the native loan the
         # observation is packed straight into the loaned sample. The layout checks `send_copy`
@@ -583,16 +598,39 @@ class Task:
         self._seq += 1
         step, st, a, has = obs
         fields = (self.task_id, step, *st, *a, has, flags, self._seq & 0xFFFFFFFF or 1)
+        deadline = None
         try:
-            if self._loan is not None:
-                sample = self._loan()
-                _FEED.pack_into(_FEED_BYTES.from_address(sample.payload_ptr), 0, *fields)
-                getattr(sample, "__assume_init")().send()
-            else:
-                self._publisher.send_copy(FeedObservation.from_buffer_copy(_FEED.pack(*fields)))
-            self._feed_notifier.notify_with_custom_event_id(self._sent_event)
+            while True:
+                if self._loan is not None:
+                    sample = self._loan()
+                    _FEED.pack_into(_FEED_BYTES.from_address(sample.payload_ptr), 0, *fields)
+                    reached = getattr(sample, "__assume_init")().send()
+                else:
+                    reached = self._publisher.send_copy(FeedObservation.from_buffer_copy(_FEED.pack(*fields)))
+                self._feed_notifier.notify_with_custom_event_id(self._sent_event)
+                subscribed = self._feed_config.number_of_subscribers
+                if reached >= subscribed:
+                    return
+                if reached > 0 or subscribed == 0:
+                    # nobody subscribed (yet, or any more), or some got it: a resend would reach
+                    # those twice
+                    self.undelivered += 1
+                    return
+                # every receiver's queue is full: wait for the recognizer to take some
+                now = time.monotonic()
+                if deadline is None:
+                    deadline = now + self.send_timeout
+                elif now >= deadline:
+                    break
+                time.sleep(FEED_RETRY_PAUSE)
         except Exception as e:  # iceoryx2 raises its own exception types
             raise errors.FeedError(f"task {self.task_id}: sending on feed/{self.task_id} failed: {e!r}") from e
+        self._seq -= 1  # not sent: the next observation takes its number
+        raise errors.FeedError(
+            f"task {self.task_id}: feed/{self.task_id}: no receiver took an observation for "
+            f"{self.send_timeout:g} s, its queue of {FEED_QOS.buffer} is full (is the recognizer "
+            "stopped or hung? gdgr status)"
+        )
 
     def end(
         self, state: Optional[Point] = None, action: Optional[Point] = None, step: Optional[int] = None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import secrets
 import signal
 import subprocess
 import textwrap
@@ -254,3 +255,21 @@ def _recognizer(status: dict) -> dict:
         if child["kind"] == "recognizer":
             return child
     raise AssertionError(f"no recognizer in {status}")
+
+
+def test_a_recognizer_that_takes_no_more_observations_is_an_error_not_a_hang(client: gdgr_client.Client) -> None:
+    # A task's services with a subscriber that never reads stand for a stopped (SIGSTOPped, hung)
+    # recognizer: once its queue is full, observe() retries for send_timeout, then raises.
+    from gdgr_client import client as C
+
+    task = C.Task(client, secrets.randbits(62) + 1, [(-3.5, 3.5), (3.5, -3.5)], False)
+    task.send_timeout = 0.3
+    stuck = task._feed.subscriber_builder().buffer_size(C.FEED_QOS.buffer).create()
+    t0 = time.monotonic()
+    with pytest.raises(errors.FeedError, match=r"no receiver took an observation for 0.3 s"):
+        for k in range(C.FEED_QOS.buffer + 1):
+            task.observe([-1.0, 1.0, 0.0, 0.0], step=k)
+    assert time.monotonic() - t0 < C.HANDSHAKE + 3.0
+    assert task._seq == C.FEED_QOS.buffer  # the refused one took no sequence number
+    stuck.delete()
+    task.abort()
