@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use crate::error::{LearnError, Result};
+use crate::error::Result;
 use crate::policy::{Policy, PolicyMeta};
 
 /// Where the shipped four-rooms policy lives, relative to the repository root: the default
@@ -50,34 +50,19 @@ pub enum PolicySource {
     Compiled,
 }
 
-/// The shipped policy from the copy compiled into this binary. burn reads a module's weights
-/// from its file lazily, so the files must outlive the policy: they are written once into a
-/// folder of the system's temporary directory named by their content hash (another build's copy
-/// lives beside it; a file missing or of another size is written again, through a rename).
+/// The shipped policy from the copy compiled into this binary, decoded from memory (the one
+/// decoding of a policy folder, [`Policy::from_bytes`]; errors name it as
+/// `<compiled>/policies/four_rooms/...`). Nothing is written: an earlier version put the files
+/// into the system's temporary directory first.
 pub fn compiled_policy() -> Result<(Policy, PolicyMeta)> {
-    let mut all = Vec::new();
-    for (name, bytes) in FILES {
-        all.extend_from_slice(name.as_bytes());
-        all.extend_from_slice(bytes);
-    }
-    let dir = std::env::temp_dir().join(format!(
-        "gdgr-shipped-policy-{:016x}",
-        gdgr_core::hash::fnv1a(&all)
-    ));
-    let err = |what: &std::path::Path, e: std::io::Error| {
-        LearnError::Checkpoint(format!("the shipped policy's copy {}: {e}", what.display()))
-    };
-    std::fs::create_dir_all(&dir).map_err(|e| err(&dir, e))?;
-    for (name, bytes) in FILES {
-        let path = dir.join(name);
-        if std::fs::metadata(&path).is_ok_and(|m| m.len() == bytes.len() as u64) {
-            continue;
-        }
-        let tmp = dir.join(format!("{name}.{}.tmp", std::process::id()));
-        std::fs::write(&tmp, bytes).map_err(|e| err(&tmp, e))?;
-        std::fs::rename(&tmp, &path).map_err(|e| err(&path, e))?;
-    }
-    Policy::load(&dir)
+    let [(j, json), (a, actor), (c, critic)] = FILES;
+    debug_assert_eq!([j, a, c], ["policy.json", "actor.bpk", "critic.bpk"]);
+    Policy::from_bytes(
+        &Path::new("<compiled>").join(SHIPPED_POLICY_DIR),
+        json,
+        actor.to_vec(),
+        critic.to_vec(),
+    )
 }
 
 /// Loads the policy in `dir`; when `dir` is the default ([`SHIPPED_POLICY_DIR`]) and holds no
