@@ -68,3 +68,7 @@ pub fn is_agent_name(name: &str) -> bool {
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
 }
+
+/// Widest and tallest map, cells (a map file beyond it is refused naming the line): the sizes a
+/// task may carry, and what keeps a mistaken file (a log, a picture) from becoming a domain.
+pub const MAX_MAZE_SIDE: usize = 32;

@@ -3,8 +3,17 @@ use std::path::PathBuf;
 /// Errors of the domain layer. Every variant names what was wrong and where.
 #[derive(Debug, thiserror::Error)]
 pub enum CoreError {
+    /// `name` is where the map came from: its name, or `file PATH` for a map file.
     #[error("maze {name}: {reason}")]
     Maze { name: String, reason: String },
+    /// A map refused at one place of its text (`column` 0: the whole line).
+    #[error("maze {name}: line {line}{}: {reason}", if *.column > 0 { format!(", column {}", .column) } else { String::new() })]
+    MazeAt {
+        name: String,
+        line: usize,
+        column: usize,
+        reason: String,
+    },
     #[error(
         "maze {name}: line {line}, column {column}: unknown character {ch:?} (use '#' for a wall, '.' for a free cell)"
     )]
@@ -15,7 +24,8 @@ pub enum CoreError {
         ch: char,
     },
     #[error(
-        "unknown maze {0:?}: built in are four_rooms, obstacles, empty; or give a path to an ASCII map file"
+        "unknown maze {0:?}: built in are {known}; or give the path of an ASCII map file ('#' wall, '.' free)",
+        known = crate::maze::builtin_names().join(", ")
     )]
     UnknownMaze(String),
     #[error("reading maze file {path}: {source}")]

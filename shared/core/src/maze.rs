@@ -8,7 +8,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::consts::{CELL_SIZE, WALL_HALF_EXTENT};
+use crate::consts::{CELL_SIZE, MAX_MAZE_SIDE, WALL_HALF_EXTENT};
 use crate::error::{CoreError, Result};
 
 /// A cell as (column, row), the gr_envs `(x, y)` convention.
@@ -89,12 +89,56 @@ const EMPTY: &str = "\
 ###########
 ";
 
+/// Gymnasium-Robotics' `MEDIUM_MAZE` (8 x 8).
+const MEDIUM: &str = "\
+########
+#..##..#
+#..#...#
+##...###
+#..#...#
+#.#..#.#
+#...#..#
+########
+";
+
+/// Gymnasium-Robotics' `LARGE_MAZE` (12 x 9).
+const LARGE: &str = "\
+############
+#....#.....#
+#.##.#.#.#.#
+#......#...#
+#.####.###.#
+#..#.#.....#
+##.#.#.#.###
+#..#...#...#
+############
+";
+
 /// The built-in maps, by name.
-pub const BUILTIN_MAZES: [(&str, &str); 3] = [
+pub const BUILTIN_MAZES: [(&str, &str); 5] = [
     ("four_rooms", FOUR_ROOMS),
     ("obstacles", OBSTACLES),
     ("empty", EMPTY),
+    ("medium", MEDIUM),
+    ("large", LARGE),
 ];
+
+/// Other names of built-in maps: (alias, built-in name).
+pub const MAZE_ALIASES: [(&str, &str); 1] = [("open", "empty")];
+
+/// Every name [`Maze::builtin`] accepts, built-in names first, then aliases.
+pub fn builtin_names() -> Vec<&'static str> {
+    BUILTIN_MAZES
+        .iter()
+        .map(|(n, _)| *n)
+        .chain(MAZE_ALIASES.iter().map(|(a, _)| *a))
+        .collect()
+}
+
+/// Whether `name` is a built-in map's name or alias.
+pub fn is_builtin(name: &str) -> bool {
+    builtin_names().contains(&name)
+}
 
 /// Folder searched for `NAME.txt` when a maze name is neither built in nor a path.
 pub const MAZE_DIR: &str = "config/mazes";
@@ -110,11 +154,23 @@ pub struct Maze {
 }
 
 impl Maze {
-    /// Parses an ASCII map: `#` wall, `.` free, one line per row, all rows of equal length.
-    /// Blank lines at the start or end and trailing white space are ignored.
+    /// Parses an ASCII map: `#` wall, `.` free, one line per row, all rows of equal length, at
+    /// most [`MAX_MAZE_SIDE`] cells each way. Blank lines at the start or end and trailing white
+    /// space are ignored. Errors name `name` and the line and column.
     pub fn parse(name: &str, text: &str) -> Result<Self> {
+        Self::parse_from(name, name, text)
+    }
+
+    /// [`Maze::parse`] with errors naming `origin` (a file: `file PATH`) instead of the name.
+    fn parse_from(name: &str, origin: &str, text: &str) -> Result<Self> {
         let err = |reason: String| CoreError::Maze {
-            name: name.to_string(),
+            name: origin.to_string(),
+            reason,
+        };
+        let at = |line: usize, column: usize, reason: String| CoreError::MazeAt {
+            name: origin.to_string(),
+            line,
+            column,
             reason,
         };
         let lines: Vec<(usize, &str)> = text
@@ -131,15 +187,36 @@ impl Maze {
         if lines.is_empty() {
             return Err(err("the map is empty".into()));
         }
+        if lines.len() > MAX_MAZE_SIDE {
+            return Err(at(
+                lines[MAX_MAZE_SIDE].0,
+                0,
+                format!(
+                    "the map has {} rows, more than the limit of {MAX_MAZE_SIDE}",
+                    lines.len()
+                ),
+            ));
+        }
         let width = lines[0].1.chars().count();
         let mut walls = Vec::with_capacity(width * lines.len());
         for &(line, row) in lines {
             let n = row.chars().count();
+            if n > MAX_MAZE_SIDE {
+                return Err(at(
+                    line,
+                    MAX_MAZE_SIDE + 1,
+                    format!("the row is {n} cells wide, more than the limit of {MAX_MAZE_SIDE}"),
+                ));
+            }
             if n != width {
-                return Err(err(format!(
-                    "line {line} has {n} cells but line {} has {width}: the map must be rectangular",
-                    lines[0].0
-                )));
+                return Err(at(
+                    line,
+                    n.min(width) + 1,
+                    format!(
+                        "the row has {n} cells but line {} has {width}: the map must be rectangular",
+                        lines[0].0
+                    ),
+                ));
             }
             for (column, ch) in row.chars().enumerate() {
                 match ch {
@@ -147,7 +224,7 @@ impl Maze {
                     '.' => walls.push(false),
                     _ => {
                         return Err(CoreError::MazeChar {
-                            name: name.to_string(),
+                            name: origin.to_string(),
                             line,
                             column: column + 1,
                             ch,
@@ -157,7 +234,7 @@ impl Maze {
             }
         }
         if !walls.iter().any(|w| !w) {
-            return Err(err("the map has no free cell".into()));
+            return Err(err("the map has no free cell ('.')".into()));
         }
         Ok(Self {
             name: name.to_string(),
@@ -167,35 +244,57 @@ impl Maze {
         })
     }
 
-    /// A built-in map by name (`four_rooms`, `obstacles`, `empty`).
+    /// A built-in map by name or alias ([`builtin_names`]); an unknown name is refused listing
+    /// the known ones.
     pub fn builtin(name: &str) -> Result<Self> {
+        let real = MAZE_ALIASES
+            .iter()
+            .find(|(a, _)| *a == name)
+            .map_or(name, |(_, n)| *n);
         let (_, text) = BUILTIN_MAZES
             .iter()
-            .find(|(n, _)| *n == name)
+            .find(|(n, _)| *n == real)
             .ok_or_else(|| CoreError::UnknownMaze(name.to_string()))?;
-        Self::parse(name, text)
+        Self::parse(real, text)
     }
 
-    /// A map by name or path: a built-in name, an existing file, or `config/mazes/NAME.txt`.
-    pub fn load(spec: &str) -> Result<Self> {
-        if BUILTIN_MAZES.iter().any(|(n, _)| *n == spec) {
-            return Self::builtin(spec);
-        }
-        let direct = Path::new(spec);
-        let in_dir = Path::new(MAZE_DIR).join(format!("{spec}.txt"));
-        let path = if direct.is_file() {
-            direct
-        } else if in_dir.is_file() {
-            in_dir.as_path()
-        } else {
-            return Err(CoreError::UnknownMaze(spec.to_string()));
-        };
+    /// A map file: its name is the file's stem, errors name the file, line and column.
+    pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|source| CoreError::MazeFile {
             path: path.to_path_buf(),
             source,
         })?;
-        let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or(spec);
-        Self::parse(name, &text)
+        let name = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("map")
+            .to_string();
+        Self::parse_from(&name, &format!("file {}", path.display()), &text)
+    }
+
+    /// A map by name or path: a built-in name, an existing file, or `config/mazes/NAME.txt`.
+    pub fn load(spec: &str) -> Result<Self> {
+        Self::load_relative(spec, None)
+    }
+
+    /// [`Maze::load`] with a relative path tried first under `base` (the folder of the file that
+    /// named the map). A name that is neither built in nor a file is refused listing the
+    /// built-in names.
+    pub fn load_relative(spec: &str, base: Option<&Path>) -> Result<Self> {
+        if is_builtin(spec) {
+            return Self::builtin(spec);
+        }
+        let direct = Path::new(spec);
+        let mut candidates = Vec::new();
+        if let Some(b) = base.filter(|_| direct.is_relative()) {
+            candidates.push(b.join(direct));
+        }
+        candidates.push(direct.to_path_buf());
+        candidates.push(Path::new(MAZE_DIR).join(format!("{spec}.txt")));
+        match candidates.into_iter().find(|p| p.is_file()) {
+            Some(p) => Self::from_file(&p),
+            None => Err(CoreError::UnknownMaze(spec.to_string())),
+        }
     }
 
     pub fn name(&self) -> &str {
@@ -412,7 +511,96 @@ mod tests {
         let e = Maze::parse("m", "###\n#x#\n###").unwrap_err().to_string();
         assert!(e.contains("line 2, column 2") && e.contains("'x'"), "{e}");
         assert!(Maze::parse("m", "\n\n").is_err());
-        assert!(Maze::load("no_such_maze").is_err());
+        let e = Maze::load("no_such_maze").unwrap_err().to_string();
+        assert!(
+            e.contains("\"no_such_maze\"")
+                && e.contains("four_rooms, obstacles, empty, medium, large, open"),
+            "{e}"
+        );
+        let wide = format!("{}\n", "#".repeat(MAX_MAZE_SIDE + 1));
+        let e = Maze::parse("m", &format!("###\n#.#\n{wide}"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 3, column 33") && e.contains("limit of 32"),
+            "{e}"
+        );
+        let tall = "#.#\n".repeat(MAX_MAZE_SIDE + 1);
+        let e = Maze::parse("m", &tall).unwrap_err().to_string();
+        assert!(e.contains("line 33") && e.contains("rows"), "{e}");
+    }
+
+    #[test]
+    fn map_files_are_named_in_errors_and_identified_by_content() {
+        let dir = std::env::temp_dir().join(format!("gdgr-maze-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let a = write("a.txt", "#####\n#...#\n#####\n");
+        let b = write("b.txt", "#####\n#...#\n#####\n");
+        let edited = write("c.txt", "#####\n#..##\n#####\n");
+        let (ma, mb) = (Maze::from_file(&a).unwrap(), Maze::from_file(&b).unwrap());
+        assert_eq!(ma.name(), "a");
+        assert_eq!(
+            ma.fingerprint(),
+            mb.fingerprint(),
+            "same cells under another name"
+        );
+        assert_ne!(
+            ma.fingerprint(),
+            Maze::from_file(&edited).unwrap().fingerprint()
+        );
+        // the domain's identity: the dynamics hash of the cells and the settings
+        let env = crate::EnvConfig::default();
+        assert_eq!(
+            crate::dynamics_hash(&ma, &env),
+            crate::dynamics_hash(&mb, &env)
+        );
+        assert_ne!(
+            crate::dynamics_hash(&ma, &env),
+            crate::dynamics_hash(&Maze::from_file(&edited).unwrap(), &env)
+        );
+        let bad = write("bad.txt", "#####\n#.x.#\n#####\n");
+        let e = Maze::from_file(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("file {}", bad.display())) && e.contains("line 2, column 3"),
+            "{e}"
+        );
+        let ragged = write("ragged.txt", "#####\n#..#\n#####\n");
+        let e = Maze::from_file(&ragged).unwrap_err().to_string();
+        assert!(
+            e.contains("ragged.txt: line 2, column 5") && e.contains("rectangular"),
+            "{e}"
+        );
+        let walls = write("walls.txt", "###\n###\n");
+        let e = Maze::from_file(&walls).unwrap_err().to_string();
+        assert!(e.contains("walls.txt") && e.contains("no free cell"), "{e}");
+        // relative to the naming file's folder first
+        let m = Maze::load_relative("a.txt", Some(&dir)).unwrap();
+        assert_eq!(m.fingerprint(), ma.fingerprint());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn builtins_and_aliases() {
+        for n in builtin_names() {
+            let m = Maze::builtin(n).unwrap();
+            assert!(!m.free_cells().is_empty(), "{n}");
+        }
+        assert_eq!(
+            Maze::builtin("open").unwrap(),
+            Maze::builtin("empty").unwrap()
+        );
+        let large = Maze::builtin("large").unwrap();
+        assert_eq!((large.width(), large.height()), (12, 9));
+        let e = Maze::builtin("warehouse").unwrap_err().to_string();
+        assert!(
+            e.contains("\"warehouse\"") && e.contains("four_rooms"),
+            "{e}"
+        );
     }
 
     #[test]
