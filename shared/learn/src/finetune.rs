@@ -92,14 +92,16 @@ impl Trainer {
         }
         let meta: PolicyMeta = crate::policy::read_json(&policy_dir.join("policy.json"))?;
         let mut t = Trainer::new(cfg, maze, env_cfg, seed)?;
-        if t.sac.scaling != meta.scaling {
+        let (mine, theirs) = (t.sac.scaling, meta.scaling);
+        if mine.input_dim() != theirs.input_dim() || mine.velocity_scale != theirs.velocity_scale {
             return Err(LearnError::Checkpoint(format!(
-                "warm start from {}: its input scaling {:?} is not the trainer's {:?} (another maze or relative_goal_input)",
+                "warm start from {}: its input scaling {theirs:?} does not fit the trainer's {mine:?} (another relative_goal_input)",
                 policy_dir.display(),
-                meta.scaling,
-                t.sac.scaling
             )));
         }
+        // A policy of another maze (transfer) keeps the input scaling it was trained with: its
+        // network reads positions as it learned to.
+        t.sac.scaling = theirs;
         // Loading into the trainer's modules puts the weights on its autodiff device (the same
         // path as resuming a checkpoint).
         t.sac.actor = load_module(t.sac.actor.clone(), &policy_dir.join("actor.bpk"))?;
@@ -166,6 +168,91 @@ pub fn fine_tune(
     out_meta.env = meta.env.clone();
     out_meta.updates = meta.updates + report.updates;
     Ok((t.policy(), out_meta, report))
+}
+
+/// Transfer for DomainAdaptationPhase: continues the GC policy in folder `gc_dir` (with its
+/// metadata `meta`, possibly trained on another maze) on `maze` with random goals (the
+/// goal-conditioned task of `env`) for `spec.updates` gradient updates, keeping the policy's
+/// input scaling; with `gc_dir` `None` the same run starts from random weights (training from
+/// scratch, `cfg` the learner settings). Returns the policy for `maze` (its metadata names
+/// `maze` and `env`), and what the run did.
+pub fn train_for_domain(
+    from: Option<(&Path, &PolicyMeta)>,
+    cfg: &LearnerConfig,
+    maze: &Maze,
+    env: &EnvConfig,
+    spec: &FineTuneSpec,
+    observer: &mut dyn FnMut(&Progress),
+) -> Result<(Policy, PolicyMeta, FineTuneReport)> {
+    if spec.updates == 0 || spec.num_envs == 0 {
+        return Err(LearnError::Config(format!(
+            "domain training: updates ({}) and num_envs ({}) must be at least 1",
+            spec.updates, spec.num_envs
+        )));
+    }
+    let base = from.map_or(cfg, |(_, m)| &m.config);
+    let cfg = LearnerConfig {
+        learning_starts: spec.learning_starts,
+        num_envs: spec.num_envs,
+        buffer_size: spec.buffer_size.max(base.batch_size),
+        eval_every: 0,
+        checkpoint_every: 0,
+        ..base.clone()
+    };
+    let env = EnvConfig {
+        goal: GoalMode::Random,
+        ..env.clone()
+    };
+    let mut t = match from {
+        Some((dir, meta)) => {
+            Trainer::warm_start(cfg, maze.clone(), env.clone(), spec.seed, dir, meta.alpha)?
+                .with_command(format!(
+                    "transfer to map {} for {} updates from the GC policy of map {} ({} updates)",
+                    maze.name(),
+                    spec.updates,
+                    meta.map,
+                    meta.updates
+                ))
+        }
+        None => Trainer::new(cfg, maze.clone(), env.clone(), spec.seed)?.with_command(format!(
+            "from scratch on map {} for {} updates",
+            maze.name(),
+            spec.updates
+        )),
+    };
+    let t0 = std::time::Instant::now();
+    t.run_updates(spec.updates, observer)?;
+    let report = FineTuneReport {
+        updates: t.updates(),
+        env_steps: t.env_steps,
+        episodes: t.episodes,
+        train_success_rate: t.train_success_rate(),
+        wall_secs: t0.elapsed().as_secs_f64(),
+    };
+    let mut out_meta = t.policy_meta(None);
+    if let Some((_, m)) = from {
+        out_meta.updates = m.updates + report.updates;
+    }
+    Ok((t.policy(), out_meta, report))
+}
+
+/// The same policy declared for another domain (zero-shot transfer): its metadata names `maze`
+/// and `env` (map, grid, dynamics hash), its weights and input scaling are unchanged.
+pub fn for_domain(meta: &PolicyMeta, maze: &Maze, env: &EnvConfig, note: &str) -> PolicyMeta {
+    PolicyMeta {
+        map: maze.name().to_string(),
+        maze_ascii: maze.to_ascii(),
+        dynamics_hash: format!("{:016x}", gdgr_core::dynamics_hash(maze, env)),
+        env: EnvConfig {
+            goal: GoalMode::Random,
+            ..env.clone()
+        },
+        command: Some(match &meta.command {
+            Some(c) => format!("{note}; was: {c}"),
+            None => note.to_string(),
+        }),
+        ..meta.clone()
+    }
 }
 
 /// The files of a policy folder ([`Policy::save`]).

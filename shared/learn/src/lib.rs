@@ -43,7 +43,8 @@ pub use distributed::{
 pub use error::{LearnError, Result};
 pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summarize};
 pub use finetune::{
-    FineTuneReport, FineTuneSpec, fine_tune, pack_policy, pack_policy_dir, unpack_policy_to_dir,
+    FineTuneReport, FineTuneSpec, fine_tune, for_domain, pack_policy, pack_policy_dir,
+    train_for_domain, unpack_policy_to_dir,
 };
 pub use goal_model::{GC_POLICY_MODEL, PolicyGoalModel};
 pub use init::{EXPORT_EPISODES, InitOutcome, InitSpec, NewRun, init_information_state};

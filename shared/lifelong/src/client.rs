@@ -164,7 +164,6 @@ pub fn settled_fraction(history: &[(u64, Vec<f32>)], truth: usize) -> Option<f64
 
 /// Everything one task needs besides the task itself.
 pub struct TaskContext<'a> {
-    pub domain_hash: u64,
     pub agent: &'a AgentConfig,
     pub timeouts: &'a Timeouts,
     pub seed: u64,
@@ -241,7 +240,7 @@ fn attempt_task(
     // GoalsAdaptationPhase.
     let gr = GrTask::new(
         task_id,
-        cx.domain_hash,
+        task.domain_hash,
         &task.goals,
         GrTaskOptions::default(),
     )?;
@@ -276,7 +275,7 @@ fn attempt_task(
     };
     let rtask = RecognitionTask::new(
         task_id,
-        cx.domain_hash,
+        task.domain_hash,
         &task.goals,
         &policy_ids,
         Some(task.true_goal as u32),

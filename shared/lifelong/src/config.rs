@@ -99,6 +99,10 @@ impl Default for AgentConfig {
 #[serde(deny_unknown_fields)]
 pub struct TaskSpec {
     pub name: String,
+    /// The task's domain: a built-in map name or an ASCII map file (a relative path is tried
+    /// first beside the tasks file). Default: the sequence's `map`.
+    #[serde(default)]
+    pub map: Option<String>,
     pub start: String,
     pub goals: String,
     pub true_goal: usize,
@@ -157,6 +161,16 @@ impl TaskSequence {
     pub fn load(path: &Path) -> anyhow::Result<Self> {
         let text = toml_file::read(path)?;
         Self::parse(&text, &path.display().to_string())
+    }
+
+    /// The folder of the file the sequence was read from (relative map paths are tried there
+    /// first); `None` for the embedded sequence or a text without a file.
+    pub fn base_dir(&self) -> Option<&Path> {
+        let s = self.source.as_ref()?;
+        if s.origin.starts_with('(') {
+            return None;
+        }
+        Path::new(&s.origin).parent()
     }
 
     /// The embedded default.

@@ -24,4 +24,4 @@ pub use client::{
     settled_fraction,
 };
 pub use config::{DEFAULT_TASKS_FILE, DEFAULT_TASKS_TOML, TaskSequence};
-pub use plan::{PlannedTask, plan};
+pub use plan::{Plan, PlannedTask, RefusedTask, domain_of, plan};

@@ -46,7 +46,7 @@ fn goal_label(r: &TaskResult, i: Option<usize>) -> String {
 /// The summary as a markdown table.
 pub fn markdown(results: &[TaskResult]) -> String {
     let mut s = String::from(
-        "| task | goals | decisions | recognized | true | correct | at 30/50/70% | ready (s) | settled | observations | attempts |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| task | map | goals | decisions | recognized | true | correct | at 30/50/70% | ready (s) | settled | observations | attempts |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         let prefix: Vec<&str> = r
@@ -56,8 +56,9 @@ pub fn markdown(results: &[TaskResult]) -> String {
             .collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} |",
             r.task.name,
+            r.task.map,
             r.task.goals.len(),
             decision_summary(r),
             goal_label(r, r.recognized),
@@ -190,7 +191,7 @@ pub fn accuracy_by_task_svg(
 
 /// Writes `summary.md`, `summary.json`, `task-<k>-<name>.svg` and `accuracy_by_task.svg` into
 /// `out`.
-pub fn write_all(out: &Path, maze: &Maze, results: &[TaskResult]) -> anyhow::Result<()> {
+pub fn write_all(out: &Path, results: &[TaskResult]) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let md = out.join("summary.md");
     std::fs::write(&md, markdown(results)).with_context(|| format!("writing {}", md.display()))?;
@@ -198,7 +199,7 @@ pub fn write_all(out: &Path, maze: &Maze, results: &[TaskResult]) -> anyhow::Res
     let json = serde_json::to_string_pretty(results)?;
     std::fs::write(&js, json).with_context(|| format!("writing {}", js.display()))?;
     for r in results {
-        task_figure(out, maze, r)?;
+        task_figure(out, &r.task.maze, r)?;
     }
     accuracy_by_task_svg(&out.join("accuracy_by_task.svg"), results, ACCURACY_WINDOW)
 }

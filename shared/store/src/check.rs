@@ -637,6 +637,22 @@ pub(crate) fn check_db(db: &sled::Db, files: &Path, path: &Path) -> Result<Check
         }
     }
 
+    // domain decisions: each names a stored domain (its key) and one of its GC versions
+    for (k, d) in cx.records::<crate::domains::DomainDecision>()? {
+        if k != crate::keys::domain_key(d.domain) {
+            cx.bad(
+                crate::store::DOMAIN_DECISIONS,
+                &k,
+                format!("the record is of domain {}, not its key", d.domain),
+            );
+        } else if !gcs.contains(&(d.domain, d.gc_version)) {
+            cx.problems.push(format!(
+                "domain decision of {}: served by GC v{}, which is not stored",
+                d.domain, d.gc_version
+            ));
+        }
+    }
+
     // observed agents: every demonstration belongs to an observer record that counts it
     let mut observer_demos = std::collections::BTreeMap::new();
     for (k, o) in cx.records::<crate::observers::ObserverRecord>()? {

@@ -71,6 +71,9 @@ pub fn fuzz_decode(tree: &str, bytes: &[u8]) -> Result<(), String> {
             }
         }
         OBSERVERS => rec::<ObserverRecord>(bytes).map(|_| ()),
+        DOMAIN_DECISIONS => rec::<crate::domains::DomainDecision>(bytes)?
+            .validate()
+            .map_err(|e| e.to_string()),
         DEMOS => rec::<Demonstration>(bytes)?
             .validate()
             .map_err(|e| e.to_string()),

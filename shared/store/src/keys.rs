@@ -124,7 +124,7 @@ pub fn hex(bytes: &[u8]) -> String {
 pub fn describe_key(tree: &str, k: &[u8]) -> String {
     match tree {
         crate::store::META => format!("meta {:?}", String::from_utf8_lossy(k)),
-        crate::store::DOMAINS => match parse_u64(k) {
+        crate::store::DOMAINS | crate::store::DOMAIN_DECISIONS => match parse_u64(k) {
             Some(h) => format!("domain {}", DomainId(h)),
             None => format!("malformed domain key of {} bytes", k.len()),
         },

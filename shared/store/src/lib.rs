@@ -19,6 +19,7 @@
 //! | `tasks` | task id | [`TaskRecord`]: goals, decisions with evidence, g*, posterior summary, timings |
 //! | `experiences` | sequence number | [`Experience`]: bounded, oldest dropped first |
 //! | `adapted_tasks` | wire task id | [`AdaptedTask`]: goals and decisions of an adapted task, pending its outcome, then the id of its task record (see [`adapted`]) |
+//! | `domain_decisions` | domain | [`DomainDecision`]: how the domain got its GC policy (imported, zero-shot, transfer, from scratch), every candidate's measured zero-shot success, the served policy's success, the training spent (see [`domains`]) |
 //!
 //! # Durability and atomicity
 //! Every writer flushes before it returns, so an acknowledged write survives a crash (sled
@@ -76,6 +77,7 @@
 pub mod adapted;
 pub mod backup;
 pub mod check;
+pub mod domains;
 pub mod error;
 pub mod fuzz;
 pub mod inspect;
@@ -92,6 +94,10 @@ pub use backup::{
     BackupReport, RestoreReport, backup_dir, backups_dir, list_backups, repair, restore,
 };
 pub use check::{BadRecord, CheckReport, FormatCount, TreeCount};
+pub use domains::{
+    CandidateEval, DOMAIN_MAZE_FILE, DomainDecision, DomainDecisionKind, DomainOverview,
+    domain_export_dir,
+};
 pub use error::{Result, StoreError};
 pub use fuzz::{fuzz_decode, fuzz_targets};
 pub use inspect::{DomainSummary, InspectReport, ObserverSummary};

@@ -35,8 +35,12 @@ pub const OBSERVERS: &str = "observers";
 /// Observed agents' demonstrations (see [`crate::observers`]).
 pub const DEMOS: &str = "demos";
 
+/// DomainAdaptationPhase's decision per domain (see [`crate::domains`]); added to schema v1 like
+/// [`ADAPTED_TASKS`].
+pub const DOMAIN_DECISIONS: &str = "domain_decisions";
+
 /// Every tree of schema v1, in a fixed order.
-pub const TREES: [&str; 12] = [
+pub const TREES: [&str; 13] = [
     META,
     DOMAINS,
     GC_POLICIES,
@@ -49,6 +53,7 @@ pub const TREES: [&str; 12] = [
     ADAPTED_TASKS,
     OBSERVERS,
     DEMOS,
+    DOMAIN_DECISIONS,
 ];
 
 pub(crate) mod meta_keys {
@@ -120,6 +125,7 @@ pub(crate) struct Trees {
     pub adapted: sled::Tree,
     pub observers: sled::Tree,
     pub demos: sled::Tree,
+    pub domain_decisions: sled::Tree,
 }
 
 impl Trees {
@@ -141,6 +147,7 @@ impl Trees {
             adapted: t(ADAPTED_TASKS)?,
             observers: t(OBSERVERS)?,
             demos: t(DEMOS)?,
+            domain_decisions: t(DOMAIN_DECISIONS)?,
         })
     }
 }
