@@ -28,6 +28,22 @@ pub struct AdaptConfig {
     pub backup_every_tasks: u64,
     /// Backups the adapter keeps under `<state>/backups/` (the oldest are removed).
     pub backup_keep: usize,
+    /// DomainAdaptationPhase: goals (free cells) a policy is measured on in a new domain.
+    pub domain_eval_goals: u32,
+    /// Random starts per evaluation goal in a new domain.
+    pub domain_eval_starts: u32,
+    /// The best stored policy serves a new domain as it is at this measured success or above.
+    pub domain_serve_success: f32,
+    /// Below serving, at this success or above it is fine-tuned on the domain (transfer); below
+    /// it a policy is trained from scratch.
+    pub domain_transfer_success: f32,
+    /// Gradient updates of a transfer.
+    pub domain_transfer_updates: u64,
+    /// Gradient updates of a training from scratch.
+    pub domain_scratch_updates: u64,
+    pub domain_learning_starts: u64,
+    pub domain_num_envs: usize,
+    pub domain_buffer_size: usize,
 }
 
 impl Default for AdaptConfig {
@@ -44,6 +60,15 @@ impl Default for AdaptConfig {
             seed: 7,
             backup_every_tasks: 10,
             backup_keep: 3,
+            domain_eval_goals: 20,
+            domain_eval_starts: 5,
+            domain_serve_success: 0.9,
+            domain_transfer_success: 0.1,
+            domain_transfer_updates: 20_000,
+            domain_scratch_updates: 60_000,
+            domain_learning_starts: 2_000,
+            domain_num_envs: 16,
+            domain_buffer_size: 300_000,
         }
     }
 }
@@ -119,6 +144,24 @@ impl AdaptConfig {
         count("fine_tune_updates", self.fine_tune_updates)?;
         count("fine_tune_num_envs", self.fine_tune_num_envs as u64)?;
         count("fine_tune_buffer_size", self.fine_tune_buffer_size as u64)?;
+        count("domain_eval_goals", self.domain_eval_goals as u64)?;
+        count("domain_eval_starts", self.domain_eval_starts as u64)?;
+        for (key, v) in [
+            ("domain_serve_success", self.domain_serve_success),
+            ("domain_transfer_success", self.domain_transfer_success),
+        ] {
+            ensure((0.0..=1.0).contains(&v), key, v, "in [0, 1]")?;
+        }
+        ensure(
+            self.domain_transfer_success <= self.domain_serve_success,
+            "domain_transfer_success",
+            self.domain_transfer_success,
+            &format!("at most domain_serve_success ({})", self.domain_serve_success),
+        )?;
+        count("domain_transfer_updates", self.domain_transfer_updates)?;
+        count("domain_scratch_updates", self.domain_scratch_updates)?;
+        count("domain_num_envs", self.domain_num_envs as u64)?;
+        count("domain_buffer_size", self.domain_buffer_size as u64)?;
         Ok(())
     }
 }

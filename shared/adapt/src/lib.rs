@@ -23,6 +23,7 @@
 #![forbid(unsafe_code)]
 
 pub mod config;
+pub mod domain;
 pub mod error;
 pub mod observers;
 
@@ -38,6 +39,7 @@ use gdgr_store::{
 };
 
 pub use config::AdaptConfig;
+pub use domain::{DomainOutcome, domain_adaptation, evaluate_domain};
 pub use error::{AdaptError, Result};
 
 /// Per-task overrides (all `None`: the config's values).
@@ -228,7 +230,7 @@ pub fn evaluate_goals(
         .collect())
 }
 
-fn derive_seed(seed: u64, salt: u64) -> u64 {
+pub(crate) fn derive_seed(seed: u64, salt: u64) -> u64 {
     let mut z = seed ^ salt.wrapping_mul(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
@@ -249,6 +251,10 @@ pub struct Adapter {
     pub gc_weights: Vec<u8>,
     /// The GC policy folder (fine-tunes warm-start from it; it must stay in place).
     pub gc_dir: std::path::PathBuf,
+    /// Whether policy id 0 of the exports (`gdgr_store::export_dir(state, 0)`, the recognizer's
+    /// default GC policy) is this adapter's: the adapter of the imported `--policy` domain.
+    /// Every adapter also exports its domain's folder ([`Adapter::export_domain`]).
+    pub primary: bool,
     pub stats: AdaptStats,
     /// Tasks adapted by this adapter (varies the evaluation seed).
     tasks: u64,
@@ -301,6 +307,26 @@ impl Adapter {
         if imported {
             tracing::info!(domain = %domain.id, version = gc_version, policy = %policy_dir.display(), "imported the GC policy into the store");
         }
+        if store.domain_decision(domain.id)?.is_none() {
+            // DomainAdaptationPhase's record for the domain the imported policy was trained
+            // for (also for a store written before decisions were recorded).
+            store.put_domain_decision(&gdgr_store::DomainDecision {
+                domain: domain.id,
+                kind: gdgr_store::DomainDecisionKind::Imported,
+                gc_version,
+                source: None,
+                candidates: Vec::new(),
+                served: eval.unwrap_or(PolicyEval {
+                    success_rate: 0.0,
+                    mean_steps: 0.0,
+                    episodes: 0,
+                }),
+                train_updates: meta.updates,
+                train_seconds: meta.wall_secs as f32,
+                decided_in_s: 0.0,
+                decided_at_ms: now_ms(),
+            })?;
+        }
         Ok(Self {
             cfg,
             env: meta.env.clone(),
@@ -311,9 +337,62 @@ impl Adapter {
             gc_meta: meta,
             gc_weights: weights,
             gc_dir: policy_dir.to_path_buf(),
+            primary: true,
             stats: AdaptStats::default(),
             tasks: 0,
         })
+    }
+
+    /// The adapter of a domain the store holds a GC policy for (after [`domain_adaptation`]):
+    /// its newest version, exported with the domain's map to
+    /// [`gdgr_store::domain_export_dir`] under `state` (fine-tunes warm-start from there).
+    pub fn for_domain(
+        store: &Store,
+        state: &Path,
+        domain: DomainId,
+        cfg: AdaptConfig,
+    ) -> Result<Self> {
+        cfg.validate("adapter settings")?;
+        let gc = store.latest_gc(domain)?.ok_or_else(|| {
+            AdaptError::Store(gdgr_store::StoreError::Invalid {
+                what: "domain",
+                reason: format!("domain {domain} has no GC policy in the store"),
+            })
+        })?;
+        let weights = store
+            .gc_weights(domain, gc.version)?
+            .ok_or(AdaptError::Store(gdgr_store::StoreError::UnknownGc {
+                domain,
+                version: gc.version,
+            }))?;
+        let dir = write_domain_export(state, domain, &weights)?;
+        let perr = |source| AdaptError::Policy {
+            path: dir.display().to_string(),
+            source,
+        };
+        let (policy, meta) = Policy::load(&dir).map_err(perr)?;
+        let maze = Maze::parse(&meta.map, &meta.maze_ascii)?;
+        meta.check_matches(&maze, &meta.env).map_err(perr)?;
+        Ok(Self {
+            cfg,
+            env: meta.env.clone(),
+            maze,
+            domain,
+            gc_version: gc.version,
+            gc: policy,
+            gc_meta: meta,
+            gc_weights: weights,
+            gc_dir: dir,
+            primary: false,
+            stats: AdaptStats::default(),
+            tasks: 0,
+        })
+    }
+
+    /// Exports this domain's GC policy and map to [`gdgr_store::domain_export_dir`] (the
+    /// recognizer and the simulator read a task's domain there) unless already there.
+    pub fn export_domain(&self, state: &Path) -> Result<std::path::PathBuf> {
+        write_domain_export(state, self.domain, &self.gc_weights)
     }
 
     /// GoalsAdaptationPhase for one task's goals (see the crate docs). Refused goals do not stop
@@ -611,7 +690,8 @@ impl Adapter {
         ))
     }
 
-    /// Writes the policy folder of `policy_id` (0 = this adapter's GC policy) at
+    /// Writes the policy folder of `policy_id` (0 = this adapter's GC policy: only the primary
+    /// adapter writes it; the others' is their domain folder) at
     /// [`gdgr_store::export_dir`] under `state` unless it is there with the same content.
     pub fn export(
         &self,
@@ -619,6 +699,9 @@ impl Adapter {
         state: &Path,
         policy_id: u64,
     ) -> Result<std::path::PathBuf> {
+        if policy_id == 0 && !self.primary {
+            return self.export_domain(state);
+        }
         let dir = gdgr_store::export_dir(state, policy_id);
         let (bytes, digest) = if policy_id == 0 {
             (
@@ -641,20 +724,47 @@ impl Adapter {
             let d = meta.weights_digest;
             (w, d)
         };
-        let stamp = dir.join("DIGEST");
-        let want = format!("{digest:016x}\n");
-        if std::fs::read_to_string(&stamp).ok().as_deref() == Some(want.as_str())
-            && dir.join("policy.json").exists()
-        {
-            return Ok(dir);
-        }
-        gdgr_learn::unpack_policy_to_dir(&bytes, &dir)?;
-        std::fs::write(&stamp, want).map_err(|e| {
-            AdaptError::Learn(gdgr_learn::LearnError::Io {
-                path: stamp.display().to_string(),
-                source: e,
-            })
-        })?;
+        write_policy_export(&dir, &bytes, digest)?;
         Ok(dir)
     }
+}
+
+fn io_error(path: &Path, e: std::io::Error) -> AdaptError {
+    AdaptError::Learn(gdgr_learn::LearnError::Io {
+        path: path.display().to_string(),
+        source: e,
+    })
+}
+
+/// Unpacks a packed policy into `dir` unless its `DIGEST` stamp says it is there already.
+fn write_policy_export(dir: &Path, bytes: &[u8], digest: u64) -> Result<()> {
+    let stamp = dir.join("DIGEST");
+    let want = format!("{digest:016x}\n");
+    if std::fs::read_to_string(&stamp).ok().as_deref() == Some(want.as_str())
+        && dir.join("policy.json").exists()
+    {
+        return Ok(());
+    }
+    gdgr_learn::unpack_policy_to_dir(bytes, dir)?;
+    std::fs::write(&stamp, want).map_err(|e| io_error(&stamp, e))
+}
+
+/// The domain folder: the GC policy serving `domain` and its map (`maze.txt`, from the policy's
+/// metadata, which names the domain).
+fn write_domain_export(state: &Path, domain: DomainId, weights: &[u8]) -> Result<std::path::PathBuf> {
+    let dir = gdgr_store::domain_export_dir(state, domain);
+    write_policy_export(&dir, weights, gdgr_store::weights_digest(weights))?;
+    let meta: PolicyMeta = {
+        let p = dir.join("policy.json");
+        let text = std::fs::read_to_string(&p).map_err(|e| io_error(&p, e))?;
+        serde_json::from_str(&text).map_err(|e| AdaptError::Config {
+            origin: p.display().to_string(),
+            reason: e.to_string(),
+        })?
+    };
+    let maze_file = dir.join(gdgr_store::DOMAIN_MAZE_FILE);
+    if std::fs::read_to_string(&maze_file).ok().as_deref() != Some(meta.maze_ascii.as_str()) {
+        std::fs::write(&maze_file, &meta.maze_ascii).map_err(|e| io_error(&maze_file, e))?;
+    }
+    Ok(dir)
 }

@@ -1,0 +1,153 @@
+//! DomainAdaptationPhase in process (`gdgr_adapt::domain_adaptation`): a known domain is a cache
+//! hit without rollouts; a new domain is measured against every stored policy and decided by
+//! the thresholds, the decision and measurements stored so that the next call is a cache hit;
+//! training for a domain really learns (its measured success rises).
+
+use std::path::PathBuf;
+
+use gdgr_adapt::{AdaptConfig, Adapter, domain_adaptation, evaluate_domain};
+use gdgr_core::{EnvConfig, Maze};
+use gdgr_learn::FineTuneSpec;
+use gdgr_store::{DomainDecisionKind, Store};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn temp_store(name: &str) -> (tempfile::TempDir, Store) {
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!("gdgr-adapt-domain-{name}-"))
+        .tempdir()
+        .unwrap();
+    let s = Store::open(tmp.path().join("store")).unwrap();
+    (tmp, s)
+}
+
+/// A small budget: the test runs in seconds on 2 cores.
+fn tiny() -> AdaptConfig {
+    AdaptConfig {
+        domain_eval_goals: 6,
+        domain_eval_starts: 4,
+        domain_transfer_updates: 300,
+        domain_scratch_updates: 300,
+        domain_learning_starts: 256,
+        domain_num_envs: 4,
+        domain_buffer_size: 20_000,
+        eval_max_steps: 300,
+        ..AdaptConfig::default()
+    }
+}
+
+fn corridors() -> Maze {
+    Maze::from_file(&root().join("config/mazes/two_corridors.txt")).unwrap()
+}
+
+#[test]
+fn a_known_domain_is_a_cache_hit_and_a_new_one_is_decided_by_measurement_once() {
+    let (_tmp, store) = temp_store("decide");
+    let a = Adapter::domain_adaptation(
+        &store,
+        &root().join("policies/four_rooms"),
+        AdaptConfig::default(),
+    )
+    .unwrap();
+    // the imported policy's domain: a cache hit, its decision recorded as imported
+    let four = domain_adaptation(&store, &a.maze, &a.env, &tiny(), &mut |_| {}).unwrap();
+    assert!(four.cache_hit && four.eval_episodes == 0, "{four:?}");
+    assert_eq!(four.domain, a.domain);
+    assert_eq!(
+        four.decision.as_ref().map(|d| d.kind),
+        Some(DomainDecisionKind::Imported)
+    );
+    // a new maze: the four_rooms policy measured zero-shot, then the thresholds decide
+    let maze = corridors();
+    for (serve, transfer, want) in [
+        (0.0, 0.0, DomainDecisionKind::ZeroShot),
+        (1.0, 0.0, DomainDecisionKind::Transfer),
+    ] {
+        let (_tmp, store) = temp_store("decide-each");
+        Adapter::domain_adaptation(&store, &root().join("policies/four_rooms"), tiny()).unwrap();
+        let cfg = AdaptConfig {
+            domain_serve_success: serve,
+            domain_transfer_success: transfer,
+            ..tiny()
+        };
+        let o = domain_adaptation(&store, &maze, &EnvConfig::default(), &cfg, &mut |_| {})
+            .unwrap();
+        assert!(!o.cache_hit);
+        let d = o.decision.clone().unwrap();
+        assert_eq!(d.candidates.len(), 1, "{d:?}");
+        assert_eq!(d.candidates[0].domain, a.domain);
+        assert_eq!(d.candidates[0].eval.episodes, 24);
+        assert!(o.eval_episodes >= 24);
+        // a trained policy serves only if it measures at least as well as the candidate
+        match d.kind {
+            DomainDecisionKind::ZeroShot => {
+                assert_eq!(d.served, d.candidates[0].eval);
+                assert!(want == DomainDecisionKind::ZeroShot || d.train_updates > 0);
+            }
+            k => {
+                assert_eq!(k, want);
+                assert_eq!(d.train_updates, 300);
+                assert!(d.served.success_rate >= d.candidates[0].eval.success_rate);
+                assert_eq!(d.source, Some((a.domain, a.gc_version)));
+            }
+        }
+        // stored: the next call is a cache hit with the same decision, no rollouts
+        let again =
+            domain_adaptation(&store, &maze, &EnvConfig::default(), &cfg, &mut |_| {}).unwrap();
+        assert!(again.cache_hit && again.eval_episodes == 0);
+        assert_eq!(again.decision, Some(d.clone()));
+        assert_eq!(again.gc_version, o.gc_version);
+        // the domain's policy names the domain: goals can be adapted on it
+        let served = Adapter::for_domain(&store, _tmp.path(), o.domain, tiny()).unwrap();
+        assert_eq!(served.maze.to_ascii(), maze.to_ascii());
+        assert_eq!(served.gc_version, o.gc_version);
+    }
+}
+
+/// Training for a domain learns: from random weights on the corridor maze, the measured success
+/// on the same evaluation goals rises from (near) nothing.
+#[test]
+fn training_for_a_domain_raises_its_measured_success() {
+    let maze = corridors();
+    let env = EnvConfig::default();
+    let cfg = AdaptConfig {
+        domain_eval_goals: 10,
+        domain_eval_starts: 4,
+        eval_max_steps: 300,
+        ..AdaptConfig::default()
+    };
+    let learner = gdgr_learn::LearnerConfig::fast();
+    let run = |updates| {
+        let spec = FineTuneSpec {
+            updates,
+            learning_starts: 1000,
+            num_envs: 8,
+            buffer_size: 100_000,
+            seed: 3,
+        };
+        let (p, meta, _) =
+            gdgr_learn::train_for_domain(None, &learner, &maze, &env, &spec, &mut |_| {})
+                .unwrap();
+        assert_eq!(
+            meta.dynamics_hash,
+            format!("{:016x}", gdgr_core::dynamics_hash(&maze, &env))
+        );
+        evaluate_domain(&p, &maze, &env, &cfg, 11).unwrap()
+    };
+    let before = run(1);
+    let after = run(LEARN_UPDATES);
+    eprintln!(
+        "from scratch on two_corridors: success {:.2} after 1 update, {:.2} after {LEARN_UPDATES}",
+        before.success_rate, after.success_rate
+    );
+    assert!(
+        after.success_rate >= before.success_rate + 0.3,
+        "success {:.2} -> {:.2}",
+        before.success_rate,
+        after.success_rate
+    );
+}
+
+const LEARN_UPDATES: u64 = 4000;
