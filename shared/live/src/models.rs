@@ -35,6 +35,10 @@ pub enum ModelsError {
 }
 
 /// Where policies come from and the ones loaded so far.
+///
+/// The primary domain is the GC policy's of [`Models::open`]; a task of another domain is
+/// scored with that domain's GC policy and map, exported by the store owner to
+/// `gdgr_store::domain_export_dir` and loaded on the domain's first task ([`Models::domain`]).
 pub struct Models {
     state: PathBuf,
     gc_dir: PathBuf,
@@ -42,6 +46,8 @@ pub struct Models {
     domain_hash: u64,
     gamma_steps: (f32, f32),
     loaded: RefCell<HashMap<u64, Rc<PolicyGoalModel>>>,
+    /// Other domains' maps and GC policies, by dynamics hash.
+    domains: RefCell<HashMap<u64, (Maze, Rc<PolicyGoalModel>)>>,
 }
 
 impl Models {
@@ -85,7 +91,53 @@ impl Models {
             domain_hash,
             gamma_steps: (meta.config.gamma, meta.env.max_episode_steps as f32),
             loaded: RefCell::new(HashMap::from([(GC_POLICY_ID, gc)])),
+            domains: RefCell::new(HashMap::new()),
         })
+    }
+
+    /// The map and GC policy of domain `hash`: the primary domain's, or the domain folder the
+    /// store owner exported (loaded once; its policy must name the domain). A domain never
+    /// exported is [`ModelsError::Missing`].
+    pub fn domain(&self, hash: u64) -> Result<(Maze, Rc<PolicyGoalModel>), ModelsError> {
+        if hash == self.domain_hash {
+            return Ok((self.maze.clone(), self.get(GC_POLICY_ID)?));
+        }
+        if let Some((m, gc)) = self.domains.borrow().get(&hash) {
+            return Ok((m.clone(), gc.clone()));
+        }
+        let dir = gdgr_store::domain_export_dir(&self.state, gdgr_store::DomainId(hash));
+        if !dir.join("policy.json").is_file() {
+            return Err(ModelsError::Missing {
+                id: GC_POLICY_ID,
+                dir,
+            });
+        }
+        let load_err = |reason: String| ModelsError::Load {
+            id: GC_POLICY_ID,
+            dir: dir.clone(),
+            reason,
+        };
+        let (policy, meta) = Policy::load(&dir).map_err(|e| load_err(e.to_string()))?;
+        let maze = Maze::parse(&meta.map, &meta.maze_ascii)
+            .map_err(|e| load_err(format!("its maze: {e}")))?;
+        let env = EnvConfig {
+            goal: GoalMode::Random,
+            ..meta.env.clone()
+        };
+        meta.check_matches(&maze, &env)
+            .map_err(|e| load_err(e.to_string()))?;
+        if meta.dynamics_hash != format!("{hash:016x}") {
+            return Err(load_err(format!(
+                "the folder of domain {hash:016x} holds a policy of domain {}",
+                meta.dynamics_hash
+            )));
+        }
+        let gc = Rc::new(PolicyGoalModel::new(policy, &meta, maze.clone()));
+        tracing::info!(dir = %dir.display(), map = %meta.map, domain = %meta.dynamics_hash, "GC policy of another domain loaded");
+        self.domains
+            .borrow_mut()
+            .insert(hash, (maze.clone(), gc.clone()));
+        Ok((maze, gc))
     }
 
     pub fn maze(&self) -> &Maze {
@@ -128,8 +180,13 @@ impl Models {
         }
     }
 
-    /// Policy `id`, loaded on first use and checked to be of this domain.
+    /// Policy `id`, loaded on first use and checked to be of the primary domain.
     pub fn get(&self, id: u64) -> Result<Rc<PolicyGoalModel>, ModelsError> {
+        self.get_in(id, &self.maze)
+    }
+
+    /// Goal policy `id` (not 0), loaded on first use and checked to be of `maze`'s domain.
+    fn get_in(&self, id: u64, maze: &Maze) -> Result<Rc<PolicyGoalModel>, ModelsError> {
         if let Some(m) = self.loaded.borrow().get(&id) {
             return Ok(m.clone());
         }
@@ -147,7 +204,7 @@ impl Models {
             goal: GoalMode::Random,
             ..meta.env.clone()
         };
-        meta.check_matches(&self.maze, &env)
+        meta.check_matches(maze, &env)
             .map_err(|e| load_err(e.to_string()))?;
         if (meta.config.gamma, meta.env.max_episode_steps as f32) != self.gamma_steps {
             tracing::warn!(
@@ -155,7 +212,7 @@ impl Models {
                 "goal policy has another discount or step limit than the GC policy: its values are converted with its own"
             );
         }
-        let m = Rc::new(PolicyGoalModel::new(policy, &meta, self.maze.clone()));
+        let m = Rc::new(PolicyGoalModel::new(policy, &meta, maze.clone()));
         tracing::info!(id, dir = %dir.display(), "goal policy loaded");
         self.loaded.borrow_mut().insert(id, m.clone());
         Ok(m)
@@ -165,11 +222,25 @@ impl Models {
     /// about (the marginal scorer's intermediate targets, queried after the goals) is scored by
     /// the GC policy.
     pub fn task_model(&self, policy_ids: &[u64]) -> Result<TaskModel, ModelsError> {
+        self.task_model_in(self.domain_hash, policy_ids)
+    }
+
+    /// [`Models::task_model`] in domain `hash` ([`Models::domain`]): policy id 0 is that
+    /// domain's GC policy, the others its goal policies.
+    pub fn task_model_in(&self, hash: u64, policy_ids: &[u64]) -> Result<TaskModel, ModelsError> {
+        let (maze, gc) = self.domain(hash)?;
         let mut parts: Vec<(u64, Rc<PolicyGoalModel>, Vec<usize>)> = Vec::new();
         for (i, &id) in policy_ids.iter().enumerate() {
             match parts.iter_mut().find(|p| p.0 == id) {
                 Some(p) => p.2.push(i),
-                None => parts.push((id, self.get(id)?, vec![i])),
+                None => {
+                    let m = if id == GC_POLICY_ID {
+                        gc.clone()
+                    } else {
+                        self.get_in(id, &maze)?
+                    };
+                    parts.push((id, m, vec![i]))
+                }
             }
         }
         let name = match parts.as_slice() {
@@ -180,10 +251,10 @@ impl Models {
         Ok(TaskModel {
             name,
             gc_part: parts.iter().position(|p| p.0 == GC_POLICY_ID),
-            gc: self.get(GC_POLICY_ID)?,
+            gc,
             parts: parts.into_iter().map(|(_, m, idx)| (m, idx)).collect(),
             n_goals: policy_ids.len(),
-            maze: self.maze.clone(),
+            maze,
         })
     }
 }

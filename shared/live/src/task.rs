@@ -19,7 +19,7 @@ use crate::models::{Models, ModelsError, TaskModel};
 #[derive(Debug, thiserror::Error)]
 pub enum TaskRefusal {
     #[error(
-        "task {task}: domain {got:016x} is not the one the policies were trained for ({want:016x})"
+        "task {task}: domain {got:016x} has no policy here (the primary domain is {want:016x}; another domain's policy is exported by the store owner when it adapts a task of it)"
     )]
     Domain { task: u64, got: u64, want: u64 },
     #[error("task {task}: {source}")]
@@ -93,23 +93,28 @@ pub struct LiveTask {
 }
 
 impl LiveTask {
-    /// Checks the task against the domain, its goals against the maze and loads its policies.
+    /// Checks the task's domain (one the models know: the primary or an exported one), its
+    /// goals against the domain's maze and loads its policies.
     pub fn new(task: &RecognitionTask, models: &Models) -> Result<Self, TaskRefusal> {
         let id = task.task_id;
-        if task.domain_hash != models.domain_hash() {
-            return Err(TaskRefusal::Domain {
-                task: id,
-                got: task.domain_hash,
-                want: models.domain_hash(),
-            });
-        }
+        let maze = match models.domain(task.domain_hash) {
+            Ok((maze, _)) => maze,
+            Err(ModelsError::Missing { .. }) => {
+                return Err(TaskRefusal::Domain {
+                    task: id,
+                    got: task.domain_hash,
+                    want: models.domain_hash(),
+                });
+            }
+            Err(source) => return Err(TaskRefusal::Policy { task: id, source }),
+        };
         let goals: Vec<Goal> = task.goals().iter().map(|g| Goal(*g)).collect();
         let mut config = RecognizerConfig {
             keep_history: false,
             ..RecognizerConfig::for_observed_agents()
         };
         let model = models
-            .task_model(task.policy_ids())
+            .task_model_in(task.domain_hash, task.policy_ids())
             .map_err(|source| TaskRefusal::Policy { task: id, source })?;
         // RecognitionInferencePhase with what the information state learned of this agent: its
         // fitted model beside the policy, weighted by how well it explained the agent so far.
@@ -120,9 +125,9 @@ impl LiveTask {
             Default::default()
         });
         let mut observer = None;
-        let (_, weights) = state.models(models.maze(), &goals, &model, &mut observer);
+        let (_, weights) = state.models(&maze, &goals, &model, &mut observer);
         state.configure(&mut config, weights);
-        let rec = Recognizer::for_maze(models.maze(), &goals, config)
+        let rec = Recognizer::for_maze(&maze, &goals, config)
             .map_err(|source| TaskRefusal::Goals { task: id, source })?;
         let now = Instant::now();
         Ok(Self {
@@ -138,7 +143,7 @@ impl LiveTask {
             trace: Default::default(),
             trace_total: 0,
             n_rejected: 0,
-            maze: models.maze().clone(),
+            maze,
             n_in_wall: 0,
             n_too_fast: 0,
             settling: Settling::default(),

@@ -278,3 +278,36 @@ fn implausible_observations_are_skipped_and_counted_as_gdgr_recognize_does() {
     assert_eq!(out.n_rejected, 4);
     assert_eq!(out.n_observations, obs.len() as u64);
 }
+
+/// A task of another domain is scored with that domain's exported GC policy and map: its
+/// goals are checked against its own maze, and an observation in a wall of *its* maze is
+/// skipped as implausible while a position that is a wall only in the primary map is not.
+#[test]
+fn a_task_of_another_domain_uses_its_exported_policy_and_its_own_maze() {
+    let state_dir = tmp("other-domain");
+    let state = state_dir.path();
+    let m = models(state);
+    let empty = Maze::builtin("empty").unwrap();
+    let env = gdgr_core::EnvConfig::default();
+    let hash = gdgr_core::dynamics_hash(&empty, &env);
+    let g = vec![[0.0, 4.0], [-4.0, -4.0]]; // (0, 4) is a wall of four_rooms, free here
+    let t = RecognitionTask::new(8, hash, &g, &[0, 0], None, 0, 0).unwrap();
+    // not exported yet: refused as an unknown domain
+    let e = LiveTask::new(&t, &m).err().expect("an unknown domain is refused");
+    assert_eq!(e.rejection(), TaskRejection::Domain, "{e}");
+    // the store owner's export: the four_rooms policy declared for the empty map
+    let dir = gdgr_store::domain_export_dir(state, gdgr_store::DomainId(hash));
+    let (p, meta) = gdgr_learn::Policy::load(&root().join("policies/four_rooms")).unwrap();
+    let meta = gdgr_learn::for_domain(&meta, &empty, &env, "test: zero-shot");
+    let bytes = gdgr_learn::pack_policy(&p, &meta).unwrap();
+    gdgr_learn::unpack_policy_to_dir(&bytes, &dir).unwrap();
+    let mut live = LiveTask::new(&t, &m).unwrap();
+    let ok = Wire::new(8, 0, [0.0, 3.0, 0.0, 0.0], Some([0.1, 0.1]), 0).unwrap();
+    live.observe(&ok).unwrap();
+    let wall = Wire::new(8, 1, [0.0, 5.2, 0.0, 0.0], Some([0.1, 0.1]), 0).unwrap(); // the outer wall
+    live.observe(&wall).unwrap();
+    let primary_wall = Wire::new(8, 2, [0.0, 4.0, 0.0, 0.0], Some([0.1, 0.1]), 0).unwrap();
+    live.observe(&primary_wall).unwrap();
+    assert_eq!(live.n_implausible(), (1, 0), "only the wall of the task's own maze");
+    assert_eq!(live.n_rejected(), 1);
+}

@@ -6,8 +6,12 @@
 
 use iceoryx2::prelude::*;
 
+use gdgr_core::Maze;
+use gdgr_core::consts::MAX_MAZE_SIDE;
+
 use crate::check::Check;
 use crate::codes::{DecisionKind, RefusalReason};
+use crate::demo::AgentName;
 use crate::error::ValidationError;
 use crate::{GOAL_DIM, MAX_GOALS, Validate};
 
@@ -39,23 +43,56 @@ impl GrTaskOptions {
     pub const MAX_EVAL_EPISODES: u32 = 100_000;
 }
 
-/// A goal-recognition task for the adaptation worker.
+/// Bytes of a task's map on the wire: one bit per cell of the largest map
+/// ([`gdgr_core::consts::MAX_MAZE_SIDE`] squared).
+pub const MAZE_BYTES: usize = MAX_MAZE_SIDE * MAX_MAZE_SIDE / 8;
+
+/// A goal-recognition task for the adaptation worker, with its domain: the dynamics hash and,
+/// optionally, the map itself (a worker that does not know the domain adapts to it from the map:
+/// DomainAdaptationPhase).
 ///
-/// Layout (296 bytes, align 8): `task_id` 0, `domain_hash` 8, `goals` 16..272, `n_goals` 272,
-/// `options` 276..292, `reserved` 292..296. Goals at `n_goals..` must be zero.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+/// Layout (488 bytes, align 8): `task_id` 0, `domain_hash` 8, `goals` 16..272, `n_goals` 272,
+/// `options` 276..292, `maze_width` 292, `maze_height` 293, `reserved` 294..296, `maze_walls`
+/// 296..424 (row-major, bit `i % 8` of byte `i / 8` set when cell `i = y * width + x` is a
+/// wall), `maze_name` 424..488 (an agent-style name, zeros for none). Goals at `n_goals..`,
+/// wall bits past `width * height` and the whole map when `maze_width` is 0 must be zero.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.GrTask.v1")]
+#[type_name("gdgr.GrTask.v2")]
 pub struct GrTask {
     pub task_id: u64,
-    /// The environment's dynamics hash (`gdgr_core::dynamics_hash`): the worker refuses others.
+    /// The environment's dynamics hash (`gdgr_core::dynamics_hash`) of the task's domain.
     pub domain_hash: u64,
     /// Candidate goals in world coordinates `[x, y]`.
     pub goals: [[f32; GOAL_DIM]; MAX_GOALS],
     /// Number of valid entries in `goals`, 1..=MAX_GOALS.
     pub n_goals: u32,
     pub options: GrTaskOptions,
-    pub reserved: u32,
+    /// The map's size in cells, 1..=MAX_MAZE_SIDE each; 0 and 0: no map (a domain the worker
+    /// knows by its hash).
+    pub maze_width: u8,
+    pub maze_height: u8,
+    pub reserved: [u8; 2],
+    pub maze_walls: [u8; MAZE_BYTES],
+    /// The map's name (informative: the domain's identity is its cells and dynamics).
+    pub maze_name: AgentName,
+}
+
+impl Default for GrTask {
+    fn default() -> Self {
+        Self {
+            task_id: 0,
+            domain_hash: 0,
+            goals: [[0.0; GOAL_DIM]; MAX_GOALS],
+            n_goals: 0,
+            options: GrTaskOptions::default(),
+            maze_width: 0,
+            maze_height: 0,
+            reserved: [0; 2],
+            maze_walls: [0; MAZE_BYTES],
+            maze_name: AgentName::default(),
+        }
+    }
 }
 
 const TASK: Check = Check("GrTask");
@@ -83,6 +120,68 @@ impl GrTask {
     /// The valid goals (call on a validated task; clamped to the capacity).
     pub fn goals(&self) -> &[[f32; GOAL_DIM]] {
         &self.goals[..(self.n_goals as usize).min(MAX_GOALS)]
+    }
+
+    /// The same task carrying its map (its name made a wire name: characters other than
+    /// letters, digits, '-', '_' and '.' become '_').
+    pub fn with_maze(mut self, maze: &Maze) -> Result<Self, ValidationError> {
+        TASK.count("maze_width", maze.width() as u64, 1, MAX_MAZE_SIDE as u64)?;
+        TASK.count("maze_height", maze.height() as u64, 1, MAX_MAZE_SIDE as u64)?;
+        self.maze_width = maze.width() as u8;
+        self.maze_height = maze.height() as u8;
+        self.maze_walls = [0; MAZE_BYTES];
+        for y in 0..maze.height() {
+            for x in 0..maze.width() {
+                if maze.is_wall(gdgr_core::Cell::new(x, y)) {
+                    let i = y * maze.width() + x;
+                    self.maze_walls[i / 8] |= 1 << (i % 8);
+                }
+            }
+        }
+        let name: String = maze
+            .name()
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .take(gdgr_core::consts::MAX_AGENT_NAME)
+            .collect();
+        self.maze_name = if name.is_empty() {
+            AgentName::default()
+        } else {
+            AgentName::new(&name)?
+        };
+        self.validate()?;
+        Ok(self)
+    }
+
+    /// The task's map, if it carries one (call on a validated task).
+    pub fn maze(&self) -> Option<Result<Maze, gdgr_core::CoreError>> {
+        if self.maze_width == 0 {
+            return None;
+        }
+        let (w, h) = (self.maze_width as usize, self.maze_height as usize);
+        let mut text = String::with_capacity((w + 1) * h);
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                text.push(if self.maze_walls[i / 8] >> (i % 8) & 1 == 1 {
+                    '#'
+                } else {
+                    '.'
+                });
+            }
+            text.push('\n');
+        }
+        let name = match self.maze_name.as_str() {
+            Some(n) if self.maze_name.0[0] != 0 => n.to_string(),
+            _ => format!("domain-{:016x}", self.domain_hash),
+        };
+        Some(Maze::parse(&name, &text))
     }
 }
 
@@ -125,7 +224,34 @@ impl Validate for GrTask {
             o.flags as u64,
             GrTaskOptions::KNOWN_FLAGS as u64,
         )?;
-        TASK.equal("reserved", 0, self.reserved as u64)
+        TASK.zero_bytes("reserved", &self.reserved)?;
+        let (w, h) = (self.maze_width as usize, self.maze_height as usize);
+        if w == 0 {
+            TASK.equal("maze_height", 0, h as u64)?;
+            TASK.zero_bytes("maze_walls", &self.maze_walls)?;
+            return TASK.zero_bytes("maze_name", &self.maze_name.0);
+        }
+        TASK.count("maze_width", w as u64, 1, MAX_MAZE_SIDE as u64)?;
+        TASK.count("maze_height", h as u64, 1, MAX_MAZE_SIDE as u64)?;
+        let cells = w * h;
+        for i in cells..MAZE_BYTES * 8 {
+            if self.maze_walls[i / 8] >> (i % 8) & 1 == 1 {
+                return Err(TASK.err("maze_walls", Some(i / 8), crate::error::Problem::NotZero));
+            }
+        }
+        let walls: u32 = self.maze_walls.iter().map(|b| b.count_ones()).sum();
+        if walls as usize >= cells {
+            // a map without a free cell is no domain
+            return Err(TASK.err(
+                "maze_walls",
+                None,
+                crate::error::Problem::Mismatch {
+                    expected: cells as u64 - 1,
+                    found: walls as u64,
+                },
+            ));
+        }
+        self.maze_name.check(TASK, "maze_name")
     }
 }
 
@@ -241,18 +367,77 @@ impl Validate for AdaptationDecision {
     }
 }
 
-/// The adaptation worker's answer to a [`GrTask`]: one decision per goal, in goal order.
+/// DomainAdaptationPhase's decision for the task's domain, in an [`AdaptationReply`].
 ///
-/// Layout (1296 bytes, align 8): `task_id` 0, `n_goals` 8, `reserved` 12, `decisions`
-/// 16..1296 (40 bytes each). `decisions[i].goal_index == i`; entries at `n_goals..` are zero.
+/// Layout (32 bytes, align 8): `elapsed_micros` 0, `train_updates` 8, `success_rate` 16,
+/// `best_zero_shot` 20, `eval_episodes` 24, `decision` 28, `cache_hit` 29, `reserved` 30..32.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.AdaptationReply.v2")]
+#[type_name("gdgr.DomainReport.v1")]
+pub struct DomainReport {
+    /// Wall time of the decision in this request (0 for a cache hit of a known domain).
+    pub elapsed_micros: u64,
+    /// Gradient updates spent training for the domain when it was decided.
+    pub train_updates: u64,
+    /// The serving policy's measured success on the domain, in [0, 1].
+    pub success_rate: f32,
+    /// The best stored policy's measured zero-shot success when the domain was decided (0
+    /// when none was measured).
+    pub best_zero_shot: f32,
+    /// Evaluation episodes run in this request for the domain.
+    pub eval_episodes: u32,
+    /// [`DomainReport::NONE`] (no decision: a refused domain, or one decided before decisions
+    /// were recorded), `IMPORTED`, `ZERO_SHOT`, `TRANSFER` or `FROM_SCRATCH`.
+    pub decision: u8,
+    /// 1: the domain was known (its stored policy, nothing measured now); 0: decided now.
+    pub cache_hit: u8,
+    pub reserved: [u8; 2],
+}
+
+impl DomainReport {
+    pub const NONE: u8 = 0;
+    pub const IMPORTED: u8 = 1;
+    pub const ZERO_SHOT: u8 = 2;
+    pub const TRANSFER: u8 = 3;
+    pub const FROM_SCRATCH: u8 = 4;
+    /// The decision codes' names, by code.
+    pub const NAMES: [&'static str; 5] =
+        ["none", "imported", "zero_shot", "transfer", "from_scratch"];
+
+    /// The decision's name (call on a validated report).
+    pub fn decision_name(&self) -> &'static str {
+        Self::NAMES.get(self.decision as usize).copied().unwrap_or("?")
+    }
+
+    fn validate_in(&self, c: Check) -> Result<(), ValidationError> {
+        c.count(
+            "domain.decision",
+            self.decision as u64,
+            0,
+            Self::NAMES.len() as u64 - 1,
+        )?;
+        c.flag("domain.cache_hit", None, self.cache_hit)?;
+        c.range("domain.success_rate", None, self.success_rate, 0.0, 1.0)?;
+        c.range("domain.best_zero_shot", None, self.best_zero_shot, 0.0, 1.0)?;
+        c.zero_bytes("domain.reserved", &self.reserved)
+    }
+}
+
+/// The adaptation worker's answer to a [`GrTask`]: one decision per goal, in goal order, and
+/// the domain's.
+///
+/// Layout (1328 bytes, align 8): `task_id` 0, `n_goals` 8, `reserved` 12, `decisions`
+/// 16..1296 (40 bytes each), `domain` 1296..1328. `decisions[i].goal_index == i`; entries at
+/// `n_goals..` are zero.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("gdgr.AdaptationReply.v3")]
 pub struct AdaptationReply {
     pub task_id: u64,
     pub n_goals: u32,
     pub reserved: u32,
     pub decisions: [AdaptationDecision; MAX_GOALS],
+    pub domain: DomainReport,
 }
 
 const REPLY: Check = Check("AdaptationReply");
@@ -274,6 +459,13 @@ impl AdaptationReply {
     pub fn decisions(&self) -> &[AdaptationDecision] {
         &self.decisions[..(self.n_goals as usize).min(MAX_GOALS)]
     }
+
+    /// The same reply with the domain's decision.
+    pub fn with_domain(mut self, domain: DomainReport) -> Result<Self, ValidationError> {
+        self.domain = domain;
+        self.validate()?;
+        Ok(self)
+    }
 }
 
 impl Validate for AdaptationReply {
@@ -293,7 +485,8 @@ impl Validate for AdaptationReply {
                 });
             }
         }
-        REPLY.zero_tail("decisions", &self.decisions[n..], n)
+        REPLY.zero_tail("decisions", &self.decisions[n..], n)?;
+        self.domain.validate_in(REPLY)
     }
 }
 
@@ -303,6 +496,53 @@ mod tests {
 
     fn decision(i: u32) -> AdaptationDecision {
         AdaptationDecision::new(i, DecisionKind::ZeroShot, None, 0.9, 20, 150.5, 1234).unwrap()
+    }
+
+    #[test]
+    fn a_task_carries_its_map_bit_for_bit() {
+        let maze = gdgr_core::Maze::parse("two corridors", "#########\n#.......#\n#.#####.#\n#.......#\n#########\n").unwrap();
+        let hash = gdgr_core::dynamics_hash(&maze, &gdgr_core::EnvConfig::default());
+        let t = GrTask::new(1, hash, &[[1.0, 2.0]], GrTaskOptions::default())
+            .unwrap()
+            .with_maze(&maze)
+            .unwrap();
+        let back = t.maze().unwrap().unwrap();
+        assert_eq!(back.to_ascii(), maze.to_ascii());
+        assert_eq!(back.name(), "two_corridors");
+        assert_eq!(gdgr_core::dynamics_hash(&back, &gdgr_core::EnvConfig::default()), hash);
+        assert!(GrTask::new(1, hash, &[[1.0, 2.0]], GrTaskOptions::default()).unwrap().maze().is_none());
+        // a wall bit past the map, a map without a free cell, a height without a width
+        let mut bad = t;
+        bad.maze_walls[MAZE_BYTES - 1] = 0x80;
+        assert_eq!(bad.validate().unwrap_err().field, "maze_walls");
+        let mut bad = t;
+        bad.maze_walls[..6].fill(0xff);
+        assert_eq!(bad.validate().unwrap_err().field, "maze_walls");
+        let mut bad = t;
+        bad.maze_width = 0;
+        assert_eq!(bad.validate().unwrap_err().field, "maze_height");
+        let mut bad = t;
+        bad.maze_width = 33;
+        assert_eq!(bad.validate().unwrap_err().field, "maze_width");
+    }
+
+    #[test]
+    fn a_reply_carries_the_domain_decision() {
+        let r = AdaptationReply::new(3, &[decision(0)]).unwrap();
+        assert_eq!(r.domain.decision_name(), "none");
+        let d = DomainReport {
+            decision: DomainReport::TRANSFER,
+            success_rate: 0.95,
+            best_zero_shot: 0.3,
+            train_updates: 2000,
+            ..DomainReport::default()
+        };
+        let r = r.with_domain(d).unwrap();
+        assert_eq!(r.domain.decision_name(), "transfer");
+        let bad = DomainReport { decision: 9, ..d };
+        assert_eq!(r.with_domain(bad).unwrap_err().field, "domain.decision");
+        let bad = DomainReport { best_zero_shot: 1.5, ..d };
+        assert_eq!(r.with_domain(bad).unwrap_err().field, "domain.best_zero_shot");
     }
 
     #[test]

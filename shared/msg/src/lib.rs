@@ -21,7 +21,7 @@
 //! | [`FeedObservation`] | `feed/<task>` | 48 |
 //! | [`Transition`] / [`TransitionChunk`] | `transitions` | 72 / 18 456 |
 //! | [`PolicyWeightsHeader`] + `[f32]` | `weights` | 32 + 4 n |
-//! | [`GrTask`] -> [`AdaptationReply`] ([`AdaptationDecision`]) | `adapt` | 296 -> 1 296 (40) |
+//! | [`GrTask`] -> [`AdaptationReply`] ([`AdaptationDecision`]) | `adapt` | 488 -> 1 328 (40) |
 //! | [`Posterior`] | `posterior/<task>` | 160 |
 //! | [`Heartbeat`] | `heartbeat` | 32 |
 //! | [`TaskOutcome`] -> [`OutcomeAck`] | `outcome` | 200 -> 16 |
@@ -49,7 +49,9 @@ mod task;
 mod transition;
 mod weights;
 
-pub use adapt::{AdaptationDecision, AdaptationReply, GrTask, GrTaskOptions};
+pub use adapt::{
+    AdaptationDecision, AdaptationReply, DomainReport, GrTask, GrTaskOptions, MAZE_BYTES,
+};
 pub use codes::{
     AckStatus, AgentKind, DecisionKind, Health, NO_REFUSAL_CODE, ProcessKind, ProcessState,
     RefusalReason, RequestStatus, TaskRejection,
@@ -104,9 +106,9 @@ mod layout_tests {
             (size_of::<GrTaskOptions>(), align_of::<GrTaskOptions>()),
             (16, 4)
         );
-        assert_eq!(size_of::<GrTask>(), 296);
+        assert_eq!(size_of::<GrTask>(), 488);
         assert_eq!(size_of::<AdaptationDecision>(), 40);
-        assert_eq!(size_of::<AdaptationReply>(), 1296);
+        assert_eq!(size_of::<AdaptationReply>(), 1328);
         assert_eq!(size_of::<Posterior>(), 160);
         assert_eq!(size_of::<Heartbeat>(), 32);
         assert_eq!(size_of::<TaskOutcome>(), 200);
@@ -138,7 +140,9 @@ mod layout_tests {
         );
         assert_eq!(
             unsafe { AdaptationReply::type_name() },
-            "gdgr.AdaptationReply.v2"
+            "gdgr.AdaptationReply.v3"
         );
+        assert_eq!(unsafe { GrTask::type_name() }, "gdgr.GrTask.v2");
+        assert_eq!(unsafe { AgentRequest::type_name() }, "gdgr.AgentRequest.v2");
     }
 }

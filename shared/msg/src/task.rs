@@ -226,10 +226,10 @@ impl Validate for TaskAck {
 ///
 /// Layout (64 bytes, align 8): `task_id` 0, `seed` 8, `start` 16, `goal` 24, `noise` 32,
 /// `rate_hz` 36, `max_steps` 40, `observe_every` 44, `kind` 48, `with_actions` 49,
-/// `reserved` 50..64.
+/// `reserved` 50..56, `domain_hash` 56.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.AgentRequest.v1")]
+#[type_name("gdgr.AgentRequest.v2")]
 pub struct AgentRequest {
     pub task_id: u64,
     pub seed: u64,
@@ -249,7 +249,10 @@ pub struct AgentRequest {
     pub kind: u8,
     /// 1: observations carry the agent's actions; 0: states only.
     pub with_actions: u8,
-    pub reserved: [u8; 14],
+    pub reserved: [u8; 6],
+    /// The task's domain (`gdgr_core::dynamics_hash`): the simulator runs the agent in that
+    /// domain's map (exported by the store owner); 0 = the simulator's own map.
+    pub domain_hash: u64,
 }
 
 const AGENT: Check = Check("AgentRequest");
@@ -279,7 +282,8 @@ impl AgentRequest {
             observe_every: 1,
             kind: kind.code(),
             with_actions: 1,
-            reserved: [0; 14],
+            reserved: [0; 6],
+            domain_hash: 0,
         };
         r.validate()?;
         Ok(r)
