@@ -6,8 +6,10 @@
 //! * Start: opens the store (`--state DIR`, `GDGR_STATE`, `./gdgr-state`), imports the GC policy
 //!   (`--policy DIR`, default `policies/four_rooms`) on first use, exports it as policy 0 and
 //!   every stored goal policy of its GC version, publishes a StoreSummary, beats Ready.
-//! * `adapt`: refuses a task of another domain hash (every goal `UnknownDomain`); otherwise runs
-//!   GoalsAdaptationPhase (`gdgr_adapt::Adapter::goals_adaptation`, on a worker thread while the main
+//! * `adapt`: DomainAdaptationPhase for the task's domain ([`Domains::resolve`]: a domain it
+//!   serves or the store holds a policy for; a new one from the map the task carries, measured
+//!   and maybe trained by `gdgr_adapt::domain_adaptation`; a domain it cannot know is refused,
+//!   every goal `UnknownDomain`), then GoalsAdaptationPhase (`gdgr_adapt::Adapter::goals_adaptation`, on a worker thread while the main
 //!   thread keeps beating), exports fine-tuned policies, records the task as pending (durable)
 //!   and replies. A repeated request for an adapted task gets the recorded decisions again.
 //! * `outcome`: `Store::update_information_state` (one transaction, flushed) then `Stored`; a repeat is
@@ -23,16 +25,19 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use clap::Parser;
+use std::collections::HashMap;
+
 use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
 use gdgr_core::Goal;
 use gdgr_msg::{
-    AckStatus, AdaptationDecision, AdaptationReply, DemoRequest, GrTask, GrTaskOptions, OutcomeAck,
-    ProcessKind, ProcessState, RefusalReason, StoreSummary, TaskOutcome,
+    AckStatus, AdaptationDecision, AdaptationReply, DemoRequest, DomainReport, GrTask,
+    GrTaskOptions, OutcomeAck, ProcessKind, ProcessState, RefusalReason, StoreSummary,
+    TaskOutcome,
 };
 use gdgr_service::{Runtime, ServiceArgs, exit};
 use gdgr_store::{
-    AdaptedState, AdaptedTask, DecisionKind, PosteriorSample, Store, StoreError, TaskRecord,
-    TaskTimings, now_ms,
+    AdaptedState, AdaptedTask, DecisionKind, DomainDecision, DomainDecisionKind, DomainId,
+    PosteriorSample, Store, StoreError, TaskRecord, TaskTimings, now_ms,
 };
 
 /// The GC policy imported into a fresh store when `--policy` is not given.
@@ -127,7 +132,153 @@ fn options(o: &GrTaskOptions, adapter: &Adapter) -> TaskOptions {
     }
 }
 
-/// The store's counts as a StoreSummary.
+/// Every domain the adapter serves: the primary one (the imported `--policy`'s, whose GC
+/// policy is export 0) and each domain a task brought, by dynamics hash, each with its own
+/// [`Adapter`] (its GC policy, maze and goal cache).
+pub struct Domains {
+    pub primary: DomainId,
+    pub cfg: AdaptConfig,
+    adapters: HashMap<DomainId, Adapter>,
+    /// The GC policy of each domain as a goal model (the observed agents' gates), made on first
+    /// use.
+    gc_models: HashMap<DomainId, gdgr_learn::PolicyGoalModel>,
+}
+
+/// The wire code of a domain decision.
+fn decision_code(k: DomainDecisionKind) -> u8 {
+    match k {
+        DomainDecisionKind::Imported => DomainReport::IMPORTED,
+        DomainDecisionKind::ZeroShot => DomainReport::ZERO_SHOT,
+        DomainDecisionKind::Transfer => DomainReport::TRANSFER,
+        DomainDecisionKind::FromScratch => DomainReport::FROM_SCRATCH,
+    }
+}
+
+/// A stored decision as the reply's [`DomainReport`].
+pub fn domain_report(d: Option<&DomainDecision>, cache_hit: bool) -> DomainReport {
+    let Some(d) = d else {
+        return DomainReport {
+            cache_hit: cache_hit as u8,
+            ..DomainReport::default()
+        };
+    };
+    DomainReport {
+        elapsed_micros: if cache_hit {
+            0
+        } else {
+            (d.decided_in_s.max(0.0) * 1e6) as u64
+        },
+        train_updates: if d.kind == DomainDecisionKind::Imported {
+            0
+        } else {
+            d.train_updates
+        },
+        success_rate: d.served.success_rate.clamp(0.0, 1.0),
+        best_zero_shot: d
+            .candidates
+            .iter()
+            .map(|c| c.eval.success_rate)
+            .fold(0.0f32, f32::max)
+            .clamp(0.0, 1.0),
+        eval_episodes: 0,
+        decision: decision_code(d.kind),
+        cache_hit: cache_hit as u8,
+        reserved: [0; 2],
+    }
+}
+
+impl Domains {
+    /// Starts with the primary domain's adapter (exported as policy 0 and as its domain folder).
+    pub fn new(primary: Adapter) -> Self {
+        Self {
+            primary: primary.domain,
+            cfg: primary.cfg.clone(),
+            adapters: HashMap::from([(primary.domain, primary)]),
+            gc_models: HashMap::new(),
+        }
+    }
+
+    pub fn primary(&self) -> &Adapter {
+        &self.adapters[&self.primary]
+    }
+
+    pub fn get(&self, d: DomainId) -> Option<&Adapter> {
+        self.adapters.get(&d)
+    }
+
+    pub fn get_mut(&mut self, d: DomainId) -> Option<&mut Adapter> {
+        self.adapters.get_mut(&d)
+    }
+
+    /// The adapters, primary first.
+    pub fn all(&self) -> impl Iterator<Item = &Adapter> {
+        std::iter::once(self.primary())
+            .chain(self.adapters.values().filter(|a| a.domain != self.primary))
+    }
+
+    /// DomainAdaptationPhase for a task's domain: a domain this adapter serves or the store
+    /// holds a policy for is a cache hit; a new one carried by the task (its map, whose hash
+    /// must be the task's) is decided by [`gdgr_adapt::domain_adaptation`] (measured, maybe
+    /// trained: this may take minutes) and stored. `None` (with a warning): a domain the store
+    /// does not know and the task brings no valid map for.
+    pub fn resolve(
+        &mut self,
+        store: &Store,
+        state: &Path,
+        task: &GrTask,
+    ) -> anyhow::Result<Option<(DomainId, DomainReport)>> {
+        let id = DomainId(task.domain_hash);
+        if self.adapters.contains_key(&id) {
+            return Ok(Some((id, domain_report(store.domain_decision(id)?.as_ref(), true))));
+        }
+        if store.latest_gc(id)?.is_some() {
+            let a = Adapter::for_domain(store, state, id, self.cfg.clone())?;
+            tracing::info!(domain = %id, map = a.maze.name(), gc = a.gc_version, "serving a stored domain");
+            self.adapters.insert(id, a);
+            return Ok(Some((id, domain_report(store.domain_decision(id)?.as_ref(), true))));
+        }
+        let maze = match task.maze() {
+            None => {
+                tracing::warn!(task = task.task_id, domain = %id, "refusing a task of a domain the store does not know (the task carries no map)");
+                return Ok(None);
+            }
+            Some(Err(e)) => {
+                tracing::warn!(task = task.task_id, domain = %id, error = %e, "refusing a task: its map");
+                return Ok(None);
+            }
+            Some(Ok(m)) => m,
+        };
+        let env = self.primary().env.clone();
+        let real = gdgr_core::dynamics_hash(&maze, &env);
+        if real != id.0 {
+            tracing::warn!(task = task.task_id, domain = %id, map_hash = format!("{real:016x}"), "refusing a task whose map is not its domain (another hash)");
+            return Ok(None);
+        }
+        tracing::info!(task = task.task_id, domain = %id, map = maze.name(), "a new domain: DomainAdaptationPhase");
+        let o = gdgr_adapt::domain_adaptation(store, &maze, &env, &self.cfg, &mut |p| {
+            tracing::debug!(updates = p.updates, "training for a new domain");
+        })?;
+        let a = Adapter::for_domain(store, state, id, self.cfg.clone())?;
+        self.adapters.insert(id, a);
+        let mut r = domain_report(o.decision.as_ref(), false);
+        r.elapsed_micros = (o.elapsed_s.max(0.0) * 1e6) as u64;
+        r.eval_episodes = o.eval_episodes.min(u64::from(u32::MAX)) as u32;
+        Ok(Some((id, r)))
+    }
+
+    /// The maze and GC goal model of a domain this adapter serves (the primary's for an unknown
+    /// one).
+    pub fn for_demo(&mut self, d: DomainId) -> (gdgr_core::Maze, &gdgr_learn::PolicyGoalModel) {
+        let a = self.adapters.get(&d).unwrap_or(&self.adapters[&self.primary]);
+        let (id, maze) = (a.domain, a.maze.clone());
+        let m = self.gc_models.entry(id).or_insert_with(|| {
+            gdgr_learn::PolicyGoalModel::new(a.gc.clone(), &a.gc_meta, a.maze.clone())
+        });
+        (maze, m)
+    }
+}
+
+/// The store's counts as a StoreSummary (the GC version: the primary domain's).
 pub fn summary(store: &Store, adapter: &Adapter) -> anyhow::Result<StoreSummary> {
     let r = store.inspect_with(0)?;
     let count = |t: &str| {
@@ -151,16 +302,24 @@ pub fn summary(store: &Store, adapter: &Adapter) -> anyhow::Result<StoreSummary>
     })
 }
 
-/// Adapts one task and records it as pending; the reply.
+/// Adapts one task (DomainAdaptationPhase for its domain, then GoalsAdaptationPhase) and
+/// records it as pending; the reply.
 pub fn handle_adapt(
     store: &Store,
-    adapter: &mut Adapter,
+    domains: &mut Domains,
     state: &Path,
     task: &GrTask,
 ) -> anyhow::Result<AdaptationReply> {
     let n = task.goals().len();
-    if task.domain_hash != adapter.domain.0 {
-        tracing::warn!(task = task.task_id, domain = format!("{:016x}", task.domain_hash), ours = %adapter.domain, "refusing a task of an unknown domain");
+    if let Some(a) = store.adapted(task.task_id)? {
+        tracing::info!(
+            task = task.task_id,
+            "task already adapted: replying with its decisions"
+        );
+        let report = domain_report(store.domain_decision(a.task.domain)?.as_ref(), true);
+        return Ok(reply_of(&a)?.with_domain(report)?);
+    }
+    let Some((domain, report)) = domains.resolve(store, state, task)? else {
         let ds: Vec<_> = (0..n)
             .map(|i| {
                 AdaptationDecision::new(
@@ -175,14 +334,11 @@ pub fn handle_adapt(
             })
             .collect::<Result<_, _>>()?;
         return Ok(AdaptationReply::new(task.task_id, &ds)?);
-    }
-    if let Some(a) = store.adapted(task.task_id)? {
-        tracing::info!(
-            task = task.task_id,
-            "task already adapted: replying with its decisions"
-        );
-        return reply_of(&a);
-    }
+    };
+    let adapter = domains
+        .get_mut(domain)
+        .expect("resolve returns a domain it serves");
+    adapter.export_domain(state)?;
     let goals: Vec<Goal> = task.goals().iter().map(|g| Goal(*g)).collect();
     let opts = options(&task.options, adapter);
     let t0 = Instant::now();
@@ -221,9 +377,12 @@ pub fn handle_adapt(
         task = task.task_id,
         goals = n,
         seconds = res.elapsed_s,
+        domain = %domain,
+        domain_decision = report.decision_name(),
+        domain_cache_hit = report.cache_hit == 1,
         "adapted a task"
     );
-    Ok(AdaptationReply::new(task.task_id, &ds)?)
+    Ok(AdaptationReply::new(task.task_id, &ds)?.with_domain(report)?)
 }
 
 /// UpdateInformationStatePhase for an observed agent's trace (`demo`): if it ended within reach
@@ -469,23 +628,31 @@ fn run(args: &Args) -> anyhow::Result<()> {
         let e = anyhow::Error::new(e).context("opening the store as its owner");
         if permanent { exit::input(e) } else { e }
     })?;
-    let mut adapter = Adapter::domain_adaptation(&store, &args.policy, cfg)?;
-    // The GC policy as a goal model: the gates of observed agents' learned parts are weighed
-    // with it (`handle_demo`).
-    let gc_model = gdgr_learn::PolicyGoalModel::new(
-        adapter.gc.clone(),
-        &adapter.gc_meta,
-        adapter.maze.clone(),
-    );
-    adapter.export(&store, &state, 0)?;
-    for m in store.goal_policies(adapter.domain, adapter.gc_version)? {
-        adapter.export(&store, &state, gdgr_store::goal_policy_id(&m))?;
+    let primary = Adapter::domain_adaptation(&store, &args.policy, cfg)?;
+    primary.export(&store, &state, 0)?;
+    primary.export_domain(&state)?;
+    let mut domains = Domains::new(primary);
+    // Every stored domain with a policy: served (and exported) from the start.
+    for d in store.domains()? {
+        if domains.get(d.id).is_none() && store.latest_gc(d.id)?.is_some() {
+            match Adapter::for_domain(&store, &state, d.id, domains.cfg.clone()) {
+                Ok(a) => {
+                    domains.adapters.insert(d.id, a);
+                }
+                Err(e) => tracing::warn!(domain = %d.id, error = %e, "a stored domain's policy not served"),
+            }
+        }
+    }
+    for a in domains.all() {
+        for m in store.goal_policies(a.domain, a.gc_version)? {
+            a.export(&store, &state, gdgr_store::goal_policy_id(&m))?;
+        }
     }
     for r in store.observers()? {
         export_observer(&store, &state, &r.agent);
     }
     let pending = store.pending_adapted()?.len();
-    tracing::info!(state = %state.display(), domain = %adapter.domain, gc = adapter.gc_version, pending, "store open; serving adapt and outcome");
+    tracing::info!(state = %state.display(), domain = %domains.primary, gc = domains.primary().gc_version, domains = domains.adapters.len(), pending, "store open; serving adapt and outcome");
     let ep = rt.endpoints();
     let adapt = ep.adapt_server()?;
     let outcome = ep.outcome_server()?;
@@ -499,7 +666,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         }
         Err(e) => tracing::warn!(error = %e, "store summary failed"),
     };
-    publish(&adapter);
+    publish(domains.primary());
     let mut last_summary = Instant::now();
     rt.beat_now(ProcessState::Ready);
     // A new reader (`gdgr status`) gets the last summary from the publisher's history only once
@@ -525,7 +692,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
             let result = std::thread::scope(|s| {
                 let h = s.spawn(|| {
-                    let r = handle_adapt(&store, &mut adapter, &state, &task);
+                    let r = handle_adapt(&store, &mut domains, &state, &task);
                     let _ = done_tx.send(());
                     r
                 });
@@ -557,7 +724,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     let _ = adapt.refuse(req);
                 }
             }
-            publish(&adapter);
+            publish(domains.primary());
             last_summary = Instant::now();
         }
         while let Some(req) = outcome.try_receive()? {
@@ -567,17 +734,25 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 tracing::warn!(task = o.task_id, error = %e, "ack not delivered (client gone?)");
             }
             if status == AckStatus::Stored {
-                backup_after_task(&store, &adapter.cfg);
+                backup_after_task(&store, &domains.cfg);
             }
-            publish(&adapter);
+            publish(domains.primary());
             last_summary = Instant::now();
             rt.beat(ProcessState::Ready);
         }
         while let Some(req) = demos.try_receive()? {
             let d = req.payload();
+            // the trace's domain: its adapted task's (the primary's for a task started at
+            // the recognizer)
+            let domain = store
+                .adapted(d.task_id)
+                .ok()
+                .flatten()
+                .map_or(domains.primary, |a| a.task.domain);
+            let (maze, gc_model) = domains.for_demo(domain);
             let (task, status) = (
                 d.task_id,
-                handle_demo(&store, &adapter.maze, &state, d, Some(&gc_model)),
+                handle_demo(&store, &maze, &state, d, Some(gc_model)),
             );
             if let Err(e) = demos.respond(req, &OutcomeAck::new(task, status)) {
                 tracing::warn!(task, error = %e, "trace ack not delivered (client gone?)");
@@ -585,7 +760,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             rt.beat(ProcessState::Ready);
         }
         if last_summary.elapsed() >= SUMMARY_PERIOD {
-            publish(&adapter);
+            publish(domains.primary());
             last_summary = Instant::now();
         }
     }

@@ -32,7 +32,9 @@ fn live_traces_teach_the_store_the_observed_agent_once_each() {
     let state = dir.path();
     let store = Store::open(state).unwrap();
     let policy = root().join("policies/four_rooms");
-    let mut adapter = Adapter::domain_adaptation(&store, &policy, AdaptConfig::default()).unwrap();
+    let mut adapter = gdgr_adapter::Domains::new(
+        Adapter::domain_adaptation(&store, &policy, AdaptConfig::default()).unwrap(),
+    );
     let maze = Maze::load("four_rooms").unwrap();
     let tasks = gr_libs_tasks("four_rooms").unwrap();
     let mut demos_seen = Vec::new();
@@ -40,7 +42,7 @@ fn live_traces_teach_the_store_the_observed_agent_once_each() {
         let id = 100 + k as u64;
         let goals: Vec<Goal> = task.goal_points(&maze);
         let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
-        let gr = GrTask::new(id, adapter.domain.0, &g, GrTaskOptions::default()).unwrap();
+        let gr = GrTask::new(id, adapter.primary.0, &g, GrTaskOptions::default()).unwrap();
         let reply = handle_adapt(&store, &mut adapter, state, &gr).unwrap();
         let ids: Vec<u64> = reply.decisions().iter().map(|d| d.policy_id).collect();
 
@@ -188,11 +190,13 @@ fn traces_whose_goals_differ_from_their_adapted_task_are_rejected_and_write_noth
     let state = dir.path();
     let store = Store::open(state).unwrap();
     let policy = root().join("policies/four_rooms");
-    let mut adapter = Adapter::domain_adaptation(&store, &policy, AdaptConfig::default()).unwrap();
+    let mut adapter = gdgr_adapter::Domains::new(
+        Adapter::domain_adaptation(&store, &policy, AdaptConfig::default()).unwrap(),
+    );
     let maze = Maze::load("four_rooms").unwrap();
     let task = &gr_libs_tasks("four_rooms").unwrap()[0];
     let g: Vec<[f32; 2]> = task.goal_points(&maze).iter().map(|g| g.0).collect();
-    let gr = GrTask::new(42, adapter.domain.0, &g, GrTaskOptions::default()).unwrap();
+    let gr = GrTask::new(42, adapter.primary.0, &g, GrTaskOptions::default()).unwrap();
     handle_adapt(&store, &mut adapter, state, &gr).unwrap();
     let rows = expert_rows(&maze, task.start_point(&maze), g[0]);
     let other: Vec<[f32; 2]> = g.iter().rev().copied().collect();

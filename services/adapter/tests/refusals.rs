@@ -22,17 +22,19 @@ fn refusal_reasons_are_stored_as_fields_and_replied_from_them() {
         .unwrap();
     let state = dir.path();
     let store = Store::open(state).unwrap();
-    let mut adapter = Adapter::domain_adaptation(
-        &store,
-        &root().join("policies/four_rooms"),
-        AdaptConfig::default(),
-    )
-    .unwrap();
-    let wall = adapter.maze.cell_center(Cell::new(5, 0));
+    let mut adapter = gdgr_adapter::Domains::new(
+        Adapter::domain_adaptation(
+            &store,
+            &root().join("policies/four_rooms"),
+            AdaptConfig::default(),
+        )
+        .unwrap(),
+    );
+    let wall = adapter.primary().maze.cell_center(Cell::new(5, 0));
     let outside = [7.5, 0.0];
     let task = GrTask::new(
         7,
-        adapter.domain.0,
+        adapter.primary.0,
         &[wall, outside],
         GrTaskOptions::default(),
     )
