@@ -38,6 +38,11 @@ impl System {
     }
 
     fn start(tag: &str) -> Result<Self> {
+        Self::start_with(tag, &[])
+    }
+
+    /// [`System::start`] with extra arguments per child kind (`(kind, args)`).
+    fn start_with(tag: &str, extra: &[(&str, &[&str])]) -> Result<Self> {
         let gdgr_up = repo_root().join("deploy/gdgr-up");
         release_bin("gdgr-supervisor")?;
         for k in KINDS {
@@ -57,8 +62,14 @@ impl System {
             release_dir().display()
         );
         for k in KINDS {
+            let args: Vec<String> = extra
+                .iter()
+                .filter(|(kind, _)| *kind == k)
+                .flat_map(|(_, a)| a.iter().map(|x| format!("{x:?}")))
+                .collect();
             cfg += &format!(
-                "[children.{k}]\nenabled = true\nbinary = \"gdgr-{k}\"\ncount = 1\nargs = []\n"
+                "[children.{k}]\nenabled = true\nbinary = \"gdgr-{k}\"\ncount = 1\nargs = [{}]\n",
+                args.join(", ")
             );
         }
         let cfg_path = dir.join("deploy.toml");
@@ -126,13 +137,17 @@ impl System {
     }
 
     fn run_command(&self, tasks: &str, out: &str) -> Result<Command> {
+        self.run_tasks(&repo_root().join("tests/data/system").join(tasks), out)
+    }
+
+    fn run_tasks(&self, tasks: &Path, out: &str) -> Result<Command> {
         let mut c = Command::new(release_bin("gdgr")?);
         c.current_dir(repo_root())
             .args(["run", "--json", "--prefix", &self.prefix])
             .arg("--state")
             .arg(self.state())
             .arg("--tasks")
-            .arg(repo_root().join("tests/data/system").join(tasks))
+            .arg(tasks)
             .arg("--out")
             .arg(self.dir.join(out))
             .env("GDGR_LOG", "warn");
@@ -337,6 +352,102 @@ fn a_task_sequence_is_recognized_live_and_a_second_run_hits_the_cache() -> Resul
             && walker.is_some_and(|l| l.split_whitespace().nth(1) == Some("1")),
         "gdgr store inspect must list walker with 1 demonstration:\n{text}"
     );
+    Ok(())
+}
+
+/// Tasks across domains through the live services: the shipped `config/tasks/mixed.toml`
+/// (four_rooms, the two_corridors map file, the open map) with the adapter on tiny budgets.
+/// The first run decides each new domain once (measured, trained), recognizes every task, and
+/// names each domain's decision in its summary; the second run on the same store finds every
+/// domain known and every goal cached; `gdgr domains` lists the three domains with their
+/// decisions.
+#[test]
+fn a_mixed_sequence_decides_each_domain_once_and_a_second_run_reuses_every_domain() -> Result<()> {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let tiny = repo_root().join("tests/data/system/adapt_tiny.toml");
+    let tiny = tiny.to_str().context("path")?;
+    let mut sys = System::start_with("mixed", &[("adapter", &["--config", tiny])])?;
+    let mixed = repo_root().join("config/tasks/mixed.toml");
+    let domain_of = |r: &Value| r["task"]["domain_hash"].as_u64().unwrap_or(0);
+
+    let first = sys.run_tasks(&mixed, "mixed1")?.output()?;
+    let err1 = String::from_utf8_lossy(&first.stderr).to_string();
+    ensure!(first.status.success(), "first gdgr run failed:\n{err1}");
+    let r1 = summary(&first)?;
+    ensure!(r1.len() == 6, "6 tasks expected, got {}", r1.len());
+    check_all_recognized(&r1, &err1)?;
+    let mut seen = std::collections::HashMap::new();
+    for r in &r1 {
+        let d = &r["domain"];
+        let name = r["task"]["name"].as_str().unwrap_or("?");
+        let first_of_domain = !seen.contains_key(&domain_of(r));
+        let map = r["task"]["map"].as_str().unwrap_or("?");
+        if map == "four_rooms" {
+            ensure!(
+                d["cache_hit"] == true && d["decision"] == "imported",
+                "{name}: the imported policy's domain is known: {d}"
+            );
+        } else if first_of_domain {
+            ensure!(
+                d["cache_hit"] == false
+                    && ["zero_shot", "transfer", "from_scratch"]
+                        .contains(&d["decision"].as_str().unwrap_or("")),
+                "{name}: a new domain is decided on its first task: {d}\n{err1}"
+            );
+        } else {
+            ensure!(d["cache_hit"] == true, "{name}: a domain decided before is known: {d}");
+        }
+        seen.insert(domain_of(r), d["decision"].clone());
+    }
+    ensure!(seen.len() == 3, "three domains expected: {seen:?}");
+    ensure!(
+        err1.contains("| domain | map | decision |") && err1.contains("two_corridors"),
+        "the summary names each domain's decision:\n{err1}"
+    );
+
+    let second = sys.run_tasks(&mixed, "mixed2")?.output()?;
+    let err2 = String::from_utf8_lossy(&second.stderr).to_string();
+    ensure!(second.status.success(), "second gdgr run failed:\n{err2}");
+    let r2 = summary(&second)?;
+    check_all_recognized(&r2, &err2)?;
+    for r in &r2 {
+        ensure!(
+            r["domain"]["cache_hit"] == true
+                && r["domain"]["decision"] == seen[&domain_of(r)],
+            "second run: every domain known with its first decision: {}",
+            r["domain"]
+        );
+    }
+    let d2 = decisions(&r2);
+    ensure!(
+        !d2.is_empty() && d2.iter().all(|d| d == "CacheHit"),
+        "second run: every goal a cache hit: {d2:?}\n{err2}"
+    );
+    ensure!(
+        err2.contains("every domain and every goal was a cache hit"),
+        "the second run says it reused the store:\n{err2}"
+    );
+    sys.stop()?;
+    let listed = Command::new(release_bin("gdgr")?)
+        .args(["domains", "--json", "--state"])
+        .arg(sys.state())
+        .output()?;
+    ensure!(
+        listed.status.success(),
+        "gdgr domains: {}",
+        String::from_utf8_lossy(&listed.stderr)
+    );
+    let rows: Vec<Value> = serde_json::from_slice(&listed.stdout)?;
+    ensure!(rows.len() == 3, "gdgr domains lists 3 domains: {rows:?}");
+    for row in &rows {
+        ensure!(
+            row["gc_version"].is_u64()
+                && row["decision"].is_string()
+                && row["tasks"].as_u64().unwrap_or(0) >= 4
+                && row["goals_cached"].as_u64().unwrap_or(0) >= 3,
+            "each domain: its policy, decision, goals cached and 4 tasks (2 per run): {row}"
+        );
+    }
     Ok(())
 }
 

@@ -8,6 +8,7 @@
 
 mod adapt;
 mod bench;
+mod domains;
 mod figure3;
 mod fuzz;
 mod goals;
@@ -91,6 +92,11 @@ enum Command {
     /// Show the live posterior of a task (`posterior/<task>`), redrawn per update; exits at the
     /// final posterior, or after the first with --once.
     Watch(live::WatchArgs),
+    /// The domains the store knows (a domain: a maze and its dynamics, identified by their
+    /// content hash): per domain its GC policy, how it got it (imported, zero-shot from another
+    /// domain's policy, transfer, from scratch), that policy's measured success there, goals
+    /// cached and tasks seen. `--json` for one object per domain.
+    Domains(domains::DomainsArgs),
     /// The information-state store (sled): inspect, check, migrate.
     #[command(subcommand)]
     Store(store::StoreCommand),
@@ -176,6 +182,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => gdgr_experiments::report::run(&args),
         Command::Watch(args) => live::watch(&args),
         Command::Store(cmd) => store::dispatch(cmd),
+        Command::Domains(args) => domains::domains(&args),
         Command::Adapt(args) => adapt::adapt(&args),
         Command::Bench(cmd) => bench::dispatch(cmd),
         Command::Status(args) => status::status(&args),

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use gdgr_core::{DecisionKind, EnvConfig, Maze, dynamics_hash};
+use gdgr_core::{DecisionKind, Maze};
 use gdgr_lifelong::config::AgentKindName;
 use gdgr_lifelong::system::{self, SupervisorHandle};
 use gdgr_lifelong::{
@@ -189,13 +189,17 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         seq.check()
             .map_err(|e| input(format!("--agent-name: {e:#}")))?;
     }
-    let maze = Maze::load(&seq.map).map_err(input)?;
-    let mut tasks = plan(&seq, &maze).map_err(input)?;
+    let maze = Maze::load_relative(&seq.map, seq.base_dir())
+        .map_err(|e| input(anyhow::Error::new(e).context("the sequence's map")))?;
+    let planned = plan(&seq, &maze).map_err(input)?;
+    for r in &planned.refused {
+        eprintln!("refused {}: {}", r.name, r.reason);
+    }
+    let mut tasks = planned.tasks;
     if let Some(n) = a.limit {
         tasks.truncate(n);
     }
     let state = gdgr_store::state_dir(a.state.as_deref());
-    let domain_hash = dynamics_hash(&maze, &EnvConfig::default());
 
     // Attach to a running deployment, or start one.
     let probe_prefix = a.prefix.clone().unwrap_or_else(|| "main".into());
@@ -253,7 +257,6 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
 
     let base = gdgr_service::now_micros() / 1_000_000 * 10_000;
     let cx = TaskContext {
-        domain_hash,
         agent: &seq.agent,
         timeouts: &seq.timeouts,
         seed: seq.seed,
@@ -262,10 +265,11 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
     let mut results = Vec::new();
     for t in &tasks {
         eprintln!(
-            "\n== task {}/{} {}: {} goals [{}], start ({:.1},{:.1}), true goal g{} {}",
+            "\n== task {}/{} {} (map {}): {} goals [{}], start ({:.1},{:.1}), true goal g{} {}",
             t.index + 1,
             tasks.len(),
             t.name,
+            t.map,
             t.goals.len(),
             t.goal_cells.join(" "),
             t.start[0],
@@ -315,7 +319,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
             break;
         }
     }
-    report::write_all(&a.out, &maze, &results)?;
+    report::write_all(&a.out, &results)?;
     let md = report::markdown(&results);
     let decisions: Vec<DecisionKind> = results
         .iter()
@@ -333,9 +337,35 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         ready,
         started.elapsed().as_secs_f64()
     );
-    if !decisions.is_empty() && count(DecisionKind::CacheHit) == decisions.len() {
+    let domain_hits = results
+        .iter()
+        .filter_map(|r| r.domain.as_ref())
+        .filter(|d| d.cache_hit)
+        .count();
+    let with_domain = results.iter().filter(|r| r.domain.is_some()).count();
+    eprintln!(
+        "domains: {} task(s) found their domain known (cache hit), {} decided it now",
+        domain_hits,
+        with_domain - domain_hits
+    );
+    if !planned.refused.is_empty() {
         eprintln!(
-            "this run reused the information state in {}: every goal was a cache hit (no training, no evaluation rollouts)",
+            "{} task(s) refused for their map: {}",
+            planned.refused.len(),
+            planned
+                .refused
+                .iter()
+                .map(|r| format!("{} ({})", r.name, r.map))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    if !decisions.is_empty()
+        && count(DecisionKind::CacheHit) == decisions.len()
+        && domain_hits == with_domain
+    {
+        eprintln!(
+            "this run reused the information state in {}: every domain and every goal was a cache hit (no training, no evaluation rollouts)",
             state.display()
         );
     }

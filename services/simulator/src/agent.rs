@@ -61,13 +61,18 @@ pub fn agent_trace(
     })
 }
 
-/// Serves `agent` requests for one maze.
+/// Serves `agent` requests: in the simulator's own maze, or in the map of the request's domain
+/// as the store owner exported it under the state folder.
 pub struct AgentServer {
     server: Server<AgentRequest, TaskAck>,
     maze: Maze,
     policy_dirs: Vec<PathBuf>,
     policy: Option<Policy>,
     streaming: Option<Streaming>,
+    /// The state folder the store owner exports domains to (`None`: own maze only).
+    state: Option<PathBuf>,
+    /// Other domains' maps (and GC policies, once a GC-policy agent asked), by hash.
+    domains: std::collections::HashMap<u64, (Maze, Option<Policy>)>,
 }
 
 impl AgentServer {
@@ -86,7 +91,47 @@ impl AgentServer {
             policy_dirs,
             policy: None,
             streaming: None,
+            state: None,
+            domains: Default::default(),
         })
+    }
+
+    /// Serves requests of other domains too, reading their maps from the store owner's exports
+    /// under `state` (`gdgr_store::domain_export_dir`).
+    pub fn with_state(mut self, state: Option<PathBuf>) -> Self {
+        self.state = state;
+        self
+    }
+
+    /// The map of domain `hash` (its export's `maze.txt`, checked to have that hash), with its
+    /// GC policy when `with_policy`.
+    fn domain(&mut self, hash: u64, with_policy: bool) -> anyhow::Result<(Maze, Option<Policy>)> {
+        let state = self.state.as_ref().with_context(|| {
+            format!("domain {hash:016x} is not this simulator's map, and it has no --state to read other domains from")
+        })?;
+        let dir = gdgr_store::domain_export_dir(state, gdgr_store::DomainId(hash));
+        if !self.domains.contains_key(&hash) {
+            let file = dir.join(gdgr_store::DOMAIN_MAZE_FILE);
+            let text = std::fs::read_to_string(&file).with_context(|| {
+                format!("domain {hash:016x}: reading its map {} (the store owner exports it when it adapts a task of the domain)", file.display())
+            })?;
+            let maze = Maze::parse(&format!("domain-{hash:016x}"), &text)
+                .with_context(|| format!("domain {hash:016x}: its map {}", file.display()))?;
+            let real = gdgr_core::dynamics_hash(&maze, &gdgr_core::EnvConfig::default());
+            anyhow::ensure!(
+                real == hash,
+                "domain {hash:016x}: the map in {} has hash {real:016x}",
+                file.display()
+            );
+            self.domains.insert(hash, (maze, None));
+        }
+        let entry = self.domains.get_mut(&hash).expect("inserted above");
+        if with_policy && entry.1.is_none() {
+            let (policy, _) = Policy::load(&dir)
+                .with_context(|| format!("loading domain {hash:016x}'s GC policy from {}", dir.display()))?;
+            entry.1 = Some(policy);
+        }
+        Ok(entry.clone())
     }
 
     /// True while a trace is being streamed.
@@ -142,14 +187,21 @@ impl AgentServer {
     }
 
     fn start(&mut self, endpoints: &Endpoints, req: &AgentRequest) -> anyhow::Result<u64> {
-        self.maze.check_free("agent start", req.start, 0.0)?;
-        self.maze.check_free("agent goal", req.goal, 0.0)?;
         let kind = req.kind()?;
-        let policy = match kind {
-            AgentKind::GcPolicy => Some(self.gc_policy()?.clone()),
-            _ => None,
+        let own = req.domain_hash == 0
+            || req.domain_hash == gdgr_core::dynamics_hash(&self.maze, &gdgr_core::EnvConfig::default());
+        let (maze, policy) = if own {
+            let policy = match kind {
+                AgentKind::GcPolicy => Some(self.gc_policy()?.clone()),
+                _ => None,
+            };
+            (self.maze.clone(), policy)
+        } else {
+            self.domain(req.domain_hash, kind == AgentKind::GcPolicy)?
         };
-        let trace = agent_trace(kind, req, policy.as_ref(), &self.maze)?;
+        maze.check_free("agent start", req.start, 0.0)?;
+        maze.check_free("agent goal", req.goal, 0.0)?;
+        let trace = agent_trace(kind, req, policy.as_ref(), &maze)?;
         let every = req.observe_every.max(1) as usize;
         let with_actions = req.with_actions == 1;
         let n = trace.states.len();
@@ -260,12 +312,13 @@ pub fn spawn(
     prefix: String,
     maze: Maze,
     policy_dirs: Vec<PathBuf>,
+    state: Option<PathBuf>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
         .name("agent".into())
         .spawn(move || {
             loop {
-                match serve(&prefix, &maze, &policy_dirs) {
+                match serve(&prefix, &maze, &policy_dirs, state.clone()) {
                     Ok(()) => return,
                     Err(e) => {
                         tracing::error!(error = %format!("{e:#}"), "agent service failed; reopening it in 1 s");
@@ -276,11 +329,17 @@ pub fn spawn(
         })
 }
 
-fn serve(prefix: &str, maze: &Maze, policy_dirs: &[PathBuf]) -> anyhow::Result<()> {
+fn serve(
+    prefix: &str,
+    maze: &Maze,
+    policy_dirs: &[PathBuf],
+    state: Option<PathBuf>,
+) -> anyhow::Result<()> {
     let names = gdgr_msg::ServiceNames::new(prefix)?;
     let node = gdgr_msg::create_node(&format!("gdgr-agent-{}", std::process::id()))?;
     let endpoints = Endpoints::new(&node, &names);
-    let mut server = AgentServer::open(&endpoints, maze.clone(), policy_dirs.to_vec())?;
+    let mut server =
+        AgentServer::open(&endpoints, maze.clone(), policy_dirs.to_vec())?.with_state(state);
     tracing::info!("agent service ready");
     while node.wait(Duration::ZERO).is_ok() {
         server.poll(&endpoints, AGENT_POLL)?;

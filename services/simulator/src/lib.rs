@@ -322,6 +322,7 @@ fn run(a: &Args) -> Result<()> {
                 a.service.prefix.clone(),
                 maze.clone(),
                 vec![a.agent_policy.clone()],
+                a.service.state.clone(),
             )
             .context("starting the agent thread")?,
         )

@@ -140,6 +140,10 @@ pub fn is_builtin(name: &str) -> bool {
     builtin_names().contains(&name)
 }
 
+/// Largest map file read, bytes: every row of a [`MAX_MAZE_SIDE`]-wide map with generous
+/// trailing white space and blank lines.
+pub const MAX_MAZE_FILE_BYTES: u64 = 64 * 1024;
+
 /// Folder searched for `NAME.txt` when a maze name is neither built in nor a path.
 pub const MAZE_DIR: &str = "config/mazes";
 
@@ -258,12 +262,24 @@ impl Maze {
         Self::parse(real, text)
     }
 
-    /// A map file: its name is the file's stem, errors name the file, line and column.
+    /// A map file: its name is the file's stem, errors name the file, line and column. A file
+    /// larger than [`MAX_MAZE_FILE_BYTES`] is refused unread (a log or a picture given by
+    /// mistake).
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| CoreError::MazeFile {
+        let io = |source| CoreError::MazeFile {
             path: path.to_path_buf(),
             source,
-        })?;
+        };
+        let len = std::fs::metadata(path).map_err(io)?.len();
+        if len > MAX_MAZE_FILE_BYTES {
+            return Err(CoreError::Maze {
+                name: format!("file {}", path.display()),
+                reason: format!(
+                    "{len} bytes, more than a map of at most {MAX_MAZE_SIDE}x{MAX_MAZE_SIDE} cells can be ({MAX_MAZE_FILE_BYTES} bytes)"
+                ),
+            });
+        }
+        let text = std::fs::read_to_string(path).map_err(io)?;
         let name = path
             .file_stem()
             .and_then(|s| s.to_str())

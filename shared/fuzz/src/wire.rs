@@ -7,7 +7,7 @@
 //! every type, and the struct literals fail to compile if a field is added). No unsafe code.
 
 use gdgr_msg::{
-    AdaptationDecision, AdaptationReply, AgentName, AgentRequest, ChildStatus, DemoRequest,
+    AdaptationDecision, AdaptationReply, AgentName, AgentRequest, ChildStatus, DemoRequest, DomainReport,
     DemoRow, FeedObservation, GrTask, GrTaskOptions, Heartbeat, OutcomeAck, PolicyWeightsHeader,
     Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck, TaskOutcome, Transition,
     TransitionChunk,
@@ -114,6 +114,20 @@ wire_struct!(GrTask {
     goals,
     n_goals,
     options,
+    maze_width,
+    maze_height,
+    reserved,
+    maze_walls,
+    maze_name
+});
+wire_struct!(DomainReport {
+    elapsed_micros,
+    train_updates,
+    success_rate,
+    best_zero_shot,
+    eval_episodes,
+    decision,
+    cache_hit,
     reserved
 });
 wire_struct!(AdaptationDecision {
@@ -131,7 +145,8 @@ wire_struct!(AdaptationReply {
     task_id,
     n_goals,
     reserved,
-    decisions
+    decisions,
+    domain
 });
 wire_struct!(DemoRow {
     step,
@@ -261,7 +276,8 @@ wire_struct!(AgentRequest {
     observe_every,
     kind,
     with_actions,
-    reserved
+    reserved,
+    domain_hash
 });
 wire_struct!(Transition {
     episode_id,

@@ -37,10 +37,42 @@ pub struct DecisionRow {
     pub policy_id: u64,
 }
 
+/// DomainAdaptationPhase's decision for the task's domain, as the adapter replied.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DomainRow {
+    /// imported, zero_shot, transfer, from_scratch, or none.
+    pub decision: String,
+    /// The domain was known (its stored policy: nothing measured or trained now).
+    pub cache_hit: bool,
+    /// The serving policy's measured success on the domain.
+    pub success_rate: f32,
+    /// The best stored policy's zero-shot success when the domain was decided.
+    pub best_zero_shot: f32,
+    pub train_updates: u64,
+    pub eval_episodes: u32,
+    pub millis: f64,
+}
+
+impl DomainRow {
+    pub fn of(r: &gdgr_msg::DomainReport) -> Self {
+        Self {
+            decision: r.decision_name().to_string(),
+            cache_hit: r.cache_hit == 1,
+            success_rate: r.success_rate,
+            best_zero_shot: r.best_zero_shot,
+            train_updates: r.train_updates,
+            eval_episodes: r.eval_episodes,
+            millis: r.elapsed_micros as f64 / 1e3,
+        }
+    }
+}
+
 /// One task's result.
 #[derive(Debug, Clone, Serialize)]
 pub struct TaskResult {
     pub task: PlannedTask,
+    /// The domain's decision (`None` until the adapter replied).
+    pub domain: Option<DomainRow>,
     /// The id of the attempt that finished (or of the last attempt).
     pub task_id: u64,
     pub attempts: u32,
@@ -184,6 +216,7 @@ pub fn run_task(
         task: task.clone(),
         task_id: 0,
         attempts: 0,
+        domain: None,
         decisions: Vec::new(),
         ready_secs: 0.0,
         recognized: None,
@@ -238,12 +271,15 @@ fn attempt_task(
     result.trajectory.clear();
     result.recognized = None;
     // GoalsAdaptationPhase.
+    // The task carries its map: an adapter that does not know the domain adapts to it
+    // (DomainAdaptationPhase).
     let gr = GrTask::new(
         task_id,
         task.domain_hash,
         &task.goals,
         GrTaskOptions::default(),
-    )?;
+    )?
+    .with_maze(&task.maze)?;
     let t0 = Instant::now();
     let reply = request(
         rt,
@@ -261,7 +297,27 @@ fn attempt_task(
         task.goals.len()
     );
     result.decisions = decision_rows(&reply)?;
-    on_event(&format!("ready in {:.3} s", result.ready_secs));
+    let domain = DomainRow::of(&reply.domain);
+    on_event(&format!(
+        "domain {:016x} ({}): {}{}, success {:.2}{}; ready in {:.3} s",
+        task.domain_hash,
+        task.map,
+        if domain.cache_hit { "known, " } else { "new, " },
+        domain.decision,
+        domain.success_rate,
+        if domain.cache_hit {
+            String::new()
+        } else {
+            format!(
+                " (best stored policy zero-shot {:.2}, {} updates trained, {:.1} s)",
+                domain.best_zero_shot,
+                domain.train_updates,
+                domain.millis / 1e3
+            )
+        },
+        result.ready_secs
+    ));
+    result.domain = Some(domain);
 
     // The live path: subscribe first, then start the recognizer, then the agent.
     let ep = rt.endpoints();
@@ -313,6 +369,7 @@ fn attempt_task(
         cx.agent.rate_hz,
     )?;
     areq.observe_every = cx.agent.observe_every;
+    areq.domain_hash = task.domain_hash;
     areq.with_actions = cx.agent.with_actions as u8;
     let ack = request(rt, &services.agent, &areq, "the observed agent", timeout)?;
     anyhow::ensure!(

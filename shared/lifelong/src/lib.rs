@@ -20,7 +20,7 @@ pub mod report;
 pub mod system;
 
 pub use client::{
-    DecisionRow, PREFIX_LEVELS, Services, TaskContext, TaskResult, prefix_correct, run_task,
+    DecisionRow, DomainRow, PREFIX_LEVELS, Services, TaskContext, TaskResult, prefix_correct, run_task,
     settled_fraction,
 };
 pub use config::{DEFAULT_TASKS_FILE, DEFAULT_TASKS_TOML, TaskSequence};

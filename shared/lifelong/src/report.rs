@@ -89,8 +89,48 @@ pub fn markdown(results: &[TaskResult]) -> String {
         "\n{correct} of {} tasks recognized correctly ({done} completed).",
         results.len()
     );
+    s += &domain_table(results);
     if let Some(t) = prefix_table(results) {
         s += &t;
+    }
+    s
+}
+
+/// Per domain, in order of first appearance: its map, DomainAdaptationPhase's decision (when
+/// it was made in this run: the first task's reply that was not a cache hit), the serving
+/// policy's measured success, the best stored policy's zero-shot success, training spent, and
+/// the tasks that found the domain known (cache hits).
+pub fn domain_table(results: &[TaskResult]) -> String {
+    let mut rows: Vec<(u64, &str, Vec<&crate::client::DomainRow>)> = Vec::new();
+    for r in results {
+        let Some(d) = &r.domain else { continue };
+        match rows.iter_mut().find(|(h, ..)| *h == r.task.domain_hash) {
+            Some(row) => row.2.push(d),
+            None => rows.push((r.task.domain_hash, &r.task.map, vec![d])),
+        }
+    }
+    let mut s = String::from(
+        "\n| domain | map | decision | decided in this run | success | best zero-shot | updates trained | decision time (s) | tasks | cache hits |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (h, map, ds) in &rows {
+        let decided = ds.iter().find(|d| !d.cache_hit);
+        let d = decided.unwrap_or(&ds[0]);
+        let _ = writeln!(
+            s,
+            "| {h:016x} | {map} | {} | {} | {:.2} | {} | {} | {} | {} | {} |",
+            d.decision,
+            if decided.is_some() { "yes" } else { "no (known)" },
+            d.success_rate,
+            if d.decision == "imported" {
+                "-".to_string()
+            } else {
+                format!("{:.2}", d.best_zero_shot)
+            },
+            d.train_updates,
+            decided.map_or("-".into(), |d| format!("{:.1}", d.millis / 1e3)),
+            ds.len(),
+            ds.iter().filter(|d| d.cache_hit).count()
+        );
     }
     s
 }
