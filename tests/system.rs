@@ -356,7 +356,8 @@ fn a_task_sequence_is_recognized_live_and_a_second_run_hits_the_cache() -> Resul
 }
 
 /// Tasks across domains through the live services: the shipped `config/tasks/mixed.toml`
-/// (four_rooms, the two_corridors map file, the open map) with the adapter on tiny budgets.
+/// (four_rooms, the two_corridors map file, the built-in medium map) with the adapter on tiny
+/// budgets.
 /// The first run decides each new domain once (measured, trained), recognizes every task, and
 /// names each domain's decision in its summary; the second run on the same store finds every
 /// domain known and every goal cached; `gdgr domains` lists the three domains with their
@@ -395,7 +396,10 @@ fn a_mixed_sequence_decides_each_domain_once_and_a_second_run_reuses_every_domai
                 "{name}: a new domain is decided on its first task: {d}\n{err1}"
             );
         } else {
-            ensure!(d["cache_hit"] == true, "{name}: a domain decided before is known: {d}");
+            ensure!(
+                d["cache_hit"] == true,
+                "{name}: a domain decided before is known: {d}"
+            );
         }
         seen.insert(domain_of(r), d["decision"].clone());
     }
@@ -412,8 +416,7 @@ fn a_mixed_sequence_decides_each_domain_once_and_a_second_run_reuses_every_domai
     check_all_recognized(&r2, &err2)?;
     for r in &r2 {
         ensure!(
-            r["domain"]["cache_hit"] == true
-                && r["domain"]["decision"] == seen[&domain_of(r)],
+            r["domain"]["cache_hit"] == true && r["domain"]["decision"] == seen[&domain_of(r)],
             "second run: every domain known with its first decision: {}",
             r["domain"]
         );

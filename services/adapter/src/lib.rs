@@ -31,8 +31,7 @@ use gdgr_adapt::{AdaptConfig, Adapter, GoalOutcome, TaskOptions};
 use gdgr_core::Goal;
 use gdgr_msg::{
     AckStatus, AdaptationDecision, AdaptationReply, DemoRequest, DomainReport, GrTask,
-    GrTaskOptions, OutcomeAck, ProcessKind, ProcessState, RefusalReason, StoreSummary,
-    TaskOutcome,
+    GrTaskOptions, OutcomeAck, ProcessKind, ProcessState, RefusalReason, StoreSummary, TaskOutcome,
 };
 use gdgr_service::{Runtime, ServiceArgs, exit};
 use gdgr_store::{
@@ -229,13 +228,19 @@ impl Domains {
     ) -> anyhow::Result<Option<(DomainId, DomainReport)>> {
         let id = DomainId(task.domain_hash);
         if self.adapters.contains_key(&id) {
-            return Ok(Some((id, domain_report(store.domain_decision(id)?.as_ref(), true))));
+            return Ok(Some((
+                id,
+                domain_report(store.domain_decision(id)?.as_ref(), true),
+            )));
         }
         if store.latest_gc(id)?.is_some() {
             let a = Adapter::for_domain(store, state, id, self.cfg.clone())?;
             tracing::info!(domain = %id, map = a.maze.name(), gc = a.gc_version, "serving a stored domain");
             self.adapters.insert(id, a);
-            return Ok(Some((id, domain_report(store.domain_decision(id)?.as_ref(), true))));
+            return Ok(Some((
+                id,
+                domain_report(store.domain_decision(id)?.as_ref(), true),
+            )));
         }
         let maze = match task.maze() {
             None => {
@@ -269,7 +274,10 @@ impl Domains {
     /// The maze and GC goal model of a domain this adapter serves (the primary's for an unknown
     /// one).
     pub fn for_demo(&mut self, d: DomainId) -> (gdgr_core::Maze, &gdgr_learn::PolicyGoalModel) {
-        let a = self.adapters.get(&d).unwrap_or(&self.adapters[&self.primary]);
+        let a = self
+            .adapters
+            .get(&d)
+            .unwrap_or(&self.adapters[&self.primary]);
         let (id, maze) = (a.domain, a.maze.clone());
         let m = self.gc_models.entry(id).or_insert_with(|| {
             gdgr_learn::PolicyGoalModel::new(a.gc.clone(), &a.gc_meta, a.maze.clone())
@@ -639,7 +647,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 Ok(a) => {
                     domains.adapters.insert(d.id, a);
                 }
-                Err(e) => tracing::warn!(domain = %d.id, error = %e, "a stored domain's policy not served"),
+                Err(e) => {
+                    tracing::warn!(domain = %d.id, error = %e, "a stored domain's policy not served")
+                }
             }
         }
     }

@@ -42,8 +42,8 @@ fn a_new_domain_is_adapted_from_its_map_once_and_known_after() {
         .unwrap();
     let state = dir.path();
     let store = Store::open(state).unwrap();
-    let primary = Adapter::domain_adaptation(&store, &root().join("policies/four_rooms"), tiny())
-        .unwrap();
+    let primary =
+        Adapter::domain_adaptation(&store, &root().join("policies/four_rooms"), tiny()).unwrap();
     let mut domains = Domains::new(primary);
     let maze = Maze::from_file(&root().join("config/mazes/two_corridors.txt")).unwrap();
     let hash = gdgr_core::dynamics_hash(&maze, &EnvConfig::default());
@@ -60,19 +60,31 @@ fn a_new_domain_is_adapted_from_its_map_once_and_known_after() {
     // without its map, a domain the store does not know is refused, every goal
     let bare = GrTask::new(1, hash, &goals, GrTaskOptions::default()).unwrap();
     let r = handle_adapt(&store, &mut domains, state, &bare).unwrap();
-    assert!(r.decisions().iter().all(|d| d.refusal() == Ok(Some(RefusalReason::UnknownDomain))));
+    assert!(
+        r.decisions()
+            .iter()
+            .all(|d| d.refusal() == Ok(Some(RefusalReason::UnknownDomain)))
+    );
     assert_eq!(r.domain.decision, DomainReport::NONE);
     // a map that is not the task's domain is refused too
     let mut other = task(2);
     other.domain_hash ^= 1;
     let r = handle_adapt(&store, &mut domains, state, &other).unwrap();
-    assert!(r.decisions().iter().all(|d| d.refusal() == Ok(Some(RefusalReason::UnknownDomain))));
+    assert!(
+        r.decisions()
+            .iter()
+            .all(|d| d.refusal() == Ok(Some(RefusalReason::UnknownDomain)))
+    );
     // with it: decided now, goals adapted in the new domain
     let r = handle_adapt(&store, &mut domains, state, &task(3)).unwrap();
     assert_eq!(r.domain.cache_hit, 0, "{:?}", r.domain);
     assert!(
-        [DomainReport::ZERO_SHOT, DomainReport::TRANSFER, DomainReport::FROM_SCRATCH]
-            .contains(&r.domain.decision),
+        [
+            DomainReport::ZERO_SHOT,
+            DomainReport::TRANSFER,
+            DomainReport::FROM_SCRATCH
+        ]
+        .contains(&r.domain.decision),
         "{:?}",
         r.domain
     );
@@ -90,7 +102,10 @@ fn a_new_domain_is_adapted_from_its_map_once_and_known_after() {
     assert!(export.join("policy.json").is_file());
     // the next task of the domain: known, no measurement
     let r2 = handle_adapt(&store, &mut domains, state, &task(4)).unwrap();
-    assert_eq!((r2.domain.cache_hit, r2.domain.decision), (1, r.domain.decision));
+    assert_eq!(
+        (r2.domain.cache_hit, r2.domain.decision),
+        (1, r.domain.decision)
+    );
     assert_eq!(r2.domain.eval_episodes, 0);
     for d in r2.decisions() {
         assert_eq!(d.kind(), Ok(DecisionKind::CacheHit), "{d:?}");
@@ -100,7 +115,10 @@ fn a_new_domain_is_adapted_from_its_map_once_and_known_after() {
         Adapter::domain_adaptation(&store, &root().join("policies/four_rooms"), tiny()).unwrap(),
     );
     let r3 = handle_adapt(&store, &mut again, state, &task(5)).unwrap();
-    assert_eq!((r3.domain.cache_hit, r3.domain.decision), (1, r.domain.decision));
+    assert_eq!(
+        (r3.domain.cache_hit, r3.domain.decision),
+        (1, r.domain.decision)
+    );
     // the primary domain: known, imported
     let four = GrTask::new(
         6,
@@ -110,5 +128,8 @@ fn a_new_domain_is_adapted_from_its_map_once_and_known_after() {
     )
     .unwrap();
     let r4 = handle_adapt(&store, &mut again, state, &four).unwrap();
-    assert_eq!((r4.domain.cache_hit, r4.domain.decision), (1, DomainReport::IMPORTED));
+    assert_eq!(
+        (r4.domain.cache_hit, r4.domain.decision),
+        (1, DomainReport::IMPORTED)
+    );
 }

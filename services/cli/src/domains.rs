@@ -88,7 +88,8 @@ pub fn domains(a: &DomainsArgs) -> anyhow::Result<()> {
         "no store at {} (give --state DIR, or run `gdgr run` first)",
         dir.display()
     );
-    let store = Store::open(&dir).with_context(|| format!("opening the store {}", dir.display()))?;
+    let store =
+        Store::open(&dir).with_context(|| format!("opening the store {}", dir.display()))?;
     let rows: Vec<DomainRow> = store.domain_overview()?.iter().map(row).collect();
     if a.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
@@ -97,7 +98,16 @@ pub fn domains(a: &DomainsArgs) -> anyhow::Result<()> {
     let opt = |v: Option<f32>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
     println!(
         "{:<16}  {:<14} {:>5}  {:>3}  {:<12} {:>7} {:>9} {:>8} {:>7} {:>6}",
-        "domain", "map", "size", "gc", "decision", "success", "zero-shot", "updates", "goals", "tasks"
+        "domain",
+        "map",
+        "size",
+        "gc",
+        "decision",
+        "success",
+        "zero-shot",
+        "updates",
+        "goals",
+        "tasks"
     );
     for r in &rows {
         println!(

@@ -110,7 +110,7 @@ impl AgentServer {
             format!("domain {hash:016x} is not this simulator's map, and it has no --state to read other domains from")
         })?;
         let dir = gdgr_store::domain_export_dir(state, gdgr_store::DomainId(hash));
-        if !self.domains.contains_key(&hash) {
+        if let std::collections::hash_map::Entry::Vacant(slot) = self.domains.entry(hash) {
             let file = dir.join(gdgr_store::DOMAIN_MAZE_FILE);
             let text = std::fs::read_to_string(&file).with_context(|| {
                 format!("domain {hash:016x}: reading its map {} (the store owner exports it when it adapts a task of the domain)", file.display())
@@ -123,12 +123,16 @@ impl AgentServer {
                 "domain {hash:016x}: the map in {} has hash {real:016x}",
                 file.display()
             );
-            self.domains.insert(hash, (maze, None));
+            slot.insert((maze, None));
         }
         let entry = self.domains.get_mut(&hash).expect("inserted above");
         if with_policy && entry.1.is_none() {
-            let (policy, _) = Policy::load(&dir)
-                .with_context(|| format!("loading domain {hash:016x}'s GC policy from {}", dir.display()))?;
+            let (policy, _) = Policy::load(&dir).with_context(|| {
+                format!(
+                    "loading domain {hash:016x}'s GC policy from {}",
+                    dir.display()
+                )
+            })?;
             entry.1 = Some(policy);
         }
         Ok(entry.clone())
@@ -189,7 +193,8 @@ impl AgentServer {
     fn start(&mut self, endpoints: &Endpoints, req: &AgentRequest) -> anyhow::Result<u64> {
         let kind = req.kind()?;
         let own = req.domain_hash == 0
-            || req.domain_hash == gdgr_core::dynamics_hash(&self.maze, &gdgr_core::EnvConfig::default());
+            || req.domain_hash
+                == gdgr_core::dynamics_hash(&self.maze, &gdgr_core::EnvConfig::default());
         let (maze, policy) = if own {
             let policy = match kind {
                 AgentKind::GcPolicy => Some(self.gc_policy()?.clone()),

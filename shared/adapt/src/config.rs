@@ -156,7 +156,10 @@ impl AdaptConfig {
             self.domain_transfer_success <= self.domain_serve_success,
             "domain_transfer_success",
             self.domain_transfer_success,
-            &format!("at most domain_serve_success ({})", self.domain_serve_success),
+            &format!(
+                "at most domain_serve_success ({})",
+                self.domain_serve_success
+            ),
         )?;
         count("domain_transfer_updates", self.domain_transfer_updates)?;
         count("domain_scratch_updates", self.domain_scratch_updates)?;

@@ -77,13 +77,21 @@ impl Drop for Scratch {
 }
 
 /// A stored GC policy unpacked into `dir` and loaded.
-fn load_stored(store: &Store, domain: DomainId, version: u32, dir: &Path) -> Result<(Policy, PolicyMeta)> {
-    let bytes = store.gc_weights(domain, version)?.ok_or_else(|| {
-        AdaptError::Store(gdgr_store::StoreError::UnknownGc { domain, version })
-    })?;
+fn load_stored(
+    store: &Store,
+    domain: DomainId,
+    version: u32,
+    dir: &Path,
+) -> Result<(Policy, PolicyMeta)> {
+    let bytes = store
+        .gc_weights(domain, version)?
+        .ok_or_else(|| AdaptError::Store(gdgr_store::StoreError::UnknownGc { domain, version }))?;
     gdgr_learn::unpack_policy_to_dir(&bytes, dir)?;
     Policy::load(dir).map_err(|source| AdaptError::Policy {
-        path: format!("GC v{version} of domain {domain} (unpacked in {})", dir.display()),
+        path: format!(
+            "GC v{version} of domain {domain} (unpacked in {})",
+            dir.display()
+        ),
         source,
     })
 }

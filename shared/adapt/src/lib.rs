@@ -751,7 +751,11 @@ fn write_policy_export(dir: &Path, bytes: &[u8], digest: u64) -> Result<()> {
 
 /// The domain folder: the GC policy serving `domain` and its map (`maze.txt`, from the policy's
 /// metadata, which names the domain).
-fn write_domain_export(state: &Path, domain: DomainId, weights: &[u8]) -> Result<std::path::PathBuf> {
+fn write_domain_export(
+    state: &Path,
+    domain: DomainId,
+    weights: &[u8],
+) -> Result<std::path::PathBuf> {
     let dir = gdgr_store::domain_export_dir(state, domain);
     write_policy_export(&dir, weights, gdgr_store::weights_digest(weights))?;
     let meta: PolicyMeta = {

@@ -72,8 +72,7 @@ fn a_known_domain_is_a_cache_hit_and_a_new_one_is_decided_by_measurement_once() 
             domain_transfer_success: transfer,
             ..tiny()
         };
-        let o = domain_adaptation(&store, &maze, &EnvConfig::default(), &cfg, &mut |_| {})
-            .unwrap();
+        let o = domain_adaptation(&store, &maze, &EnvConfig::default(), &cfg, &mut |_| {}).unwrap();
         assert!(!o.cache_hit);
         let d = o.decision.clone().unwrap();
         assert_eq!(d.candidates.len(), 1, "{d:?}");
@@ -128,8 +127,7 @@ fn training_for_a_domain_raises_its_measured_success() {
             seed: 3,
         };
         let (p, meta, _) =
-            gdgr_learn::train_for_domain(None, &learner, &maze, &env, &spec, &mut |_| {})
-                .unwrap();
+            gdgr_learn::train_for_domain(None, &learner, &maze, &env, &spec, &mut |_| {}).unwrap();
         assert_eq!(
             meta.dynamics_hash,
             format!("{:016x}", gdgr_core::dynamics_hash(&maze, &env))

@@ -7,10 +7,10 @@
 //! every type, and the struct literals fail to compile if a field is added). No unsafe code.
 
 use gdgr_msg::{
-    AdaptationDecision, AdaptationReply, AgentName, AgentRequest, ChildStatus, DemoRequest, DomainReport,
-    DemoRow, FeedObservation, GrTask, GrTaskOptions, Heartbeat, OutcomeAck, PolicyWeightsHeader,
-    Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck, TaskOutcome, Transition,
-    TransitionChunk,
+    AdaptationDecision, AdaptationReply, AgentName, AgentRequest, ChildStatus, DemoRequest,
+    DemoRow, DomainReport, FeedObservation, GrTask, GrTaskOptions, Heartbeat, OutcomeAck,
+    PolicyWeightsHeader, Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck,
+    TaskOutcome, Transition, TransitionChunk,
 };
 
 /// Reads little-endian bytes; past the end, zeros.

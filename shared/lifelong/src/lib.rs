@@ -20,8 +20,8 @@ pub mod report;
 pub mod system;
 
 pub use client::{
-    DecisionRow, DomainRow, PREFIX_LEVELS, Services, TaskContext, TaskResult, prefix_correct, run_task,
-    settled_fraction,
+    DecisionRow, DomainRow, PREFIX_LEVELS, Services, TaskContext, TaskResult, prefix_correct,
+    run_task, settled_fraction,
 };
 pub use config::{DEFAULT_TASKS_FILE, DEFAULT_TASKS_TOML, TaskSequence};
 pub use plan::{Plan, PlannedTask, RefusedTask, domain_of, plan};

@@ -245,16 +245,28 @@ mod tests {
         let p = plan(&seq, &four).unwrap();
         let names: Vec<&str> = p.tasks.iter().map(|t| t.name.as_str()).collect();
         assert_eq!(names, ["A", "B", "D", "E"]);
-        assert_eq!(p.tasks.iter().map(|t| t.index).collect::<Vec<_>>(), [0, 1, 2, 3]);
+        assert_eq!(
+            p.tasks.iter().map(|t| t.index).collect::<Vec<_>>(),
+            [0, 1, 2, 3]
+        );
         assert_eq!(p.refused.len(), 1);
         let r = &p.refused[0];
         assert_eq!((r.name.as_str(), r.map.as_str()), ("C", "warehouse"));
-        assert!(r.reason.contains("task 3 (\"C\")") && r.reason.contains("\"warehouse\"") && r.reason.contains("four_rooms"), "{}", r.reason);
+        assert!(
+            r.reason.contains("task 3 (\"C\")")
+                && r.reason.contains("\"warehouse\"")
+                && r.reason.contains("four_rooms"),
+            "{}",
+            r.reason
+        );
         assert_eq!(p.tasks[0].domain_hash, domain_of(&four));
         assert_eq!(p.tasks[1].maze.width(), 7);
         assert_ne!(p.tasks[1].domain_hash, p.tasks[0].domain_hash);
         assert_ne!(p.tasks[2].domain_hash, p.tasks[0].domain_hash);
-        assert_eq!(p.tasks[3].domain_hash, p.tasks[1].domain_hash, "same cells, same domain");
+        assert_eq!(
+            p.tasks[3].domain_hash, p.tasks[1].domain_hash,
+            "same cells, same domain"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -119,7 +119,11 @@ pub fn domain_table(results: &[TaskResult]) -> String {
             s,
             "| {h:016x} | {map} | {} | {} | {:.2} | {} | {} | {} | {} | {} |",
             d.decision,
-            if decided.is_some() { "yes" } else { "no (known)" },
+            if decided.is_some() {
+                "yes"
+            } else {
+                "no (known)"
+            },
             d.success_rate,
             if d.decision == "imported" {
                 "-".to_string()

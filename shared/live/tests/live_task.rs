@@ -293,11 +293,13 @@ fn a_task_of_another_domain_uses_its_exported_policy_and_its_own_maze() {
     let g = vec![[0.0, 4.0], [-4.0, -4.0]]; // (0, 4) is a wall of four_rooms, free here
     let t = RecognitionTask::new(8, hash, &g, &[0, 0], None, 0, 0).unwrap();
     // not exported yet: refused as an unknown domain
-    let e = LiveTask::new(&t, &m).err().expect("an unknown domain is refused");
+    let e = LiveTask::new(&t, &m)
+        .err()
+        .expect("an unknown domain is refused");
     assert_eq!(e.rejection(), TaskRejection::Domain, "{e}");
     // the store owner's export: the four_rooms policy declared for the empty map
     let dir = gdgr_store::domain_export_dir(state, gdgr_store::DomainId(hash));
-    let (p, meta) = gdgr_learn::Policy::load(&root().join("policies/four_rooms")).unwrap();
+    let (p, meta) = gdgr_learn::Policy::load(root().join("policies/four_rooms")).unwrap();
     let meta = gdgr_learn::for_domain(&meta, &empty, &env, "test: zero-shot");
     let bytes = gdgr_learn::pack_policy(&p, &meta).unwrap();
     gdgr_learn::unpack_policy_to_dir(&bytes, &dir).unwrap();
@@ -308,6 +310,10 @@ fn a_task_of_another_domain_uses_its_exported_policy_and_its_own_maze() {
     live.observe(&wall).unwrap();
     let primary_wall = Wire::new(8, 2, [0.0, 4.0, 0.0, 0.0], Some([0.1, 0.1]), 0).unwrap();
     live.observe(&primary_wall).unwrap();
-    assert_eq!(live.n_implausible(), (1, 0), "only the wall of the task's own maze");
+    assert_eq!(
+        live.n_implausible(),
+        (1, 0),
+        "only the wall of the task's own maze"
+    );
     assert_eq!(live.n_rejected(), 1);
 }

@@ -406,7 +406,10 @@ impl DomainReport {
 
     /// The decision's name (call on a validated report).
     pub fn decision_name(&self) -> &'static str {
-        Self::NAMES.get(self.decision as usize).copied().unwrap_or("?")
+        Self::NAMES
+            .get(self.decision as usize)
+            .copied()
+            .unwrap_or("?")
     }
 
     fn validate_in(&self, c: Check) -> Result<(), ValidationError> {
@@ -500,7 +503,11 @@ mod tests {
 
     #[test]
     fn a_task_carries_its_map_bit_for_bit() {
-        let maze = gdgr_core::Maze::parse("two corridors", "#########\n#.......#\n#.#####.#\n#.......#\n#########\n").unwrap();
+        let maze = gdgr_core::Maze::parse(
+            "two corridors",
+            "#########\n#.......#\n#.#####.#\n#.......#\n#########\n",
+        )
+        .unwrap();
         let hash = gdgr_core::dynamics_hash(&maze, &gdgr_core::EnvConfig::default());
         let t = GrTask::new(1, hash, &[[1.0, 2.0]], GrTaskOptions::default())
             .unwrap()
@@ -509,8 +516,16 @@ mod tests {
         let back = t.maze().unwrap().unwrap();
         assert_eq!(back.to_ascii(), maze.to_ascii());
         assert_eq!(back.name(), "two_corridors");
-        assert_eq!(gdgr_core::dynamics_hash(&back, &gdgr_core::EnvConfig::default()), hash);
-        assert!(GrTask::new(1, hash, &[[1.0, 2.0]], GrTaskOptions::default()).unwrap().maze().is_none());
+        assert_eq!(
+            gdgr_core::dynamics_hash(&back, &gdgr_core::EnvConfig::default()),
+            hash
+        );
+        assert!(
+            GrTask::new(1, hash, &[[1.0, 2.0]], GrTaskOptions::default())
+                .unwrap()
+                .maze()
+                .is_none()
+        );
         // a wall bit past the map, a map without a free cell, a height without a width
         let mut bad = t;
         bad.maze_walls[MAZE_BYTES - 1] = 0x80;
@@ -541,8 +556,14 @@ mod tests {
         assert_eq!(r.domain.decision_name(), "transfer");
         let bad = DomainReport { decision: 9, ..d };
         assert_eq!(r.with_domain(bad).unwrap_err().field, "domain.decision");
-        let bad = DomainReport { best_zero_shot: 1.5, ..d };
-        assert_eq!(r.with_domain(bad).unwrap_err().field, "domain.best_zero_shot");
+        let bad = DomainReport {
+            best_zero_shot: 1.5,
+            ..d
+        };
+        assert_eq!(
+            r.with_domain(bad).unwrap_err().field,
+            "domain.best_zero_shot"
+        );
     }
 
     #[test]

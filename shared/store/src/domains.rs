@@ -95,9 +95,8 @@ impl DomainDecision {
         for c in &self.candidates {
             c.eval.validate("domain decision: candidate")?;
         }
-        if !(self.train_seconds.is_finite() && self.train_seconds >= 0.0)
-            || !(self.decided_in_s.is_finite() && self.decided_in_s >= 0.0)
-        {
+        let time_ok = |t: f32| t.is_finite() && t >= 0.0;
+        if !(time_ok(self.train_seconds) && time_ok(self.decided_in_s)) {
             return Err(StoreError::Invalid {
                 what: "domain decision",
                 reason: format!(
@@ -197,7 +196,10 @@ impl Store {
 /// Where the store owner exports the GC policy serving `domain` (a policy folder) and its map
 /// (`maze.txt`) for the recognizer and the simulator: `<state>/exports/domains/<hash>/`.
 pub fn domain_export_dir(state: &std::path::Path, domain: DomainId) -> std::path::PathBuf {
-    state.join("exports").join("domains").join(domain.to_string())
+    state
+        .join("exports")
+        .join("domains")
+        .join(domain.to_string())
 }
 
 /// The map file inside [`domain_export_dir`].

@@ -38,7 +38,12 @@ fn decisions_and_overview_per_domain() {
         .unwrap_err();
     assert!(matches!(e, StoreError::UnknownGc { .. }), "{e}");
     let cv = s
-        .put_gc_policy(c, &[9, 9], &serde_json::json!({"transfer": true}), Some(eval(0.9)))
+        .put_gc_policy(
+            c,
+            &[9, 9],
+            &serde_json::json!({"transfer": true}),
+            Some(eval(0.9)),
+        )
         .unwrap();
     let mut t = decision(c, cv, DomainDecisionKind::Transfer);
     t.source = Some((four, v));
@@ -54,7 +59,12 @@ fn decisions_and_overview_per_domain() {
     // a bad measurement is refused, naming it
     let mut bad = t.clone();
     bad.served.success_rate = 2.0;
-    assert!(s.put_domain_decision(&bad).unwrap_err().to_string().contains("success rate"));
+    assert!(
+        s.put_domain_decision(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("success rate")
+    );
     s.put_goal_eval(&GoalEval::new(c, cv, Goal([1.0, 0.0]), eval(1.0), 0.1))
         .unwrap();
     let o = s.domain_overview().unwrap();
@@ -64,7 +74,10 @@ fn decisions_and_overview_per_domain() {
     assert_eq!(oc.gc.as_ref().map(|g| g.version), Some(cv));
     assert_eq!(oc.goal_evals, 1);
     let of = o.iter().find(|d| d.record.id == four).unwrap();
-    assert_eq!(of.decision.as_ref().map(|d| d.kind), Some(DomainDecisionKind::Imported));
+    assert_eq!(
+        of.decision.as_ref().map(|d| d.kind),
+        Some(DomainDecisionKind::Imported)
+    );
     assert_eq!(of.goal_evals, 0);
     drop(s);
     // durable, and a check finds nothing wrong
