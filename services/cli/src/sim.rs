@@ -23,7 +23,8 @@ pub enum SimCommand {
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// Maze: four_rooms, obstacles, empty, a file path, or NAME for config/mazes/NAME.txt.
+    /// Maze: a built-in (four_rooms, obstacles, empty or open, medium, large), a file path, or
+    /// NAME for config/mazes/NAME.txt.
     #[arg(long, default_value = "four_rooms")]
     pub map: String,
     /// Start cell as COLxROW (gr_envs (x, y) convention).

@@ -58,7 +58,8 @@ pub enum StyleArg {
 
 #[derive(Args, Debug)]
 pub struct ZooGenerateArgs {
-    /// Maze: four_rooms, obstacles, empty, or NAME for config/mazes/NAME.txt.
+    /// Maze: a built-in (four_rooms, obstacles, empty or open, medium, large), or NAME for
+    /// config/mazes/NAME.txt.
     #[arg(long, default_value = "four_rooms")]
     pub map: String,
     /// Agent style (see above).
