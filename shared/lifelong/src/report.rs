@@ -46,7 +46,7 @@ fn goal_label(r: &TaskResult, i: Option<usize>) -> String {
 /// The summary as a markdown table.
 pub fn markdown(results: &[TaskResult]) -> String {
     let mut s = String::from(
-        "| task | goals | decisions | recognized | true | correct | at 30/50/70% | ready (s) | settled | observations | attempts |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| task | map | goals | decisions | recognized | true | correct | at 30/50/70% | ready (s) | settled | observations | attempts |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         let prefix: Vec<&str> = r
@@ -56,8 +56,9 @@ pub fn markdown(results: &[TaskResult]) -> String {
             .collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} |",
             r.task.name,
+            r.task.map,
             r.task.goals.len(),
             decision_summary(r),
             goal_label(r, r.recognized),
@@ -88,8 +89,52 @@ pub fn markdown(results: &[TaskResult]) -> String {
         "\n{correct} of {} tasks recognized correctly ({done} completed).",
         results.len()
     );
+    s += &domain_table(results);
     if let Some(t) = prefix_table(results) {
         s += &t;
+    }
+    s
+}
+
+/// Per domain, in order of first appearance: its map, DomainAdaptationPhase's decision (when
+/// it was made in this run: the first task's reply that was not a cache hit), the serving
+/// policy's measured success, the best stored policy's zero-shot success, training spent, and
+/// the tasks that found the domain known (cache hits).
+pub fn domain_table(results: &[TaskResult]) -> String {
+    let mut rows: Vec<(u64, &str, Vec<&crate::client::DomainRow>)> = Vec::new();
+    for r in results {
+        let Some(d) = &r.domain else { continue };
+        match rows.iter_mut().find(|(h, ..)| *h == r.task.domain_hash) {
+            Some(row) => row.2.push(d),
+            None => rows.push((r.task.domain_hash, &r.task.map, vec![d])),
+        }
+    }
+    let mut s = String::from(
+        "\n| domain | map | decision | decided in this run | success | best zero-shot | updates trained | decision time (s) | tasks | cache hits |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (h, map, ds) in &rows {
+        let decided = ds.iter().find(|d| !d.cache_hit);
+        let d = decided.unwrap_or(&ds[0]);
+        let _ = writeln!(
+            s,
+            "| {h:016x} | {map} | {} | {} | {:.2} | {} | {} | {} | {} | {} |",
+            d.decision,
+            if decided.is_some() {
+                "yes"
+            } else {
+                "no (known)"
+            },
+            d.success_rate,
+            if d.decision == "imported" {
+                "-".to_string()
+            } else {
+                format!("{:.2}", d.best_zero_shot)
+            },
+            d.train_updates,
+            decided.map_or("-".into(), |d| format!("{:.1}", d.millis / 1e3)),
+            ds.len(),
+            ds.iter().filter(|d| d.cache_hit).count()
+        );
     }
     s
 }
@@ -190,7 +235,7 @@ pub fn accuracy_by_task_svg(
 
 /// Writes `summary.md`, `summary.json`, `task-<k>-<name>.svg` and `accuracy_by_task.svg` into
 /// `out`.
-pub fn write_all(out: &Path, maze: &Maze, results: &[TaskResult]) -> anyhow::Result<()> {
+pub fn write_all(out: &Path, results: &[TaskResult]) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let md = out.join("summary.md");
     std::fs::write(&md, markdown(results)).with_context(|| format!("writing {}", md.display()))?;
@@ -198,7 +243,7 @@ pub fn write_all(out: &Path, maze: &Maze, results: &[TaskResult]) -> anyhow::Res
     let json = serde_json::to_string_pretty(results)?;
     std::fs::write(&js, json).with_context(|| format!("writing {}", js.display()))?;
     for r in results {
-        task_figure(out, maze, r)?;
+        task_figure(out, &r.task.maze, r)?;
     }
     accuracy_by_task_svg(&out.join("accuracy_by_task.svg"), results, ACCURACY_WINDOW)
 }
