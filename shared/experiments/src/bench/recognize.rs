@@ -32,8 +32,10 @@ pub struct RecognizeBench {
     /// Candidate goals of the task.
     #[arg(long, default_value_t = 10)]
     pub goals: usize,
-    /// Timed observations per measurement.
-    #[arg(long, default_value_t = 3000)]
+    /// Timed observations per measurement. 30,000 (about half a second end to end): a shorter
+    /// run right after the machine idled measures the cores waking up (3,000 after 3 s idle: p99
+    /// 102-306 us; 30,000: 77-87 us, the 2-vCPU VM).
+    #[arg(long, default_value_t = 30_000)]
     pub observations: usize,
     /// The GC policy the recognizer scores with.
     #[arg(long, default_value = SHIPPED_POLICY_DIR)]
