@@ -379,19 +379,18 @@ fn a_closed_stdout_ends_the_command_quietly_with_141() {
     let dir = tmp("pipe");
     let d = dir.path();
     let t = trace(d, "t.csv", 20, &[]);
-    // `| true`: the reader is gone before anything is printed; bash reports gdgr's own status
-    let script = format!(
-        "\"$GDGR\" {} 2>err.txt | true; echo ${{PIPESTATUS[0]}}",
-        recognize(&t, &[]).join(" ")
-    );
-    let o = Command::new("bash")
-        .args(["-c", &script])
-        .env("GDGR", env!("CARGO_BIN_EXE_gdgr"))
+    // stdout is a pipe whose reader is closed before gdgr starts (deterministic; `| true` raced
+    // gdgr's first write against the reader's exit and failed once in CI with exit 0)
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(env!("CARGO_BIN_EXE_gdgr"))
+        .args(recognize(&t, &[]))
+        .stdout(writer)
         .current_dir(d)
         .output()
         .unwrap();
-    let err = std::fs::read_to_string(d.join("err.txt")).unwrap();
-    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "141", "{err}");
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(141), "{err}");
     assert!(
         !err.contains("panicked") && !err.contains("Broken pipe"),
         "{err}"
