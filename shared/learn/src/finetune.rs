@@ -154,15 +154,7 @@ pub fn fine_tune(
         "fine-tune on goal ({:.3}, {:.3}) for {} updates from GC policy of {} updates",
         goal[0], goal[1], spec.updates, meta.updates
     ));
-    let t0 = std::time::Instant::now();
-    t.run_updates(spec.updates, observer)?;
-    let report = FineTuneReport {
-        updates: t.updates(),
-        env_steps: t.env_steps,
-        episodes: t.episodes,
-        train_success_rate: t.train_success_rate(),
-        wall_secs: t0.elapsed().as_secs_f64(),
-    };
+    let report = run_for_report(&mut t, spec.updates, observer)?;
     let mut out_meta = t.policy_meta(None);
     // The tuned policy serves the goal under the GC policy's (random-goal) evaluation settings.
     out_meta.env = meta.env.clone();
@@ -220,15 +212,7 @@ pub fn train_for_domain(
             spec.updates
         )),
     };
-    let t0 = std::time::Instant::now();
-    t.run_updates(spec.updates, observer)?;
-    let report = FineTuneReport {
-        updates: t.updates(),
-        env_steps: t.env_steps,
-        episodes: t.episodes,
-        train_success_rate: t.train_success_rate(),
-        wall_secs: t0.elapsed().as_secs_f64(),
-    };
+    let report = run_for_report(&mut t, spec.updates, observer)?;
     let mut out_meta = t.policy_meta(None);
     if let Some((_, m)) = from {
         out_meta.updates = m.updates + report.updates;
@@ -329,4 +313,22 @@ pub fn unpack_policy_to_dir(bytes: &[u8], dir: &Path) -> Result<()> {
         write_atomic(&dir.join(name), data)?;
     }
     Ok(())
+}
+
+/// Runs `updates` more updates of `t` and reports what they did (fine-tunes and domain training
+/// alike).
+fn run_for_report(
+    t: &mut Trainer,
+    updates: u64,
+    observer: &mut dyn FnMut(&Progress),
+) -> Result<FineTuneReport> {
+    let t0 = std::time::Instant::now();
+    t.run_updates(updates, observer)?;
+    Ok(FineTuneReport {
+        updates: t.updates(),
+        env_steps: t.env_steps,
+        episodes: t.episodes,
+        train_success_rate: t.train_success_rate(),
+        wall_secs: t0.elapsed().as_secs_f64(),
+    })
 }

@@ -50,6 +50,32 @@ pub struct Models {
     domains: RefCell<HashMap<u64, (Maze, Rc<PolicyGoalModel>)>>,
 }
 
+/// The GC policy of a policy folder with its maze, checked against each other (the primary
+/// policy and every exported domain's load through here).
+fn load_gc_policy(dir: &Path) -> Result<(Policy, gdgr_learn::PolicyMeta, Maze), ModelsError> {
+    if !dir.join("policy.json").is_file() {
+        return Err(ModelsError::Missing {
+            id: GC_POLICY_ID,
+            dir: dir.to_path_buf(),
+        });
+    }
+    let load_err = |reason: String| ModelsError::Load {
+        id: GC_POLICY_ID,
+        dir: dir.to_path_buf(),
+        reason,
+    };
+    let (policy, meta) = Policy::load(dir).map_err(|e| load_err(e.to_string()))?;
+    let maze =
+        Maze::parse(&meta.map, &meta.maze_ascii).map_err(|e| load_err(format!("its maze: {e}")))?;
+    let env = EnvConfig {
+        goal: GoalMode::Random,
+        ..meta.env.clone()
+    };
+    meta.check_matches(&maze, &env)
+        .map_err(|e| load_err(e.to_string()))?;
+    Ok((policy, meta, maze))
+}
+
 impl Models {
     /// Loads the GC policy: from `gdgr_store::export_dir(state, 0)` when that folder exists, else
     /// from `fallback_gc` (the shipped policy). Its maze and dynamics hash define the domain.
@@ -60,26 +86,12 @@ impl Models {
         } else {
             fallback_gc.to_path_buf()
         };
-        if !gc_dir.join("policy.json").is_file() {
-            return Err(ModelsError::Missing {
-                id: GC_POLICY_ID,
-                dir: gc_dir,
-            });
-        }
+        let (policy, meta, maze) = load_gc_policy(&gc_dir)?;
         let load_err = |reason: String| ModelsError::Load {
             id: GC_POLICY_ID,
             dir: gc_dir.clone(),
             reason,
         };
-        let (policy, meta) = Policy::load(&gc_dir).map_err(|e| load_err(e.to_string()))?;
-        let maze = Maze::parse(&meta.map, &meta.maze_ascii)
-            .map_err(|e| load_err(format!("its maze: {e}")))?;
-        let env = EnvConfig {
-            goal: GoalMode::Random,
-            ..meta.env.clone()
-        };
-        meta.check_matches(&maze, &env)
-            .map_err(|e| load_err(e.to_string()))?;
         let domain_hash = u64::from_str_radix(&meta.dynamics_hash, 16)
             .map_err(|e| load_err(format!("dynamics hash {:?}: {e}", meta.dynamics_hash)))?;
         let gc = Rc::new(PolicyGoalModel::new(policy, &meta, maze.clone()));
@@ -106,31 +118,16 @@ impl Models {
             return Ok((m.clone(), gc.clone()));
         }
         let dir = gdgr_store::domain_export_dir(&self.state, gdgr_store::DomainId(hash));
-        if !dir.join("policy.json").is_file() {
-            return Err(ModelsError::Missing {
+        let (policy, meta, maze) = load_gc_policy(&dir)?;
+        if meta.dynamics_hash != format!("{hash:016x}") {
+            return Err(ModelsError::Load {
                 id: GC_POLICY_ID,
                 dir,
+                reason: format!(
+                    "the folder of domain {hash:016x} holds a policy of domain {}",
+                    meta.dynamics_hash
+                ),
             });
-        }
-        let load_err = |reason: String| ModelsError::Load {
-            id: GC_POLICY_ID,
-            dir: dir.clone(),
-            reason,
-        };
-        let (policy, meta) = Policy::load(&dir).map_err(|e| load_err(e.to_string()))?;
-        let maze = Maze::parse(&meta.map, &meta.maze_ascii)
-            .map_err(|e| load_err(format!("its maze: {e}")))?;
-        let env = EnvConfig {
-            goal: GoalMode::Random,
-            ..meta.env.clone()
-        };
-        meta.check_matches(&maze, &env)
-            .map_err(|e| load_err(e.to_string()))?;
-        if meta.dynamics_hash != format!("{hash:016x}") {
-            return Err(load_err(format!(
-                "the folder of domain {hash:016x} holds a policy of domain {}",
-                meta.dynamics_hash
-            )));
         }
         let gc = Rc::new(PolicyGoalModel::new(policy, &meta, maze.clone()));
         tracing::info!(dir = %dir.display(), map = %meta.map, domain = %meta.dynamics_hash, "GC policy of another domain loaded");
