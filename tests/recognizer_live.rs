@@ -525,3 +525,45 @@ fn many_concurrent_tasks_are_served_from_their_events() -> Result<()> {
     }
     Ok(())
 }
+
+/// A recognizer that is stopped (SIGSTOP: a debugger, `kill -STOP`, a paused container) and
+/// continued keeps serving: its waits return "interrupted" on SIGCONT, which is no request to
+/// stop. Stopped twice, idle and in the middle of a task; the task's answer is the offline one.
+#[test]
+fn a_stopped_and_continued_recognizer_keeps_serving() -> Result<()> {
+    let mut h = Harness::start("stopcont", &[])?;
+    fn pause(rec: &mut ChildGuard, what: &str) -> Result<()> {
+        gdgr_tests::send_signal(rec.id(), libc::SIGSTOP)?;
+        std::thread::sleep(Duration::from_millis(300));
+        gdgr_tests::send_signal(rec.id(), libc::SIGCONT)?;
+        std::thread::sleep(Duration::from_millis(500));
+        if let Some(status) = rec.exited()? {
+            bail!("the recognizer exited ({status}) after SIGSTOP/SIGCONT {what}");
+        }
+        Ok(())
+    }
+    pause(&mut h._rec, "while idle")?;
+    let maze = Maze::load("four_rooms")?;
+    let domain = gdgr_core::dynamics_hash(&maze, &gdgr_core::EnvConfig::default());
+    let gr = &gr_libs_tasks("four_rooms")?[0];
+    let goals = gr.goal_points(&maze);
+    let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    let truth = 1;
+    let trace = expert_trace(&maze, gr.start_point(&maze), g[truth], 0.1, 5, 1000)?;
+    ensure!(trace.success, "expert trace to goal {truth} failed");
+    let id = 700;
+    let t = RecognitionTask::new(id, domain, &g, &vec![0; g.len()], None, 0, 0)?;
+    ensure!(
+        h.submit(&t)? == RequestStatus::Accepted,
+        "task {id} not accepted after SIGSTOP/SIGCONT"
+    );
+    let obs = trace.observations();
+    let wire = to_wire(id, &obs, true);
+    let half = wire.len() / 2;
+    h.run(id, &wire[..half], false)?;
+    pause(&mut h._rec, "in the middle of a task")?;
+    let live = h.run(id, &wire[half..], true)?.unwrap();
+    let off = offline(&maze, &goals, &obs, truth)?;
+    assert_same(&live, &off, "stopped and continued mid-task")?;
+    Ok(())
+}

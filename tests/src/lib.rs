@@ -86,6 +86,11 @@ impl ChildGuard {
         self.child.pid()
     }
 
+    /// How the child exited, if it has (reaps it; `None` while it runs).
+    pub fn exited(&mut self) -> Result<Option<ExitStatus>> {
+        Ok(self.child.child_mut().try_wait()?)
+    }
+
     /// The next stdout line, waiting at most `timeout`.
     pub fn next_line(&self, timeout: Duration) -> Result<String> {
         match self.lines.recv_timeout(timeout) {

@@ -461,11 +461,9 @@ impl Service {
                     },
                     timeout,
                 )?;
-                if matches!(
-                    r,
-                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-                ) || rt.stop_requested()
-                {
+                // `Interrupt` is any signal, SIGCONT after a SIGSTOP included: only a
+                // termination request (SIGINT/SIGTERM, sticky in `stop_requested`) stops.
+                if matches!(r, WaitSetRunResult::TerminationRequest) || rt.stop_requested() {
                     stop = true;
                     break;
                 }

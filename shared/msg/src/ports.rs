@@ -28,7 +28,7 @@ use std::time::Instant;
 
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::pending_response::PendingResponse;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
@@ -188,10 +188,28 @@ fn wait_for<R>(
         if now >= deadline {
             return Ok(None);
         }
-        listener
-            .timed_wait(|_| {}, deadline - now)
-            .map_err(ice("wait", service))?;
+        match listener.timed_wait(|_| {}, deadline - now) {
+            Ok(_) => {}
+            // Any signal interrupts the wait, SIGCONT after a SIGSTOP included: that is no
+            // reason to fail. A requested stop ends the wait early (the caller checks it).
+            Err(ListenerWaitError::InterruptSignal) => {
+                if STOP_CHECK.get().is_some_and(|stop| stop()) {
+                    return Ok(None);
+                }
+            }
+            Err(e) => return Err(ice("wait", service)(e)),
+        }
     }
+}
+
+/// Says whether this process was asked to stop; set once by the process's runtime
+/// (`gdgr-service` registers its sticky SIGINT/SIGTERM flag), read when a signal interrupts a
+/// wait. Unset, an interrupted wait goes on until its deadline.
+static STOP_CHECK: std::sync::OnceLock<fn() -> bool> = std::sync::OnceLock::new();
+
+/// Registers the check an interrupted wait consults (the first registration stays).
+pub fn set_stop_check(stop_requested: fn() -> bool) {
+    let _ = STOP_CHECK.set(stop_requested);
 }
 
 fn drain(listener: &Listener<Ipc>, service: &str) -> Result<(), IpcError> {

@@ -280,6 +280,7 @@ pub fn catch_stop_signals() {
 
 fn install_stop_handler() {
     INSTALL.call_once(|| {
+        gdgr_msg::ports::set_stop_check(stop_signalled);
         for signal in [libc::SIGINT, libc::SIGTERM] {
             // SAFETY: the action only stores to an atomic, which is async-signal-safe.
             let r = unsafe {
