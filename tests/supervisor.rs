@@ -295,6 +295,45 @@ fn a_hung_child_is_detected_and_restarted() -> Result<()> {
     Ok(())
 }
 
+/// The whole deployment stopped (SIGSTOP: a paused container or VM, a debugger) for longer
+/// than the heartbeat timeout and continued: the supervisor sees that it did not run itself,
+/// and kills nobody for the silence of the pause.
+#[test]
+fn a_paused_deployment_resumes_without_restarts() -> Result<()> {
+    let d = Deployment::start("pause", &no_extra)?;
+    let children = d.wait_status("all five up", all_up)?;
+    let sup = d.sup.as_ref().context("supervisor")?.id();
+    let mut pids = vec![sup];
+    pids.extend(
+        children
+            .iter()
+            .map(|c| u32::try_from(c["pid"].as_u64().unwrap()).unwrap()),
+    );
+    for &p in &pids {
+        send_signal(p, libc::SIGSTOP)?;
+    }
+    std::thread::sleep(Duration::from_millis(3 * HEARTBEAT_TIMEOUT_MS));
+    // the supervisor first, as a resumed machine may schedule it
+    for &p in &pids {
+        send_signal(p, libc::SIGCONT)?;
+    }
+    std::thread::sleep(Duration::from_millis(2 * HEARTBEAT_TIMEOUT_MS));
+    let children = d.wait_status("all five up after the pause", all_up)?;
+    for c in &children {
+        assert_eq!(c["restarts"], 0, "restarted after the pause: {c}");
+    }
+    assert!(
+        pids.iter().all(|&p| alive(p)),
+        "a process ended in the pause"
+    );
+    let log = d.log();
+    assert!(
+        log.contains("the supervisor did not run for a while"),
+        "no pause line in the log:\n{log}"
+    );
+    Ok(())
+}
+
 fn mtime(p: &Path) -> Result<std::time::SystemTime> {
     Ok(std::fs::metadata(p)
         .with_context(|| p.display().to_string())?

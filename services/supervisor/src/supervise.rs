@@ -21,6 +21,11 @@ use gdgr_msg::{ChildStatus, Health, ProcessKind, ProcessState, SupervisorStatus}
 use gdgr_service::deployment::{Deployment, START_ORDER, kind_name};
 use gdgr_service::{Runtime, now_micros};
 use tokio::signal::unix::{SignalKind, signal};
+
+/// The supervisor's loop woke this much later than it asked to (or half the heartbeat timeout,
+/// if less): it was not running (SIGSTOP, a suspended machine or VM), and its children's
+/// silence meanwhile is not theirs.
+const SELF_PAUSE_LATENESS: Duration = Duration::from_secs(2);
 use tokio::sync::mpsc;
 
 use crate::table::{Action, ChildTable, DownReason, Ending, ExitInfo, ExitOutcome, Slot};
@@ -282,8 +287,19 @@ impl Supervisor {
             pid = std::process::id(),
             "supervisor started"
         );
+        let mut expected_wake = Instant::now();
+        let paused_after = SELF_PAUSE_LATENESS.min(self.config.heartbeat_timeout / 2);
         loop {
             let now = Instant::now();
+            let late = now.saturating_duration_since(expected_wake);
+            if late > paused_after {
+                tracing::warn!(
+                    late_ms = late.as_millis() as u64,
+                    "the supervisor did not run for a while (stopped with SIGSTOP, or the \
+                     machine slept): heartbeat deadlines start again from now"
+                );
+                self.table.resumed_after_pause(now);
+            }
             let mut changed = false;
             for action in self.table.due(now) {
                 changed = true;
@@ -312,6 +328,7 @@ impl Supervisor {
                 .table
                 .next_deadline()
                 .map_or(self.next_status, |d| d.min(self.next_status));
+            expected_wake = wake.max(now);
             tokio::select! {
                 ev = self.events.recv() => {
                     let Some(ev) = ev else { return Err(anyhow!("event channel closed")) };

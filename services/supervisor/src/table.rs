@@ -174,6 +174,9 @@ pub struct ChildTable {
     children: Vec<Child>,
     policy: RestartPolicy,
     heartbeat_timeout: Duration,
+    /// Silence is counted from here at the earliest: the supervisor itself was not running
+    /// before it ([`ChildTable::resumed_after_pause`]).
+    grace_from: Option<Instant>,
     stopping: bool,
     ending: Option<Ending>,
 }
@@ -206,9 +209,25 @@ impl ChildTable {
             children,
             policy,
             heartbeat_timeout,
+            grace_from: None,
             stopping: false,
             ending: None,
         }
+    }
+
+    /// The supervisor itself did not run until `now` (it was stopped with SIGSTOP, or the
+    /// machine slept): its children's silence meanwhile says nothing about them, so every
+    /// heartbeat deadline starts again from `now`. A child that stays silent for the timeout
+    /// after it is still killed as hung.
+    pub fn resumed_after_pause(&mut self, now: Instant) {
+        self.grace_from = Some(now);
+    }
+
+    /// When a running child last showed it was alive, as far as silence is counted: its last
+    /// beat (or its start), but never before the supervisor's own resume.
+    fn alive_at(&self, since: Instant, beat: Option<Instant>) -> Instant {
+        let last = beat.unwrap_or(since);
+        self.grace_from.map_or(last, |g| last.max(g))
     }
 
     /// Makes the children of `kind` finishing ones (`finish = true`): the table is then a job's.
@@ -372,6 +391,7 @@ impl ChildTable {
             return actions;
         }
         let timeout = self.heartbeat_timeout;
+        let grace_from = self.grace_from;
         for (slot, c) in self.children.iter_mut().enumerate() {
             match &mut c.run {
                 Run::Waiting { at } if *at <= now => {
@@ -392,6 +412,7 @@ impl ChildTable {
                     ..
                 } if !*killed_hung => {
                     let last = beat.unwrap_or(*since);
+                    let last = grace_from.map_or(last, |g| last.max(g));
                     let silent = now.saturating_duration_since(last);
                     if silent > timeout {
                         *killed_hung = true;
@@ -422,9 +443,11 @@ impl ChildTable {
                     beat,
                     killed_hung: false,
                     ..
-                } => {
-                    Some(beat.unwrap_or(*since) + self.heartbeat_timeout + Duration::from_millis(1))
-                }
+                } => Some(
+                    self.alive_at(*since, *beat)
+                        + self.heartbeat_timeout
+                        + Duration::from_millis(1),
+                ),
                 _ => None,
             })
             .min()
@@ -486,7 +509,7 @@ impl ChildTable {
                         killed_hung,
                         ..
                     } => {
-                        let last = beat.unwrap_or(*since);
+                        let last = self.alive_at(*since, *beat);
                         let health = if *killed_hung
                             || now.saturating_duration_since(last) > self.heartbeat_timeout
                         {
@@ -545,6 +568,41 @@ mod tests {
 
     fn health(t: &ChildTable, slot: Slot, now: Instant) -> Health {
         t.status(now)[slot].health().unwrap()
+    }
+
+    /// The supervisor stopped (SIGSTOP) longer than the heartbeat timeout together with its
+    /// children: on resume nobody is killed for the silence of the pause, and a child that
+    /// stays silent for a timeout after the resume still is.
+    #[test]
+    fn a_pause_of_the_supervisor_itself_kills_nobody() {
+        let t0 = Instant::now();
+        let ms = |m| t0 + Duration::from_millis(m);
+        let mut t = table(t0);
+        t.due(t0);
+        t.spawned(0, 100, t0);
+        t.spawned(1, 101, t0);
+        t.beat(100, ProcessState::Ready, ms(10));
+        t.beat(101, ProcessState::Ready, ms(10));
+        // without the resume, 10 s of silence kills both
+        let mut unpaused = t.clone();
+        assert_eq!(unpaused.due(ms(10_000)).len(), 2);
+        t.resumed_after_pause(ms(10_000));
+        assert!(
+            t.due(ms(10_000)).is_empty(),
+            "killed for the pause's silence"
+        );
+        assert_eq!(health(&t, 0, ms(10_000)), Health::Up);
+        assert!(t.next_deadline().unwrap() > ms(10_000) + HB);
+        t.beat(100, ProcessState::Ready, ms(10_500));
+        // child 1 stays silent for a whole timeout after the resume: hung
+        assert_eq!(
+            t.due(ms(10_000) + HB + Duration::from_millis(1)),
+            vec![Action::KillHung {
+                slot: 1,
+                pid: 101,
+                silent: HB + Duration::from_millis(1)
+            }]
+        );
     }
 
     #[test]
