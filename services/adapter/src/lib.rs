@@ -21,6 +21,8 @@
 
 #![forbid(unsafe_code)]
 
+pub mod training;
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -131,6 +133,16 @@ fn options(o: &GrTaskOptions, adapter: &Adapter) -> TaskOptions {
     }
 }
 
+/// What [`Domains::resolve_with`] found for a task's domain.
+pub enum Resolved {
+    /// Served (known, or decided zero-shot now), with its report.
+    Known(DomainId, DomainReport),
+    /// A new domain whose measurement asks for training (transfer or from scratch).
+    Train(Box<gdgr_adapt::DomainPlan>),
+    /// Unknown and the task brings no valid map for it.
+    Refused,
+}
+
 /// Every domain the adapter serves: the primary one (the imported `--policy`'s, whose GC
 /// policy is export 0) and each domain a task brought, by dynamics hash, each with its own
 /// [`Adapter`] (its GC policy, maze and goal cache).
@@ -182,7 +194,13 @@ pub fn domain_report(d: Option<&DomainDecision>, cache_hit: bool) -> DomainRepor
         eval_episodes: 0,
         decision: decision_code(d.kind),
         cache_hit: cache_hit as u8,
-        reserved: [0; 2],
+        budget_updates: if d.kind == DomainDecisionKind::Imported {
+            0
+        } else {
+            d.train_updates
+        },
+        pending: 0,
+        trainer: DomainReport::TRAINER_NONE,
     }
 }
 
@@ -215,33 +233,77 @@ impl Domains {
             .chain(self.adapters.values().filter(|a| a.domain != self.primary))
     }
 
-    /// DomainAdaptationPhase for a task's domain: a domain this adapter serves or the store
-    /// holds a policy for is a cache hit; a new one carried by the task (its map, whose hash
-    /// must be the task's) is decided by [`gdgr_adapt::domain_adaptation`] (measured, maybe
-    /// trained: this may take minutes) and stored. `None` (with a warning): a domain the store
-    /// does not know and the task brings no valid map for.
+    /// DomainAdaptationPhase for a task's domain, in this process: [`Domains::resolve_with`],
+    /// and a training the measurement asks for run here (this may take minutes) and stored.
     pub fn resolve(
         &mut self,
         store: &Store,
         state: &Path,
         task: &GrTask,
     ) -> anyhow::Result<Option<(DomainId, DomainReport)>> {
+        match self.resolve_with(store, state, task)? {
+            Resolved::Known(id, r) => Ok(Some((id, r))),
+            Resolved::Refused => Ok(None),
+            Resolved::Train(plan) => {
+                let id = plan.id();
+                let trained = plan.train_in_process(&mut |p| {
+                    tracing::debug!(updates = p.updates, "training for a new domain");
+                })?;
+                let o = gdgr_adapt::store_domain(store, plan, Some(trained))?;
+                Ok(Some((id, self.adopt(store, state, &o)?)))
+            }
+        }
+    }
+
+    /// DomainAdaptationPhase for a task's domain, without training: a domain this adapter
+    /// serves or the store holds a policy for is a cache hit; a new one carried by the task (its
+    /// map, whose hash must be the task's) is measured ([`gdgr_adapt::measure_domain`]): a
+    /// zero-shot decision is stored at once ([`Resolved::Known`]), one that needs training is
+    /// [`Resolved::Train`] for the caller to train (in the learner or here) and store with
+    /// [`gdgr_adapt::store_domain`], then [`Domains::adopt`]. [`Resolved::Refused`] (with a
+    /// warning): a domain the store does not know and the task brings no valid map for.
+    pub fn resolve_with(
+        &mut self,
+        store: &Store,
+        state: &Path,
+        task: &GrTask,
+    ) -> anyhow::Result<Resolved> {
         let id = DomainId(task.domain_hash);
         if self.adapters.contains_key(&id) {
-            return Ok(Some((
+            return Ok(Resolved::Known(
                 id,
                 domain_report(store.domain_decision(id)?.as_ref(), true),
-            )));
+            ));
         }
         if store.latest_gc(id)?.is_some() {
             let a = Adapter::for_domain(store, state, id, self.cfg.clone())?;
             tracing::info!(domain = %id, map = a.maze.name(), gc = a.gc_version, "serving a stored domain");
             self.adapters.insert(id, a);
-            return Ok(Some((
+            return Ok(Resolved::Known(
                 id,
                 domain_report(store.domain_decision(id)?.as_ref(), true),
-            )));
+            ));
         }
+        let Some(maze) = self.task_maze(task)? else {
+            return Ok(Resolved::Refused);
+        };
+        tracing::info!(task = task.task_id, domain = %id, map = maze.name(), "a new domain: DomainAdaptationPhase");
+        let env = self.primary().env.clone();
+        let plan = match gdgr_adapt::measure_domain(store, &maze, &env, &self.cfg)? {
+            gdgr_adapt::DomainStart::Known(o) => return Ok(Resolved::Known(id, self.adopt(store, state, &o)?)),
+            gdgr_adapt::DomainStart::New(plan) => plan,
+        };
+        if plan.job().is_some() {
+            return Ok(Resolved::Train(plan));
+        }
+        let o = gdgr_adapt::store_domain(store, plan, None)?;
+        Ok(Resolved::Known(id, self.adopt(store, state, &o)?))
+    }
+
+    /// The map a task of a new domain carries, checked against its domain hash (`None`, with a
+    /// warning: no map, a bad one, or another domain's).
+    pub fn task_maze(&self, task: &GrTask) -> anyhow::Result<Option<gdgr_core::Maze>> {
+        let id = DomainId(task.domain_hash);
         let maze = match task.maze() {
             None => {
                 tracing::warn!(task = task.task_id, domain = %id, "refusing a task of a domain the store does not know (the task carries no map)");
@@ -253,22 +315,33 @@ impl Domains {
             }
             Some(Ok(m)) => m,
         };
-        let env = self.primary().env.clone();
-        let real = gdgr_core::dynamics_hash(&maze, &env);
+        let real = gdgr_core::dynamics_hash(&maze, &self.primary().env);
         if real != id.0 {
             tracing::warn!(task = task.task_id, domain = %id, map_hash = format!("{real:016x}"), "refusing a task whose map is not its domain (another hash)");
             return Ok(None);
         }
-        tracing::info!(task = task.task_id, domain = %id, map = maze.name(), "a new domain: DomainAdaptationPhase");
-        let o = gdgr_adapt::domain_adaptation(store, &maze, &env, &self.cfg, &mut |p| {
-            tracing::debug!(updates = p.updates, "training for a new domain");
-        })?;
-        let a = Adapter::for_domain(store, state, id, self.cfg.clone())?;
-        self.adapters.insert(id, a);
-        let mut r = domain_report(o.decision.as_ref(), false);
+        Ok(Some(maze))
+    }
+
+    /// Serves a domain DomainAdaptationPhase just decided and stored: its adapter, and the
+    /// decision as a report (decided now: not a cache hit).
+    pub fn adopt(
+        &mut self,
+        store: &Store,
+        state: &Path,
+        o: &gdgr_adapt::DomainOutcome,
+    ) -> anyhow::Result<DomainReport> {
+        let a = Adapter::for_domain(store, state, o.domain, self.cfg.clone())?;
+        self.adapters.insert(o.domain, a);
+        let mut r = domain_report(o.decision.as_ref(), o.cache_hit);
         r.elapsed_micros = (o.elapsed_s.max(0.0) * 1e6) as u64;
         r.eval_episodes = o.eval_episodes.min(u64::from(u32::MAX)) as u32;
-        Ok(Some((id, r)))
+        Ok(r)
+    }
+
+    /// Domains served (each with a GC policy in the store).
+    pub fn known(&self) -> usize {
+        self.adapters.len()
     }
 
     /// The maze and GC goal model of a domain this adapter serves (the primary's for an unknown
@@ -310,14 +383,47 @@ pub fn summary(store: &Store, adapter: &Adapter) -> anyhow::Result<StoreSummary>
     })
 }
 
-/// Adapts one task (DomainAdaptationPhase for its domain, then GoalsAdaptationPhase) and
-/// records it as pending; the reply.
+/// Adapts one task (DomainAdaptationPhase for its domain, trained in this process if the
+/// domain is new and needs it, then GoalsAdaptationPhase) and records it as pending; the reply.
 pub fn handle_adapt(
     store: &Store,
     domains: &mut Domains,
     state: &Path,
     task: &GrTask,
 ) -> anyhow::Result<AdaptationReply> {
+    match handle_adapt_with(store, domains, state, task, false)? {
+        Adapted::Reply(r) => Ok(r),
+        Adapted::Train(plan) => {
+            let trained = plan.train_in_process(&mut |p| {
+                tracing::debug!(updates = p.updates, "training for a new domain");
+            })?;
+            let o = gdgr_adapt::store_domain(store, plan, Some(trained))?;
+            domains.adopt(store, state, &o)?;
+            match handle_adapt_with(store, domains, state, task, true)? {
+                Adapted::Reply(r) => Ok(r),
+                Adapted::Train(_) => anyhow::bail!("domain {} still unknown after its training", o.domain),
+            }
+        }
+    }
+}
+
+/// What [`handle_adapt_with`] did with a task.
+pub enum Adapted {
+    Reply(AdaptationReply),
+    /// The task's domain is new and needs training first (the task is not adapted yet).
+    Train(Box<gdgr_adapt::DomainPlan>),
+}
+
+/// [`handle_adapt`] without training: a task of a new domain that needs training returns
+/// [`Adapted::Train`] (its plan) for the caller. `waited`: the task waited for its domain's
+/// training (its report says decided now, not a cache hit).
+pub fn handle_adapt_with(
+    store: &Store,
+    domains: &mut Domains,
+    state: &Path,
+    task: &GrTask,
+    waited: bool,
+) -> anyhow::Result<Adapted> {
     let n = task.goals().len();
     if let Some(a) = store.adapted(task.task_id)? {
         tracing::info!(
@@ -325,24 +431,20 @@ pub fn handle_adapt(
             "task already adapted: replying with its decisions"
         );
         let report = domain_report(store.domain_decision(a.task.domain)?.as_ref(), true);
-        return Ok(reply_of(&a)?.with_domain(report)?);
+        return Ok(Adapted::Reply(reply_of(&a)?.with_domain(report)?));
     }
-    let Some((domain, report)) = domains.resolve(store, state, task)? else {
-        let ds: Vec<_> = (0..n)
-            .map(|i| {
-                AdaptationDecision::new(
-                    i as u32,
-                    DecisionKind::Refused,
-                    Some(RefusalReason::UnknownDomain),
-                    0.0,
-                    0,
-                    0.0,
-                    0,
-                )
-            })
-            .collect::<Result<_, _>>()?;
-        return Ok(AdaptationReply::new(task.task_id, &ds)?);
+    let (domain, mut report) = match domains.resolve_with(store, state, task)? {
+        Resolved::Known(d, r) => (d, r),
+        Resolved::Train(plan) => return Ok(Adapted::Train(plan)),
+        Resolved::Refused => {
+            return Ok(Adapted::Reply(refusal(task, RefusalReason::UnknownDomain)?));
+        }
     };
+    if waited {
+        if let Some(d) = store.domain_decision(domain)? {
+            report = domain_report(Some(&d), false);
+        }
+    }
     let adapter = domains
         .get_mut(domain)
         .expect("resolve returns a domain it serves");
@@ -390,7 +492,17 @@ pub fn handle_adapt(
         domain_cache_hit = report.cache_hit == 1,
         "adapted a task"
     );
-    Ok(AdaptationReply::new(task.task_id, &ds)?.with_domain(report)?)
+    Ok(Adapted::Reply(
+        AdaptationReply::new(task.task_id, &ds)?.with_domain(report)?,
+    ))
+}
+
+/// Every goal of `task` refused for `why`.
+pub fn refusal(task: &GrTask, why: RefusalReason) -> anyhow::Result<AdaptationReply> {
+    let ds: Vec<_> = (0..task.goals().len())
+        .map(|i| AdaptationDecision::new(i as u32, DecisionKind::Refused, Some(why), 0.0, 0, 0.0, 0))
+        .collect::<Result<_, _>>()?;
+    Ok(AdaptationReply::new(task.task_id, &ds)?)
 }
 
 /// UpdateInformationStatePhase for an observed agent's trace (`demo`): if it ended within reach
@@ -668,6 +780,15 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let outcome = ep.outcome_server()?;
     let demos = ep.demo_server()?;
     let summary_tx = ep.store_summary_sender()?;
+    let progress_tx = ep.domain_progress_sender()?;
+    let train_client = match ep.domain_train_client() {
+        Ok(c) => Some(c),
+        Err(e) => {
+            tracing::warn!(error = %e, "the domain-train client could not be opened: new domains train in this process");
+            None
+        }
+    };
+    let mut trainings = training::Trainings::new(&domains.cfg);
     let publish = |adapter: &Adapter| match summary(&store, adapter) {
         Ok(s) => {
             if let Err(e) = summary_tx.send(&s) {
@@ -676,7 +797,30 @@ fn run(args: &Args) -> anyhow::Result<()> {
         }
         Err(e) => tracing::warn!(error = %e, "store summary failed"),
     };
+    // the domain being measured now (on the worker), for `domain-progress`
+    let evaluating: std::cell::RefCell<Option<(gdgr_msg::DomainProgressEntry, Instant)>> =
+        None.into();
+    let publish_progress = |known: usize, trainings: &training::Trainings| {
+        let mut entries: Vec<_> = evaluating
+            .borrow()
+            .iter()
+            .map(|(e, t0)| gdgr_msg::DomainProgressEntry {
+                elapsed_micros: t0.elapsed().as_micros() as u64,
+                ..*e
+            })
+            .collect();
+        entries.extend(trainings.entries());
+        match gdgr_msg::DomainProgress::new(gdgr_service::now_micros(), known as u32, &entries) {
+            Ok(p) => {
+                if let Err(e) = progress_tx.send(&p) {
+                    tracing::debug!(error = %e, "domain progress not sent");
+                }
+            }
+            Err(e) => tracing::warn!(error = %e, "domain progress not built"),
+        }
+    };
     publish(domains.primary());
+    publish_progress(domains.known(), &trainings);
     let mut last_summary = Instant::now();
     rt.beat_now(ProcessState::Ready);
     // A new reader (`gdgr status`) gets the last summary from the publisher's history only once
@@ -685,10 +829,43 @@ fn run(args: &Args) -> anyhow::Result<()> {
         if let Err(e) = summary_tx.update_connections() {
             tracing::debug!(error = %e, "store summary readers not updated");
         }
+        if let Err(e) = progress_tx.update_connections() {
+            tracing::debug!(error = %e, "domain progress readers not updated");
+        }
     };
     while !rt.stop_requested() {
         rt.beat(ProcessState::Ready);
         greet_readers();
+        // New domains in training: progress, and those finished stored (measured on the
+        // worker: a second or two).
+        for ev in trainings.poll(train_client.as_ref()) {
+            let training::Event::Done(plan, trained, dir) = ev else {
+                continue;
+            };
+            let id = plan.id();
+            let r = while_beating(&mut rt, &greet_readers, || -> anyhow::Result<()> {
+                let o = gdgr_adapt::store_domain(&store, plan, Some(trained))?;
+                domains.adopt(&store, &state, &o)?;
+                domains.get(id).expect("adopted").export_domain(&state)?;
+                Ok(())
+            });
+            match r {
+                Ok(Ok(())) => {
+                    let _ = std::fs::remove_dir_all(&dir);
+                }
+                Ok(Err(e)) => {
+                    tracing::error!(domain = %id, error = %format!("{e:#}"), "storing a trained domain failed");
+                    trainings.refused.insert(id, format!("storing its trained policy: {e:#}"));
+                }
+                Err(_) => {
+                    tracing::error!(domain = %id, "storing a trained domain panicked");
+                    trainings.refused.insert(id, "storing its trained policy panicked".into());
+                }
+            }
+            publish(domains.primary());
+            publish_progress(domains.known(), &trainings);
+            last_summary = Instant::now();
+        }
         // A signal interrupts the wait: the loop condition then ends the service cleanly.
         let next = match adapt.wait_request(POLL) {
             Ok(r) => r,
@@ -697,31 +874,64 @@ fn run(args: &Args) -> anyhow::Result<()> {
         };
         if let Some(req) = next {
             let task = *req.payload();
-            rt.beat_now(ProcessState::Busy);
-            // Adapt on a worker thread; this one keeps beating (a fine-tune takes seconds).
-            let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
-            let result = std::thread::scope(|s| {
-                let h = s.spawn(|| {
-                    let r = handle_adapt(&store, &mut domains, &state, &task);
-                    let _ = done_tx.send(());
-                    r
-                });
-                // Woken the moment the work is done (a panicked worker just finishes).
-                while done_rx.recv_timeout(BUSY_BEAT).is_err() && !h.is_finished() {
-                    rt.beat(ProcessState::Busy);
-                    greet_readers();
-                }
-                h.join()
-            });
-            let reply = match result {
-                Ok(Ok(r)) => Some(r),
-                Ok(Err(e)) => {
-                    tracing::error!(task = task.task_id, error = %format!("{e:#}"), "adaptation failed");
-                    internal_refusal(&task)
-                }
-                Err(_) => {
-                    tracing::error!(task = task.task_id, "adaptation panicked");
-                    internal_refusal(&task)
+            let id = DomainId(task.domain_hash);
+            let reply = if let Some(why) = trainings.refused.get(&id) {
+                tracing::warn!(task = task.task_id, domain = %id, reason = why, "refusing a task: its domain's training failed");
+                refusal(&task, RefusalReason::Internal).ok()
+            } else {
+                match trainings.pending_reply(&task) {
+                    Ok(Some(r)) => Some(r),
+                    Ok(None) => {
+                        rt.beat_now(ProcessState::Busy);
+                        let new_domain = domains.get(id).is_none()
+                            && store.latest_gc(id).ok().flatten().is_none()
+                            && store.adapted(task.task_id).ok().flatten().is_none();
+                        if new_domain {
+                            *evaluating.borrow_mut() = Some((
+                                gdgr_msg::DomainProgressEntry {
+                                    domain_hash: id.0,
+                                    stage: gdgr_msg::DomainProgressEntry::EVALUATING,
+                                    map_name: task.maze_name,
+                                    ..Default::default()
+                                },
+                                Instant::now(),
+                            ));
+                            publish_progress(domains.known(), &trainings);
+                        }
+                        let waited = trainings.waited.remove(&task.task_id);
+                        let known = domains.known();
+                        // Adapt on a worker thread; this one keeps beating (a fine-tune takes
+                        // seconds).
+                        let result = while_beating(&mut rt, &|| {
+                            greet_readers();
+                            if new_domain {
+                                publish_progress(known, &trainings);
+                            }
+                        }, || handle_adapt_with(&store, &mut domains, &state, &task, waited));
+                        *evaluating.borrow_mut() = None;
+                        match result {
+                            Ok(Ok(Adapted::Reply(r))) => Some(r),
+                            Ok(Ok(Adapted::Train(plan))) => match trainings.start(&state, plan) {
+                                Ok(()) => trainings.pending_reply(&task).ok().flatten(),
+                                Err(e) => {
+                                    tracing::error!(task = task.task_id, error = %format!("{e:#}"), "starting a domain training failed");
+                                    internal_refusal(&task)
+                                }
+                            },
+                            Ok(Err(e)) => {
+                                tracing::error!(task = task.task_id, error = %format!("{e:#}"), "adaptation failed");
+                                internal_refusal(&task)
+                            }
+                            Err(_) => {
+                                tracing::error!(task = task.task_id, "adaptation panicked");
+                                internal_refusal(&task)
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        tracing::error!(task = task.task_id, error = %format!("{e:#}"), "a pending reply failed");
+                        internal_refusal(&task)
+                    }
                 }
             };
             match reply {
@@ -735,6 +945,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 }
             }
             publish(domains.primary());
+            publish_progress(domains.known(), &trainings);
             last_summary = Instant::now();
         }
         while let Some(req) = outcome.try_receive()? {
@@ -769,8 +980,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             rt.beat(ProcessState::Ready);
         }
-        if last_summary.elapsed() >= SUMMARY_PERIOD {
+        let progress_due = if trainings.jobs.is_empty() {
+            SUMMARY_PERIOD
+        } else {
+            training::ASK_EVERY
+        };
+        if last_summary.elapsed() >= progress_due {
             publish(domains.primary());
+            publish_progress(domains.known(), &trainings);
             last_summary = Instant::now();
         }
     }
@@ -778,6 +995,29 @@ fn run(args: &Args) -> anyhow::Result<()> {
     store.flush()?;
     tracing::info!("stopped; store flushed");
     Ok(())
+}
+
+/// Runs `work` on a scoped worker thread while this one beats (Busy) and runs `tick` every
+/// [`BUSY_BEAT`]; the work's result (`Err` if it panicked).
+fn while_beating<T: Send>(
+    rt: &mut Runtime,
+    tick: &dyn Fn(),
+    work: impl FnOnce() -> T + Send,
+) -> std::thread::Result<T> {
+    let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+    std::thread::scope(|s| {
+        let h = s.spawn(move || {
+            let r = work();
+            let _ = done_tx.send(());
+            r
+        });
+        // Woken the moment the work is done (a panicked worker just finishes).
+        while done_rx.recv_timeout(BUSY_BEAT).is_err() && !h.is_finished() {
+            rt.beat(ProcessState::Busy);
+            tick();
+        }
+        h.join()
+    })
 }
 
 fn internal_refusal(task: &GrTask) -> Option<AdaptationReply> {

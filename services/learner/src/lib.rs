@@ -19,10 +19,15 @@
 //! came first (a run without a target ends only by a signal: 0).
 //! Simulators may come and go: chunks simply stop or start arriving.
 //!
+//! Beside that job (and in standby), the learner serves `domain-train`: a new domain's training
+//! asked for by the store owner ([`domain_jobs`]), one at a time on a thread.
+//!
 //! Stdout (for tests and the CLI): `ready updates=U env_steps=E` once the ports are open,
 //! `done updates=U env_steps=E episodes=N` at the end.
 
 #![forbid(unsafe_code)]
+
+pub mod domain_jobs;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -174,14 +179,24 @@ fn write_progress(dir: &Path, p: &ProgressFile) -> Result<()> {
 /// Updates per round at most: few enough to keep the heartbeat and the transitions drained.
 pub const SLICE_UPDATES: u64 = 25;
 
-/// No run folder: nothing to train. Beat until SIGINT/SIGTERM.
+/// No run folder: no InitInformationStatePhase to run. Serve `domain-train` (a new domain's
+/// training) and beat until SIGINT/SIGTERM.
 fn standby(rt: &mut Runtime) -> Result<Ended> {
-    tracing::info!("standby: no --run folder, nothing to train; waiting for a stop");
+    tracing::info!("standby: no --run folder; serving domain training until a stop");
+    let mut jobs = domain_jobs::DomainJobs::open(&rt.endpoints())?;
     println!("standby");
     rt.beat_now(ProcessState::Ready);
     while !rt.stop_requested() {
-        std::thread::sleep(gdgr_service::HEARTBEAT_PERIOD / 2);
-        rt.beat(ProcessState::Ready);
+        match jobs.wait_and_serve(gdgr_service::HEARTBEAT_PERIOD / 2) {
+            Ok(()) => {}
+            Err(_) if rt.stop_requested() => break,
+            Err(e) => return Err(e),
+        }
+        rt.beat(if jobs.busy() {
+            ProcessState::Busy
+        } else {
+            ProcessState::Ready
+        });
     }
     rt.beat_now(ProcessState::Stopping);
     Ok(Ended::Done)
@@ -209,6 +224,8 @@ struct Chunks<'a> {
     /// (time, update count) the rate is measured from.
     rate_from: (Instant, u64),
     last_progress: Instant,
+    /// The learner's other job: a new domain's training for the store owner.
+    jobs: domain_jobs::DomainJobs,
 }
 
 impl Chunks<'_> {
@@ -301,6 +318,7 @@ impl Experience for Chunks<'_> {
     }
 
     fn end_round(&mut self, trainer: &Trainer, ran: u64) -> Result<()> {
+        self.jobs.serve()?;
         if self.last_progress.elapsed() >= Duration::from_secs(1) {
             let (t0, u0) = self.rate_from;
             let dt = t0.elapsed().as_secs_f64();
@@ -345,6 +363,7 @@ fn run(a: &Args) -> Result<Ended> {
     let endpoints = rt.endpoints();
     let chunks_rx = endpoints.transitions_receiver()?;
     let weights_tx = endpoints.weights_sender()?;
+    let jobs = domain_jobs::DomainJobs::open(&endpoints)?;
     let mut source = Chunks {
         chunks_rx,
         weights_tx,
@@ -359,6 +378,7 @@ fn run(a: &Args) -> Result<Ended> {
         updates_per_sec: 0.0,
         rate_from: (Instant::now(), trainer.updates()),
         last_progress: Instant::now() - Duration::from_secs(10),
+        jobs,
         rt: &mut rt,
     };
     if trainer.updates() > 0 {

@@ -44,6 +44,12 @@ pub struct AdaptConfig {
     pub domain_learning_starts: u64,
     pub domain_num_envs: usize,
     pub domain_buffer_size: usize,
+    /// Where a new domain trains in a deployment: `learner` or `adapter`.
+    pub domain_trainer: String,
+    /// With `domain_trainer = "learner"` and no learner answering: `adapter` or `refuse`.
+    pub domain_learner_absent: String,
+    /// Seconds the learner has to answer a training request.
+    pub domain_learner_wait_s: f32,
 }
 
 impl Default for AdaptConfig {
@@ -69,6 +75,9 @@ impl Default for AdaptConfig {
             domain_learning_starts: 2_000,
             domain_num_envs: 16,
             domain_buffer_size: 300_000,
+            domain_trainer: "learner".into(),
+            domain_learner_absent: "adapter".into(),
+            domain_learner_wait_s: 3.0,
         }
     }
 }
@@ -165,6 +174,24 @@ impl AdaptConfig {
         count("domain_scratch_updates", self.domain_scratch_updates)?;
         count("domain_num_envs", self.domain_num_envs as u64)?;
         count("domain_buffer_size", self.domain_buffer_size as u64)?;
+        ensure(
+            ["learner", "adapter"].contains(&self.domain_trainer.as_str()),
+            "domain_trainer",
+            format!("{:?}", self.domain_trainer),
+            "\"learner\" or \"adapter\"",
+        )?;
+        ensure(
+            ["adapter", "refuse"].contains(&self.domain_learner_absent.as_str()),
+            "domain_learner_absent",
+            format!("{:?}", self.domain_learner_absent),
+            "\"adapter\" or \"refuse\"",
+        )?;
+        ensure(
+            self.domain_learner_wait_s.is_finite() && self.domain_learner_wait_s > 0.0,
+            "domain_learner_wait_s",
+            self.domain_learner_wait_s,
+            "a finite number > 0",
+        )?;
         Ok(())
     }
 }

@@ -23,6 +23,7 @@ use std::time::Instant;
 
 use gdgr_core::{EnvConfig, Goal, GoalMode, Maze};
 use gdgr_learn::{FineTuneSpec, LearnerConfig, Policy, PolicyMeta, Progress};
+use serde::{Deserialize, Serialize};
 use gdgr_store::{
     CandidateEval, DomainDecision, DomainDecisionKind, DomainId, DomainRecord, PolicyEval, Store,
     now_ms,
@@ -145,8 +146,11 @@ pub fn evaluate_domain(
     })
 }
 
-/// DomainAdaptationPhase for the domain of `maze` under `env` (see the module docs).
-/// `progress` sees a training run's progress (transfer or from scratch).
+/// DomainAdaptationPhase for the domain of `maze` under `env` (see the module docs), in this
+/// process: [`measure_domain`], the training (if the measurement asks for one) by
+/// [`DomainPlan::train_in_process`], then [`store_domain`]. `progress` sees a training run's
+/// progress (transfer or from scratch). The adapter service runs the same three steps with the
+/// training in the learner process ([`DomainPlan::write_job`], [`run_domain_job`]).
 pub fn domain_adaptation(
     store: &Store,
     maze: &Maze,
@@ -154,6 +158,349 @@ pub fn domain_adaptation(
     cfg: &AdaptConfig,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<DomainOutcome> {
+    let plan = match measure_domain(store, maze, env, cfg)? {
+        DomainStart::Known(o) => return Ok(o),
+        DomainStart::New(plan) => plan,
+    };
+    let trained = match plan.job() {
+        Some(_) => Some(plan.train_in_process(progress)?),
+        None => None,
+    };
+    store_domain(store, plan, trained)
+}
+
+/// What [`measure_domain`] found: a domain the store knows, or a new one measured and decided.
+pub enum DomainStart {
+    Known(DomainOutcome),
+    New(Box<DomainPlan>),
+}
+
+/// A new domain measured: every stored policy's zero-shot evaluation and the decision they
+/// lead to. A plan that needs training ([`DomainPlan::job`]) is trained (here or elsewhere) and
+/// handed to [`store_domain`] with the result; a zero-shot plan goes to it as it is.
+pub struct DomainPlan {
+    t0: Instant,
+    record: DomainRecord,
+    maze: Maze,
+    env: EnvConfig,
+    seed: u64,
+    cfg: AdaptConfig,
+    pub candidates: Vec<CandidateEval>,
+    best: usize,
+    best_dir: Scratch,
+    best_policy: Policy,
+    best_meta: PolicyMeta,
+    /// What the measurement decided: zero-shot, transfer or from scratch.
+    pub kind: DomainDecisionKind,
+    /// Evaluation episodes run so far.
+    pub eval_episodes: u64,
+}
+
+/// A domain's training, as the job file `job.json` of a job folder holds it (with `from/`, the
+/// warm-start policy of a transfer; the trainer writes `out/`, the policy, and `result.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DomainJob {
+    pub format: u32,
+    /// The domain's dynamics hash, 16 hex digits.
+    pub domain: String,
+    pub map: String,
+    /// The map's ASCII grid.
+    pub maze: String,
+    pub env: EnvConfig,
+    /// A warm start from `from/` (transfer); else random weights (from scratch).
+    pub transfer: bool,
+    /// The learner settings (the best candidate's).
+    pub learner: LearnerConfig,
+    pub updates: u64,
+    pub learning_starts: u64,
+    pub num_envs: usize,
+    pub buffer_size: usize,
+    pub seed: u64,
+}
+
+/// The job file's name in a job folder.
+pub const JOB_FILE: &str = "job.json";
+/// A finished job's result file.
+pub const JOB_RESULT: &str = "result.json";
+/// A finished job's policy folder.
+pub const JOB_OUT: &str = "out";
+/// A transfer job's warm-start policy folder.
+pub const JOB_FROM: &str = "from";
+
+/// What a finished job reports beside its policy (`result.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobResult {
+    /// The job's identity ([`job_id`] of its job file).
+    pub job_id: u64,
+    pub updates: u64,
+    pub wall_secs: f64,
+    pub train_success_rate: f32,
+}
+
+/// A trained policy for a plan: its measurement happens in [`store_domain`].
+pub struct Trained {
+    pub policy: Policy,
+    pub meta: PolicyMeta,
+    pub updates: u64,
+    pub wall_secs: f64,
+}
+
+fn job_error(dir: &Path, reason: impl Into<String>) -> AdaptError {
+    AdaptError::Config {
+        origin: format!("domain job {}", dir.display()),
+        reason: reason.into(),
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> AdaptError + '_ {
+    move |e| {
+        AdaptError::Learn(gdgr_learn::LearnError::Io {
+            path: path.display().to_string(),
+            source: e,
+        })
+    }
+}
+
+/// A job file's identity: the hash of its bytes (never 0).
+pub fn job_id(bytes: &[u8]) -> u64 {
+    gdgr_core::hash::fnv1a(bytes) | 1
+}
+
+impl DomainJob {
+    /// Reads and checks the job file of `dir`: its map must be its domain (the hash of the map
+    /// and dynamics). The job and its id.
+    pub fn read(dir: &Path) -> Result<(Self, u64)> {
+        let p = dir.join(JOB_FILE);
+        let bytes = std::fs::read(&p).map_err(io(&p))?;
+        let job: DomainJob = serde_json::from_slice(&bytes)
+            .map_err(|e| job_error(dir, format!("{JOB_FILE}: {e}")))?;
+        if job.format != 1 {
+            return Err(job_error(
+                dir,
+                format!("{JOB_FILE}: format {} (this build reads 1)", job.format),
+            ));
+        }
+        let maze = job.maze()?;
+        let real = format!("{:016x}", gdgr_core::dynamics_hash(&maze, &job.env));
+        if real != job.domain {
+            return Err(job_error(
+                dir,
+                format!(
+                    "{JOB_FILE}: its map hashes to {real}, not the job's domain {}",
+                    job.domain
+                ),
+            ));
+        }
+        Ok((job, job_id(&bytes)))
+    }
+
+    pub fn maze(&self) -> Result<Maze> {
+        Ok(Maze::parse(&self.map, &self.maze)?)
+    }
+
+    pub fn domain_hash(&self) -> u64 {
+        u64::from_str_radix(&self.domain, 16).unwrap_or(0)
+    }
+
+    fn spec(&self) -> FineTuneSpec {
+        FineTuneSpec {
+            updates: self.updates,
+            learning_starts: self.learning_starts,
+            num_envs: self.num_envs,
+            buffer_size: self.buffer_size,
+            seed: self.seed,
+        }
+    }
+}
+
+/// Runs the job of `dir` (checked by [`DomainJob::read`]; a result already there for the same
+/// job is returned as it is): trains, writes the policy to `out/` and `result.json`. What the
+/// learner service runs on a request, and the adapter in its own process when the learner is
+/// not there.
+pub fn run_domain_job(dir: &Path, progress: &mut dyn FnMut(&Progress)) -> Result<JobResult> {
+    let (job, id) = DomainJob::read(dir)?;
+    if let Ok(r) = read_job_result(dir, id) {
+        return Ok(r);
+    }
+    let maze = job.maze()?;
+    let from_dir = dir.join(JOB_FROM);
+    let from = if job.transfer {
+        let (_, meta) = Policy::load(&from_dir).map_err(|source| AdaptError::Policy {
+            path: from_dir.display().to_string(),
+            source,
+        })?;
+        Some(meta)
+    } else {
+        None
+    };
+    let (policy, meta, report) = gdgr_learn::train_for_domain(
+        from.as_ref().map(|m| (from_dir.as_path(), m)),
+        &job.learner,
+        &maze,
+        &job.env,
+        &job.spec(),
+        progress,
+    )?;
+    let out = dir.join(JOB_OUT);
+    let tmp = dir.join("out.tmp");
+    let _ = std::fs::remove_dir_all(&tmp);
+    policy.save(&tmp, &meta)?;
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::rename(&tmp, &out).map_err(io(&out))?;
+    let r = JobResult {
+        job_id: id,
+        updates: report.updates,
+        wall_secs: report.wall_secs,
+        train_success_rate: report.train_success_rate,
+    };
+    let rp = dir.join(JOB_RESULT);
+    let text = serde_json::to_vec_pretty(&r).map_err(|e| job_error(dir, e.to_string()))?;
+    std::fs::write(&rp, text).map_err(io(&rp))?;
+    Ok(r)
+}
+
+/// The result of job `id` in `dir`, if it finished (a result of another job is an error).
+pub fn read_job_result(dir: &Path, id: u64) -> Result<JobResult> {
+    let rp = dir.join(JOB_RESULT);
+    let bytes = std::fs::read(&rp).map_err(io(&rp))?;
+    let r: JobResult = serde_json::from_slice(&bytes)
+        .map_err(|e| job_error(dir, format!("{JOB_RESULT}: {e}")))?;
+    if r.job_id != id {
+        return Err(job_error(
+            dir,
+            format!(
+                "{JOB_RESULT} is of job {:016x}, not {id:016x}",
+                r.job_id
+            ),
+        ));
+    }
+    Ok(r)
+}
+
+/// The trained policy of finished job `id` in `dir`.
+pub fn load_job_result(dir: &Path, id: u64) -> Result<Trained> {
+    let r = read_job_result(dir, id)?;
+    let out = dir.join(JOB_OUT);
+    let (policy, meta) = Policy::load(&out).map_err(|source| AdaptError::Policy {
+        path: out.display().to_string(),
+        source,
+    })?;
+    Ok(Trained {
+        policy,
+        meta,
+        updates: r.updates,
+        wall_secs: r.wall_secs,
+    })
+}
+
+impl DomainPlan {
+    pub fn id(&self) -> DomainId {
+        self.record.id
+    }
+
+    pub fn maze(&self) -> &Maze {
+        &self.maze
+    }
+
+    /// The best candidate's measured zero-shot success.
+    pub fn best_success(&self) -> f32 {
+        self.candidates[self.best].eval.success_rate
+    }
+
+    /// Since the measurement started.
+    pub fn elapsed_s(&self) -> f32 {
+        self.t0.elapsed().as_secs_f32()
+    }
+
+    /// The training this plan asks for (`None`: zero-shot serves).
+    pub fn job(&self) -> Option<DomainJob> {
+        let transfer = match self.kind {
+            DomainDecisionKind::Transfer => true,
+            DomainDecisionKind::FromScratch => false,
+            _ => return None,
+        };
+        let cfg = &self.cfg;
+        Some(DomainJob {
+            format: 1,
+            domain: format!("{:016x}", self.record.id.0),
+            map: self.maze.name().to_string(),
+            maze: self.maze.to_ascii(),
+            env: self.env.clone(),
+            transfer,
+            learner: self.best_meta.config.clone(),
+            updates: if transfer {
+                cfg.domain_transfer_updates
+            } else {
+                cfg.domain_scratch_updates
+            },
+            learning_starts: cfg.domain_learning_starts,
+            num_envs: cfg.domain_num_envs,
+            buffer_size: cfg.domain_buffer_size,
+            seed: derive_seed(self.seed, 0x7a11),
+        })
+    }
+
+    /// Writes this plan's job into `dir` (created; the warm-start policy under `from/` for a
+    /// transfer). The same plan writes the same job (same id): a folder that already holds it
+    /// is left as it is, so that a trainer running it keeps its files. The job's id.
+    pub fn write_job(&self, dir: &Path) -> Result<u64> {
+        let Some(job) = self.job() else {
+            return Err(job_error(dir, "a zero-shot decision trains nothing"));
+        };
+        let bytes =
+            serde_json::to_vec_pretty(&job).map_err(|e| job_error(dir, e.to_string()))?;
+        let id = job_id(&bytes);
+        if matches!(DomainJob::read(dir), Ok((_, old)) if old == id) {
+            return Ok(id);
+        }
+        let _ = std::fs::remove_dir_all(dir);
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        if job.transfer {
+            let bytes = gdgr_learn::pack_policy_dir(&self.best_dir.0)?;
+            gdgr_learn::unpack_policy_to_dir(&bytes, &dir.join(JOB_FROM))?;
+        }
+        let p = dir.join(JOB_FILE);
+        std::fs::write(&p, &bytes).map_err(io(&p))?;
+        Ok(id)
+    }
+
+    /// Trains this plan's job in this process (the library's path, and the adapter's when the
+    /// learner is not there).
+    pub fn train_in_process(&self, progress: &mut dyn FnMut(&Progress)) -> Result<Trained> {
+        let Some(job) = self.job() else {
+            return Err(AdaptError::Config {
+                origin: format!("domain {}", self.id()),
+                reason: "a zero-shot decision trains nothing".into(),
+            });
+        };
+        tracing::info!(domain = %self.id(), map = self.maze.name(), decision = %self.kind, best = self.best_success(), updates = job.updates, "training a GC policy for a new domain");
+        let (policy, meta, report) = gdgr_learn::train_for_domain(
+            job.transfer
+                .then_some((self.best_dir.0.as_path(), &self.best_meta)),
+            &job.learner,
+            &self.maze,
+            &self.env,
+            &job.spec(),
+            progress,
+        )?;
+        Ok(Trained {
+            policy,
+            meta,
+            updates: report.updates,
+            wall_secs: report.wall_secs,
+        })
+    }
+}
+
+/// Steps 1-3 of DomainAdaptationPhase: a known domain is [`DomainStart::Known`]; a new one is
+/// measured (every stored domain's newest policy, zero-shot) and decided.
+pub fn measure_domain(
+    store: &Store,
+    maze: &Maze,
+    env: &EnvConfig,
+    cfg: &AdaptConfig,
+) -> Result<DomainStart> {
     let t0 = Instant::now();
     let env = EnvConfig {
         goal: GoalMode::Random,
@@ -162,14 +509,14 @@ pub fn domain_adaptation(
     let record = DomainRecord::new(maze, &env);
     let id = record.id;
     if let Some(gc) = store.latest_gc(id)? {
-        return Ok(DomainOutcome {
+        return Ok(DomainStart::Known(DomainOutcome {
             domain: id,
             cache_hit: true,
             gc_version: gc.version,
             decision: store.domain_decision(id)?,
             eval_episodes: 0,
             elapsed_s: t0.elapsed().as_secs_f32(),
-        });
+        }));
     }
     // 2. every other domain's newest policy, measured zero-shot here
     let seed = derive_seed(cfg.seed, id.0);
@@ -206,55 +553,88 @@ pub fn domain_adaptation(
                 .into(),
         });
     };
-    let best_eval = candidates[bi].eval;
-    let source = (candidates[bi].domain, candidates[bi].gc_version);
+    let best_success = candidates[bi].eval.success_rate;
     // 3. decide by the measured success
-    let mut kind = if best_eval.success_rate >= cfg.domain_serve_success {
+    let kind = if best_success >= cfg.domain_serve_success {
         DomainDecisionKind::ZeroShot
-    } else if best_eval.success_rate >= cfg.domain_transfer_success {
+    } else if best_success >= cfg.domain_transfer_success {
         DomainDecisionKind::Transfer
     } else {
         DomainDecisionKind::FromScratch
     };
+    Ok(DomainStart::New(Box::new(DomainPlan {
+        t0,
+        record,
+        maze: maze.clone(),
+        env,
+        seed,
+        cfg: cfg.clone(),
+        candidates,
+        best: bi,
+        best_dir,
+        best_policy,
+        best_meta,
+        kind,
+        eval_episodes,
+    })))
+}
+
+/// Step 4 of DomainAdaptationPhase: a plan and its training's result (`None` for a zero-shot
+/// plan) into the store. A trained policy is measured on the plan's goals first; if it measures
+/// below the best candidate, the candidate serves (zero-shot) and the record says what the
+/// training reached. The serving policy becomes the domain's GC version, the decision with
+/// every measurement is recorded.
+pub fn store_domain(
+    store: &Store,
+    plan: Box<DomainPlan>,
+    trained: Option<Trained>,
+) -> Result<DomainOutcome> {
+    let DomainPlan {
+        t0,
+        record,
+        maze,
+        env,
+        seed,
+        cfg,
+        candidates,
+        best,
+        best_dir: _best_dir,
+        best_policy,
+        best_meta,
+        mut kind,
+        mut eval_episodes,
+    } = *plan;
+    let maze = &maze;
+    let id = record.id;
+    let best_eval = candidates[best].eval;
+    let source = (candidates[best].domain, candidates[best].gc_version);
     let (mut served_policy, mut served_meta, mut served) = (best_policy, best_meta, best_eval);
     let (mut train_updates, mut train_seconds) = (0, 0.0);
     let mut from = Some(source);
-    if kind != DomainDecisionKind::ZeroShot {
-        let transfer = kind == DomainDecisionKind::Transfer;
-        let spec = FineTuneSpec {
-            updates: if transfer {
-                cfg.domain_transfer_updates
+    match (kind, trained) {
+        (DomainDecisionKind::ZeroShot, _) => {}
+        (_, None) => {
+            return Err(AdaptError::Config {
+                origin: format!("domain {id} (map {})", maze.name()),
+                reason: format!("the {kind} decision needs a trained policy and got none"),
+            });
+        }
+        (_, Some(t)) => {
+            let transfer = kind == DomainDecisionKind::Transfer;
+            let eval = evaluate_domain(&t.policy, maze, &env, &cfg, seed)?;
+            eval_episodes += u64::from(eval.episodes);
+            train_updates = t.updates;
+            train_seconds = t.wall_secs as f32;
+            tracing::info!(domain = %id, decision = %kind, before = best_eval.success_rate, after = eval.success_rate, seconds = t.wall_secs, "trained a GC policy for a new domain");
+            if eval.success_rate >= best_eval.success_rate {
+                (served_policy, served_meta, served) = (t.policy, t.meta, eval);
+                if !transfer {
+                    from = None;
+                }
             } else {
-                cfg.domain_scratch_updates
-            },
-            learning_starts: cfg.domain_learning_starts,
-            num_envs: cfg.domain_num_envs,
-            buffer_size: cfg.domain_buffer_size,
-            seed: derive_seed(seed, 0x7a11),
-        };
-        tracing::info!(domain = %id, map = maze.name(), decision = %kind, best = best_eval.success_rate, updates = spec.updates, "training a GC policy for a new domain");
-        let learner: LearnerConfig = served_meta.config.clone();
-        let (policy, meta, report) = gdgr_learn::train_for_domain(
-            transfer.then_some((best_dir.0.as_path(), &served_meta)),
-            &learner,
-            maze,
-            &env,
-            &spec,
-            progress,
-        )?;
-        let eval = evaluate_domain(&policy, maze, &env, cfg, seed)?;
-        eval_episodes += u64::from(eval.episodes);
-        train_updates = report.updates;
-        train_seconds = report.wall_secs as f32;
-        tracing::info!(domain = %id, decision = %kind, before = best_eval.success_rate, after = eval.success_rate, seconds = report.wall_secs, "trained a GC policy for a new domain");
-        if eval.success_rate >= best_eval.success_rate {
-            (served_policy, served_meta, served) = (policy, meta, eval);
-            if !transfer {
-                from = None;
+                tracing::warn!(domain = %id, trained = eval.success_rate, best = best_eval.success_rate, "the trained policy measures below the best stored one: that one serves the domain");
+                kind = DomainDecisionKind::ZeroShot;
             }
-        } else {
-            tracing::warn!(domain = %id, trained = eval.success_rate, best = best_eval.success_rate, "the trained policy measures below the best stored one: that one serves the domain");
-            kind = DomainDecisionKind::ZeroShot;
         }
     }
     if kind == DomainDecisionKind::ZeroShot {

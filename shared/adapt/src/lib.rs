@@ -39,7 +39,10 @@ use gdgr_store::{
 };
 
 pub use config::AdaptConfig;
-pub use domain::{DomainOutcome, domain_adaptation, evaluate_domain};
+pub use domain::{
+    DomainJob, DomainOutcome, DomainPlan, DomainStart, JobResult, Trained, domain_adaptation,
+    evaluate_domain, load_job_result, measure_domain, run_domain_job, store_domain,
+};
 pub use error::{AdaptError, Result};
 
 /// Per-task overrides (all `None`: the config's values).

@@ -123,12 +123,14 @@ wire_struct!(GrTask {
 wire_struct!(DomainReport {
     elapsed_micros,
     train_updates,
+    budget_updates,
     success_rate,
     best_zero_shot,
     eval_episodes,
     decision,
     cache_hit,
-    reserved
+    pending,
+    trainer
 });
 wire_struct!(AdaptationDecision {
     elapsed_micros,

@@ -369,17 +369,28 @@ impl Validate for AdaptationDecision {
 
 /// DomainAdaptationPhase's decision for the task's domain, in an [`AdaptationReply`].
 ///
-/// Layout (32 bytes, align 8): `elapsed_micros` 0, `train_updates` 8, `success_rate` 16,
-/// `best_zero_shot` 20, `eval_episodes` 24, `decision` 28, `cache_hit` 29, `reserved` 30..32.
+/// Layout (40 bytes, align 8): `elapsed_micros` 0, `train_updates` 8, `budget_updates` 16,
+/// `success_rate` 24, `best_zero_shot` 28, `eval_episodes` 32, `decision` 36, `cache_hit` 37,
+/// `pending` 38, `trainer` 39.
+///
+/// `pending` 1: the domain's policy is being trained (`decision` says transfer or from scratch,
+/// `train_updates` of `budget_updates` are done, `success_rate` is the training's latest); the
+/// reply's goal decisions are placeholders (refused, internal) and the client asks again with
+/// the same task until a reply is not pending.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.DomainReport.v1")]
+#[type_name("gdgr.DomainReport.v2")]
 pub struct DomainReport {
-    /// Wall time of the decision in this request (0 for a cache hit of a known domain).
+    /// Wall time of the decision in this request (0 for a cache hit of a known domain); while
+    /// pending, since the domain's adaptation started.
     pub elapsed_micros: u64,
-    /// Gradient updates spent training for the domain when it was decided.
+    /// Gradient updates spent training for the domain when it was decided (done so far while
+    /// pending).
     pub train_updates: u64,
-    /// The serving policy's measured success on the domain, in [0, 1].
+    /// The training's budget of updates (0 when nothing was trained).
+    pub budget_updates: u64,
+    /// The serving policy's measured success on the domain, in [0, 1] (while pending, the
+    /// training's latest).
     pub success_rate: f32,
     /// The best stored policy's measured zero-shot success when the domain was decided (0
     /// when none was measured).
@@ -391,7 +402,11 @@ pub struct DomainReport {
     pub decision: u8,
     /// 1: the domain was known (its stored policy, nothing measured now); 0: decided now.
     pub cache_hit: u8,
-    pub reserved: [u8; 2],
+    /// 1: the domain's policy is not ready yet (see the type's docs); 0: ready.
+    pub pending: u8,
+    /// Where the domain's policy is (or was) trained: [`DomainReport::TRAINER_NONE`],
+    /// `TRAINER_LEARNER` or `TRAINER_ADAPTER`.
+    pub trainer: u8,
 }
 
 impl DomainReport {
@@ -400,6 +415,10 @@ impl DomainReport {
     pub const ZERO_SHOT: u8 = 2;
     pub const TRANSFER: u8 = 3;
     pub const FROM_SCRATCH: u8 = 4;
+    pub const TRAINER_NONE: u8 = 0;
+    pub const TRAINER_LEARNER: u8 = 1;
+    pub const TRAINER_ADAPTER: u8 = 2;
+    pub const TRAINERS: [&'static str; 3] = ["-", "learner", "adapter"];
     /// The decision codes' names, by code.
     pub const NAMES: [&'static str; 5] =
         ["none", "imported", "zero_shot", "transfer", "from_scratch"];
@@ -420,21 +439,39 @@ impl DomainReport {
             Self::NAMES.len() as u64 - 1,
         )?;
         c.flag("domain.cache_hit", None, self.cache_hit)?;
+        c.flag("domain.pending", None, self.pending)?;
+        c.count(
+            "domain.trainer",
+            self.trainer as u64,
+            0,
+            Self::TRAINERS.len() as u64 - 1,
+        )?;
         c.range("domain.success_rate", None, self.success_rate, 0.0, 1.0)?;
-        c.range("domain.best_zero_shot", None, self.best_zero_shot, 0.0, 1.0)?;
-        c.zero_bytes("domain.reserved", &self.reserved)
+        c.range("domain.best_zero_shot", None, self.best_zero_shot, 0.0, 1.0)
+    }
+
+    /// The domain's policy is still being trained: ask again.
+    pub fn is_pending(&self) -> bool {
+        self.pending == 1
+    }
+
+    pub fn trainer_name(&self) -> &'static str {
+        Self::TRAINERS
+            .get(self.trainer as usize)
+            .copied()
+            .unwrap_or("?")
     }
 }
 
 /// The adaptation worker's answer to a [`GrTask`]: one decision per goal, in goal order, and
 /// the domain's.
 ///
-/// Layout (1328 bytes, align 8): `task_id` 0, `n_goals` 8, `reserved` 12, `decisions`
-/// 16..1296 (40 bytes each), `domain` 1296..1328. `decisions[i].goal_index == i`; entries at
+/// Layout (1336 bytes, align 8): `task_id` 0, `n_goals` 8, `reserved` 12, `decisions`
+/// 16..1296 (40 bytes each), `domain` 1296..1336. `decisions[i].goal_index == i`; entries at
 /// `n_goals..` are zero.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gdgr.AdaptationReply.v3")]
+#[type_name("gdgr.AdaptationReply.v4")]
 pub struct AdaptationReply {
     pub task_id: u64,
     pub n_goals: u32,

@@ -21,7 +21,7 @@
 //! | [`FeedObservation`] | `feed/<task>` | 48 |
 //! | [`Transition`] / [`TransitionChunk`] | `transitions` | 72 / 18 456 |
 //! | [`PolicyWeightsHeader`] + `[f32]` | `weights` | 32 + 4 n |
-//! | [`GrTask`] -> [`AdaptationReply`] ([`AdaptationDecision`]) | `adapt` | 488 -> 1 328 (40) |
+//! | [`GrTask`] -> [`AdaptationReply`] ([`AdaptationDecision`]) | `adapt` | 488 -> 1 336 (40) |
 //! | [`Posterior`] | `posterior/<task>` | 160 |
 //! | [`Heartbeat`] | `heartbeat` | 32 |
 //! | [`TaskOutcome`] -> [`OutcomeAck`] | `outcome` | 200 -> 16 |
@@ -30,6 +30,8 @@
 //! | [`AgentRequest`] -> [`TaskAck`] | `agent` | 64 -> 24 |
 //! | [`SupervisorStatus`] ([`ChildStatus`]) | `status` | 664 (40) |
 //! | [`StoreSummary`] | `store-summary` | 80 |
+//! | [`DomainTrainRequest`] -> [`DomainTrainStatus`] | `domain-train` | 288 -> 240 |
+//! | [`DomainProgress`] ([`DomainProgressEntry`]) | `domain-progress` | 848 (104) |
 
 mod check;
 pub mod codes;
@@ -40,6 +42,7 @@ pub mod qos;
 
 mod adapt;
 mod demo;
+mod domain;
 mod heartbeat;
 mod observation;
 mod outcome;
@@ -55,6 +58,10 @@ pub use adapt::{
 pub use codes::{
     AckStatus, AgentKind, DecisionKind, Health, NO_REFUSAL_CODE, ProcessKind, ProcessState,
     RefusalReason, RequestStatus, TaskRejection,
+};
+pub use domain::{
+    DomainProgress, DomainProgressEntry, DomainTrainRequest, DomainTrainStatus, JOB_DIR_BYTES,
+    MAX_ADAPTING, REASON_BYTES,
 };
 pub use demo::{AgentName, DemoRequest, DemoRow, MAX_DEMO_ROWS};
 pub use error::{IpcError, NameError, Problem, UnknownCode, ValidationError};
@@ -108,7 +115,7 @@ mod layout_tests {
         );
         assert_eq!(size_of::<GrTask>(), 488);
         assert_eq!(size_of::<AdaptationDecision>(), 40);
-        assert_eq!(size_of::<AdaptationReply>(), 1328);
+        assert_eq!(size_of::<AdaptationReply>(), 1336);
         assert_eq!(size_of::<Posterior>(), 160);
         assert_eq!(size_of::<Heartbeat>(), 32);
         assert_eq!(size_of::<TaskOutcome>(), 200);
@@ -124,6 +131,14 @@ mod layout_tests {
         assert_eq!(size_of::<SupervisorStatus>(), 664);
         assert_eq!(size_of::<StoreSummary>(), 80);
         assert_eq!(size_of::<OutcomeAck>(), 16);
+        assert_eq!(size_of::<DomainReport>(), 40);
+        assert_eq!(std::mem::offset_of!(DomainReport, pending), 38);
+        assert_eq!(size_of::<DomainTrainRequest>(), 288);
+        assert_eq!(std::mem::offset_of!(DomainTrainRequest, dir), 32);
+        assert_eq!(size_of::<DomainTrainStatus>(), 240);
+        assert_eq!(std::mem::offset_of!(DomainTrainStatus, reason), 48);
+        assert_eq!(size_of::<DomainProgressEntry>(), 104);
+        assert_eq!(size_of::<DomainProgress>(), 848);
     }
 
     #[test]
@@ -140,9 +155,17 @@ mod layout_tests {
         );
         assert_eq!(
             unsafe { AdaptationReply::type_name() },
-            "gdgr.AdaptationReply.v3"
+            "gdgr.AdaptationReply.v4"
         );
         assert_eq!(unsafe { GrTask::type_name() }, "gdgr.GrTask.v2");
+        assert_eq!(
+            unsafe { DomainTrainRequest::type_name() },
+            "gdgr.DomainTrainRequest.v1"
+        );
+        assert_eq!(
+            unsafe { DomainProgress::type_name() },
+            "gdgr.DomainProgress.v1"
+        );
         assert_eq!(unsafe { AgentRequest::type_name() }, "gdgr.AgentRequest.v2");
     }
 }

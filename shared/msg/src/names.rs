@@ -43,6 +43,11 @@ pub enum ServiceKind {
     Status,
     /// The store owner's counts: publish-subscribe [`crate::StoreSummary`].
     StoreSummary,
+    /// Adapter to learner: request-response [`crate::DomainTrainRequest`] ->
+    /// [`crate::DomainTrainStatus`].
+    DomainTrain,
+    /// The store owner's domains being adapted: publish-subscribe [`crate::DomainProgress`].
+    DomainProgress,
 }
 
 impl ServiceKind {
@@ -61,6 +66,8 @@ impl ServiceKind {
             ServiceKind::Agent => "agent".into(),
             ServiceKind::Status => "status".into(),
             ServiceKind::StoreSummary => "store-summary".into(),
+            ServiceKind::DomainTrain => "domain-train".into(),
+            ServiceKind::DomainProgress => "domain-progress".into(),
         }
     }
 }

@@ -41,7 +41,8 @@ use crate::error::{IpcError, ValidationError, ice};
 use crate::names::{ServiceKind, ServiceNames};
 use crate::qos::{self, Delivery, EventQos, PubSubQos, RequestResponseQos, event};
 use crate::{
-    AdaptationReply, AgentRequest, DemoRequest, FeedObservation, GrTask, Heartbeat, OutcomeAck,
+    AdaptationReply, AgentRequest, DemoRequest, DomainProgress, DomainTrainRequest,
+    DomainTrainStatus, FeedObservation, GrTask, Heartbeat, OutcomeAck,
     PolicyWeightsHeader, Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck,
     TaskOutcome, TransitionChunk, Validate,
 };
@@ -1038,6 +1039,42 @@ impl<'a> Endpoints<'a> {
             self.node,
             &self.name(ServiceKind::StoreSummary)?,
             &qos::STORE_SUMMARY,
+        )
+    }
+
+    pub fn domain_train_client(
+        &self,
+    ) -> Result<Client<DomainTrainRequest, DomainTrainStatus>, IpcError> {
+        Client::open(
+            self.node,
+            &self.name(ServiceKind::DomainTrain)?,
+            &qos::DOMAIN_TRAIN,
+        )
+    }
+
+    pub fn domain_train_server(
+        &self,
+    ) -> Result<Server<DomainTrainRequest, DomainTrainStatus>, IpcError> {
+        Server::open(
+            self.node,
+            &self.name(ServiceKind::DomainTrain)?,
+            &qos::DOMAIN_TRAIN,
+        )
+    }
+
+    pub fn domain_progress_sender(&self) -> Result<Sender<DomainProgress>, IpcError> {
+        Sender::open(
+            self.node,
+            &self.name(ServiceKind::DomainProgress)?,
+            &qos::DOMAIN_PROGRESS,
+        )
+    }
+
+    pub fn domain_progress_receiver(&self) -> Result<Receiver<DomainProgress>, IpcError> {
+        Receiver::open(
+            self.node,
+            &self.name(ServiceKind::DomainProgress)?,
+            &qos::DOMAIN_PROGRESS,
         )
     }
 }

@@ -20,6 +20,8 @@
 //! | `agent`            | req-res | 2           | 8           | 12    | 4 req / 2 resp | - | reliable, 5 s |
 //! | `status`           | pub-sub | 2           | 8           | 12    | 2      | 1       | latest wins     |
 //! | `store-summary`    | pub-sub | 2           | 8           | 12    | 2      | 1       | latest wins     |
+//! | `domain-train`     | req-res | 2           | 4           | 8     | 4 req / 2 resp | - | reliable, 5 s |
+//! | `domain-progress`  | pub-sub | 2           | 8           | 12    | 2      | 1       | latest wins     |
 //!
 //! *reliable*: safe overflow off, backpressure `RetryUntilDelivered`, bounded by a timeout after
 //! which `send` fails (`IpcError::Iceoryx`, op `send`) instead of blocking forever on a dead or
@@ -284,6 +286,20 @@ pub const STATUS: PubSubQos = PubSubQos {
 /// Same settings as [`STATUS`]: one publisher (the store owner), a few readers.
 pub const STORE_SUMMARY: PubSubQos = STATUS;
 
+/// The adapter asks the learner (one server; a second learner of a handover may join); a
+/// few clients (an adapter and its restart, a test).
+pub const DOMAIN_TRAIN: RequestResponseQos = RequestResponseQos {
+    max_servers: 2,
+    max_clients: 4,
+    max_nodes: 8,
+    max_active_requests_per_client: 4,
+    response_buffer: 2,
+    delivery: RELIABLE,
+};
+
+/// Same settings as [`STATUS`]: one publisher (the store owner), a few readers.
+pub const DOMAIN_PROGRESS: PubSubQos = STATUS;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -298,6 +314,7 @@ mod tests {
             HEARTBEAT,
             STATUS,
             STORE_SUMMARY,
+            DOMAIN_PROGRESS,
         ] {
             assert!(q.history <= q.subscriber_buffer);
             assert!(q.max_nodes >= q.max_publishers.max(q.max_subscribers));
@@ -309,6 +326,8 @@ mod tests {
         assert!(!ADAPT.delivery.safe_overflow());
         assert!(!OUTCOME.delivery.safe_overflow());
         assert!(!DEMO.delivery.safe_overflow());
+        assert!(!DOMAIN_TRAIN.delivery.safe_overflow());
+        assert!(DOMAIN_PROGRESS.delivery.safe_overflow());
         assert!(WEIGHTS.delivery.safe_overflow());
         assert!(POSTERIOR.delivery.safe_overflow());
         assert!(HEARTBEAT.delivery.safe_overflow());
