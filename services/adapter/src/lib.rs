@@ -910,7 +910,16 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         }, || handle_adapt_with(&store, &mut domains, &state, &task, waited));
                         *evaluating.borrow_mut() = None;
                         match result {
-                            Ok(Ok(Adapted::Reply(r))) => Some(r),
+                            Ok(Ok(Adapted::Reply(mut r))) => {
+                                if waited {
+                                    r.domain.trainer = trainings
+                                        .trained_by
+                                        .get(&id)
+                                        .copied()
+                                        .unwrap_or(DomainReport::TRAINER_NONE);
+                                }
+                                Some(r)
+                            }
                             Ok(Ok(Adapted::Train(plan))) => match trainings.start(&state, plan) {
                                 Ok(()) => trainings.pending_reply(&task).ok().flatten(),
                                 Err(e) => {

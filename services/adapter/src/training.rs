@@ -81,6 +81,8 @@ pub struct Trainings {
     pub refused: HashMap<DomainId, String>,
     /// Task ids that got a pending reply (their final reply says decided now).
     pub waited: std::collections::HashSet<u64>,
+    /// Where each domain trained by this adapter was trained (a report's `trainer` code).
+    pub trained_by: HashMap<DomainId, u8>,
     in_learner: bool,
     fallback_here: bool,
     wait: Duration,
@@ -107,6 +109,7 @@ impl Trainings {
             jobs: HashMap::new(),
             refused: HashMap::new(),
             waited: Default::default(),
+            trained_by: HashMap::new(),
             in_learner: cfg.domain_trainer == "learner",
             fallback_here: cfg.domain_learner_absent == "adapter",
             wait: Duration::from_secs_f32(cfg.domain_learner_wait_s),
@@ -279,6 +282,7 @@ impl Trainings {
                 continue;
             }
             let t = self.jobs.remove(&id).expect("listed");
+            self.trained_by.insert(id, t.trainer());
             match outcome.expect("not absent") {
                 Ok(()) => match gdgr_adapt::load_job_result(&t.dir, t.job_id) {
                     Ok(trained) => events.push(Event::Done(t.plan, trained, t.dir)),

@@ -256,11 +256,32 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
     let services = Services::open(&rt)?;
 
     let base = gdgr_service::now_micros() / 1_000_000 * 10_000;
+    // A bar while a task waits for its new domain's training (pending replies).
+    let wait_bar: std::cell::RefCell<Option<indicatif::ProgressBar>> = None.into();
+    let on_wait = |d: &gdgr_msg::DomainReport| {
+        let mut b = wait_bar.borrow_mut();
+        let bar = b.get_or_insert_with(|| {
+            let bar = indicatif::ProgressBar::new(d.budget_updates.max(1));
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "   {prefix} [{bar:30}] {pos}/{len} updates {msg} ({elapsed})",
+                )
+                .expect("a valid template")
+                .progress_chars("=> "),
+            );
+            bar.set_prefix(format!("domain training ({}, {})", d.decision_name(), d.trainer_name()));
+            bar
+        });
+        bar.set_length(d.budget_updates.max(1));
+        bar.set_position(d.train_updates);
+        bar.set_message(format!("success {:.2}", d.success_rate));
+    };
     let cx = TaskContext {
         agent: &seq.agent,
         timeouts: &seq.timeouts,
         seed: seq.seed,
         task_id_base: base,
+        on_domain_wait: Some(&on_wait),
     };
     let mut results = Vec::new();
     for t in &tasks {
@@ -277,7 +298,16 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
             t.true_goal,
             t.goal_cells[t.true_goal]
         );
-        let r = run_task(&mut rt, &services, t, &cx, &mut |ev| eprintln!("   {ev}"));
+        let r = run_task(&mut rt, &services, t, &cx, &mut |ev| {
+            // a line of the task's events ends the bar of its domain's training
+            if let Some(b) = wait_bar.borrow_mut().take() {
+                b.finish_and_clear();
+            }
+            eprintln!("   {ev}")
+        });
+        if let Some(b) = wait_bar.borrow_mut().take() {
+            b.finish_and_clear();
+        }
         if let Some(down) = rt.deployment_down() {
             return Err(anyhow::Error::new(down.clone()).context(format!(
                 "task {} ({}/{}) cannot finish: the deployment is down",

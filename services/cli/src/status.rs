@@ -1,4 +1,4 @@
-//! `gdgr status`: the supervisor's children and the store's summary.
+//! `gdgr status`: the supervisor's children, the store's summary and the domains being adapted.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -7,7 +7,8 @@ use anyhow::{Result, bail};
 use clap::Args;
 use gdgr_msg::iceoryx2::prelude::LogLevel;
 use gdgr_msg::{
-    ChildStatus, Endpoints, ServiceNames, StoreSummary, SupervisorStatus, create_node,
+    ChildStatus, DomainProgress, Endpoints, ServiceNames, StoreSummary, SupervisorStatus,
+    create_node,
     set_iceoryx_log_level,
 };
 use gdgr_service::rundir::DeploymentInfo;
@@ -74,11 +75,36 @@ struct StoreView {
     size_bytes: u64,
 }
 
+/// A domain the store owner is adapting (from `domain-progress`).
+#[derive(Serialize)]
+struct AdaptingView {
+    domain: String,
+    map: String,
+    /// `evaluating`, `transfer` or `from scratch`.
+    stage: String,
+    /// Where it trains: `learner`, `adapter` or `-` (evaluating).
+    trainer: String,
+    updates: u64,
+    budget_updates: u64,
+    /// The last measured success (the best zero-shot candidate's, then the training's).
+    success_rate: f32,
+    elapsed_ms: u64,
+}
+
+#[derive(Serialize)]
+struct DomainsView {
+    /// Domains the store holds a GC policy for (served by the store owner).
+    known: u32,
+    adapting: Vec<AdaptingView>,
+}
+
 #[derive(Serialize)]
 struct StatusView {
     prefix: String,
     supervisor: Option<SupervisorView>,
     store: Option<StoreView>,
+    /// The store owner's domains (none when it publishes no progress).
+    domains: Option<DomainsView>,
     /// Why there is no store summary, when there is none.
     store_note: Option<String>,
 }
@@ -188,12 +214,24 @@ pub fn status(args: &StatusArgs) -> Result<()> {
     let ep = Endpoints::new(&node, &names);
     let status_rx = ep.status_receiver()?;
     let summary_rx = ep.store_summary_receiver()?;
+    let progress_rx = ep.domain_progress_receiver()?;
     let wait = Duration::from_secs_f64(args.wait);
     let deadline = Instant::now() + wait;
     // A sample older than this is a dead supervisor's last word.
     let stale_ms = (wait.as_millis() as u64).max(1000) + 2000;
     let (mut sup, mut summary): (Option<SupervisorStatus>, Option<StoreSummary>) = (None, None);
-    while Instant::now() < deadline && (sup.is_none() || summary.is_none()) {
+    let mut progress: Option<DomainProgress> = None;
+    while Instant::now() < deadline
+        && (sup.is_none() || summary.is_none() || progress.is_none())
+    {
+        if progress.is_none()
+            && let Some(p) = progress_rx.latest()?
+        {
+            let p = *p.payload();
+            if age_ms(p.timestamp_micros) <= stale_ms.max(30_000) {
+                progress = Some(p);
+            }
+        }
         if sup.is_none() {
             let left = deadline.saturating_duration_since(Instant::now());
             if let Some(s) = status_rx.recv_timeout(left.min(Duration::from_millis(50)))? {
@@ -211,7 +249,7 @@ pub fn status(args: &StatusArgs) -> Result<()> {
                 summary = Some(s);
             }
         }
-        if sup.is_some() && summary.is_none() {
+        if sup.is_some() && (summary.is_none() || progress.is_none()) {
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -239,10 +277,28 @@ pub fn status(args: &StatusArgs) -> Result<()> {
             Err(note) => (None, Some(note)),
         },
     };
+    let domains = progress.map(|p| DomainsView {
+        known: p.known_domains,
+        adapting: p
+            .entries()
+            .iter()
+            .map(|e| AdaptingView {
+                domain: format!("{:016x}", e.domain_hash),
+                map: e.map_name.as_str().unwrap_or("?").to_string(),
+                stage: e.stage_name().to_string(),
+                trainer: e.trainer_name().to_string(),
+                updates: e.updates,
+                budget_updates: e.budget_updates,
+                success_rate: e.success_rate,
+                elapsed_ms: e.elapsed_micros / 1000,
+            })
+            .collect(),
+    });
     let view = StatusView {
         prefix: args.prefix.clone(),
         supervisor,
         store,
+        domains,
         store_note,
     };
     if args.json {
@@ -362,5 +418,34 @@ fn print_table(v: &StatusView) {
             );
         }
         None => println!("store: {}", v.store_note.as_deref().unwrap_or("no summary")),
+    }
+    if let Some(d) = &v.domains {
+        println!(
+            "domains: {} known to the store owner, {} being adapted",
+            d.known,
+            d.adapting.len()
+        );
+        if !d.adapting.is_empty() {
+            println!(
+                "{:<16} {:<20} {:<12} {:<8} {:>17} {:>8} {:>9}",
+                "domain", "map", "stage", "trainer", "updates", "success", "elapsed"
+            );
+        }
+        for a in &d.adapting {
+            println!(
+                "{:<16} {:<20} {:<12} {:<8} {:>17} {:>8.2} {:>9}",
+                a.domain,
+                a.map,
+                a.stage,
+                a.trainer,
+                if a.budget_updates == 0 {
+                    "-".to_string()
+                } else {
+                    format!("{}/{}", a.updates, a.budget_updates)
+                },
+                a.success_rate,
+                secs(a.elapsed_ms)
+            );
+        }
     }
 }

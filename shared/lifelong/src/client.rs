@@ -51,6 +51,11 @@ pub struct DomainRow {
     pub train_updates: u64,
     pub eval_episodes: u32,
     pub millis: f64,
+    /// Where the domain's policy was trained: `learner`, `adapter` or `-` (nothing trained
+    /// while this task waited).
+    pub trainer: String,
+    /// Seconds this task waited for its domain's training (pending replies), 0 if none.
+    pub wait_secs: f64,
 }
 
 impl DomainRow {
@@ -63,6 +68,8 @@ impl DomainRow {
             train_updates: r.train_updates,
             eval_episodes: r.eval_episodes,
             millis: r.elapsed_micros as f64 / 1e3,
+            trainer: r.trainer_name().to_string(),
+            wait_secs: 0.0,
         }
     }
 }
@@ -200,6 +207,64 @@ pub struct TaskContext<'a> {
     pub timeouts: &'a Timeouts,
     pub seed: u64,
     pub task_id_base: u64,
+    /// Sees every pending reply while a task waits for its domain's training (`gdgr run`'s
+    /// progress bar); `None`: only the events.
+    pub on_domain_wait: Option<&'a dyn Fn(&gdgr_msg::DomainReport)>,
+}
+
+/// How often a task whose domain trains asks the adapter again.
+pub const DOMAIN_WAIT_POLL: Duration = Duration::from_millis(500);
+
+/// Asks the adapter for `gr` until its reply is not pending (its domain trained), reporting
+/// each pending reply; gives up when the training makes no progress (no new update) for
+/// `timeout` or the job is stopped. The reply and the seconds spent waiting on pending replies.
+fn adapt_until_ready(
+    rt: &mut Runtime,
+    services: &Services,
+    gr: &GrTask,
+    cx: &TaskContext<'_>,
+    on_event: &mut dyn FnMut(&str),
+) -> anyhow::Result<(AdaptationReply, f64)> {
+    let timeout = Duration::from_secs_f64(cx.timeouts.adapt_secs);
+    let mut reply = request(rt, &services.adapt, gr, "adaptation", timeout)?;
+    if !reply.domain.is_pending() {
+        return Ok((reply, 0.0));
+    }
+    let t0 = Instant::now();
+    let d = reply.domain;
+    on_event(&format!(
+        "domain {:016x}: {} in the {} process ({} updates), best stored policy zero-shot {:.2}; the task waits for it",
+        gr.domain_hash,
+        d.decision_name(),
+        d.trainer_name(),
+        d.budget_updates,
+        d.best_zero_shot
+    ));
+    let (mut last_updates, mut last_change) = (d.train_updates, Instant::now());
+    while reply.domain.is_pending() {
+        if let Some(f) = cx.on_domain_wait {
+            f(&reply.domain);
+        }
+        if reply.domain.train_updates != last_updates {
+            (last_updates, last_change) = (reply.domain.train_updates, Instant::now());
+        }
+        anyhow::ensure!(
+            last_change.elapsed() < timeout,
+            "the training of domain {:016x} made no progress in {:.0} s ({} of {} updates; timeouts.adapt_secs)",
+            gr.domain_hash,
+            timeout.as_secs_f64(),
+            reply.domain.train_updates,
+            reply.domain.budget_updates
+        );
+        let until = Instant::now() + DOMAIN_WAIT_POLL;
+        while Instant::now() < until {
+            rt.keep_going(ProcessState::Busy)
+                .map_err(|h| anyhow::anyhow!("waiting for the domain's training: {h}"))?;
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        reply = request(rt, &services.adapt, gr, "adaptation", timeout)?;
+    }
+    Ok((reply, t0.elapsed().as_secs_f64()))
 }
 
 /// Runs one task, retrying up to `timeouts.attempts` times; not retried once the deployment the
@@ -281,13 +346,7 @@ fn attempt_task(
     )?
     .with_maze(&task.maze)?;
     let t0 = Instant::now();
-    let reply = request(
-        rt,
-        &services.adapt,
-        &gr,
-        "adaptation",
-        Duration::from_secs_f64(cx.timeouts.adapt_secs),
-    )?;
+    let (reply, wait_secs) = adapt_until_ready(rt, services, &gr, cx, on_event)?;
     result.ready_secs = t0.elapsed().as_secs_f64();
     anyhow::ensure!(
         reply.task_id == task_id && reply.decisions().len() == task.goals.len(),
@@ -297,7 +356,10 @@ fn attempt_task(
         task.goals.len()
     );
     result.decisions = decision_rows(&reply)?;
-    let domain = DomainRow::of(&reply.domain);
+    let domain = DomainRow {
+        wait_secs,
+        ..DomainRow::of(&reply.domain)
+    };
     on_event(&format!(
         "domain {:016x} ({}): {}{}, success {:.2}{}; ready in {:.3} s",
         task.domain_hash,
@@ -309,10 +371,20 @@ fn attempt_task(
             String::new()
         } else {
             format!(
-                " (best stored policy zero-shot {:.2}, {} updates trained, {:.1} s)",
+                " (best stored policy zero-shot {:.2}, {} updates trained{}, {:.1} s{})",
                 domain.best_zero_shot,
                 domain.train_updates,
-                domain.millis / 1e3
+                if domain.trainer == "-" {
+                    String::new()
+                } else {
+                    format!(" in the {} process", domain.trainer)
+                },
+                domain.millis / 1e3,
+                if domain.wait_secs > 0.0 {
+                    format!("; the task waited {:.1} s for the training", domain.wait_secs)
+                } else {
+                    String::new()
+                }
             )
         },
         result.ready_secs

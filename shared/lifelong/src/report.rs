@@ -110,14 +110,14 @@ pub fn domain_table(results: &[TaskResult]) -> String {
         }
     }
     let mut s = String::from(
-        "\n| domain | map | decision | decided in this run | success | best zero-shot | updates trained | decision time (s) | tasks | cache hits |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "\n| domain | map | decision | decided in this run | success | best zero-shot | updates trained | trained in | decision time (s) | first task's wait for training (s) | tasks | cache hits |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (h, map, ds) in &rows {
         let decided = ds.iter().find(|d| !d.cache_hit);
         let d = decided.unwrap_or(&ds[0]);
         let _ = writeln!(
             s,
-            "| {h:016x} | {map} | {} | {} | {:.2} | {} | {} | {} | {} | {} |",
+            "| {h:016x} | {map} | {} | {} | {:.2} | {} | {} | {} | {} | {} | {} | {} |",
             d.decision,
             if decided.is_some() {
                 "yes"
@@ -131,7 +131,9 @@ pub fn domain_table(results: &[TaskResult]) -> String {
                 format!("{:.2}", d.best_zero_shot)
             },
             d.train_updates,
+            decided.map_or("-", |d| d.trainer.as_str()),
             decided.map_or("-".into(), |d| format!("{:.1}", d.millis / 1e3)),
+            decided.map_or("-".into(), |d| format!("{:.1}", d.wait_secs)),
             ds.len(),
             ds.iter().filter(|d| d.cache_hit).count()
         );
