@@ -870,6 +870,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         let next = match adapt.wait_request(POLL) {
             Ok(r) => r,
             Err(_) if rt.stop_requested() => break,
+            // another signal (a child process of a training thread ending: SIGCHLD)
+            Err(e) if e.is_interrupt() => continue,
             Err(e) => return Err(e.into()),
         };
         if let Some(req) = next {

@@ -94,6 +94,14 @@ pub enum IpcError {
     NoResponse { service: String },
 }
 
+impl IpcError {
+    /// A wait that a signal interrupted (iceoryx2's `InterruptSignal`): not a failure unless
+    /// the signal asked the process to stop.
+    pub fn is_interrupt(&self) -> bool {
+        matches!(self, IpcError::Iceoryx { op: "wait", detail, .. } if detail.contains("InterruptSignal"))
+    }
+}
+
 /// Maps any iceoryx2 error into [`IpcError::Iceoryx`] naming the operation and the service.
 pub(crate) fn ice<E: fmt::Debug>(op: &'static str, service: &str) -> impl FnOnce(E) -> IpcError {
     let service = service.to_owned();
