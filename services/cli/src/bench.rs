@@ -1,7 +1,7 @@
 //! `gdgr bench ...`: the speed figures; each bench lives in `gdgr_experiments::bench`.
 
 use clap::Subcommand;
-use gdgr_experiments::bench::{adapt, load, recognize, sim, train};
+use gdgr_experiments::bench::{adapt, domain_ready, load, recognize, sim, train};
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
@@ -10,6 +10,10 @@ pub enum BenchCommand {
     /// Time to ready a task of 10 goals: all fresh zero-shot evaluations, all cache hits, and one
     /// fine-tune (budget and time).
     Adapt(adapt::AdaptBench),
+    /// A new domain's first task ready (policy decided, goals adapted) when a stored policy
+    /// serves it zero-shot (target <= 2 s): `empty`, a copy of four_rooms under another name (a
+    /// cache hit), and any `--maze`; medians over fresh stores.
+    DomainReady(domain_ready::DomainReadyBench),
     /// Per-observation recognition latency for 10 goals: in process and end to end over iceoryx2
     /// through a real gdgr-recognizer (feed published -> posterior received), p50 and p99.
     Recognize(recognize::RecognizeBench),
@@ -26,6 +30,7 @@ pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Sim(b) => sim::run(&b),
         BenchCommand::Adapt(b) => adapt::run(&b),
+        BenchCommand::DomainReady(b) => domain_ready::run(&b),
         BenchCommand::Recognize(b) => recognize::run(&b),
         BenchCommand::Load(b) => load::run(&b),
         BenchCommand::Train(b) => train::run(&b),

@@ -29,6 +29,7 @@
 #![forbid(unsafe_code)]
 
 pub mod bench;
+pub mod domain_eval;
 pub mod figure3;
 pub mod policy_eval;
 pub mod report;

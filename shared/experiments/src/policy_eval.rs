@@ -94,6 +94,8 @@ pub struct EvalConfig {
     pub seeds_per_pair: usize,
     /// Random goal sets per agent.
     pub random_sets: usize,
+    /// Include the gr_libs tasks (four_rooms only: another map has random sets only).
+    pub gr_libs: bool,
     pub seed: u64,
     /// The recognizer settings evaluated (the deployed defaults unless ablating).
     pub recognizer: RecognizerConfig,
@@ -115,6 +117,7 @@ impl EvalConfig {
             agents: Self::agents(),
             seeds_per_pair: 4,
             random_sets: 100,
+            gr_libs: true,
             seed,
             recognizer: RecognizerConfig::for_learned_policy(),
         }
@@ -126,6 +129,7 @@ impl EvalConfig {
             agents: Self::agents(),
             seeds_per_pair: 1,
             random_sets: 8,
+            gr_libs: true,
             seed,
             recognizer: RecognizerConfig::for_learned_policy(),
         }
@@ -133,10 +137,18 @@ impl EvalConfig {
 
     /// Traces the evaluation generates.
     pub fn n_traces(&self) -> usize {
+        self.agents.len() * self.traces_per_agent()
+    }
+
+    /// Traces per agent.
+    pub fn traces_per_agent(&self) -> usize {
+        if !self.gr_libs {
+            return self.random_sets;
+        }
         let pairs: usize = gr_libs_tasks("four_rooms")
             .map(|t| t.iter().map(|t| t.goals.len()).sum())
             .unwrap_or(0);
-        self.agents.len() * (pairs * self.seeds_per_pair + self.random_sets)
+        pairs * self.seeds_per_pair + self.random_sets
     }
 }
 
@@ -231,7 +243,12 @@ fn problems(
 ) -> anyhow::Result<Vec<Problem>> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (0x5eed_0000 + agent_ix as u64));
     let mut out = Vec::new();
-    for task in gr_libs_tasks("four_rooms")? {
+    let gr_libs = if cfg.gr_libs {
+        gr_libs_tasks("four_rooms")?
+    } else {
+        Vec::new()
+    };
+    for task in gr_libs {
         for truth in 0..task.goals.len() {
             for _ in 0..cfg.seeds_per_pair {
                 let start = jittered(maze, task.start, &mut rng);

@@ -34,6 +34,16 @@ pub struct EvalArgs {
     /// the `loglik` recognizer).
     #[arg(long)]
     pub synthetic: bool,
+    /// Recognition per domain instead: every domain of the store `--state` with a GC policy
+    /// (e.g. after `gdgr run --tasks config/tasks/mixed.toml`), each recognized with its own
+    /// policy on its own expert and GC-policy traces (random goal sets, as many traces per
+    /// domain as the synthetic suite's four_rooms), beside the `--policy` four_rooms figures;
+    /// domains.csv and domains.md. The store must not be open elsewhere (stop its deployment).
+    #[arg(long)]
+    pub domains: bool,
+    /// The store of `--domains` (default: $GDGR_STATE, else ./gdgr-state).
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
     /// Seed of every trace, start and observed subset.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -94,7 +104,70 @@ fn plot(rows: &[EvalRow], mode: Mode, path: &std::path::Path) -> anyhow::Result<
 
 /// Runs the evaluation `a` asks for and writes its report.
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
-    if a.synthetic { synthetic(a) } else { zoo(a) }
+    if a.domains {
+        domains(a)
+    } else if a.synthetic {
+        synthetic(a)
+    } else {
+        zoo(a)
+    }
+}
+
+fn domains(a: &EvalArgs) -> anyhow::Result<()> {
+    use crate::domain_eval::{self, DomainPolicy};
+    let reference = DomainPolicy::load(&a.policy).map_err(input)?;
+    let reference_hash = reference.domain;
+    let state = gdgr_store::state_dir(a.state.as_deref());
+    let mut list = vec![reference];
+    for d in domain_eval::from_store(&state)? {
+        if d.domain != reference_hash {
+            list.push(d);
+        }
+    }
+    let cfg = if a.quick {
+        EvalConfig::quick(a.seed)
+    } else {
+        EvalConfig::full(a.seed)
+    };
+    let per_domain = cfg.n_traces() as u64;
+    let bar = indicatif::ProgressBar::new(per_domain * list.len() as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} eval {msg} [{bar:30}] {pos}/{len} traces, {elapsed} (eta {eta})",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
+    );
+    let t = std::time::Instant::now();
+    let mut base = 0u64;
+    let mut last_map = String::new();
+    let rows = domain_eval::run(&cfg, &list, reference_hash, |map, k| {
+        if map != last_map {
+            if !last_map.is_empty() {
+                base += per_domain;
+            }
+            last_map = map.to_string();
+            bar.set_message(map.to_string());
+        }
+        bar.set_position(base + k as u64);
+    })?;
+    bar.finish_and_clear();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let csv = a.out.join("domains.csv");
+    std::fs::write(&csv, domain_eval::csv(&rows))
+        .with_context(|| format!("writing {}", csv.display()))?;
+    let md = format!(
+        "# gdgr eval --domains ({}, seed {}, {} domains, {per_domain} traces each, {:.0} s)\n\nLevels {:?}; each domain recognized with its own GC policy on random goal sets (3-8 goals) of its own map.\n\n{}",
+        if a.quick { "--quick" } else { "full" },
+        a.seed,
+        list.len(),
+        t.elapsed().as_secs_f64(),
+        LEVELS,
+        domain_eval::markdown(&rows)
+    );
+    let mdp = a.out.join("domains.md");
+    std::fs::write(&mdp, &md).with_context(|| format!("writing {}", mdp.display()))?;
+    println!("{md}");
+    Ok(())
 }
 
 fn zoo(a: &EvalArgs) -> anyhow::Result<()> {

@@ -4,6 +4,7 @@
 //!
 //! - [`sim`]: environment steps per second against MuJoCo PointMaze;
 //! - [`adapt`]: time to ready a task (fresh evaluations, cache hits, one fine-tune);
+//! - [`domain_ready`]: a new domain's first task ready when a stored policy serves it zero-shot;
 //! - [`recognize`]: per-observation recognition latency, in process and end to end over iceoryx2
 //!   through a real `gdgr-recognizer` process, and its CPU use while idle;
 //! - [`load`]: many concurrent tasks, each with its own feed at a fixed rate, through
@@ -15,6 +16,7 @@
 //! subcommands by the CLI, so an option and its documented default live in one place.
 
 pub mod adapt;
+pub mod domain_ready;
 pub mod load;
 pub mod process;
 pub mod recognize;
