@@ -76,13 +76,15 @@ fn a_feed_in_a_wall_of_the_tasks_own_maze_is_reported_not_scored() {
     let obs = |step: u64, p: [f32; 2]| {
         FeedObservation::new(1, step, [p[0], p[1], 0.0, 0.0], Some([0.1, 0.0]), 0).unwrap()
     };
-    live.observe(&obs(0, free)).unwrap();
-    // inside two_corridors' middle wall, free in four_rooms: reported and skipped
+    let first = live.observe(&obs(0, free)).unwrap();
+    // inside two_corridors' middle wall, free in four_rooms: reported and skipped (the
+    // posterior unchanged)
     let in_wall = wall_here_free_there(&maze, &four);
-    assert!(live.observe(&obs(1, in_wall)).is_err());
+    let after = live.observe(&obs(1, in_wall)).unwrap();
     assert_eq!(live.n_implausible(), (1, 0));
+    assert_eq!(after, first);
     // free in two_corridors, a wall of four_rooms: scored
     let p = wall_here_free_there(&four, &maze);
-    assert!(live.observe(&obs(2, p)).is_ok(), "{p:?}");
-    assert_eq!(live.n_implausible(), (1, 0));
+    live.observe(&obs(2, p)).unwrap();
+    assert_eq!(live.n_implausible(), (1, 0), "{p:?}");
 }
