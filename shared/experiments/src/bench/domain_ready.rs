@@ -91,12 +91,20 @@ pub fn run(b: &DomainReadyBench) -> anyhow::Result<()> {
                     gdgr_adapt::store_domain(&store, plan, None)?
                 }
                 DomainStart::New(plan) => {
-                    anyhow::bail!(
-                        "{}: the stored policy measures {:.2} zero-shot (below domain_serve_success {}): this bench times zero-shot domains only",
-                        maze.name(),
-                        plan.best_success(),
-                        cfg.domain_serve_success
-                    )
+                    // needs training: only the measurement is timed (the task waits for the
+                    // training, reported by `gdgr run`)
+                    let decided = t.elapsed().as_secs_f64();
+                    row.decision = format!("{} (needs training: not ready)", plan.kind);
+                    row.success = plan.best_success();
+                    row.episodes = plan.eval_episodes;
+                    row.decide.push(decided);
+                    eprintln!(
+                        "rep {r} {}: {} measured in {decided:.3} s (best zero-shot {:.2})",
+                        row.map, plan.kind, row.success
+                    );
+                    drop(store);
+                    let _ = std::fs::remove_dir_all(&d);
+                    continue;
                 }
             };
             let decided = t.elapsed().as_secs_f64();
@@ -130,19 +138,25 @@ pub fn run(b: &DomainReadyBench) -> anyhow::Result<()> {
     }
     let _ = std::fs::remove_dir_all(&tmp);
     println!(
-        "| map | decision | served success | evaluation episodes | decided (s, median) | first task ready (s, median) | <= {TARGET_SECS} s |\n|---|---|---|---|---|---|---|"
+        "| map | decision | success (served, or best zero-shot) | evaluation episodes | decided (s, median) | first task ready (s, median) | <= {TARGET_SECS} s |\n|---|---|---|---|---|---|---|"
     );
     for row in &rows {
-        let ready = median(&row.ready);
+        let (ready, ok) = if row.ready.is_empty() {
+            ("-".to_string(), "-")
+        } else {
+            let r = median(&row.ready);
+            (
+                format!("{r:.3}"),
+                if r <= TARGET_SECS { "yes" } else { "no" },
+            )
+        };
         println!(
-            "| {} | {} | {:.2} | {} | {:.3} | {:.3} | {} |",
+            "| {} | {} | {:.2} | {} | {:.3} | {ready} | {ok} |",
             row.map,
             row.decision,
             row.success,
             row.episodes,
             median(&row.decide),
-            ready,
-            if ready <= TARGET_SECS { "yes" } else { "no" }
         );
     }
     println!(
