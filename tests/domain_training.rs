@@ -180,8 +180,11 @@ fn the_learner_trains_a_domain_job_and_refuses_bad_or_stale_requests() -> Result
     let state = tmp.path().join("state");
     let store = Store::open(&state)?;
     let cfg = settings(60);
-    let _primary =
-        Adapter::domain_adaptation(&store, &repo_root().join("policies/four_rooms"), cfg.clone())?;
+    let _primary = Adapter::domain_adaptation(
+        &store,
+        &repo_root().join("policies/four_rooms"),
+        cfg.clone(),
+    )?;
     let maze = two_corridors();
     let DomainStart::New(plan) =
         gdgr_adapt::measure_domain(&store, &maze, &EnvConfig::default(), &cfg)?
@@ -204,21 +207,39 @@ fn the_learner_trains_a_domain_job_and_refuses_bad_or_stale_requests() -> Result
     let hash = plan.id().0;
     let ask = |r: &DomainTrainRequest| call(&client, r, Duration::from_secs(5), T);
     // a folder that is not there, a stale job id, another domain: refused, with the reason
-    let r = ask(&DomainTrainRequest::new(hash, job_id, job.updates, job.transfer, "/nonexistent/gdgr-job")?)?;
+    let r = ask(&DomainTrainRequest::new(
+        hash,
+        job_id,
+        job.updates,
+        job.transfer,
+        "/nonexistent/gdgr-job",
+    )?)?;
     ensure!(
         r.state == DomainTrainStatus::REFUSED && r.reason().contains("does not exist"),
         "{} {}",
         r.state_name(),
         r.reason()
     );
-    let r = ask(&DomainTrainRequest::new(hash, job_id ^ 2, job.updates, job.transfer, dir)?)?;
+    let r = ask(&DomainTrainRequest::new(
+        hash,
+        job_id ^ 2,
+        job.updates,
+        job.transfer,
+        dir,
+    )?)?;
     ensure!(
         r.state == DomainTrainStatus::REFUSED && r.reason().contains("stale request"),
         "{} {}",
         r.state_name(),
         r.reason()
     );
-    let r = ask(&DomainTrainRequest::new(hash ^ 1, job_id, job.updates, job.transfer, dir)?)?;
+    let r = ask(&DomainTrainRequest::new(
+        hash ^ 1,
+        job_id,
+        job.updates,
+        job.transfer,
+        dir,
+    )?)?;
     ensure!(
         r.state == DomainTrainStatus::REFUSED && r.reason().contains("domain"),
         "{}",
@@ -284,7 +305,11 @@ fn the_adapter_serves_known_domains_while_a_new_one_trains_in_the_learner() -> R
     let progress = ep.domain_progress_receiver()?;
     // the adapter is up once it serves a known task
     let r = call(&adapt, &known_domain_task(1)?, Duration::from_secs(30), T)?;
-    ensure!(!r.domain.is_pending() && r.domain.cache_hit == 1, "{:?}", r.domain);
+    ensure!(
+        !r.domain.is_pending() && r.domain.cache_hit == 1,
+        "{:?}",
+        r.domain
+    );
     // a new domain: measured, handed to the learner, the task answered pending
     let new = new_domain_task(2)?;
     let first = call(&adapt, &new, Duration::from_secs(30), T)?;
@@ -297,7 +322,10 @@ fn the_adapter_serves_known_domains_while_a_new_one_trains_in_the_learner() -> R
         first.domain
     );
     for d in first.decisions() {
-        ensure!(d.refusal()? == Some(RefusalReason::Internal), "placeholders: {d:?}");
+        ensure!(
+            d.refusal()? == Some(RefusalReason::Internal),
+            "placeholders: {d:?}"
+        );
     }
     // meanwhile: a known domain's task is served, and the new one still trains
     let t0 = Instant::now();
@@ -317,11 +345,17 @@ fn the_adapter_serves_known_domains_while_a_new_one_trains_in_the_learner() -> R
     let seen: DomainProgress = loop {
         progress.update_connections()?;
         if let Some(p) = progress.latest()?
-            && p.payload().entries().iter().any(|e| e.domain_hash == new.domain_hash)
+            && p.payload()
+                .entries()
+                .iter()
+                .any(|e| e.domain_hash == new.domain_hash)
         {
             break *p.payload();
         }
-        ensure!(Instant::now() < deadline, "no domain-progress entry for the new domain");
+        ensure!(
+            Instant::now() < deadline,
+            "no domain-progress entry for the new domain"
+        );
         std::thread::sleep(Duration::from_millis(100));
     };
     let e = seen
@@ -341,7 +375,10 @@ fn the_adapter_serves_known_domains_while_a_new_one_trains_in_the_learner() -> R
     let mut pendings = vec![first.domain, still.domain];
     let before = loop {
         let r = call(&adapt, &new, Duration::from_secs(30), T)?;
-        ensure!(r.domain.is_pending(), "done before the kill: raise the budget");
+        ensure!(
+            r.domain.is_pending(),
+            "done before the kill: raise the budget"
+        );
         if r.domain.train_updates > 0 {
             break r.domain.train_updates;
         }
@@ -380,7 +417,11 @@ fn the_adapter_serves_known_domains_while_a_new_one_trains_in_the_learner() -> R
     }
     // the next task of the domain: known
     let r = call(&adapt, &new_domain_task(4)?, Duration::from_secs(30), T)?;
-    ensure!(r.domain.cache_hit == 1 && !r.domain.is_pending(), "{:?}", r.domain);
+    ensure!(
+        r.domain.cache_hit == 1 && !r.domain.is_pending(),
+        "{:?}",
+        r.domain
+    );
     ensure!(
         !state.join("domain-jobs").read_dir()?.any(|_| true),
         "the job folder is removed once stored"

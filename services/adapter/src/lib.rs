@@ -290,7 +290,9 @@ impl Domains {
         tracing::info!(task = task.task_id, domain = %id, map = maze.name(), "a new domain: DomainAdaptationPhase");
         let env = self.primary().env.clone();
         let plan = match gdgr_adapt::measure_domain(store, &maze, &env, &self.cfg)? {
-            gdgr_adapt::DomainStart::Known(o) => return Ok(Resolved::Known(id, self.adopt(store, state, &o)?)),
+            gdgr_adapt::DomainStart::Known(o) => {
+                return Ok(Resolved::Known(id, self.adopt(store, state, &o)?));
+            }
             gdgr_adapt::DomainStart::New(plan) => plan,
         };
         if plan.job().is_some() {
@@ -392,7 +394,7 @@ pub fn handle_adapt(
     task: &GrTask,
 ) -> anyhow::Result<AdaptationReply> {
     match handle_adapt_with(store, domains, state, task, false)? {
-        Adapted::Reply(r) => Ok(r),
+        Adapted::Reply(r) => Ok(*r),
         Adapted::Train(plan) => {
             let trained = plan.train_in_process(&mut |p| {
                 tracing::debug!(updates = p.updates, "training for a new domain");
@@ -400,8 +402,10 @@ pub fn handle_adapt(
             let o = gdgr_adapt::store_domain(store, plan, Some(trained))?;
             domains.adopt(store, state, &o)?;
             match handle_adapt_with(store, domains, state, task, true)? {
-                Adapted::Reply(r) => Ok(r),
-                Adapted::Train(_) => anyhow::bail!("domain {} still unknown after its training", o.domain),
+                Adapted::Reply(r) => Ok(*r),
+                Adapted::Train(_) => {
+                    anyhow::bail!("domain {} still unknown after its training", o.domain)
+                }
             }
         }
     }
@@ -409,7 +413,7 @@ pub fn handle_adapt(
 
 /// What [`handle_adapt_with`] did with a task.
 pub enum Adapted {
-    Reply(AdaptationReply),
+    Reply(Box<AdaptationReply>),
     /// The task's domain is new and needs training first (the task is not adapted yet).
     Train(Box<gdgr_adapt::DomainPlan>),
 }
@@ -431,19 +435,20 @@ pub fn handle_adapt_with(
             "task already adapted: replying with its decisions"
         );
         let report = domain_report(store.domain_decision(a.task.domain)?.as_ref(), true);
-        return Ok(Adapted::Reply(reply_of(&a)?.with_domain(report)?));
+        return Ok(Adapted::Reply(Box::new(reply_of(&a)?.with_domain(report)?)));
     }
     let (domain, mut report) = match domains.resolve_with(store, state, task)? {
         Resolved::Known(d, r) => (d, r),
         Resolved::Train(plan) => return Ok(Adapted::Train(plan)),
         Resolved::Refused => {
-            return Ok(Adapted::Reply(refusal(task, RefusalReason::UnknownDomain)?));
+            return Ok(Adapted::Reply(Box::new(refusal(
+                task,
+                RefusalReason::UnknownDomain,
+            )?)));
         }
     };
-    if waited {
-        if let Some(d) = store.domain_decision(domain)? {
-            report = domain_report(Some(&d), false);
-        }
+    if waited && let Some(d) = store.domain_decision(domain)? {
+        report = domain_report(Some(&d), false);
     }
     let adapter = domains
         .get_mut(domain)
@@ -492,15 +497,17 @@ pub fn handle_adapt_with(
         domain_cache_hit = report.cache_hit == 1,
         "adapted a task"
     );
-    Ok(Adapted::Reply(
+    Ok(Adapted::Reply(Box::new(
         AdaptationReply::new(task.task_id, &ds)?.with_domain(report)?,
-    ))
+    )))
 }
 
 /// Every goal of `task` refused for `why`.
 pub fn refusal(task: &GrTask, why: RefusalReason) -> anyhow::Result<AdaptationReply> {
     let ds: Vec<_> = (0..task.goals().len())
-        .map(|i| AdaptationDecision::new(i as u32, DecisionKind::Refused, Some(why), 0.0, 0, 0.0, 0))
+        .map(|i| {
+            AdaptationDecision::new(i as u32, DecisionKind::Refused, Some(why), 0.0, 0, 0.0, 0)
+        })
         .collect::<Result<_, _>>()?;
     Ok(AdaptationReply::new(task.task_id, &ds)?)
 }
@@ -844,7 +851,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             };
             let id = plan.id();
             let r = while_beating(&mut rt, &greet_readers, || -> anyhow::Result<()> {
-                let o = gdgr_adapt::store_domain(&store, plan, Some(trained))?;
+                let o = gdgr_adapt::store_domain(&store, plan, Some(*trained))?;
                 domains.adopt(&store, &state, &o)?;
                 domains.get(id).expect("adopted").export_domain(&state)?;
                 Ok(())
@@ -855,11 +862,15 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 }
                 Ok(Err(e)) => {
                     tracing::error!(domain = %id, error = %format!("{e:#}"), "storing a trained domain failed");
-                    trainings.refused.insert(id, format!("storing its trained policy: {e:#}"));
+                    trainings
+                        .refused
+                        .insert(id, format!("storing its trained policy: {e:#}"));
                 }
                 Err(_) => {
                     tracing::error!(domain = %id, "storing a trained domain panicked");
-                    trainings.refused.insert(id, "storing its trained policy panicked".into());
+                    trainings
+                        .refused
+                        .insert(id, "storing its trained policy panicked".into());
                 }
             }
             publish(domains.primary());
@@ -904,15 +915,20 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         let known = domains.known();
                         // Adapt on a worker thread; this one keeps beating (a fine-tune takes
                         // seconds).
-                        let result = while_beating(&mut rt, &|| {
-                            greet_readers();
-                            if new_domain {
-                                publish_progress(known, &trainings);
-                            }
-                        }, || handle_adapt_with(&store, &mut domains, &state, &task, waited));
+                        let result = while_beating(
+                            &mut rt,
+                            &|| {
+                                greet_readers();
+                                if new_domain {
+                                    publish_progress(known, &trainings);
+                                }
+                            },
+                            || handle_adapt_with(&store, &mut domains, &state, &task, waited),
+                        );
                         *evaluating.borrow_mut() = None;
                         match result {
-                            Ok(Ok(Adapted::Reply(mut r))) => {
+                            Ok(Ok(Adapted::Reply(r))) => {
+                                let mut r = *r;
                                 if waited {
                                     r.domain.trainer = trainings
                                         .trained_by

@@ -38,7 +38,7 @@ type Shared = Arc<Mutex<(u64, f32)>>;
 enum Via {
     Learner {
         pending: Option<(Pending<DomainTrainRequest, DomainTrainStatus>, Instant)>,
-        request: DomainTrainRequest,
+        request: Box<DomainTrainRequest>,
         first_ask: Instant,
         last_answer: Option<Instant>,
         next_ask: Instant,
@@ -68,7 +68,7 @@ pub struct Training {
 pub enum Event {
     /// A domain's training finished: store it (its plan, the trained policy, the job folder to
     /// remove after).
-    Done(Box<DomainPlan>, Trained, PathBuf),
+    Done(Box<DomainPlan>, Box<Trained>, PathBuf),
     /// A domain's training failed or cannot run: its tasks are refused with this reason.
     Failed(DomainId, String),
 }
@@ -134,7 +134,7 @@ impl Trainings {
         ) {
             Ok(request) if self.in_learner => Via::Learner {
                 pending: None,
-                request,
+                request: Box::new(request),
                 first_ask: now,
                 last_answer: None,
                 next_ask: now,
@@ -227,7 +227,9 @@ impl Trainings {
                     if outcome.is_none() && pending.is_none() && now >= *next_ask {
                         match client.send(request) {
                             Ok(p) => *pending = Some((p, now)),
-                            Err(e) => tracing::debug!(domain = %id, error = %e, "training request not sent"),
+                            Err(e) => {
+                                tracing::debug!(domain = %id, error = %e, "training request not sent")
+                            }
                         }
                         *next_ask = now + ASK_EVERY;
                     }
@@ -285,7 +287,7 @@ impl Trainings {
             self.trained_by.insert(id, t.trainer());
             match outcome.expect("not absent") {
                 Ok(()) => match gdgr_adapt::load_job_result(&t.dir, t.job_id) {
-                    Ok(trained) => events.push(Event::Done(t.plan, trained, t.dir)),
+                    Ok(trained) => events.push(Event::Done(t.plan, Box::new(trained), t.dir)),
                     Err(e) => events.push(Event::Failed(
                         id,
                         format!("reading the trained policy of domain {id}: {e:#}"),

@@ -22,7 +22,10 @@ fn wall_here_free_there(wall_in: &Maze, free_in: &Maze) -> [f32; 2] {
         for x in 0..wall_in.width() {
             let c = Cell::new(x, y);
             let p = wall_in.cell_center(c);
-            if wall_in.is_wall(c) && free_in.world_to_cell(p).is_some_and(|f| !free_in.is_wall(f))
+            if wall_in.is_wall(c)
+                && free_in
+                    .world_to_cell(p)
+                    .is_some_and(|f| !free_in.is_wall(f))
             {
                 return p;
             }

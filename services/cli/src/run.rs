@@ -269,7 +269,11 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
                 .expect("a valid template")
                 .progress_chars("=> "),
             );
-            bar.set_prefix(format!("domain training ({}, {})", d.decision_name(), d.trainer_name()));
+            bar.set_prefix(format!(
+                "domain training ({}, {})",
+                d.decision_name(),
+                d.trainer_name()
+            ));
             bar
         });
         bar.set_length(d.budget_updates.max(1));

@@ -8,8 +8,7 @@ use clap::Args;
 use gdgr_msg::iceoryx2::prelude::LogLevel;
 use gdgr_msg::{
     ChildStatus, DomainProgress, Endpoints, ServiceNames, StoreSummary, SupervisorStatus,
-    create_node,
-    set_iceoryx_log_level,
+    create_node, set_iceoryx_log_level,
 };
 use gdgr_service::rundir::DeploymentInfo;
 use gdgr_store::{Store, StoreError};
@@ -221,9 +220,7 @@ pub fn status(args: &StatusArgs) -> Result<()> {
     let stale_ms = (wait.as_millis() as u64).max(1000) + 2000;
     let (mut sup, mut summary): (Option<SupervisorStatus>, Option<StoreSummary>) = (None, None);
     let mut progress: Option<DomainProgress> = None;
-    while Instant::now() < deadline
-        && (sup.is_none() || summary.is_none() || progress.is_none())
-    {
+    while Instant::now() < deadline && (sup.is_none() || summary.is_none() || progress.is_none()) {
         if progress.is_none()
             && let Some(p) = progress_rx.latest()?
         {

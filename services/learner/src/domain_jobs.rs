@@ -104,7 +104,14 @@ impl DomainJobs {
         let r = *req.payload();
         let s = self.answer(&r);
         if s.state == DomainTrainStatus::REFUSED || s.state == DomainTrainStatus::FAILED {
-            tracing::warn!(domain = format!("{:016x}", r.domain_hash), job = format!("{:016x}", r.job_id), dir = r.dir(), state = s.state_name(), reason = s.reason(), "domain training request answered");
+            tracing::warn!(
+                domain = format!("{:016x}", r.domain_hash),
+                job = format!("{:016x}", r.job_id),
+                dir = r.dir(),
+                state = s.state_name(),
+                reason = s.reason(),
+                "domain training request answered"
+            );
         }
         if let Err(e) = self.server.respond(req, &s) {
             tracing::warn!(error = %e, "domain training status not delivered (adapter gone?)");
@@ -114,7 +121,11 @@ impl DomainJobs {
 
     /// A finished thread's result, kept for the next request about its job.
     fn reap(&mut self) {
-        if !self.running.as_ref().is_some_and(|j| j.handle.is_finished()) {
+        if !self
+            .running
+            .as_ref()
+            .is_some_and(|j| j.handle.is_finished())
+        {
             return;
         }
         let j = self.running.take().expect("checked above");
@@ -123,8 +134,16 @@ impl DomainJobs {
             .join()
             .unwrap_or_else(|_| Err("the training thread panicked (see the learner's log)".into()));
         match &result {
-            Ok(r) => tracing::info!(job = format!("{:016x}", j.request.job_id), updates = r.updates, seconds = r.wall_secs, success = r.train_success_rate, "domain training done"),
-            Err(e) => tracing::error!(job = format!("{:016x}", j.request.job_id), error = %e, "domain training failed"),
+            Ok(r) => tracing::info!(
+                job = format!("{:016x}", j.request.job_id),
+                updates = r.updates,
+                seconds = r.wall_secs,
+                success = r.train_success_rate,
+                "domain training done"
+            ),
+            Err(e) => {
+                tracing::error!(job = format!("{:016x}", j.request.job_id), error = %e, "domain training failed")
+            }
         }
         self.finished.push_back(Finished {
             request: j.request,
@@ -256,9 +275,17 @@ fn check_job(r: &DomainTrainRequest, dir: &Path) -> std::result::Result<(), Stri
             "the job in {} trains {} updates ({}), the request asks {} ({})",
             dir.display(),
             job.updates,
-            if job.transfer { "transfer" } else { "from scratch" },
+            if job.transfer {
+                "transfer"
+            } else {
+                "from scratch"
+            },
             r.budget_updates,
-            if r.is_transfer() { "transfer" } else { "from scratch" },
+            if r.is_transfer() {
+                "transfer"
+            } else {
+                "from scratch"
+            },
         ));
     }
     Ok(())

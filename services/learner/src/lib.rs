@@ -191,7 +191,9 @@ fn standby(rt: &mut Runtime) -> Result<Ended> {
             Ok(()) => {}
             Err(_) if rt.stop_requested() => break,
             // another signal (the training thread's child process ended: SIGCHLD)
-            Err(e) if e.downcast_ref::<gdgr_msg::IpcError>().is_some_and(|e| e.is_interrupt()) => {}
+            Err(e)
+                if e.downcast_ref::<gdgr_msg::IpcError>()
+                    .is_some_and(|e| e.is_interrupt()) => {}
             Err(e) => return Err(e),
         }
         rt.beat(if jobs.busy() {

@@ -23,11 +23,11 @@ use std::time::Instant;
 
 use gdgr_core::{EnvConfig, Goal, GoalMode, Maze};
 use gdgr_learn::{FineTuneSpec, LearnerConfig, Policy, PolicyMeta, Progress};
-use serde::{Deserialize, Serialize};
 use gdgr_store::{
     CandidateEval, DomainDecision, DomainDecisionKind, DomainId, DomainRecord, PolicyEval, Store,
     now_ms,
 };
+use serde::{Deserialize, Serialize};
 
 use crate::error::{AdaptError, Result};
 use crate::{AdaptConfig, derive_seed, evaluate_goals};
@@ -364,15 +364,12 @@ pub fn run_domain_job(dir: &Path, progress: &mut dyn FnMut(&Progress)) -> Result
 pub fn read_job_result(dir: &Path, id: u64) -> Result<JobResult> {
     let rp = dir.join(JOB_RESULT);
     let bytes = std::fs::read(&rp).map_err(io(&rp))?;
-    let r: JobResult = serde_json::from_slice(&bytes)
-        .map_err(|e| job_error(dir, format!("{JOB_RESULT}: {e}")))?;
+    let r: JobResult =
+        serde_json::from_slice(&bytes).map_err(|e| job_error(dir, format!("{JOB_RESULT}: {e}")))?;
     if r.job_id != id {
         return Err(job_error(
             dir,
-            format!(
-                "{JOB_RESULT} is of job {:016x}, not {id:016x}",
-                r.job_id
-            ),
+            format!("{JOB_RESULT} is of job {:016x}, not {id:016x}", r.job_id),
         ));
     }
     Ok(r)
@@ -448,8 +445,7 @@ impl DomainPlan {
         let Some(job) = self.job() else {
             return Err(job_error(dir, "a zero-shot decision trains nothing"));
         };
-        let bytes =
-            serde_json::to_vec_pretty(&job).map_err(|e| job_error(dir, e.to_string()))?;
+        let bytes = serde_json::to_vec_pretty(&job).map_err(|e| job_error(dir, e.to_string()))?;
         let id = job_id(&bytes);
         if matches!(DomainJob::read(dir), Ok((_, old)) if old == id) {
             return Ok(id);

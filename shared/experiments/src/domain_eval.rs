@@ -43,8 +43,8 @@ mod tempdir {
 impl DomainPolicy {
     /// A policy folder (its map from its metadata).
     pub fn load(dir: &Path) -> anyhow::Result<Self> {
-        let (policy, meta) =
-            Policy::load(dir).with_context(|| format!("loading the policy in {}", dir.display()))?;
+        let (policy, meta) = Policy::load(dir)
+            .with_context(|| format!("loading the policy in {}", dir.display()))?;
         let maze = Maze::parse(&meta.map, &meta.maze_ascii)?;
         let domain = gdgr_core::dynamics_hash(&maze, &meta.env);
         Ok(Self {
@@ -133,7 +133,13 @@ pub fn run(
         .with_context(|| format!("evaluating domain {:016x} ({})", d.domain, d.maze.name()))?;
         all.push((d.domain, d.maze.name().to_string(), rows));
     }
-    let key = |r: &EvalRow| (r.agent.to_string(), r.mode, (r.observability * 100.0).round() as i64);
+    let key = |r: &EvalRow| {
+        (
+            r.agent.to_string(),
+            r.mode,
+            (r.observability * 100.0).round() as i64,
+        )
+    };
     let reference_rows: Vec<&EvalRow> = all
         .iter()
         .find(|(h, ..)| *h == reference)

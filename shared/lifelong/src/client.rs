@@ -381,7 +381,10 @@ fn attempt_task(
                 },
                 domain.millis / 1e3,
                 if domain.wait_secs > 0.0 {
-                    format!("; the task waited {:.1} s for the training", domain.wait_secs)
+                    format!(
+                        "; the task waited {:.1} s for the training",
+                        domain.wait_secs
+                    )
                 } else {
                     String::new()
                 }

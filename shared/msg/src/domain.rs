@@ -241,7 +241,10 @@ impl DomainProgressEntry {
     pub const TRAINERS: [&'static str; 3] = ["-", "learner", "adapter"];
 
     pub fn stage_name(&self) -> &'static str {
-        Self::STAGES.get(self.stage as usize).copied().unwrap_or("?")
+        Self::STAGES
+            .get(self.stage as usize)
+            .copied()
+            .unwrap_or("?")
     }
 
     pub fn trainer_name(&self) -> &'static str {
@@ -256,11 +259,13 @@ impl DomainProgressEntry {
             index: Some(i),
             ..e
         };
-        c.count("entries.stage", self.stage as u64, 1, 3).map_err(at)?;
+        c.count("entries.stage", self.stage as u64, 1, 3)
+            .map_err(at)?;
         c.count("entries.trainer", self.trainer as u64, 0, 2)
             .map_err(at)?;
         c.range("entries.success_rate", Some(i), self.success_rate, 0.0, 1.0)?;
-        c.zero_bytes("entries.reserved", &self.reserved).map_err(at)?;
+        c.zero_bytes("entries.reserved", &self.reserved)
+            .map_err(at)?;
         self.map_name.check(c, "entries.map_name").map_err(at)
     }
 }
@@ -327,7 +332,10 @@ mod tests {
         let r = DomainTrainRequest::new(7, 9, 100, true, "/tmp/job").unwrap();
         assert_eq!((r.dir(), r.is_transfer()), ("/tmp/job", true));
         let e = |r: Result<DomainTrainRequest, ValidationError>| r.unwrap_err().field;
-        assert_eq!(e(DomainTrainRequest::new(7, 9, 100, true, "rel/job")), "dir");
+        assert_eq!(
+            e(DomainTrainRequest::new(7, 9, 100, true, "rel/job")),
+            "dir"
+        );
         assert_eq!(e(DomainTrainRequest::new(7, 0, 100, true, "/j")), "job_id");
         assert_eq!(
             e(DomainTrainRequest::new(7, 9, 0, true, "/j")),

@@ -59,11 +59,11 @@ pub use codes::{
     AckStatus, AgentKind, DecisionKind, Health, NO_REFUSAL_CODE, ProcessKind, ProcessState,
     RefusalReason, RequestStatus, TaskRejection,
 };
+pub use demo::{AgentName, DemoRequest, DemoRow, MAX_DEMO_ROWS};
 pub use domain::{
     DomainProgress, DomainProgressEntry, DomainTrainRequest, DomainTrainStatus, JOB_DIR_BYTES,
     MAX_ADAPTING, REASON_BYTES,
 };
-pub use demo::{AgentName, DemoRequest, DemoRow, MAX_DEMO_ROWS};
 pub use error::{IpcError, NameError, Problem, UnknownCode, ValidationError};
 pub use heartbeat::Heartbeat;
 pub use names::{ServiceKind, ServiceNames};

@@ -42,9 +42,9 @@ use crate::names::{ServiceKind, ServiceNames};
 use crate::qos::{self, Delivery, EventQos, PubSubQos, RequestResponseQos, event};
 use crate::{
     AdaptationReply, AgentRequest, DemoRequest, DomainProgress, DomainTrainRequest,
-    DomainTrainStatus, FeedObservation, GrTask, Heartbeat, OutcomeAck,
-    PolicyWeightsHeader, Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck,
-    TaskOutcome, TransitionChunk, Validate,
+    DomainTrainStatus, FeedObservation, GrTask, Heartbeat, OutcomeAck, PolicyWeightsHeader,
+    Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck, TaskOutcome,
+    TransitionChunk, Validate,
 };
 
 /// The iceoryx2 service variant of every gdgr port: inter-process shared memory.

@@ -114,9 +114,14 @@ pub fn run(b: &DomainReadyBench) -> anyhow::Result<()> {
                 Adapter::for_domain(&store, &d, outcome.domain, cfg.clone())?
             };
             let cells = a.maze.free_cells();
-            let goals: Vec<Goal> = (0..b.goals.max(1))
-                .map(|i| Goal(a.maze.cell_center(cells[(i * cells.len() / b.goals.max(1) + r) % cells.len()])))
-                .collect();
+            let goals: Vec<Goal> =
+                (0..b.goals.max(1))
+                    .map(|i| {
+                        Goal(a.maze.cell_center(
+                            cells[(i * cells.len() / b.goals.max(1) + r) % cells.len()],
+                        ))
+                    })
+                    .collect();
             a.goals_adaptation(&store, &goals, TaskOptions::default(), &mut |_, _| {})?;
             let ready = t.elapsed().as_secs_f64();
             row.decision = match &outcome.decision {
@@ -124,13 +129,22 @@ pub fn run(b: &DomainReadyBench) -> anyhow::Result<()> {
                 Some(dd) => dd.kind.to_string(),
                 None => "known".into(),
             };
-            row.success = outcome.decision.as_ref().map_or(0.0, |d| d.served.success_rate);
+            row.success = outcome
+                .decision
+                .as_ref()
+                .map_or(0.0, |d| d.served.success_rate);
             row.episodes = outcome.eval_episodes;
             row.decide.push(decided);
             row.ready.push(ready);
             eprintln!(
                 "rep {r} {}: {} (success {:.2}, {} evaluation episodes) decided in {:.3} s, first task of {} goals ready in {:.3} s",
-                row.map, row.decision, row.success, row.episodes, decided, goals.len(), ready
+                row.map,
+                row.decision,
+                row.success,
+                row.episodes,
+                decided,
+                goals.len(),
+                ready
             );
             drop(store);
             let _ = std::fs::remove_dir_all(&d);
