@@ -358,7 +358,8 @@ fn a_task_sequence_is_recognized_live_and_a_second_run_hits_the_cache() -> Resul
 /// Tasks across domains through the live services: the shipped `config/tasks/mixed.toml`
 /// (four_rooms, the two_corridors map file, the built-in medium map) with the adapter on tiny
 /// budgets.
-/// The first run decides each new domain once (measured, trained), recognizes every task, and
+/// The first run decides each new domain once (measured, trained in the learner process while
+/// the task waits on pending replies), recognizes every task, and
 /// names each domain's decision in its summary; the second run on the same store finds every
 /// domain known and every goal cached; `gdgr domains` lists the three domains with their
 /// decisions.
@@ -395,6 +396,13 @@ fn a_mixed_sequence_decides_each_domain_once_and_a_second_run_reuses_every_domai
                         .contains(&d["decision"].as_str().unwrap_or("")),
                 "{name}: a new domain is decided on its first task: {d}\n{err1}"
             );
+            // trained in the learner process while the task waited (pending replies)
+            if d["train_updates"].as_u64().unwrap_or(0) > 0 {
+                ensure!(
+                    d["trainer"] == "learner" && d["wait_secs"].as_f64().unwrap_or(0.0) > 0.0,
+                    "{name}: a new domain trained in the learner, the task waiting: {d}\n{err1}"
+                );
+            }
         } else {
             ensure!(
                 d["cache_hit"] == true,

@@ -220,6 +220,18 @@ fn via_service(
             args.prefix
         ),
     };
+    if reply.domain.is_pending() {
+        let d = reply.domain;
+        anyhow::bail!(
+            "domain {hash:016x} is being trained for its first task ({}, in the {} process, {} of {} updates, success {:.2}): ask again once `gdgr status --prefix {}` no longer lists it",
+            d.decision_name(),
+            d.trainer_name(),
+            d.train_updates,
+            d.budget_updates,
+            d.success_rate,
+            args.prefix
+        );
+    }
     let rows: Vec<GoalOutcome> = reply
         .decisions()
         .iter()
