@@ -6,12 +6,19 @@
 //! * Start: opens the store (`--state DIR`, `GDGR_STATE`, `./gdgr-state`), imports the GC policy
 //!   (`--policy DIR`, default `policies/four_rooms`) on first use, exports it as policy 0 and
 //!   every stored goal policy of its GC version, publishes a StoreSummary, beats Ready.
-//! * `adapt`: DomainAdaptationPhase for the task's domain ([`Domains::resolve`]: a domain it
+//! * `adapt`: DomainAdaptationPhase for the task's domain ([`Domains::resolve_with`]: a domain it
 //!   serves or the store holds a policy for; a new one from the map the task carries, measured
-//!   and maybe trained by `gdgr_adapt::domain_adaptation`; a domain it cannot know is refused,
-//!   every goal `UnknownDomain`), then GoalsAdaptationPhase (`gdgr_adapt::Adapter::goals_adaptation`, on a worker thread while the main
-//!   thread keeps beating), exports fine-tuned policies, records the task as pending (durable)
-//!   and replies. A repeated request for an adapted task gets the recorded decisions again.
+//!   zero-shot by `gdgr_adapt::measure_domain`; a domain it cannot know is refused, every goal
+//!   `UnknownDomain`), then GoalsAdaptationPhase (`gdgr_adapt::Adapter::goals_adaptation`), both
+//!   on a worker thread while the main thread keeps beating; exports fine-tuned policies,
+//!   records the task as pending (durable) and replies. A repeated request for an adapted task
+//!   gets the recorded decisions again. A new domain whose measurement asks for training
+//!   ([`training`]) is handed to the learner over `domain-train` (or trained on a thread here
+//!   when no learner answers, as `domain_learner_absent` says); its tasks are answered
+//!   *pending* (`DomainReport::pending`, with the training's updates of its budget) and asked
+//!   again by the client, while every other domain's tasks are served as usual; once the
+//!   policy is ready it is measured and stored (`gdgr_adapt::store_domain`) and the next ask is
+//!   adapted. The domains being adapted are published on `domain-progress` (`gdgr status`).
 //! * `outcome`: `Store::update_information_state` (one transaction, flushed) then `Stored`; a repeat is
 //!   `Duplicate`; an unknown task id is `Rejected` (logged).
 //! * `demo`: the observed agent's trace ([`handle_demo`]): a hindsight demonstration learned
