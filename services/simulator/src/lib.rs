@@ -30,7 +30,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result};
 use clap::Parser;
 use gdgr_learn::distributed::{Rollout, RolloutConfig, RolloutStep, TrainingArgs};
-use gdgr_learn::{InputScaling, LearnerConfig};
+use gdgr_learn::{Encoder, LearnerConfig};
 use gdgr_msg::{
     CHUNK_CAPACITY, ProcessKind, ProcessState, Sender, Transition, TransitionChunk, WeightsReceiver,
 };
@@ -285,7 +285,7 @@ fn run(a: &Args) -> Result<()> {
     if worlds == 0 {
         return Err(input("--worlds must be at least 1"));
     }
-    let scaling = InputScaling::for_maze(&maze, cfg.relative_goal_input);
+    let scaling = Encoder::for_config(&cfg, &maze);
     let train_env = gdgr_core::EnvConfig {
         max_episode_steps: cfg.train_episode_steps,
         ..env

@@ -27,5 +27,5 @@ pub use goal::{
     Goal, check_distinct, check_task_goals, first_duplicate, parse_cells, parse_goal_cells,
     parse_goals, parse_points,
 };
-pub use maze::{Cell, Maze, WallBox};
+pub use maze::{Cell, Maze, MazeGenSpec, WallBox};
 pub use settle::Settling;

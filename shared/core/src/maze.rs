@@ -473,6 +473,183 @@ impl Maze {
     }
 }
 
+/// Settings of [`generate`]: random connected mazes for training across mazes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MazeGenSpec {
+    /// Smallest and largest width, cells, walls of the border included (3 to [`MAX_MAZE_SIDE`]).
+    pub width: [usize; 2],
+    /// Smallest and largest height, cells, border included.
+    pub height: [usize; 2],
+    /// Smallest and largest share of the interior cells that are walls (0 to 0.6).
+    pub density: [f32; 2],
+    /// Longest straight wall segment placed at once, cells (at least 1): long segments make
+    /// corridors and rooms, 1 scattered pillars.
+    pub max_segment: usize,
+}
+
+impl Default for MazeGenSpec {
+    /// Mazes of the built-in maps' sizes and wall shares (8 to 12 cells a side, 15-35% walls).
+    fn default() -> Self {
+        Self {
+            width: [8, 12],
+            height: [8, 12],
+            density: [0.15, 0.35],
+            max_segment: 5,
+        }
+    }
+}
+
+/// Largest wall share [`generate`] accepts: denser grids are mostly walls that cannot be placed
+/// without disconnecting the free cells.
+pub const MAX_GEN_DENSITY: f32 = 0.6;
+
+impl MazeGenSpec {
+    /// Checks the ranges; the error names the field and the value.
+    pub fn check(&self) -> Result<()> {
+        let bad = |reason: String| CoreError::Maze {
+            name: "maze generator".into(),
+            reason,
+        };
+        for (field, [lo, hi]) in [("width", self.width), ("height", self.height)] {
+            if lo < 3 || hi > MAX_MAZE_SIDE || lo > hi {
+                return Err(bad(format!(
+                    "{field} [{lo}, {hi}]: must be 3 <= low <= high <= {MAX_MAZE_SIDE}"
+                )));
+            }
+        }
+        let [lo, hi] = self.density;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= MAX_GEN_DENSITY) {
+            return Err(bad(format!(
+                "density [{lo}, {hi}]: must be 0 <= low <= high <= {MAX_GEN_DENSITY}"
+            )));
+        }
+        if self.max_segment == 0 {
+            return Err(bad("max_segment 0: must be at least 1".into()));
+        }
+        Ok(())
+    }
+}
+
+/// A seeded stream (splitmix64): the generator draws only from it, so a seed is a maze.
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in `lo..=hi`.
+    fn range(&mut self, lo: usize, hi: usize) -> usize {
+        lo + (self.next() % (hi - lo + 1) as u64) as usize
+    }
+    /// Uniform in [0, 1).
+    fn unit(&mut self) -> f32 {
+        (self.next() >> 40) as f32 / (1u64 << 24) as f32
+    }
+}
+
+/// Whether the free cells of a row-major grid are one 4-connected region (at least one free).
+fn connected(walls: &[bool], width: usize, height: usize) -> bool {
+    let Some(start) = walls.iter().position(|w| !w) else {
+        return false;
+    };
+    let free = walls.iter().filter(|w| !**w).count();
+    let mut seen = vec![false; walls.len()];
+    let mut stack = vec![start];
+    seen[start] = true;
+    let mut reached = 1;
+    while let Some(c) = stack.pop() {
+        let (x, y) = (c % width, c / width);
+        let mut visit = |n: usize| {
+            if !walls[n] && !seen[n] {
+                seen[n] = true;
+                reached += 1;
+                stack.push(n);
+            }
+        };
+        if x > 0 {
+            visit(c - 1);
+        }
+        if x + 1 < width {
+            visit(c + 1);
+        }
+        if y > 0 {
+            visit(c - width);
+        }
+        if y + 1 < height {
+            visit(c + width);
+        }
+    }
+    reached == free
+}
+
+/// A random maze of `spec`, the same for the same seed: a wall border around an interior into
+/// which straight wall segments (1 to `max_segment` cells) are placed at random, each kept only
+/// if the free cells stay one 4-connected region (so every free cell reaches every other, and a
+/// ball can roll between any two), until the drawn wall share is reached or no placement works.
+/// Named `gen-<seed>`.
+pub fn generate(spec: &MazeGenSpec, seed: u64) -> Result<Maze> {
+    spec.check()?;
+    let mut rng = SplitMix(seed ^ 0x6D61_7A65_6765_6E31);
+    let width = rng.range(spec.width[0], spec.width[1]);
+    let height = rng.range(spec.height[0], spec.height[1]);
+    let density = spec.density[0] + (spec.density[1] - spec.density[0]) * rng.unit();
+    let mut walls = vec![false; width * height];
+    for y in 0..height {
+        for x in 0..width {
+            if x == 0 || y == 0 || x + 1 == width || y + 1 == height {
+                walls[y * width + x] = true;
+            }
+        }
+    }
+    let interior = (width - 2) * (height - 2);
+    let target = (density * interior as f32).round() as usize;
+    let mut placed = 0;
+    let mut attempts = 0;
+    while placed < target && attempts < 50 * interior.max(1) && interior > 1 {
+        attempts += 1;
+        let horizontal = rng.next() & 1 == 0;
+        let len = rng.range(1, spec.max_segment);
+        let (x0, y0) = (rng.range(1, width - 2), rng.range(1, height - 2));
+        let cells: Vec<usize> = (0..len)
+            .map(|k| if horizontal { (x0 + k, y0) } else { (x0, y0 + k) })
+            .filter(|&(x, y)| x + 1 < width && y + 1 < height)
+            .map(|(x, y)| y * width + x)
+            .filter(|&c| !walls[c])
+            .collect();
+        if cells.is_empty() || placed + cells.len() > target + spec.max_segment / 2 {
+            continue;
+        }
+        for &c in &cells {
+            walls[c] = true;
+        }
+        if walls.iter().filter(|w| !**w).count() >= 2 && connected(&walls, width, height) {
+            placed += cells.len();
+        } else {
+            for &c in &cells {
+                walls[c] = false;
+            }
+        }
+    }
+    Ok(Maze {
+        name: format!("gen-{seed}"),
+        width,
+        height,
+        walls,
+    })
+}
+
+impl Maze {
+    /// Whether the free cells are one 4-connected region (every free cell reaches every other).
+    pub fn is_connected(&self) -> bool {
+        connected(&self.walls, self.width, self.height)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -647,5 +824,62 @@ mod tests {
             m.fingerprint(),
             Maze::builtin("empty").unwrap().fingerprint()
         );
+    }
+}
+
+#[cfg(test)]
+mod generator_tests {
+    use super::*;
+
+    #[test]
+    fn generated_mazes_are_connected_within_limits_and_deterministic() {
+        let spec = MazeGenSpec::default();
+        let mut shares = Vec::new();
+        for seed in 0..200 {
+            let m = generate(&spec, seed).unwrap();
+            assert!((8..=12).contains(&m.width()), "seed {seed}: width {}", m.width());
+            assert!((8..=12).contains(&m.height()), "seed {seed}: height {}", m.height());
+            assert!(m.is_connected(), "seed {seed}:\n{}", m.to_ascii());
+            // the border is wall all round
+            for x in 0..m.width() {
+                assert!(m.is_wall(Cell::new(x, 0)) && m.is_wall(Cell::new(x, m.height() - 1)));
+            }
+            for y in 0..m.height() {
+                assert!(m.is_wall(Cell::new(0, y)) && m.is_wall(Cell::new(m.width() - 1, y)));
+            }
+            // the same seed is the same maze; it parses back as itself
+            assert_eq!(generate(&spec, seed).unwrap(), m);
+            assert_eq!(Maze::parse(m.name(), &m.to_ascii()).unwrap(), m);
+            let interior = (m.width() - 2) * (m.height() - 2);
+            let walls = interior - m.free_cells().len();
+            shares.push(walls as f32 / interior as f32);
+        }
+        // walls really are placed: the mean share is near the middle of [0.15, 0.35]
+        let mean = shares.iter().sum::<f32>() / shares.len() as f32;
+        assert!((0.15..=0.36).contains(&mean), "mean wall share {mean}");
+        assert_ne!(generate(&spec, 1).unwrap(), generate(&spec, 2).unwrap());
+    }
+
+    #[test]
+    fn generator_settings_are_checked() {
+        let bad = |f: fn(&mut MazeGenSpec)| {
+            let mut s = MazeGenSpec::default();
+            f(&mut s);
+            generate(&s, 1).unwrap_err().to_string()
+        };
+        assert!(bad(|s| s.width = [2, 8]).contains("width"));
+        assert!(bad(|s| s.height = [8, 33]).contains("height"));
+        assert!(bad(|s| s.density = [0.5, 0.7]).contains("density"));
+        assert!(bad(|s| s.max_segment = 0).contains("max_segment"));
+        // the largest maze is allowed and connected
+        let big = MazeGenSpec {
+            width: [32, 32],
+            height: [32, 32],
+            density: [0.6, 0.6],
+            max_segment: 8,
+        };
+        let m = generate(&big, 7).unwrap();
+        assert_eq!((m.width(), m.height()), (32, 32));
+        assert!(m.is_connected());
     }
 }

@@ -9,11 +9,19 @@
 //! --resume (continue DIR's newest checkpoint), --target RATE (stop at an evaluation with at
 //! least this success rate; 0 = never), --export DIR (write the policy there when the target is
 //! met, or at the end), --goal X,Y (goal-directed training on one fixed goal), --eval-seed N,
-//! --set KEY=VALUE (override a config field, TOML syntax; repeatable).
+//! --set KEY=VALUE (override a config field, TOML syntax; repeatable), --train-mazes LIST
+//! (train across the maze of --map and these too, `gdgr_learn::mazes::maze_list` syntax: built-in
+//! names, files, gen:A-B; needs input = "local"; --map may be gen:N too).
+//!
+//! The shipped transferable policy (policies/transfer):
+//!
+//! nice -n 10 cargo run --release -p gdgr-learn --example train -- \
+//!     --preset transfer --map gen:1 --train-mazes gen:2-20,four_rooms,empty,obstacles \
+//!     --seed 1 --updates 300000 --run-dir runs/transfer --export policies/transfer
 
 use std::time::Instant;
 
-use gdgr_core::{EnvConfig, GoalMode, Maze};
+use gdgr_core::{EnvConfig, GoalMode};
 use gdgr_learn::{Event, InlineEnvs, LearnerConfig, Schedule, Trainer, train};
 
 fn arg(args: &[String], name: &str) -> Option<String> {
@@ -74,13 +82,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .filter_map(|(i, _)| args.get(i + 1).cloned())
             .collect();
         cfg = cfg.with_overrides(&sets)?;
-        let maze = Maze::load(&map)?;
+        let maze_gen = gdgr_core::MazeGenSpec::default();
+        let maze = gdgr_learn::mazes::maze_list(&map, &maze_gen)?.remove(0);
         let mut env = EnvConfig::default();
         if let Some(g) = arg(&args, "--goal") {
             let goals = gdgr_core::parse_goals(&g, &maze)?;
             env.goal = GoalMode::Fixed(goals[0].0);
         }
         let mut t = Trainer::new(cfg, maze, env, seed)?.with_command(command.clone());
+        if let Some(list) = arg(&args, "--train-mazes") {
+            t = t.with_training_mazes(gdgr_learn::mazes::maze_list(&list, &maze_gen)?)?;
+        }
         if let Some(dir) = &run_dir {
             t = t.with_run_dir(dir)?;
         }

@@ -67,7 +67,7 @@ pub fn behaviour_clone(sac: &mut Sac, demos: &[DemoStep], cfg: &BcConfig) -> Res
             "behaviour cloning: demonstrated step {i} is not finite"
         )));
     }
-    let d = sac.scaling.input_dim();
+    let d = sac.encoder.input_dim();
     let b = cfg.batch_size.max(1);
     let (ls_min, ls_max) = (sac.cfg.log_std_min, sac.cfg.log_std_max);
     let edge = 1.0 - BC_ACTION_EDGE;
@@ -78,7 +78,7 @@ pub fn behaviour_clone(sac: &mut Sac, demos: &[DemoStep], cfg: &BcConfig) -> Res
     for step in 0..cfg.steps {
         for r in 0..b {
             let s = &demos[rng.random_range(0..demos.len())];
-            sac.scaling
+            sac.encoder
                 .write(&s.obs, &s.goal, &mut x[r * d..(r + 1) * d]);
             for k in 0..ACT_DIM {
                 u[r * ACT_DIM + k] = s.action[k].clamp(-edge, edge).atanh();

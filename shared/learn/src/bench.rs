@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::LearnerConfig;
 use crate::error::Result;
 use crate::her::{Batch, EnvTransition, HerBuffer};
-use crate::nets::InputScaling;
+use crate::encoder::Encoder;
 use crate::sac::Sac;
 
 /// Benchmark figures of one configuration.
@@ -49,9 +49,9 @@ pub fn bench_detailed(cfg: &LearnerConfig, n: u64) -> Result<BenchReport> {
     crate::tune_allocator();
     let maze = Maze::builtin("four_rooms")?;
     let env = EnvConfig::default();
-    let scaling = InputScaling::for_maze(&maze, cfg.relative_goal_input);
+    let scaling = Encoder::for_config(cfg, &maze);
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut sac = Sac::new(cfg, scaling, &mut rng);
+    let mut sac = Sac::new(cfg, scaling.clone(), &mut rng);
     let mut buf = HerBuffer::new(100_000, 1);
     for _ in 0..100 {
         for _ in 0..200 {
@@ -71,7 +71,7 @@ pub fn bench_detailed(cfg: &LearnerConfig, n: u64) -> Result<BenchReport> {
     let mut batch = Batch::new(cfg.batch_size, scaling.input_dim());
     let p = cfg.relabel_probability();
     let mut step = |sac: &mut Sac, rng: &mut ChaCha8Rng| {
-        buf.sample(rng, p, cfg.n_step, cfg.gamma, &env, &scaling, &mut batch);
+        buf.sample(rng, p, cfg.n_step, cfg.gamma, &env, std::slice::from_ref(&scaling), &mut batch);
         sac.update(&batch, rng, false);
     };
     for _ in 0..20 {

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use gdgr_core::toml_file::{self, BadValue, TomlError, ensure};
 
+use crate::encoder::{InputKind, LocalSpec};
 use crate::error::{LearnError, Result};
 
 /// A file's error as the learner's configuration error (its text names file, line and column).
@@ -22,6 +23,11 @@ pub const DEFAULT_CONFIG_FILE: &str = "config/learner.toml";
 fn config_error(e: TomlError) -> LearnError {
     LearnError::Config(e.to_string())
 }
+
+/// Largest `local_patch_radius` (a 9 x 9 patch).
+pub const MAX_LOCAL_PATCH_RADIUS: usize = 4;
+/// Largest `local_waypoints`.
+pub const MAX_LOCAL_WAYPOINTS: usize = 8;
 
 /// Hindsight goal-selection strategy. Only `future` (the paper's) is implemented.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -102,6 +108,27 @@ pub struct LearnerConfig {
     /// overfitting when the simulators are slow or gone: the learner then waits for experience.
     #[serde(default = "saved_before_multi_process::max_update_ratio")]
     pub max_update_ratio: f64,
+    /// The policy input ([`crate::encoder`]): `global` (positions scaled by the map's half size:
+    /// one maze) or `local` (velocity, goal offset, wall patch and shortest-path waypoints: any
+    /// maze). Configurations saved before it existed are `global`.
+    #[serde(default)]
+    pub input: InputKind,
+    /// `input = "local"`: radius of the wall patch around the ball, cells ((2r+1)^2 inputs).
+    #[serde(default = "saved_before_local_input::local_patch_radius")]
+    pub local_patch_radius: usize,
+    /// `input = "local"`: cells of the shortest path ahead given as inputs (0: none).
+    #[serde(default = "saved_before_local_input::local_waypoints")]
+    pub local_waypoints: usize,
+}
+
+/// The defaults of the local-input fields, for configurations saved before they existed.
+mod saved_before_local_input {
+    pub fn local_patch_radius() -> usize {
+        super::LearnerConfig::paper().local_patch_radius
+    }
+    pub fn local_waypoints() -> usize {
+        super::LearnerConfig::paper().local_waypoints
+    }
 }
 
 /// The `paper` values of the fields that configurations saved before multi-process training
@@ -152,6 +179,9 @@ impl LearnerConfig {
             checkpoint_every: 20_000,
             weights_every: 200,
             max_update_ratio: 2.0,
+            input: InputKind::Global,
+            local_patch_radius: 2,
+            local_waypoints: 2,
         }
     }
 
@@ -185,16 +215,30 @@ impl LearnerConfig {
             checkpoint_every: 10_000,
             weights_every: 200,
             max_update_ratio: 2.0,
+            input: InputKind::Global,
+            local_patch_radius: 2,
+            local_waypoints: 2,
         }
     }
 
-    /// A preset by name: `paper` or `fast`.
+    /// The transferable policy's settings (`policies/transfer`): `fast` with the local input,
+    /// and 24 worlds to spread over the training mazes.
+    pub fn transfer() -> Self {
+        Self {
+            input: InputKind::Local,
+            num_envs: 24,
+            ..Self::fast()
+        }
+    }
+
+    /// A preset by name: `paper`, `fast` or `transfer`.
     pub fn preset(name: &str) -> Result<Self> {
         match name {
             "paper" => Ok(Self::paper()),
             "fast" => Ok(Self::fast()),
+            "transfer" => Ok(Self::transfer()),
             other => Err(LearnError::Config(format!(
-                "unknown preset {other:?}; known: paper, fast"
+                "unknown preset {other:?}; known: paper, fast, transfer"
             ))),
         }
     }
@@ -372,12 +416,32 @@ impl LearnerConfig {
             "finite",
         )?;
         ensure(
+            self.local_patch_radius <= MAX_LOCAL_PATCH_RADIUS,
+            "local_patch_radius",
+            self.local_patch_radius,
+            &format!("at most {MAX_LOCAL_PATCH_RADIUS}"),
+        )?;
+        ensure(
+            self.local_waypoints <= MAX_LOCAL_WAYPOINTS,
+            "local_waypoints",
+            self.local_waypoints,
+            &format!("at most {MAX_LOCAL_WAYPOINTS}"),
+        )?;
+        ensure(
             self.log_std_min < self.log_std_max,
             "log_std_min",
             self.log_std_min,
             &format!("below log_std_max ({})", self.log_std_max),
         )?;
         Ok(())
+    }
+
+    /// The parameters of the local input (used when `input = "local"`).
+    pub fn local_spec(&self) -> LocalSpec {
+        LocalSpec {
+            patch_radius: self.local_patch_radius,
+            waypoints: self.local_waypoints,
+        }
     }
 
     /// Probability that a sampled transition gets a hindsight goal: k / (k + 1).

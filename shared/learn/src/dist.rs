@@ -17,7 +17,8 @@ use gdgr_core::consts::ACT_DIM;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::nets::{Actor, InputScaling};
+use crate::encoder::Encoder;
+use crate::nets::Actor;
 use crate::sac::{tensor2, to_vec};
 use crate::sim::Obs;
 
@@ -79,7 +80,7 @@ pub fn uniform_action(rng: &mut impl Rng) -> [f32; ACT_DIM] {
 /// `[log_std_min, log_std_max]`.
 pub(crate) fn explore(
     actor: Option<&Actor>,
-    scaling: &InputScaling,
+    encoder: &Encoder,
     log_std_range: [f32; 2],
     obs: &[Obs],
     rng: &mut impl Rng,
@@ -89,10 +90,10 @@ pub(crate) fn explore(
         actions.iter_mut().for_each(|a| *a = uniform_action(rng));
         return;
     };
-    let (n, d) = (obs.len(), scaling.input_dim());
+    let (n, d) = (obs.len(), encoder.input_dim());
     let mut x = vec![0.0; n * d];
     for (o, row) in obs.iter().zip(x.chunks_exact_mut(d)) {
-        scaling.write(&o.observation, &o.desired_goal, row);
+        encoder.write(&o.observation, &o.desired_goal, row);
     }
     let device = actor.head.weight.device();
     let out = to_vec(actor.forward(tensor2(&x, [n, d], &device)));

@@ -4,7 +4,7 @@
 //! * [`FlatWeights`]: the actor as one `Vec<f32>` with a layout id, so the learner can publish it
 //!   (on the `weights` service) and a simulator can rebuild an identical actor from it. Order:
 //!   for each hidden layer then the head, the weight `[in, out]` row-major, then the bias `[out]`.
-//!   The layout id hashes that order's shapes and the input scaling; [`actor_from_flat`] refuses a
+//!   The layout id hashes that order's shapes and the input encoder (kind and parameters); [`actor_from_flat`] refuses a
 //!   different id or length with an error naming both.
 //! * [`RolloutStep`]: one environment step as it crosses a process boundary (the service crates
 //!   convert it to and from `gdgr_msg::Transition`; this crate knows no IPC).
@@ -27,7 +27,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::dist::explore;
 use crate::error::{LearnError, Result};
 use crate::her::EnvTransition;
-use crate::nets::{Actor, Dense, InputScaling};
+use crate::encoder::Encoder;
+use crate::nets::{Actor, Dense};
 use crate::policy::Policy;
 use crate::sac::to_vec;
 use crate::sim::BatchEnv;
@@ -39,25 +40,23 @@ pub struct FlatWeights {
     pub values: Vec<f32>,
 }
 
-fn layout_descriptor(scaling: &InputScaling, hidden: &[usize]) -> String {
+fn layout_descriptor(encoder: &Encoder, hidden: &[usize]) -> String {
     format!(
-        "gdgr.actor.v1 in={} hidden={hidden:?} out={} pos_scale={:08x} vel_scale={:08x} relative_goal={}",
-        scaling.input_dim(),
+        "gdgr.actor.v1 in={} hidden={hidden:?} out={} {}",
+        encoder.input_dim(),
         2 * ACT_DIM,
-        scaling.position_scale.to_bits(),
-        scaling.velocity_scale.to_bits(),
-        scaling.relative_goal
+        encoder.layout_descriptor()
     )
 }
 
-/// The layout id of an actor with these hidden widths and this input scaling.
-pub fn actor_layout_id(scaling: &InputScaling, hidden: &[usize]) -> u32 {
-    gdgr_core::hash::fnv1a_32(layout_descriptor(scaling, hidden).as_bytes())
+/// The layout id of an actor with these hidden widths and this input encoder.
+pub fn actor_layout_id(encoder: &Encoder, hidden: &[usize]) -> u32 {
+    gdgr_core::hash::fnv1a_32(layout_descriptor(encoder, hidden).as_bytes())
 }
 
-/// Number of parameters of an actor with these hidden widths and this input scaling.
-pub fn actor_param_count(scaling: &InputScaling, hidden: &[usize]) -> usize {
-    let mut d = scaling.input_dim();
+/// Number of parameters of an actor with these hidden widths and this input encoder.
+pub fn actor_param_count(encoder: &Encoder, hidden: &[usize]) -> usize {
+    let mut d = encoder.input_dim();
     let mut n = 0;
     for &h in hidden.iter().chain(std::iter::once(&(2 * ACT_DIM))) {
         n += d * h + h;
@@ -72,37 +71,37 @@ pub fn actor_hidden(actor: &Actor) -> Vec<usize> {
 }
 
 /// The actor's parameters, flattened in the documented order.
-pub fn actor_to_flat(actor: &Actor, scaling: &InputScaling) -> FlatWeights {
+pub fn actor_to_flat(actor: &Actor, encoder: &Encoder) -> FlatWeights {
     let mut values = Vec::new();
     for layer in actor.hidden.iter().chain(std::iter::once(&actor.head)) {
         values.extend(to_vec(layer.weight.val()));
         values.extend(to_vec(layer.bias.val()));
     }
     FlatWeights {
-        layout_id: actor_layout_id(scaling, &actor_hidden(actor)),
+        layout_id: actor_layout_id(encoder, &actor_hidden(actor)),
         values,
     }
 }
 
-/// Rebuilds an actor (hidden widths `hidden`, input `scaling`) from flat weights on `device`.
+/// Rebuilds an actor (hidden widths `hidden`, input `encoder`) from flat weights on `device`.
 ///
 /// Refuses, with an error naming both values, a layout id or a length that does not match, and
 /// non-finite values.
 pub fn actor_from_flat(
-    scaling: &InputScaling,
+    encoder: &Encoder,
     hidden: &[usize],
     layout_id: u32,
     values: &[f32],
     device: &Device,
 ) -> Result<Actor> {
-    let want = actor_layout_id(scaling, hidden);
+    let want = actor_layout_id(encoder, hidden);
     if layout_id != want {
         return Err(LearnError::Checkpoint(format!(
             "policy weights: layout id {layout_id:#010x} does not match this actor's {want:#010x} ({}); learner and simulator must use the same map and actor config",
-            layout_descriptor(scaling, hidden)
+            layout_descriptor(encoder, hidden)
         )));
     }
-    let n = actor_param_count(scaling, hidden);
+    let n = actor_param_count(encoder, hidden);
     if values.len() != n {
         return Err(LearnError::Checkpoint(format!(
             "policy weights: {} values, but layout {want:#010x} has {n} parameters",
@@ -127,7 +126,7 @@ pub fn actor_from_flat(
         }
     };
     let mut layers = Vec::with_capacity(hidden.len());
-    let mut d = scaling.input_dim();
+    let mut d = encoder.input_dim();
     for &h in hidden {
         layers.push(take(d, h));
         d = h;
@@ -142,13 +141,13 @@ pub fn actor_from_flat(
 impl Policy {
     /// The actor as flat weights (what the learner publishes).
     pub fn actor_weights(&self) -> FlatWeights {
-        actor_to_flat(&self.actor, &self.scaling)
+        actor_to_flat(&self.actor, &self.encoder)
     }
 
     /// Replaces the actor by one rebuilt from flat weights of the same layout (the critic is kept).
     pub fn set_actor_weights(&mut self, layout_id: u32, values: &[f32]) -> Result<()> {
         let hidden = actor_hidden(&self.actor);
-        self.actor = actor_from_flat(&self.scaling, &hidden, layout_id, values, &self.device)?;
+        self.actor = actor_from_flat(&self.encoder, &hidden, layout_id, values, &self.device)?;
         Ok(())
     }
 }
@@ -325,7 +324,7 @@ pub struct RolloutConfig {
 pub struct Rollout {
     cfg: RolloutConfig,
     envs: BatchEnv,
-    scaling: InputScaling,
+    encoder: Encoder,
     actor: Option<Actor>,
     device: Device,
     version: u64,
@@ -341,14 +340,16 @@ pub struct Rollout {
 }
 
 impl Rollout {
-    /// `env` is the training env (its `max_episode_steps` cuts episodes); `scaling` must be the
-    /// learner's ([`InputScaling::for_maze`] with the config's `relative_goal_input`).
+    /// `env` is the training env (its `max_episode_steps` cuts episodes); `encoder` must be the
+    /// learner's for this maze ([`Encoder::for_config`] of the learner's configuration; a local
+    /// encoder is rebound to `maze`).
     pub fn new(
         maze: &Maze,
         env: EnvConfig,
-        scaling: InputScaling,
+        encoder: impl Into<Encoder>,
         cfg: RolloutConfig,
     ) -> Result<Self> {
+        let encoder = encoder.into().for_maze(maze);
         env.validate(maze)?;
         if cfg.actor_hidden.is_empty() || cfg.actor_hidden.contains(&0) {
             return Err(LearnError::Config(format!(
@@ -363,7 +364,7 @@ impl Rollout {
         let n = cfg.num_envs;
         Ok(Self {
             envs,
-            scaling,
+            encoder,
             actor: None,
             device: Device::flex(),
             version: 0,
@@ -382,7 +383,7 @@ impl Rollout {
 
     /// The layout id this worker accepts.
     pub fn layout_id(&self) -> u32 {
-        actor_layout_id(&self.scaling, &self.cfg.actor_hidden)
+        actor_layout_id(&self.encoder, &self.cfg.actor_hidden)
     }
 
     /// The version of the acting policy (0: none yet, uniform random actions).
@@ -407,7 +408,7 @@ impl Rollout {
     /// Acts with these weights from now on. On error the previous actor (or random) is kept.
     pub fn set_weights(&mut self, version: u64, layout_id: u32, values: &[f32]) -> Result<()> {
         let actor = actor_from_flat(
-            &self.scaling,
+            &self.encoder,
             &self.cfg.actor_hidden,
             layout_id,
             values,
@@ -424,7 +425,7 @@ impl Rollout {
         let obs: Vec<_> = self.envs.observations().to_vec();
         explore(
             self.actor.as_ref(),
-            &self.scaling,
+            &self.encoder,
             [self.cfg.log_std_min, self.cfg.log_std_max],
             &obs,
             &mut self.rng,
@@ -561,6 +562,7 @@ pub fn training_setup(
 mod tests {
     use super::*;
     use crate::config::LearnerConfig;
+    use crate::nets::InputScaling;
 
     fn exp(ep: u64, step: u32, end: bool) -> RolloutStep {
         RolloutStep {
@@ -582,11 +584,11 @@ mod tests {
             critic_hidden: vec![16, 8],
             ..LearnerConfig::fast()
         };
-        let scaling = InputScaling::for_maze(&maze, cfg.relative_goal_input);
-        let p = Policy::init(&cfg, scaling, 3);
+        let scaling = Encoder::from(InputScaling::for_maze(&maze, cfg.relative_goal_input));
+        let p = Policy::init(&cfg, scaling.clone(), 3);
         let w = p.actor_weights();
         assert_eq!(w.values.len(), actor_param_count(&scaling, &[16, 8]));
-        let mut q = Policy::init(&cfg, scaling, 4);
+        let mut q = Policy::init(&cfg, scaling.clone(), 4);
         let (o, g) = ([1.0, -2.0, 0.3, 0.1], [2.0, 2.0]);
         assert_ne!(q.forward(&[o], &[g]), p.forward(&[o], &[g]));
         q.set_actor_weights(w.layout_id, &w.values).unwrap();
@@ -602,12 +604,37 @@ mod tests {
         bad[5] = f32::NAN;
         assert!(q.set_actor_weights(w.layout_id, &bad).is_err());
         // another maze scaling or width is another layout
-        let other = InputScaling::for_maze(&Maze::builtin("four_rooms").unwrap(), true);
+        let other = Encoder::from(InputScaling::for_maze(
+            &Maze::builtin("four_rooms").unwrap(),
+            true,
+        ));
         assert_ne!(
             actor_layout_id(&scaling, &[16, 8]),
             actor_layout_id(&scaling, &[16, 16])
         );
-        let _ = other;
+        assert_ne!(
+            actor_layout_id(&scaling, &[16, 8]),
+            actor_layout_id(&other, &[16, 8])
+        );
+        // the global descriptor is the one ids were computed from before the local input
+        // existed: the shipped policy's id is unchanged
+        assert_eq!(
+            layout_descriptor(&scaling, &[16, 8]),
+            format!(
+                "gdgr.actor.v1 in=8 hidden=[16, 8] out=4 pos_scale={:08x} vel_scale={:08x} relative_goal=true",
+                5.5f32.to_bits(),
+                5.0f32.to_bits()
+            )
+        );
+        // a local actor's id names the feature set, not the maze
+        let local_cfg = LearnerConfig {
+            input: crate::encoder::InputKind::Local,
+            ..cfg.clone()
+        };
+        let l1 = Encoder::for_config(&local_cfg, &maze);
+        let l2 = Encoder::for_config(&local_cfg, &Maze::builtin("medium").unwrap());
+        assert_eq!(actor_layout_id(&l1, &[16, 8]), actor_layout_id(&l2, &[16, 8]));
+        assert_ne!(actor_layout_id(&l1, &[16, 8]), actor_layout_id(&scaling, &[16, 8]));
     }
 
     #[test]

@@ -50,6 +50,8 @@ pub fn evaluate_episodes(
         terminate_on_success: true,
         ..env.clone()
     };
+    // the policy acts with its encoder bound to this maze (a local input reads its walls)
+    let policy = &policy.for_maze(maze);
     let sim_err = |e: gdgr_sim::SimError| LearnError::Sim(e.to_string());
     let mut envs = BatchEnv::new(maze, cfg.clone(), episodes, seed).map_err(sim_err)?;
     envs.set_auto_reset(false);

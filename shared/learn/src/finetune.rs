@@ -17,6 +17,7 @@ use gdgr_core::{EnvConfig, Maze};
 use serde::{Deserialize, Serialize};
 
 use crate::config::LearnerConfig;
+use crate::encoder::Encoder;
 use crate::error::{LearnError, Result, io_err};
 use crate::policy::{Policy, PolicyMeta, load_module, write_atomic};
 use crate::train_loop::Progress;
@@ -92,16 +93,37 @@ impl Trainer {
         }
         let meta: PolicyMeta = crate::policy::read_json(&policy_dir.join("policy.json"))?;
         let mut t = Trainer::new(cfg, maze, env_cfg, seed)?;
-        let (mine, theirs) = (t.sac.scaling, meta.scaling);
-        if mine.input_dim() != theirs.input_dim() || mine.velocity_scale != theirs.velocity_scale {
+        if meta.config.input != t.cfg.input {
             return Err(LearnError::Checkpoint(format!(
-                "warm start from {}: its input scaling {theirs:?} does not fit the trainer's {mine:?} (another relative_goal_input)",
+                "warm start from {}: its input is {} but the trainer's is {}",
                 policy_dir.display(),
+                meta.config.input.name(),
+                t.cfg.input.name()
             )));
         }
-        // A policy of another maze (transfer) keeps the input scaling it was trained with: its
-        // network reads positions as it learned to.
-        t.sac.scaling = theirs;
+        if let (Encoder::Global(mine), Encoder::Global(theirs)) = (&t.sac.encoder, meta.encoder()?)
+        {
+            if mine.input_dim() != theirs.input_dim() || mine.velocity_scale != theirs.velocity_scale
+            {
+                return Err(LearnError::Checkpoint(format!(
+                    "warm start from {}: its input scaling {theirs:?} does not fit the trainer's {mine:?} (another relative_goal_input)",
+                    policy_dir.display(),
+                )));
+            }
+            // A global policy of another maze (transfer) keeps the input scaling it was trained
+            // with: its network reads positions as it learned to.
+            t.sac.encoder = Encoder::Global(theirs);
+            t.encoders = vec![t.sac.encoder.clone()];
+        }
+        // A local policy reads the trainer's maze with its own feature set (the same config).
+        if t.sac.encoder.layout_descriptor() != meta.encoder()?.layout_descriptor() {
+            return Err(LearnError::Checkpoint(format!(
+                "warm start from {}: its input ({}) differs from the trainer's ({})",
+                policy_dir.display(),
+                meta.encoder()?.layout_descriptor(),
+                t.sac.encoder.layout_descriptor()
+            )));
+        }
         // Loading into the trainer's modules puts the weights on its autodiff device (the same
         // path as resuming a checkpoint).
         t.sac.actor = load_module(t.sac.actor.clone(), &policy_dir.join("actor.bpk"))?;

@@ -29,6 +29,8 @@ impl PolicyGoalModel {
     /// `maze` must be the one the policy was trained on (checked by the caller with
     /// [`PolicyMeta::check_matches`]).
     pub fn new(policy: Policy, meta: &PolicyMeta, maze: Maze) -> Self {
+        // the policy reads the maze it scores in (a local input: its walls and paths)
+        let policy = policy.for_maze(&maze);
         Self {
             host: HostActor::new(&policy.actor),
             policy,

@@ -15,7 +15,7 @@ use gdgr_core::EnvConfig;
 use gdgr_core::consts::{ACT_DIM, GOAL_DIM, OBS_DIM, REWARD_SUCCESS};
 use rand::Rng;
 
-use crate::nets::InputScaling;
+use crate::encoder::Encoder;
 
 /// One env transition as collected.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,6 +86,10 @@ pub struct HerBuffer {
     ep_start: Vec<u64>,
     /// Length of the slot's episode.
     ep_len: Vec<u32>,
+    /// Index of the maze (the encoder of [`HerBuffer::sample`]) the slot's episode ran in.
+    maze: Vec<u16>,
+    /// The maze of each env's episodes (all 0 unless [`HerBuffer::set_env_mazes`]).
+    env_maze: Vec<u16>,
     /// Transitions committed so far (absolute index of the next one).
     written: u64,
     staging: Vec<Vec<EnvTransition>>,
@@ -102,9 +106,18 @@ impl HerBuffer {
             goal: Vec::with_capacity(capacity.min(1 << 20)),
             ep_start: Vec::with_capacity(capacity.min(1 << 20)),
             ep_len: Vec::with_capacity(capacity.min(1 << 20)),
+            maze: Vec::with_capacity(capacity.min(1 << 20)),
+            env_maze: vec![0; n_envs],
             written: 0,
             staging: vec![Vec::new(); n_envs],
         }
+    }
+
+    /// The maze index of each env (training across mazes: env `i`'s episodes are encoded with
+    /// `encoders[mazes[i]]` by [`HerBuffer::sample`]).
+    pub fn set_env_mazes(&mut self, mazes: Vec<u16>) {
+        assert_eq!(mazes.len(), self.staging.len(), "one maze index per env");
+        self.env_maze = mazes;
     }
 
     /// Transitions available for sampling.
@@ -130,6 +143,7 @@ impl HerBuffer {
     pub fn end_episode(&mut self, env: usize) -> usize {
         let ep = std::mem::take(&mut self.staging[env]);
         let len = ep.len();
+        let maze = self.env_maze[env];
         assert!(
             len <= self.capacity,
             "an episode of {len} steps does not fit a buffer of {}",
@@ -145,6 +159,7 @@ impl HerBuffer {
                 self.goal.push(t.desired_goal);
                 self.ep_start.push(start);
                 self.ep_len.push(len as u32);
+                self.maze.push(maze);
             } else {
                 self.obs[slot] = t.obs;
                 self.action[slot] = t.action;
@@ -152,6 +167,7 @@ impl HerBuffer {
                 self.goal[slot] = t.desired_goal;
                 self.ep_start[slot] = start;
                 self.ep_len[slot] = len as u32;
+                self.maze[slot] = maze;
             }
             self.written += 1;
         }
@@ -180,7 +196,9 @@ impl HerBuffer {
     }
 
     /// Fills `out` with `out.size` transitions sampled uniformly, relabelled with probability
-    /// `relabel_p` with a `future` achieved goal, rewards recomputed with `env`.
+    /// `relabel_p` with a `future` achieved goal, rewards recomputed with `env`, features written
+    /// by the encoder of the maze each transition ran in (`encoders[maze index]`, see
+    /// [`HerBuffer::set_env_mazes`]; one encoder for one maze).
     ///
     /// With `n_step > 1` the reward is the discounted sum over up to `n_step` steps of the same
     /// episode (stopping at a terminal step or the episode's end) and the bootstrap state is the
@@ -193,14 +211,14 @@ impl HerBuffer {
         n_step: u32,
         gamma: f32,
         env: &EnvConfig,
-        scaling: &InputScaling,
+        encoders: &[Encoder],
         out: &mut Batch,
     ) {
         assert!(!self.is_empty(), "sampling from an empty replay buffer");
         let cap = self.capacity as u64;
         let len = self.len() as u64;
         let first = self.written - len;
-        let d = scaling.input_dim();
+        let d = encoders[0].input_dim();
         let da = d + ACT_DIM;
         for i in 0..out.size {
             let abs = first + rng.random_range(0..len);
@@ -236,11 +254,13 @@ impl HerBuffer {
             }
             let obs = &self.obs[slot];
             let next = &self.next_obs[last];
-            scaling.write(obs, &goal, &mut out.input[i * d..(i + 1) * d]);
+            let encoder = &encoders[self.maze[slot] as usize];
+            let input = &mut out.input[i * d..(i + 1) * d];
+            encoder.write(obs, &goal, input);
             let row = &mut out.input_action[i * da..(i + 1) * da];
-            scaling.write(obs, &goal, &mut row[..d]);
+            row[..d].copy_from_slice(input);
             row[d..].copy_from_slice(&self.action[slot]);
-            scaling.write(next, &goal, &mut out.next_input[i * d..(i + 1) * d]);
+            encoder.write(next, &goal, &mut out.next_input[i * d..(i + 1) * d]);
             out.reward[i] = ret;
             out.not_done[i] = if terminal { 0.0 } else { 1.0 };
             out.discount[i] = if terminal { 0.0 } else { disc };

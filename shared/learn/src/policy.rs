@@ -20,6 +20,7 @@ pub use crate::dist::ActorOut;
 use crate::error::{LearnError, Result, io_err};
 use crate::eval::EvalReport;
 use crate::host_actor::HostActor;
+use crate::encoder::{Encoder, InputKind};
 use crate::nets::{Actor, Critic, InputScaling, N_CRITICS};
 use crate::sac::{tensor2, to_vec};
 
@@ -37,6 +38,8 @@ pub struct PolicyMeta {
     /// Environment settings trained with (evaluation limits).
     pub env: EnvConfig,
     pub config: LearnerConfig,
+    /// The global input's scaling (what `config.input = "global"` reads; a local policy keeps
+    /// the scaling of its first maze here, unused).
     pub scaling: InputScaling,
     pub seed: u64,
     /// Threads of the flex backend (results are reproducible per seed and thread count).
@@ -71,6 +74,24 @@ impl PolicyMeta {
         }
         Ok(())
     }
+
+    /// The encoder this policy was trained with, for the maze this metadata names: global with
+    /// its saved scaling, or local (`config.input`) over `maze_ascii`'s walls and paths. To act in
+    /// another maze, rebind it with [`Encoder::for_maze`] ([`Policy::for_maze`]).
+    pub fn encoder(&self) -> Result<Encoder> {
+        match self.config.input {
+            InputKind::Global => Ok(Encoder::Global(self.scaling)),
+            InputKind::Local => {
+                let maze = Maze::parse(&self.map, &self.maze_ascii).map_err(|e| {
+                    LearnError::Checkpoint(format!(
+                        "a local-input policy needs its maze: map {:?}: {e}",
+                        self.map
+                    ))
+                })?;
+                Ok(Encoder::for_config(&self.config, &maze))
+            }
+        }
+    }
 }
 
 /// Inference copy of actor and critics.
@@ -78,7 +99,8 @@ impl PolicyMeta {
 pub struct Policy {
     pub actor: Actor,
     pub critic: Critic,
-    pub scaling: InputScaling,
+    /// The policy input, bound to the maze the policy acts in.
+    pub encoder: Encoder,
     pub log_std_min: f32,
     pub log_std_max: f32,
     pub device: Device,
@@ -86,28 +108,38 @@ pub struct Policy {
 
 impl Policy {
     /// Fresh random networks (for tests).
-    pub fn init(cfg: &LearnerConfig, scaling: InputScaling, seed: u64) -> Self {
+    pub fn init(cfg: &LearnerConfig, encoder: impl Into<Encoder>, seed: u64) -> Self {
+        let encoder = encoder.into();
         let device = Device::flex();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let d = scaling.input_dim();
+        let d = encoder.input_dim();
         let actor = Actor::new(d, &cfg.actor_hidden, &mut rng, &device);
         let critic = Critic::new(d, &cfg.critic_hidden, &mut rng, &device);
-        Self::with_nets(cfg, scaling, actor, critic, device)
+        Self::with_nets(cfg, encoder, actor, critic, device)
+    }
+
+    /// The same networks acting in `maze`: a global policy is unchanged, a local one reads
+    /// `maze`'s walls and shortest paths ([`Encoder::for_maze`]).
+    pub fn for_maze(&self, maze: &Maze) -> Self {
+        Self {
+            encoder: self.encoder.for_maze(maze),
+            ..self.clone()
+        }
     }
 
     /// Networks of `cfg`'s shapes with all-zero weights: the template a load overwrites
     /// (every weight must be in the file), without drawing random ones first.
-    fn template(cfg: &LearnerConfig, scaling: InputScaling) -> Self {
+    fn template(cfg: &LearnerConfig, encoder: Encoder) -> Self {
         let device = Device::flex();
-        let d = scaling.input_dim();
+        let d = encoder.input_dim();
         let actor = Actor::zeros(d, &cfg.actor_hidden, &device);
         let critic = Critic::zeros(d, &cfg.critic_hidden, &device);
-        Self::with_nets(cfg, scaling, actor, critic, device)
+        Self::with_nets(cfg, encoder, actor, critic, device)
     }
 
     fn with_nets(
         cfg: &LearnerConfig,
-        scaling: InputScaling,
+        encoder: Encoder,
         actor: Actor,
         critic: Critic,
         device: Device,
@@ -115,7 +147,7 @@ impl Policy {
         Self {
             actor,
             critic,
-            scaling,
+            encoder,
             log_std_min: cfg.log_std_min,
             log_std_max: cfg.log_std_max,
             device,
@@ -128,11 +160,11 @@ impl Policy {
             obs.len() == goals.len() || obs.len() == 1,
             "obs must be one or one per goal"
         );
-        let d = self.scaling.input_dim();
+        let d = self.encoder.input_dim();
         let mut x = vec![0.0; goals.len() * d];
         for (i, g) in goals.iter().enumerate() {
             let o = if obs.len() == 1 { &obs[0] } else { &obs[i] };
-            self.scaling.write(o, g, &mut x[i * d..(i + 1) * d]);
+            self.encoder.write(o, g, &mut x[i * d..(i + 1) * d]);
         }
         x
     }
@@ -143,7 +175,7 @@ impl Policy {
         if n == 0 {
             return Vec::new();
         }
-        let d = self.scaling.input_dim();
+        let d = self.encoder.input_dim();
         let x = tensor2(&self.features(obs, goals), [n, d], &self.device);
         self.actor_outs(&to_vec(self.actor.forward(x)), n)
     }
@@ -206,7 +238,7 @@ impl Policy {
             actions.len() == n || actions.len() == 1,
             "actions must be one or one per goal"
         );
-        let d = self.scaling.input_dim();
+        let d = self.encoder.input_dim();
         let x = self.features(obs, goals);
         let mut xa = vec![0.0; n * (d + ACT_DIM)];
         for i in 0..n {
@@ -290,7 +322,10 @@ impl Policy {
         let (actor_path, critic_path) = (dir.join("actor.bpk"), dir.join("critic.bpk"));
         check_fits(&meta.config.actor_hidden, &actor_path, actor.len())?;
         check_fits(&meta.config.critic_hidden, &critic_path, critic.len())?;
-        let template = Self::template(&meta.config, meta.scaling);
+        let encoder = meta
+            .encoder()
+            .map_err(|e| LearnError::Checkpoint(format!("{}: {e}", json_path.display())))?;
+        let template = Self::template(&meta.config, encoder);
         let actor = load_module_bytes(template.actor, actor, &actor_path)?;
         let critic = load_module_bytes(template.critic, critic, &critic_path)?;
         Ok((

@@ -76,6 +76,9 @@ struct RunSpec {
     config: LearnerConfig,
     seed: u64,
     command: Option<String>,
+    /// Training mazes past the run's own, as (name, ASCII grid) (absent: one maze).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    training_mazes: Vec<(String, String)>,
 }
 
 impl RunSpec {
@@ -87,6 +90,11 @@ impl RunSpec {
             config: t.cfg.clone(),
             seed: t.seed,
             command: t.command.clone(),
+            training_mazes: t
+                .training_mazes()
+                .into_iter()
+                .map(|m| (m.name().to_string(), m.to_ascii()))
+                .collect(),
         }
     }
 }
@@ -353,12 +361,12 @@ impl Trainer {
         t.curve = state.curve;
         t.latest_eval = state.latest_eval;
         // Fresh worlds (seeded by the update count) and an empty buffer to refill.
-        t.envs = Trainer::fresh_worlds(
-            &t.maze,
-            &t.train_env_cfg,
-            t.cfg.num_envs,
-            derive_seed(t.seed, 1000 + state.updates),
-        )?;
+        let extra = spec
+            .training_mazes
+            .iter()
+            .map(|(name, ascii)| Maze::parse(name, ascii))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        t.set_training_mazes(extra, derive_seed(t.seed, 1000 + state.updates))?;
         t.refill_until = t.cfg.learning_starts.max(t.cfg.batch_size as u64);
         Ok(t)
     }

@@ -20,7 +20,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::LearnerConfig;
 use crate::dist::{noise_constant, sample_tensor, split_head};
 use crate::her::Batch;
-use crate::nets::{Actor, Critic, InputScaling};
+use crate::encoder::Encoder;
+use crate::nets::{Actor, Critic};
 
 /// Adam on one scalar (the entropy coefficient's log), torch's defaults (betas 0.9/0.999, eps 1e-8).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -106,7 +107,7 @@ pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 /// The SAC learner state.
 pub struct Sac {
     pub cfg: LearnerConfig,
-    pub scaling: InputScaling,
+    pub encoder: Encoder,
     /// Autodiff device (training).
     pub device: Device,
     /// Plain device (targets, inference).
@@ -128,17 +129,17 @@ pub struct Sac {
 
 impl Sac {
     /// Fresh networks initialised from `rng`.
-    pub fn new(cfg: &LearnerConfig, scaling: InputScaling, rng: &mut ChaCha8Rng) -> Self {
+    pub fn new(cfg: &LearnerConfig, encoder: Encoder, rng: &mut ChaCha8Rng) -> Self {
         let plain = Device::flex();
         let device = plain.clone().autodiff();
-        let d = scaling.input_dim();
+        let d = encoder.input_dim();
         let actor = Actor::new(d, &cfg.actor_hidden, rng, &device);
         let critic = Critic::new(d, &cfg.critic_hidden, rng, &device);
         let critic_target = critic.valid();
         let adam = AdamConfig::new().with_epsilon(1e-8);
         Self {
             cfg: cfg.clone(),
-            scaling,
+            encoder,
             device,
             plain,
             actor,

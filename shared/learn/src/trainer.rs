@@ -21,7 +21,7 @@ use crate::dist::explore;
 use crate::error::{LearnError, Result};
 use crate::eval::{EvalReport, evaluate};
 use crate::her::{Batch, EnvTransition, HerBuffer};
-use crate::nets::InputScaling;
+use crate::encoder::Encoder;
 use crate::policy::{POLICY_FORMAT, Policy, PolicyMeta};
 use crate::run_dir::{CurvePoint, git_commit, write_curve};
 use crate::sac::{Sac, UpdateStats};
@@ -39,6 +39,14 @@ pub(crate) fn derive_seed(seed: u64, salt: u64) -> u64 {
 /// Finished training episodes the training success rate is taken over.
 pub(crate) const RECENT: usize = 100;
 
+/// The training worlds of one maze: `envs.len()` worlds, the HER buffer's envs
+/// `first_env..first_env + envs.len()`.
+pub(crate) struct Worlds {
+    pub(crate) maze: Maze,
+    pub(crate) envs: BatchEnv,
+    pub(crate) first_env: usize,
+}
+
 /// Goal-conditioned SAC + HER trainer.
 pub struct Trainer {
     pub cfg: LearnerConfig,
@@ -51,7 +59,12 @@ pub struct Trainer {
     pub sac: Sac,
     pub(crate) buffer: HerBuffer,
     batch: Batch,
-    pub(crate) envs: BatchEnv,
+    /// The training worlds, one group per training maze: group 0 is `maze`'s, more with
+    /// [`Trainer::with_training_mazes`] (domain randomisation).
+    pub(crate) worlds: Vec<Worlds>,
+    /// The encoder of each training maze (the HER batches' features), `encoders[0]` the
+    /// trainer's own (`sac.encoder`).
+    pub(crate) encoders: Vec<Encoder>,
     pub(crate) rng: ChaCha8Rng,
     pub env_steps: u64,
     pub(crate) vec_steps: u64,
@@ -76,9 +89,10 @@ impl Trainer {
         cfg.validate()?;
         env_cfg.validate(&maze)?;
         crate::tune_allocator();
-        let scaling = InputScaling::for_maze(&maze, cfg.relative_goal_input);
+        let encoder = Encoder::for_config(&cfg, &maze);
+        let input_dim = encoder.input_dim();
         let mut init_rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, 1));
-        let sac = Sac::new(&cfg, scaling, &mut init_rng);
+        let sac = Sac::new(&cfg, encoder.clone(), &mut init_rng);
         let train_env_cfg = EnvConfig {
             max_episode_steps: cfg.train_episode_steps,
             ..env_cfg.clone()
@@ -86,7 +100,13 @@ impl Trainer {
         let envs = Self::fresh_worlds(&maze, &train_env_cfg, cfg.num_envs, derive_seed(seed, 2))?;
         Ok(Self {
             buffer: HerBuffer::new(cfg.buffer_size, cfg.num_envs),
-            batch: Batch::new(cfg.batch_size, scaling.input_dim()),
+            batch: Batch::new(cfg.batch_size, input_dim),
+            worlds: vec![Worlds {
+                maze: maze.clone(),
+                envs,
+                first_env: 0,
+            }],
+            encoders: vec![encoder],
             rng: ChaCha8Rng::seed_from_u64(derive_seed(seed, 3)),
             cfg,
             maze,
@@ -94,7 +114,6 @@ impl Trainer {
             train_env_cfg,
             seed,
             sac,
-            envs,
             env_steps: 0,
             vec_steps: 0,
             episodes: 0,
@@ -122,6 +141,70 @@ impl Trainer {
         envs.set_auto_reset(true);
         envs.reset_all();
         Ok(envs)
+    }
+
+    /// Trains across mazes (domain randomisation): the `num_envs` worlds are spread over the
+    /// trainer's own maze and `extra` (as evenly as they divide, the first mazes getting one more),
+    /// each maze's episodes encoded with its own encoder; evaluation and the exported policy's
+    /// metadata stay the trainer's own maze. Refused for a global input (its positions mean
+    /// nothing in another maze), with fewer worlds than mazes, or more than 65536 mazes.
+    pub fn with_training_mazes(mut self, extra: Vec<Maze>) -> Result<Self> {
+        self.set_training_mazes(extra, derive_seed(self.seed, 2))?;
+        Ok(self)
+    }
+
+    /// The training mazes past the trainer's own (empty: one maze).
+    pub fn training_mazes(&self) -> Vec<&Maze> {
+        self.worlds[1..].iter().map(|w| &w.maze).collect()
+    }
+
+    pub(crate) fn set_training_mazes(&mut self, extra: Vec<Maze>, seed: u64) -> Result<()> {
+        let mut mazes = vec![self.maze.clone()];
+        mazes.extend(extra);
+        let m = mazes.len();
+        if m > 1 && self.sac.encoder.kind() == crate::encoder::InputKind::Global {
+            return Err(LearnError::Config(
+                "training across mazes needs input = \"local\": a global policy's positions mean \
+                 something in one maze only"
+                    .into(),
+            ));
+        }
+        if m > self.cfg.num_envs || m > usize::from(u16::MAX) + 1 {
+            return Err(LearnError::Config(format!(
+                "training across {m} mazes needs at least as many worlds: num_envs is {}",
+                self.cfg.num_envs
+            )));
+        }
+        let n = self.cfg.num_envs;
+        let mut worlds = Vec::with_capacity(m);
+        let mut encoders = Vec::with_capacity(m);
+        let mut env_mazes = Vec::with_capacity(n);
+        let mut first_env = 0;
+        for (k, maze) in mazes.into_iter().enumerate() {
+            let count = n / m + usize::from(k < n % m);
+            self.train_env_cfg.validate(&maze).map_err(|e| {
+                LearnError::Config(format!("training maze {}: {e}", maze.name()))
+            })?;
+            let envs = Self::fresh_worlds(
+                &maze,
+                &self.train_env_cfg,
+                count,
+                if k == 0 { seed } else { derive_seed(seed, k as u64) },
+            )?;
+            encoders.push(self.sac.encoder.for_maze(&maze));
+            env_mazes.extend(std::iter::repeat_n(k as u16, count));
+            worlds.push(Worlds {
+                maze,
+                envs,
+                first_env,
+            });
+            first_env += count;
+        }
+        self.buffer.clear_staging();
+        self.buffer.set_env_mazes(env_mazes);
+        self.worlds = worlds;
+        self.encoders = encoders;
+        Ok(())
     }
 
     /// Records the command line in run and policy metadata.
@@ -173,7 +256,7 @@ impl Trainer {
         Policy {
             actor: self.sac.actor.valid(),
             critic: self.sac.critic.valid(),
-            scaling: self.sac.scaling,
+            encoder: self.sac.encoder.clone(),
             log_std_min: self.cfg.log_std_min,
             log_std_max: self.cfg.log_std_max,
             device: self.sac.plain.clone(),
@@ -209,45 +292,48 @@ impl Trainer {
     /// env steps, then the stochastic policy); stores the transitions, commits finished episodes.
     pub(crate) fn collect_step(&mut self) -> Result<()> {
         self.collected_inline = true;
-        let n = self.cfg.num_envs;
-        let obs: Vec<_> = self.envs.observations().to_vec();
-        let mut actions = vec![[0.0f32; ACT_DIM]; n];
         let actor = (self.env_steps >= self.cfg.learning_starts).then(|| self.sac.actor.valid());
-        explore(
-            actor.as_ref(),
-            &self.sac.scaling,
-            [self.cfg.log_std_min, self.cfg.log_std_max],
-            &obs,
-            &mut self.rng,
-            &mut actions,
-        );
-        let results = self
-            .envs
-            .step(&actions)
-            .map_err(|e| LearnError::Sim(e.to_string()))?;
-        for i in 0..n {
-            let r = &results[i];
-            let mut next_obs = [0.0; OBS_DIM];
-            next_obs.copy_from_slice(&r.obs.observation);
-            self.buffer.push(
-                i,
-                EnvTransition {
-                    obs: obs[i].observation,
-                    action: actions[i],
-                    next_obs,
-                    desired_goal: obs[i].desired_goal,
-                },
+        for (w, encoder) in self.worlds.iter_mut().zip(&self.encoders) {
+            let n = w.envs.len();
+            let obs: Vec<_> = w.envs.observations().to_vec();
+            let mut actions = vec![[0.0f32; ACT_DIM]; n];
+            explore(
+                actor.as_ref(),
+                encoder,
+                [self.cfg.log_std_min, self.cfg.log_std_max],
+                &obs,
+                &mut self.rng,
+                &mut actions,
             );
-            if r.terminated || r.truncated {
-                self.buffer.end_episode(i);
-                self.episodes += 1;
-                self.recent.push_back(r.success);
-                if self.recent.len() > RECENT {
-                    self.recent.pop_front();
+            let results = w
+                .envs
+                .step(&actions)
+                .map_err(|e| LearnError::Sim(e.to_string()))?;
+            for i in 0..n {
+                let r = &results[i];
+                let mut next_obs = [0.0; OBS_DIM];
+                next_obs.copy_from_slice(&r.obs.observation);
+                let env = w.first_env + i;
+                self.buffer.push(
+                    env,
+                    EnvTransition {
+                        obs: obs[i].observation,
+                        action: actions[i],
+                        next_obs,
+                        desired_goal: obs[i].desired_goal,
+                    },
+                );
+                if r.terminated || r.truncated {
+                    self.buffer.end_episode(env);
+                    self.episodes += 1;
+                    self.recent.push_back(r.success);
+                    if self.recent.len() > RECENT {
+                        self.recent.pop_front();
+                    }
                 }
             }
         }
-        self.env_steps += n as u64;
+        self.env_steps += self.cfg.num_envs as u64;
         self.vec_steps += 1;
         Ok(())
     }
@@ -307,7 +393,7 @@ impl Trainer {
             self.cfg.n_step,
             self.cfg.gamma,
             &self.train_env_cfg,
-            &self.sac.scaling,
+            &self.encoders,
             &mut self.batch,
         );
         let stats = self.sac.update(&self.batch, &mut self.rng, with_stats);
@@ -355,7 +441,11 @@ impl Trainer {
             ),
             env: self.env_cfg.clone(),
             config: self.cfg.clone(),
-            scaling: self.sac.scaling,
+            scaling: match &self.sac.encoder {
+                Encoder::Global(s) => *s,
+                // unused by a local policy; kept so that every policy.json has the field
+                Encoder::Local(_) => crate::nets::InputScaling::for_maze(&self.maze, self.cfg.relative_goal_input),
+            },
             seed: self.seed,
             threads: crate::backend_threads(),
             git_commit: git_commit(),

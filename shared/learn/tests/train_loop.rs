@@ -152,7 +152,7 @@ fn experience_collected_elsewhere_drives_the_same_loop_with_evaluations_on_a_thr
     let rollout = Rollout::new(
         &maze,
         t.train_env_cfg.clone(),
-        t.sac.scaling,
+        t.sac.encoder.clone(),
         RolloutConfig {
             num_envs: 4,
             actor_hidden: cfg.actor_hidden.clone(),

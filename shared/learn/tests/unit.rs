@@ -162,7 +162,7 @@ fn her_future_goals_come_from_later_in_the_same_episode_and_rewards_are_recomput
         let mut buf = HerBuffer::new(capacity, 1);
         let ranges = fill_buffer(&mut buf, &mut rng, 300);
         let mut batch = Batch::new(4096, scaling.input_dim());
-        buf.sample(&mut rng, 0.8, 1, 0.99, &env, &scaling, &mut batch);
+        buf.sample(&mut rng, 0.8, 1, 0.99, &env, &[scaling.into()], &mut batch);
         let mut relabelled = 0;
         let mut successes = 0;
         for i in 0..batch.size {
@@ -428,7 +428,7 @@ fn optimizer_state_survives_checkpoint() {
     let dir = tmp.path().join("trainer");
     t.save(&dir).unwrap();
     let mut l = Trainer::load(&dir).unwrap();
-    let scaling = t.sac.scaling;
+    let scaling = t.sac.encoder.clone();
     let mut buf = HerBuffer::new(10_000, 1);
     fill_buffer(&mut buf, &mut ChaCha8Rng::seed_from_u64(1), 50);
     let mut batch = Batch::new(64, scaling.input_dim());
@@ -438,7 +438,7 @@ fn optimizer_state_survives_checkpoint() {
         1,
         0.99,
         &EnvConfig::default(),
-        &scaling,
+        std::slice::from_ref(&scaling),
         &mut batch,
     );
     for _ in 0..3 {
@@ -478,7 +478,7 @@ fn n_step_returns_sum_recomputed_rewards_within_the_episode() {
     let gamma = 0.9f32;
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let mut batch = Batch::new(2000, scaling.input_dim());
-    buf.sample(&mut rng, 0.8, 5, gamma, &env, &scaling, &mut batch);
+    buf.sample(&mut rng, 0.8, 5, gamma, &env, &[scaling.into()], &mut batch);
     for i in 0..batch.size {
         let t = batch.index[i] as usize;
         let g = batch.goal[i];
@@ -574,11 +574,11 @@ fn the_host_actor_computes_what_the_burn_actor_does() {
     let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let (shipped, _) = Policy::load(root.join("policies/four_rooms")).unwrap();
     let cfg = LearnerConfig::default();
-    let fresh = Policy::init(&cfg, shipped.scaling, 3);
+    let fresh = Policy::init(&cfg, shipped.encoder.clone(), 3);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     for policy in [&shipped, &fresh] {
         let host = gdgr_learn::host_actor::HostActor::new(&policy.actor);
-        assert_eq!(host.input_dim(), policy.scaling.input_dim());
+        assert_eq!(host.input_dim(), policy.encoder.input_dim());
         for rows in [1usize, 10, 26, 33] {
             let obs = [
                 rng.random_range(-4.0..4.0),
