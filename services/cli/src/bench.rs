@@ -1,7 +1,7 @@
 //! `gdgr bench ...`: the speed figures; each bench lives in `gdgr_experiments::bench`.
 
 use clap::Subcommand;
-use gdgr_experiments::bench::{adapt, load, recognize, sim, train};
+use gdgr_experiments::bench::{adapt, load, recognize, sim, train, transfer};
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
@@ -20,6 +20,10 @@ pub enum BenchCommand {
     /// SAC+HER updates per second at the paper's sizes, ours against stable-baselines3 in the
     /// same run (alternating), with FLOP efficiency.
     Train(train::TrainBench),
+    /// The transferable (local-input) GC policy zero-shot on mazes held out of its training,
+    /// beside the shipped four_rooms policy; then, on one held-out maze, the time to 90% success
+    /// fine-tuning it (transfer) against training from scratch, in the same run.
+    Transfer(transfer::TransferBench),
 }
 
 pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
@@ -29,5 +33,6 @@ pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Recognize(b) => recognize::run(&b),
         BenchCommand::Load(b) => load::run(&b),
         BenchCommand::Train(b) => train::run(&b),
+        BenchCommand::Transfer(b) => transfer::run(&b),
     }
 }

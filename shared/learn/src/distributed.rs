@@ -605,7 +605,7 @@ mod tests {
         assert!(q.set_actor_weights(w.layout_id, &bad).is_err());
         // another maze scaling or width is another layout
         let other = Encoder::from(InputScaling::for_maze(
-            &Maze::builtin("four_rooms").unwrap(),
+            &Maze::builtin("medium").unwrap(),
             true,
         ));
         assert_ne!(

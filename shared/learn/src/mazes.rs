@@ -11,18 +11,38 @@ use crate::error::{LearnError, Result};
 pub const TRANSFER_TRAINING_MAZES: &str = "gen:1-20,four_rooms,empty,obstacles";
 
 /// The mazes held out of that training: the built-in medium and large, the user map of
-/// `config/mazes/two_corridors.txt` and three generated seeds never trained on.
+/// `config/mazes/two_corridors.txt`, three generated seeds never trained on, and two generated
+/// mazes larger than any trained on (20 x 20 and 32 x 32, the largest map).
 pub const TRANSFER_HELD_OUT_MAZES: &str =
-    "medium,large,config/mazes/two_corridors.txt,gen:1001-1003";
+    "medium,large,config/mazes/two_corridors.txt,gen:1001-1003,gen:2001@20,gen:2002@32";
 
 /// Parses a comma-separated maze list: each item a built-in name, a map file (as
-/// [`Maze::load`]), `gen:N` (the maze [`generate`] makes of seed N with `gen`) or `gen:A-B`
-/// (seeds A to B). Errors name the item.
+/// [`Maze::load`]), `gen:N` (the maze [`generate`] makes of seed N with `spec`), `gen:A-B`
+/// (seeds A to B), or either with `@S` (`gen:N@S`: `spec` with width and height S). Errors name
+/// the item.
 pub fn maze_list(list: &str, spec: &MazeGenSpec) -> Result<Vec<Maze>> {
     let mut out = Vec::new();
     for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let bad = |why: String| LearnError::Config(format!("maze list item {item:?}: {why}"));
         if let Some(seeds) = item.strip_prefix("gen:") {
+            let (seeds, spec) = match seeds.split_once('@') {
+                None => (seeds, spec.clone()),
+                Some((seeds, side)) => {
+                    let side: usize = side
+                        .trim()
+                        .parse()
+                        .map_err(|e| bad(format!("side {side:?}: {e}")))?;
+                    (
+                        seeds,
+                        MazeGenSpec {
+                            width: [side, side],
+                            height: [side, side],
+                            ..spec.clone()
+                        },
+                    )
+                }
+            };
+            let spec = &spec;
             let (a, b) = seeds.split_once('-').unwrap_or((seeds, seeds));
             let parse = |s: &str| {
                 s.trim()
@@ -58,6 +78,9 @@ mod tests {
         assert_eq!(names, ["gen-3", "gen-4", "gen-5", "medium", "gen-9"]);
         assert!(maze_list("gen:5-3", &g).unwrap_err().to_string().contains("gen:5-3"));
         assert!(maze_list("gen:x", &g).is_err());
+        let big = maze_list("gen:4@20", &g).unwrap();
+        assert_eq!((big[0].width(), big[0].height()), (20, 20));
+        assert!(maze_list("gen:4@40", &g).unwrap_err().to_string().contains("gen:4@40"));
         assert!(maze_list("nowhere_maze", &g).unwrap_err().to_string().contains("nowhere_maze"));
         assert!(maze_list(" , ", &g).is_err());
         // the held-out list never names a training maze

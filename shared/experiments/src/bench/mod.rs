@@ -9,7 +9,9 @@
 //! - [`load`]: many concurrent tasks, each with its own feed at a fixed rate, through
 //!   recognizer workers: latency, loss, CPU and memory ([`process`] holds what both live
 //!   benches share);
-//! - [`train`]: SAC+HER updates per second against stable-baselines3, with FLOP efficiency.
+//! - [`train`]: SAC+HER updates per second against stable-baselines3, with FLOP efficiency;
+//! - [`transfer`]: the transferable GC policy zero-shot on held-out mazes, and the time to 90%
+//!   success fine-tuning it against training from scratch on one of them.
 //!
 //! Each bench's options are a `clap::Args` struct here, flattened into `gdgr bench`'s
 //! subcommands by the CLI, so an option and its documented default live in one place.
@@ -20,3 +22,4 @@ pub mod process;
 pub mod recognize;
 pub mod sim;
 pub mod train;
+pub mod transfer;
