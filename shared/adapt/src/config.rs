@@ -44,6 +44,10 @@ pub struct AdaptConfig {
     pub domain_learning_starts: u64,
     pub domain_num_envs: usize,
     pub domain_buffer_size: usize,
+    /// Policy folders that are candidates for every new domain besides the stored policies:
+    /// each is imported into the store as the policy of its own domain the first time a new
+    /// domain is decided (the default: the transferable policy, `policies/transfer`).
+    pub domain_candidates: Vec<String>,
 }
 
 impl Default for AdaptConfig {
@@ -69,6 +73,7 @@ impl Default for AdaptConfig {
             domain_learning_starts: 2_000,
             domain_num_envs: 16,
             domain_buffer_size: 300_000,
+            domain_candidates: vec![gdgr_learn::TRANSFER_POLICY_DIR.to_string()],
         }
     }
 }

@@ -6,7 +6,9 @@
 //! 1. **known** (the store holds a GC policy for it): that policy, no rollouts (a cache hit);
 //! 2. **new**: every stored domain's newest GC policy is evaluated zero-shot on it, all in one
 //!    batched run per policy ([`crate::evaluate_goals`] over `domain_eval_goals` free cells
-//!    from `domain_eval_starts` random starts each);
+//!    from `domain_eval_starts` random starts each); the policy folders of `domain_candidates`
+//!    (the transferable policy, `policies/transfer`) are imported as the policies of their own
+//!    domains first ([`import_candidates`]), so they are candidates too;
 //! 3. the best candidate's measured success decides: at least `domain_serve_success` -> it
 //!    serves the domain as it is (**zero-shot**); at least `domain_transfer_success` -> it is
 //!    fine-tuned on the domain with random goals for `domain_transfer_updates` (**transfer**);
@@ -120,6 +122,8 @@ pub fn evaluate_domain(
     seed: u64,
 ) -> Result<PolicyEval> {
     let goals = domain_goals(maze, cfg.domain_eval_goals, seed);
+    // a local-input policy reads this maze's walls and paths, whichever maze it was stored for
+    let policy = &policy.for_maze(maze);
     let runs = evaluate_goals(
         policy,
         maze,
@@ -143,6 +147,28 @@ pub fn evaluate_domain(
         mean_steps: steps / n.max(1) as f32,
         episodes: n,
     })
+}
+
+/// Imports every folder of `domain_candidates` into the store as the GC policy of its own domain,
+/// unless the store holds it already ([`crate::Adapter::domain_adaptation`], the one import).
+/// The default folder ([`gdgr_learn::TRANSFER_POLICY_DIR`]) missing from the working directory
+/// is skipped with a warning; any other folder without a `policy.json` is an error naming it.
+pub fn import_candidates(store: &Store, cfg: &AdaptConfig) -> Result<()> {
+    for dir in &cfg.domain_candidates {
+        let path = Path::new(dir);
+        if !path.join("policy.json").is_file() {
+            if dir == gdgr_learn::TRANSFER_POLICY_DIR {
+                tracing::warn!(folder = %dir, "the transferable policy is not in the working directory: new domains are decided without it");
+                continue;
+            }
+            return Err(AdaptError::Config {
+                origin: "domain_candidates".into(),
+                reason: format!("{dir}: no policy.json there (a policy folder is expected)"),
+            });
+        }
+        crate::Adapter::domain_adaptation(store, path, cfg.clone())?;
+    }
+    Ok(())
 }
 
 /// DomainAdaptationPhase for the domain of `maze` under `env` (see the module docs).
@@ -171,7 +197,9 @@ pub fn domain_adaptation(
             elapsed_s: t0.elapsed().as_secs_f32(),
         });
     }
-    // 2. every other domain's newest policy, measured zero-shot here
+    // 2. every other domain's newest policy, measured zero-shot here (the configured candidate
+    // folders imported first)
+    import_candidates(store, cfg)?;
     let seed = derive_seed(cfg.seed, id.0);
     let mut candidates = Vec::new();
     let mut best: Option<(usize, Scratch, Policy, PolicyMeta)> = None;

@@ -17,7 +17,7 @@
 //!
 //! nice -n 10 cargo run --release -p gdgr-learn --example train -- \
 //!     --preset transfer --map gen:1 --train-mazes gen:2-20,four_rooms,empty,obstacles \
-//!     --seed 1 --updates 300000 --run-dir runs/transfer --export policies/transfer
+//!     --seed 1 --updates 30000 --run-dir runs/transfer --export policies/transfer
 
 use std::time::Instant;
 

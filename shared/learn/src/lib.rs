@@ -54,7 +54,7 @@ pub use encoder::{Encoder, InputKind, LocalEncoder, LocalSpec};
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};
 pub use run_dir::CurvePoint;
-pub use shipped::{PolicySource, SHIPPED_POLICY_DIR, load_policy};
+pub use shipped::{PolicySource, SHIPPED_POLICY_DIR, TRANSFER_POLICY_DIR, load_policy};
 pub use train_loop::{
     Evaluation, Event, Experience, Finish, InlineEnvs, Progress, Schedule, train,
 };

@@ -15,6 +15,12 @@ use crate::policy::{Policy, PolicyMeta};
 /// policy folder of every command and service.
 pub const SHIPPED_POLICY_DIR: &str = "policies/four_rooms";
 
+/// Where the shipped transferable policy lives, relative to the repository root: a local-input
+/// policy trained across generated mazes (the train example's header has its command), a
+/// candidate of DomainAdaptationPhase for every new domain (`domain_candidates` of
+/// `config/adapt.toml`).
+pub const TRANSFER_POLICY_DIR: &str = "policies/transfer";
+
 /// The shipped policy's files, as they were at build time (also the seeds of `gdgr fuzz`'s
 /// policy target).
 pub const FILES: [(&str, &[u8]); 3] = [
