@@ -149,3 +149,70 @@ fn training_for_a_domain_raises_its_measured_success() {
 }
 
 const LEARN_UPDATES: u64 = 4000;
+
+/// The transferable policy is a candidate of every new domain: imported as the policy of its own
+/// domain the first time, it serves a held-out maze zero-shot, and the served policy reads that
+/// maze's walls (its metadata names the domain, its input is local).
+#[test]
+fn the_transferable_candidate_serves_a_held_out_maze_zero_shot() {
+    let (tmp, store) = temp_store("candidate");
+    let transfer = root().join(gdgr_learn::TRANSFER_POLICY_DIR);
+    let cfg = AdaptConfig {
+        domain_candidates: vec![transfer.display().to_string()],
+        ..tiny()
+    };
+    // a store with the primary policy only, as an earlier run left it
+    let primary =
+        Adapter::domain_adaptation(&store, &root().join("policies/four_rooms"), tiny()).unwrap();
+    assert_eq!(store.domains().unwrap().len(), 1);
+    let medium = Maze::builtin("medium").unwrap();
+    let o = domain_adaptation(&store, &medium, &EnvConfig::default(), &cfg, &mut |_| {}).unwrap();
+    let d = o.decision.clone().unwrap();
+    // both measured; the transferable one (its own domain, imported now) serves as it is
+    assert_eq!(d.candidates.len(), 2, "{d:?}");
+    assert_eq!(store.domains().unwrap().len(), 3);
+    let (_, tmeta) = gdgr_learn::Policy::load(&transfer).unwrap();
+    let tdomain = gdgr_store::DomainRecord::new(
+        &Maze::parse(&tmeta.map, &tmeta.maze_ascii).unwrap(),
+        &tmeta.env,
+    )
+    .id;
+    assert_eq!(d.kind, DomainDecisionKind::ZeroShot, "{d:?}");
+    assert_eq!(d.source.map(|s| s.0), Some(tdomain));
+    let four = d
+        .candidates
+        .iter()
+        .find(|c| c.domain == primary.domain)
+        .unwrap();
+    assert!(d.served.success_rate >= 0.8, "{d:?}");
+    assert!(d.served.success_rate > four.eval.success_rate, "{d:?}");
+    // the domain's policy loads for medium with the local input
+    let served = Adapter::for_domain(&store, tmp.path(), o.domain, cfg.clone()).unwrap();
+    assert_eq!(served.maze.to_ascii(), medium.to_ascii());
+    match &served.gc.encoder {
+        gdgr_learn::Encoder::Local(l) => assert_eq!(l.maze().to_ascii(), medium.to_ascii()),
+        other => panic!("the served policy has the local input, not {other:?}"),
+    }
+    // the next call is a cache hit, and the candidate is not imported twice
+    let again =
+        domain_adaptation(&store, &medium, &EnvConfig::default(), &cfg, &mut |_| {}).unwrap();
+    assert!(again.cache_hit);
+    let large = Maze::builtin("large").unwrap();
+    domain_adaptation(&store, &large, &EnvConfig::default(), &cfg, &mut |_| {}).unwrap();
+    assert_eq!(store.domains().unwrap().len(), 4);
+    // a configured folder without a policy is an error naming it
+    let bad = AdaptConfig {
+        domain_candidates: vec!["/nonexistent/policy_folder".into()],
+        ..tiny()
+    };
+    let e = domain_adaptation(
+        &store,
+        &Maze::builtin("empty").unwrap(),
+        &EnvConfig::default(),
+        &bad,
+        &mut |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("/nonexistent/policy_folder"), "{e}");
+}

@@ -616,7 +616,13 @@ pub fn generate(spec: &MazeGenSpec, seed: u64) -> Result<Maze> {
         let len = rng.range(1, spec.max_segment);
         let (x0, y0) = (rng.range(1, width - 2), rng.range(1, height - 2));
         let cells: Vec<usize> = (0..len)
-            .map(|k| if horizontal { (x0 + k, y0) } else { (x0, y0 + k) })
+            .map(|k| {
+                if horizontal {
+                    (x0 + k, y0)
+                } else {
+                    (x0, y0 + k)
+                }
+            })
             .filter(|&(x, y)| x + 1 < width && y + 1 < height)
             .map(|(x, y)| y * width + x)
             .filter(|&c| !walls[c])
@@ -837,8 +843,16 @@ mod generator_tests {
         let mut shares = Vec::new();
         for seed in 0..200 {
             let m = generate(&spec, seed).unwrap();
-            assert!((8..=12).contains(&m.width()), "seed {seed}: width {}", m.width());
-            assert!((8..=12).contains(&m.height()), "seed {seed}: height {}", m.height());
+            assert!(
+                (8..=12).contains(&m.width()),
+                "seed {seed}: width {}",
+                m.width()
+            );
+            assert!(
+                (8..=12).contains(&m.height()),
+                "seed {seed}: height {}",
+                m.height()
+            );
             assert!(m.is_connected(), "seed {seed}:\n{}", m.to_ascii());
             // the border is wall all round
             for x in 0..m.width() {

@@ -8,9 +8,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::LearnerConfig;
+use crate::encoder::Encoder;
 use crate::error::Result;
 use crate::her::{Batch, EnvTransition, HerBuffer};
-use crate::encoder::Encoder;
 use crate::sac::Sac;
 
 /// Benchmark figures of one configuration.
@@ -71,7 +71,15 @@ pub fn bench_detailed(cfg: &LearnerConfig, n: u64) -> Result<BenchReport> {
     let mut batch = Batch::new(cfg.batch_size, scaling.input_dim());
     let p = cfg.relabel_probability();
     let mut step = |sac: &mut Sac, rng: &mut ChaCha8Rng| {
-        buf.sample(rng, p, cfg.n_step, cfg.gamma, &env, std::slice::from_ref(&scaling), &mut batch);
+        buf.sample(
+            rng,
+            p,
+            cfg.n_step,
+            cfg.gamma,
+            &env,
+            std::slice::from_ref(&scaling),
+            &mut batch,
+        );
         sac.update(&batch, rng, false);
     };
     for _ in 0..20 {

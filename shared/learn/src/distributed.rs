@@ -25,9 +25,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::dist::explore;
+use crate::encoder::Encoder;
 use crate::error::{LearnError, Result};
 use crate::her::EnvTransition;
-use crate::encoder::Encoder;
 use crate::nets::{Actor, Dense};
 use crate::policy::Policy;
 use crate::sac::to_vec;
@@ -633,8 +633,14 @@ mod tests {
         };
         let l1 = Encoder::for_config(&local_cfg, &maze);
         let l2 = Encoder::for_config(&local_cfg, &Maze::builtin("medium").unwrap());
-        assert_eq!(actor_layout_id(&l1, &[16, 8]), actor_layout_id(&l2, &[16, 8]));
-        assert_ne!(actor_layout_id(&l1, &[16, 8]), actor_layout_id(&scaling, &[16, 8]));
+        assert_eq!(
+            actor_layout_id(&l1, &[16, 8]),
+            actor_layout_id(&l2, &[16, 8])
+        );
+        assert_ne!(
+            actor_layout_id(&l1, &[16, 8]),
+            actor_layout_id(&scaling, &[16, 8])
+        );
     }
 
     #[test]

@@ -180,22 +180,24 @@ impl LocalEncoder {
         NEIGHBOURS.iter().filter_map(move |&(dx, dy)| {
             let (nx, ny) = (x + dx, y + dy);
             let diagonal = dx != 0 && dy != 0;
-            let ok = self.free(nx, ny) && (!diagonal || (self.free(x + dx, y) && self.free(x, y + dy)));
-            ok.then(|| (ny as usize * self.width + nx as usize, STEP_COST[diagonal as usize]))
+            let ok =
+                self.free(nx, ny) && (!diagonal || (self.free(x + dx, y) && self.free(x, y + dy)));
+            ok.then(|| {
+                (
+                    ny as usize * self.width + nx as usize,
+                    STEP_COST[diagonal as usize],
+                )
+            })
         })
     }
 
     /// For every wall cell, the nearest free cell (breadth first over the grid, 4-connected).
     fn build_snap(&mut self) {
         let n = self.width * self.height;
-        let mut seen = vec![false; n];
-        let mut queue = std::collections::VecDeque::new();
-        for c in 0..n {
-            if !self.walls[c] {
-                self.snap[c] = c as u16;
-                seen[c] = true;
-                queue.push_back(c);
-            }
+        let mut seen: Vec<bool> = self.walls.iter().map(|w| !w).collect();
+        let mut queue: std::collections::VecDeque<usize> = (0..n).filter(|&c| seen[c]).collect();
+        for &c in &queue {
+            self.snap[c] = c as u16;
         }
         while let Some(c) = queue.pop_front() {
             let (x, y) = ((c % self.width) as i64, (c / self.width) as i64);
@@ -347,7 +349,11 @@ impl LocalEncoder {
         let r = self.spec.patch_radius as i64;
         for dy in -r..=r {
             for dx in -r..=r {
-                out[i] = if self.free(cx + dx, cy + dy) { 0.0 } else { 1.0 };
+                out[i] = if self.free(cx + dx, cy + dy) {
+                    0.0
+                } else {
+                    1.0
+                };
                 i += 1;
             }
         }

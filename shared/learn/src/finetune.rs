@@ -103,7 +103,8 @@ impl Trainer {
         }
         if let (Encoder::Global(mine), Encoder::Global(theirs)) = (&t.sac.encoder, meta.encoder()?)
         {
-            if mine.input_dim() != theirs.input_dim() || mine.velocity_scale != theirs.velocity_scale
+            if mine.input_dim() != theirs.input_dim()
+                || mine.velocity_scale != theirs.velocity_scale
             {
                 return Err(LearnError::Checkpoint(format!(
                     "warm start from {}: its input scaling {theirs:?} does not fit the trainer's {mine:?} (another relative_goal_input)",

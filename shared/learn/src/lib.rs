@@ -16,8 +16,8 @@ pub mod bc;
 pub mod bench;
 pub mod config;
 pub mod dist;
-pub mod encoder;
 pub mod distributed;
+pub mod encoder;
 pub mod error;
 pub mod eval;
 pub mod finetune;
@@ -42,6 +42,7 @@ pub use config::{HerStrategy, LearnerConfig};
 pub use distributed::{
     Episode, EpisodeAssembler, FlatWeights, Rollout, RolloutConfig, RolloutStep, actor_layout_id,
 };
+pub use encoder::{Encoder, InputKind, LocalEncoder, LocalSpec};
 pub use error::{LearnError, Result};
 pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summarize};
 pub use finetune::{
@@ -50,7 +51,6 @@ pub use finetune::{
 };
 pub use goal_model::{GC_POLICY_MODEL, PolicyGoalModel};
 pub use init::{EXPORT_EPISODES, InitOutcome, InitSpec, NewRun, init_information_state};
-pub use encoder::{Encoder, InputKind, LocalEncoder, LocalSpec};
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};
 pub use run_dir::CurvePoint;

@@ -1,8 +1,8 @@
 //! The mazes of training across mazes (domain randomisation) and of its held-out evaluation,
 //! named in one list syntax: built-in names, map files and generated seeds.
 
-use gdgr_core::maze::{MazeGenSpec, generate};
 use gdgr_core::Maze;
+use gdgr_core::maze::{MazeGenSpec, generate};
 
 use crate::error::{LearnError, Result};
 
@@ -51,7 +51,9 @@ pub fn maze_list(list: &str, spec: &MazeGenSpec) -> Result<Vec<Maze>> {
             };
             let (a, b) = (parse(a)?, parse(b)?);
             if a > b || b - a >= 4096 {
-                return Err(bad("a seed range A-B needs A <= B and at most 4096 seeds".into()));
+                return Err(bad(
+                    "a seed range A-B needs A <= B and at most 4096 seeds".into()
+                ));
             }
             for seed in a..=b {
                 out.push(generate(spec, seed).map_err(|e| bad(e.to_string()))?);
@@ -61,7 +63,9 @@ pub fn maze_list(list: &str, spec: &MazeGenSpec) -> Result<Vec<Maze>> {
         }
     }
     if out.is_empty() {
-        return Err(LearnError::Config(format!("maze list {list:?} names no maze")));
+        return Err(LearnError::Config(format!(
+            "maze list {list:?} names no maze"
+        )));
     }
     Ok(out)
 }
@@ -76,19 +80,38 @@ mod tests {
         let m = maze_list("gen:3-5, medium,gen:9", &g).unwrap();
         let names: Vec<&str> = m.iter().map(|m| m.name()).collect();
         assert_eq!(names, ["gen-3", "gen-4", "gen-5", "medium", "gen-9"]);
-        assert!(maze_list("gen:5-3", &g).unwrap_err().to_string().contains("gen:5-3"));
+        assert!(
+            maze_list("gen:5-3", &g)
+                .unwrap_err()
+                .to_string()
+                .contains("gen:5-3")
+        );
         assert!(maze_list("gen:x", &g).is_err());
         let big = maze_list("gen:4@20", &g).unwrap();
         assert_eq!((big[0].width(), big[0].height()), (20, 20));
-        assert!(maze_list("gen:4@40", &g).unwrap_err().to_string().contains("gen:4@40"));
-        assert!(maze_list("nowhere_maze", &g).unwrap_err().to_string().contains("nowhere_maze"));
+        assert!(
+            maze_list("gen:4@40", &g)
+                .unwrap_err()
+                .to_string()
+                .contains("gen:4@40")
+        );
+        assert!(
+            maze_list("nowhere_maze", &g)
+                .unwrap_err()
+                .to_string()
+                .contains("nowhere_maze")
+        );
         assert!(maze_list(" , ", &g).is_err());
         // the held-out list never names a training maze
         let train = maze_list(TRANSFER_TRAINING_MAZES, &g).unwrap();
         let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../../");
         let held = TRANSFER_HELD_OUT_MAZES.replace("config/", &format!("{root}config/"));
         for h in maze_list(&held, &g).unwrap() {
-            assert!(train.iter().all(|t| t.to_ascii() != h.to_ascii()), "{} is trained on", h.name());
+            assert!(
+                train.iter().all(|t| t.to_ascii() != h.to_ascii()),
+                "{} is trained on",
+                h.name()
+            );
         }
     }
 }

@@ -17,10 +17,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::LearnerConfig;
 pub use crate::dist::ActorOut;
+use crate::encoder::{Encoder, InputKind};
 use crate::error::{LearnError, Result, io_err};
 use crate::eval::EvalReport;
 use crate::host_actor::HostActor;
-use crate::encoder::{Encoder, InputKind};
 use crate::nets::{Actor, Critic, InputScaling, N_CRITICS};
 use crate::sac::{tensor2, to_vec};
 

@@ -19,8 +19,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::LearnerConfig;
 use crate::dist::{noise_constant, sample_tensor, split_head};
-use crate::her::Batch;
 use crate::encoder::Encoder;
+use crate::her::Batch;
 use crate::nets::{Actor, Critic};
 
 /// Adam on one scalar (the entropy coefficient's log), torch's defaults (betas 0.9/0.999, eps 1e-8).

@@ -18,10 +18,10 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::LearnerConfig;
 use crate::dist::explore;
+use crate::encoder::Encoder;
 use crate::error::{LearnError, Result};
 use crate::eval::{EvalReport, evaluate};
 use crate::her::{Batch, EnvTransition, HerBuffer};
-use crate::encoder::Encoder;
 use crate::policy::{POLICY_FORMAT, Policy, PolicyMeta};
 use crate::run_dir::{CurvePoint, git_commit, write_curve};
 use crate::sac::{Sac, UpdateStats};
@@ -182,14 +182,18 @@ impl Trainer {
         let mut first_env = 0;
         for (k, maze) in mazes.into_iter().enumerate() {
             let count = n / m + usize::from(k < n % m);
-            self.train_env_cfg.validate(&maze).map_err(|e| {
-                LearnError::Config(format!("training maze {}: {e}", maze.name()))
-            })?;
+            self.train_env_cfg
+                .validate(&maze)
+                .map_err(|e| LearnError::Config(format!("training maze {}: {e}", maze.name())))?;
             let envs = Self::fresh_worlds(
                 &maze,
                 &self.train_env_cfg,
                 count,
-                if k == 0 { seed } else { derive_seed(seed, k as u64) },
+                if k == 0 {
+                    seed
+                } else {
+                    derive_seed(seed, k as u64)
+                },
             )?;
             encoders.push(self.sac.encoder.for_maze(&maze));
             env_mazes.extend(std::iter::repeat_n(k as u16, count));
@@ -444,7 +448,9 @@ impl Trainer {
             scaling: match &self.sac.encoder {
                 Encoder::Global(s) => *s,
                 // unused by a local policy; kept so that every policy.json has the field
-                Encoder::Local(_) => crate::nets::InputScaling::for_maze(&self.maze, self.cfg.relative_goal_input),
+                Encoder::Local(_) => {
+                    crate::nets::InputScaling::for_maze(&self.maze, self.cfg.relative_goal_input)
+                }
             },
             seed: self.seed,
             threads: crate::backend_threads(),

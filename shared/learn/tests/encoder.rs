@@ -6,9 +6,7 @@ use std::path::PathBuf;
 
 use gdgr_core::{Cell, EnvConfig, Maze};
 use gdgr_learn::encoder::{Encoder, InputKind, LocalEncoder, LocalSpec, PATH_LENGTH_SCALE};
-use gdgr_learn::{
-    InputScaling, LearnerConfig, Policy, PolicyGoalModel, Trainer, evaluate,
-};
+use gdgr_learn::{InputScaling, LearnerConfig, Policy, PolicyGoalModel, Trainer, evaluate};
 use gdgr_recognize::model::GoalModel;
 
 fn root() -> PathBuf {
@@ -41,7 +39,10 @@ fn waypoints_follow_the_shortest_path_without_cutting_corners() {
     let (ball, goal) = (centre(&m, 1, 3), centre(&m, 3, 3));
     let (wps, len) = e.waypoints(ball, goal, 3);
     // up, not right into the wall, and not diagonally past the wall's corner
-    assert_eq!(wps, vec![centre(&m, 1, 2), centre(&m, 1, 1), centre(&m, 2, 1)]);
+    assert_eq!(
+        wps,
+        vec![centre(&m, 1, 2), centre(&m, 1, 1), centre(&m, 2, 1)]
+    );
     // (1,3) -> (1,1): 2, along the top to (5,1): 4, down to (5,3): 2, left to (3,3): 2
     assert_eq!(len, Some(10.0));
     // from the other end the path runs the other way round
@@ -96,7 +97,11 @@ fn a_diagonal_step_is_taken_in_the_open_and_the_goal_cell_points_at_the_goal() {
     e.write(&[-1.9, 1.9, 0.0, 0.0], &goal, &mut f);
     assert!(f.iter().all(|v| v.is_finite()));
     let patch = &f[f.len() - 25..];
-    assert_eq!(patch.iter().filter(|&&w| w == 1.0).count(), 25 - 4, "{patch:?}");
+    assert_eq!(
+        patch.iter().filter(|&&w| w == 1.0).count(),
+        25 - 4,
+        "{patch:?}"
+    );
 }
 
 #[test]
@@ -124,7 +129,10 @@ fn the_shipped_global_policy_loads_and_acts_as_before() {
         panic!("the shipped policy has a global input")
     };
     assert_eq!(*s, meta.scaling);
-    assert_eq!(*s, InputScaling::for_maze(&Maze::builtin("four_rooms").unwrap(), true));
+    assert_eq!(
+        *s,
+        InputScaling::for_maze(&Maze::builtin("four_rooms").unwrap(), true)
+    );
     // its actions are the actor's on the scaled features, bit for bit, in any maze
     let medium = Maze::builtin("medium").unwrap();
     let (o, g) = ([1.2, -0.7, 0.4, -0.3], [-2.5, 2.0]);
@@ -136,10 +144,16 @@ fn the_shipped_global_policy_loads_and_acts_as_before() {
         .unwrap();
     let via = p.forward_host(&host, &[o], &[g])[0];
     assert_eq!(via, direct);
-    assert_eq!(p.for_maze(&medium).forward(&[o], &[g]), p.forward(&[o], &[g]));
+    assert_eq!(
+        p.for_maze(&medium).forward(&[o], &[g]),
+        p.forward(&[o], &[g])
+    );
     // and the layout id its weights were published with
     let w = p.actor_weights();
-    assert_eq!(w.layout_id, gdgr_learn::actor_layout_id(&p.encoder, &[128, 128]));
+    assert_eq!(
+        w.layout_id,
+        gdgr_learn::actor_layout_id(&p.encoder, &[128, 128])
+    );
 }
 
 fn local_cfg() -> LearnerConfig {
@@ -171,7 +185,12 @@ fn a_local_policy_round_trips_with_its_encoder_and_acts_in_the_maze_it_is_given(
     // loaded for the maze its metadata names
     assert_eq!(l.maze().to_ascii(), trained.to_ascii());
     let (o, g) = (
-        [trained.cell_center(trained.free_cells()[0])[0], trained.cell_center(trained.free_cells()[0])[1], 0.1, 0.0],
+        [
+            trained.cell_center(trained.free_cells()[0])[0],
+            trained.cell_center(trained.free_cells()[0])[1],
+            0.1,
+            0.0,
+        ],
         trained.cell_center(*trained.free_cells().last().unwrap()),
     );
     assert_eq!(p.forward(&[o], &[g]), t.policy().forward(&[o], &[g]));
@@ -186,17 +205,29 @@ fn a_local_policy_round_trips_with_its_encoder_and_acts_in_the_maze_it_is_given(
     let dir3 = tmp.path().join("other");
     p.save(&dir3, &meta3).unwrap();
     let (p3, _) = Policy::load(&dir3).unwrap();
-    let Encoder::Local(l3) = &p3.encoder else { panic!() };
+    let Encoder::Local(l3) = &p3.encoder else {
+        panic!()
+    };
     assert_eq!(l3.maze().to_ascii(), other.to_ascii());
     let (o2, g2) = ([-2.5, 2.5, 0.0, 0.0], [2.5, -2.5]);
-    assert_eq!(p3.forward(&[o2], &[g2]), p.for_maze(&other).forward(&[o2], &[g2]));
-    assert_ne!(p3.forward(&[o2], &[g2]), p.forward(&[o2], &[g2]), "the maze matters");
+    assert_eq!(
+        p3.forward(&[o2], &[g2]),
+        p.for_maze(&other).forward(&[o2], &[g2])
+    );
+    assert_ne!(
+        p3.forward(&[o2], &[g2]),
+        p.forward(&[o2], &[g2]),
+        "the maze matters"
+    );
     // the recognizer's model reads the maze it is built for
     let model = PolicyGoalModel::new(p.clone(), &meta, other.clone());
     let mut a = [[0.0f32; 2]; 1];
     model.mean_action(o2, &[g2], &mut a).unwrap();
     let want = p.for_maze(&other).act(&[o2], &[g2])[0];
-    assert!((a[0][0] - want[0]).abs() < 1e-4 && (a[0][1] - want[1]).abs() < 1e-4, "{a:?} {want:?}");
+    assert!(
+        (a[0][0] - want[0]).abs() < 1e-4 && (a[0][1] - want[1]).abs() < 1e-4,
+        "{a:?} {want:?}"
+    );
     // the layout id names the local feature set, the same in every maze
     assert_eq!(p3.actor_weights().layout_id, p.actor_weights().layout_id);
 }
@@ -204,7 +235,9 @@ fn a_local_policy_round_trips_with_its_encoder_and_acts_in_the_maze_it_is_given(
 #[test]
 fn training_across_mazes_needs_the_local_input_and_resumes_with_its_mazes() {
     let spec = gdgr_core::MazeGenSpec::default();
-    let mazes: Vec<Maze> = (1..=3).map(|s| gdgr_core::maze::generate(&spec, s).unwrap()).collect();
+    let mazes: Vec<Maze> = (1..=3)
+        .map(|s| gdgr_core::maze::generate(&spec, s).unwrap())
+        .collect();
     let global = LearnerConfig {
         input: InputKind::Global,
         ..local_cfg()
@@ -254,9 +287,13 @@ fn success_rises_with_the_local_input_on_a_generated_maze() {
     };
     let env = EnvConfig::default();
     let mut t = Trainer::new(cfg, maze.clone(), env.clone(), 7).unwrap();
-    let before = evaluate(&t.policy(), &maze, &env, 100, 99).unwrap().success_rate;
+    let before = evaluate(&t.policy(), &maze, &env, 100, 99)
+        .unwrap()
+        .success_rate;
     t.run_updates(3000, &mut |_| {}).unwrap();
-    let after = evaluate(&t.policy(), &maze, &env, 100, 99).unwrap().success_rate;
+    let after = evaluate(&t.policy(), &maze, &env, 100, 99)
+        .unwrap()
+        .success_rate;
     eprintln!("local input on gen-42: success {before:.2} -> {after:.2} after 3000 updates");
     assert!(after >= 0.7 && after >= before + 0.3, "{before} -> {after}");
 }

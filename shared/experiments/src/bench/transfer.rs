@@ -64,6 +64,10 @@ pub struct TransferBench {
     /// Learner preset of the from-scratch run (a table of --config, or built in).
     #[arg(long, default_value = "fast")]
     pub scratch_preset: String,
+    /// Override a field of the from-scratch preset, KEY=VALUE in TOML syntax (repeatable), e.g.
+    /// `local_waypoints=0` to measure the local input without its planner feature.
+    #[arg(long = "scratch-set", value_name = "KEY=VALUE")]
+    pub scratch_set: Vec<String>,
     /// Learner configuration file the preset is read from (built-in presets when absent).
     #[arg(long, default_value = gdgr_learn::config::DEFAULT_CONFIG_FILE)]
     pub config: PathBuf,
@@ -123,7 +127,10 @@ fn race(
         let e = evaluate(&t.policy(), maze, env, b.pairs, b.eval_seed)?;
         out.points.push((u, train_secs, e.success_rate));
         bar.set_position(u);
-        bar.set_message(format!("success {:.3} after {train_secs:.0} s", e.success_rate));
+        bar.set_message(format!(
+            "success {:.3} after {train_secs:.0} s",
+            e.success_rate
+        ));
         if e.success_rate >= b.target {
             out.reached = Some((u, train_secs));
             break;
@@ -211,11 +218,15 @@ pub fn run(b: &TransferBench) -> anyhow::Result<()> {
         buffer_size: 300_000,
         ..learner(&meta.config)
     };
-    let scratch_cfg = learner(&if b.config.exists() {
-        LearnerConfig::load(&b.config, &b.scratch_preset)?
-    } else {
-        LearnerConfig::preset(&b.scratch_preset)?
-    });
+    let scratch_cfg = learner(
+        &if b.config.exists() {
+            LearnerConfig::load(&b.config, &b.scratch_preset)?
+        } else {
+            LearnerConfig::preset(&b.scratch_preset)?
+        }
+        .with_overrides(&b.scratch_set)
+        .map_err(|e| input(format!("--scratch-set: {e}")))?,
+    );
     let wall0 = Instant::now();
     let tr = race(
         "transfer",
@@ -264,8 +275,13 @@ pub fn run(b: &TransferBench) -> anyhow::Result<()> {
         (
             &sc,
             format!(
-                "preset {}, input {}, {} worlds",
+                "preset {}{}, input {}, {} worlds",
                 b.scratch_preset,
+                if b.scratch_set.is_empty() {
+                    String::new()
+                } else {
+                    format!(" with {}", b.scratch_set.join(" "))
+                },
                 scratch_cfg.input.name(),
                 scratch_cfg.num_envs
             ),
