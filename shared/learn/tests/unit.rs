@@ -268,6 +268,22 @@ fn config_file_tables_equal_the_presets_and_unknown_fields_are_refused() {
         LearnerConfig::load(path, "fast").unwrap(),
         LearnerConfig::fast()
     );
+    assert_eq!(
+        LearnerConfig::load(path, "transfer").unwrap(),
+        LearnerConfig::transfer()
+    );
+    // a configuration saved before the local input existed reads as global
+    let mut old = serde_json::to_value(LearnerConfig::fast()).unwrap();
+    for k in ["input", "local_patch_radius", "local_waypoints"] {
+        old.as_object_mut().unwrap().remove(k);
+    }
+    let old: LearnerConfig = serde_json::from_value(old).unwrap();
+    assert_eq!(old, LearnerConfig::fast());
+    let e = LearnerConfig::fast()
+        .with_overrides(&["local_patch_radius=9"])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("local_patch_radius"), "{e}");
     let text = std::fs::read_to_string(path).unwrap();
     let bad = text.replacen("[paper]\n", "[paper]\nbogus_field = 1\n", 1);
     let e = LearnerConfig::from_toml_str(&bad, "paper")
