@@ -45,7 +45,8 @@ pub fn observed_trace(
     }
 }
 
-/// The GC policy conditioned on `goal`, sampling stochastically (seeded).
+/// The GC policy conditioned on `goal`, sampling stochastically (seeded), acting in `maze` (a
+/// local-input policy reads its walls and paths).
 pub fn policy_trace(
     policy: &Policy,
     maze: &Maze,
@@ -55,6 +56,7 @@ pub fn policy_trace(
     max_steps: u32,
 ) -> Result<Trace> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
+    let policy = &policy.for_maze(maze);
     run_trace(maze, start, goal, seed, max_steps, |s| {
         policy.forward(&[s], &[goal])[0].sample(&mut rng)
     })
