@@ -441,7 +441,23 @@ fn a_mixed_sequence_decides_each_domain_once_and_a_second_run_reuses_every_domai
         String::from_utf8_lossy(&listed.stderr)
     );
     let rows: Vec<Value> = serde_json::from_slice(&listed.stdout)?;
-    ensure!(rows.len() == 3, "gdgr domains lists 3 domains: {rows:?}");
+    // the tasks' three domains, and the candidate policies of `domain_candidates` (the
+    // transferable policy, policies/transfer) imported as the policies of their own domains
+    let task_domains: std::collections::HashSet<String> =
+        seen.keys().map(|h| format!("{h:016x}")).collect();
+    let (rows, candidates): (Vec<Value>, Vec<Value>) = rows
+        .into_iter()
+        .partition(|r| task_domains.contains(r["domain"].as_str().unwrap_or("")));
+    ensure!(
+        rows.len() == 3,
+        "gdgr domains lists the 3 task domains: {rows:?}"
+    );
+    ensure!(
+        candidates
+            .iter()
+            .all(|r| r["decision"] == "imported" && r["tasks"].as_u64() == Some(0)),
+        "the other domains are imported candidates without tasks: {candidates:?}"
+    );
     for row in &rows {
         ensure!(
             row["gc_version"].is_u64()
