@@ -50,6 +50,10 @@ pub struct AdaptConfig {
     pub domain_learner_absent: String,
     /// Seconds the learner has to answer a training request.
     pub domain_learner_wait_s: f32,
+    /// Policy folders that are candidates for every new domain besides the stored policies:
+    /// each is imported into the store as the policy of its own domain the first time a new
+    /// domain is decided (the default: the transferable policy, `policies/transfer`).
+    pub domain_candidates: Vec<String>,
 }
 
 impl Default for AdaptConfig {
@@ -78,6 +82,7 @@ impl Default for AdaptConfig {
             domain_trainer: "learner".into(),
             domain_learner_absent: "adapter".into(),
             domain_learner_wait_s: 3.0,
+            domain_candidates: vec![gdgr_learn::TRANSFER_POLICY_DIR.to_string()],
         }
     }
 }

@@ -17,6 +17,7 @@ pub mod bench;
 pub mod config;
 pub mod dist;
 pub mod distributed;
+pub mod encoder;
 pub mod error;
 pub mod eval;
 pub mod finetune;
@@ -24,6 +25,7 @@ pub mod goal_model;
 pub mod her;
 pub mod host_actor;
 pub mod init;
+pub mod mazes;
 pub mod nets;
 pub mod policy;
 pub mod run_dir;
@@ -40,6 +42,7 @@ pub use config::{HerStrategy, LearnerConfig};
 pub use distributed::{
     Episode, EpisodeAssembler, FlatWeights, Rollout, RolloutConfig, RolloutStep, actor_layout_id,
 };
+pub use encoder::{Encoder, InputKind, LocalEncoder, LocalSpec};
 pub use error::{LearnError, Result};
 pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summarize};
 pub use finetune::{
@@ -51,7 +54,7 @@ pub use init::{EXPORT_EPISODES, InitOutcome, InitSpec, NewRun, init_information_
 pub use nets::InputScaling;
 pub use policy::{ActorOut, Policy, PolicyMeta};
 pub use run_dir::CurvePoint;
-pub use shipped::{PolicySource, SHIPPED_POLICY_DIR, load_policy};
+pub use shipped::{PolicySource, SHIPPED_POLICY_DIR, TRANSFER_POLICY_DIR, load_policy};
 pub use train_loop::{
     Evaluation, Event, Experience, Finish, InlineEnvs, Progress, Schedule, train,
 };
