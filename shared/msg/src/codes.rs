@@ -27,6 +27,8 @@ code_enum! {
         Cli = 7,
         /// Test harnesses and helpers such as `ipc-echo`.
         Test = 8,
+        /// `gdgr-gateway`: a host's services across zenoh.
+        Gateway = 9,
     }
 }
 

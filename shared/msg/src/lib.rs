@@ -31,6 +31,7 @@
 //! | [`SupervisorStatus`] ([`ChildStatus`]) | `status` | 664 (40) |
 //! | [`StoreSummary`] | `store-summary` | 80 |
 
+pub mod carry;
 mod check;
 pub mod codes;
 pub mod error;

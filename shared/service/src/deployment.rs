@@ -27,11 +27,13 @@ pub const MANAGED_FLAGS: [&str; 5] = ["--prefix", "--instance", "--state", "--lo
 pub const WORKERS_FLAG: &str = "--workers";
 
 /// The kinds of child, in start order (stop order is the reverse).
-pub const START_ORDER: [ProcessKind; 4] = [
+pub const START_ORDER: [ProcessKind; 5] = [
     ProcessKind::Adapter,
     ProcessKind::Learner,
     ProcessKind::Simulator,
     ProcessKind::Recognizer,
+    // last: it carries the others' services to other hosts (off unless enabled)
+    ProcessKind::Gateway,
 ];
 
 /// A bad deployment: `what` names the field (or file and field, or the place in the TOML).
@@ -126,6 +128,10 @@ impl Default for Deployment {
                 group(ProcessKind::Learner, "gdgr-learner", 1),
                 group(ProcessKind::Simulator, "gdgr-simulator", 2),
                 group(ProcessKind::Recognizer, "gdgr-recognizer", 1),
+                ChildGroup {
+                    enabled: false,
+                    ..group(ProcessKind::Gateway, "gdgr-gateway", 1)
+                },
             ],
         }
     }
@@ -180,6 +186,7 @@ pub fn kind_name(kind: ProcessKind) -> &'static str {
         ProcessKind::Store => "store",
         ProcessKind::Cli => "cli",
         ProcessKind::Test => "test",
+        ProcessKind::Gateway => "gateway",
     }
 }
 
@@ -258,7 +265,7 @@ impl Deployment {
             let kind = child_kind(&name).ok_or_else(|| {
                 bad(
                     format!("[children.{name}]"),
-                    "unknown kind; known: adapter, learner, simulator, recognizer",
+                    "unknown kind; known: adapter, learner, simulator, recognizer, gateway",
                 )
             })?;
             let g = c
