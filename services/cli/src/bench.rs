@@ -1,7 +1,7 @@
 //! `gdgr bench ...`: the speed figures; each bench lives in `gdgr_experiments::bench`.
 
 use clap::Subcommand;
-use gdgr_experiments::bench::{adapt, load, recognize, sim, train};
+use gdgr_experiments::bench::{adapt, gateway, load, recognize, sim, train};
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
@@ -17,6 +17,9 @@ pub enum BenchCommand {
     /// 60 s), through live recognizer workers: feed -> posterior latency p50/p99/max, observations
     /// lost (by the feeds' sequence numbers), recognizer CPU and memory; a table, CSV and JSON.
     Load(load::LoadBench),
+    /// Observation -> posterior latency p50/p99 and feed throughput across two gdgr-gateways
+    /// over zenoh on loopback, beside the same inside one host, in one run (10 goals).
+    Gateway(gateway::GatewayBench),
     /// SAC+HER updates per second at the paper's sizes, ours against stable-baselines3 in the
     /// same run (alternating), with FLOP efficiency.
     Train(train::TrainBench),
@@ -29,5 +32,6 @@ pub fn dispatch(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Recognize(b) => recognize::run(&b),
         BenchCommand::Load(b) => load::run(&b),
         BenchCommand::Train(b) => train::run(&b),
+        BenchCommand::Gateway(b) => gateway::run(&b),
     }
 }

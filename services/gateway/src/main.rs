@@ -46,8 +46,7 @@ struct Args {
 }
 
 fn run(a: &Args) -> anyhow::Result<()> {
-    let mut config =
-        GatewayConfig::load(&a.gateway_config, &a.role).map_err(exit::input)?;
+    let mut config = GatewayConfig::load(&a.gateway_config, &a.role).map_err(exit::input)?;
     if !a.listen.is_empty() {
         config.listen = a.listen.clone();
     }
@@ -73,8 +72,10 @@ fn run(a: &Args) -> anyhow::Result<()> {
         gw.check()?;
         let peers = gw.peers();
         if peers != last_peers {
-            if peers == 0 {
+            if peers == 0 && !config.connect.is_empty() {
                 tracing::warn!(connect = ?config.connect, "no zenoh peer connected (waiting for one)");
+            } else if peers == 0 {
+                tracing::info!(listen = ?config.listen, "no zenoh peer connected yet (listening)");
             } else {
                 tracing::info!(peers, "zenoh peers connected");
             }

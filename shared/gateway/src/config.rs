@@ -187,16 +187,15 @@ impl GatewayConfig {
                 c.routes.push(Route { carried, direction });
             }
         }
-        c.validate()
-            .map_err(|e| match e {
-                ConfigError::Invalid { what, why } => ConfigError::from(toml_file::error_at(
-                    text,
-                    origin,
-                    None,
-                    format!("{what}: {why}"),
-                )),
-                e => e,
-            })?;
+        c.validate().map_err(|e| match e {
+            ConfigError::Invalid { what, why } => ConfigError::from(toml_file::error_at(
+                text,
+                origin,
+                None,
+                format!("{what}: {why}"),
+            )),
+            e => e,
+        })?;
         Ok(c)
     }
 
@@ -211,7 +210,9 @@ impl GatewayConfig {
         {
             return Err(invalid(
                 "key_prefix",
-                format!("{k:?} is not a zenoh key without wildcards (e.g. \"gdgr\" or \"lab/gdgr\")"),
+                format!(
+                    "{k:?} is not a zenoh key without wildcards (e.g. \"gdgr\" or \"lab/gdgr\")"
+                ),
             ));
         }
         if !matches!(self.mode.as_str(), "peer" | "client") {
@@ -224,7 +225,9 @@ impl GatewayConfig {
             if !e.contains('/') {
                 return Err(invalid(
                     "listen/connect",
-                    format!("{e:?} is not a zenoh endpoint (<proto>/<address>, e.g. tcp/127.0.0.1:7447)"),
+                    format!(
+                        "{e:?} is not a zenoh endpoint (<proto>/<address>, e.g. tcp/127.0.0.1:7447)"
+                    ),
                 ));
             }
         }
@@ -316,7 +319,10 @@ in = ["posterior/*"]
         let e = GatewayConfig::from_toml_str(&bad, "f.toml", "hub").unwrap_err();
         let s = e.to_string();
         assert!(s.starts_with("f.toml: line 5"), "{s}");
-        assert!(s.contains("\"feeds/*\" is not a service") && s.contains("did you mean \"feed/*\""), "{s}");
+        assert!(
+            s.contains("\"feeds/*\" is not a service") && s.contains("did you mean \"feed/*\""),
+            "{s}"
+        );
         let both = FILE.replace("out = [\"posterior/*\"]", "out = [\"feed/*\"]");
         let s = GatewayConfig::from_toml_str(&both, "f.toml", "hub")
             .unwrap_err()

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use gdgr_msg::carry::{BytesReceiver, BytesServer, Carried, Pattern};
 use gdgr_msg::iceoryx2::prelude::*;
 use gdgr_msg::qos::Delivery;
-use gdgr_msg::{Endpoints, IpcError, Ipc, ServiceNames, create_node, names::ROOT};
+use gdgr_msg::{Endpoints, Ipc, IpcError, ServiceNames, create_node, names::ROOT};
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Publisher;
@@ -136,7 +136,11 @@ impl Egress<'_> {
     }
 
     /// Forwards every queued sample; true if there was one.
-    fn forward_samples(&mut self, env: &mut Vec<u8>, buf: &mut Vec<u8>) -> Result<bool, GatewayError> {
+    fn forward_samples(
+        &mut self,
+        env: &mut Vec<u8>,
+        buf: &mut Vec<u8>,
+    ) -> Result<bool, GatewayError> {
         let mut any = false;
         for (k, c) in self.carrying.iter_mut() {
             let mut n = 0u64;
@@ -278,7 +282,8 @@ pub(crate) fn run(
             last_sweep = Instant::now();
             let idle = config.idle_close;
             let before = g.carrying.len();
-            g.carrying.retain(|(c, _), k| !c.per_task() || k.last.elapsed() < idle);
+            g.carrying
+                .retain(|(c, _), k| !c.per_task() || k.last.elapsed() < idle);
             g.changed |= g.carrying.len() != before;
         }
         if busy {
@@ -305,10 +310,16 @@ pub(crate) fn run(
             .map_err(ice("create waitset"))?;
         let mut guards = Vec::new();
         for c in g.carrying.values() {
-            guards.push(ws.attach_notification(c.rx.listener()).map_err(ice("attach"))?);
+            guards.push(
+                ws.attach_notification(c.rx.listener())
+                    .map_err(ice("attach"))?,
+            );
         }
         for (_, s, _) in &servers {
-            guards.push(ws.attach_notification(s.listener()).map_err(ice("attach"))?);
+            guards.push(
+                ws.attach_notification(s.listener())
+                    .map_err(ice("attach"))?,
+            );
         }
         g.changed = false;
         ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)

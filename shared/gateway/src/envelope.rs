@@ -28,7 +28,9 @@ pub enum EnvelopeError {
     NotEnvelope { len: usize },
     #[error("envelope version {got}, this gateway speaks version {ENVELOPE_VERSION}")]
     Version { got: u8 },
-    #[error("type {got:?} arrived where {expected:?} is carried (the peer runs another message layout)")]
+    #[error(
+        "type {got:?} arrived where {expected:?} is carried (the peer runs another message layout)"
+    )]
     Type { expected: String, got: String },
 }
 
@@ -98,6 +100,9 @@ mod tests {
             open(b"hello world", "x"),
             Err(EnvelopeError::NotEnvelope { .. })
         ));
-        assert!(matches!(open(&[], "x"), Err(EnvelopeError::NotEnvelope { .. })));
+        assert!(matches!(
+            open(&[], "x"),
+            Err(EnvelopeError::NotEnvelope { .. })
+        ));
     }
 }

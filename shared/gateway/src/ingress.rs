@@ -127,8 +127,7 @@ impl Ingress {
         {
             clients.insert(c, c.open_client(&ep)?);
         }
-        let mut senders: HashMap<(Carried, u64), (Box<dyn BytesSender>, Instant)> =
-            HashMap::new();
+        let mut senders: HashMap<(Carried, u64), (Box<dyn BytesSender>, Instant)> = HashMap::new();
         let mut asked: Vec<Asked> = Vec::new();
         let mut last_sweep = Instant::now();
         let mut env = Vec::new();
@@ -190,7 +189,11 @@ impl Ingress {
                             .response_type_name()
                             .expect("request-response has a response type");
                         envelope::seal(name, &bytes, &mut env);
-                        match a.query.reply(a.query.key_expr().clone(), env.clone()).wait() {
+                        match a
+                            .query
+                            .reply(a.query.key_expr().clone(), env.clone())
+                            .wait()
+                        {
                             Ok(()) => {
                                 self.counters.responses_in.fetch_add(1, Ordering::Relaxed);
                             }
@@ -214,7 +217,11 @@ impl Ingress {
                 senders.retain(|(c, t), (s, last)| {
                     let keep = !c.per_task() || last.elapsed() < idle;
                     if !keep {
-                        tracing::debug!(service = s.service(), task = t, "closing an idle carried service");
+                        tracing::debug!(
+                            service = s.service(),
+                            task = t,
+                            "closing an idle carried service"
+                        );
                     }
                     keep
                 });

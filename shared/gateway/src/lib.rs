@@ -285,3 +285,6 @@ impl Drop for Gateway {
         }
     }
 }
+
+/// The zenoh this gateway is built with (tests and tools open their own sessions with it).
+pub use zenoh;

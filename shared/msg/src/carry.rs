@@ -13,13 +13,14 @@
 //! | `feed/*` | `feed/<task>` | pub-sub | `gdgr.FeedObservation.v2` |
 //! | `posterior/*` | `posterior/<task>` | pub-sub | `gdgr.Posterior.v2` |
 //! | `transitions` | `transitions` | pub-sub | `gdgr.TransitionChunk.v1` |
+//! | `weights` | `weights` | pub-sub | `gdgr.PolicyWeightsHeader.v1` + `[f32]` (the header's 32 bytes, then the weights) |
 //! | `recognize` | `recognize` | req-res | `gdgr.RecognitionTask.v2` -> `gdgr.TaskAck.v2` |
 //! | `agent` | `agent` | req-res | `gdgr.AgentRequest.v2` -> `gdgr.TaskAck.v2` |
 //! | `adapt` | `adapt` | req-res | `gdgr.GrTask.v2` -> `gdgr.AdaptationReply.v3` |
 //! | `outcome` | `outcome` | req-res | `gdgr.TaskOutcome.v2` -> `gdgr.OutcomeAck.v1` |
 //! | `demo` | `demo` | req-res | `gdgr.DemoRequest.v1` -> `gdgr.OutcomeAck.v1` |
 //!
-//! Not carried (yet): `weights` (a variable-length slice with a header), `heartbeat`, `status`
+//! Not carried: `heartbeat`, `status`
 //! and `store-summary` (each host's supervisor watches its own processes).
 
 use core::mem::size_of;
@@ -30,11 +31,14 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::error::{IpcError, ValidationError};
 use crate::names::ServiceKind;
+use crate::ports::{
+    Client, Endpoints, Ipc, Message, Pending, Receiver, Request, Sender, Server, WeightsReceiver,
+    WeightsSender,
+};
 use crate::qos::{self, Delivery};
-use crate::ports::{Client, Endpoints, Ipc, Message, Pending, Receiver, Request, Sender, Server};
 use crate::{
-    AdaptationReply, AgentRequest, DemoRequest, FeedObservation, GrTask, OutcomeAck, Posterior,
-    RecognitionTask, TaskAck, TaskOutcome, TransitionChunk,
+    AdaptationReply, AgentRequest, DemoRequest, FeedObservation, GrTask, OutcomeAck,
+    PolicyWeightsHeader, Posterior, RecognitionTask, TaskAck, TaskOutcome, TransitionChunk,
 };
 
 /// How a carried service talks.
@@ -50,6 +54,7 @@ pub enum Carried {
     Feed,
     Posterior,
     Transitions,
+    Weights,
     Recognize,
     Agent,
     Adapt,
@@ -117,10 +122,11 @@ pub fn from_bytes<T: Message>(bytes: &[u8]) -> Result<T, CarryError> {
 }
 
 impl Carried {
-    pub const ALL: [Carried; 8] = [
+    pub const ALL: [Carried; 9] = [
         Carried::Feed,
         Carried::Posterior,
         Carried::Transitions,
+        Carried::Weights,
         Carried::Recognize,
         Carried::Agent,
         Carried::Adapt,
@@ -134,6 +140,7 @@ impl Carried {
             Carried::Feed => "feed/*",
             Carried::Posterior => "posterior/*",
             Carried::Transitions => "transitions",
+            Carried::Weights => "weights",
             Carried::Recognize => "recognize",
             Carried::Agent => "agent",
             Carried::Adapt => "adapt",
@@ -154,7 +161,9 @@ impl Carried {
 
     pub const fn pattern(self) -> Pattern {
         match self {
-            Carried::Feed | Carried::Posterior | Carried::Transitions => Pattern::PublishSubscribe,
+            Carried::Feed | Carried::Posterior | Carried::Transitions | Carried::Weights => {
+                Pattern::PublishSubscribe
+            }
             _ => Pattern::RequestResponse,
         }
     }
@@ -166,6 +175,7 @@ impl Carried {
             Carried::Feed => qos::FEED.delivery,
             Carried::Posterior => qos::POSTERIOR.delivery,
             Carried::Transitions => qos::TRANSITIONS.delivery,
+            Carried::Weights => qos::WEIGHTS.delivery,
             Carried::Recognize => qos::RECOGNIZE.delivery,
             Carried::Agent => qos::AGENT.delivery,
             Carried::Adapt => qos::ADAPT.delivery,
@@ -180,6 +190,7 @@ impl Carried {
             Carried::Feed => ServiceKind::Feed { task_id: task },
             Carried::Posterior => ServiceKind::Posterior { task_id: task },
             Carried::Transitions => ServiceKind::Transitions,
+            Carried::Weights => ServiceKind::Weights,
             Carried::Recognize => ServiceKind::Recognize,
             Carried::Agent => ServiceKind::Agent,
             Carried::Adapt => ServiceKind::Adapt,
@@ -212,6 +223,7 @@ impl Carried {
             Carried::Feed => type_name_of::<FeedObservation>(),
             Carried::Posterior => type_name_of::<Posterior>(),
             Carried::Transitions => type_name_of::<TransitionChunk>(),
+            Carried::Weights => type_name_of::<PolicyWeightsHeader>(),
             Carried::Recognize => type_name_of::<RecognitionTask>(),
             Carried::Agent => type_name_of::<AgentRequest>(),
             Carried::Adapt => type_name_of::<GrTask>(),
@@ -253,16 +265,22 @@ impl Carried {
             Carried::Feed => Box::new(ep.feed_receiver(task)?),
             Carried::Posterior => Box::new(ep.posterior_receiver(task)?),
             Carried::Transitions => Box::new(ep.transitions_receiver()?),
+            Carried::Weights => Box::new(ep.weights_receiver()?),
             _ => return Err(not_pubsub(self)),
         })
     }
 
     /// A local sender of a publish-subscribe service, as bytes.
-    pub fn open_sender(self, ep: &Endpoints, task: u64) -> Result<Box<dyn BytesSender>, CarryError> {
+    pub fn open_sender(
+        self,
+        ep: &Endpoints,
+        task: u64,
+    ) -> Result<Box<dyn BytesSender>, CarryError> {
         Ok(match self {
             Carried::Feed => Box::new(ep.feed_sender(task)?),
             Carried::Posterior => Box::new(ep.posterior_sender(task)?),
             Carried::Transitions => Box::new(ep.transitions_sender()?),
+            Carried::Weights => Box::new(ep.weights_sender()?),
             _ => return Err(not_pubsub(self)),
         })
     }
@@ -358,6 +376,81 @@ impl<T: Message> BytesSender for Sender<T> {
     }
     fn service(&self) -> &str {
         Sender::service(self)
+    }
+}
+
+const WEIGHTS_HEADER: usize = size_of::<PolicyWeightsHeader>();
+
+/// The header of a weights sample from a peer's bytes (the envelope's first 32 bytes).
+fn weights_header(bytes: &[u8]) -> Result<PolicyWeightsHeader, CarryError> {
+    let type_name = type_name_of::<PolicyWeightsHeader>();
+    let extra = bytes.len().checked_sub(WEIGHTS_HEADER);
+    if extra.is_none_or(|n| n % 4 != 0) {
+        return Err(CarryError::Size {
+            type_name,
+            expected: WEIGHTS_HEADER,
+            got: bytes.len(),
+        });
+    }
+    // SAFETY: at least 32 bytes, read unaligned; the header is plain integers (any bit pattern
+    // is a value), checked against the payload by `validate_payload` before anything uses it.
+    Ok(unsafe { core::ptr::read_unaligned(bytes.as_ptr().cast::<PolicyWeightsHeader>()) })
+}
+
+impl BytesReceiver for WeightsReceiver {
+    fn try_recv_bytes(&self, out: &mut Vec<u8>) -> Result<bool, IpcError> {
+        out.clear();
+        match self.try_recv()? {
+            Some(s) => {
+                let h = *s.user_header();
+                // SAFETY: as in `to_bytes`: the header is repr(C) integers without padding.
+                let hb = unsafe {
+                    core::slice::from_raw_parts(
+                        (&h as *const PolicyWeightsHeader).cast::<u8>(),
+                        WEIGHTS_HEADER,
+                    )
+                };
+                out.extend_from_slice(hb);
+                out.reserve(4 * s.payload().len());
+                for w in s.payload() {
+                    out.extend_from_slice(&w.to_le_bytes());
+                }
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+    fn listener(&self) -> &Listener<Ipc> {
+        WeightsReceiver::listener(self)
+    }
+    fn drain_events(&self) -> Result<(), IpcError> {
+        WeightsReceiver::drain_events(self)
+    }
+    fn rejected(&self) -> u64 {
+        self.rejections().count
+    }
+    fn service(&self) -> &str {
+        "weights"
+    }
+}
+
+impl BytesSender for WeightsSender {
+    fn send_bytes(&self, bytes: &[u8]) -> Result<usize, CarryError> {
+        let header = weights_header(bytes)?;
+        let weights: Vec<f32> = bytes[WEIGHTS_HEADER..]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        header
+            .validate_payload(&weights)
+            .map_err(|source| CarryError::Invalid {
+                type_name: type_name_of::<PolicyWeightsHeader>(),
+                source,
+            })?;
+        Ok(self.send(&header, &weights)?)
+    }
+    fn service(&self) -> &str {
+        "weights"
     }
 }
 
@@ -575,14 +668,14 @@ mod tests {
         assert_eq!(Carried::Feed.type_name(), "gdgr.FeedObservation.v2");
         assert_eq!(Carried::parse_path("feed/017"), None);
         assert_eq!(Carried::parse_path("feed/x"), None);
-        assert_eq!(Carried::parse_path("weights"), None);
+        assert_eq!(Carried::parse_path("weights"), Some((Carried::Weights, 0)));
         assert_eq!(Carried::parse_path("heartbeat"), None);
     }
 
     #[test]
     fn requests_announce_their_task() {
-        let t = RecognitionTask::new(42, 1, &[[1.0, 1.0], [2.0, 2.0]], &[0, 0], None, 0, 0)
-            .unwrap();
+        let t =
+            RecognitionTask::new(42, 1, &[[1.0, 1.0], [2.0, 2.0]], &[0, 0], None, 0, 0).unwrap();
         assert_eq!(Carried::Recognize.announced_task(to_bytes(&t)), Some(42));
         assert_eq!(Carried::Recognize.announced_task(&[0; 3]), None);
         assert_eq!(Carried::Outcome.announced_task(to_bytes(&t)), None);

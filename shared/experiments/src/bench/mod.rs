@@ -15,6 +15,7 @@
 //! subcommands by the CLI, so an option and its documented default live in one place.
 
 pub mod adapt;
+pub mod gateway;
 pub mod load;
 pub mod process;
 pub mod recognize;

@@ -1,0 +1,304 @@
+//! `gdgr bench gateway`: observation-to-posterior latency and feed throughput across two
+//! `gdgr-gateway`s over zenoh on loopback, beside the same figures inside one host, in one run.
+//!
+//! Two "hosts" on this machine, each its own instance prefix: the hub (a real
+//! `gdgr-recognizer` and a hub gateway listening on loopback) and the edge (this bench as the
+//! observed agent, and an edge gateway connecting to the hub). Latency: one observation sent,
+//! its posterior received, then the next (local: on the hub's prefix; across: on the edge's,
+//! through both gateways and back). Throughput: a burst of observations on a feed nobody
+//! recognizes, received by this bench on the hub's prefix (local: from a publisher on the
+//! hub's prefix; across: from one on the edge's, through both gateways). Nothing is asserted.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use gdgr_core::Goal;
+use gdgr_core::stats::Summary;
+use gdgr_live::Models;
+use gdgr_msg::{Endpoints, FeedObservation as Wire, RecognitionTask, RequestStatus, ServiceNames};
+use gdgr_service::exit::input;
+use gdgr_service::process::{self, ChildProcess};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use std::io::{BufRead, BufReader};
+
+use super::process::{FakeOwner, Recognizer, bench_node, recognizer_binary};
+use super::recognize::feed;
+use gdgr_learn::SHIPPED_POLICY_DIR;
+
+/// The issue's targets: cross-host p99 and observations per second through one gateway.
+pub const TARGET_P99_MICROS: f64 = 1000.0;
+pub const TARGET_OBS_PER_SEC: f64 = 50_000.0;
+const WARMUP: usize = 50;
+
+#[derive(Args, Debug)]
+pub struct GatewayBench {
+    /// Candidate goals of the task.
+    #[arg(long, default_value_t = 10)]
+    pub goals: usize,
+    /// Timed observations per latency measurement.
+    #[arg(long, default_value_t = 5_000)]
+    pub observations: usize,
+    /// Observations per throughput burst.
+    #[arg(long, default_value_t = 200_000)]
+    pub burst: usize,
+    /// The GC policy the recognizer scores with.
+    #[arg(long, default_value = SHIPPED_POLICY_DIR)]
+    pub policy: PathBuf,
+    /// The zenoh TCP port the hub gateway listens on (127.0.0.1). Default: from this process id.
+    #[arg(long)]
+    pub port: Option<u16>,
+    /// Seed of the goals and traces.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+fn summary(name: &str, v: &[f64]) -> Summary {
+    let s = Summary::of(v);
+    println!(
+        "{name:<40} n {:>5}  p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us",
+        s.n, s.p50, s.p99, s.max
+    );
+    s
+}
+
+struct Gw {
+    child: ChildProcess,
+}
+
+fn gateway(prefix: &str, role: &str, file: &std::path::Path) -> anyhow::Result<Gw> {
+    let exe = process::sibling_binary("gdgr-gateway").map_err(input)?;
+    let mut child = ChildProcess::spawn(
+        "gdgr-gateway",
+        Command::new(&exe)
+            .args(["--log", "warn", "--prefix", prefix, "--role", role])
+            .arg("--gateway-config")
+            .arg(file)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit()),
+    )?
+    .with_stop_grace(Duration::from_secs(5));
+    let out = child.child_mut().stdout.take().context("gateway stdout")?;
+    let mut lines = BufReader::new(out).lines();
+    match lines.next() {
+        Some(Ok(l)) if l == "ready" => {}
+        other => bail!("{} did not start (stdout: {other:?})", exe.display()),
+    }
+    // keep reading so the pipe never fills
+    std::thread::spawn(move || for _ in lines.by_ref() {});
+    Ok(Gw { child })
+}
+
+/// Sends each observation and waits for its posterior; the latencies in microseconds.
+fn latency(ep: &Endpoints, task: &RecognitionTask, wire: &[Wire]) -> anyhow::Result<Vec<f64>> {
+    let client = ep.recognize_client()?;
+    let rx = ep.posterior_receiver(task.task_id)?;
+    let ack = client
+        .wait_response(&client.send(task)?, Duration::from_secs(10))?
+        .context("the recognizer did not answer the task")?;
+    if ack.status()? != RequestStatus::Accepted {
+        bail!(
+            "the recognizer did not accept the task: {:?}",
+            ack.status()?
+        );
+    }
+    let tx = ep.feed_sender(task.task_id)?;
+    let t0 = Instant::now();
+    while tx.receivers() == 0 {
+        if t0.elapsed() > Duration::from_secs(10) {
+            bail!("nobody subscribed to feed/{}", task.task_id);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let bar = indicatif::ProgressBar::new(wire.len() as u64);
+    let mut lat = Vec::with_capacity(wire.len());
+    for (i, o) in wire.iter().enumerate() {
+        let o = Wire {
+            task_id: task.task_id,
+            ..*o
+        }
+        .with_seq(i as u32 + 1);
+        let t = Instant::now();
+        tx.send(&o)?;
+        loop {
+            let p = rx
+                .recv_answer(gdgr_msg::qos::ANSWER_SPIN, Duration::from_secs(5))?
+                .with_context(|| format!("no posterior for step {} within 5 s", o.step))?;
+            if p.payload().step == o.step {
+                break;
+            }
+        }
+        lat.push(t.elapsed().as_secs_f64() * 1e6);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(lat.split_off(WARMUP.min(lat.len())))
+}
+
+/// A burst of `n` observations published on `from` and received on `to` (another thread):
+/// observations per second, first send to last receipt.
+fn throughput(from: &str, to: &str, task: u64, n: usize) -> anyhow::Result<f64> {
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let to_prefix = to.to_string();
+    let receiver = std::thread::spawn(move || -> anyhow::Result<(usize, Instant)> {
+        let node = bench_node("gw-rx")?;
+        let names = ServiceNames::new(&to_prefix)?;
+        let rx = Endpoints::new(&node, &names).feed_receiver(task)?;
+        let _ = ready_tx.send(());
+        let mut got = 0usize;
+        let mut last = Instant::now();
+        while got < n {
+            match rx.recv_timeout(Duration::from_secs(5))? {
+                Some(_) => {
+                    got += 1;
+                    while rx.try_recv()?.is_some() {
+                        got += 1;
+                    }
+                    last = Instant::now();
+                }
+                None => break,
+            }
+        }
+        Ok((got, last))
+    });
+    ready_rx
+        .recv_timeout(Duration::from_secs(10))
+        .context("the receiving thread did not start")?;
+    let node = bench_node("gw-tx")?;
+    let names = ServiceNames::new(from)?;
+    let tx = Endpoints::new(&node, &names).feed_sender(task)?;
+    let t0 = Instant::now();
+    while tx.receivers() == 0 {
+        if t0.elapsed() > Duration::from_secs(10) {
+            bail!("nobody subscribed to {from}'s feed/{task}");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // the first one connects the path end to end before the clock starts
+    let first = Wire::new(task, 0, [1.0, 1.0, 0.0, 0.0], Some([0.0, 0.0]), 0)?;
+    tx.send(&first)?;
+    std::thread::sleep(Duration::from_millis(200));
+    let start = Instant::now();
+    for i in 1..n as u64 {
+        let o = Wire::new(task, i, [1.0, 1.0, 0.0, 0.0], Some([0.1, 0.1]), 0)?.with_seq(i as u32);
+        tx.send(&o)?;
+    }
+    let (got, last) = receiver
+        .join()
+        .map_err(|_| anyhow::anyhow!("the receiving thread panicked"))??;
+    if got < n {
+        println!("  ({from} -> {to}: {got} of {n} arrived)");
+    }
+    Ok((got.saturating_sub(1)) as f64 / last.duration_since(start).as_secs_f64())
+}
+
+pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
+    if a.goals < 2 || a.goals > gdgr_msg::MAX_GOALS {
+        return Err(input(format!(
+            "--goals must be 2..={}, got {}",
+            gdgr_msg::MAX_GOALS,
+            a.goals
+        )));
+    }
+    if a.observations < 10 || a.burst < 1000 {
+        return Err(input(
+            "--observations must be at least 10 and --burst at least 1000",
+        ));
+    }
+    let pid = std::process::id();
+    let state = std::env::temp_dir().join(format!("gdgr-bench-gateway-{pid}"));
+    std::fs::create_dir_all(&state)?;
+    let models = Models::open(&state, &a.policy).map_err(input)?;
+    let maze = models.maze().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
+    let mut cells = maze.free_cells();
+    cells.shuffle(&mut rng);
+    let goals: Vec<Goal> = cells
+        .iter()
+        .take(a.goals)
+        .map(|c| Goal(maze.cell_center(*c)))
+        .collect();
+    if goals.len() < a.goals {
+        return Err(input(format!(
+            "{} has only {} free cells",
+            maze.name(),
+            goals.len()
+        )));
+    }
+    let g: Vec<[f32; 2]> = goals.iter().map(|g| g.0).collect();
+    let wire = feed(&maze, &goals, a.observations + WARMUP, 1, &mut rng)?;
+
+    let (hub, edge) = (format!("bench-gwhub-{pid}"), format!("bench-gwedge-{pid}"));
+    let port = a.port.unwrap_or(20_000 + (pid % 20_000) as u16);
+    let file = state.join("gateway.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "key_prefix = \"gdgr-bench/{pid}\"\n\
+             [roles.hub]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nin = [\"feed/*\", \"recognize\"]\nout = [\"posterior/*\"]\n\
+             [roles.edge]\nconnect = [\"tcp/127.0.0.1:{port}\"]\nout = [\"feed/*\", \"recognize\"]\nin = [\"posterior/*\"]\n"
+        ),
+    )?;
+    println!(
+        "gateway bench: {} goals, {} timed observations per latency run (+{WARMUP} warm-up), bursts of {}, zenoh over tcp/127.0.0.1:{port}, load average {}",
+        g.len(),
+        a.observations,
+        a.burst,
+        super::process::load_average()
+    );
+    let exe = recognizer_binary(None)?;
+    let recognizer = Recognizer::start(&exe, &hub, &state, &a.policy, (0, 1), &[])?;
+    let gw_hub = gateway(&hub, "hub", &file)?;
+    let gw_edge = gateway(&edge, "edge", &file)?;
+    let node = bench_node("gateway")?;
+    let (hub_names, edge_names) = (ServiceNames::new(&hub)?, ServiceNames::new(&edge)?);
+    let (hub_ep, edge_ep) = (
+        Endpoints::new(&node, &hub_names),
+        Endpoints::new(&node, &edge_names),
+    );
+    let task =
+        |id| RecognitionTask::new(id, models.domain_hash(), &g, &vec![0; g.len()], None, 0, 0);
+    // wait for the edge to reach the hub: a task through it answered
+    std::thread::sleep(Duration::from_millis(500));
+
+    let local = latency(&hub_ep, &task(2)?, &wire)?;
+    let across = latency(&edge_ep, &task(3)?, &wire)?;
+    println!("observation -> posterior latency ({} goals):", g.len());
+    let _ = summary("  inside one host (iceoryx2)", &local);
+    let s = summary("  across the gateways (zenoh, loopback)", &across);
+    println!(
+        "  target: across p99 <= {TARGET_P99_MICROS} us: {}",
+        if s.p99 <= TARGET_P99_MICROS {
+            "met"
+        } else {
+            "NOT met"
+        }
+    );
+    let t_local = throughput(&hub, &hub, 900, a.burst)?;
+    let t_across = throughput(&edge, &hub, 901, a.burst)?;
+    println!("feed throughput (48-byte observations, reliable):");
+    println!("  inside one host (iceoryx2)             {t_local:>12.0} obs/s");
+    println!("  through the gateways (zenoh, loopback) {t_across:>12.0} obs/s");
+    println!(
+        "  target: >= {TARGET_OBS_PER_SEC} obs/s through one gateway: {}",
+        if t_across >= TARGET_OBS_PER_SEC {
+            "met"
+        } else {
+            "NOT met"
+        }
+    );
+    let mut owner = FakeOwner::open(&hub_ep)?;
+    drop(gw_edge.child);
+    drop(gw_hub.child);
+    // the recognizer's two tasks end at their END_OF_TRACE: take their outcomes and traces
+    owner.serve_until(2, 2, Duration::from_secs(3))?;
+    recognizer.stop()?;
+    let _ = std::fs::remove_dir_all(&state);
+    Ok(())
+}
