@@ -86,6 +86,7 @@ fn a_peer_without_the_credentials_cannot_publish_into_a_feed() -> Result<()> {
     hub.expect_line("ready", T).context("hub gateway")?;
 
     // this test process plays the recognizer: it subscribes to the hub's feed
+    gdgr_msg::set_iceoryx_log_level(gdgr_msg::iceoryx2::prelude::LogLevel::Error);
     let node = create_node(&format!("gwsec-{}", std::process::id()))?;
     let names = ServiceNames::new(&prefix)?;
     let ep = Endpoints::new(&node, &names);
