@@ -261,13 +261,16 @@ impl Carried {
         ep: &Endpoints,
         task: u64,
     ) -> Result<Box<dyn BytesReceiver>, CarryError> {
-        Ok(match self {
+        let r: Box<dyn BytesReceiver> = match self {
             Carried::Feed => Box::new(ep.feed_receiver(task)?),
             Carried::Posterior => Box::new(ep.posterior_receiver(task)?),
             Carried::Transitions => Box::new(ep.transitions_receiver()?),
             Carried::Weights => Box::new(ep.weights_receiver()?),
             _ => return Err(not_pubsub(self)),
-        })
+        };
+        // attach to the publishers there are now, not at the first receive
+        r.connect()?;
+        Ok(r)
     }
 
     /// A local sender of a publish-subscribe service, as bytes.
@@ -276,13 +279,16 @@ impl Carried {
         ep: &Endpoints,
         task: u64,
     ) -> Result<Box<dyn BytesSender>, CarryError> {
-        Ok(match self {
+        let s: Box<dyn BytesSender> = match self {
             Carried::Feed => Box::new(ep.feed_sender(task)?),
             Carried::Posterior => Box::new(ep.posterior_sender(task)?),
             Carried::Transitions => Box::new(ep.transitions_sender()?),
             Carried::Weights => Box::new(ep.weights_sender()?),
             _ => return Err(not_pubsub(self)),
-        })
+        };
+        // connect to the subscribers there are now: the first sample must reach them
+        s.connect()?;
+        Ok(s)
     }
 
     /// A local server of a request-response service (the gateway stands in for remote servers).
@@ -334,6 +340,8 @@ pub trait BytesReceiver {
     /// Samples skipped because they failed validation.
     fn rejected(&self) -> u64;
     fn service(&self) -> &str;
+    /// Connects to the service's publishers now.
+    fn connect(&self) -> Result<(), IpcError>;
 }
 
 impl<T: Message> BytesReceiver for Receiver<T> {
@@ -359,6 +367,9 @@ impl<T: Message> BytesReceiver for Receiver<T> {
     fn service(&self) -> &str {
         Receiver::service(self)
     }
+    fn connect(&self) -> Result<(), IpcError> {
+        self.update_connections()
+    }
 }
 
 /// A local publish-subscribe sender a gateway feeds with bytes.
@@ -367,6 +378,8 @@ pub trait BytesSender {
     /// how many receivers got it.
     fn send_bytes(&self, bytes: &[u8]) -> Result<usize, CarryError>;
     fn service(&self) -> &str;
+    /// Connects to the service's subscribers now.
+    fn connect(&self) -> Result<(), IpcError>;
 }
 
 impl<T: Message> BytesSender for Sender<T> {
@@ -376,6 +389,9 @@ impl<T: Message> BytesSender for Sender<T> {
     }
     fn service(&self) -> &str {
         Sender::service(self)
+    }
+    fn connect(&self) -> Result<(), IpcError> {
+        self.update_connections()
     }
 }
 
@@ -432,6 +448,9 @@ impl BytesReceiver for WeightsReceiver {
     fn service(&self) -> &str {
         "weights"
     }
+    fn connect(&self) -> Result<(), IpcError> {
+        self.update_connections()
+    }
 }
 
 impl BytesSender for WeightsSender {
@@ -451,6 +470,9 @@ impl BytesSender for WeightsSender {
     }
     fn service(&self) -> &str {
         "weights"
+    }
+    fn connect(&self) -> Result<(), IpcError> {
+        self.update_connections()
     }
 }
 

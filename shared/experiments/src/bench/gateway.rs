@@ -129,7 +129,12 @@ fn latency(ep: &Endpoints, task: &RecognitionTask, wire: &[Wire]) -> anyhow::Res
         loop {
             let p = rx
                 .recv_answer(gdgr_msg::qos::ANSWER_SPIN, Duration::from_secs(5))?
-                .with_context(|| format!("no posterior for step {} within 5 s", o.step))?;
+                .with_context(|| {
+                    format!(
+                        "task {}: no posterior for step {} within 5 s",
+                        task.task_id, o.step
+                    )
+                })?;
             if p.payload().step == o.step {
                 break;
             }
@@ -267,7 +272,10 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     // wait for the edge to reach the hub: a task through it answered
     std::thread::sleep(Duration::from_millis(500));
 
+    // play the store owner for the two tasks' outcomes and traces (the bench keeps no store)
+    let mut owner = FakeOwner::open(&hub_ep)?;
     let local = latency(&hub_ep, &task(2)?, &wire)?;
+    owner.serve_until(1, 1, Duration::from_secs(3))?;
     let across = latency(&edge_ep, &task(3)?, &wire)?;
     println!("observation -> posterior latency ({} goals):", g.len());
     let _ = summary("  inside one host (iceoryx2)", &local);
@@ -293,11 +301,9 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
             "NOT met"
         }
     );
-    let mut owner = FakeOwner::open(&hub_ep)?;
+    owner.serve_until(2, 2, Duration::from_secs(5))?;
     drop(gw_edge.child);
     drop(gw_hub.child);
-    // the recognizer's two tasks end at their END_OF_TRACE: take their outcomes and traces
-    owner.serve_until(2, 2, Duration::from_secs(3))?;
     recognizer.stop()?;
     let _ = std::fs::remove_dir_all(&state);
     Ok(())
