@@ -23,6 +23,9 @@ use crate::{Counters, GatewayError, envelope, zerr};
 /// Messages queued between zenoh's callbacks and the thread.
 const INBOX: usize = 8192;
 
+/// The local senders opened so far, with when each last sent.
+type Senders = HashMap<(Carried, u64), (Box<dyn BytesSender>, Instant)>;
+
 pub(crate) enum Inbound {
     Sample {
         key: String,
@@ -233,7 +236,7 @@ impl Ingress {
     fn sample(
         &self,
         ep: &Endpoints,
-        senders: &mut HashMap<(Carried, u64), (Box<dyn BytesSender>, Instant)>,
+        senders: &mut Senders,
         key: &str,
         carried: Carried,
         task: u64,

@@ -269,11 +269,21 @@ impl Watch {
         }
         let status = seen.status;
         for &kind in &self.needed {
-            let child = status
-                .children()
-                .iter()
-                .find(|c| c.kind().ok() == Some(kind) && c.instance == 0)
-                .copied();
+            let find = |k| {
+                status
+                    .children()
+                    .iter()
+                    .find(|c| c.kind().ok() == Some(k) && c.instance == 0)
+                    .copied()
+            };
+            // a deployment without the kind whose gateway carries its services to another host
+            // (an edge: `deploy/gdgr-up --role edge`) needs that gateway instead
+            let (child, kind) = match find(kind) {
+                None if find(ProcessKind::Gateway).is_some() => {
+                    (find(ProcessKind::Gateway), ProcessKind::Gateway)
+                }
+                c => (c, kind),
+            };
             let name = format!("{}-0", kind_name(kind));
             let Some(c) = child else {
                 return Err(DeploymentDown {
