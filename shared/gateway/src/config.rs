@@ -52,6 +52,8 @@ pub struct GatewayConfig {
     pub idle_close: Duration,
     /// After a sample, poll this long before sleeping on the services' events.
     pub spin: Duration,
+    /// zenoh express: every sample is sent at once instead of batched with the next ones.
+    pub express: bool,
 }
 
 impl Default for GatewayConfig {
@@ -67,6 +69,7 @@ impl Default for GatewayConfig {
             discovery_period: Duration::from_millis(50),
             idle_close: Duration::from_secs(60),
             spin: Duration::from_micros(2000),
+            express: false,
         }
     }
 }
@@ -80,6 +83,7 @@ struct RawFile {
     discovery_ms: Option<u64>,
     idle_close_secs: Option<u64>,
     spin_micros: Option<u64>,
+    express: Option<bool>,
     zenoh_config: Option<PathBuf>,
     roles: Option<BTreeMap<String, RawRole>>,
 }
@@ -159,6 +163,9 @@ impl GatewayConfig {
         }
         if let Some(v) = raw.spin_micros {
             c.spin = Duration::from_micros(v);
+        }
+        if let Some(v) = raw.express {
+            c.express = v;
         }
         c.zenoh_config = r.zenoh_config.or(raw.zenoh_config);
         c.listen = r.listen.unwrap_or_default();

@@ -79,6 +79,7 @@ impl Egress<'_> {
             .session
             .declare_publisher(key.clone())
             .congestion_control(congestion)
+            .express(self.config.express)
             .wait()
             .map_err(zerr(format!("declaring the publisher {key}")))?;
         tracing::debug!(service = rx.service(), key, "carrying out");
@@ -169,7 +170,7 @@ pub(crate) fn run(
     names: &ServiceNames,
     session: &zenoh::Session,
     counters: &Arc<Counters>,
-    announced: mpsc::Receiver<u64>,
+    announced: mpsc::Receiver<crate::ingress::Announce>,
     stop: &AtomicBool,
 ) -> Result<(), GatewayError> {
     let node = create_node(&format!("gdgr-gateway-out-{}", std::process::id()))?;
@@ -201,8 +202,9 @@ pub(crate) fn run(
             last_discovery = Some(Instant::now());
             g.discover(names.prefix())?;
         }
-        while let Ok(task) = announced.try_recv() {
+        while let Ok((task, done)) = announced.try_recv() {
             g.announce(task)?;
+            let _ = done.send(());
         }
         let mut busy = g.forward_samples(&mut env, &mut buf)?;
         // local requests out as zenoh queries

@@ -23,6 +23,14 @@ use crate::{Counters, GatewayError, envelope, zerr};
 /// Messages queued between zenoh's callbacks and the thread.
 const INBOX: usize = 8192;
 
+/// A task whose per-task services the egress thread opens; it answers on the channel once they
+/// are open.
+pub(crate) type Announce = (u64, mpsc::SyncSender<()>);
+
+/// How long a request that starts a task waits for the egress thread to open the task's
+/// services before it goes to the local server (the egress thread sleeps at most 10 ms).
+const ANNOUNCE_WAIT: Duration = Duration::from_millis(200);
+
 /// The local senders opened so far, with when each last sent.
 type Senders = HashMap<(Carried, u64), (Box<dyn BytesSender>, Instant)>;
 
@@ -44,7 +52,7 @@ pub(crate) struct Ingress {
     names: ServiceNames,
     counters: Arc<Counters>,
     rx: mpsc::Receiver<Inbound>,
-    announce: mpsc::Sender<u64>,
+    announce: mpsc::Sender<Announce>,
     _subscribers: Vec<Subscriber<()>>,
     _queryables: Vec<Queryable<()>>,
 }
@@ -69,7 +77,7 @@ impl Ingress {
         names: &ServiceNames,
         session: &zenoh::Session,
         counters: &Arc<Counters>,
-        announce: mpsc::Sender<u64>,
+        announce: mpsc::Sender<Announce>,
     ) -> Result<Self, GatewayError> {
         let (tx, rx) = mpsc::sync_channel(INBOX);
         let mut subscribers = Vec::new();
@@ -296,7 +304,17 @@ impl Ingress {
         };
         self.counters.requests_in.fetch_add(1, Ordering::Relaxed);
         if let Some(task) = carried.announced_task(payload) {
-            let _ = self.announce.send(task);
+            // the task's posteriors must find our receiver when the server starts it: a
+            // latest-wins service hands a late subscriber nothing until its next sample
+            let (done, opened) = mpsc::sync_channel(1);
+            if self.announce.send((task, done)).is_ok()
+                && opened.recv_timeout(ANNOUNCE_WAIT).is_err()
+            {
+                tracing::warn!(
+                    task,
+                    "the task's services were not open in time; its first samples may be missed"
+                );
+            }
         }
         let client = clients.get_mut(&carried).expect("a client per in route");
         match client.send_bytes(payload) {

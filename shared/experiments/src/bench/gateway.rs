@@ -56,6 +56,13 @@ pub struct GatewayBench {
     /// Seed of the goals and traces.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The gateways' `spin_micros` (how long they poll after a sample before sleeping on the
+    /// services' events). Default: `config/gateway.toml`'s default, 2000.
+    #[arg(long, value_name = "MICROS")]
+    pub gateway_spin_micros: Option<u64>,
+    /// The gateways' `express` (zenoh sends every sample at once instead of batching).
+    #[arg(long)]
+    pub express: bool,
 }
 
 fn summary(name: &str, v: &[f64]) -> Summary {
@@ -245,9 +252,13 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     std::fs::write(
         &file,
         format!(
-            "key_prefix = \"gdgr-bench/{pid}\"\n\
+            "key_prefix = \"gdgr-bench/{pid}\"\n{}\
              [roles.hub]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nin = [\"feed/*\", \"recognize\"]\nout = [\"posterior/*\"]\n\
-             [roles.edge]\nconnect = [\"tcp/127.0.0.1:{port}\"]\nout = [\"feed/*\", \"recognize\"]\nin = [\"posterior/*\"]\n"
+             [roles.edge]\nconnect = [\"tcp/127.0.0.1:{port}\"]\nout = [\"feed/*\", \"recognize\"]\nin = [\"posterior/*\"]\n",
+            a.gateway_spin_micros
+                .map(|m| format!("spin_micros = {m}\n"))
+                .unwrap_or_default()
+                + if a.express { "express = true\n" } else { "" }
         ),
     )?;
     println!(
