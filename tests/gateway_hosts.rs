@@ -84,6 +84,8 @@ pub struct Host {
     pub dir: PathBuf,
     pub prefix: String,
     pub netns: Option<String>,
+    /// The iceoryx2 file prefix of this host's domain (its shared memory in /dev/shm).
+    iox2_prefix: String,
 }
 
 impl Host {
@@ -91,11 +93,11 @@ impl Host {
         let dir = root.join(name);
         std::fs::create_dir_all(dir.join("config"))?;
         std::fs::create_dir_all(dir.join("state"))?;
-        let tag = format!("{}{name}", std::process::id() % 100_000);
+        let iox2_prefix = format!("iox2gw{}{name}_", std::process::id() % 100_000);
         std::fs::write(
             dir.join("config/iceoryx2.toml"),
             format!(
-                "[global]\nroot-path = \"{}/\"\nprefix = \"iox2gw{tag}_\"\n",
+                "[global]\nroot-path = \"{}/\"\nprefix = \"{iox2_prefix}\"\n",
                 dir.join("iox2").display()
             ),
         )?;
@@ -103,6 +105,7 @@ impl Host {
             dir,
             prefix: unique_prefix(&format!("gw{name}")),
             netns,
+            iox2_prefix,
         })
     }
 
@@ -176,6 +179,23 @@ impl Host {
                 String::from_utf8_lossy(&out.stderr)
             ),
         ))
+    }
+}
+
+impl Drop for Host {
+    /// Removes the domain's shared memory (declare a host before the processes it runs, so they
+    /// are stopped first).
+    fn drop(&mut self) {
+        if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+            for e in dir.flatten() {
+                if e.file_name()
+                    .to_string_lossy()
+                    .starts_with(&self.iox2_prefix)
+                {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
     }
 }
 
