@@ -33,6 +33,7 @@
 //! | [`DomainTrainRequest`] -> [`DomainTrainStatus`] | `domain-train` | 288 -> 240 |
 //! | [`DomainProgress`] ([`DomainProgressEntry`]) | `domain-progress` | 848 (104) |
 
+pub mod carry;
 mod check;
 pub mod codes;
 pub mod error;

@@ -19,6 +19,7 @@
 
 pub mod adapt;
 pub mod domain_ready;
+pub mod gateway;
 pub mod load;
 pub mod process;
 pub mod recognize;
