@@ -1,7 +1,9 @@
 //! `gdgr bench ...`: the speed figures; each bench lives in `gdgr_experiments::bench`.
 
 use clap::Subcommand;
-use gdgr_experiments::bench::{adapt, domain_ready, gateway, load, recognize, sim, train, transfer};
+use gdgr_experiments::bench::{
+    adapt, domain_ready, gateway, load, recognize, sim, train, transfer,
+};
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
