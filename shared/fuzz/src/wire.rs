@@ -8,7 +8,8 @@
 
 use gdgr_msg::{
     AdaptationDecision, AdaptationReply, AgentName, AgentRequest, ChildStatus, DemoRequest,
-    DemoRow, DomainReport, FeedObservation, GrTask, GrTaskOptions, Heartbeat, OutcomeAck,
+    DemoRow, DomainProgress, DomainProgressEntry, DomainReport, DomainTrainRequest,
+    DomainTrainStatus, FeedObservation, GrTask, GrTaskOptions, Heartbeat, OutcomeAck,
     PolicyWeightsHeader, Posterior, RecognitionTask, StoreSummary, SupervisorStatus, TaskAck,
     TaskOutcome, Transition, TransitionChunk,
 };
@@ -66,7 +67,7 @@ macro_rules! wire_number {
     )*};
 }
 
-wire_number!(u8, u32, u64, i32, f32);
+wire_number!(u8, u16, u32, u64, i32, f32);
 
 impl<T: Wire, const N: usize> Wire for [T; N] {
     fn decode(b: &mut Bytes<'_>) -> Self {
@@ -235,6 +236,44 @@ wire_struct!(SupervisorStatus {
     n_children,
     children
 });
+wire_struct!(DomainTrainRequest {
+    domain_hash,
+    job_id,
+    budget_updates,
+    mode,
+    reserved,
+    dir_len,
+    dir
+});
+wire_struct!(DomainTrainStatus {
+    domain_hash,
+    job_id,
+    updates,
+    budget_updates,
+    elapsed_micros,
+    success_rate,
+    state,
+    reserved,
+    reason_len,
+    reason
+});
+wire_struct!(DomainProgressEntry {
+    domain_hash,
+    updates,
+    budget_updates,
+    elapsed_micros,
+    success_rate,
+    stage,
+    trainer,
+    reserved,
+    map_name
+});
+wire_struct!(DomainProgress {
+    timestamp_micros,
+    known_domains,
+    n_entries,
+    entries
+});
 wire_struct!(StoreSummary {
     timestamp_micros,
     domains,
@@ -334,6 +373,13 @@ mod tests {
         layout::<AgentRequest>("AgentRequest");
         layout::<Transition>("Transition");
         layout::<PolicyWeightsHeader>("PolicyWeightsHeader");
+        // no Default (a request always names its job folder): their seeds
+        let r = crate::targets::wire::seed_domain_train_request();
+        assert_eq!(r.to_bytes().len(), size_of::<DomainTrainRequest>());
+        let st = crate::targets::wire::seed_domain_train_status();
+        assert_eq!(st.to_bytes().len(), size_of::<DomainTrainStatus>());
+        layout::<DomainProgressEntry>("DomainProgressEntry");
+        layout::<DomainProgress>("DomainProgress");
         // The large ones have no Default + Copy bound in common: check the sizes directly.
         for (name, n, want) in [
             (

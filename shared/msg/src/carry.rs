@@ -242,6 +242,31 @@ impl Carried {
         })
     }
 
+    /// Checks bytes a peer sent as this service's payload (or request), or, with `response`,
+    /// as its response: exactly what a gateway's local sender, server or client would accept
+    /// ([`from_bytes`]; a weights sample's header against its `[f32]` payload). A
+    /// publish-subscribe service has no response: `response` is then an error.
+    pub fn check_arrival(self, bytes: &[u8], response: bool) -> Result<(), CarryError> {
+        fn check<T: Message>(bytes: &[u8]) -> Result<(), CarryError> {
+            from_bytes::<T>(bytes).map(|_| ())
+        }
+        match (self, response) {
+            (Carried::Feed, false) => check::<FeedObservation>(bytes),
+            (Carried::Posterior, false) => check::<Posterior>(bytes),
+            (Carried::Transitions, false) => check::<TransitionChunk>(bytes),
+            (Carried::Weights, false) => weights_from_bytes(bytes).map(|_| ()),
+            (Carried::Recognize, false) => check::<RecognitionTask>(bytes),
+            (Carried::Agent, false) => check::<AgentRequest>(bytes),
+            (Carried::Adapt, false) => check::<GrTask>(bytes),
+            (Carried::Outcome, false) => check::<TaskOutcome>(bytes),
+            (Carried::Demo, false) => check::<DemoRequest>(bytes),
+            (Carried::Recognize | Carried::Agent, true) => check::<TaskAck>(bytes),
+            (Carried::Adapt, true) => check::<AdaptationReply>(bytes),
+            (Carried::Outcome | Carried::Demo, true) => check::<OutcomeAck>(bytes),
+            (c, true) => Err(not_request_response(c)),
+        }
+    }
+
     /// The task whose per-task services a request starts (`recognize`, `agent`): a gateway
     /// opens that task's `feed/<task>` and `posterior/<task>` before forwarding it, so the
     /// task's first samples never wait for service discovery.
@@ -453,19 +478,26 @@ impl BytesReceiver for WeightsReceiver {
     }
 }
 
+/// A weights sample from a peer's bytes: the header, then its `[f32]` payload, checked
+/// against each other.
+fn weights_from_bytes(bytes: &[u8]) -> Result<(PolicyWeightsHeader, Vec<f32>), CarryError> {
+    let header = weights_header(bytes)?;
+    let weights: Vec<f32> = bytes[WEIGHTS_HEADER..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    header
+        .validate_payload(&weights)
+        .map_err(|source| CarryError::Invalid {
+            type_name: type_name_of::<PolicyWeightsHeader>(),
+            source,
+        })?;
+    Ok((header, weights))
+}
+
 impl BytesSender for WeightsSender {
     fn send_bytes(&self, bytes: &[u8]) -> Result<usize, CarryError> {
-        let header = weights_header(bytes)?;
-        let weights: Vec<f32> = bytes[WEIGHTS_HEADER..]
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        header
-            .validate_payload(&weights)
-            .map_err(|source| CarryError::Invalid {
-                type_name: type_name_of::<PolicyWeightsHeader>(),
-                source,
-            })?;
+        let (header, weights) = weights_from_bytes(bytes)?;
         Ok(self.send(&header, &weights)?)
     }
     fn service(&self) -> &str {

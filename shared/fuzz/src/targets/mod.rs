@@ -2,6 +2,7 @@
 //! does, and returns normally whatever the input (errors are fine, panics are bugs).
 
 pub mod files;
+pub mod gateway;
 pub mod store;
 pub mod text;
 pub mod wire;
@@ -38,6 +39,7 @@ pub fn targets() -> Vec<Target> {
     t.extend(files::targets());
     t.extend(store::targets());
     t.extend(wire::targets());
+    t.extend(gateway::targets());
     t
 }
 

@@ -10,7 +10,8 @@ use std::hint::black_box;
 use gdgr_core::{DecisionKind, RefusalReason};
 use gdgr_msg::{
     AckStatus, AdaptationDecision, AdaptationReply, AgentKind, AgentRequest, ChildStatus,
-    DemoRequest, DemoRow, FeedObservation, GrTask, GrTaskOptions, Health, Heartbeat, OutcomeAck,
+    DemoRequest, DemoRow, DomainProgress, DomainProgressEntry, DomainTrainRequest,
+    DomainTrainStatus, FeedObservation, GrTask, GrTaskOptions, Health, Heartbeat, OutcomeAck,
     OutcomeCounts, OutcomeTimings, PolicyWeightsHeader, Posterior, ProcessKind, ProcessState,
     RecognitionTask, RequestStatus, StoreSummary, SupervisorStatus, TaskAck, TaskOutcome,
     Transition, TransitionChunk, Validate,
@@ -107,6 +108,49 @@ wire_targets! {
     "policy-weights" => WeightsSample, [seed_weights()], |m| {
         black_box(m);
     };
+    "domain-train-request" => DomainTrainRequest, [seed_domain_train_request()], |m| {
+        black_box((m.dir(), m.is_transfer()));
+    };
+    "domain-train-status" => DomainTrainStatus, [seed_domain_train_status()], |m| {
+        black_box((m.reason(), m.state_name()));
+    };
+    "domain-progress" => DomainProgress, [seed_domain_progress()], |m| {
+        for e in m.entries() {
+            black_box((e.stage_name(), e.trainer_name()));
+        }
+    };
+}
+
+pub fn seed_domain_train_request() -> DomainTrainRequest {
+    DomainTrainRequest::new(0x2abd, 7, 20_000, true, "/tmp/gdgr-state/domain-jobs/2abd")
+        .expect("a valid domain training request")
+}
+
+pub fn seed_domain_train_status() -> DomainTrainStatus {
+    DomainTrainStatus::new(
+        &seed_domain_train_request(),
+        DomainTrainStatus::RUNNING,
+        4000,
+        12_000_000,
+        0.4,
+        "training",
+    )
+    .expect("a valid domain training status")
+}
+
+pub fn seed_domain_progress() -> DomainProgress {
+    let e = DomainProgressEntry {
+        domain_hash: 0x2abd,
+        updates: 4000,
+        budget_updates: 20_000,
+        elapsed_micros: 12_000_000,
+        success_rate: 0.4,
+        stage: DomainProgressEntry::TRANSFER,
+        trainer: DomainProgressEntry::TRAINER_LEARNER,
+        map_name: gdgr_msg::AgentName::new("two_corridors").expect("a valid name"),
+        ..Default::default()
+    };
+    DomainProgress::new(1_000_000, 3, &[e]).expect("a valid progress")
 }
 
 /// A weights sample as one input: the header, then the payload's f32 (little-endian).
@@ -349,6 +393,9 @@ mod tests {
                     "wire-transition" => Transition::from_bytes(&s).validate(),
                     "wire-transition-chunk" => TransitionChunk::from_bytes(&s).validate(),
                     "wire-policy-weights" => WeightsSample::from_bytes(&s).validate(),
+                    "wire-domain-train-request" => DomainTrainRequest::from_bytes(&s).validate(),
+                    "wire-domain-train-status" => DomainTrainStatus::from_bytes(&s).validate(),
+                    "wire-domain-progress" => DomainProgress::from_bytes(&s).validate(),
                     other => panic!("no seed check for {other}"),
                 };
                 ok.unwrap_or_else(|e| panic!("{}: seed refused: {e}", t.name));
