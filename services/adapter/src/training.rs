@@ -369,16 +369,5 @@ impl Training {
 /// A map name as a wire name (characters other than letters, digits, '-', '_' and '.' become
 /// '_'; empty or unfit: none).
 pub fn wire_name(name: &str) -> AgentName {
-    let n: String = name
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .take(gdgr_core::consts::MAX_AGENT_NAME)
-        .collect();
-    AgentName::new(&n).unwrap_or_default()
+    AgentName::new(&AgentName::sanitize(name)).unwrap_or_default()
 }

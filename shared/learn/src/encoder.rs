@@ -431,21 +431,6 @@ impl Encoder {
         }
     }
 
-    /// Features of many (observation, goal) pairs, row-major `[n, input_dim()]`.
-    pub fn features(
-        &self,
-        pairs: impl IntoIterator<Item = ([f32; OBS_DIM], [f32; GOAL_DIM])>,
-    ) -> Vec<f32> {
-        let d = self.input_dim();
-        let mut out = Vec::new();
-        for (o, g) in pairs {
-            let start = out.len();
-            out.resize(start + d, 0.0);
-            self.write(&o, &g, &mut out[start..]);
-        }
-        out
-    }
-
     /// What the actor layout id hashes of the input: the global scaling's exact values (as
     /// before the local input existed, so the ids of global actors are unchanged), or the local
     /// feature set's version and parameters (never the maze: a local actor acts in any maze).

@@ -64,21 +64,6 @@ impl InputScaling {
             out[7] = (goal[1] - obs[1]) * p;
         }
     }
-
-    /// Features of many (observation, goal) pairs, row-major `[n, input_dim()]`.
-    pub fn features(
-        &self,
-        pairs: impl IntoIterator<Item = ([f32; OBS_DIM], [f32; GOAL_DIM])>,
-    ) -> Vec<f32> {
-        let d = self.input_dim();
-        let mut out = Vec::new();
-        for (o, g) in pairs {
-            let start = out.len();
-            out.resize(start + d, 0.0);
-            self.write(&o, &g, &mut out[start..]);
-        }
-        out
-    }
 }
 
 fn uniform_vec(rng: &mut impl Rng, n: usize, bound: f32) -> Vec<f32> {

@@ -138,18 +138,7 @@ impl GrTask {
                 }
             }
         }
-        let name: String = maze
-            .name()
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                    c
-                } else {
-                    '_'
-                }
-            })
-            .take(gdgr_core::consts::MAX_AGENT_NAME)
-            .collect();
+        let name = AgentName::sanitize(maze.name());
         self.maze_name = if name.is_empty() {
             AgentName::default()
         } else {

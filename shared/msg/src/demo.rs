@@ -31,6 +31,21 @@ impl Default for AgentName {
 }
 
 impl AgentName {
+    /// `name` made fit for a wire name: characters other than ASCII letters, digits, '-', '_'
+    /// and '.' become '_', cut to [`MAX_AGENT_NAME`] characters (a map's name on the wire).
+    pub fn sanitize(name: &str) -> String {
+        name.chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .take(MAX_AGENT_NAME)
+            .collect()
+    }
+
     /// `name` checked with [`gdgr_core::consts::is_agent_name`].
     pub fn new(name: &str) -> Result<Self, ValidationError> {
         if !gdgr_core::consts::is_agent_name(name) {
