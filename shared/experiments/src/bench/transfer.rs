@@ -77,6 +77,13 @@ pub struct TransferBench {
     /// Random-action transitions before the transfer run's first update.
     #[arg(long, default_value_t = 2000)]
     pub transfer_learning_starts: u64,
+    /// Override a field of the transfer run's settings (the transferable policy's own learner
+    /// settings), KEY=VALUE in TOML syntax (repeatable), e.g. `learning_rate=0.0003`.
+    #[arg(long = "transfer-set", value_name = "KEY=VALUE")]
+    pub transfer_set: Vec<String>,
+    /// Skip the from-scratch run of the race (the transfer run only).
+    #[arg(long)]
+    pub no_scratch: bool,
     /// Seed of both racing runs.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -217,7 +224,9 @@ pub fn run(b: &TransferBench) -> anyhow::Result<()> {
         learning_starts: b.transfer_learning_starts,
         buffer_size: 300_000,
         ..learner(&meta.config)
-    };
+    }
+    .with_overrides(&b.transfer_set)
+    .map_err(|e| input(format!("--transfer-set: {e}")))?;
     let scratch_cfg = learner(
         &if b.config.exists() {
             LearnerConfig::load(&b.config, &b.scratch_preset)?
@@ -243,14 +252,18 @@ pub fn run(b: &TransferBench) -> anyhow::Result<()> {
         &maze,
         &env,
     )?;
-    let sc = race(
-        "from scratch",
-        Trainer::new(scratch_cfg.clone(), maze.clone(), env.clone(), b.seed)?,
-        b,
-        b.scratch_budget,
-        &maze,
-        &env,
-    )?;
+    let sc = if b.no_scratch {
+        None
+    } else {
+        Some(race(
+            "from scratch",
+            Trainer::new(scratch_cfg.clone(), maze.clone(), env.clone(), b.seed)?,
+            b,
+            b.scratch_budget,
+            &maze,
+            &env,
+        )?)
+    };
     println!(
         "\nrace to {:.2} success on held-out {} ({} pairs every {} updates, same pairs for both; \
          training seconds exclude evaluations; whole race {:.0} s)\n",
@@ -262,18 +275,23 @@ pub fn run(b: &TransferBench) -> anyhow::Result<()> {
     );
     println!("| run | settings | updates to target | training s to target | best success |");
     println!("|---|---|---|---|---|");
-    for (r, settings) in [
-        (
-            &tr,
-            format!(
-                "warm start from {}, input {}, {} worlds",
-                b.policy.display(),
-                meta.config.input.name(),
-                b.transfer_envs
-            ),
+    let mut rows = vec![(
+        &tr,
+        format!(
+            "warm start from {}, input {}, {} worlds{}",
+            b.policy.display(),
+            meta.config.input.name(),
+            b.transfer_envs,
+            if b.transfer_set.is_empty() {
+                String::new()
+            } else {
+                format!(", with {}", b.transfer_set.join(" "))
+            }
         ),
-        (
-            &sc,
+    )];
+    if let Some(sc) = &sc {
+        rows.push((
+            sc,
             format!(
                 "preset {}{}, input {}, {} worlds",
                 b.scratch_preset,
@@ -285,8 +303,9 @@ pub fn run(b: &TransferBench) -> anyhow::Result<()> {
                 scratch_cfg.input.name(),
                 scratch_cfg.num_envs
             ),
-        ),
-    ] {
+        ));
+    }
+    for (r, settings) in rows {
         let best = r.points.iter().map(|p| p.2).fold(0.0f32, f32::max);
         let (u, s) = match r.reached {
             Some((u, s)) => (u.to_string(), format!("{s:.1}")),
@@ -305,6 +324,7 @@ pub fn run(b: &TransferBench) -> anyhow::Result<()> {
             .map(|x| x.1)
             .unwrap_or_else(|| r.points.last().map_or(0.0, |p| p.1))
     };
+    let Some(sc) = sc else { return Ok(()) };
     let (ts, ss) = (secs(&tr), secs(&sc));
     if ss > 0.0 {
         println!(
