@@ -7,6 +7,8 @@ use std::time::Duration;
 
 use gdgr_core::toml_file::{self, TomlError};
 use gdgr_msg::carry::{Carried, Pattern};
+
+use crate::shard::{MAX_SHARDS, ShardSpec};
 use serde::Deserialize;
 
 /// The file the service reads when given none.
@@ -54,6 +56,14 @@ pub struct GatewayConfig {
     pub spin: Duration,
     /// zenoh express: every sample is sent at once instead of batched with the next ones.
     pub express: bool,
+    /// A recognizer shard: this gateway answers `recognize` for shard `i` of `n` and carries in
+    /// only the feeds of the tasks it was asked for (`shard = "i/n"`; [`crate::shard`]).
+    pub shard: Option<ShardSpec>,
+    /// A routing gateway: `recognize` goes to one of this many shards by task id, and a lost
+    /// shard's unsettled tasks are taken over (`shards = n`; [`crate::shard`]).
+    pub shards: Option<u32>,
+    /// The feed observations a routing gateway keeps per followed task for a take-over.
+    pub replay_limit: usize,
 }
 
 impl Default for GatewayConfig {
@@ -70,6 +80,9 @@ impl Default for GatewayConfig {
             idle_close: Duration::from_secs(60),
             spin: Duration::from_micros(2000),
             express: false,
+            shard: None,
+            shards: None,
+            replay_limit: 100_000,
         }
     }
 }
@@ -98,6 +111,9 @@ struct RawRole {
     outgoing: Option<Vec<String>>,
     #[serde(rename = "in")]
     incoming: Option<Vec<String>>,
+    shard: Option<String>,
+    shards: Option<u32>,
+    replay_limit: Option<usize>,
 }
 
 /// A bad configuration: the file, the place and the reason.
@@ -168,6 +184,20 @@ impl GatewayConfig {
             c.express = v;
         }
         c.zenoh_config = r.zenoh_config.or(raw.zenoh_config);
+        if let Some(v) = &r.shard {
+            c.shard = Some(ShardSpec::parse(v).map_err(|why| {
+                ConfigError::from(toml_file::invalid(
+                    text,
+                    origin,
+                    &["roles", role, "shard"],
+                    format!("roles.{role}.shard: {why}"),
+                ))
+            })?);
+        }
+        c.shards = r.shards;
+        if let Some(v) = r.replay_limit {
+            c.replay_limit = v;
+        }
         c.listen = r.listen.unwrap_or_default();
         c.connect = r.connect.unwrap_or_default();
         let table = format!("roles.{role}");
@@ -251,6 +281,44 @@ impl GatewayConfig {
                         )
                     },
                 ));
+            }
+        }
+        let has = |c: Carried, d: Direction| {
+            self.routes
+                .iter()
+                .any(|r| r.carried == c && r.direction == d)
+        };
+        if let Some(s) = self.shard {
+            if self.shards.is_some() {
+                return Err(invalid(
+                    "shard/shards",
+                    "a gateway is a recognizer shard (`shard`) or routes to shards (`shards`), not both",
+                ));
+            }
+            if !has(Carried::Recognize, Direction::In) || !has(Carried::Feed, Direction::In) {
+                return Err(invalid(
+                    "shard",
+                    format!(
+                        "shard {s} serves recognition tasks: its role must carry `recognize` and `feed/*` in"
+                    ),
+                ));
+            }
+        }
+        if let Some(n) = self.shards {
+            if n == 0 || n > MAX_SHARDS {
+                return Err(invalid(
+                    "shards",
+                    format!("{n}: must be 1 to {MAX_SHARDS}"),
+                ));
+            }
+            if !has(Carried::Recognize, Direction::Out) || !has(Carried::Feed, Direction::Out) {
+                return Err(invalid(
+                    "shards",
+                    "a routing gateway sends recognition tasks to the shards: its role must carry `recognize` and `feed/*` out",
+                ));
+            }
+            if self.replay_limit == 0 {
+                return Err(invalid("replay_limit", "must be more than 0"));
             }
         }
         if self.query_timeout.is_zero() || self.discovery_period.is_zero() {

@@ -24,6 +24,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::{ConsolidationMode, QueryTarget, Reply};
 
 use crate::config::{Direction, GatewayConfig};
+use crate::shard::Router;
 use crate::{Counters, GatewayError, envelope, zerr};
 
 /// The longest sleep between two looks at the stop flag, new services and pending queries.
@@ -39,6 +40,8 @@ struct Carrying {
 struct Forwarded {
     carried: Carried,
     id: u64,
+    /// A `recognize` routed to a shard: its task.
+    routed: Option<u64>,
     replies: FifoChannelHandler<Reply>,
     deadline: Instant,
 }
@@ -141,19 +144,24 @@ impl Egress<'_> {
         &mut self,
         env: &mut Vec<u8>,
         buf: &mut Vec<u8>,
+        router: Option<&Router>,
     ) -> Result<bool, GatewayError> {
         let mut any = false;
         for (k, c) in self.carrying.iter_mut() {
             let mut n = 0u64;
             while c.rx.try_recv_bytes(buf)? {
                 envelope::seal(c.type_name, buf, env);
+                n += 1;
+                // a routing gateway keeps a task's feed for a take-over, and holds it during one
+                if k.0 == Carried::Feed && router.is_some_and(|r| !r.feed(k.1, env)) {
+                    continue;
+                }
                 if let Err(e) = c.publisher.put(env.clone()).wait() {
                     let f = self.counters.send_failures.fetch_add(1, Ordering::Relaxed) + 1;
                     if f.is_power_of_two() {
                         tracing::warn!(service = c.rx.service(), task = k.1, error = %e, "cannot put on zenoh");
                     }
                 }
-                n += 1;
             }
             if n > 0 {
                 c.last = Instant::now();
@@ -172,6 +180,7 @@ pub(crate) fn run(
     counters: &Arc<Counters>,
     announced: mpsc::Receiver<crate::ingress::Announce>,
     stop: &AtomicBool,
+    mut router: Option<Router>,
 ) -> Result<(), GatewayError> {
     let node = create_node(&format!("gdgr-gateway-out-{}", std::process::id()))?;
     let mut g = Egress {
@@ -206,15 +215,32 @@ pub(crate) fn run(
             g.announce(task)?;
             let _ = done.send(());
         }
-        let mut busy = g.forward_samples(&mut env, &mut buf)?;
+        let mut busy = g.forward_samples(&mut env, &mut buf, router.as_ref())?;
+        if let Some(r) = router.as_mut() {
+            busy |= r.tick(config, session, counters)?;
+        }
         // local requests out as zenoh queries
         for (c, server, key) in servers.iter_mut() {
             while let Some((id, bytes)) = server.try_receive_bytes()? {
                 busy = true;
-                if let Some(task) = c.announced_task(&bytes) {
+                let announced = c.announced_task(&bytes);
+                if let Some(task) = announced {
                     g.announce(task)?;
                 }
                 envelope::seal(c.type_name(), &bytes, &mut env);
+                // sharded recognizers: the task's shard, or none alive (refused, reported)
+                let routed = announced.filter(|_| *c == Carried::Recognize && router.is_some());
+                let shard_key = match (routed, router.as_ref()) {
+                    (Some(task), Some(r)) => match r.route(config, task, &env, counters) {
+                        Some(k) => Some(k),
+                        None => {
+                            let _ = server.refuse(id);
+                            continue;
+                        }
+                    },
+                    _ => None,
+                };
+                let key = shard_key.as_ref().unwrap_or(key);
                 let replies = session
                     .get(key.as_str())
                     .payload(env.clone())
@@ -228,6 +254,7 @@ pub(crate) fn run(
                 forwarded.push(Forwarded {
                     carried: *c,
                     id,
+                    routed,
                     replies,
                     deadline: Instant::now() + config.query_timeout,
                 });
@@ -247,7 +274,11 @@ pub(crate) fn run(
                     Ok(sample) => {
                         let bytes = sample.payload().to_bytes();
                         let name = f.carried.response_type_name().expect("a response type");
-                        match envelope::open(&bytes, name) {
+                        let opened = envelope::open(&bytes, name);
+                        if let (Some(task), Some(r)) = (f.routed, router.as_ref()) {
+                            r.answered(task, opened.as_ref().ok().copied());
+                        }
+                        match opened {
                             Ok(p) => match server.respond_bytes(f.id, p) {
                                 Ok(()) => {
                                     counters.responses_out.fetch_add(1, Ordering::Relaxed);
@@ -269,6 +300,9 @@ pub(crate) fn run(
                 Ok(None) if Instant::now() < f.deadline => false,
                 // the query ended (every replier done, or its timeout) without a reply
                 Ok(None) | Err(_) => {
+                    if let (Some(task), Some(r)) = (f.routed, router.as_ref()) {
+                        r.answered(task, None);
+                    }
                     counters.unanswered.fetch_add(1, Ordering::Relaxed);
                     let _ = server.refuse(f.id);
                     true
@@ -298,7 +332,7 @@ pub(crate) fn run(
             continue;
         }
         // sleep on every carried service's and server's events
-        let timeout = if forwarded.is_empty() {
+        let timeout = if forwarded.is_empty() && !router.as_ref().is_some_and(Router::pending) {
             MAX_SLEEP
         } else {
             Duration::from_micros(500)

@@ -18,6 +18,7 @@ use zenoh::pubsub::Subscriber;
 use zenoh::query::{Query, Queryable};
 
 use crate::config::{Direction, GatewayConfig};
+use crate::shard::{self, Settler, ShardSide};
 use crate::{Counters, GatewayError, envelope, zerr};
 
 /// Messages queued between zenoh's callbacks and the thread.
@@ -47,7 +48,16 @@ pub(crate) enum Inbound {
     },
 }
 
+/// The sharded-recognizer parts of an ingress ([`crate::shard`]): a shard's accepted tasks, a
+/// routing gateway's settling of tasks.
+#[derive(Default)]
+pub(crate) struct Sharding {
+    pub(crate) side: Option<ShardSide>,
+    pub(crate) settler: Option<Settler>,
+}
+
 pub(crate) struct Ingress {
+    sharding: Sharding,
     config: GatewayConfig,
     names: ServiceNames,
     counters: Arc<Counters>,
@@ -78,12 +88,14 @@ impl Ingress {
         session: &zenoh::Session,
         counters: &Arc<Counters>,
         announce: mpsc::Sender<Announce>,
+        sharding: Sharding,
     ) -> Result<Self, GatewayError> {
         let (tx, rx) = mpsc::sync_channel(INBOX);
         let mut subscribers = Vec::new();
         for c in config.routes_of(Pattern::PublishSubscribe, Direction::In) {
             let key = config.key(c.config_name());
             let (tx, cfg, counters) = (tx.clone(), config.clone(), counters.clone());
+            let side = sharding.side.clone().filter(|_| c == Carried::Feed);
             let sub = session
                 .declare_subscriber(&key)
                 .callback(move |sample| {
@@ -93,6 +105,10 @@ impl Ingress {
                         counters.refuse(key, &"a key that names no carried service");
                         return;
                     };
+                    // a shard carries in only the feeds of the tasks it was asked for
+                    if side.as_ref().is_some_and(|s| !s.serves(task)) {
+                        return;
+                    }
                     let _ = tx.send(Inbound::Sample {
                         key: key.to_string(),
                         carried,
@@ -106,7 +122,10 @@ impl Ingress {
         }
         let mut queryables = Vec::new();
         for c in config.routes_of(Pattern::RequestResponse, Direction::In) {
-            let key = config.key(c.config_name());
+            let key = match &sharding.side {
+                Some(s) if c == Carried::Recognize => shard::recognize_key(config, s.spec.index),
+                _ => config.key(c.config_name()),
+            };
             let tx = tx.clone();
             let q = session
                 .declare_queryable(&key)
@@ -118,6 +137,7 @@ impl Ingress {
             queryables.push(q);
         }
         Ok(Self {
+            sharding,
             config: config.clone(),
             names: names.clone(),
             counters: counters.clone(),
@@ -195,6 +215,9 @@ impl Ingress {
                         true
                     }
                     Answer::Response(bytes) => {
+                        if let Some(s) = &self.sharding.settler {
+                            s.response(a.carried, &bytes, &self.counters);
+                        }
                         let name = a
                             .carried
                             .response_type_name()
@@ -304,6 +327,9 @@ impl Ingress {
         };
         self.counters.requests_in.fetch_add(1, Ordering::Relaxed);
         if let Some(task) = carried.announced_task(payload) {
+            if let Some(s) = self.sharding.side.as_ref().filter(|_| carried == Carried::Recognize) {
+                s.accept(task);
+            }
             // the task's posteriors must find our receiver when the server starts it: a
             // latest-wins service hands a late subscriber nothing until its next sample
             let (done, opened) = mpsc::sync_channel(1);

@@ -25,6 +25,7 @@ pub mod config;
 mod egress;
 pub mod envelope;
 mod ingress;
+pub mod shard;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -82,6 +83,13 @@ pub struct Counters {
     pub unanswered: AtomicU64,
     /// Per-task services opened so far (both directions).
     pub opened: AtomicU64,
+    /// Routing gateway: routed tasks whose outcome the store owner acknowledged.
+    pub settled: AtomicU64,
+    /// Routing gateway: tasks of a lost shard taken over by another.
+    pub taken_over: AtomicU64,
+    /// Routing gateway: tasks lost (refused with no shard alive, or not taken over), each
+    /// reported in an error line naming it and the shard.
+    pub lost: AtomicU64,
 }
 
 /// A copy of the counters.
@@ -97,6 +105,9 @@ pub struct Stats {
     pub send_failures: u64,
     pub unanswered: u64,
     pub opened: u64,
+    pub settled: u64,
+    pub taken_over: u64,
+    pub lost: u64,
 }
 
 impl Counters {
@@ -113,6 +124,9 @@ impl Counters {
             send_failures: l(&self.send_failures),
             unanswered: l(&self.unanswered),
             opened: l(&self.opened),
+            settled: l(&self.settled),
+            taken_over: l(&self.taken_over),
+            lost: l(&self.lost),
         }
     }
 
@@ -130,7 +144,7 @@ impl std::fmt::Display for Stats {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "samples_out={} samples_in={} requests_out={} responses_out={} requests_in={} responses_in={} refused={} send_failures={} unanswered={} opened={}",
+            "samples_out={} samples_in={} requests_out={} responses_out={} requests_in={} responses_in={} refused={} send_failures={} unanswered={} opened={} settled={} taken_over={} lost={}",
             self.samples_out,
             self.samples_in,
             self.requests_out,
@@ -140,7 +154,10 @@ impl std::fmt::Display for Stats {
             self.refused,
             self.send_failures,
             self.unanswered,
-            self.opened
+            self.opened,
+            self.settled,
+            self.taken_over,
+            self.lost
         )
     }
 }
@@ -177,6 +194,8 @@ pub struct Gateway {
     counters: Arc<Counters>,
     stop: Arc<AtomicBool>,
     threads: Vec<(&'static str, JoinHandle<Result<(), GatewayError>>)>,
+    /// A recognizer shard's liveliness token, held while the gateway runs.
+    _token: Option<zenoh::liveliness::LivelinessToken>,
 }
 
 impl Gateway {
@@ -192,7 +211,22 @@ impl Gateway {
         let stop = Arc::new(AtomicBool::new(false));
         let (announce_tx, announce_rx) = std::sync::mpsc::channel();
         let mut threads = Vec::new();
-        let ingress = ingress::Ingress::declare(config, &names, &session, &counters, announce_tx)?;
+        let shard_side = config.shard.map(shard::ShardSide::new);
+        let router = match config.shards {
+            Some(n) => Some(shard::Router::declare(config, n, &session)?),
+            None => None,
+        };
+        let ingress = ingress::Ingress::declare(
+            config,
+            &names,
+            &session,
+            &counters,
+            announce_tx,
+            ingress::Sharding {
+                side: shard_side.clone(),
+                settler: router.as_ref().map(|r| r.settler()),
+            },
+        )?;
         {
             let stop = stop.clone();
             threads.push((
@@ -216,7 +250,15 @@ impl Gateway {
                 std::thread::Builder::new()
                     .name("gw-egress".into())
                     .spawn(move || {
-                        egress::run(&config, &names, &session, &counters, announce_rx, &stop)
+                        egress::run(
+                            &config,
+                            &names,
+                            &session,
+                            &counters,
+                            announce_rx,
+                            &stop,
+                            router,
+                        )
                     })
                     .expect("spawn the egress thread"),
             ));
@@ -229,13 +271,21 @@ impl Gateway {
             out = ?config.routes.iter().filter(|r| r.direction == Direction::Out).map(|r| r.carried.config_name()).collect::<Vec<_>>(),
             r#in = ?config.routes.iter().filter(|r| r.direction == Direction::In).map(|r| r.carried.config_name()).collect::<Vec<_>>(),
             zid = %session.zid(),
+            shard = ?config.shard.map(|s| s.to_string()),
+            shards = ?config.shards,
             "gateway carrying"
         );
+        // a shard announces itself once its queryable is declared
+        let token = match &shard_side {
+            Some(s) => Some(s.declare_token(config, &session)?),
+            None => None,
+        };
         Ok(Self {
             session,
             counters,
             stop,
             threads,
+            _token: token,
         })
     }
 

@@ -280,6 +280,23 @@ impl Carried {
         }
     }
 
+    /// The task a response acknowledges and whether it accepted it: a `TaskAck` of `recognize`
+    /// or `agent` (accepted: [`crate::RequestStatus::Accepted`]), an `OutcomeAck` of `outcome`
+    /// or `demo` (any valid status: the sender stops resending it). `None` for other services
+    /// and for bytes that are not a valid response (the sharded `recognize` routing of a gateway
+    /// follows its tasks with it).
+    pub fn acknowledged_task(self, response: &[u8]) -> Option<(u64, bool)> {
+        match self {
+            Carried::Recognize | Carried::Agent => from_bytes::<TaskAck>(response)
+                .ok()
+                .map(|a| (a.task_id, a.status() == Ok(crate::RequestStatus::Accepted))),
+            Carried::Outcome | Carried::Demo => from_bytes::<OutcomeAck>(response)
+                .ok()
+                .map(|a| (a.task_id, true)),
+            _ => None,
+        }
+    }
+
     /// A local receiver of a publish-subscribe service, as bytes.
     pub fn open_receiver(
         self,
@@ -733,5 +750,13 @@ mod tests {
         assert_eq!(Carried::Recognize.announced_task(to_bytes(&t)), Some(42));
         assert_eq!(Carried::Recognize.announced_task(&[0; 3]), None);
         assert_eq!(Carried::Outcome.announced_task(to_bytes(&t)), None);
+        let ack = TaskAck::new(42, crate::RequestStatus::Accepted, 0);
+        assert_eq!(Carried::Recognize.acknowledged_task(to_bytes(&ack)), Some((42, true)));
+        let no = TaskAck::rejected(43, crate::TaskRejection::Domain);
+        assert_eq!(Carried::Recognize.acknowledged_task(to_bytes(&no)), Some((43, false)));
+        let stored = OutcomeAck::new(44, crate::AckStatus::Stored);
+        assert_eq!(Carried::Outcome.acknowledged_task(to_bytes(&stored)), Some((44, true)));
+        assert_eq!(Carried::Outcome.acknowledged_task(&[0; 3]), None);
+        assert_eq!(Carried::Feed.acknowledged_task(to_bytes(&ack)), None);
     }
 }
