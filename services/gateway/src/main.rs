@@ -20,6 +20,12 @@ use gdgr_service::{Runtime, ServiceArgs, exit, logging};
 /// and counted), never misread. It listens only on the endpoints configured (none by default)
 /// and reconnects to its `connect` endpoints by itself. Prints `ready` on stdout once it
 /// carries, and its counters on stop.
+///
+/// Sharded recognizers: a gateway with `shard = "i/n"` serves the recognition tasks of shard i
+/// (task id modulo n) and holds a zenoh liveliness token while it runs; one with `shards = n`
+/// routes each task's `recognize` to its shard, and when a shard's token goes away its tasks
+/// whose outcome is not yet acknowledged are taken over by a live shard (the feed so far sent
+/// again) or reported lost. Each such event is printed on stdout as `shards: ...`.
 #[derive(Parser, Debug)]
 #[command(name = "gdgr-gateway", version, max_term_width = 100)]
 struct Args {
@@ -40,6 +46,10 @@ struct Args {
     /// The zenoh keys' prefix instead of the file's (`key_prefix`).
     #[arg(long, value_name = "KEY")]
     key_prefix: Option<String>,
+    /// Serve as recognizer shard "<index>/<count>" instead of the role's `shard` (a shard role
+    /// of config/gateway.toml, e.g. `--role shard --shard 1/2`).
+    #[arg(long, value_name = "I/N", value_parser = gdgr_gateway::shard::ShardSpec::parse)]
+    shard: Option<gdgr_gateway::shard::ShardSpec>,
     /// A zenoh JSON5 file (TLS, user/password, access control) instead of the role's.
     #[arg(long, value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
@@ -56,6 +66,9 @@ fn run(a: &Args) -> anyhow::Result<()> {
     if let Some(k) = &a.key_prefix {
         config.key_prefix = k.clone();
     }
+    if let Some(s) = a.shard {
+        config.shard = Some(s);
+    }
     if let Some(z) = &a.zenoh_config {
         config.zenoh_config = Some(z.clone());
     }
@@ -70,6 +83,9 @@ fn run(a: &Args) -> anyhow::Result<()> {
     while !rt.stop_requested() {
         std::thread::sleep(Duration::from_millis(100));
         gw.check()?;
+        for line in gw.take_reports() {
+            println!("shards: {line}");
+        }
         let peers = gw.peers();
         if peers != last_peers {
             if peers == 0 && !config.connect.is_empty() {
@@ -92,6 +108,9 @@ fn run(a: &Args) -> anyhow::Result<()> {
         }
     }
     rt.beat_now(ProcessState::Stopping);
+    for line in gw.take_reports() {
+        println!("shards: {line}");
+    }
     let stats = gw.stop()?;
     println!("bye {stats}");
     Ok(())

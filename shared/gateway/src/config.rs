@@ -384,6 +384,43 @@ in = ["posterior/*"]
     }
 
     #[test]
+    fn the_shard_roles_of_the_shipped_file_resolve_and_bad_shard_keys_say_why() {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/gateway.toml"),
+        )
+        .unwrap();
+        let r = GatewayConfig::from_toml_str(&text, "gateway.toml", "shard-router").unwrap();
+        assert_eq!((r.shards, r.shard, r.replay_limit), (Some(2), None, 100_000));
+        for (role, index) in [("shard-0", 0), ("shard-1", 1)] {
+            let s = GatewayConfig::from_toml_str(&text, "gateway.toml", role).unwrap();
+            assert_eq!(s.shard, Some(ShardSpec { index, count: 2 }), "{role}");
+            assert_eq!(s.shards, None);
+        }
+        let hub = GatewayConfig::from_toml_str(&text, "gateway.toml", "hub").unwrap();
+        assert_eq!((hub.shard, hub.shards), (None, None));
+        let bad = "[roles.s]\nshard = \"2/2\"\nin = [\"feed/*\", \"recognize\"]\n";
+        let e = GatewayConfig::from_toml_str(bad, "f.toml", "s")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("f.toml: line 2") && e.contains("\"2/2\" is not a shard"), "{e}");
+        let no_in = "[roles.s]\nshard = \"1/2\"\nout = [\"posterior/*\"]\n";
+        let e = GatewayConfig::from_toml_str(no_in, "f.toml", "s")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("must carry `recognize` and `feed/*` in"), "{e}");
+        let router = "[roles.r]\nshards = 2\nin = [\"recognize\"]\n";
+        let e = GatewayConfig::from_toml_str(router, "f.toml", "r")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("must carry `recognize` and `feed/*` out"), "{e}");
+        let zero = "[roles.r]\nshards = 0\nout = [\"recognize\", \"feed/*\"]\n";
+        let e = GatewayConfig::from_toml_str(zero, "f.toml", "r")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("shards: 0: must be 1 to 64"), "{e}");
+    }
+
+    #[test]
     fn bad_files_say_where_and_why() {
         let e = GatewayConfig::from_toml_str(FILE, "f.toml", "nope").unwrap_err();
         assert_eq!(

@@ -90,7 +90,13 @@ pub struct Counters {
     /// Routing gateway: tasks lost (refused with no shard alive, or not taken over), each
     /// reported in an error line naming it and the shard.
     pub lost: AtomicU64,
+    /// What a routing gateway tells its user of its shards (shard alive, shard lost, task taken
+    /// over, task lost), oldest first, until taken ([`Gateway::take_reports`]).
+    reports: std::sync::Mutex<std::collections::VecDeque<String>>,
 }
+
+/// The report lines a gateway keeps until they are taken.
+pub const MAX_REPORTS: usize = 1024;
 
 /// A copy of the counters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -128,6 +134,15 @@ impl Counters {
             taken_over: l(&self.taken_over),
             lost: l(&self.lost),
         }
+    }
+
+    /// Queues a report line for the user (at most [`MAX_REPORTS`] kept, the oldest dropped).
+    pub(crate) fn report(&self, line: String) {
+        let mut r = self.reports.lock().unwrap_or_else(|p| p.into_inner());
+        if r.len() >= MAX_REPORTS {
+            r.pop_front();
+        }
+        r.push_back(line);
     }
 
     /// Counts a refused envelope and logs it: the first, then at every power of two (a
@@ -291,6 +306,17 @@ impl Gateway {
 
     pub fn stats(&self) -> Stats {
         self.counters.snapshot()
+    }
+
+    /// The report lines of a routing gateway since the last call (shards alive and lost, tasks
+    /// taken over or lost), oldest first; `gdgr-gateway` prints each on stdout as `shards: ...`.
+    pub fn take_reports(&self) -> Vec<String> {
+        let mut r = self
+            .counters
+            .reports
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        r.drain(..).collect()
     }
 
     /// The zenoh peers this gateway is connected to now.

@@ -442,6 +442,10 @@ impl Router {
                     "task {task} refused: no recognizer shard is alive (shard {} owns it); its client sees no recognizer answer",
                     r.owner(task)
                 );
+                counters.report(format!(
+                    "task {task} refused: no recognizer shard is alive (shard {} owns it)",
+                    r.owner(task)
+                ));
                 None
             }
         }
@@ -477,6 +481,7 @@ impl Router {
                     Liveliness::Joined(i) => {
                         if r.joined(i) {
                             tracing::info!(shard = i, count = r.count(), live = ?r.live(), "recognizer shard {i}/{} alive", r.count());
+                            counters.report(format!("shard {i}/{} alive", r.count()));
                         }
                         Vec::new()
                     }
@@ -490,6 +495,11 @@ impl Router {
                             r.count(),
                             moves.len()
                         );
+                        counters.report(format!(
+                            "shard {i}/{} lost (its liveliness token went away): {} unsettled task(s)",
+                            r.count(),
+                            moves.len()
+                        ));
                         moves
                     }
                 }
@@ -573,6 +583,13 @@ impl Router {
                         m.to,
                         replay.len()
                     );
+                    counters.report(format!(
+                        "task {} taken over by shard {} from lost shard {} ({} observations sent again)",
+                        m.task,
+                        m.to,
+                        m.from,
+                        replay.len()
+                    ));
                 }
                 Some(Err(why)) => report_lost(m.task, m.from, &why, counters),
                 None => {}
@@ -594,6 +611,7 @@ fn report_lost(task: u64, from: u32, why: &LostWhy, counters: &Counters) {
         shard = from,
         "task {task} lost with recognizer shard {from}: {why}; its client sees no final posterior, and its outcome is not stored"
     );
+    counters.report(format!("task {task} lost with shard {from}: {why}"));
 }
 
 /// How many accepted task ids a shard remembers (the oldest forgotten first).
