@@ -306,10 +306,7 @@ impl GatewayConfig {
         }
         if let Some(n) = self.shards {
             if n == 0 || n > MAX_SHARDS {
-                return Err(invalid(
-                    "shards",
-                    format!("{n}: must be 1 to {MAX_SHARDS}"),
-                ));
+                return Err(invalid("shards", format!("{n}: must be 1 to {MAX_SHARDS}")));
             }
             if !has(Carried::Recognize, Direction::Out) || !has(Carried::Feed, Direction::Out) {
                 return Err(invalid(
@@ -390,7 +387,10 @@ in = ["posterior/*"]
         )
         .unwrap();
         let r = GatewayConfig::from_toml_str(&text, "gateway.toml", "shard-router").unwrap();
-        assert_eq!((r.shards, r.shard, r.replay_limit), (Some(2), None, 100_000));
+        assert_eq!(
+            (r.shards, r.shard, r.replay_limit),
+            (Some(2), None, 100_000)
+        );
         for (role, index) in [("shard-0", 0), ("shard-1", 1)] {
             let s = GatewayConfig::from_toml_str(&text, "gateway.toml", role).unwrap();
             assert_eq!(s.shard, Some(ShardSpec { index, count: 2 }), "{role}");
@@ -402,7 +402,10 @@ in = ["posterior/*"]
         let e = GatewayConfig::from_toml_str(bad, "f.toml", "s")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("f.toml: line 2") && e.contains("\"2/2\" is not a shard"), "{e}");
+        assert!(
+            e.contains("f.toml: line 2") && e.contains("\"2/2\" is not a shard"),
+            "{e}"
+        );
         let no_in = "[roles.s]\nshard = \"1/2\"\nout = [\"posterior/*\"]\n";
         let e = GatewayConfig::from_toml_str(no_in, "f.toml", "s")
             .unwrap_err()

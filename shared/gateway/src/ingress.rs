@@ -327,7 +327,12 @@ impl Ingress {
         };
         self.counters.requests_in.fetch_add(1, Ordering::Relaxed);
         if let Some(task) = carried.announced_task(payload) {
-            if let Some(s) = self.sharding.side.as_ref().filter(|_| carried == Carried::Recognize) {
+            if let Some(s) = self
+                .sharding
+                .side
+                .as_ref()
+                .filter(|_| carried == Carried::Recognize)
+            {
                 s.accept(task);
             }
             // the task's posteriors must find our receiver when the server starts it: a

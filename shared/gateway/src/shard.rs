@@ -543,10 +543,13 @@ impl Router {
                 Ok(Some(reply)) => match reply.result() {
                     Ok(sample) => {
                         let bytes = sample.payload().to_bytes();
-                        let ok = envelope::open(&bytes, Carried::Recognize.response_type_name().expect("a response"))
-                            .ok()
-                            .and_then(|p| Carried::Recognize.acknowledged_task(p))
-                            .is_some_and(|(t, ok)| ok && t == m.task);
+                        let ok = envelope::open(
+                            &bytes,
+                            Carried::Recognize.response_type_name().expect("a response"),
+                        )
+                        .ok()
+                        .and_then(|p| Carried::Recognize.acknowledged_task(p))
+                        .is_some_and(|(t, ok)| ok && t == m.task);
                         Some(ok)
                     }
                     Err(_) => Some(false),
@@ -708,7 +711,10 @@ mod tests {
             r.joined(s);
         }
         r.left(2);
-        let picks: BTreeSet<u32> = [2u64, 5, 8, 11].iter().map(|&t| r.pick(t).unwrap()).collect();
+        let picks: BTreeSet<u32> = [2u64, 5, 8, 11]
+            .iter()
+            .map(|&t| r.pick(t).unwrap())
+            .collect();
         assert_eq!(picks, BTreeSet::from([0, 1]));
         assert_eq!(r.pick(3), Some(0), "a live owner keeps its tasks");
     }
@@ -774,9 +780,17 @@ mod tests {
             from: 1,
             why: LostWhy::ReplayOverflow { limit: 2 }
         }));
-        assert!(matches!(moves.iter().find(|m| matches!(m, Move::TakeOver { task: 1, .. })), Some(Move::TakeOver { to: 0, .. })));
+        assert!(matches!(
+            moves
+                .iter()
+                .find(|m| matches!(m, Move::TakeOver { task: 1, .. })),
+            Some(Move::TakeOver { to: 0, .. })
+        ));
         // the taking shard refuses: lost, naming it
-        assert_eq!(r.taken_over(1, 1, false), Some(Err(LostWhy::Refused { by: 0 })));
+        assert_eq!(
+            r.taken_over(1, 1, false),
+            Some(Err(LostWhy::Refused { by: 0 }))
+        );
         // the last shard goes: its tasks have nowhere to go
         assert_eq!(
             r.left(0),
@@ -790,7 +804,9 @@ mod tests {
         assert_eq!(r.start(5, b"d"), None, "no shard: refused, not followed");
         assert_eq!(r.followed(), 0);
         assert!(
-            LostWhy::NoLiveShard.to_string().contains("no recognizer shard is alive")
+            LostWhy::NoLiveShard
+                .to_string()
+                .contains("no recognizer shard is alive")
         );
     }
 

@@ -751,11 +751,20 @@ mod tests {
         assert_eq!(Carried::Recognize.announced_task(&[0; 3]), None);
         assert_eq!(Carried::Outcome.announced_task(to_bytes(&t)), None);
         let ack = TaskAck::new(42, crate::RequestStatus::Accepted, 0);
-        assert_eq!(Carried::Recognize.acknowledged_task(to_bytes(&ack)), Some((42, true)));
+        assert_eq!(
+            Carried::Recognize.acknowledged_task(to_bytes(&ack)),
+            Some((42, true))
+        );
         let no = TaskAck::rejected(43, crate::TaskRejection::Domain);
-        assert_eq!(Carried::Recognize.acknowledged_task(to_bytes(&no)), Some((43, false)));
+        assert_eq!(
+            Carried::Recognize.acknowledged_task(to_bytes(&no)),
+            Some((43, false))
+        );
         let stored = OutcomeAck::new(44, crate::AckStatus::Stored);
-        assert_eq!(Carried::Outcome.acknowledged_task(to_bytes(&stored)), Some((44, true)));
+        assert_eq!(
+            Carried::Outcome.acknowledged_task(to_bytes(&stored)),
+            Some((44, true))
+        );
         assert_eq!(Carried::Outcome.acknowledged_task(&[0; 3]), None);
         assert_eq!(Carried::Feed.acknowledged_task(to_bytes(&ack)), None);
     }
