@@ -352,3 +352,32 @@ pub fn release_bin(name: &str) -> Result<std::path::PathBuf> {
 pub fn send_signal(pid: u32, sig: i32) -> Result<()> {
     gdgr_service::process::send_signal(pid, sig).with_context(|| format!("kill({pid}, {sig})"))
 }
+
+/// The pids of the live children of `parent` whose command name (`/proc/<pid>/comm`, at most 15
+/// characters) is `comm`: a supervisor's child of one kind, to kill it as a crash would.
+pub fn child_pids(parent: u32, comm: &str) -> Vec<u32> {
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let mut pids = Vec::new();
+    for e in dir.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // `pid (comm) state ppid ...`: comm may hold spaces, so split after its last ')'
+        let Some((head, rest)) = stat.rsplit_once(')') else {
+            continue;
+        };
+        let name = head.split_once('(').map(|(_, n)| n).unwrap_or_default();
+        let mut f = rest.split_whitespace();
+        let state = f.next().unwrap_or_default();
+        let ppid = f.next().and_then(|p| p.parse::<u32>().ok());
+        if ppid == Some(parent) && name == comm && state != "Z" {
+            pids.push(pid);
+        }
+    }
+    pids
+}
