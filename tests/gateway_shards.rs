@@ -159,9 +159,18 @@ fn a_killed_shards_tasks_are_taken_over_or_reported_and_none_is_lost() -> Result
     ensure!(ok, "local feed on S0: {local}");
     let reference = final_line(&local).context("no final posterior locally")?;
 
-    // 1. tasks split by id over both shards (even ids on S0, odd on S1)
+    // task ids by the shard that owns them (the router's rule)
+    let routing = gdgr_gateway::shard::Routing::new(2, 1);
+    let of = |shard: u32, from: u64| -> Vec<u64> {
+        (from..)
+            .filter(|&t| routing.owner(t) == shard)
+            .take(2)
+            .collect()
+    };
+
+    // 1. tasks split by id over both shards
     let (hr, tr) = (&h, trace.as_path());
-    let phase1 = [200u64, 201, 202, 203];
+    let phase1 = [of(0, 200), of(1, 200)].concat();
     let outs: Vec<(bool, String)> = std::thread::scope(|sc| {
         let hs: Vec<_> = phase1
             .iter()
@@ -191,12 +200,12 @@ fn a_killed_shards_tasks_are_taken_over_or_reported_and_none_is_lost() -> Result
             b1["outcomes_queued"]
         ),
         (2, 2, 2, 0),
-        "shard 1 served tasks 201 and 203: {b1:?}"
+        "shard 1 served two of {phase1:?}: {b1:?}"
     );
     rec1 = recognizer(&s1)?;
 
     // 2. S1's processes SIGKILLed mid-run: its tasks are taken over by S0
-    let phase2 = [300u64, 301, 302, 303];
+    let phase2 = [of(0, 300), of(1, 300)].concat();
     let outs: Vec<(bool, String)> = std::thread::scope(|sc| -> Result<Vec<(bool, String)>> {
         let hs: Vec<_> = phase2
             .iter()
@@ -216,16 +225,13 @@ fn a_killed_shards_tasks_are_taken_over_or_reported_and_none_is_lost() -> Result
         );
     }
     until_report(&router, &mut seen, "shard 1/2 lost")?;
-    until_report(
-        &router,
-        &mut seen,
-        "task 301 taken over by shard 0 from lost shard 1",
-    )?;
-    until_report(
-        &router,
-        &mut seen,
-        "task 303 taken over by shard 0 from lost shard 1",
-    )?;
+    for t in &phase2[2..] {
+        until_report(
+            &router,
+            &mut seen,
+            &format!("task {t} taken over by shard 0 from lost shard 1"),
+        )?;
+    }
     // S0 scored its own, the taken-over and the local task, every outcome acknowledged
     std::thread::sleep(Duration::from_secs(2));
     let b0 = recognizer_bye(rec0)?;
@@ -237,13 +243,14 @@ fn a_killed_shards_tasks_are_taken_over_or_reported_and_none_is_lost() -> Result
             b0["outcomes_queued"]
         ),
         (7, 7, 7, 0),
-        "shard 0: task 99, 200, 202, 300, 302 and the taken-over 301, 303: {b0:?}"
+        "shard 0: task 99, two of {phase1:?}, all of {phase2:?}: {b0:?}"
     );
     let rec0 = recognizer(&s0)?;
 
     // 3. the last shard killed mid-task: its task is reported lost, a new one refused
+    let (lost, refused_task) = (of(0, 400)[0], 401);
     let (_, lost_out) = std::thread::scope(|sc| -> Result<(bool, String)> {
-        let j = sc.spawn(|| feed(&h, 310, &trace, "40", "4"));
+        let j = sc.spawn(|| feed(&h, lost, &trace, "40", "4"));
         std::thread::sleep(Duration::from_millis(1500));
         rec0.kill()?;
         gw0.kill()?;
@@ -257,9 +264,9 @@ fn a_killed_shards_tasks_are_taken_over_or_reported_and_none_is_lost() -> Result
     until_report(
         &router,
         &mut seen,
-        "task 310 lost with shard 0: no recognizer shard is alive",
+        &format!("task {lost} lost with shard 0: no recognizer shard is alive"),
     )?;
-    let (ok, refused) = feed(&h, 311, &trace, "100000", "3")?;
+    let (ok, refused) = feed(&h, refused_task, &trace, "100000", "3")?;
     assert!(
         !ok && refused.contains("no recognizer answered"),
         "{refused}"
@@ -267,7 +274,10 @@ fn a_killed_shards_tasks_are_taken_over_or_reported_and_none_is_lost() -> Result
     until_report(
         &router,
         &mut seen,
-        "task 311 refused: no recognizer shard is alive (shard 1 owns it)",
+        &format!(
+            "task {refused_task} refused: no recognizer shard is alive (shard {} owns it)",
+            routing.owner(refused_task)
+        ),
     )?;
 
     // every task: completed (above) or named lost; the outcomes of all 8 completed routed tasks

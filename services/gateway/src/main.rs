@@ -22,7 +22,7 @@ use gdgr_service::{Runtime, ServiceArgs, exit, logging};
 /// carries, and its counters on stop.
 ///
 /// Sharded recognizers: a gateway with `shard = "i/n"` serves the recognition tasks of shard i
-/// (task id modulo n) and holds a zenoh liveliness token while it runs; one with `shards = n`
+/// (the task id, mixed, modulo n) and holds a zenoh liveliness token while it runs; one with `shards = n`
 /// routes each task's `recognize` to its shard, and when a shard's token goes away its tasks
 /// whose outcome is not yet acknowledged are taken over by a live shard (the feed so far sent
 /// again) or reported lost. Each such event is printed on stdout as `shards: ...`.

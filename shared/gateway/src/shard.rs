@@ -7,12 +7,11 @@
 //! host gone), so the routing side learns of a lost shard from zenoh itself.
 //!
 //! The *routing* gateway (role key `shards = n`, on the host where the tasks start: `gdgr run`,
-//! `gdgr feed`, the adapter) sends each task's `recognize` to shard
-//! `gdgr_msg::qos::recognizer_worker(task, n)` (the task id modulo `n`, the rule the recognizer
-//! workers of one host follow), or, while that shard has no token, to a live one (the task id
-//! modulo the live shards). It follows every task it routed until the task's outcome is
-//! acknowledged by the store owner (the `OutcomeAck` passing back through it, `outcome` being
-//! carried in): that is when the recognizer forgets the outcome, and until then a task's whole
+//! `gdgr feed`, the adapter) sends each task's `recognize` to shard `spread(task) % n` (the task
+//! id mixed, so that `gdgr run`'s ids, 16 apart, spread over the shards), or, while that shard
+//! has no token, to a live one (`spread(task)` modulo the live shards). It follows every task
+//! it routed until the task's outcome is acknowledged by the store owner (the `OutcomeAck`
+//! passing back through it, `outcome` being carried in): that is when the recognizer forgets the outcome, and until then a task's whole
 //! work can be redone. It keeps each followed task's request and its feed so far (at most
 //! `replay_limit` observations). When a shard's token goes away, every task it had not settled
 //! is *taken over*: its `recognize` is sent to a live shard, the feed is held meanwhile, and
@@ -44,8 +43,8 @@ use crate::{Counters, GatewayError, envelope, zerr};
 /// The most shards a routing gateway splits tasks over.
 pub const MAX_SHARDS: u32 = 64;
 
-/// One shard of `count`: this recognizer host serves the tasks with `task % count == index`
-/// (and those taken over from a lost shard).
+/// One shard of `count`: this recognizer host serves the tasks with
+/// `spread(task) % count == index` (and those taken over from a lost shard).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ShardSpec {
     pub index: u32,
@@ -84,6 +83,16 @@ pub fn recognize_key(config: &GatewayConfig, shard: u32) -> String {
 /// The liveliness token of shard `index` of `count`.
 pub fn token_key(config: &GatewayConfig, index: u32, count: u32) -> String {
     config.key(&format!("shards/{count}/{index}"))
+}
+
+/// The task id mixed (splitmix64's finalizer) before it is taken modulo the shards: the ids of
+/// `gdgr run` are `base + index * 16 + attempt` (`gdgr_lifelong::client::ATTEMPT_STRIDE`), which
+/// the plain id modulo 2, 4, 8 or 16 would put all on one shard.
+pub const fn spread(task: u64) -> u64 {
+    let mut z = task.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
 
 /// Why a task could not be taken over.
@@ -168,9 +177,10 @@ impl Routing {
         self.live.iter().copied().collect()
     }
 
-    /// The shard that owns `task` when every shard lives.
+    /// The shard that owns `task` when every shard lives: [`spread`] of the task id modulo the
+    /// shards.
     pub fn owner(&self, task: u64) -> u32 {
-        gdgr_msg::qos::recognizer_worker(task, self.count)
+        (spread(task) % u64::from(self.count)) as u32
     }
 
     /// Where `task` goes now: its owner if alive, otherwise a live shard (the task id modulo
@@ -185,7 +195,7 @@ impl Routing {
         if n == 0 {
             return None;
         }
-        self.live.iter().nth((task % n) as usize).copied()
+        self.live.iter().nth((spread(task) % n) as usize).copied()
     }
 
     /// Shard `shard` holds a token now; false if it already did (or is not one of `count`).
@@ -690,6 +700,11 @@ mod tests {
         }
     }
 
+    /// The first task ids `shard` owns.
+    fn owned(r: &Routing, shard: u32) -> Vec<u64> {
+        (0..).filter(|&t| r.owner(t) == shard).take(4).collect()
+    }
+
     #[test]
     fn tasks_go_to_the_shard_owning_their_id_and_to_a_live_one_without_it() {
         let mut r = Routing::new(2, 100);
@@ -698,9 +713,13 @@ mod tests {
         assert!(!r.joined(1), "a token seen twice");
         assert!(!r.joined(2), "not one of 2 shards");
         for task in 0..10u64 {
-            assert_eq!(r.pick(task), Some((task % 2) as u32));
-            assert_eq!(r.owner(task), gdgr_msg::qos::recognizer_worker(task, 2));
+            assert_eq!(r.pick(task), Some((spread(task) % 2) as u32));
         }
+        // gdgr run's ids (16 apart) spread over both shards, about evenly
+        let on0 = (0..64u64)
+            .filter(|i| r.owner(1_000_000 + 16 * i) == 0)
+            .count();
+        assert!((20..=44).contains(&on0), "{on0} of 64 on shard 0");
         assert!(r.left(1).is_empty(), "nothing followed");
         for task in 0..10 {
             assert_eq!(r.pick(task), Some(0), "shard 1 is gone: all to 0");
@@ -711,12 +730,11 @@ mod tests {
             r.joined(s);
         }
         r.left(2);
-        let picks: BTreeSet<u32> = [2u64, 5, 8, 11]
-            .iter()
-            .map(|&t| r.pick(t).unwrap())
-            .collect();
+        let of2: Vec<u64> = (0..100).filter(|&t| r.owner(t) == 2).collect();
+        let picks: BTreeSet<u32> = of2.iter().map(|&t| r.pick(t).unwrap()).collect();
         assert_eq!(picks, BTreeSet::from([0, 1]));
-        assert_eq!(r.pick(3), Some(0), "a live owner keeps its tasks");
+        let of1 = owned(&r, 1)[0];
+        assert_eq!(r.pick(of1), Some(1), "a live owner keeps its tasks");
     }
 
     #[test]
@@ -724,41 +742,42 @@ mod tests {
         let mut r = Routing::new(2, 100);
         r.joined(0);
         r.joined(1);
-        assert_eq!(r.start(10, b"req10"), Some(0));
-        assert_eq!(r.start(11, b"req11"), Some(1));
-        assert_eq!(r.start(13, b"req13"), Some(1));
-        r.started(10, true);
-        r.started(11, true);
-        r.started(13, true);
+        let (t0, t1, u1) = (owned(&r, 0)[0], owned(&r, 1)[0], owned(&r, 1)[1]);
+        assert_eq!(r.start(t0, b"req0"), Some(0));
+        assert_eq!(r.start(t1, b"req1"), Some(1));
+        assert_eq!(r.start(u1, b"req2"), Some(1));
+        r.started(t0, true);
+        r.started(t1, true);
+        r.started(u1, true);
         for i in 0..3u8 {
-            assert!(r.feed(11, &[i]));
-            assert!(r.feed(10, &[i]));
+            assert!(r.feed(t1, &[i]));
+            assert!(r.feed(t0, &[i]));
         }
-        // 13's outcome was acknowledged: nothing to take over
-        assert!(r.settled(13));
-        assert!(!r.settled(13));
+        // u1's outcome was acknowledged: nothing to take over
+        assert!(r.settled(u1));
+        assert!(!r.settled(u1));
         let moves = r.left(1);
         assert_eq!(
             moves,
             [Move::TakeOver {
-                task: 11,
+                task: t1,
                 from: 1,
                 to: 0,
                 attempt: 1,
-                request: b"req11".to_vec()
+                request: b"req1".to_vec()
             }]
         );
-        assert_eq!(r.shard_of(11), Some(0));
+        assert_eq!(r.shard_of(t1), Some(0));
         // while it moves its live feed is held, and kept
-        assert!(!r.feed(11, &[3]));
-        assert!(r.feed(10, &[3]), "shard 0's own task goes on");
-        assert_eq!(r.taken_over(11, 0, true), None, "an older attempt's answer");
-        let replay = r.taken_over(11, 1, true).unwrap().unwrap();
+        assert!(!r.feed(t1, &[3]));
+        assert!(r.feed(t0, &[3]), "shard 0's own task goes on");
+        assert_eq!(r.taken_over(t1, 0, true), None, "an older attempt's answer");
+        let replay = r.taken_over(t1, 1, true).unwrap().unwrap();
         assert_eq!(replay, [vec![0], vec![1], vec![2], vec![3]]);
-        assert!(r.feed(11, &[4]), "sent live again");
-        assert_eq!(r.taken_over(11, 1, true), None, "answered once");
+        assert!(r.feed(t1, &[4]), "sent live again");
+        assert_eq!(r.taken_over(t1, 1, true), None, "answered once");
         assert_eq!(r.followed(), 2);
-        assert!(r.settled(11) && r.settled(10));
+        assert!(r.settled(t1) && r.settled(t0));
         assert_eq!(r.followed(), 0);
     }
 
@@ -767,35 +786,36 @@ mod tests {
         let mut r = Routing::new(2, 2);
         r.joined(0);
         r.joined(1);
-        r.start(1, b"a");
-        r.start(3, b"b");
-        r.start(0, b"c");
+        let (t0, t1, u1) = (owned(&r, 0)[0], owned(&r, 1)[0], owned(&r, 1)[1]);
+        r.start(t1, b"a");
+        r.start(u1, b"b");
+        r.start(t0, b"c");
         for i in 0..3u8 {
-            r.feed(3, &[i]); // over the replay limit of 2
+            r.feed(u1, &[i]); // over the replay limit of 2
         }
         let moves = r.left(1);
         assert_eq!(moves.len(), 2);
         assert!(moves.contains(&Move::Lost {
-            task: 3,
+            task: u1,
             from: 1,
             why: LostWhy::ReplayOverflow { limit: 2 }
         }));
         assert!(matches!(
             moves
                 .iter()
-                .find(|m| matches!(m, Move::TakeOver { task: 1, .. })),
+                .find(|m| matches!(m, Move::TakeOver { task, .. } if *task == t1)),
             Some(Move::TakeOver { to: 0, .. })
         ));
         // the taking shard refuses: lost, naming it
         assert_eq!(
-            r.taken_over(1, 1, false),
+            r.taken_over(t1, 1, false),
             Some(Err(LostWhy::Refused { by: 0 }))
         );
         // the last shard goes: its tasks have nowhere to go
         assert_eq!(
             r.left(0),
             [Move::Lost {
-                task: 0,
+                task: t0,
                 from: 0,
                 why: LostWhy::NoLiveShard
             }]
@@ -813,13 +833,14 @@ mod tests {
     #[test]
     fn a_refused_first_request_is_not_followed_and_a_shard_coming_back_serves_again() {
         let mut r = Routing::new(2, 10);
+        let t = owned(&r, 0)[0];
         r.joined(1);
-        assert_eq!(r.start(2, b"x"), Some(1), "owner 0 absent: to 1");
-        r.started(2, false);
+        assert_eq!(r.start(t, b"x"), Some(1), "owner 0 absent: to 1");
+        r.started(t, false);
         assert_eq!(r.followed(), 0);
-        assert!(r.feed(2, b"s"), "an unfollowed task's feed passes");
+        assert!(r.feed(t, b"s"), "an unfollowed task's feed passes");
         r.joined(0);
-        assert_eq!(r.start(2, b"x"), Some(0), "its owner is back");
+        assert_eq!(r.start(t, b"x"), Some(0), "its owner is back");
     }
 
     #[test]

@@ -35,13 +35,22 @@ pub fn latest_status(rt: &Runtime, wait: Duration) -> anyhow::Result<Option<Supe
     }
 }
 
-/// True when every kind in `needed` has a child that is Up.
+/// True when every kind in `needed` has a child that is Up. A kind the deployment does not run
+/// while it runs a gateway is served through that gateway on another host (an edge, the routing
+/// host of sharded recognizers: `deploy/gdgr-up --role`), so the gateway stands in for it, as in
+/// `gdgr_service::watch`.
 pub fn all_up(status: &SupervisorStatus, needed: &[ProcessKind]) -> bool {
-    needed.iter().all(|k| {
+    let runs = |k: ProcessKind| status.children().iter().any(|c| c.kind().ok() == Some(k));
+    needed.iter().all(|&k| {
+        let k = if !runs(k) && runs(ProcessKind::Gateway) {
+            ProcessKind::Gateway
+        } else {
+            k
+        };
         status
             .children()
             .iter()
-            .any(|c| c.kind().ok() == Some(*k) && c.health().ok() == Some(Health::Up))
+            .any(|c| c.kind().ok() == Some(k) && c.health().ok() == Some(Health::Up))
     })
 }
 
