@@ -25,6 +25,7 @@ pub mod config;
 mod egress;
 pub mod envelope;
 mod ingress;
+pub mod shard;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -82,7 +83,20 @@ pub struct Counters {
     pub unanswered: AtomicU64,
     /// Per-task services opened so far (both directions).
     pub opened: AtomicU64,
+    /// Routing gateway: routed tasks whose outcome the store owner acknowledged.
+    pub settled: AtomicU64,
+    /// Routing gateway: tasks of a lost shard taken over by another.
+    pub taken_over: AtomicU64,
+    /// Routing gateway: tasks lost (refused with no shard alive, or not taken over), each
+    /// reported in an error line naming it and the shard.
+    pub lost: AtomicU64,
+    /// What a routing gateway tells its user of its shards (shard alive, shard lost, task taken
+    /// over, task lost), oldest first, until taken ([`Gateway::take_reports`]).
+    reports: std::sync::Mutex<std::collections::VecDeque<String>>,
 }
+
+/// The report lines a gateway keeps until they are taken.
+pub const MAX_REPORTS: usize = 1024;
 
 /// A copy of the counters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -97,6 +111,9 @@ pub struct Stats {
     pub send_failures: u64,
     pub unanswered: u64,
     pub opened: u64,
+    pub settled: u64,
+    pub taken_over: u64,
+    pub lost: u64,
 }
 
 impl Counters {
@@ -113,7 +130,19 @@ impl Counters {
             send_failures: l(&self.send_failures),
             unanswered: l(&self.unanswered),
             opened: l(&self.opened),
+            settled: l(&self.settled),
+            taken_over: l(&self.taken_over),
+            lost: l(&self.lost),
         }
+    }
+
+    /// Queues a report line for the user (at most [`MAX_REPORTS`] kept, the oldest dropped).
+    pub(crate) fn report(&self, line: String) {
+        let mut r = self.reports.lock().unwrap_or_else(|p| p.into_inner());
+        if r.len() >= MAX_REPORTS {
+            r.pop_front();
+        }
+        r.push_back(line);
     }
 
     /// Counts a refused envelope and logs it: the first, then at every power of two (a
@@ -130,7 +159,7 @@ impl std::fmt::Display for Stats {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "samples_out={} samples_in={} requests_out={} responses_out={} requests_in={} responses_in={} refused={} send_failures={} unanswered={} opened={}",
+            "samples_out={} samples_in={} requests_out={} responses_out={} requests_in={} responses_in={} refused={} send_failures={} unanswered={} opened={} settled={} taken_over={} lost={}",
             self.samples_out,
             self.samples_in,
             self.requests_out,
@@ -140,7 +169,10 @@ impl std::fmt::Display for Stats {
             self.refused,
             self.send_failures,
             self.unanswered,
-            self.opened
+            self.opened,
+            self.settled,
+            self.taken_over,
+            self.lost
         )
     }
 }
@@ -177,6 +209,8 @@ pub struct Gateway {
     counters: Arc<Counters>,
     stop: Arc<AtomicBool>,
     threads: Vec<(&'static str, JoinHandle<Result<(), GatewayError>>)>,
+    /// A recognizer shard's liveliness token, held while the gateway runs.
+    _token: Option<zenoh::liveliness::LivelinessToken>,
 }
 
 impl Gateway {
@@ -192,7 +226,22 @@ impl Gateway {
         let stop = Arc::new(AtomicBool::new(false));
         let (announce_tx, announce_rx) = std::sync::mpsc::channel();
         let mut threads = Vec::new();
-        let ingress = ingress::Ingress::declare(config, &names, &session, &counters, announce_tx)?;
+        let shard_side = config.shard.map(shard::ShardSide::new);
+        let router = match config.shards {
+            Some(n) => Some(shard::Router::declare(config, n, &session)?),
+            None => None,
+        };
+        let ingress = ingress::Ingress::declare(
+            config,
+            &names,
+            &session,
+            &counters,
+            announce_tx,
+            ingress::Sharding {
+                side: shard_side.clone(),
+                settler: router.as_ref().map(|r| r.settler()),
+            },
+        )?;
         {
             let stop = stop.clone();
             threads.push((
@@ -216,7 +265,15 @@ impl Gateway {
                 std::thread::Builder::new()
                     .name("gw-egress".into())
                     .spawn(move || {
-                        egress::run(&config, &names, &session, &counters, announce_rx, &stop)
+                        egress::run(
+                            &config,
+                            &names,
+                            &session,
+                            &counters,
+                            announce_rx,
+                            &stop,
+                            router,
+                        )
                     })
                     .expect("spawn the egress thread"),
             ));
@@ -229,18 +286,37 @@ impl Gateway {
             out = ?config.routes.iter().filter(|r| r.direction == Direction::Out).map(|r| r.carried.config_name()).collect::<Vec<_>>(),
             r#in = ?config.routes.iter().filter(|r| r.direction == Direction::In).map(|r| r.carried.config_name()).collect::<Vec<_>>(),
             zid = %session.zid(),
+            shard = ?config.shard.map(|s| s.to_string()),
+            shards = ?config.shards,
             "gateway carrying"
         );
+        // a shard announces itself once its queryable is declared
+        let token = match &shard_side {
+            Some(s) => Some(s.declare_token(config, &session)?),
+            None => None,
+        };
         Ok(Self {
             session,
             counters,
             stop,
             threads,
+            _token: token,
         })
     }
 
     pub fn stats(&self) -> Stats {
         self.counters.snapshot()
+    }
+
+    /// The report lines of a routing gateway since the last call (shards alive and lost, tasks
+    /// taken over or lost), oldest first; `gdgr-gateway` prints each on stdout as `shards: ...`.
+    pub fn take_reports(&self) -> Vec<String> {
+        let mut r = self
+            .counters
+            .reports
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        r.drain(..).collect()
     }
 
     /// The zenoh peers this gateway is connected to now.
