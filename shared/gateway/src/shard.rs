@@ -85,15 +85,9 @@ pub fn token_key(config: &GatewayConfig, index: u32, count: u32) -> String {
     config.key(&format!("shards/{count}/{index}"))
 }
 
-/// The task id mixed (splitmix64's finalizer) before it is taken modulo the shards: the ids of
-/// `gdgr run` are `base + index * 16 + attempt` (`gdgr_lifelong::client::ATTEMPT_STRIDE`), which
-/// the plain id modulo 2, 4, 8 or 16 would put all on one shard.
-pub const fn spread(task: u64) -> u64 {
-    let mut z = task.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
+/// The task id mixed before it is taken modulo the shards (the one rule of recognizer workers
+/// and shards, [`gdgr_msg::qos::spread_task`]).
+pub use gdgr_msg::qos::spread_task as spread;
 
 /// Why a task could not be taken over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -239,15 +239,26 @@ pub const DEMO: RequestResponseQos = RequestResponseQos {
 /// Most recognizer workers of one deployment: each is a server of `recognize`.
 pub const MAX_RECOGNIZER_WORKERS: usize = 8;
 
-/// The recognizer worker (of `workers`, numbered from 0) that serves task `task_id`: the task id
-/// modulo the number of workers. Every worker serves `recognize` and receives every request
-/// (iceoryx2 hands a request to every server); the others drop it unanswered, so a client
-/// never needs to know how many workers there are.
+/// A task id mixed (splitmix64's finalizer) before it is taken modulo the recognizer workers
+/// of a host or the recognizer shards of a deployment: the ids of `gdgr run` are `base + index *
+/// 16 + attempt` (`gdgr_lifelong::client::ATTEMPT_STRIDE`), which the plain id modulo 2, 4, 8 or
+/// 16 would put all on one worker.
+pub const fn spread_task(task_id: u64) -> u64 {
+    let mut z = task_id.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The recognizer worker (of `workers`, numbered from 0) that serves task `task_id`: the mixed
+/// task id ([`spread_task`]) modulo the number of workers. Every worker serves `recognize` and
+/// receives every request (iceoryx2 hands a request to every server); the others drop it
+/// unanswered, so a client never needs to know how many workers there are.
 pub const fn recognizer_worker(task_id: u64, workers: u32) -> u32 {
     if workers <= 1 {
         0
     } else {
-        (task_id % workers as u64) as u32
+        (spread_task(task_id) % workers as u64) as u32
     }
 }
 
@@ -339,12 +350,20 @@ mod tests {
     fn tasks_spread_over_recognizer_workers() {
         assert_eq!(recognizer_worker(7, 0), 0);
         assert_eq!(recognizer_worker(7, 1), 0);
-        assert_eq!(recognizer_worker(7, 2), 1);
-        assert_eq!(recognizer_worker(8, 2), 0);
-        let mut hits = [0u32; 3];
-        for t in 0..300 {
-            hits[recognizer_worker(t, 3) as usize] += 1;
+        // gdgr run's ids: a base that is a multiple of 16, then 16 apart
+        for workers in [2u32, 3, 4, 8] {
+            let mut hits = [0u32; MAX_RECOGNIZER_WORKERS];
+            for i in 0..400u64 {
+                hits[recognizer_worker(17_975_634_220_000 + 16 * i, workers) as usize] += 1;
+            }
+            let fair = 400 / workers;
+            for (w, &h) in hits.iter().enumerate().take(workers as usize) {
+                assert!(
+                    h > fair / 2 && h < fair * 3 / 2,
+                    "worker {w} of {workers} got {h} of 400 tasks (fair {fair}): {hits:?}"
+                );
+            }
+            assert!(hits[workers as usize..].iter().all(|&h| h == 0));
         }
-        assert_eq!(hits, [100; 3]);
     }
 }
