@@ -24,6 +24,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::{ConsolidationMode, QueryTarget, Reply};
 
 use crate::config::{Direction, GatewayConfig};
+use crate::hops::{HopLog, Stage};
 use crate::{Counters, GatewayError, envelope, zerr};
 
 /// The longest sleep between two looks at the stop flag, new services and pending queries.
@@ -61,6 +62,7 @@ struct Egress<'a> {
     pubsub: Vec<Carried>,
     carrying: HashMap<(Carried, u64), Carrying>,
     changed: bool,
+    hops: HopLog,
 }
 
 impl Egress<'_> {
@@ -146,6 +148,7 @@ impl Egress<'_> {
         for (k, c) in self.carrying.iter_mut() {
             let mut n = 0u64;
             while c.rx.try_recv_bytes(buf)? {
+                self.hops.mark(Stage::Taken, buf);
                 envelope::seal(c.type_name, buf, env);
                 if let Err(e) = c.publisher.put(env.clone()).wait() {
                     let f = self.counters.send_failures.fetch_add(1, Ordering::Relaxed) + 1;
@@ -153,6 +156,7 @@ impl Egress<'_> {
                         tracing::warn!(service = c.rx.service(), task = k.1, error = %e, "cannot put on zenoh");
                     }
                 }
+                self.hops.mark(Stage::Put, buf);
                 n += 1;
             }
             if n > 0 {
@@ -182,6 +186,7 @@ pub(crate) fn run(
         pubsub: config.routes_of(Pattern::PublishSubscribe, Direction::Out),
         carrying: HashMap::new(),
         changed: true,
+        hops: HopLog::from_env("out"),
     };
     let mut servers: Vec<(Carried, Box<dyn BytesServer>, String)> = Vec::new();
     for c in config.routes_of(Pattern::RequestResponse, Direction::Out) {

@@ -18,6 +18,7 @@ use zenoh::pubsub::Subscriber;
 use zenoh::query::{Query, Queryable};
 
 use crate::config::{Direction, GatewayConfig};
+use crate::hops::{HopLog, Stage};
 use crate::{Counters, GatewayError, envelope, zerr};
 
 /// Messages queued between zenoh's callbacks and the thread.
@@ -40,6 +41,8 @@ pub(crate) enum Inbound {
         carried: Carried,
         task: u64,
         bytes: Vec<u8>,
+        /// When zenoh's callback got it (`hops::now_ns`; 0 when hop rows are off).
+        arrived: u64,
     },
     Query {
         carried: Carried,
@@ -80,6 +83,7 @@ impl Ingress {
         announce: mpsc::Sender<Announce>,
     ) -> Result<Self, GatewayError> {
         let (tx, rx) = mpsc::sync_channel(INBOX);
+        let hops_on = crate::hops::enabled();
         let mut subscribers = Vec::new();
         for c in config.routes_of(Pattern::PublishSubscribe, Direction::In) {
             let key = config.key(c.config_name());
@@ -87,6 +91,7 @@ impl Ingress {
             let sub = session
                 .declare_subscriber(&key)
                 .callback(move |sample| {
+                    let arrived = if hops_on { crate::hops::now_ns() } else { 0 };
                     let key = sample.key_expr().as_str();
                     let Some((carried, task)) = parse_key(&cfg, key).filter(|(k, _)| *k == c)
                     else {
@@ -98,6 +103,7 @@ impl Ingress {
                         carried,
                         task,
                         bytes: sample.payload().to_bytes().into_owned(),
+                        arrived,
                     });
                 })
                 .wait()
@@ -142,6 +148,7 @@ impl Ingress {
         let mut asked: Vec<Asked> = Vec::new();
         let mut last_sweep = Instant::now();
         let mut env = Vec::new();
+        let mut hops = HopLog::from_env("in");
         while !stop.load(Ordering::Relaxed) {
             let timeout = if asked.is_empty() {
                 Duration::from_millis(100)
@@ -161,7 +168,15 @@ impl Ingress {
                         carried,
                         task,
                         bytes,
-                    } => self.sample(&ep, &mut senders, &key, carried, task, &bytes)?,
+                        arrived,
+                    } => self.sample(
+                        &ep,
+                        &mut senders,
+                        &mut hops,
+                        (&key, carried, task),
+                        &bytes,
+                        arrived,
+                    )?,
                     Inbound::Query { carried, query } => {
                         if let Some(a) = self.query(&mut clients, carried, query) {
                             asked.push(a);
@@ -245,10 +260,10 @@ impl Ingress {
         &self,
         ep: &Endpoints,
         senders: &mut Senders,
-        key: &str,
-        carried: Carried,
-        task: u64,
+        hops: &mut HopLog,
+        (key, carried, task): (&str, Carried, u64),
         bytes: &[u8],
+        arrived: u64,
     ) -> Result<(), GatewayError> {
         let payload = match envelope::open(bytes, carried.type_name()) {
             Ok(p) => p,
@@ -257,6 +272,10 @@ impl Ingress {
                 return Ok(());
             }
         };
+        if hops.on() {
+            hops.mark_at(Stage::Arrived, payload, arrived);
+            hops.mark(Stage::Dequeued, payload);
+        }
         let entry = match senders.entry((carried, task)) {
             std::collections::hash_map::Entry::Occupied(o) => o.into_mut(),
             std::collections::hash_map::Entry::Vacant(v) => {
@@ -269,6 +288,7 @@ impl Ingress {
         entry.1 = Instant::now();
         match entry.0.send_bytes(payload) {
             Ok(_) => {
+                hops.mark(Stage::Published, payload);
                 self.counters.samples_in.fetch_add(1, Ordering::Relaxed);
             }
             Err(e @ (CarryError::Size { .. } | CarryError::Invalid { .. })) => {

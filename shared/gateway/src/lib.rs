@@ -24,6 +24,7 @@
 pub mod config;
 mod egress;
 pub mod envelope;
+pub mod hops;
 mod ingress;
 
 use std::sync::Arc;

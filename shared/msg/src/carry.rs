@@ -101,6 +101,14 @@ pub fn to_bytes<T: Message>(value: &T) -> &[u8] {
     unsafe { core::slice::from_raw_parts((value as *const T).cast::<u8>(), size_of::<T>()) }
 }
 
+/// A 64-bit FNV-1a hash of a message's bytes: the id that joins one sample's timestamps across
+/// processes (`gdgr bench gateway --hops`); not for security.
+pub fn fingerprint(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
 /// A message from the bytes a peer sent: exactly the type's size, then [`Validate`].
 pub fn from_bytes<T: Message>(bytes: &[u8]) -> Result<T, CarryError> {
     let type_name = type_name_of::<T>();

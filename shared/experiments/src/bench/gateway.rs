@@ -29,7 +29,9 @@ use std::io::{BufRead, BufReader};
 
 use super::process::{FakeOwner, Recognizer, bench_node, recognizer_binary};
 use super::recognize::feed;
+use gdgr_gateway::hops::{HOPS_ENV, Stage, now_ns};
 use gdgr_learn::SHIPPED_POLICY_DIR;
+use gdgr_msg::carry::{fingerprint, to_bytes};
 
 /// The targets: cross-host p99 and observations per second through one gateway.
 pub const TARGET_P99_MICROS: f64 = 1000.0;
@@ -63,27 +65,57 @@ pub struct GatewayBench {
     /// The gateways' `express` (zenoh sends every sample at once instead of batching).
     #[arg(long)]
     pub express: bool,
+    /// Also break the across latency down per hop: both gateways stamp every sample they carry
+    /// (`GDGR_GATEWAY_HOPS`), and the bench prints the median, p99 and the median within the
+    /// slowest 1% of each hop (bench send -> edge egress takes it -> zenoh put -> hub ingress
+    /// callback -> inbox -> local publish -> recognizer and hub egress takes the posterior -> put
+    /// -> edge callback -> inbox -> local publish -> bench receives).
+    #[arg(long)]
+    pub hops: bool,
+    /// `ZENOH_RUNTIME` for both gateways (RON, e.g. `(rx: (worker_threads: 1))`): the threads
+    /// of zenoh's runtimes. Default: the gateway's own (see `services/gateway`).
+    #[arg(long, value_name = "RON")]
+    pub zenoh_runtime: Option<String>,
 }
 
 fn summary(name: &str, v: &[f64]) -> Summary {
     let s = Summary::of(v);
+    let mut sorted = v.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let p999 = gdgr_core::stats::quantile_sorted(&sorted, 0.999);
     println!(
-        "{name:<40} n {:>5}  p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us",
-        s.n, s.p50, s.p99, s.max
+        "{name:<40} n {:>5}  p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>8.1} us",
+        s.n, s.p50, s.p99, p999, s.max
     );
     s
+}
+
+/// One timed observation: its latency, and (for the hop breakdown) the fingerprints and wall
+/// times of the observation sent and of its posterior received.
+struct Timed {
+    micros: f64,
+    feed: u64,
+    sent_ns: u64,
+    posterior: u64,
+    got_ns: u64,
 }
 
 struct Gw {
     child: ChildProcess,
 }
 
-fn gateway(prefix: &str, role: &str, file: &std::path::Path) -> anyhow::Result<Gw> {
+fn gateway(
+    prefix: &str,
+    role: &str,
+    file: &std::path::Path,
+    env: &[(&str, String)],
+) -> anyhow::Result<Gw> {
     let exe = process::sibling_binary("gdgr-gateway").map_err(input)?;
+    let mut cmd = Command::new(&exe);
+    cmd.envs(env.iter().map(|(k, v)| (k, v)));
     let mut child = ChildProcess::spawn(
         "gdgr-gateway",
-        Command::new(&exe)
-            .args(["--log", "warn", "--prefix", prefix, "--role", role])
+        cmd.args(["--log", "warn", "--prefix", prefix, "--role", role])
             .arg("--gateway-config")
             .arg(file)
             .stdin(Stdio::null())
@@ -103,7 +135,7 @@ fn gateway(prefix: &str, role: &str, file: &std::path::Path) -> anyhow::Result<G
 }
 
 /// Sends each observation and waits for its posterior; the latencies in microseconds.
-fn latency(ep: &Endpoints, task: &RecognitionTask, wire: &[Wire]) -> anyhow::Result<Vec<f64>> {
+fn latency(ep: &Endpoints, task: &RecognitionTask, wire: &[Wire]) -> anyhow::Result<Vec<Timed>> {
     let client = ep.recognize_client()?;
     let rx = ep.posterior_receiver(task.task_id)?;
     let ack = client
@@ -131,9 +163,10 @@ fn latency(ep: &Endpoints, task: &RecognitionTask, wire: &[Wire]) -> anyhow::Res
             ..*o
         }
         .with_seq(i as u32 + 1);
+        let sent_ns = now_ns();
         let t = Instant::now();
         tx.send(&o)?;
-        loop {
+        let posterior = loop {
             let p = rx
                 .recv_answer(gdgr_msg::qos::ANSWER_SPIN, Duration::from_secs(5))?
                 .with_context(|| {
@@ -143,10 +176,17 @@ fn latency(ep: &Endpoints, task: &RecognitionTask, wire: &[Wire]) -> anyhow::Res
                     )
                 })?;
             if p.payload().step == o.step {
-                break;
+                break p;
             }
-        }
-        lat.push(t.elapsed().as_secs_f64() * 1e6);
+        };
+        let micros = t.elapsed().as_secs_f64() * 1e6;
+        lat.push(Timed {
+            micros,
+            feed: fingerprint(to_bytes(&o)),
+            sent_ns,
+            posterior: fingerprint(to_bytes(posterior.payload())),
+            got_ns: now_ns(),
+        });
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -270,8 +310,18 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     );
     let exe = recognizer_binary(None)?;
     let recognizer = Recognizer::start(&exe, &hub, &state, &a.policy, (0, 1), &[])?;
-    let gw_hub = gateway(&hub, "hub", &file)?;
-    let gw_edge = gateway(&edge, "edge", &file)?;
+    let gw_env = |role: &str| {
+        let mut env = Vec::new();
+        if a.hops {
+            env.push((HOPS_ENV, state.join(format!("hops-{role}")).display().to_string()));
+        }
+        if let Some(r) = &a.zenoh_runtime {
+            env.push(("ZENOH_RUNTIME", r.clone()));
+        }
+        env
+    };
+    let gw_hub = gateway(&hub, "hub", &file, &gw_env("hub"))?;
+    let gw_edge = gateway(&edge, "edge", &file, &gw_env("edge"))?;
     let node = bench_node("gateway")?;
     let (hub_names, edge_names) = (ServiceNames::new(&hub)?, ServiceNames::new(&edge)?);
     let (hub_ep, edge_ep) = (
@@ -289,8 +339,9 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     owner.serve_until(1, 1, Duration::from_secs(3))?;
     let across = latency(&edge_ep, &task(3)?, &wire)?;
     println!("observation -> posterior latency ({} goals):", g.len());
-    let _ = summary("  inside one host (iceoryx2)", &local);
-    let s = summary("  across the gateways (zenoh, loopback)", &across);
+    let micros = |v: &[Timed]| v.iter().map(|t| t.micros).collect::<Vec<_>>();
+    let _ = summary("  inside one host (iceoryx2)", &micros(&local));
+    let s = summary("  across the gateways (zenoh, loopback)", &micros(&across));
     println!(
         "  target: across p99 <= {TARGET_P99_MICROS} us: {}",
         if s.p99 <= TARGET_P99_MICROS {
@@ -316,6 +367,101 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     drop(gw_edge.child);
     drop(gw_hub.child);
     recognizer.stop()?;
+    if a.hops {
+        hop_table(&state, &across)?;
+    }
     let _ = std::fs::remove_dir_all(&state);
+    Ok(())
+}
+
+/// The stamps of one gateway thread's hop file: (stage, fingerprint) -> first time.
+fn read_hops(
+    path: &std::path::Path,
+    into: &mut std::collections::HashMap<(&'static str, Stage, u64), u64>,
+    side: &'static str,
+) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the hop rows {}", path.display()))?;
+    for (i, line) in text.lines().enumerate() {
+        let mut f = line.split(' ');
+        let (Some(stage), Some(id), Some(t)) = (
+            f.next().and_then(Stage::from_name),
+            f.next().and_then(|x| x.parse::<u64>().ok()),
+            f.next().and_then(|x| x.parse::<u64>().ok()),
+        ) else {
+            bail!("{}:{}: not a hop row: {line:?}", path.display(), i + 1);
+        };
+        into.entry((side, stage, id)).or_insert(t);
+    }
+    Ok(())
+}
+
+/// The across latency per hop, from the gateways' hop files and the bench's own stamps.
+fn hop_table(state: &std::path::Path, across: &[Timed]) -> anyhow::Result<()> {
+    let mut st = std::collections::HashMap::new();
+    for side in ["hub", "edge"] {
+        for thread in ["out", "in"] {
+            read_hops(&state.join(format!("hops-{side}.{thread}")), &mut st, side)?;
+        }
+    }
+    use Stage::*;
+    // (name, from, to): a point is (side, stage, of the feed (true) or the posterior)
+    type Point = Option<(&'static str, Stage, bool)>;
+    let hops: [(&str, Point, Point); 11] = [
+        ("bench send -> edge egress takes it", None, Some(("edge", Taken, true))),
+        ("edge: zenoh put", Some(("edge", Taken, true)), Some(("edge", Put, true))),
+        ("zenoh edge -> hub callback", Some(("edge", Put, true)), Some(("hub", Arrived, true))),
+        ("hub: inbox -> ingress thread", Some(("hub", Arrived, true)), Some(("hub", Dequeued, true))),
+        ("hub: local publish", Some(("hub", Dequeued, true)), Some(("hub", Published, true))),
+        ("recognizer + hub egress takes posterior", Some(("hub", Published, true)), Some(("hub", Taken, false))),
+        ("hub: zenoh put", Some(("hub", Taken, false)), Some(("hub", Put, false))),
+        ("zenoh hub -> edge callback", Some(("hub", Put, false)), Some(("edge", Arrived, false))),
+        ("edge: inbox -> ingress thread", Some(("edge", Arrived, false)), Some(("edge", Dequeued, false))),
+        ("edge: local publish", Some(("edge", Dequeued, false)), Some(("edge", Published, false))),
+        ("edge publish -> bench receives", Some(("edge", Published, false)), None),
+    ];
+    // rows: per observation with every stamp, the hop durations in us
+    let mut rows: Vec<(f64, Vec<f64>)> = Vec::new();
+    let mut missing = 0usize;
+    'obs: for t in across {
+        let at = |p: Point, start: bool| -> Option<u64> {
+            match p {
+                None => Some(if start { t.sent_ns } else { t.got_ns }),
+                Some((side, stage, feed)) => st
+                    .get(&(side, stage, if feed { t.feed } else { t.posterior }))
+                    .copied(),
+            }
+        };
+        let mut d = Vec::with_capacity(hops.len());
+        for (_, from, to) in &hops {
+            let (Some(a), Some(b)) = (at(*from, true), at(*to, false)) else {
+                missing += 1;
+                continue 'obs;
+            };
+            d.push((b as f64 - a as f64) / 1e3);
+        }
+        rows.push((t.micros, d));
+    }
+    if rows.is_empty() {
+        bail!("no observation has every hop stamped ({missing} incomplete)");
+    }
+    rows.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let slow = &rows[rows.len() - (rows.len() / 100).max(1)..];
+    let col = |r: &[(f64, Vec<f64>)], i: usize| -> Vec<f64> { r.iter().map(|x| x.1[i]).collect() };
+    println!(
+        "across latency per hop (us; {} observations with every stamp, {missing} without; the slowest 1% is the {} with the largest total, from {:.1} us):",
+        rows.len(),
+        slow.len(),
+        slow[0].0
+    );
+    println!("  {:<42} {:>9} {:>9} {:>12}", "hop", "p50", "p99", "slowest-1% p50");
+    for (i, (name, _, _)) in hops.iter().enumerate() {
+        let all = Summary::of(&col(&rows, i));
+        let tail = Summary::of(&col(slow, i));
+        println!("  {name:<42} {:>9.1} {:>9.1} {:>12.1}", all.p50, all.p99, tail.p50);
+    }
+    let totals: Vec<f64> = rows.iter().map(|r| r.0).collect();
+    let (all, tail) = (Summary::of(&totals), Summary::of(&totals[totals.len() - slow.len()..]));
+    println!("  {:<42} {:>9.1} {:>9.1} {:>12.1}", "total (bench clock)", all.p50, all.p99, tail.p50);
     Ok(())
 }
