@@ -3,7 +3,7 @@
 //!
 //! Per-task services are found two ways: a request that starts a task (`recognize`, `agent`,
 //! whichever side of the gateway it came from) opens that task's carried services at once, and
-//! every `discovery_ms` iceoryx2's service list is read for the others. After a sample the loop
+//! every `discovery_ms` a thread of its own reads iceoryx2's service list for the others. After a sample the loop
 //! polls for `spin_micros`, then sleeps on the services' events (a WaitSet rebuilt when the set
 //! of services changes), at most 10 ms so it notices new services and the stop flag.
 
@@ -109,33 +109,14 @@ impl Egress<'_> {
         Ok(())
     }
 
-    /// Reads iceoryx2's service list for carried services of this prefix not yet open.
-    fn discover(&mut self, prefix: &str) -> Result<(), GatewayError> {
-        let mut found = Vec::new();
-        let head = format!("{ROOT}/{prefix}/");
-        ipc::Service::list(self.ep_config(), |s| {
-            let d = &s.static_details;
-            if matches!(
-                d.messaging_pattern(),
-                iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(_)
-            ) && let Some(path) = d.name().as_str().strip_prefix(&head)
-                && let Some((c, task)) = Carried::parse_path(path)
-            {
-                found.push((c, task));
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(ice("list services"))?;
-        for (c, task) in found {
+    /// Opens the carried services the discovery thread found that are not open yet.
+    fn open_found(&mut self, found: &[(Carried, u64)]) -> Result<(), GatewayError> {
+        for &(c, task) in found {
             if self.pubsub.contains(&c) {
                 self.open(c, task)?;
             }
         }
         Ok(())
-    }
-
-    fn ep_config(&self) -> &'static iceoryx2::config::Config {
-        iceoryx2::config::Config::global_config()
     }
 
     /// Forwards every queued sample; true if there was one.
@@ -169,6 +150,51 @@ impl Egress<'_> {
     }
 }
 
+/// What the discovery thread sends: the carried pub-sub services of the prefix it found.
+type Found = Result<Vec<(Carried, u64)>, GatewayError>;
+
+/// The per-task services of `prefix` in iceoryx2's service list, read every `period` on a
+/// thread of its own: reading the list costs 5-30 ms on the 2-core VM under load (each service's
+/// static configuration is a file), and on the forwarding thread it held every sample back that
+/// long every period (the cross-gateway p99 of 4-18 ms, `gdgr bench gateway --hops`: the first
+/// hop's slowest 1% took 10-15 ms, the listing's median 12 ms, 2026-12-18).
+fn spawn_discovery(
+    prefix: &str,
+    period: Duration,
+) -> mpsc::Receiver<Found> {
+    let head = format!("{ROOT}/{prefix}/");
+    let (tx, rx) = mpsc::sync_channel::<Found>(4);
+    // it ends when the egress thread drops `rx` (or on an error, which it hands over first)
+    std::thread::Builder::new()
+        .name("gw-discover".into())
+        .spawn(move || {
+            loop {
+                let mut found = Vec::new();
+                let r = ipc::Service::list(iceoryx2::config::Config::global_config(), |s| {
+                    let d = &s.static_details;
+                    if matches!(
+                        d.messaging_pattern(),
+                        iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(_)
+                    ) && let Some(path) = d.name().as_str().strip_prefix(&head)
+                        && let Some((c, task)) = Carried::parse_path(path)
+                    {
+                        found.push((c, task));
+                    }
+                    CallbackProgression::Continue
+                })
+                .map(|()| found)
+                .map_err(ice("list services"));
+                let failed = r.is_err();
+                if tx.send(r).is_err() || failed {
+                    return;
+                }
+                std::thread::sleep(period);
+            }
+        })
+        .expect("spawn the discovery thread");
+    rx
+}
+
 pub(crate) fn run(
     config: &GatewayConfig,
     names: &ServiceNames,
@@ -199,13 +225,12 @@ pub(crate) fn run(
     }
     let mut forwarded: Vec<Forwarded> = Vec::new();
     let (mut env, mut buf) = (Vec::new(), Vec::new());
-    let mut last_discovery: Option<Instant> = None;
+    let found = spawn_discovery(names.prefix(), config.discovery_period);
     let mut last_sample = Instant::now() - config.spin;
     let mut last_sweep = Instant::now();
     while !stop.load(Ordering::Relaxed) {
-        if last_discovery.is_none_or(|t| t.elapsed() >= config.discovery_period) {
-            last_discovery = Some(Instant::now());
-            g.discover(names.prefix())?;
+        while let Ok(list) = found.try_recv() {
+            g.open_found(&list?)?;
         }
         while let Ok((task, done)) = announced.try_recv() {
             g.announce(task)?;
