@@ -225,11 +225,19 @@ pub(crate) fn run(
     }
     let mut forwarded: Vec<Forwarded> = Vec::new();
     let (mut env, mut buf) = (Vec::new(), Vec::new());
-    let found = spawn_discovery(names.prefix(), config.discovery_period);
+    // only per-task services are discovered (the others are opened above): a gateway that
+    // carries none out (rollout roles) lists nothing, which on a 2-core host is CPU the learner
+    // keeps
+    let found = if g.pubsub.iter().any(|c| c.per_task()) {
+        spawn_discovery(names.prefix(), config.discovery_period)
+    } else {
+        mpsc::sync_channel(0).1
+    };
     let mut last_sample = Instant::now() - config.spin;
     let mut last_sweep = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         while let Ok(list) = found.try_recv() {
+            // (a disconnected channel, no discovery thread, ends the loop like an empty one)
             g.open_found(&list?)?;
         }
         while let Ok((task, done)) = announced.try_recv() {

@@ -76,6 +76,24 @@ pub struct GatewayBench {
     /// of zenoh's runtimes. Default: the gateway's own (see `services/gateway`).
     #[arg(long, value_name = "RON")]
     pub zenoh_runtime: Option<String>,
+    /// Also train with remote simulators (behind a rollout-edge gateway, feeding the learner on
+    /// a rollout hub) beside the same training with local ones, and report the learner's
+    /// updates/s and the transitions/s of both (target: remote within 10% of local).
+    #[arg(long)]
+    pub rollouts: bool,
+    /// Only the rollout section (no latency or throughput).
+    #[arg(long)]
+    pub rollouts_only: bool,
+    /// Updates each rollout training runs.
+    #[arg(long, default_value_t = 5000)]
+    pub rollout_updates: u64,
+    /// Simulator workers in each rollout training.
+    #[arg(long, default_value_t = 2)]
+    pub rollout_sims: u32,
+    /// Each simulator's pace in env steps per second (0: as fast as it can; the remote-rollouts
+    /// test uses 6000).
+    #[arg(long, default_value_t = 6000)]
+    pub sim_steps_per_sec: u64,
 }
 
 fn summary(name: &str, v: &[f64]) -> Summary {
@@ -102,6 +120,21 @@ struct Timed {
 
 struct Gw {
     child: ChildProcess,
+    /// Its stdout after `ready` (the `bye <counters>` line on stop).
+    lines: mpsc::Receiver<String>,
+}
+
+impl Gw {
+    /// Stops it; its final counters.
+    fn stop(mut self) -> anyhow::Result<String> {
+        self.child.stop(Duration::from_secs(5))?;
+        Ok(self
+            .lines
+            .recv_timeout(Duration::from_secs(1))
+            .ok()
+            .and_then(|l| l.strip_prefix("bye ").map(str::to_string))
+            .unwrap_or_else(|| "(no counters)".into()))
+    }
 }
 
 fn gateway(
@@ -130,8 +163,15 @@ fn gateway(
         other => bail!("{} did not start (stdout: {other:?})", exe.display()),
     }
     // keep reading so the pipe never fills
-    std::thread::spawn(move || for _ in lines.by_ref() {});
-    Ok(Gw { child })
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for l in lines.map_while(Result::ok) {
+            if l.starts_with("bye ") {
+                let _ = tx.send(l);
+            }
+        }
+    });
+    Ok(Gw { child, lines: rx })
 }
 
 /// Sends each observation and waits for its posterior; the latencies in microseconds.
@@ -266,6 +306,12 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     let pid = std::process::id();
     let state = std::env::temp_dir().join(format!("gdgr-bench-gateway-{pid}"));
     std::fs::create_dir_all(&state)?;
+    let port = a.port.unwrap_or(20_000 + (pid % 20_000) as u16);
+    if a.rollouts_only {
+        let r = rollouts(a, &state, port);
+        let _ = std::fs::remove_dir_all(&state);
+        return r;
+    }
     let models = Models::open(&state, &a.policy).map_err(input)?;
     let maze = models.maze().clone();
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
@@ -287,7 +333,6 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     let wire = feed(&maze, &goals, a.observations + WARMUP, 1, &mut rng)?;
 
     let (hub, edge) = (format!("bench-gwhub-{pid}"), format!("bench-gwedge-{pid}"));
-    let port = a.port.unwrap_or(20_000 + (pid % 20_000) as u16);
     let file = state.join("gateway.toml");
     std::fs::write(
         &file,
@@ -364,14 +409,34 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
         }
     );
     owner.serve_until(2, 2, Duration::from_secs(5))?;
-    drop(gw_edge.child);
-    drop(gw_hub.child);
+    let (edge_stats, hub_stats) = (gw_edge.stop()?, gw_hub.stop()?);
+    println!("gateway counters (send_failures: a local receiver full for 5 s or gone; refused: a peer's envelope of another type):");
+    println!("  edge: {edge_stats}");
+    println!("  hub:  {hub_stats}");
     recognizer.stop()?;
     if a.hops {
         hop_table(&state, &across)?;
     }
+    if a.rollouts {
+        rollouts(a, &state, port)?;
+    }
     let _ = std::fs::remove_dir_all(&state);
     Ok(())
+}
+
+/// The rollout section (its gateways listen on `port + 1`).
+fn rollouts(a: &GatewayBench, state: &std::path::Path, port: u16) -> anyhow::Result<()> {
+    super::gateway_rollouts::run(
+        state,
+        port.wrapping_add(1).max(1024),
+        &format!("gdgr-bench/{}-rollouts", std::process::id()),
+        &super::gateway_rollouts::RolloutSettings {
+            updates: a.rollout_updates,
+            sims: a.rollout_sims,
+            steps_per_sec: a.sim_steps_per_sec,
+            seed: a.seed,
+        },
+    )
 }
 
 /// The stamps of one gateway thread's hop file: (stage, fingerprint) -> first time.

@@ -20,6 +20,7 @@
 pub mod adapt;
 pub mod domain_ready;
 pub mod gateway;
+pub mod gateway_rollouts;
 pub mod load;
 pub mod process;
 pub mod recognize;
