@@ -158,10 +158,7 @@ type Found = Result<Vec<(Carried, u64)>, GatewayError>;
 /// static configuration is a file), and on the forwarding thread it held every sample back that
 /// long every period (the cross-gateway p99 of 4-18 ms, `gdgr bench gateway --hops`: the first
 /// hop's slowest 1% took 10-15 ms, the listing's median 12 ms, 2026-12-18).
-fn spawn_discovery(
-    prefix: &str,
-    period: Duration,
-) -> mpsc::Receiver<Found> {
+fn spawn_discovery(prefix: &str, period: Duration) -> mpsc::Receiver<Found> {
     let head = format!("{ROOT}/{prefix}/");
     let (tx, rx) = mpsc::sync_channel::<Found>(4);
     // it ends when the egress thread drops `rx` (or on an error, which it hands over first)

@@ -37,6 +37,8 @@ use gdgr_msg::carry::{fingerprint, to_bytes};
 pub const TARGET_P99_MICROS: f64 = 1000.0;
 pub const TARGET_OBS_PER_SEC: f64 = 50_000.0;
 const WARMUP: usize = 50;
+/// The throughput receiver's longest sleep on its feed's events.
+const WAKE_CHECK: Duration = Duration::from_millis(100);
 
 #[derive(Args, Debug)]
 pub struct GatewayBench {
@@ -238,26 +240,30 @@ fn latency(ep: &Endpoints, task: &RecognitionTask, wire: &[Wire]) -> anyhow::Res
 fn throughput(from: &str, to: &str, task: u64, n: usize) -> anyhow::Result<f64> {
     let (ready_tx, ready_rx) = mpsc::channel();
     let to_prefix = to.to_string();
-    let receiver = std::thread::spawn(move || -> anyhow::Result<(usize, Instant)> {
+    let receiver = std::thread::spawn(move || -> anyhow::Result<(usize, Instant, usize)> {
         let node = bench_node("gw-rx")?;
         let names = ServiceNames::new(&to_prefix)?;
         let rx = Endpoints::new(&node, &names).feed_receiver(task)?;
         let _ = ready_tx.send(());
         let mut got = 0usize;
         let mut last = Instant::now();
-        while got < n {
-            match rx.recv_timeout(Duration::from_secs(5))? {
-                Some(_) => {
-                    got += 1;
-                    while rx.try_recv()?.is_some() {
-                        got += 1;
-                    }
-                    last = Instant::now();
-                }
-                None => break,
+        // short waits: one that times out with samples queued is a wake-up that never came
+        // (counted), and the bench goes on instead of sleeping out the sender's 5 s
+        let mut missed = 0usize;
+        while got < n && last.elapsed() < Duration::from_secs(5) {
+            let woke = rx.recv_timeout(WAKE_CHECK)?;
+            let timed_out = woke.is_none();
+            let mut k = usize::from(woke.is_some());
+            while rx.try_recv()?.is_some() {
+                k += 1;
+            }
+            if k > 0 {
+                missed += usize::from(timed_out);
+                got += k;
+                last = Instant::now();
             }
         }
-        Ok((got, last))
+        Ok((got, last, missed))
     });
     ready_rx
         .recv_timeout(Duration::from_secs(10))
@@ -281,11 +287,17 @@ fn throughput(from: &str, to: &str, task: u64, n: usize) -> anyhow::Result<f64> 
         let o = Wire::new(task, i, [1.0, 1.0, 0.0, 0.0], Some([0.1, 0.1]), 0)?.with_seq(i as u32);
         tx.send(&o)?;
     }
-    let (got, last) = receiver
+    let (got, last, missed) = receiver
         .join()
         .map_err(|_| anyhow::anyhow!("the receiving thread panicked"))??;
     if got < n {
         println!("  ({from} -> {to}: {got} of {n} arrived)");
+    }
+    if missed > 0 {
+        println!(
+            "  ({from} -> {to}: {missed} waits of the receiver ended by their {} ms timeout with samples queued: wake-ups that never came)",
+            WAKE_CHECK.as_millis()
+        );
     }
     Ok((got.saturating_sub(1)) as f64 / last.duration_since(start).as_secs_f64())
 }
@@ -358,7 +370,10 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     let gw_env = |role: &str| {
         let mut env = Vec::new();
         if a.hops {
-            env.push((HOPS_ENV, state.join(format!("hops-{role}")).display().to_string()));
+            env.push((
+                HOPS_ENV,
+                state.join(format!("hops-{role}")).display().to_string(),
+            ));
         }
         if let Some(r) = &a.zenoh_runtime {
             env.push(("ZENOH_RUNTIME", r.clone()));
@@ -410,7 +425,9 @@ pub fn run(a: &GatewayBench) -> anyhow::Result<()> {
     );
     owner.serve_until(2, 2, Duration::from_secs(5))?;
     let (edge_stats, hub_stats) = (gw_edge.stop()?, gw_hub.stop()?);
-    println!("gateway counters (send_failures: a local receiver full for 5 s or gone; refused: a peer's envelope of another type):");
+    println!(
+        "gateway counters (send_failures: a local receiver full for 5 s or gone; refused: a peer's envelope of another type):"
+    );
     println!("  edge: {edge_stats}");
     println!("  hub:  {hub_stats}");
     recognizer.stop()?;
@@ -473,17 +490,61 @@ fn hop_table(state: &std::path::Path, across: &[Timed]) -> anyhow::Result<()> {
     // (name, from, to): a point is (side, stage, of the feed (true) or the posterior)
     type Point = Option<(&'static str, Stage, bool)>;
     let hops: [(&str, Point, Point); 11] = [
-        ("bench send -> edge egress takes it", None, Some(("edge", Taken, true))),
-        ("edge: zenoh put", Some(("edge", Taken, true)), Some(("edge", Put, true))),
-        ("zenoh edge -> hub callback", Some(("edge", Put, true)), Some(("hub", Arrived, true))),
-        ("hub: inbox -> ingress thread", Some(("hub", Arrived, true)), Some(("hub", Dequeued, true))),
-        ("hub: local publish", Some(("hub", Dequeued, true)), Some(("hub", Published, true))),
-        ("recognizer + hub egress takes posterior", Some(("hub", Published, true)), Some(("hub", Taken, false))),
-        ("hub: zenoh put", Some(("hub", Taken, false)), Some(("hub", Put, false))),
-        ("zenoh hub -> edge callback", Some(("hub", Put, false)), Some(("edge", Arrived, false))),
-        ("edge: inbox -> ingress thread", Some(("edge", Arrived, false)), Some(("edge", Dequeued, false))),
-        ("edge: local publish", Some(("edge", Dequeued, false)), Some(("edge", Published, false))),
-        ("edge publish -> bench receives", Some(("edge", Published, false)), None),
+        (
+            "bench send -> edge egress takes it",
+            None,
+            Some(("edge", Taken, true)),
+        ),
+        (
+            "edge: zenoh put",
+            Some(("edge", Taken, true)),
+            Some(("edge", Put, true)),
+        ),
+        (
+            "zenoh edge -> hub callback",
+            Some(("edge", Put, true)),
+            Some(("hub", Arrived, true)),
+        ),
+        (
+            "hub: inbox -> ingress thread",
+            Some(("hub", Arrived, true)),
+            Some(("hub", Dequeued, true)),
+        ),
+        (
+            "hub: local publish",
+            Some(("hub", Dequeued, true)),
+            Some(("hub", Published, true)),
+        ),
+        (
+            "recognizer + hub egress takes posterior",
+            Some(("hub", Published, true)),
+            Some(("hub", Taken, false)),
+        ),
+        (
+            "hub: zenoh put",
+            Some(("hub", Taken, false)),
+            Some(("hub", Put, false)),
+        ),
+        (
+            "zenoh hub -> edge callback",
+            Some(("hub", Put, false)),
+            Some(("edge", Arrived, false)),
+        ),
+        (
+            "edge: inbox -> ingress thread",
+            Some(("edge", Arrived, false)),
+            Some(("edge", Dequeued, false)),
+        ),
+        (
+            "edge: local publish",
+            Some(("edge", Dequeued, false)),
+            Some(("edge", Published, false)),
+        ),
+        (
+            "edge publish -> bench receives",
+            Some(("edge", Published, false)),
+            None,
+        ),
     ];
     // rows: per observation with every stamp, the hop durations in us
     let mut rows: Vec<(f64, Vec<f64>)> = Vec::new();
@@ -519,14 +580,26 @@ fn hop_table(state: &std::path::Path, across: &[Timed]) -> anyhow::Result<()> {
         slow.len(),
         slow[0].0
     );
-    println!("  {:<42} {:>9} {:>9} {:>12}", "hop", "p50", "p99", "slowest-1% p50");
+    println!(
+        "  {:<42} {:>9} {:>9} {:>12}",
+        "hop", "p50", "p99", "slowest-1% p50"
+    );
     for (i, (name, _, _)) in hops.iter().enumerate() {
         let all = Summary::of(&col(&rows, i));
         let tail = Summary::of(&col(slow, i));
-        println!("  {name:<42} {:>9.1} {:>9.1} {:>12.1}", all.p50, all.p99, tail.p50);
+        println!(
+            "  {name:<42} {:>9.1} {:>9.1} {:>12.1}",
+            all.p50, all.p99, tail.p50
+        );
     }
     let totals: Vec<f64> = rows.iter().map(|r| r.0).collect();
-    let (all, tail) = (Summary::of(&totals), Summary::of(&totals[totals.len() - slow.len()..]));
-    println!("  {:<42} {:>9.1} {:>9.1} {:>12.1}", "total (bench clock)", all.p50, all.p99, tail.p50);
+    let (all, tail) = (
+        Summary::of(&totals),
+        Summary::of(&totals[totals.len() - slow.len()..]),
+    );
+    println!(
+        "  {:<42} {:>9.1} {:>9.1} {:>12.1}",
+        "total (bench clock)", all.p50, all.p99, tail.p50
+    );
     Ok(())
 }

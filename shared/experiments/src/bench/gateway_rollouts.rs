@@ -239,19 +239,12 @@ pub fn run(state: &Path, port: u16, key_prefix: &str, s: &RolloutSettings) -> an
         &|| Ok(Vec::new()),
     )?;
     let (hub, edge) = (format!("bench-rohub-{pid}"), format!("bench-roedge-{pid}"));
-    let remote = train(
-        "remote",
-        &hub,
-        &edge,
-        &state.join("run-remote"),
-        s,
-        &|| {
-            Ok(vec![
-                gateway(&hub, "rollout-hub", &file)?,
-                gateway(&edge, "rollout-edge", &file)?,
-            ])
-        },
-    )?;
+    let remote = train("remote", &hub, &edge, &state.join("run-remote"), s, &|| {
+        Ok(vec![
+            gateway(&hub, "rollout-hub", &file)?,
+            gateway(&edge, "rollout-edge", &file)?,
+        ])
+    })?;
     println!("rollout training (the learner's updates/s; transitions that reached it):");
     println!(
         "  {:<34} {:>8} {:>10} {:>9} {:>12} {:>14} {:>8} {:>8}",
