@@ -23,8 +23,10 @@ pub enum BenchCommand {
     /// 60 s), through live recognizer workers: feed -> posterior latency p50/p99/max, observations
     /// lost (by the feeds' sequence numbers), recognizer CPU and memory; a table, CSV and JSON.
     Load(load::LoadBench),
-    /// Observation -> posterior latency p50/p99 and feed throughput across two gdgr-gateways
-    /// over zenoh on loopback, beside the same inside one host, in one run (10 goals).
+    /// Observation -> posterior latency p50/p99/p99.9 and feed throughput across two
+    /// gdgr-gateways over zenoh on loopback, beside the same inside one host, in one run (10
+    /// goals); `--hops`: the across latency per hop; `--rollouts`: training with remote
+    /// simulators beside local ones (updates/s, transitions/s).
     Gateway(gateway::GatewayBench),
     /// SAC+HER updates per second at the paper's sizes, ours against stable-baselines3 in the
     /// same run (alternating), with FLOP efficiency.

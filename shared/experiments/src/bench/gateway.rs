@@ -71,7 +71,8 @@ pub struct GatewayBench {
     /// (`GDGR_GATEWAY_HOPS`), and the bench prints the median, p99 and the median within the
     /// slowest 1% of each hop (bench send -> edge egress takes it -> zenoh put -> hub ingress
     /// callback -> inbox -> local publish -> recognizer and hub egress takes the posterior -> put
-    /// -> edge callback -> inbox -> local publish -> bench receives).
+    /// -> edge callback -> inbox -> local publish -> bench receives). A put's stamp is when
+    /// `put` returned, so the next hop (put -> the peer's callback) can be below zero.
     #[arg(long)]
     pub hops: bool,
     /// `ZENOH_RUNTIME` for both gateways (RON, e.g. `(rx: (worker_threads: 1))`): the threads
