@@ -79,13 +79,19 @@ pub(crate) struct HopLog {
 impl HopLog {
     /// The log of thread `thread` (`out`, `in`), on if [`HOPS_ENV`] is set.
     pub(crate) fn from_env(thread: &str) -> Self {
-        let out = std::env::var_os(HOPS_ENV)
-            .filter(|s| !s.is_empty())
-            .map(|stem| {
-                let mut p = PathBuf::from(stem).into_os_string();
-                p.push(format!(".{thread}"));
-                PathBuf::from(p)
-            });
+        Self::to(
+            std::env::var_os(HOPS_ENV)
+                .filter(|s| !s.is_empty())
+                .map(|stem| {
+                    let mut p = PathBuf::from(stem).into_os_string();
+                    p.push(format!(".{thread}"));
+                    PathBuf::from(p)
+                }),
+        )
+    }
+
+    /// A log written to `out` on drop (None: off).
+    pub(crate) fn to(out: Option<PathBuf>) -> Self {
         Self {
             rows: if out.is_some() {
                 Vec::with_capacity(1 << 16)
@@ -131,5 +137,51 @@ impl Drop for HopLog {
         if let Err(e) = write() {
             tracing::warn!(path = %path.display(), error = %e, "cannot write the hop rows");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_are_written_on_drop_and_name_the_message() {
+        let path =
+            std::env::temp_dir().join(format!("gdgr-gateway-hops-test-{}.out", std::process::id()));
+        let mut log = HopLog::to(Some(path.clone()));
+        assert!(log.on());
+        log.mark_at(Stage::Taken, b"one", 5);
+        log.mark(Stage::Put, b"two");
+        drop(log);
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let rows: Vec<Vec<&str>> = text.lines().map(|l| l.split(' ').collect()).collect();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(
+            rows[0],
+            [
+                "taken",
+                &gdgr_msg::carry::fingerprint(b"one").to_string(),
+                "5"
+            ]
+        );
+        assert_eq!(rows[1][0], "put");
+        assert_eq!(rows[1][1], gdgr_msg::carry::fingerprint(b"two").to_string());
+        assert!(rows[1][2].parse::<u64>().unwrap() > 1_700_000_000_000_000_000);
+        assert_ne!(
+            gdgr_msg::carry::fingerprint(b"one"),
+            gdgr_msg::carry::fingerprint(b"two")
+        );
+        for s in Stage::ALL {
+            assert_eq!(Stage::from_name(s.name()), Some(s));
+        }
+    }
+
+    #[test]
+    fn an_off_log_keeps_and_writes_nothing() {
+        let mut log = HopLog::to(None);
+        assert!(!log.on());
+        log.mark(Stage::Taken, b"x");
+        assert!(log.rows.is_empty());
     }
 }
