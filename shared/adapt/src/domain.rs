@@ -151,15 +151,25 @@ pub fn evaluate_domain(
 }
 
 /// Imports every folder of `domain_candidates` into the store as the GC policy of its own domain,
-/// unless the store holds it already ([`crate::Adapter::domain_adaptation`], the one import).
-/// The default folder ([`gdgr_learn::TRANSFER_POLICY_DIR`]) missing from the working directory
-/// is skipped with a warning; any other folder without a `policy.json` is an error naming it.
+/// unless the store holds it already ([`crate::import_policy`], the one import). A shipped
+/// folder ([`gdgr_learn::TRANSFER_POLICY_DIR`], the default, or the four-rooms one) missing from
+/// the working directory is imported from the copy compiled into the binary
+/// ([`gdgr_learn::shipped::compiled_files`]: the same bytes, so the same store version); any
+/// other folder without a `policy.json` is an error naming it.
 pub fn import_candidates(store: &Store, cfg: &AdaptConfig) -> Result<()> {
     for dir in &cfg.domain_candidates {
         let path = Path::new(dir);
         if !path.join("policy.json").is_file() {
-            if dir == gdgr_learn::TRANSFER_POLICY_DIR {
-                tracing::warn!(folder = %dir, "the transferable policy is not in the working directory: new domains are decided without it");
+            if let Some(files) = gdgr_learn::shipped::compiled_files(path) {
+                let source = format!("<compiled>/{dir}");
+                let perr = |e| AdaptError::Policy {
+                    path: source.clone(),
+                    source: e,
+                };
+                let (_, meta, _) = gdgr_learn::load_policy(path).map_err(perr)?;
+                let weights = gdgr_learn::pack_policy_files(&source, files).map_err(perr)?;
+                crate::import_policy(store, &source, &meta, &weights)?;
+                tracing::info!(folder = %dir, "the candidate folder is not in the working directory: its copy compiled into the binary is used");
                 continue;
             }
             return Err(AdaptError::Config {

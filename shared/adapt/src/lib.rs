@@ -274,6 +274,68 @@ impl std::fmt::Debug for Adapter {
     }
 }
 
+/// Puts the domain of the policy `meta` describes into the store and imports `weights` (its
+/// packed folder) as a GC version unless the store holds those weights already, with the
+/// domain's `Imported` decision when it has none; `source` names the policy in the store's
+/// training record and in errors. Returns its maze, domain and GC version.
+pub fn import_policy(
+    store: &Store,
+    source: &str,
+    meta: &PolicyMeta,
+    weights: &[u8],
+) -> Result<(Maze, DomainId, u32)> {
+    let maze = Maze::parse(&meta.map, &meta.maze_ascii)?;
+    meta.check_matches(&maze, &meta.env)
+        .map_err(|e| AdaptError::Policy {
+            path: source.to_string(),
+            source: e,
+        })?;
+    let domain = DomainRecord::new(&maze, &meta.env);
+    if store.domain(domain.id)?.is_none() {
+        store.put_domain(&domain)?;
+    }
+    let eval = meta.evaluation.map(|e| PolicyEval {
+        success_rate: e.success_rate,
+        mean_steps: e.mean_steps,
+        episodes: e.episodes as u32,
+    });
+    let training = serde_json::json!({
+        "source": source,
+        "updates": meta.updates,
+        "env_steps": meta.env_steps,
+        "wall_secs": meta.wall_secs,
+        "seed": meta.seed,
+        "git_commit": meta.git_commit,
+        "command": meta.command,
+    });
+    let (gc_version, imported) =
+        store.import_gc_policy_if_absent(domain.id, weights, &training, eval)?;
+    if imported {
+        tracing::info!(domain = %domain.id, version = gc_version, policy = %source, "imported the GC policy into the store");
+    }
+    if store.domain_decision(domain.id)?.is_none() {
+        // DomainAdaptationPhase's record for the domain the imported policy was trained
+        // for (also for a store written before decisions were recorded).
+        store.put_domain_decision(&gdgr_store::DomainDecision {
+            domain: domain.id,
+            kind: gdgr_store::DomainDecisionKind::Imported,
+            gc_version,
+            source: None,
+            candidates: Vec::new(),
+            served: eval.unwrap_or(PolicyEval {
+                success_rate: 0.0,
+                mean_steps: 0.0,
+                episodes: 0,
+            }),
+            train_updates: meta.updates,
+            train_seconds: meta.wall_secs as f32,
+            decided_in_s: 0.0,
+            decided_at_ms: now_ms(),
+        })?;
+    }
+    Ok((maze, domain.id, gc_version))
+}
+
 impl Adapter {
     /// DomainAdaptationPhase: loads the GC policy folder `policy_dir`, puts its domain in the
     /// store and imports it as a GC version unless the store holds those weights already.
@@ -284,57 +346,14 @@ impl Adapter {
             source,
         };
         let (gc, meta) = Policy::load(policy_dir).map_err(perr)?;
-        let maze = Maze::parse(&meta.map, &meta.maze_ascii)?;
-        meta.check_matches(&maze, &meta.env).map_err(perr)?;
         let weights = gdgr_learn::pack_policy_dir(policy_dir).map_err(perr)?;
-        let domain = DomainRecord::new(&maze, &meta.env);
-        if store.domain(domain.id)?.is_none() {
-            store.put_domain(&domain)?;
-        }
-        let eval = meta.evaluation.map(|e| PolicyEval {
-            success_rate: e.success_rate,
-            mean_steps: e.mean_steps,
-            episodes: e.episodes as u32,
-        });
-        let training = serde_json::json!({
-            "source": policy_dir.display().to_string(),
-            "updates": meta.updates,
-            "env_steps": meta.env_steps,
-            "wall_secs": meta.wall_secs,
-            "seed": meta.seed,
-            "git_commit": meta.git_commit,
-            "command": meta.command,
-        });
-        let (gc_version, imported) =
-            store.import_gc_policy_if_absent(domain.id, &weights, &training, eval)?;
-        if imported {
-            tracing::info!(domain = %domain.id, version = gc_version, policy = %policy_dir.display(), "imported the GC policy into the store");
-        }
-        if store.domain_decision(domain.id)?.is_none() {
-            // DomainAdaptationPhase's record for the domain the imported policy was trained
-            // for (also for a store written before decisions were recorded).
-            store.put_domain_decision(&gdgr_store::DomainDecision {
-                domain: domain.id,
-                kind: gdgr_store::DomainDecisionKind::Imported,
-                gc_version,
-                source: None,
-                candidates: Vec::new(),
-                served: eval.unwrap_or(PolicyEval {
-                    success_rate: 0.0,
-                    mean_steps: 0.0,
-                    episodes: 0,
-                }),
-                train_updates: meta.updates,
-                train_seconds: meta.wall_secs as f32,
-                decided_in_s: 0.0,
-                decided_at_ms: now_ms(),
-            })?;
-        }
+        let (maze, domain, gc_version) =
+            import_policy(store, &policy_dir.display().to_string(), &meta, &weights)?;
         Ok(Self {
             cfg,
             env: meta.env.clone(),
             maze,
-            domain: domain.id,
+            domain,
             gc_version,
             gc,
             gc_meta: meta,

@@ -34,6 +34,8 @@ fn tiny() -> AdaptConfig {
         domain_num_envs: 4,
         domain_buffer_size: 20_000,
         eval_max_steps: 300,
+        // the stored policies only (the transferable candidate has its own tests)
+        domain_candidates: Vec::new(),
         ..AdaptConfig::default()
     }
 }
@@ -215,4 +217,39 @@ fn the_transferable_candidate_serves_a_held_out_maze_zero_shot() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("/nonexistent/policy_folder"), "{e}");
+}
+
+/// A binary run away from the repository has no `policies/transfer` folder: the default
+/// candidate is then the copy compiled into it, the same bytes (importing the repository's
+/// folder afterwards adds no version), and it serves a held-out maze as the folder does.
+#[test]
+fn the_default_candidate_is_the_compiled_transfer_policy_when_its_folder_is_missing() {
+    // cargo runs this test in shared/adapt, where the relative default folder is absent
+    assert!(
+        !std::path::Path::new(gdgr_learn::TRANSFER_POLICY_DIR)
+            .join("policy.json")
+            .exists(),
+        "the test needs a working directory without {}",
+        gdgr_learn::TRANSFER_POLICY_DIR
+    );
+    let (_tmp, store) = temp_store("compiled");
+    let cfg = AdaptConfig {
+        domain_candidates: AdaptConfig::default().domain_candidates,
+        ..tiny()
+    };
+    assert_eq!(cfg.domain_candidates, [gdgr_learn::TRANSFER_POLICY_DIR]);
+    Adapter::domain_adaptation(&store, &root().join("policies/four_rooms"), tiny()).unwrap();
+    let medium = Maze::builtin("medium").unwrap();
+    let o = domain_adaptation(&store, &medium, &EnvConfig::default(), &cfg, &mut |_| {}).unwrap();
+    let d = o.decision.clone().unwrap();
+    assert_eq!(d.candidates.len(), 2, "{d:?}");
+    assert_eq!(d.kind, DomainDecisionKind::ZeroShot, "{d:?}");
+    assert!(d.served.success_rate >= 0.8, "{d:?}");
+    let (tdomain, tversion) = d.source.unwrap();
+    // the repository's folder is the same policy: no second version
+    let folder =
+        Adapter::domain_adaptation(&store, &root().join(gdgr_learn::TRANSFER_POLICY_DIR), tiny())
+            .unwrap();
+    assert_eq!((folder.domain, folder.gc_version), (tdomain, tversion));
+    assert_eq!(store.gc_policies(tdomain).unwrap().len(), 1);
 }

@@ -16,8 +16,8 @@ use gdgr_learn::agent::policy_trace;
 use gdgr_learn::{Policy, PolicyGoalModel, PolicyMeta};
 use gdgr_recognize::trace::{Trace, expert_trace, prefix, sorted_random_subset};
 use gdgr_recognize::{
-    Case, ExpertModel, ExpertModelConfig, GoalModel, Metrics, RecognizerConfig, ValueEvidence,
-    gr_libs_tasks, metrics, recognize_trace_in_maze,
+    Calibration, Case, ExpertModel, ExpertModelConfig, Forecast, GoalModel, Metrics, RecognizerConfig,
+    ValueEvidence, calibration, gr_libs_tasks, metrics, recognize_trace_in_maze,
 };
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -86,6 +86,126 @@ impl std::fmt::Display for TaskSet {
     }
 }
 
+/// How the random goal sets are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum GoalSets {
+    /// [`RANDOM_GOALS`] goals, any free cells, from any other free cell (the synthetic suite's
+    /// four_rooms sets). In a small maze the same count is a denser set: not comparable across
+    /// mazes.
+    Uniform,
+    /// The same distribution relative to any maze: `k` uniform in `goals` (inclusive), and every
+    /// pair among the start and the goals at least `separation` of the maze's path diameter
+    /// apart ([`PathDistances::diameter`], at least 1 cell). Drawn by rejection: a start, then
+    /// goals in random order kept when far enough from the start and every goal kept so far;
+    /// up to [`SEPARATED_TRIES`] tries per set, else an error naming the maze.
+    Separated {
+        goals: (usize, usize),
+        separation: f64,
+    },
+}
+
+/// Tries of [`GoalSets::Separated`] per goal set before the maze is taken as too small for it.
+pub const SEPARATED_TRIES: usize = 1000;
+
+/// Shortest 4-connected path lengths, in cells, between every pair of free cells of a maze.
+pub struct PathDistances {
+    width: usize,
+    cells: usize,
+    /// `dist[a * cells + b]`, cells indexed `y * width + x`; `u32::MAX`: unreachable or a wall.
+    dist: Vec<u32>,
+}
+
+impl PathDistances {
+    /// Breadth-first from every free cell.
+    pub fn new(maze: &Maze) -> Self {
+        let (w, h) = (maze.width(), maze.height());
+        let n = w * h;
+        let mut dist = vec![u32::MAX; n * n];
+        let mut queue = std::collections::VecDeque::new();
+        for src in maze.free_cells() {
+            let row = &mut dist[(src.y * w + src.x) * n..][..n];
+            row[src.y * w + src.x] = 0;
+            queue.push_back(src);
+            while let Some(c) = queue.pop_front() {
+                let d = row[c.y * w + c.x];
+                let steps = [(0isize, 1isize), (0, -1), (1, 0), (-1, 0)];
+                for (dx, dy) in steps {
+                    let (x, y) = (c.x as isize + dx, c.y as isize + dy);
+                    if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                        continue;
+                    }
+                    let next = Cell {
+                        x: x as usize,
+                        y: y as usize,
+                    };
+                    if maze.is_wall(next) || row[next.y * w + next.x] != u32::MAX {
+                        continue;
+                    }
+                    row[next.y * w + next.x] = d + 1;
+                    queue.push_back(next);
+                }
+            }
+        }
+        Self {
+            width: w,
+            cells: n,
+            dist,
+        }
+    }
+
+    /// Path length from `a` to `b` in cells (`u32::MAX`: not connected).
+    pub fn get(&self, a: Cell, b: Cell) -> u32 {
+        self.dist[(a.y * self.width + a.x) * self.cells + b.y * self.width + b.x]
+    }
+
+    /// The longest shortest path between two connected free cells.
+    pub fn diameter(&self) -> u32 {
+        self.dist
+            .iter()
+            .copied()
+            .filter(|d| *d != u32::MAX)
+            .max()
+            .unwrap_or(0)
+    }
+}
+
+/// The minimum separation of [`GoalSets::Separated`] in `maze`, in cells.
+pub fn separation_cells(paths: &PathDistances, separation: f64) -> u32 {
+    ((separation * paths.diameter() as f64).ceil() as u32).max(1)
+}
+
+/// One goal set of [`GoalSets::Separated`]: (start cell, goal cells).
+fn separated_set(
+    maze: &Maze,
+    paths: &PathDistances,
+    k: usize,
+    separation: f64,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<(Cell, Vec<Cell>)> {
+    let sep = separation_cells(paths, separation);
+    let mut free = maze.free_cells();
+    for _ in 0..SEPARATED_TRIES {
+        free.shuffle(rng);
+        let start = free[0];
+        let mut kept: Vec<Cell> = Vec::with_capacity(k);
+        for &c in &free[1..] {
+            let far = |o: &Cell| paths.get(*o, c) != u32::MAX && paths.get(*o, c) >= sep;
+            if far(&start) && kept.iter().all(far) {
+                kept.push(c);
+                if kept.len() == k {
+                    return Ok((start, kept));
+                }
+            }
+        }
+    }
+    anyhow::bail!(
+        "maze {}: no set of {k} goals {sep} or more cells apart (and from the start) in {SEPARATED_TRIES} tries: \
+         the maze is too small for this goal-set distribution (path diameter {} cells, separation {separation})",
+        maze.name(),
+        paths.diameter()
+    )
+}
+
 /// The size of an evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalConfig {
@@ -96,6 +216,8 @@ pub struct EvalConfig {
     pub random_sets: usize,
     /// Include the gr_libs tasks (four_rooms only: another map has random sets only).
     pub gr_libs: bool,
+    /// How the random sets are drawn.
+    pub goal_sets: GoalSets,
     pub seed: u64,
     /// The recognizer settings evaluated (the deployed defaults unless ablating).
     pub recognizer: RecognizerConfig,
@@ -118,6 +240,7 @@ impl EvalConfig {
             seeds_per_pair: 4,
             random_sets: 100,
             gr_libs: true,
+            goal_sets: GoalSets::Uniform,
             seed,
             recognizer: RecognizerConfig::for_learned_policy(),
         }
@@ -130,6 +253,7 @@ impl EvalConfig {
             seeds_per_pair: 1,
             random_sets: 8,
             gr_libs: true,
+            goal_sets: GoalSets::Uniform,
             seed,
             recognizer: RecognizerConfig::for_learned_policy(),
         }
@@ -170,6 +294,10 @@ pub struct EvalRow {
     pub observability: f64,
     pub ours: Metrics,
     pub ceiling: Metrics,
+    /// Calibration of our posteriors (log-loss, ECE; the uniform posterior's log-loss beside).
+    pub ours_calibration: Calibration,
+    /// Mean number of observations the view held.
+    pub mean_observed: f64,
     /// Mean fraction of the trace observed before the truth took the lead for good, over the
     /// cases that ended on the truth (NaN when none did).
     pub ours_fraction_needed: f64,
@@ -198,6 +326,8 @@ struct Acc {
     ceiling: Vec<Case>,
     ours_frac: Vec<f64>,
     ceiling_frac: Vec<f64>,
+    ours_forecasts: Vec<Forecast>,
+    observed: Vec<f64>,
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -266,12 +396,24 @@ fn problems(
         }
     }
     let free = maze.free_cells();
+    let paths = match cfg.goal_sets {
+        GoalSets::Separated { .. } => Some(PathDistances::new(maze)),
+        GoalSets::Uniform => None,
+    };
     for _ in 0..cfg.random_sets {
-        let k = rng.random_range(RANDOM_GOALS.0..=RANDOM_GOALS.1);
-        let mut cells = free.clone();
-        cells.shuffle(&mut rng);
-        let start_cell = cells[0];
-        let cells: Vec<Cell> = cells[1..=k].to_vec();
+        let (start_cell, cells) = match (cfg.goal_sets, &paths) {
+            (GoalSets::Separated { goals, separation }, Some(paths)) => {
+                let k = rng.random_range(goals.0..=goals.1);
+                separated_set(maze, paths, k, separation, &mut rng)?
+            }
+            _ => {
+                let k = rng.random_range(RANDOM_GOALS.0..=RANDOM_GOALS.1);
+                let mut cells = free.clone();
+                cells.shuffle(&mut rng);
+                (cells[0], cells[1..=k].to_vec())
+            }
+        };
+        let k = cells.len();
         let goals: Vec<Goal> = cells.iter().map(|c| Goal(maze.cell_center(*c))).collect();
         let truth = rng.random_range(0..k);
         let start = jittered(maze, start_cell, &mut rng);
@@ -337,6 +479,7 @@ pub fn run(
                     // The view saw the episode end when it holds the trace's last state.
                     let ended = obs.last().map(|o| o.step) == all.last().map(|o| o.step);
                     let a = acc.entry((ai, p.tasks, mode, li)).or_default();
+                    a.observed.push(obs.len() as f64);
                     for (which, model, rc) in [
                         (0, &ours_model as &dyn GoalModel, &ours_cfg),
                         (1, ceiling_model, &ceil_cfg),
@@ -360,6 +503,10 @@ pub fn run(
                             .filter(|_| r.argmax == p.truth)
                             .map(|s| s.fraction_of_trace(p.trace.len()));
                         if which == 0 {
+                            a.ours_forecasts.push(Forecast {
+                                posterior: r.posterior.clone(),
+                                truth: p.truth,
+                            });
                             a.ours.push(case);
                             a.ours_frac.extend(frac);
                         } else {
@@ -374,15 +521,19 @@ pub fn run(
         }
     }
     let mut rows = Vec::new();
-    let row = |agent: Agent, tasks: TaskSet, mode: Mode, li: usize, a: &Acc| EvalRow {
-        agent,
-        tasks,
-        mode,
-        observability: LEVELS[li],
-        ours: metrics(&a.ours),
-        ceiling: metrics(&a.ceiling),
-        ours_fraction_needed: mean(&a.ours_frac),
-        ceiling_fraction_needed: mean(&a.ceiling_frac),
+    let row = |agent: Agent, tasks: TaskSet, mode: Mode, li: usize, a: &Acc| {
+        Ok::<_, anyhow::Error>(EvalRow {
+            agent,
+            tasks,
+            mode,
+            observability: LEVELS[li],
+            ours: metrics(&a.ours),
+            ceiling: metrics(&a.ceiling),
+            ours_calibration: calibration(&a.ours_forecasts)?,
+            mean_observed: mean(&a.observed),
+            ours_fraction_needed: mean(&a.ours_frac),
+            ceiling_fraction_needed: mean(&a.ceiling_frac),
+        })
     };
     for (ai, &agent) in cfg.agents.iter().enumerate() {
         for mode in Mode::ALL {
@@ -390,14 +541,16 @@ pub fn run(
                 let mut pooled = Acc::default();
                 for tasks in [TaskSet::GrLibs, TaskSet::Random] {
                     if let Some(a) = acc.get(&(ai, tasks, mode, li)) {
-                        rows.push(row(agent, tasks, mode, li, a));
+                        rows.push(row(agent, tasks, mode, li, a)?);
                         pooled.ours.extend(&a.ours);
+                        pooled.ours_forecasts.extend(a.ours_forecasts.iter().cloned());
+                        pooled.observed.extend(&a.observed);
                         pooled.ceiling.extend(&a.ceiling);
                         pooled.ours_frac.extend(&a.ours_frac);
                         pooled.ceiling_frac.extend(&a.ceiling_frac);
                     }
                 }
-                rows.push(row(agent, TaskSet::All, mode, li, &pooled));
+                rows.push(row(agent, TaskSet::All, mode, li, &pooled)?);
             }
         }
     }

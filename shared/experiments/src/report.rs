@@ -36,11 +36,16 @@ pub struct EvalArgs {
     pub synthetic: bool,
     /// Recognition per domain instead: every domain of the store `--state` with a GC policy
     /// (e.g. after `gdgr run --tasks config/tasks/mixed.toml`), each recognized with its own
-    /// policy on its own expert and GC-policy traces (random goal sets, as many traces per
-    /// domain as the synthetic suite's four_rooms), beside the `--policy` four_rooms figures;
+    /// policy on its own expert and GC-policy traces (`--traces` per agent, goal sets drawn the
+    /// same way relative to each maze), beside the `--policy` four_rooms figures, each shortfall
+    /// with its 95% interval and split into the maze's share and the recognizer's;
     /// domains.csv and domains.md. The store must not be open elsewhere (stop its deployment).
     #[arg(long)]
     pub domains: bool,
+    /// Traces per agent and domain of `--domains` (default 800: a shortfall's 95% interval is
+    /// about +-0.05; 8 with `--quick`).
+    #[arg(long, value_name = "N")]
+    pub traces: Option<usize>,
     /// The store of `--domains` (default: $GDGR_STATE, else ./gdgr-state).
     #[arg(long, value_name = "DIR")]
     pub state: Option<PathBuf>,
@@ -124,12 +129,21 @@ fn domains(a: &EvalArgs) -> anyhow::Result<()> {
             list.push(d);
         }
     }
-    let cfg = if a.quick {
-        EvalConfig::quick(a.seed)
+    let mut cfg = if a.quick {
+        domain_eval::DomainEvalConfig::quick(a.seed)
     } else {
-        EvalConfig::full(a.seed)
+        domain_eval::DomainEvalConfig::full(a.seed)
     };
-    let per_domain = cfg.n_traces() as u64;
+    if let Some(n) = a.traces {
+        cfg.traces = n;
+    }
+    if let Some(c) = a.clamp {
+        cfg.recognizer.clamp = c;
+    }
+    cfg.recognizer
+        .validate(1)
+        .map_err(|e| input(format!("--clamp: {e}")))?;
+    let per_domain = (cfg.traces * EvalConfig::agents().len()) as u64;
     let bar = indicatif::ProgressBar::new(per_domain * list.len() as u64).with_style(
         indicatif::ProgressStyle::with_template(
             "{spinner} eval {msg} [{bar:30}] {pos}/{len} traces, {elapsed} (eta {eta})",
@@ -156,10 +170,12 @@ fn domains(a: &EvalArgs) -> anyhow::Result<()> {
     std::fs::write(&csv, domain_eval::csv(&rows))
         .with_context(|| format!("writing {}", csv.display()))?;
     let md = format!(
-        "# gdgr eval --domains ({}, seed {}, {} domains, {per_domain} traces each, {:.0} s)\n\nLevels {:?}; each domain recognized with its own GC policy on random goal sets (3-8 goals) of its own map.\n\n{}",
+        "# gdgr eval --domains ({}, seed {}, {} domains, {per_domain} traces each ({} per agent), clamp {}, {:.0} s)\n\nLevels {:?}; each domain recognized with its own GC policy on random goal sets of its own map: 3-5 goals, the start and every goal pairwise at least a quarter of the maze's path diameter apart (`domain_eval::DOMAIN_GOAL_SETS`).\n\n{}",
         if a.quick { "--quick" } else { "full" },
         a.seed,
         list.len(),
+        cfg.traces,
+        cfg.recognizer.clamp,
         t.elapsed().as_secs_f64(),
         LEVELS,
         domain_eval::markdown(&rows)

@@ -276,12 +276,32 @@ pub fn pack_policy_dir(dir: &Path) -> Result<Vec<u8>> {
     let mut files = Vec::new();
     for name in POLICY_FILES {
         let p = dir.join(name);
-        files.push((name.to_string(), std::fs::read(&p).map_err(io_err(&p))?));
+        files.push((name, std::fs::read(&p).map_err(io_err(&p))?));
+    }
+    pack_policy_files(&dir.display().to_string(), &files)
+}
+
+/// Packs a policy folder's files given as (file name, bytes) (the same bytes as
+/// [`pack_policy_dir`] of a folder holding them); `what` names them in an error. Every file of a
+/// policy folder must be there, and no other.
+pub fn pack_policy_files<B: AsRef<[u8]>>(what: &str, given: &[(&str, B)]) -> Result<Vec<u8>> {
+    let mut files = Vec::new();
+    for name in POLICY_FILES {
+        let bytes = given
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| LearnError::Checkpoint(format!("packing {what}: no {name}")))?;
+        files.push((name.to_string(), bytes.1.as_ref().to_vec()));
+    }
+    if let Some((n, _)) = given.iter().find(|(n, _)| !POLICY_FILES.contains(n)) {
+        return Err(LearnError::Checkpoint(format!(
+            "packing {what}: {n} is not a policy file (expected {POLICY_FILES:?})"
+        )));
     }
     let mut out = PACK_MAGIC.to_vec();
     out.extend(
         postcard::to_stdvec(&Pack { files })
-            .map_err(|e| LearnError::Checkpoint(format!("packing {}: {e}", dir.display())))?,
+            .map_err(|e| LearnError::Checkpoint(format!("packing {what}: {e}")))?,
     );
     Ok(out)
 }
