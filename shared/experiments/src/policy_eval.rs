@@ -174,8 +174,9 @@ pub fn separation_cells(paths: &PathDistances, separation: f64) -> u32 {
     ((separation * paths.diameter() as f64).ceil() as u32).max(1)
 }
 
-/// One goal set of [`GoalSets::Separated`]: (start cell, goal cells).
-fn separated_set(
+/// One goal set of [`GoalSets::Separated`] of `k` goals: (start cell, goal cells); an error naming
+/// the maze when it has none in [`SEPARATED_TRIES`] tries.
+pub fn separated_set(
     maze: &Maze,
     paths: &PathDistances,
     k: usize,
