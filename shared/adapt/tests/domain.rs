@@ -247,9 +247,12 @@ fn the_default_candidate_is_the_compiled_transfer_policy_when_its_folder_is_miss
     assert!(d.served.success_rate >= 0.8, "{d:?}");
     let (tdomain, tversion) = d.source.unwrap();
     // the repository's folder is the same policy: no second version
-    let folder =
-        Adapter::domain_adaptation(&store, &root().join(gdgr_learn::TRANSFER_POLICY_DIR), tiny())
-            .unwrap();
+    let folder = Adapter::domain_adaptation(
+        &store,
+        &root().join(gdgr_learn::TRANSFER_POLICY_DIR),
+        tiny(),
+    )
+    .unwrap();
     assert_eq!((folder.domain, folder.gc_version), (tdomain, tversion));
     assert_eq!(store.gc_policies(tdomain).unwrap().len(), 1);
 }

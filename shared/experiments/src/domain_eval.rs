@@ -180,7 +180,9 @@ pub fn diff_half_width(p1: f64, n1: usize, p2: f64, n2: usize) -> f64 {
 impl DomainEvalRow {
     /// four_rooms' accuracy (NaN without it).
     pub fn four_rooms_accuracy(&self) -> f64 {
-        self.four_rooms.as_ref().map_or(f64::NAN, |f| f.ours.accuracy)
+        self.four_rooms
+            .as_ref()
+            .map_or(f64::NAN, |f| f.ours.accuracy)
     }
 
     /// four_rooms' accuracy minus this domain's, with its 95% half-width.
@@ -190,7 +192,12 @@ impl DomainEvalRow {
         };
         (
             f.ours.accuracy - self.row.ours.accuracy,
-            diff_half_width(f.ours.accuracy, f.ours.n, self.row.ours.accuracy, self.row.ours.n),
+            diff_half_width(
+                f.ours.accuracy,
+                f.ours.n,
+                self.row.ours.accuracy,
+                self.row.ours.n,
+            ),
         )
     }
 
@@ -325,7 +332,9 @@ pub fn csv(rows: &[DomainEvalRow]) -> String {
             format!("{:.4}", r.four_rooms_accuracy()),
             format!(
                 "{:.4}",
-                r.four_rooms.as_ref().map_or(f64::NAN, |f| f.ceiling.accuracy)
+                r.four_rooms
+                    .as_ref()
+                    .map_or(f64::NAN, |f| f.ceiling.accuracy)
             ),
             format!("{s:.4}"),
             format!("{sh:.4}"),
@@ -352,7 +361,10 @@ pub fn markdown(rows: &[DomainEvalRow]) -> String {
     let mut levels: Vec<f64> = rows.iter().map(|r| r.row.observability).collect();
     levels.sort_by(f64::total_cmp);
     levels.dedup();
-    let mut head = vec!["map (diameter, separation)".to_string(), "agent".to_string()];
+    let mut head = vec![
+        "map (diameter, separation)".to_string(),
+        "agent".to_string(),
+    ];
     head.extend(levels.iter().map(|l| format!("prefix {l}")));
     head.extend([
         "worst shortfall ± 95% (where)".to_string(),
@@ -374,10 +386,7 @@ pub fn markdown(rows: &[DomainEvalRow]) -> String {
             .filter(|r| &r.domain == domain && &r.row.agent == agent)
             .collect();
         let mut cells = vec![
-            format!(
-                "{map} ({}, {})",
-                mine[0].diameter, mine[0].separation
-            ),
+            format!("{map} ({}, {})", mine[0].diameter, mine[0].separation),
             agent.to_string(),
         ];
         for l in &levels {
@@ -385,7 +394,11 @@ pub fn markdown(rows: &[DomainEvalRow]) -> String {
                 mine.iter()
                     .find(|r| r.row.mode == Mode::Prefix && r.row.observability == *l)
                     .map_or("-".into(), |r| {
-                        format!("{:.3} ({:.3})", r.row.ours.accuracy, r.four_rooms_accuracy())
+                        format!(
+                            "{:.3} ({:.3})",
+                            r.row.ours.accuracy,
+                            r.four_rooms_accuracy()
+                        )
                     }),
             );
         }
@@ -396,12 +409,7 @@ pub fn markdown(rows: &[DomainEvalRow]) -> String {
         match worst {
             Some(w) => {
                 let (s, h) = w.shortfall();
-                let text = format!(
-                    "{} ({} {})",
-                    pm((s, h)),
-                    w.row.mode,
-                    w.row.observability
-                );
+                let text = format!("{} ({} {})", pm((s, h)), w.row.mode, w.row.observability);
                 // Bold: the target is missed beyond doubt (the interval lies above it).
                 cells.push(if s - h > GAP_GOAL {
                     format!("**{text}**")

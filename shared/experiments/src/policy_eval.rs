@@ -16,8 +16,8 @@ use gdgr_learn::agent::policy_trace;
 use gdgr_learn::{Policy, PolicyGoalModel, PolicyMeta};
 use gdgr_recognize::trace::{Trace, expert_trace, prefix, sorted_random_subset};
 use gdgr_recognize::{
-    Calibration, Case, ExpertModel, ExpertModelConfig, Forecast, GoalModel, Metrics, RecognizerConfig,
-    ValueEvidence, calibration, gr_libs_tasks, metrics, recognize_trace_in_maze,
+    Calibration, Case, ExpertModel, ExpertModelConfig, Forecast, GoalModel, Metrics,
+    RecognizerConfig, ValueEvidence, calibration, gr_libs_tasks, metrics, recognize_trace_in_maze,
 };
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -544,7 +544,9 @@ pub fn run(
                     if let Some(a) = acc.get(&(ai, tasks, mode, li)) {
                         rows.push(row(agent, tasks, mode, li, a)?);
                         pooled.ours.extend(&a.ours);
-                        pooled.ours_forecasts.extend(a.ours_forecasts.iter().cloned());
+                        pooled
+                            .ours_forecasts
+                            .extend(a.ours_forecasts.iter().cloned());
                         pooled.observed.extend(&a.observed);
                         pooled.ceiling.extend(&a.ceiling);
                         pooled.ours_frac.extend(&a.ours_frac);

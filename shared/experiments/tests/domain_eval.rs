@@ -33,7 +33,11 @@ fn path_distances_follow_the_corridors_not_the_straight_line() {
     let four = PathDistances::new(&Maze::builtin("four_rooms").unwrap());
     assert!(four.diameter() > p.diameter());
     assert_eq!(separation_cells(&p, 0.25), 2);
-    assert_eq!(separation_cells(&p, 0.0), 1, "never 0: goals are distinct cells");
+    assert_eq!(
+        separation_cells(&p, 0.0),
+        1,
+        "never 0: goals are distinct cells"
+    );
 }
 
 #[test]
@@ -64,7 +68,10 @@ fn separated_sets_keep_their_distance_in_every_maze_and_refuse_when_they_cannot(
     let e = separated_set(&m, &PathDistances::new(&m), 8, 0.25, &mut rng)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("two_corridors") && e.contains("too small"), "{e}");
+    assert!(
+        e.contains("two_corridors") && e.contains("too small"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -102,7 +109,10 @@ fn a_small_run_compares_each_domain_with_four_rooms_on_the_same_cells() {
     }
     for r in &c {
         assert_eq!((r.diameter, r.separation), (8, 2));
-        let four = r.four_rooms.as_ref().expect("four_rooms' row for every cell");
+        let four = r
+            .four_rooms
+            .as_ref()
+            .expect("four_rooms' row for every cell");
         assert_eq!((four.agent, four.mode), (r.row.agent, r.row.mode));
         let (s, h) = r.shortfall();
         assert!((s - (four.ours.accuracy - r.row.ours.accuracy)).abs() < 1e-12);
@@ -121,8 +131,16 @@ fn a_small_run_compares_each_domain_with_four_rooms_on_the_same_cells() {
     };
     assert!(obs(0.1) < obs(1.0));
     let md = domain_eval::markdown(&rows);
-    assert!(md.contains("two_corridors (8, 2)") && md.contains("±"), "{md}");
+    assert!(
+        md.contains("two_corridors (8, 2)") && md.contains("±"),
+        "{md}"
+    );
     let csv = domain_eval::csv(&rows);
     assert_eq!(csv.lines().count(), rows.len() + 1);
-    assert!(csv.lines().next().unwrap().contains("recognizer_share_ci95"));
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .contains("recognizer_share_ci95")
+    );
 }

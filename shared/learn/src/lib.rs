@@ -46,8 +46,8 @@ pub use encoder::{Encoder, InputKind, LocalEncoder, LocalSpec};
 pub use error::{LearnError, Result};
 pub use eval::{EpisodeOutcome, EvalReport, evaluate, evaluate_episodes, summarize};
 pub use finetune::{
-    FineTuneReport, FineTuneSpec, fine_tune, for_domain, pack_policy, pack_policy_dir, pack_policy_files,
-    train_for_domain, unpack_policy_to_dir,
+    FineTuneReport, FineTuneSpec, fine_tune, for_domain, pack_policy, pack_policy_dir,
+    pack_policy_files, train_for_domain, unpack_policy_to_dir,
 };
 pub use goal_model::{GC_POLICY_MODEL, PolicyGoalModel};
 pub use init::{EXPORT_EPISODES, InitOutcome, InitSpec, NewRun, init_information_state};

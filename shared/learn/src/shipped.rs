@@ -160,7 +160,11 @@ mod tests {
         let (a, ma) = Policy::load(&folder).unwrap();
         let (b, mb) = compiled_transfer_policy().unwrap();
         assert_eq!(ma, mb);
-        assert_eq!(mb.config.input, crate::InputKind::Local, "the transferable policy is local-input");
+        assert_eq!(
+            mb.config.input,
+            crate::InputKind::Local,
+            "the transferable policy is local-input"
+        );
         // Same packed weights as the folder: the store's import dedups them.
         assert_eq!(
             crate::pack_policy_files("<compiled>", &TRANSFER_FILES).unwrap(),
