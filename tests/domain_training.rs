@@ -47,6 +47,9 @@ fn settings(updates: u64) -> AdaptConfig {
         domain_learning_starts: 128,
         domain_num_envs: 2,
         domain_buffer_size: 5000,
+        // the stored policies only: the transferable candidate (compiled into every binary)
+        // serves two_corridors at 1.0, and these tests need a domain that trains
+        domain_candidates: Vec::new(),
         ..AdaptConfig::default()
     }
 }
@@ -59,7 +62,8 @@ fn config_file(dir: &Path, updates: u64, extra: &str) -> Result<String> {
          domain_eval_goals = {}\n\
          domain_eval_starts = {}\ndomain_serve_success = 1.0\ndomain_transfer_success = 0.0\n\
          domain_transfer_updates = {updates}\ndomain_scratch_updates = {updates}\n\
-         domain_learning_starts = {}\ndomain_num_envs = {}\ndomain_buffer_size = {}\n{extra}\n",
+         domain_learning_starts = {}\ndomain_num_envs = {}\ndomain_buffer_size = {}\n\
+         domain_candidates = []\n{extra}\n",
         c.eval_episodes,
         c.eval_max_steps,
         c.domain_eval_goals,
