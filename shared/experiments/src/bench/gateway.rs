@@ -581,26 +581,35 @@ fn hop_table(state: &std::path::Path, across: &[Timed]) -> anyhow::Result<()> {
         slow.len(),
         slow[0].0
     );
+    // the hops follow one another, so their means over the slowest 1% add up to its mean
+    // total: the hop whose mean is large there is where the tail is spent
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     println!(
-        "  {:<42} {:>9} {:>9} {:>12}",
-        "hop", "p50", "p99", "slowest-1% p50"
+        "  {:<42} {:>9} {:>9} {:>12} {:>13}",
+        "hop", "p50", "p99", "slowest-1% p50", "slowest-1% mean"
     );
     for (i, (name, _, _)) in hops.iter().enumerate() {
         let all = Summary::of(&col(&rows, i));
-        let tail = Summary::of(&col(slow, i));
+        let tail_col = col(slow, i);
+        let tail = Summary::of(&tail_col);
         println!(
-            "  {name:<42} {:>9.1} {:>9.1} {:>12.1}",
-            all.p50, all.p99, tail.p50
+            "  {name:<42} {:>9.1} {:>9.1} {:>14.1} {:>15.1}",
+            all.p50,
+            all.p99,
+            tail.p50,
+            mean(&tail_col)
         );
     }
     let totals: Vec<f64> = rows.iter().map(|r| r.0).collect();
-    let (all, tail) = (
-        Summary::of(&totals),
-        Summary::of(&totals[totals.len() - slow.len()..]),
-    );
+    let slow_totals = &totals[totals.len() - slow.len()..];
+    let (all, tail) = (Summary::of(&totals), Summary::of(slow_totals));
     println!(
-        "  {:<42} {:>9.1} {:>9.1} {:>12.1}",
-        "total (bench clock)", all.p50, all.p99, tail.p50
+        "  {:<42} {:>9.1} {:>9.1} {:>14.1} {:>15.1}",
+        "total (bench clock)",
+        all.p50,
+        all.p99,
+        tail.p50,
+        mean(slow_totals)
     );
     Ok(())
 }
