@@ -65,7 +65,11 @@ fn two_workers_each_recognize_their_tasks() -> Result<()> {
     let goals: Vec<[f32; 2]> = gr.goal_points(&maze).iter().map(|g| g.0).collect();
     let truth = 1;
     // two task ids on different workers
-    let first = |w: u32| (40u64..).find(|&t| recognizer_worker(t, 2) == w).expect("some id");
+    let first = |w: u32| {
+        (40u64..)
+            .find(|&t| recognizer_worker(t, 2) == w)
+            .expect("some id")
+    };
     let tasks = [first(0), first(1)];
     assert_eq!(
         tasks.map(|t| recognizer_worker(t, 2)),
