@@ -128,12 +128,42 @@ pub struct DomainEvalConfig {
     pub recognizer: gdgr_recognize::RecognizerConfig,
 }
 
+/// Which recognizer settings a domain evaluation scores with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum DomainRecognizer {
+    /// The settings the live recognizer uses for every task
+    /// (`RecognizerConfig::for_observed_agents`: the marginal scorer with the passed-goal
+    /// penalty), without an observer model (a new agent): what a user of a new domain gets.
+    #[default]
+    Deployed,
+    /// The GC policy's action likelihood with the robust clamp
+    /// (`RecognizerConfig::for_learned_policy`), the older measurement.
+    LearnedPolicy,
+}
+
+impl DomainRecognizer {
+    pub fn config(self) -> gdgr_recognize::RecognizerConfig {
+        match self {
+            Self::Deployed => gdgr_recognize::RecognizerConfig::for_observed_agents(),
+            Self::LearnedPolicy => gdgr_recognize::RecognizerConfig::for_learned_policy(),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Deployed => "deployed",
+            Self::LearnedPolicy => "learned-policy",
+        }
+    }
+}
+
 impl DomainEvalConfig {
+    /// The full size with the deployed recognizer's settings.
     pub fn full(seed: u64) -> Self {
         Self {
             traces: FULL_TRACES,
             seed,
-            recognizer: gdgr_recognize::RecognizerConfig::for_learned_policy(),
+            recognizer: DomainRecognizer::Deployed.config(),
         }
     }
 

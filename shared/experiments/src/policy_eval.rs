@@ -1,5 +1,7 @@
-//! `gdgr eval`: the recognizer as deployed (the GC policy conditioned on each goal, default
-//! settings) on traces made in our simulator, against the ceiling of each level.
+//! `gdgr eval --synthetic` and `--domains`: the recognizer with the GC policy conditioned on each
+//! goal (the settings `EvalConfig::recognizer` gives: the clamped action likelihood for the
+//! synthetic suite, the deployed settings for `--domains`) on traces made in our simulator,
+//! against the ceiling of each level.
 //!
 //! Agents: the expert controller with action noise 0, 0.1 and 0.3, and the GC policy sampling
 //! stochastically. Tasks: gr_libs L1-L5 of four_rooms (every goal of every task, from the start

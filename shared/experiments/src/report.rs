@@ -46,6 +46,10 @@ pub struct EvalArgs {
     /// about +-0.05; 8 with `--quick`).
     #[arg(long, value_name = "N")]
     pub traces: Option<usize>,
+    /// The recognizer settings `--domains` scores with: `deployed` (the live recognizer's, for
+    /// agents that are not ours) or `learned-policy` (the GC policy's clamped action likelihood).
+    #[arg(long, value_enum, default_value_t = crate::domain_eval::DomainRecognizer::Deployed)]
+    pub recognizer: crate::domain_eval::DomainRecognizer,
     /// The store of `--domains` (default: $GDGR_STATE, else ./gdgr-state).
     #[arg(long, value_name = "DIR")]
     pub state: Option<PathBuf>,
@@ -137,6 +141,7 @@ fn domains(a: &EvalArgs) -> anyhow::Result<()> {
     if let Some(n) = a.traces {
         cfg.traces = n;
     }
+    cfg.recognizer = a.recognizer.config();
     if let Some(c) = a.clamp {
         cfg.recognizer.clamp = c;
     }
@@ -170,11 +175,13 @@ fn domains(a: &EvalArgs) -> anyhow::Result<()> {
     std::fs::write(&csv, domain_eval::csv(&rows))
         .with_context(|| format!("writing {}", csv.display()))?;
     let md = format!(
-        "# gdgr eval --domains ({}, seed {}, {} domains, {per_domain} traces each ({} per agent), clamp {}, {:.0} s)\n\nLevels {:?}; each domain recognized with its own GC policy on random goal sets of its own map: 3-5 goals, the start and every goal pairwise at least a quarter of the maze's path diameter apart (`domain_eval::DOMAIN_GOAL_SETS`).\n\n{}",
+        "# gdgr eval --domains ({}, seed {}, {} domains, {per_domain} traces each ({} per agent), recognizer {} (scorer {:?}, clamp {}), {:.0} s)\n\nLevels {:?}; each domain recognized with its own GC policy on random goal sets of its own map: 3-5 goals, the start and every goal pairwise at least a quarter of the maze's path diameter apart (`domain_eval::DOMAIN_GOAL_SETS`).\n\n{}",
         if a.quick { "--quick" } else { "full" },
         a.seed,
         list.len(),
         cfg.traces,
+        a.recognizer.name(),
+        cfg.recognizer.scorer,
         cfg.recognizer.clamp,
         t.elapsed().as_secs_f64(),
         LEVELS,
