@@ -171,14 +171,7 @@ impl Host {
             ])
             .arg(trace)
             .output()?;
-        Ok((
-            out.status.success(),
-            format!(
-                "{}{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            ),
-        ))
+        Ok(gdgr_tests::success_and_text(&out))
     }
 }
 

@@ -4,11 +4,10 @@
 //! shared memory or services) and, when `ip netns add` works (root), two network namespaces
 //! joined by a veth pair; otherwise loopback. They are joined only by zenoh.
 
-use std::process::Command;
 use std::time::Duration;
 
 use anyhow::{Context, Result, ensure};
-use gdgr_tests::{release_bin, repo_root};
+use gdgr_tests::repo_root;
 
 #[path = "gateway_hosts.rs"]
 mod hosts;
@@ -28,24 +27,7 @@ fn remote_agent_posteriors_come_back_and_match_a_local_run() -> Result<()> {
     let key = format!("gdgr-test/{}", a.prefix);
 
     let trace = root.path().join("trace.csv");
-    let made = Command::new(release_bin("gdgr")?)
-        .current_dir(repo_root())
-        .args([
-            "sim",
-            "demo",
-            "--goal-cell",
-            "7x3",
-            "--noise",
-            "0.1",
-            "--trace",
-        ])
-        .arg(&trace)
-        .output()?;
-    ensure!(
-        made.status.success(),
-        "gdgr sim demo: {}",
-        String::from_utf8_lossy(&made.stderr)
-    );
+    gdgr_tests::demo_trace(&trace)?;
 
     let policy = repo_root().join("policies/four_rooms");
     let state = a.dir.join("state");

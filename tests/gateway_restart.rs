@@ -4,7 +4,7 @@
 //! `gateway_remote_agent.rs` (network namespaces when possible, else two iceoryx2 domains on
 //! loopback). A recognizer shard killed: `gateway_shards.rs`.
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, ensure};
@@ -29,24 +29,7 @@ fn recognized_whole(line: &str) -> bool {
 
 fn trace(root: &std::path::Path) -> Result<std::path::PathBuf> {
     let trace = root.join("trace.csv");
-    let made = Command::new(release_bin("gdgr")?)
-        .current_dir(repo_root())
-        .args([
-            "sim",
-            "demo",
-            "--goal-cell",
-            "7x3",
-            "--noise",
-            "0.1",
-            "--trace",
-        ])
-        .arg(&trace)
-        .output()?;
-    ensure!(
-        made.status.success(),
-        "gdgr sim demo: {}",
-        String::from_utf8_lossy(&made.stderr)
-    );
+    gdgr_tests::demo_trace(&trace)?;
     Ok(trace)
 }
 
@@ -77,14 +60,7 @@ fn feed_child(
 
 fn output(c: std::process::Child) -> Result<(bool, String)> {
     let out = c.wait_with_output()?;
-    Ok((
-        out.status.success(),
-        format!(
-            "{}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        ),
-    ))
+    Ok(gdgr_tests::success_and_text(&out))
 }
 
 fn wait_for(what: &str, mut f: impl FnMut() -> Option<u32>) -> Result<u32> {

@@ -11,7 +11,6 @@
 //! naming the shard. Every task is accounted for: completed, or named in a `shards:` line.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, ensure};
@@ -42,14 +41,7 @@ fn feed(host: &Host, task: u64, trace: &Path, rate: &str, timeout: &str) -> Resu
         .args(["--rate", rate, "--observations"])
         .arg(trace)
         .output()?;
-    Ok((
-        out.status.success(),
-        format!(
-            "{}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        ),
-    ))
+    Ok(gdgr_tests::success_and_text(&out))
 }
 
 fn recognizer(host: &Host) -> Result<ChildGuard> {
@@ -110,24 +102,7 @@ fn a_killed_shards_tasks_are_taken_over_or_reported_and_none_is_lost() -> Result
     let key = format!("gdgr-test/{}", h.prefix);
 
     let trace = root.path().join("trace.csv");
-    let made = Command::new(release_bin("gdgr")?)
-        .current_dir(repo_root())
-        .args([
-            "sim",
-            "demo",
-            "--goal-cell",
-            "7x3",
-            "--noise",
-            "0.1",
-            "--trace",
-        ])
-        .arg(&trace)
-        .output()?;
-    ensure!(
-        made.status.success(),
-        "gdgr sim demo: {}",
-        String::from_utf8_lossy(&made.stderr)
-    );
+    gdgr_tests::demo_trace(&trace)?;
 
     // H: the store owner and the routing gateway
     let policy = repo_root().join("policies/four_rooms");

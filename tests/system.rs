@@ -282,24 +282,7 @@ fn a_task_sequence_is_recognized_live_and_a_second_run_hits_the_cache() -> Resul
     // A task started at the recognizer by `gdgr feed` (the store owner never adapted it): its
     // trace still teaches the store the observed agent.
     let trace = sys.dir.join("feed.csv");
-    let made = Command::new(release_bin("gdgr")?)
-        .current_dir(repo_root())
-        .args([
-            "sim",
-            "demo",
-            "--goal-cell",
-            "7x3",
-            "--noise",
-            "0.1",
-            "--trace",
-        ])
-        .arg(&trace)
-        .output()?;
-    ensure!(
-        made.status.success(),
-        "gdgr sim demo: {}",
-        String::from_utf8_lossy(&made.stderr)
-    );
+    gdgr_tests::demo_trace(&trace)?;
     let fed = Command::new(release_bin("gdgr")?)
         .current_dir(repo_root())
         .args([

@@ -348,6 +348,40 @@ pub fn release_bin(name: &str) -> Result<std::path::PathBuf> {
     Ok(p)
 }
 
+/// Writes to `path` the trace of one expert demo episode in four_rooms (`gdgr sim demo
+/// --goal-cell 7x3 --noise 0.1 --trace`): the observed agent the feed tests replay.
+pub fn demo_trace(path: &Path) -> Result<()> {
+    let made = Command::new(release_bin("gdgr")?)
+        .current_dir(repo_root())
+        .args([
+            "sim",
+            "demo",
+            "--goal-cell",
+            "7x3",
+            "--noise",
+            "0.1",
+            "--trace",
+        ])
+        .arg(path)
+        .output()?;
+    if !made.status.success() {
+        bail!("gdgr sim demo: {}", String::from_utf8_lossy(&made.stderr));
+    }
+    Ok(())
+}
+
+/// Whether a finished command succeeded, and its stdout then stderr as text.
+pub fn success_and_text(out: &std::process::Output) -> (bool, String) {
+    (
+        out.status.success(),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ),
+    )
+}
+
 /// Sends `sig` to `pid` (a process this test started, directly or through a supervisor).
 pub fn send_signal(pid: u32, sig: i32) -> Result<()> {
     gdgr_service::process::send_signal(pid, sig).with_context(|| format!("kill({pid}, {sig})"))

@@ -200,6 +200,25 @@ fn spawn_discovery(prefix: &str, period: Duration) -> mpsc::Receiver<Found> {
     rx
 }
 
+/// A local request forwarded as a zenoh query on `key` (its sealed envelope `payload`): asked of
+/// every queryable, replies unconsolidated, blocking when congested, for `query_timeout`.
+pub(crate) fn query(
+    session: &zenoh::Session,
+    config: &GatewayConfig,
+    key: &str,
+    payload: Vec<u8>,
+) -> Result<FifoChannelHandler<Reply>, GatewayError> {
+    session
+        .get(key)
+        .payload(payload)
+        .target(QueryTarget::All)
+        .consolidation(ConsolidationMode::None)
+        .congestion_control(CongestionControl::Block)
+        .timeout(config.query_timeout)
+        .wait()
+        .map_err(zerr(format!("querying {key}")))
+}
+
 pub(crate) fn run(
     config: &GatewayConfig,
     names: &ServiceNames,
@@ -276,15 +295,7 @@ pub(crate) fn run(
                     _ => None,
                 };
                 let key = shard_key.as_ref().unwrap_or(key);
-                let replies = session
-                    .get(key.as_str())
-                    .payload(env.clone())
-                    .target(QueryTarget::All)
-                    .consolidation(ConsolidationMode::None)
-                    .congestion_control(CongestionControl::Block)
-                    .timeout(config.query_timeout)
-                    .wait()
-                    .map_err(zerr(format!("querying {key}")))?;
+                let replies = query(session, config, key, env.clone())?;
                 counters.requests_out.fetch_add(1, Ordering::Relaxed);
                 forwarded.push(Forwarded {
                     carried: *c,

@@ -34,7 +34,7 @@ use gdgr_msg::carry::Carried;
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::qos::CongestionControl;
-use zenoh::query::{ConsolidationMode, QueryTarget, Reply};
+use zenoh::query::Reply;
 use zenoh::sample::SampleKind;
 
 use crate::config::GatewayConfig;
@@ -519,15 +519,7 @@ impl Router {
                         request,
                     } => {
                         let key = recognize_key(config, to);
-                        let replies = session
-                            .get(key.as_str())
-                            .payload(request)
-                            .target(QueryTarget::All)
-                            .consolidation(ConsolidationMode::None)
-                            .congestion_control(CongestionControl::Block)
-                            .timeout(config.query_timeout)
-                            .wait()
-                            .map_err(zerr(format!("querying {key}")))?;
+                        let replies = crate::egress::query(session, config, &key, request)?;
                         self.moving.push(Moving {
                             task,
                             from,
